@@ -1,0 +1,218 @@
+"""Rotations and transforms: checks, Rodrigues, swing-twist decomposition, robust rotation averaging.
+
+All arrays are float64. Names say their frames: ``prox_R_dist`` rotates vectors from the distal marker frame
+into the proximal marker frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+AXIS_NAMES = {
+    "x": (1.0, 0.0, 0.0),
+    "y": (0.0, 1.0, 0.0),
+    "z": (0.0, 0.0, 1.0),
+    "-x": (-1.0, 0.0, 0.0),
+    "-y": (0.0, -1.0, 0.0),
+    "-z": (0.0, 0.0, -1.0),
+}
+
+
+def check_rotation(R: np.ndarray, tolerance: float = 1e-6) -> np.ndarray:
+    """Return ``R`` as a float64 (3, 3) array if it is a proper rotation, else raise ``ValueError``.
+
+    R : array, shape (3, 3)
+    """
+    R = np.asarray(R, dtype=np.float64)
+    if R.shape != (3, 3):
+        raise ValueError(f"rotation must have shape (3, 3), got {R.shape}")
+    if not np.all(np.isfinite(R)):
+        raise ValueError("rotation contains non-finite values")
+    err = np.abs(R.T @ R - np.eye(3)).max()
+    if err > tolerance:
+        raise ValueError(f"matrix is not orthonormal (max |R^T R - I| = {err:.2e})")
+    det = np.linalg.det(R)
+    if det < 0:
+        raise ValueError(f"matrix is a reflection, not a rotation (det = {det:.3f})")
+    return R
+
+
+def check_axis(axis: Sequence[float] | np.ndarray) -> np.ndarray:
+    """Return ``axis`` normalised to a unit (3,) vector, or raise ``ValueError`` if it is not a direction."""
+    a = np.asarray(axis, dtype=np.float64).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"axis must be three finite numbers, got {axis!r}")
+    n = np.linalg.norm(a)
+    if n < 1e-9:
+        raise ValueError(f"axis {axis!r} has zero length: it is not a direction")
+    return a / n
+
+
+def parse_axis(text: str) -> np.ndarray:
+    """Parse ``x``, ``y``, ``z``, ``-x``, ``-y``, ``-z`` or three numbers (``"0,1,0"`` or ``"0 1 0"``)."""
+    key = text.strip().lower()
+    if key in AXIS_NAMES:
+        return np.array(AXIS_NAMES[key])
+    parts = key.replace(",", " ").split()
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise ValueError(
+            f"axis {text!r} is not x, y, z, -x, -y, -z or three numbers such as '0,1,0'"
+        ) from None
+    return check_axis(values)
+
+
+def axis_to_text(axis: np.ndarray) -> str:
+    """The shortest text that ``parse_axis`` reads back as ``axis``."""
+    a = check_axis(axis)
+    for name, v in AXIS_NAMES.items():
+        if np.allclose(a, v, atol=1e-12):
+            return name
+    return ",".join(f"{c:.9g}" for c in a)
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrix of v, shape (3, 3)."""
+    x, y, z = np.asarray(v, dtype=np.float64)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
+    """Rodrigues: rotation vector (3,) in radians -> rotation matrix (3, 3)."""
+    r = np.asarray(rotvec, dtype=np.float64).reshape(3)
+    theta = float(np.linalg.norm(r))
+    if theta < 1e-12:
+        return np.eye(3) + skew(r)
+    k = skew(r / theta)
+    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
+
+
+def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
+    """Inverse Rodrigues: rotation matrix (3, 3) -> rotation vector (3,) in radians, angle in [0, pi]."""
+    q = matrix_to_quaternion(R)
+    w, v = q[0], q[1:]
+    s = np.linalg.norm(v)
+    if s < 1e-15:
+        return 2.0 * v  # small-angle limit
+    angle = 2.0 * np.arctan2(s, w)
+    return v / s * angle
+
+
+def axis_angle_matrix(axis: np.ndarray, angle_rad: float) -> np.ndarray:
+    """Rotation by ``angle_rad`` about ``axis`` (right-hand rule)."""
+    return rotvec_to_matrix(check_axis(axis) * angle_rad)
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """Rotation matrix -> unit quaternion (w, x, y, z) with w >= 0."""
+    R = np.asarray(R, dtype=np.float64)
+    m = R
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = np.sqrt(tr + 1.0) * 2
+        q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
+        q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s])
+    elif m[1, 1] > m[2, 2]:
+        s = np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
+        q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s])
+    else:
+        s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
+        q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s])
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) -> rotation matrix (3, 3)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    """Magnitude of the rotation R in degrees, in [0, 180]."""
+    return float(np.degrees(np.linalg.norm(matrix_to_rotvec(R))))
+
+
+def relative_rotation(cam_R_prox: np.ndarray, cam_R_dist: np.ndarray) -> np.ndarray:
+    """prox_R_dist = cam_R_prox^T cam_R_dist (equation 4.1 of the reference work)."""
+    return np.asarray(cam_R_prox).T @ np.asarray(cam_R_dist)
+
+
+def swing_twist(R: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
+    """Split R = R_swing @ R_twist with R_twist about ``axis``; return (twist, swing) angles in radians.
+
+    The twist is signed (right-hand rule about ``axis``) in (-pi, pi]; the swing is the magnitude of the
+    remaining rotation about an axis perpendicular to ``axis``, in [0, pi].
+    """
+    a = check_axis(axis)
+    q = matrix_to_quaternion(R)
+    w, v = q[0], q[1:]
+    p = float(np.dot(v, a))
+    twist = 2.0 * np.arctan2(p, w)
+    if twist > np.pi:
+        twist -= 2 * np.pi
+    elif twist <= -np.pi:
+        twist += 2 * np.pi
+    # swing quaternion = q * conj(q_twist); its scalar part is sqrt(w^2 + p^2)
+    cos_half_swing = min(1.0, float(np.hypot(w, p)))
+    swing = 2.0 * np.arccos(cos_half_swing)
+    return float(twist), float(swing)
+
+
+def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """4x4 homogeneous transform from rotation (3, 3) and translation (3,)."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
+    return T
+
+
+def invert_transform(a_T_b: np.ndarray) -> np.ndarray:
+    """b_T_a from a_T_b (4, 4)."""
+    R = a_T_b[:3, :3]
+    t = a_T_b[:3, 3]
+    return make_transform(R.T, -R.T @ t)
+
+
+def average_rotations(
+    rotations: Sequence[np.ndarray], outlier_deg: float = 3.0, iterations: int = 30
+) -> tuple[np.ndarray, np.ndarray]:
+    """Robust mean of rotations: geodesic median (Weiszfeld), then mean of the inliers.
+
+    Returns (R_mean (3, 3), residual_deg (n,)) where residual_deg is each input's angular distance to the
+    mean. Inputs farther than ``outlier_deg`` from the median (and farther than 3 robust sigmas) are left
+    out of the final mean.
+    """
+    Rs = [check_rotation(R, 1e-4) for R in rotations]
+    if not Rs:
+        raise ValueError("no rotations to average")
+    # chordal L2 mean as the start
+    M = np.sum(Rs, axis=0)
+    U, _, Vt = np.linalg.svd(M)
+    R_est = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    for _ in range(iterations):
+        vs = np.array([matrix_to_rotvec(R_est.T @ R) for R in Rs])
+        d = np.linalg.norm(vs, axis=1)
+        w = 1.0 / np.maximum(d, 1e-9)
+        step = (vs * w[:, None]).sum(0) / w.sum()
+        R_est = R_est @ rotvec_to_matrix(step)
+        if np.linalg.norm(step) < 1e-12:
+            break
+    resid = np.degrees([np.linalg.norm(matrix_to_rotvec(R_est.T @ R)) for R in Rs])
+    mad = 1.4826 * float(np.median(resid))
+    keep = resid <= max(outlier_deg, 3.0 * mad)
+    vs = np.array([matrix_to_rotvec(R_est.T @ R) for R, k in zip(Rs, keep, strict=True) if k])
+    R_mean = R_est @ rotvec_to_matrix(vs.mean(0))
+    resid = np.degrees([np.linalg.norm(matrix_to_rotvec(R_mean.T @ R)) for R in Rs])
+    return R_mean, np.asarray(resid)

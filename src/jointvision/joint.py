@@ -1,0 +1,550 @@
+"""JointModel (markers, hinge axis, zero offset, limits), its TOML file, and the JointEstimator.
+
+The estimator fits both markers' poses jointly under the hinge constraint
+
+    cam_R_dist = cam_R_prox @ Rot(axis, theta) @ zero_R
+
+(10 parameters: proximal rotation and translation, theta, distal translation) to the 8 refined corners,
+starting from every pairing of the two planar (IPPE) solutions of each marker. Wrong pairings cannot satisfy
+the constraint and end with a much larger reprojection error; the remaining choice is scored by a likelihood
+ratio (with the previous frame's angle as a prior in a sequence) and a frame whose evidence is not decisive is
+flagged ``ambiguous`` instead of guessed.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+
+from .detect import MarkerDetection
+from .errors import ConfigError
+from .geometry import (
+    axis_angle_matrix,
+    axis_to_text,
+    check_axis,
+    matrix_to_rotvec,
+    parse_axis,
+    rotvec_to_matrix,
+    swing_twist,
+)
+from .markers import DEFAULT_DICTIONARY
+from .pose import MarkerPose, PoseSolution, estimate_marker_pose, marker_object_points
+
+STATUS_OK = "ok"
+STATUS_MISSING_PROXIMAL = "missing_proximal"
+STATUS_MISSING_DISTAL = "missing_distal"
+STATUS_MISSING_BOTH = "missing_both"
+STATUS_AMBIGUOUS = "ambiguous"
+STATUS_OUT_OF_LIMITS = "out_of_limits"
+STATUS_HELD_PROXIMAL = "held_proximal"
+STATUS_HELD_DISTAL = "held_distal"
+STATUS_BAD_FRAME = "bad_frame"
+#: statuses whose angle a controller may use
+ANGLE_STATUSES = (STATUS_OK, STATUS_OUT_OF_LIMITS, STATUS_HELD_PROXIMAL, STATUS_HELD_DISTAL)
+
+
+@dataclass(frozen=True)
+class JointModel:
+    """What the estimator must know about the instrument.
+
+    axis : hinge axis in the proximal marker frame (unit vector)
+    zero_rotvec_deg : prox_R_dist with the joint locked at 0 deg, as a rotation vector in degrees
+    """
+
+    dictionary: str = DEFAULT_DICTIONARY
+    proximal_id: int = 30
+    distal_id: int = 42
+    marker_mm: float = 9.0
+    axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    zero_rotvec_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    limits_deg: tuple[float, float] = (-90.0, 90.0)
+    zero_spread_deg: float | None = None
+    zero_frames: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.proximal_id == self.distal_id:
+            raise ConfigError(f"proximal and distal ids must differ (both are {self.proximal_id})")
+        if self.proximal_id < 0 or self.distal_id < 0:
+            raise ConfigError("marker ids must be >= 0")
+        if not (math.isfinite(self.marker_mm) and self.marker_mm > 0):
+            raise ConfigError(f"marker size must be a positive length in mm, got {self.marker_mm}")
+        try:
+            axis = check_axis(self.axis)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        object.__setattr__(self, "axis", tuple(float(a) for a in axis))
+        lo, hi = self.limits_deg
+        if not lo < hi:
+            raise ConfigError(f"joint limits must be increasing, got {self.limits_deg}")
+        z = np.asarray(self.zero_rotvec_deg, dtype=float)
+        if z.shape != (3,) or not np.all(np.isfinite(z)):
+            raise ConfigError(f"zero offset must be three finite numbers, got {self.zero_rotvec_deg}")
+
+    @property
+    def zero_R(self) -> np.ndarray:
+        """prox_R_dist at 0 deg, shape (3, 3)."""
+        return rotvec_to_matrix(np.radians(self.zero_rotvec_deg))
+
+    def with_zero(self, prox_R_dist: np.ndarray, spread_deg: float, frames: int) -> JointModel:
+        return replace(
+            self,
+            zero_rotvec_deg=tuple(float(v) for v in np.degrees(matrix_to_rotvec(prox_R_dist))),
+            zero_spread_deg=float(spread_deg),
+            zero_frames=int(frames),
+        )
+
+    def to_toml(self) -> dict:
+        d: dict = {
+            "dictionary": self.dictionary,
+            "proximal_id": self.proximal_id,
+            "distal_id": self.distal_id,
+            "marker_mm": self.marker_mm,
+            "axis": axis_to_text(np.array(self.axis)),
+            "limits_deg": list(self.limits_deg),
+            "zero": {"rotvec_deg": list(self.zero_rotvec_deg)},
+        }
+        if self.zero_spread_deg is not None:
+            d["zero"]["spread_deg"] = self.zero_spread_deg
+        if self.zero_frames is not None:
+            d["zero"]["frames"] = self.zero_frames
+        return d
+
+
+def save_joint(model: JointModel, path: str | Path) -> None:
+    """Write the joint file (TOML)."""
+    header = (
+        "# jointvision joint file: markers, hinge axis (proximal marker frame) and zero offset\n"
+        "# zero.rotvec_deg: relative rotation prox_R_dist with the joint locked at 0 deg (rotation vector, deg)\n"
+    )
+    Path(path).write_text(header + tomli_w.dumps(model.to_toml()), encoding="utf-8")
+
+
+def load_joint(path: str | Path) -> JointModel:
+    """Read a joint file written by ``save_joint`` (``jointvision zero``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"joint file {path} does not exist")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    try:
+        zero = data.get("zero", {})
+        axis = data.get("axis", "y")
+        return JointModel(
+            dictionary=str(data.get("dictionary", DEFAULT_DICTIONARY)),
+            proximal_id=int(data.get("proximal_id", 30)),
+            distal_id=int(data.get("distal_id", 42)),
+            marker_mm=float(data.get("marker_mm", 9.0)),
+            axis=tuple(parse_axis(axis) if isinstance(axis, str) else check_axis(axis)),
+            zero_rotvec_deg=tuple(float(v) for v in zero.get("rotvec_deg", (0.0, 0.0, 0.0))),
+            limits_deg=tuple(float(v) for v in data.get("limits_deg", (-90.0, 90.0))),
+            zero_spread_deg=zero.get("spread_deg"),
+            zero_frames=zero.get("frames"),
+        )
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: malformed joint file ({exc})") from None
+
+
+@dataclass(frozen=True)
+class JointEstimate:
+    """The angle of one frame and everything a consumer needs to decide whether to trust it."""
+
+    angle_deg: float
+    status: str
+    sigma_deg: float = float("nan")
+    reproj_px: float = float("nan")
+    swing_deg: float = float("nan")
+    ambiguity: float = float("nan")
+    alt_angle_deg: float = float("nan")
+    cam_T_prox: np.ndarray | None = None
+    cam_T_dist: np.ndarray | None = None
+    detections: tuple[MarkerDetection, ...] = ()
+
+    @property
+    def has_angle(self) -> bool:
+        return self.status in ANGLE_STATUSES and math.isfinite(self.angle_deg)
+
+
+@dataclass
+class EstimatorSettings:
+    """``ambiguity_threshold``: largest probability of the alternative pose pair accepted as decisive.
+    ``ambiguity_tolerance_deg``: alternatives closer than this in angle are not an ambiguity.
+    ``corner_sigma_floor_px``: the smallest corner noise assumed when weighing the evidence.
+    ``prior_sigma_deg`` and ``max_rate_deg_s``: the previous frame's angle as a prior.
+    ``hold_s``: how long the last pose of a hidden marker is used in its place (0 to switch off)."""
+
+    ambiguity_threshold: float = 0.01
+    ambiguity_tolerance_deg: float = 1.0
+    corner_sigma_floor_px: float = 0.05
+    prior_sigma_deg: float = 3.0
+    max_rate_deg_s: float = 300.0
+    hold_s: float = 1.0
+    constrained: bool = True
+
+
+@dataclass
+class _Candidate:
+    cost: float
+    theta: float
+    x: tuple[np.ndarray, np.ndarray, np.ndarray]  # cam_R_prox, cam_t_prox, cam_t_dist
+    sigma_theta: float
+    score: float = 0.0
+
+
+def _project_jac(X: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pinhole projection of camera-frame points X (n, 3) -> (uv (n, 2), d uv / d X (n, 2, 3))."""
+    fx, fy = K[0, 0], K[1, 1]
+    iz = 1.0 / X[:, 2]
+    uv = np.stack([fx * X[:, 0] * iz + K[0, 2], fy * X[:, 1] * iz + K[1, 2]], axis=1)
+    D = np.zeros((X.shape[0], 2, 3))
+    D[:, 0, 0] = fx * iz
+    D[:, 0, 2] = -fx * X[:, 0] * iz**2
+    D[:, 1, 1] = fy * iz
+    D[:, 1, 2] = -fy * X[:, 1] * iz**2
+    return uv, D
+
+
+def _skew_rows(V: np.ndarray) -> np.ndarray:
+    """Cross-product matrices of the rows of V (n, 3) -> (n, 3, 3)."""
+    S = np.zeros((V.shape[0], 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -V[:, 2], V[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = V[:, 2], -V[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -V[:, 1], V[:, 0]
+    return S
+
+
+@dataclass
+class _HingeFit:
+    """Gauss-Newton / Levenberg-Marquardt fit of both marker poses under the hinge constraint.
+
+    State: cam_R_prox (updated on the left by exp(delta)), cam_t_prox, theta, cam_t_dist. When
+    ``held_prox`` (or ``held_dist``) is given, that marker's pose is fixed and only theta and the other
+    marker's translation are free.
+    """
+
+    K: np.ndarray
+    obj: np.ndarray
+    axis: np.ndarray
+    zero_R: np.ndarray
+
+    def rotations(self, Rp: np.ndarray, theta: float) -> np.ndarray:
+        return Rp @ axis_angle_matrix(self.axis, theta) @ self.zero_R
+
+    def residuals(
+        self, Rp: np.ndarray, tp: np.ndarray, theta: float, td: np.ndarray, mp: np.ndarray | None,
+        md: np.ndarray | None, free_rot: bool,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Stacked residuals and Jacobian with columns [delta(3) if free_rot, tp(3) if mp, theta, td(3) if md]."""
+        Rd = self.rotations(Rp, theta)
+        blocks_r, blocks_J = [], []
+        zobj = self.obj @ self.zero_R.T  # Z obj
+        ncols = (3 if free_rot else 0) + (3 if mp is not None else 0) + 1 + (3 if md is not None else 0)
+        col = 0
+        if mp is not None:
+            Xp = self.obj @ Rp.T + tp
+            uv, D = _project_jac(Xp, self.K)
+            J = np.zeros((4, 2, ncols))
+            if free_rot:
+                J[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xp - tp))
+                col = 3
+            J[:, :, col:col + 3] = D
+            blocks_r.append((uv - mp).reshape(-1))
+            blocks_J.append(J.reshape(8, ncols))
+        th_col = (3 if free_rot else 0) + (3 if mp is not None else 0)
+        if md is not None:
+            Xd = self.obj @ Rd.T + td
+            uv, D = _project_jac(Xd, self.K)
+            J = np.zeros((4, 2, ncols))
+            if free_rot:
+                J[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xd - td))
+            A = Rp @ axis_angle_matrix(self.axis, theta)
+            dX_dtheta = np.cross(self.axis, zobj) @ A.T
+            J[:, :, th_col] = np.einsum("nij,nj->ni", D, dX_dtheta)
+            J[:, :, th_col + 1:th_col + 4] = D
+            blocks_r.append((uv - md).reshape(-1))
+            blocks_J.append(J.reshape(8, ncols))
+        return np.concatenate(blocks_r), np.vstack(blocks_J)
+
+    def fit(
+        self, Rp: np.ndarray, tp: np.ndarray, theta: float, td: np.ndarray, mp: np.ndarray | None,
+        md: np.ndarray | None, free_rot: bool = True, iters: int = 20,
+    ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float, float]:
+        """Returns (Rp, tp, theta, td, cost, var_theta_unit) where var_theta_unit is (J^T J)^-1 at theta."""
+        state = (Rp, tp.copy(), float(theta), td.copy())
+        r, J = self.residuals(*state, mp, md, free_rot)
+        cost = float(r @ r)
+        lam = 1e-4
+        th_col = (3 if free_rot else 0) + (3 if mp is not None else 0)
+        for _ in range(iters):
+            JtJ, g = J.T @ J, J.T @ r
+            accepted = False
+            for _ in range(6):
+                try:
+                    dx = -np.linalg.solve(JtJ + lam * np.diag(np.diag(JtJ) + 1e-12), g)
+                except np.linalg.LinAlgError:
+                    lam *= 10
+                    continue
+                new = self._step(state, dx, mp is not None, md is not None, free_rot)
+                rn, Jn = self.residuals(*new, mp, md, free_rot)
+                cn = float(rn @ rn)
+                if cn <= cost:
+                    converged = cost - cn <= 1e-10 * cost + 1e-14
+                    state, r, J, cost = new, rn, Jn, cn
+                    lam = max(lam * 0.1, 1e-10)
+                    accepted = True
+                    break
+                lam *= 10
+            if not accepted or converged:
+                break
+        try:
+            var = float(np.linalg.inv(J.T @ J)[th_col, th_col])
+        except np.linalg.LinAlgError:
+            var = float("inf")
+        Rp, tp, theta, td = state
+        return Rp, tp, (theta + np.pi) % (2 * np.pi) - np.pi, td, cost, var
+
+    @staticmethod
+    def _step(state: tuple, dx: np.ndarray, has_p: bool, has_d: bool, free_rot: bool) -> tuple:
+        Rp, tp, theta, td = state
+        i = 0
+        if free_rot:
+            Rp = rotvec_to_matrix(dx[0:3]) @ Rp
+            i = 3
+        if has_p:
+            tp = tp + dx[i:i + 3]
+            i += 3
+        theta = theta + dx[i]
+        i += 1
+        if has_d:
+            td = td + dx[i:i + 3]
+        return Rp, tp, theta, td
+
+
+class JointEstimator:
+    """Turns the detections of one frame into a JointEstimate; keeps the previous frame as a prior."""
+
+    def __init__(self, model: JointModel, K: np.ndarray, settings: EstimatorSettings | None = None) -> None:
+        self.model = model
+        self.K = np.asarray(K, dtype=np.float64)
+        self.settings = settings or EstimatorSettings()
+        self.axis = np.asarray(model.axis)
+        self.zero_R = model.zero_R
+        self.obj = marker_object_points(model.marker_mm)
+        self._fitter = _HingeFit(self.K, self.obj, self.axis, self.zero_R)
+        self._mirror = _HingeFit(self.K, self.obj, -(self.zero_R.T @ self.axis), self.zero_R.T)
+        self._prev_angle: float | None = None
+        self._prev_t: float | None = None
+        self._last: dict[str, tuple[PoseSolution, float]] = {}
+
+    def reset(self) -> None:
+        self._prev_angle = None
+        self._prev_t = None
+        self._last.clear()
+
+    # -- helpers -------------------------------------------------------------------------------------
+    def _relative_twist(self, Rp: np.ndarray, Rd: np.ndarray) -> tuple[float, float]:
+        """(twist, swing) in radians of the zero-corrected relative rotation."""
+        return swing_twist(Rp.T @ Rd @ self.zero_R.T, self.axis)
+
+    def _prior(self, t_s: float | None) -> tuple[float, float] | None:
+        if self._prev_angle is None:
+            return None
+        dt = 0.0 if (t_s is None or self._prev_t is None) else max(0.0, t_s - self._prev_t)
+        if dt > 2.0:
+            return None
+        s = self.settings
+        return self._prev_angle, s.prior_sigma_deg + s.max_rate_deg_s * dt
+
+    def _fit_pair(self, ip: np.ndarray, idist: np.ndarray, sp: PoseSolution, sd: PoseSolution) -> _Candidate:
+        theta0, _ = self._relative_twist(sp.R, sd.R)
+        Rp, tp, theta, td, cost, var = self._fitter.fit(sp.R, sp.tvec, theta0, sd.tvec, ip, idist)
+        return _Candidate(cost, float(theta), (Rp, tp, td), math.sqrt(max(var, 0.0)))
+
+    def _fit_held(
+        self, held: PoseSolution, held_is_prox: bool, ideal: np.ndarray, sol: PoseSolution
+    ) -> _Candidate:
+        if held_is_prox:
+            theta0, _ = self._relative_twist(held.R, sol.R)
+            Rp, tp, theta, td, cost, var = self._fitter.fit(
+                held.R, held.tvec, theta0, sol.tvec, None, ideal, free_rot=False
+            )
+        else:
+            # distal held: cam_R_prox = Rd Z^T Rot(a, theta)^T = Rd Rot(-Z^T a, theta) Z^T, the same hinge
+            # model with the roles swapped
+            theta0, _ = self._relative_twist(sol.R, held.R)
+            _, _, theta, tp, cost, var = self._mirror.fit(
+                held.R, held.tvec, theta0, sol.tvec, None, ideal, free_rot=False
+            )
+            Rp = held.R @ self.zero_R.T @ axis_angle_matrix(self.axis, theta).T
+            td = held.tvec
+        return _Candidate(cost, float(theta), (Rp, tp, td), math.sqrt(max(var, 0.0)))
+
+    def _decide(
+        self, cands: list[_Candidate], dof: int, t_s: float | None
+    ) -> tuple[_Candidate, float, float]:
+        """Choose among candidates: returns (best, probability of the alternative, alternative angle)."""
+        s = self.settings
+        best_cost = min(c.cost for c in cands)
+        sigma2 = max(best_cost / max(dof, 1), s.corner_sigma_floor_px**2)
+        prior = self._prior(t_s)
+        for c in cands:
+            c.score = c.cost / sigma2
+            if prior is not None:
+                c.score += (math.degrees(c.theta) - prior[0]) ** 2 / prior[1] ** 2
+        cands.sort(key=lambda c: c.score)
+        best = cands[0]
+        tol = math.radians(s.ambiguity_tolerance_deg)
+        rivals = [c for c in cands[1:] if abs(c.theta - best.theta) > tol]
+        if not rivals:
+            return best, 0.0, float("nan")
+        alt = rivals[0]
+        delta = alt.score - best.score
+        p_alt = 1.0 / (1.0 + math.exp(min(delta / 2.0, 700.0)))
+        return best, p_alt, math.degrees(alt.theta)
+
+    def _swing_deg(self, poses: dict[int, MarkerPose], Rp: np.ndarray, Rd: np.ndarray) -> float:
+        """Swing of the per-marker solutions closest to the fitted poses (the hinge model's misfit)."""
+        def closest(mp: MarkerPose, R: np.ndarray) -> np.ndarray:
+            return min((sol.R for sol in mp.solutions), key=lambda Rs: np.linalg.norm(Rs - R))
+        m = self.model
+        _, swing = self._relative_twist(closest(poses[m.proximal_id], Rp), closest(poses[m.distal_id], Rd))
+        return math.degrees(swing)
+
+    # -- main entry ----------------------------------------------------------------------------------
+    def estimate(self, detections: list[MarkerDetection], t_s: float | None = None) -> JointEstimate:
+        """The joint angle of one frame from its detections (others than the joint's ids are ignored)."""
+        m, s = self.model, self.settings
+        dets = {d.marker_id: d for d in detections if d.marker_id in (m.proximal_id, m.distal_id)}
+        poses = {
+            i: estimate_marker_pose(i, d.corners_ideal_px, m.marker_mm, self.K) for i, d in dets.items()
+        }
+        poses = {i: p for i, p in poses.items() if p.solutions}
+        has_p, has_d = m.proximal_id in poses, m.distal_id in poses
+        dets_t = tuple(dets.values())
+        if has_p and has_d:
+            est = self._estimate_pair(poses, dets, t_s)
+        elif has_p or has_d:
+            est = self._estimate_held(poses, dets, t_s, has_p)
+        else:
+            est = JointEstimate(float("nan"), STATUS_MISSING_BOTH)
+        est = replace(est, detections=dets_t)
+        if est.has_angle:
+            lo, hi = m.limits_deg
+            if not lo <= est.angle_deg <= hi:
+                est = replace(est, status=STATUS_OUT_OF_LIMITS)
+            self._prev_angle, self._prev_t = est.angle_deg, t_s
+            if est.status == STATUS_OK and t_s is not None and est.cam_T_prox is not None:
+                self._last["prox"] = (_solution_from_T(est.cam_T_prox), t_s)
+                self._last["dist"] = (_solution_from_T(est.cam_T_dist), t_s)
+        return est
+
+    def _estimate_pair(
+        self, poses: dict[int, MarkerPose], dets: dict[int, MarkerDetection], t_s: float | None
+    ) -> JointEstimate:
+        m, s = self.model, self.settings
+        pp, pd = poses[m.proximal_id], poses[m.distal_id]
+        ip, idist = dets[m.proximal_id].corners_ideal_px, dets[m.distal_id].corners_ideal_px
+        if not s.constrained:
+            return self._estimate_unconstrained(pp, pd, t_s)
+        cands = [self._fit_pair(ip, idist, sp, sd) for sp in pp.solutions for sd in pd.solutions]
+        best, p_alt, alt_deg = self._decide(cands, 16 - 10, t_s)
+        Rp, tp, td = best.x
+        Rd = self._fitter.rotations(Rp, best.theta)
+        reproj = math.sqrt(best.cost / 8)
+        sigma2 = max(best.cost / 6, s.corner_sigma_floor_px**2)
+        status = STATUS_AMBIGUOUS if p_alt > s.ambiguity_threshold else STATUS_OK
+        angle = math.degrees(best.theta) if status == STATUS_OK else float("nan")
+        return JointEstimate(
+            angle_deg=angle,
+            status=status,
+            sigma_deg=math.degrees(best.sigma_theta * math.sqrt(sigma2)),
+            reproj_px=reproj,
+            swing_deg=self._swing_deg(poses, Rp, Rd),
+            ambiguity=p_alt,
+            alt_angle_deg=alt_deg if status == STATUS_OK else math.degrees(best.theta),
+            cam_T_prox=_T(Rp, tp),
+            cam_T_dist=_T(Rd, td),
+        )
+
+    def _estimate_unconstrained(self, pp: MarkerPose, pd: MarkerPose, t_s: float | None) -> JointEstimate:
+        """Each marker's best solution on its own (the algorithm of the reference work, for comparison)."""
+        sp, sd = pp.best, pd.best
+        twist, swing = self._relative_twist(sp.R, sd.R)
+        return JointEstimate(
+            angle_deg=math.degrees(twist),
+            status=STATUS_OK,
+            reproj_px=math.sqrt((sp.reproj_px**2 + sd.reproj_px**2) / 2),
+            swing_deg=math.degrees(swing),
+            ambiguity=max(pp.error_ratio, pd.error_ratio),
+            cam_T_prox=_T(sp.R, sp.tvec),
+            cam_T_dist=_T(sd.R, sd.tvec),
+        )
+
+    def _estimate_held(
+        self, poses: dict[int, MarkerPose], dets: dict[int, MarkerDetection], t_s: float | None, has_p: bool
+    ) -> JointEstimate:
+        m, s = self.model, self.settings
+        missing_status = STATUS_MISSING_DISTAL if has_p else STATUS_MISSING_PROXIMAL
+        key = "dist" if has_p else "prox"
+        held = self._last.get(key)
+        if held is None or t_s is None or s.hold_s <= 0 or t_s - held[1] > s.hold_s or not s.constrained:
+            return JointEstimate(float("nan"), missing_status)
+        visible_id = m.proximal_id if has_p else m.distal_id
+        ideal = dets[visible_id].corners_ideal_px
+        held_sol = held[0]
+        cands = [self._fit_held(held_sol, not has_p, ideal, sol) for sol in poses[visible_id].solutions]
+        best, p_alt, alt_deg = self._decide(cands, 8 - 4, t_s)
+        Rp, tp, td = best.x
+        Rd = self._fitter.rotations(Rp, best.theta)
+        ambiguous = p_alt > s.ambiguity_threshold
+        status = STATUS_AMBIGUOUS if ambiguous else (STATUS_HELD_DISTAL if has_p else STATUS_HELD_PROXIMAL)
+        sigma2 = max(best.cost / 4, s.corner_sigma_floor_px**2)
+        return JointEstimate(
+            angle_deg=float("nan") if ambiguous else math.degrees(best.theta),
+            status=status,
+            sigma_deg=math.degrees(best.sigma_theta * math.sqrt(sigma2)),
+            reproj_px=math.sqrt(best.cost / 4),
+            ambiguity=p_alt,
+            alt_angle_deg=alt_deg,
+            cam_T_prox=_T(Rp, tp),
+            cam_T_dist=_T(Rd, td),
+        )
+
+
+def _T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def _solution_from_T(T: np.ndarray) -> PoseSolution:
+    return PoseSolution(matrix_to_rotvec(T[:3, :3]), T[:3, 3].copy(), float("nan"))
+
+
+@dataclass
+class ZeroResult:
+    """Result of measuring the zero offset over many frames."""
+
+    prox_R_dist: np.ndarray
+    spread_deg: float
+    frames_used: int
+    frames_total: int
+    residual_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+def measure_zero(relative_rotations: list[np.ndarray], frames_total: int) -> ZeroResult:
+    """Robust average of prox_R_dist over the frames with the joint locked at 0 deg."""
+    from .geometry import average_rotations
+
+    if not relative_rotations:
+        raise ConfigError("no frame showed both markers: cannot measure the zero offset")
+    R, resid = average_rotations(relative_rotations)
+    spread = float(np.sqrt(np.mean(resid**2)))
+    return ZeroResult(R, spread, len(relative_rotations), frames_total, resid)

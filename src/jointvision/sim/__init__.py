@@ -1,0 +1,1 @@
+"""The simulated instrument: a ray-cast renderer with exact ground truth, and named scenes."""

@@ -1,0 +1,408 @@
+"""Ray-cast renderer of the two-marker instrument, with exact ground truth.
+
+Conventions: millimetres, degrees in public parameters, 4x4 float64 transforms ``a_T_b`` (frame b -> a).
+The world frame is the proximal marker frame (OpenCV IPPE_SQUARE marker frame: x right, y up, z out of
+the marker face towards the camera). Image geometry follows ``cv2.projectPoints`` exactly: every
+subsample ray is the ``cv2.undistortPoints`` inverse of its distorted pixel position.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "SimCamera",
+    "InstrumentGeometry",
+    "Imaging",
+    "SimFrame",
+    "reference_camera",
+    "look_at",
+    "prox_T_dist",
+    "marker_corners",
+    "project",
+    "render",
+    "held_angles",
+    "smooth_trajectory",
+]
+
+_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+_TILE = 32  # px; unit of the cached undistorted-ray tiles
+_CACHE_BYTES = 256 * 2**20
+
+
+# --------------------------------------------------------------------------------------------- data types
+@dataclass(frozen=True, eq=False)
+class SimCamera:
+    """Pinhole camera with OpenCV distortion coefficients (compared by identity)."""
+
+    K: np.ndarray
+    dist: np.ndarray
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        K = np.array(self.K, dtype=np.float64).reshape(3, 3)
+        dist = np.array(self.dist, dtype=np.float64).ravel()
+        K.setflags(write=False)
+        dist.setflags(write=False)
+        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "dist", dist)
+        object.__setattr__(self, "width", int(self.width))
+        object.__setattr__(self, "height", int(self.height))
+
+    @property
+    def key(self) -> tuple[bytes, bytes, int, int]:
+        return self.K.tobytes(), self.dist.tobytes(), self.width, self.height
+
+
+@dataclass(frozen=True)
+class InstrumentGeometry:
+    marker_mm: float = 9.0
+    platform_mm: float = 11.0
+    spacing_mm: float = 16.0  # centre-to-centre at rest, along +x
+    hinge_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # proximal frame, normalized on use
+    hinge_point_mm: tuple[float, float, float] = (8.0, 0.0, -3.0)
+    mount_error_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rotation vector, distal frame
+    dictionary: int = cv2.aruco.DICT_4X4_50
+    proximal_id: int = 30
+    distal_id: int = 42
+
+
+@dataclass(frozen=True)
+class Imaging:
+    blur_px: float = 0.6  # Gaussian sigma, px (0 = off)
+    noise_sigma: float = 2.0  # additive Gaussian noise, grey levels
+    jpeg_quality: int | None = None  # None = no JPEG round trip
+    supersample: int = 4  # n x n subsamples per pixel, box filter
+    color: bool = False  # True: return BGR (3 identical channels)
+    black_level: float = 20.0  # grey level of texture value 0
+    white_level: float = 230.0  # grey level of texture value 255 (and of the platform margin)
+    back_level: float = 70.0  # platform seen from behind
+    background_level: float = 90.0
+    background_texture: float = 12.0  # amplitude of the low-frequency background texture
+    background_seed: int = 0  # the background is a fixed (cached) function of this seed
+    links: bool = True  # draw the instrument links as grey bodies behind the platforms
+    illumination_gradient: float = 0.0  # relative gain change across the image (0 = flat)
+    illumination_angle_deg: float = 0.0  # direction of the gain increase (0 = +u, 90 = +v)
+    occluder_level: float = 110.0  # grey level of an occluding blob
+
+
+@dataclass(frozen=True)
+class SimFrame:
+    image: np.ndarray  # uint8 (H, W) or (H, W, 3)
+    angle_deg: float  # true joint angle
+    cam_T_prox: np.ndarray  # (4, 4)
+    cam_T_dist: np.ndarray  # (4, 4)
+    corners_px: dict[int, np.ndarray]  # marker id -> (4, 2) true corners (distorted image), IPPE order
+    visible: dict[int, bool]  # marker id -> all corners inside the image, facing, not occluded
+
+
+# ----------------------------------------------------------------------------------------------- geometry
+def reference_camera(
+    width: int = 640, height: int = 480, dist: Sequence[float] = (-0.05, 0.02, 0.0, 0.0, 0.0)
+) -> SimCamera:
+    """The reference camera (fx 748, fy 749, cx 317, cy 249 at 640x480), K scaled to width x height."""
+    sx, sy = width / 640.0, height / 480.0
+    K = np.array([[748.0 * sx, 0.0, 317.0 * sx], [0.0, 749.0 * sy, 249.0 * sy], [0.0, 0.0, 1.0]])
+    return SimCamera(K, np.asarray(dist, dtype=np.float64), width, height)
+
+
+def _rotvec(rvec: Sequence[float] | np.ndarray) -> np.ndarray:
+    return cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))[0]
+
+
+def _transform(R: np.ndarray | None = None, t: Sequence[float] | np.ndarray | None = None) -> np.ndarray:
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = R
+    if t is not None:
+        T[:3, 3] = np.asarray(t, dtype=np.float64)
+    return T
+
+
+def marker_corners(size_mm: float) -> np.ndarray:
+    """(4, 3) corners of a square of side size_mm in its own frame, IPPE_SQUARE order."""
+    h = size_mm / 2.0
+    return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+
+
+def look_at(
+    distance_mm: float,
+    oblique_deg: float,
+    azimuth_deg: float = 0.0,
+    roll_deg: float = 0.0,
+    target_mm: Sequence[float] = (8.0, 0.0, 0.0),
+) -> np.ndarray:
+    """Camera at `distance_mm` from target, its optical axis tilted `oblique_deg` away from the proximal
+    marker normal (+z) in the direction given by azimuth_deg (rotation about +z), rolled about its optical
+    axis by roll_deg; the camera looks at the target, markers face the camera. Returns cam_T_prox.
+
+    At oblique 0 and roll 0 the markers appear upright (marker +y = image up, +x = image right)."""
+    ob, az = math.radians(oblique_deg), math.radians(azimuth_deg)
+    direction = np.array([math.sin(ob) * math.cos(az), math.sin(ob) * math.sin(az), math.cos(ob)])
+    tilt = _rotvec(ob * np.array([-math.sin(az), math.cos(az), 0.0]))  # takes +z to `direction`
+    prox_R_cam = tilt @ np.diag([1.0, -1.0, -1.0]) @ _rotvec([0.0, 0.0, math.radians(roll_deg)])
+    centre = np.asarray(target_mm, dtype=np.float64) + distance_mm * direction
+    return np.linalg.inv(_transform(prox_R_cam, centre))
+
+
+def prox_T_dist(geom: InstrumentGeometry, angle_deg: float) -> np.ndarray:
+    """Distal marker pose in the proximal frame at joint angle `angle_deg` (right-handed about the axis)."""
+    axis = np.asarray(geom.hinge_axis, dtype=np.float64)
+    axis = axis / np.linalg.norm(axis)
+    p = np.asarray(geom.hinge_point_mm, dtype=np.float64)
+    hinge = _transform(t=p) @ _transform(_rotvec(axis * math.radians(angle_deg))) @ _transform(t=-p)
+    rest = _transform(t=(geom.spacing_mm, 0.0, 0.0))
+    mount = _transform(_rotvec(np.radians(np.asarray(geom.mount_error_deg, dtype=np.float64))))
+    return hinge @ rest @ mount
+
+
+def _apply(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def project(camera: SimCamera, pts_cam: np.ndarray) -> np.ndarray:
+    """cv2.projectPoints of (N, 3) camera-frame points -> (N, 2) distorted pixel coordinates."""
+    pts = np.ascontiguousarray(pts_cam, dtype=np.float64).reshape(-1, 1, 3)
+    uv, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), camera.K, camera.dist)
+    return uv.reshape(-1, 2)
+
+
+# ------------------------------------------------------------------------------------------ cached pieces
+@lru_cache(maxsize=64)
+def _texture(dictionary: int, marker_id: int) -> np.ndarray:
+    """Marker texture with one texel per cell (pixel-exact generateImageMarker output)."""
+    d = cv2.aruco.getPredefinedDictionary(dictionary)
+    cells = d.markerSize + 2
+    tex = cv2.aruco.generateImageMarker(d, marker_id, cells).astype(np.float64) / 255.0
+    tex.setflags(write=False)
+    return tex
+
+
+@lru_cache(maxsize=8)
+def _background(width: int, height: int, level: float, amplitude: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = np.full((height, width), level, dtype=np.float32)
+    for cells, amp in ((4, 1.0), (9, 0.5)):
+        coarse = rng.normal(size=(cells, max(2, round(cells * width / height)))).astype(np.float32)
+        img += amplitude * amp * cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)
+    img.setflags(write=False)
+    return img
+
+
+class _RayTiles:
+    """LRU cache of undistorted normalized subsample rays, per camera, in _TILE x _TILE pixel tiles."""
+
+    def __init__(self, budget: int) -> None:
+        self.budget = budget
+        self.used = 0
+        self.tiles: OrderedDict[tuple, np.ndarray] = OrderedDict()
+
+    def tile(self, camera: SimCamera, ss: int, ty: int, tx: int) -> np.ndarray:
+        key = (camera.key, ss, ty, tx)
+        hit = self.tiles.get(key)
+        if hit is not None:
+            self.tiles.move_to_end(key)
+            return hit
+        y0, x0 = ty * _TILE, tx * _TILE
+        h, w = min(_TILE, camera.height - y0), min(_TILE, camera.width - x0)
+        sub = (np.arange(ss) + 0.5) / ss - 0.5
+        us = (x0 + np.arange(w)[:, None] + sub).ravel()
+        vs = (y0 + np.arange(h)[:, None] + sub).ravel()
+        uv = np.stack(np.broadcast_arrays(us[None, :], vs[:, None]), axis=-1).reshape(-1, 1, 2)
+        rays = cv2.undistortPoints(uv, camera.K, camera.dist, None, None, None, _CRITERIA)
+        rays = rays.reshape(h * ss, w * ss, 2)
+        rays.setflags(write=False)
+        self.tiles[key] = rays
+        self.used += rays.nbytes
+        while self.used > self.budget and len(self.tiles) > 1:
+            self.used -= self.tiles.popitem(last=False)[1].nbytes
+        return rays
+
+    def region(self, camera: SimCamera, ss: int, ty: range, tx: range) -> np.ndarray:
+        return np.concatenate(
+            [np.concatenate([self.tile(camera, ss, j, i) for i in tx], axis=1) for j in ty], axis=0
+        )
+
+
+_RAYS = _RayTiles(_CACHE_BYTES)
+
+
+# ---------------------------------------------------------------------------------------------- ray cast
+def _plane_hit(
+    cam_T_m: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ray parameter t (hit = t * d) and marker-frame (x, y) of rays d through the camera centre."""
+    R, c = cam_T_m[:3, :3], cam_T_m[:3, 3]
+    n, ex, ey = R[:, 2], R[:, 0], R[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (c @ n) / (dx * n[0] + dy * n[1] + dz * n[2])
+    lx = t * (dx * ex[0] + dy * ex[1] + dz * ex[2]) - c @ ex
+    ly = t * (dx * ey[0] + dy * ey[1] + dz * ey[2]) - c @ ey
+    return t, lx, ly
+
+
+def _cast(
+    rays: np.ndarray, planes: list[tuple[np.ndarray, np.ndarray]], geom: InstrumentGeometry, im: Imaging
+) -> np.ndarray:
+    """Grey level per subsample ray; NaN where no platform is hit."""
+    x, y = rays[..., 0], rays[..., 1]
+    depth = np.full(x.shape, np.inf)
+    value = np.full(x.shape, np.nan)
+    hp, sm, s = geom.platform_mm / 2.0, geom.marker_mm / 2.0, geom.marker_mm
+    for cam_T_m, tex in planes:
+        t, lx, ly = _plane_hit(cam_T_m, x, y, 1.0)
+        hit = (t > 0) & (np.abs(lx) <= hp) & (np.abs(ly) <= hp) & (t < depth)
+        if not hit.any():
+            continue
+        depth[hit] = t[hit]
+        if cam_T_m[:3, 3] @ cam_T_m[:3, 2] >= 0:  # camera behind the marker face
+            value[hit] = im.back_level
+            continue
+        hx, hy = lx[hit], ly[hit]
+        n = tex.shape[0]
+        u = np.clip(np.floor((hx + sm) / s * n).astype(np.intp), 0, n - 1)
+        v = np.clip(np.floor((sm - hy) / s * n).astype(np.intp), 0, n - 1)
+        inside = (np.abs(hx) < sm) & (np.abs(hy) < sm)
+        texel = np.where(inside, tex[v, u], 1.0)
+        value[hit] = im.black_level + (im.white_level - im.black_level) * texel
+    return value
+
+
+def _outline(geom: InstrumentGeometry, per_edge: int = 8) -> np.ndarray:
+    c = marker_corners(geom.platform_mm)
+    s = np.linspace(0.0, 1.0, per_edge, endpoint=False)[:, None]
+    return np.concatenate([c[i] + s * (c[(i + 1) % 4] - c[i]) for i in range(4)])
+
+
+def _draw_links(
+    img: np.ndarray, camera: SimCamera, geom: InstrumentGeometry, cam_T: dict[str, np.ndarray]
+) -> None:
+    hp = geom.platform_mm / 2.0
+    bodies = {
+        "prox": (np.array([[-hp - 60, -0.35], [hp, -0.35], [hp, 0.35], [-hp - 60, 0.35]]), 75.0),
+        "dist": (np.array([[-hp, -0.3], [hp + 8, -0.2], [hp + 14, 0.0], [hp + 8, 0.2], [-hp, 0.3]]), 120.0),
+    }
+    for name, (poly, level) in bodies.items():
+        pts = np.column_stack([poly[:, 0], poly[:, 1] * geom.platform_mm, np.full(len(poly), -1.5)])
+        pc = _apply(cam_T[name], pts)
+        if (pc[:, 2] <= 1.0).any():
+            continue
+        uv = project(camera, pc)
+        if not np.isfinite(uv).all() or np.abs(uv).max() > 1e5:
+            continue
+        cv2.fillPoly(img, [np.round(uv * 16).astype(np.int32)], level, cv2.LINE_AA, shift=4)
+
+
+def _corner_occluded(pts_cam: np.ndarray, cam_T_other: np.ndarray, half: float) -> np.ndarray:
+    t, lx, ly = _plane_hit(cam_T_other, pts_cam[:, 0], pts_cam[:, 1], pts_cam[:, 2])
+    return (t > 0) & (t < 1.0 - 1e-9) & (np.abs(lx) <= half) & (np.abs(ly) <= half)
+
+
+# ------------------------------------------------------------------------------------------------ render
+def render(
+    camera: SimCamera,
+    geom: InstrumentGeometry,
+    cam_T_prox: np.ndarray,
+    angle_deg: float,
+    imaging: Imaging,
+    rng: np.random.Generator,
+    occlude: Sequence[int] = (),
+) -> SimFrame:
+    """Render one frame. occlude: marker ids to hide under an opaque grey blob (e.g. a smear)."""
+    W, H, ss = camera.width, camera.height, int(imaging.supersample)
+    cam_T_prox = np.asarray(cam_T_prox, dtype=np.float64)
+    cam_T_dist = cam_T_prox @ prox_T_dist(geom, angle_deg)
+    poses = {"prox": cam_T_prox, "dist": cam_T_dist}
+    ids = {"prox": geom.proximal_id, "dist": geom.distal_id}
+
+    img = _background(
+        W, H, imaging.background_level, imaging.background_texture, imaging.background_seed
+    ).copy()
+    if imaging.links:
+        _draw_links(img, camera, geom, poses)
+
+    # Ray-cast the platforms inside the (tile-aligned) bounding box of their projections.
+    outline = _outline(geom)
+    pc = np.concatenate([_apply(T, outline) for T in poses.values()])
+    if (pc[:, 2] > 1e-6).all():
+        uv = project(camera, pc)
+        lo = np.floor(uv.min(axis=0)) - 3
+        hi = np.ceil(uv.max(axis=0)) + 3
+        x0, y0 = int(max(lo[0], 0)), int(max(lo[1], 0))
+        x1, y1 = int(min(hi[0], W - 1)), int(min(hi[1], H - 1))
+    else:
+        x0, y0, x1, y1 = 0, 0, W - 1, H - 1
+    if x1 >= x0 and y1 >= y0:
+        ty, tx = range(y0 // _TILE, y1 // _TILE + 1), range(x0 // _TILE, x1 // _TILE + 1)
+        rays = _RAYS.region(camera, ss, ty, tx)
+        planes = [(poses[k], _texture(geom.dictionary, ids[k])) for k in poses]
+        val = _cast(rays, planes, geom, imaging)
+        py0, px0 = ty.start * _TILE, tx.start * _TILE
+        h, w = val.shape[0] // ss, val.shape[1] // ss
+        bg = img[py0 : py0 + h, px0 : px0 + w].astype(np.float64)
+        val = val.reshape(h, ss, w, ss)
+        val = np.where(np.isnan(val), bg[:, None, :, None], val)
+        img[py0 : py0 + h, px0 : px0 + w] = val.mean(axis=(1, 3))
+
+    # Ground truth corners and visibility.
+    corners: dict[int, np.ndarray] = {}
+    visible: dict[int, bool] = {}
+    mc = marker_corners(geom.marker_mm)
+    for name, T in poses.items():
+        other = poses["dist" if name == "prox" else "prox"]
+        pts = _apply(T, mc)
+        uvc = project(camera, pts)
+        corners[ids[name]] = uvc
+        inside = (uvc[:, 0] >= 0) & (uvc[:, 0] <= W - 1) & (uvc[:, 1] >= 0) & (uvc[:, 1] <= H - 1)
+        facing = T[:3, 3] @ T[:3, 2] < 0
+        hidden = _corner_occluded(pts, other, geom.platform_mm / 2.0).any()
+        visible[ids[name]] = bool(
+            (pts[:, 2] > 0).all() and inside.all() and facing and not hidden and ids[name] not in occlude
+        )
+        if ids[name] in occlude:
+            blob = _apply(T, marker_corners(geom.platform_mm) * 1.15)
+            if (blob[:, 2] > 0).all():
+                poly = np.round(project(camera, blob) * 16).astype(np.int32)
+                cv2.fillConvexPoly(img, poly, imaging.occluder_level, cv2.LINE_AA, shift=4)
+
+    # Imaging chain: illumination -> optics blur -> sensor noise -> quantization -> JPEG.
+    if imaging.illumination_gradient:
+        a = math.radians(imaging.illumination_angle_deg)
+        u = (np.arange(W, dtype=np.float32) - W / 2) / max(W, H)
+        v = (np.arange(H, dtype=np.float32) - H / 2) / max(W, H)
+        img *= 1.0 + imaging.illumination_gradient * (u[None, :] * math.cos(a) + v[:, None] * math.sin(a))
+    if imaging.blur_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), imaging.blur_px)
+    if imaging.noise_sigma > 0:
+        img += rng.normal(0.0, imaging.noise_sigma, img.shape).astype(np.float32)
+    out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    if imaging.jpeg_quality is not None:
+        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(imaging.jpeg_quality)])
+        if not ok:
+            raise RuntimeError("JPEG encoding failed")
+        out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    if imaging.color:
+        out = cv2.cvtColor(out, cv2.COLOR_GRAY2BGR)
+    return SimFrame(out, float(angle_deg), cam_T_prox, cam_T_dist, corners, visible)
+
+
+# -------------------------------------------------------------------------------------------- sequences
+def held_angles(angles_deg: Sequence[float], frames_per_angle: int) -> np.ndarray:
+    """Sweep of held angles: each angle repeated frames_per_angle times."""
+    return np.repeat(np.asarray(angles_deg, dtype=np.float64), int(frames_per_angle))
+
+
+def smooth_trajectory(
+    duration_s: float, fps: float, amplitude_deg: float = 40.0, period_s: float = 4.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(t_s, angle_deg) of a sinusoidal joint motion sampled at fps."""
+    t = np.arange(int(round(duration_s * fps))) / fps
+    return t, amplitude_deg * np.sin(2.0 * np.pi * t / period_s)

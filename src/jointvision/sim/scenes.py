@@ -1,0 +1,126 @@
+"""Named simulated scenes (the accuracy benchmarks of the core issue) and motion sequences."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..camera import CameraModel
+from .render import (
+    Imaging,
+    InstrumentGeometry,
+    SimCamera,
+    SimFrame,
+    held_angles,
+    look_at,
+    reference_camera,
+    render,
+    smooth_trajectory,
+)
+
+#: hinge geometries: an out-of-plane axis (the markers turn in their own plane) and an in-plane axis
+GEOMETRIES = {
+    "z": InstrumentGeometry(spacing_mm=18.0, hinge_axis=(0.0, 0.0, 1.0), hinge_point_mm=(9.0, 0.0, 0.0)),
+    "y": InstrumentGeometry(spacing_mm=16.0, hinge_axis=(0.0, 1.0, 0.0), hinge_point_mm=(8.0, 0.0, -3.0)),
+}
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A family of views: camera resolution, distance and obliqueness ranges, imaging degradations."""
+
+    name: str
+    width: int
+    height: int
+    distance_mm: tuple[float, float]
+    oblique_deg: tuple[float, float]
+    imaging: Imaging
+    description: str
+
+
+SCENES = {
+    "near": SceneSpec(
+        "near", 640, 480, (105.0, 135.0), (15.0, 30.0), Imaging(blur_px=0.6, noise_sigma=2.0),
+        "640x480, markers about 55 px (105-135 mm), light noise and blur",
+    ),
+    "far": SceneSpec(
+        "far", 640, 480, (160.0, 200.0), (15.0, 30.0), Imaging(blur_px=1.0, noise_sigma=4.0, jpeg_quality=85),
+        "640x480, markers about 32 px (160-200 mm), noisy, blurred, JPEG 85",
+    ),
+    "hd": SceneSpec(
+        "hd", 1920, 1080, (105.0, 135.0), (15.0, 30.0), Imaging(blur_px=1.0, noise_sigma=2.0),
+        "1920x1080, markers about 160 px (105-135 mm)",
+    ),
+}
+
+
+def sim_camera(width: int = 640, height: int = 480) -> SimCamera:
+    """The reference work's camera (fx 748, fy 749, cx 317, cy 249 at 640x480) with mild distortion."""
+    return reference_camera(width, height)
+
+
+def to_camera_model(cam: SimCamera) -> CameraModel:
+    return CameraModel(np.array(cam.K), np.array(cam.dist), cam.width, cam.height)
+
+
+def random_views(
+    spec: SceneSpec, axis: str, n: int, seed: int = 0, angle_range_deg: tuple[float, float] = (-40.0, 40.0)
+) -> Iterator[SimFrame]:
+    """``n`` independent frames: random view within the scene's ranges, random angle, fresh noise."""
+    rng = np.random.default_rng(seed)
+    cam = sim_camera(spec.width, spec.height)
+    geom = GEOMETRIES[axis]
+    target = (geom.spacing_mm / 2, 0.0, 0.0)
+    for _ in range(n):
+        cam_T_prox = look_at(
+            rng.uniform(*spec.distance_mm), rng.uniform(*spec.oblique_deg), rng.uniform(0.0, 360.0),
+            rng.uniform(-20.0, 20.0), target,
+        )
+        yield render(cam, geom, cam_T_prox, float(rng.uniform(*angle_range_deg)), spec.imaging, rng)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A sequence for the ``sim`` source: held angles (a sweep) or a smooth trajectory."""
+
+    kind: str = "smooth"  # "smooth" or "sweep"
+    fps: float = 30.0
+    duration_s: float = 8.0
+    amplitude_deg: float = 40.0
+    period_s: float = 4.0
+    step_deg: float = 10.0
+    frames_per_angle: int = 5
+
+    def angles(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t_s, angle_deg) of every frame."""
+        if self.kind == "sweep":
+            targets = np.arange(-self.amplitude_deg, self.amplitude_deg + 1e-9, self.step_deg)
+            a = held_angles(targets, self.frames_per_angle)
+            return np.arange(a.size) / self.fps, a
+        if self.kind == "smooth":
+            return smooth_trajectory(self.duration_s, self.fps, self.amplitude_deg, self.period_s)
+        raise ValueError(f"motion must be 'smooth' or 'sweep', got {self.kind!r}")
+
+
+def sequence(
+    motion: Motion, axis: str = "y", scene: str = "near", seed: int = 0, distance_mm: float | None = None,
+    oblique_deg: float = 22.0, azimuth_deg: float = 30.0, occlude: dict[int, tuple[float, float]] | None = None,
+    geometry: InstrumentGeometry | None = None,
+) -> Iterator[tuple[float, SimFrame]]:
+    """Frames of a motion seen by a fixed camera. ``occlude``: marker id -> (start_s, end_s) hidden."""
+    spec = SCENES[scene]
+    rng = np.random.default_rng(seed)
+    cam = sim_camera(spec.width, spec.height)
+    geom = geometry or GEOMETRIES[axis]
+    dist = distance_mm if distance_mm is not None else float(np.mean(spec.distance_mm))
+    cam_T_prox = look_at(dist, oblique_deg, azimuth_deg, 0.0, (geom.spacing_mm / 2, 0.0, 0.0))
+    t_s, angles = motion.angles()
+    for t, a in zip(t_s, angles, strict=True):
+        hidden = [i for i, (t0, t1) in (occlude or {}).items() if t0 <= t < t1]
+        yield float(t), render(cam, geom, cam_T_prox, float(a), spec.imaging, rng, occlude=hidden)
+
+
+def with_imaging(spec: SceneSpec, **changes: object) -> SceneSpec:
+    return replace(spec, imaging=replace(spec.imaging, **changes))

@@ -1,0 +1,180 @@
+"""Tests of the simulated-instrument renderer (ground-truth exactness, detection, determinism)."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from jointvision.sim.render import (
+    Imaging,
+    InstrumentGeometry,
+    SimCamera,
+    SimFrame,
+    held_angles,
+    look_at,
+    marker_corners,
+    project,
+    prox_T_dist,
+    reference_camera,
+    render,
+    smooth_trajectory,
+)
+
+CAM = reference_camera()
+GEOM = InstrumentGeometry()
+CRISP = Imaging(blur_px=0.0, noise_sigma=0.0, supersample=8)
+# 9 mm marker ~60 px wide at 112 mm with fx 748.
+POSE = look_at(112.0, 15.0, azimuth_deg=30.0, roll_deg=7.0)
+
+
+def _detector() -> cv2.aruco.ArucoDetector:
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    return cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), params)
+
+
+def _detect(image: np.ndarray) -> dict[int, np.ndarray]:
+    corners, ids, _ = _detector().detectMarkers(image)
+    if ids is None:
+        return {}
+    return {int(i): c.reshape(4, 2).astype(np.float64) for c, i in zip(corners, ids.ravel(), strict=True)}
+
+
+def _rot_y(deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+
+
+@pytest.fixture(scope="module")
+def crisp_frame() -> SimFrame:
+    return render(CAM, GEOM, POSE, 20.0, CRISP, np.random.default_rng(1))
+
+
+def test_marker_size_and_visibility(crisp_frame: SimFrame) -> None:
+    c = crisp_frame.corners_px[30]
+    assert 50 < np.linalg.norm(c[1] - c[0]) < 70
+    assert crisp_frame.visible == {30: True, 42: True}
+    assert crisp_frame.image.dtype == np.uint8 and crisp_frame.image.shape == (480, 640)
+
+
+def test_detected_corners_match_truth(crisp_frame: SimFrame) -> None:
+    found = _detect(crisp_frame.image)
+    assert set(found) == {30, 42}
+    for marker_id, det in found.items():
+        err = np.linalg.norm(det - crisp_frame.corners_px[marker_id], axis=1)
+        assert err.max() < 0.5, (marker_id, err)
+
+
+def test_texture_orientation(crisp_frame: SimFrame) -> None:
+    # Corner 0 (marker top-left, +y side) appears at the image top-left of an upright view.
+    frame = render(CAM, GEOM, look_at(112.0, 0.0), 0.0, CRISP, np.random.default_rng(1))
+    for c in frame.corners_px.values():
+        centre = c.mean(axis=0)
+        assert c[0, 0] < centre[0] and c[0, 1] < centre[1]
+        assert c[2, 0] > centre[0] and c[2, 1] > centre[1]
+    found = _detect(frame.image)
+    assert set(found) == {30, 42}
+    for marker_id, det in found.items():
+        assert np.linalg.norm(det[0] - frame.corners_px[marker_id][0]) < 0.5
+    # A mirrored texture does not decode to the same ids.
+    assert set(_detect(np.ascontiguousarray(crisp_frame.image[:, ::-1]))) != {30, 42}
+
+
+def test_prox_T_dist() -> None:
+    rest = prox_T_dist(GEOM, 0.0)
+    np.testing.assert_allclose(rest, np.array([[1, 0, 0, 16], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
+    for a in (-50.0, 12.5, 70.0):
+        T = prox_T_dist(GEOM, a)
+        np.testing.assert_allclose(T[:3, :3], _rot_y(a), atol=1e-12)
+        # The hinge line is fixed: the hinge point maps to itself.
+        p = np.array([*GEOM.hinge_point_mm, 1.0])
+        np.testing.assert_allclose(T @ np.linalg.inv(rest) @ p, p, atol=1e-12)
+    off = InstrumentGeometry(mount_error_deg=(1.0, -2.0, 0.5))
+    zero = prox_T_dist(off, 0.0)[:3, :3]
+    rvec = cv2.Rodrigues(zero)[0].ravel()
+    np.testing.assert_allclose(np.degrees(rvec), [1.0, -2.0, 0.5], atol=1e-9)
+    np.testing.assert_allclose(prox_T_dist(off, 30.0)[:3, :3], _rot_y(30.0) @ zero, atol=1e-12)
+
+
+def _edge_errors(
+    cam: SimCamera, frame: SimFrame, im: Imaging, marker_T: np.ndarray, x_mm: float
+) -> np.ndarray:
+    """Row-wise edge position of the marker's vertical border line x = x_mm, measured from the rendered
+    pixels by the area integral of the box-filtered step, minus the analytic cv2.projectPoints crossing."""
+    h = GEOM.marker_mm / 2.0
+    ys = np.linspace(-h + 1.0, h - 1.0, 4001)
+    pts = np.column_stack([np.full_like(ys, x_mm), ys, np.zeros_like(ys)])
+    line = project(cam, pts @ marker_T[:3, :3].T + marker_T[:3, 3])
+    order = np.argsort(line[:, 1])
+    u_line, v_line = line[order, 0], line[order, 1]
+    img = frame.image.astype(np.float64)
+    errs = []
+    for r in range(math.ceil(v_line[0]) + 1, math.floor(v_line[-1])):
+        e_true = float(np.interp(r, v_line, u_line))
+        c0, c1 = round(e_true) - 3, round(e_true) + 3
+        f = (im.white_level - img[r, c0 : c1 + 1]) / (im.white_level - im.black_level)  # dark fraction
+        dark_right = f[-1] > 0.5
+        assert min(f[0], 1 - f[-1]) < 0.02 if dark_right else min(1 - f[0], f[-1]) < 0.02
+        s = f.sum()
+        errs.append((c1 + 0.5 - s) - e_true if dark_right else (c0 - 0.5 + s) - e_true)
+    return np.array(errs)
+
+
+def test_edges_match_projection_exactly() -> None:
+    cam = reference_camera(dist=(-0.25, 0.1, 0.001, -0.001, 0.0))
+    pose = POSE.copy()
+    pose[:3, 3] += (-25.0, 20.0, 0.0)  # off-centre, where distortion moves edges by several px
+    frame = render(cam, GEOM, pose, 20.0, CRISP, np.random.default_rng(1))
+    errs = np.concatenate(
+        [
+            _edge_errors(cam, frame, CRISP, T, x)
+            for T in (frame.cam_T_prox, frame.cam_T_dist)
+            for x in (-GEOM.marker_mm / 2, GEOM.marker_mm / 2)
+        ]
+    )
+    assert len(errs) > 150
+    assert abs(errs.mean()) < 0.005
+    assert np.sqrt(np.mean(errs**2)) < 0.02
+    assert np.abs(errs).max() < 0.05
+
+
+def test_occlusion() -> None:
+    frame = render(CAM, GEOM, POSE, 20.0, CRISP, np.random.default_rng(1), occlude=(42,))
+    assert frame.visible == {30: True, 42: False}
+    assert set(_detect(frame.image)) == {30}
+
+
+def test_visibility_out_of_image_and_folded() -> None:
+    pose = POSE.copy()
+    pose[0, 3] += 45.0  # distal marker runs off the right edge
+    frame = render(CAM, GEOM, pose, 0.0, Imaging(), np.random.default_rng(0))
+    assert frame.visible[30] and not frame.visible[42]
+    back = render(CAM, GEOM, POSE, 120.0, Imaging(), np.random.default_rng(0))
+    assert back.visible[30] and not back.visible[42]  # distal face turned away from the camera
+
+
+def test_determinism_and_imaging_options() -> None:
+    im = Imaging(noise_sigma=3.0, jpeg_quality=80, illumination_gradient=0.2, color=True)
+    a = render(CAM, GEOM, POSE, 10.0, im, np.random.default_rng(7)).image
+    b = render(CAM, GEOM, POSE, 10.0, im, np.random.default_rng(7)).image
+    c = render(CAM, GEOM, POSE, 10.0, im, np.random.default_rng(8)).image
+    assert a.shape == (480, 640, 3) and a.dtype == np.uint8
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert np.array_equal(a[..., 0], a[..., 2])
+    assert set(_detect(a[..., 0])) == {30, 42}
+
+
+def test_corners_consistent_with_poses(crisp_frame: SimFrame) -> None:
+    mc = marker_corners(GEOM.marker_mm)
+    T = crisp_frame.cam_T_dist
+    np.testing.assert_allclose(T, crisp_frame.cam_T_prox @ prox_T_dist(GEOM, 20.0))
+    np.testing.assert_allclose(crisp_frame.corners_px[42], project(CAM, mc @ T[:3, :3].T + T[:3, 3]))
+
+
+def test_sequences() -> None:
+    np.testing.assert_array_equal(held_angles([0, 10], 3), [0, 0, 0, 10, 10, 10])
+    t, a = smooth_trajectory(2.0, 30.0, amplitude_deg=40.0, period_s=4.0)
+    assert len(t) == 60 and t[1] == pytest.approx(1 / 30)
+    assert a[0] == 0.0 and np.abs(a).max() <= 40.0
