@@ -42,10 +42,9 @@ STATUS_MISSING_BOTH = "missing_both"
 STATUS_AMBIGUOUS = "ambiguous"
 STATUS_OUT_OF_LIMITS = "out_of_limits"
 STATUS_HELD_PROXIMAL = "held_proximal"
-STATUS_HELD_DISTAL = "held_distal"
 STATUS_BAD_FRAME = "bad_frame"
 #: statuses whose angle a controller may use
-ANGLE_STATUSES = (STATUS_OK, STATUS_OUT_OF_LIMITS, STATUS_HELD_PROXIMAL, STATUS_HELD_DISTAL)
+ANGLE_STATUSES = (STATUS_OK, STATUS_OUT_OF_LIMITS, STATUS_HELD_PROXIMAL)
 
 
 @dataclass(frozen=True)
@@ -337,7 +336,6 @@ class JointEstimator:
         self.zero_R = model.zero_R
         self.obj = marker_object_points(model.marker_mm)
         self._fitter = _HingeFit(self.K, self.obj, self.axis, self.zero_R)
-        self._mirror = _HingeFit(self.K, self.obj, -(self.zero_R.T @ self.axis), self.zero_R.T)
         self._prev_angle: float | None = None
         self._prev_t: float | None = None
         self._last: dict[str, tuple[PoseSolution, float]] = {}
@@ -366,23 +364,12 @@ class JointEstimator:
         Rp, tp, theta, td, cost, var = self._fitter.fit(sp.R, sp.tvec, theta0, sd.tvec, ip, idist)
         return _Candidate(cost, float(theta), (Rp, tp, td), math.sqrt(max(var, 0.0)))
 
-    def _fit_held(
-        self, held: PoseSolution, held_is_prox: bool, ideal: np.ndarray, sol: PoseSolution
-    ) -> _Candidate:
-        if held_is_prox:
-            theta0, _ = self._relative_twist(held.R, sol.R)
-            Rp, tp, theta, td, cost, var = self._fitter.fit(
-                held.R, held.tvec, theta0, sol.tvec, None, ideal, free_rot=False
-            )
-        else:
-            # distal held: cam_R_prox = Rd Z^T Rot(a, theta)^T = Rd Rot(-Z^T a, theta) Z^T, the same hinge
-            # model with the roles swapped
-            theta0, _ = self._relative_twist(sol.R, held.R)
-            _, _, theta, tp, cost, var = self._mirror.fit(
-                held.R, held.tvec, theta0, sol.tvec, None, ideal, free_rot=False
-            )
-            Rp = held.R @ self.zero_R.T @ axis_angle_matrix(self.axis, theta).T
-            td = held.tvec
+    def _fit_held(self, held: PoseSolution, ideal: np.ndarray, sol: PoseSolution) -> _Candidate:
+        """theta and the distal translation with the proximal pose fixed at ``held``."""
+        theta0, _ = self._relative_twist(held.R, sol.R)
+        Rp, tp, theta, td, cost, var = self._fitter.fit(
+            held.R, held.tvec, theta0, sol.tvec, None, ideal, free_rot=False
+        )
         return _Candidate(cost, float(theta), (Rp, tp, td), math.sqrt(max(var, 0.0)))
 
     def _decide(
@@ -406,6 +393,7 @@ class JointEstimator:
         alt = rivals[0]
         delta = alt.score - best.score
         p_alt = 1.0 / (1.0 + math.exp(min(delta / 2.0, 700.0)))
+        p_alt = 0.0 if p_alt < 1e-12 else p_alt
         return best, p_alt, math.degrees(alt.theta)
 
     def _swing_deg(self, poses: dict[int, MarkerPose], Rp: np.ndarray, Rd: np.ndarray) -> float:
@@ -419,7 +407,7 @@ class JointEstimator:
     # -- main entry ----------------------------------------------------------------------------------
     def estimate(self, detections: list[MarkerDetection], t_s: float | None = None) -> JointEstimate:
         """The joint angle of one frame from its detections (others than the joint's ids are ignored)."""
-        m, s = self.model, self.settings
+        m = self.model
         dets = {d.marker_id: d for d in detections if d.marker_id in (m.proximal_id, m.distal_id)}
         poses = {
             i: estimate_marker_pose(i, d.corners_ideal_px, m.marker_mm, self.K) for i, d in dets.items()
@@ -441,7 +429,6 @@ class JointEstimator:
             self._prev_angle, self._prev_t = est.angle_deg, t_s
             if est.status == STATUS_OK and t_s is not None and est.cam_T_prox is not None:
                 self._last["prox"] = (_solution_from_T(est.cam_T_prox), t_s)
-                self._last["dist"] = (_solution_from_T(est.cam_T_dist), t_s)
         return est
 
     def _estimate_pair(
@@ -489,25 +476,24 @@ class JointEstimator:
     def _estimate_held(
         self, poses: dict[int, MarkerPose], dets: dict[int, MarkerDetection], t_s: float | None, has_p: bool
     ) -> JointEstimate:
+        """One marker visible. A hidden proximal marker is replaced by its last pose for ``hold_s`` (the
+        proximal link is the one that stays put); a hidden distal marker leaves the angle unknown."""
         m, s = self.model, self.settings
-        missing_status = STATUS_MISSING_DISTAL if has_p else STATUS_MISSING_PROXIMAL
-        key = "dist" if has_p else "prox"
-        held = self._last.get(key)
+        if has_p:
+            return JointEstimate(float("nan"), STATUS_MISSING_DISTAL)
+        held = self._last.get("prox")
         if held is None or t_s is None or s.hold_s <= 0 or t_s - held[1] > s.hold_s or not s.constrained:
-            return JointEstimate(float("nan"), missing_status)
-        visible_id = m.proximal_id if has_p else m.distal_id
-        ideal = dets[visible_id].corners_ideal_px
-        held_sol = held[0]
-        cands = [self._fit_held(held_sol, not has_p, ideal, sol) for sol in poses[visible_id].solutions]
+            return JointEstimate(float("nan"), STATUS_MISSING_PROXIMAL)
+        ideal = dets[m.distal_id].corners_ideal_px
+        cands = [self._fit_held(held[0], ideal, sol) for sol in poses[m.distal_id].solutions]
         best, p_alt, alt_deg = self._decide(cands, 8 - 4, t_s)
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
         ambiguous = p_alt > s.ambiguity_threshold
-        status = STATUS_AMBIGUOUS if ambiguous else (STATUS_HELD_DISTAL if has_p else STATUS_HELD_PROXIMAL)
         sigma2 = max(best.cost / 4, s.corner_sigma_floor_px**2)
         return JointEstimate(
             angle_deg=float("nan") if ambiguous else math.degrees(best.theta),
-            status=status,
+            status=STATUS_AMBIGUOUS if ambiguous else STATUS_HELD_PROXIMAL,
             sigma_deg=math.degrees(best.sigma_theta * math.sqrt(sigma2)),
             reproj_px=math.sqrt(best.cost / 4),
             ambiguity=p_alt,

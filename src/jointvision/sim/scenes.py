@@ -26,6 +26,9 @@ GEOMETRIES = {
     "y": InstrumentGeometry(spacing_mm=16.0, hinge_axis=(0.0, 1.0, 0.0), hinge_point_mm=(8.0, 0.0, -3.0)),
 }
 
+#: the sim source's distal marker is glued 1-2 deg off its platform, so that 'zero' has something to measure
+SIM_MOUNT_ERROR_DEG = (1.5, -1.0, 2.0)
+
 
 @dataclass(frozen=True)
 class SceneSpec:

@@ -1,0 +1,285 @@
+"""Command-line interface: a thin layer over the library. Errors become one line and exit code 2."""
+
+from __future__ import annotations
+
+import functools
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from .camera import CameraModel, load_camera
+from .errors import ConfigError, JointVisionError
+from .geometry import parse_axis
+from .joint import JointModel, load_joint, save_joint
+from .markers import DEFAULT_DICTIONARY, load_dictionary
+from .outputs import CsvSink
+from .pipeline import Tracker, measure_zero_offset, track
+from .sim.scenes import SCENES, Motion
+from .sources import FrameSource, SimSource, open_source
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Measure the joint angle of a tendon-driven instrument from two ArUco markers in camera images.",
+)
+err = Console(stderr=True)
+out = Console()
+
+
+def _cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn the package's errors into one line on stderr and exit code 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except JointVisionError as exc:
+            err.print(f"[red]error:[/red] {exc}", highlight=False, markup=True, soft_wrap=True)
+            raise typer.Exit(2) from None
+        except KeyboardInterrupt:
+            err.print("interrupted; everything written so far is kept")
+            raise typer.Exit(130) from None
+
+    return wrapper
+
+
+SourceArg = Annotated[
+    str, typer.Argument(help="Camera index (0), video file, image folder, glob ('imgs/*.png') or 'sim'.")
+]
+CameraOpt = Annotated[
+    Path | None,
+    typer.Option("--camera", help="Camera file: OpenCV YAML or ROS camera_info YAML (optional for 'sim')."),
+]
+JointOpt = Annotated[Path | None, typer.Option("--joint", help="Joint file (TOML) written by 'jointvision zero'.")]
+DictOpt = Annotated[
+    str | None,
+    typer.Option("--dictionary", help=f"Predefined dictionary name or dictionary YAML file [{DEFAULT_DICTIONARY}]."),
+]
+ProxOpt = Annotated[int | None, typer.Option("--proximal-id", help="Id of the proximal marker [30].")]
+DistOpt = Annotated[int | None, typer.Option("--distal-id", help="Id of the distal marker [42].")]
+SizeOpt = Annotated[float | None, typer.Option("--marker-mm", help="Marker side in mm, black border included [9].")]
+AxisOpt = Annotated[
+    str | None,
+    typer.Option("--axis", help="Hinge axis in the proximal marker frame: x, y, z, -x, -y, -z or 'ax,ay,az' [y]."),
+]
+FpsOpt = Annotated[float | None, typer.Option("--fps", help="Frame rate of an image sequence, for t_s.")]
+SimMotionOpt = Annotated[str, typer.Option("--sim-motion", help="sim source: 'smooth' or 'sweep'.")]
+SimSceneOpt = Annotated[str, typer.Option("--sim-scene", help=f"sim source: {', '.join(SCENES)}.")]
+SimDurOpt = Annotated[float, typer.Option("--sim-duration-s", help="sim source: length of the smooth motion, s.")]
+SimSeedOpt = Annotated[int, typer.Option("--sim-seed", help="sim source: random seed.")]
+
+
+def _model(
+    joint: Path | None, dictionary: str | None, proximal_id: int | None, distal_id: int | None,
+    marker_mm: float | None, axis: str | None,
+) -> JointModel:
+    base = load_joint(joint) if joint is not None else JointModel()
+    changes: dict[str, Any] = {}
+    if dictionary is not None:
+        changes["dictionary"] = load_dictionary(dictionary).spec
+    if proximal_id is not None:
+        changes["proximal_id"] = proximal_id
+    if distal_id is not None:
+        changes["distal_id"] = distal_id
+    if marker_mm is not None:
+        changes["marker_mm"] = marker_mm
+    if axis is not None:
+        try:
+            changes["axis"] = tuple(parse_axis(axis))
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+    if not changes:
+        return base
+    fields = base.__dict__ | changes
+    return JointModel(**fields)
+
+
+def _sim_axis(model: JointModel) -> str:
+    for name, vec in (("y", (0.0, 1.0, 0.0)), ("z", (0.0, 0.0, 1.0))):
+        if all(math.isclose(a, b, abs_tol=1e-9) for a, b in zip(model.axis, vec, strict=True)):
+            return name
+    raise ConfigError("the simulated instrument bends about y or z: use --axis y or --axis z with 'sim'")
+
+
+def _open(
+    source: str, model: JointModel, camera: Path | None, fps: float | None, motion: Motion,
+    scene: str, seed: int,
+) -> tuple[FrameSource, CameraModel]:
+    if source.strip().lower() == "sim":
+        src = SimSource(motion, _sim_axis(model), scene, seed)
+        cam = load_camera(camera) if camera is not None else src.camera
+        return src, cam
+    if camera is None:
+        raise ConfigError("--camera is required for real images: give the camera's calibration file")
+    cam = load_camera(camera)
+    return open_source(source, fps), cam
+
+
+def _progress() -> Progress:
+    return Progress(
+        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+        TimeRemainingColumn(), console=err, transient=False,
+    )
+
+
+@app.command()
+@_cli_errors
+def zero(
+    source: SourceArg,
+    out_path: Annotated[Path, typer.Option("--out", help="Joint file (TOML) to write.")] = Path("joint.toml"),
+    camera: CameraOpt = None,
+    joint: JointOpt = None,
+    dictionary: DictOpt = None,
+    proximal_id: ProxOpt = None,
+    distal_id: DistOpt = None,
+    marker_mm: SizeOpt = None,
+    axis: AxisOpt = None,
+    fps: FpsOpt = None,
+    sim_seed: SimSeedOpt = 0,
+) -> None:
+    """Measure the zero offset with the joint locked at 0 deg, over all frames of SOURCE."""
+    model = _model(joint, dictionary, proximal_id, distal_id, marker_mm, axis)
+    motion = Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15)
+    src, cam = _open(source, model, camera, fps, motion, "near", sim_seed)
+    tracker = Tracker(model, cam)
+    total = len(src) if hasattr(src, "__len__") else None
+    with _progress() as prog:
+        task = prog.add_task("zero", total=total, info="")
+        seen = {"both": 0}
+
+        def on_frame(frame: Any, found: bool) -> None:
+            seen["both"] += found
+            prog.update(task, advance=1, info=f"both markers in {seen['both']}")
+
+        try:
+            res = measure_zero_offset(src, tracker, on_frame)
+        finally:
+            src.close()
+    model = model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used)
+    save_joint(model, out_path)
+    z = ", ".join(f"{v:.3f}" for v in model.zero_rotvec_deg)
+    out.print(
+        f"zero offset (rotation vector) [{z}] deg from {res.frames_used}/{res.frames_total} frames, "
+        f"spread {res.spread_deg:.3f} deg RMS -> {out_path}", highlight=False,
+    )
+    if res.spread_deg > 1.0:
+        err.print(f"warning: the zero spread {res.spread_deg:.2f} deg is large: was the joint locked and still?")
+
+
+def _run_track(
+    src: FrameSource, tracker: Tracker, out_path: Path | None, extra: list[str], quiet: bool = False
+) -> list[dict[str, object]]:
+    sink = CsvSink(out_path, extra) if out_path is not None else None
+    rows: list[dict[str, object]] = []
+    total = len(src) if hasattr(src, "__len__") and len(src) else None
+    t_start = time.perf_counter()
+    try:
+        if sink is not None and not quiet:
+            with _progress() as prog:
+                task = prog.add_task("track", total=total, info="")
+                for _, _est, row in track(src, tracker):
+                    sink.write(row)
+                    rows.append(row)
+                    a = row.get("angle_deg")
+                    info = f"{a:7.2f} deg" if isinstance(a, float) else str(row.get("status"))
+                    prog.update(task, advance=1, info=info)
+        else:
+            for i, (_, _est, row) in enumerate(track(src, tracker)):
+                if sink is not None:
+                    sink.write(row)
+                rows.append(row)
+                if not quiet:
+                    fps = (i + 1) / max(time.perf_counter() - t_start, 1e-9)
+                    a = row.get("angle_deg")
+                    angle = f"{a:8.2f} deg" if isinstance(a, float) else "       - deg"
+                    out.print(f"frame {row['frame']:>6}  t {row['t_s']:8.3f} s  {angle}  "
+                              f"{row['status']:<16} {fps:6.1f} fps", highlight=False)
+    finally:
+        src.close()
+        if sink is not None:
+            sink.close()
+    return rows
+
+
+@app.command("track")
+@_cli_errors
+def track_cmd(
+    source: SourceArg,
+    camera: CameraOpt = None,
+    joint: JointOpt = None,
+    out_path: Annotated[Path | None, typer.Option("--out", help="CSV to write (one row per frame).")] = None,
+    dictionary: DictOpt = None,
+    proximal_id: ProxOpt = None,
+    distal_id: DistOpt = None,
+    marker_mm: SizeOpt = None,
+    axis: AxisOpt = None,
+    fps: FpsOpt = None,
+    sim_motion: SimMotionOpt = "smooth",
+    sim_scene: SimSceneOpt = "near",
+    sim_duration_s: SimDurOpt = 8.0,
+    sim_seed: SimSeedOpt = 0,
+) -> None:
+    """Track the joint angle in SOURCE; write a CSV with --out, else print a line per frame."""
+    model = _model(joint, dictionary, proximal_id, distal_id, marker_mm, axis)
+    motion = Motion(kind=sim_motion, duration_s=sim_duration_s)
+    src, cam = _open(source, model, camera, fps, motion, sim_scene, sim_seed)
+    extra = ["true_angle_deg"] if isinstance(src, SimSource) else []
+    rows = _run_track(src, tracker=Tracker(model, cam), out_path=out_path, extra=extra)
+    if out_path is not None:
+        n_ok = sum(1 for r in rows if isinstance(r.get("angle_deg"), float))
+        out.print(f"{len(rows)} frames, {n_ok} with an angle -> {out_path}", highlight=False)
+
+
+@app.command()
+@_cli_errors
+def demo(
+    out_dir: Annotated[Path, typer.Option("--out-dir", help="Folder for the demo's files.")] = Path("demo_out"),
+    axis: Annotated[str, typer.Option("--axis", help="Hinge axis of the simulated instrument: y or z.")] = "y",
+    duration_s: Annotated[float, typer.Option("--duration-s", help="Length of the motion, s.")] = 4.0,
+    scene: SimSceneOpt = "near",
+    seed: SimSeedOpt = 0,
+) -> None:
+    """The main job on the built-in simulated instrument: zero, track a motion, plot measured vs true."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model = _model(None, None, None, None, None, axis)
+    # 1. zero with the joint locked at 0 deg
+    zsrc = SimSource(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15), _sim_axis(model), scene,
+                     seed)
+    res = measure_zero_offset(zsrc, Tracker(model, zsrc.camera))
+    model = model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used)
+    save_joint(model, out_dir / "joint.toml")
+    out.print(f"zero: {res.frames_used} frames, spread {res.spread_deg:.3f} deg -> {out_dir / 'joint.toml'}",
+              highlight=False)
+    # 2. track a smooth motion; the proximal marker is hidden for 0.5 s (its last pose is held), then the
+    #    distal marker for 0.3 s (no angle: those rows are flagged)
+    t_hide = duration_s * 0.4
+    hide = {model.proximal_id: (t_hide, t_hide + 0.5), model.distal_id: (t_hide + 1.0, t_hide + 1.3)}
+    src = SimSource(Motion(kind="smooth", duration_s=duration_s), _sim_axis(model), scene, seed + 1, hide)
+    csv_path = out_dir / "angles.csv"
+    rows = _run_track(src, Tracker(model, src.camera), csv_path, ["true_angle_deg"])
+    # 3. summary and plot
+    from .report import plot_tracking, tracking_summary
+
+    summary = tracking_summary(rows)
+    plot_tracking(rows, out_dir / "angles.png", title=f"simulated instrument, axis {axis}, scene {scene}")
+    out.print(summary, highlight=False)
+    out.print(f"-> {csv_path}, {out_dir / 'angles.png'}", highlight=False)
+
+
+def main() -> None:
+    """Console entry point."""
+    try:
+        app()
+    except BrokenPipeError:  # e.g. piped into head
+        sys.stderr.close()
+
+
+if __name__ == "__main__":
+    main()

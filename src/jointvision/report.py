@@ -1,0 +1,77 @@
+"""Plots and summaries of tracking results."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def _column(rows: list[dict[str, object]], key: str) -> np.ndarray:
+    out = []
+    for r in rows:
+        v = r.get(key)
+        try:
+            out.append(float(v) if v not in (None, "") else math.nan)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            out.append(math.nan)
+    return np.array(out)
+
+
+def tracking_summary(rows: list[dict[str, object]]) -> str:
+    """One paragraph: frames measured, status counts, error against the truth when known, speed."""
+    n = len(rows)
+    angle = _column(rows, "angle_deg")
+    truth = _column(rows, "true_angle_deg")
+    ms = _column(rows, "proc_ms")
+    statuses: dict[str, int] = {}
+    for r in rows:
+        statuses[str(r.get("status"))] = statuses.get(str(r.get("status")), 0) + 1
+    measured = int(np.isfinite(angle).sum())
+    lines = [f"{measured}/{n} frames measured ({', '.join(f'{k} {v}' for k, v in sorted(statuses.items()))})"]
+    err = angle - truth
+    ok = np.isfinite(err)
+    if ok.any():
+        e = err[ok]
+        lines.append(
+            f"error vs true angle: RMS {np.sqrt(np.mean(e**2)):.3f} deg, max |err| {np.abs(e).max():.3f} deg, "
+            f"mean {e.mean():+.3f} deg"
+        )
+    if np.isfinite(ms).any():
+        lines.append(f"processing: {np.nanmean(ms):.1f} ms per frame ({1000.0 / np.nanmean(ms):.0f} fps)")
+    return "\n".join(lines)
+
+
+def plot_tracking(rows: list[dict[str, object]], path: str | Path, title: str = "") -> None:
+    """Measured (and true, when known) angle against time; error below when the truth is known."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = _column(rows, "t_s")
+    angle = _column(rows, "angle_deg")
+    truth = _column(rows, "true_angle_deg")
+    has_truth = np.isfinite(truth).any()
+    fig, axes = plt.subplots(2 if has_truth else 1, 1, figsize=(9, 6 if has_truth else 4), sharex=True,
+                             squeeze=False)
+    ax = axes[0, 0]
+    if has_truth:
+        ax.plot(t, truth, color="0.6", lw=3, label="true angle")
+    ax.plot(t, angle, ".", ms=3, color="C0", label="measured (per frame, unfiltered)")
+    missing = ~np.isfinite(angle)
+    if missing.any():
+        ax.plot(t[missing], np.zeros(missing.sum()), "x", color="C3", ms=4, label="no angle (flagged)")
+    ax.set_ylabel("joint angle (deg)")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title)
+    if has_truth:
+        axe = axes[1, 0]
+        axe.plot(t, angle - truth, ".", ms=3, color="C1")
+        axe.axhline(0, color="0.5", lw=0.8)
+        axe.set_ylabel("error (deg)")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
