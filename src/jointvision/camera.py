@@ -18,7 +18,7 @@ class CameraModel:
 
     K : array, shape (3, 3), pixels
     dist : array, shape (n,), OpenCV order (k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]])
-    width, height : image size in pixels
+    width, height : image size in pixels (0, 0 when the file does not say: taken from the first image)
     """
 
     K: np.ndarray
@@ -35,7 +35,7 @@ class CameraModel:
             raise CalibrationError(f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
         if dist.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
             raise CalibrationError(f"distortion must have 4, 5, 8, 12 or 14 finite values, got {dist.size}")
-        if int(self.width) <= 0 or int(self.height) <= 0:
+        if int(self.width) < 0 or int(self.height) < 0 or (int(self.width) == 0) != (int(self.height) == 0):
             raise CalibrationError(f"image size must be positive, got {self.width}x{self.height}")
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "dist", dist if dist.size else np.zeros(5))
@@ -65,6 +65,8 @@ class CameraModel:
         """
         if (width, height) == (self.width, self.height):
             return self
+        if self.width == 0:
+            return CameraModel(self.K, self.dist, width, height)
         if abs(width / height - self.width / self.height) > 0.01:
             raise CalibrationError(
                 f"image is {width}x{height} but the camera was calibrated at {self.width}x{self.height} "
@@ -100,17 +102,13 @@ def _read_opencv_yaml(path: Path) -> CameraModel:
         if not fs.isOpened():
             raise CalibrationError(f"{path}: not a readable OpenCV YAML file")
         K = fs.getNode("camera_matrix").mat()
-        if K is None:
+        if K is None or K.shape != (3, 3):
             raise CalibrationError(f"{path}: no 'camera_matrix' in the file")
         dnode = fs.getNode("distortion_coefficients")
         dist = dnode.mat() if not dnode.empty() else None
         w, h = fs.getNode("image_width"), fs.getNode("image_height")
-        if w.empty() or h.empty():
-            raise CalibrationError(
-                f"{path}: 'image_width' and 'image_height' are missing; add the resolution the camera "
-                "was calibrated at"
-            )
-        width, height = int(w.real()), int(h.real())
+        # without image_width/image_height the camera is assumed to be used at its calibrated resolution
+        width, height = (0, 0) if w.empty() or h.empty() else (int(w.real()), int(h.real()))
     finally:
         fs.release()
     return CameraModel(K, np.zeros(5) if dist is None else dist.reshape(-1), width, height)

@@ -1,0 +1,58 @@
+"""Shared helpers: the third-party data folder, synthetic marker projections, small rendered scenes."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jointvision.detect import MarkerDetection
+from jointvision.geometry import axis_angle_matrix
+from jointvision.pose import marker_object_points
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "opencv_contrib_aruco"
+K_REF = np.array([[748.0, 0.0, 317.0], [0.0, 749.0, 249.0], [0.0, 0.0, 1.0]])
+
+
+@pytest.fixture
+def data_dir() -> Path:
+    if not DATA.is_dir():
+        pytest.skip(f"third-party test images not present at {DATA}")
+    return DATA
+
+
+def look(distance_mm: float, oblique_deg: float, azimuth_deg: float, target=(8.0, 0.0, 0.0)):
+    """cam_R_world, cam_t_world of a camera looking at ``target`` from an oblique direction."""
+    ob, az = math.radians(oblique_deg), math.radians(azimuth_deg)
+    d = np.array([math.sin(ob) * math.cos(az), math.sin(ob) * math.sin(az), math.cos(ob)])
+    c = np.asarray(target) + distance_mm * d
+    z = -d
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z])
+    return R, -R @ c
+
+
+def project(X: np.ndarray, K: np.ndarray = K_REF) -> np.ndarray:
+    return np.stack([K[0, 0] * X[:, 0] / X[:, 2] + K[0, 2], K[1, 1] * X[:, 1] / X[:, 2] + K[1, 2]], axis=1)
+
+
+def synthetic_pair(
+    angle_deg: float, axis=(0.0, 1.0, 0.0), hinge=(8.0, 0.0, -3.0), distance_mm: float = 120.0,
+    oblique_deg: float = 22.0, azimuth_deg: float = 30.0, noise_px: float = 0.0, rng=None,
+    marker_mm: float = 9.0, spacing_mm: float = 16.0, zero_R: np.ndarray | None = None,
+) -> list[MarkerDetection]:
+    """Detections (ids 30, 42) of exactly projected marker corners, optionally with corner noise."""
+    rng = rng or np.random.default_rng(0)
+    obj = marker_object_points(marker_mm)
+    R, t = look(distance_mm, oblique_deg, azimuth_deg, (spacing_mm / 2, 0.0, 0.0))
+    A = axis_angle_matrix(np.asarray(axis, float), math.radians(angle_deg))
+    hp = np.asarray(hinge, float)
+    Rd = A @ (zero_R if zero_R is not None else np.eye(3))
+    td = hp + A @ (np.array([spacing_mm, 0.0, 0.0]) - hp)
+    cp = project(obj @ R.T + t) + rng.normal(0, noise_px, (4, 2))
+    cd = project((obj @ Rd.T + td) @ R.T + t) + rng.normal(0, noise_px, (4, 2))
+    return [MarkerDetection(30, cp, cp.copy()), MarkerDetection(42, cd, cd.copy())]

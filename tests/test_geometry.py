@@ -1,0 +1,119 @@
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from jointvision.geometry import (
+    average_rotations,
+    axis_angle_matrix,
+    axis_to_text,
+    check_axis,
+    check_rotation,
+    matrix_to_quaternion,
+    matrix_to_rotvec,
+    parse_axis,
+    quaternion_to_matrix,
+    rotation_angle_deg,
+    rotvec_to_matrix,
+    swing_twist,
+)
+
+finite = st.floats(-1.0, 1.0, allow_nan=False)
+vec3 = st.tuples(finite, finite, finite).filter(lambda v: np.linalg.norm(v) > 1e-3)
+angle = st.floats(-math.pi + 1e-6, math.pi - 1e-6)
+
+
+class TestRotvec:
+    @given(vec3, angle)
+    def test_round_trip(self, axis, a):
+        r = np.asarray(axis) / np.linalg.norm(axis) * a
+        R = rotvec_to_matrix(r)
+        check_rotation(R)
+        back = matrix_to_rotvec(R)
+        assert np.allclose(rotvec_to_matrix(back), R, atol=1e-9)
+
+    @given(vec3, angle)
+    def test_quaternion_round_trip(self, axis, a):
+        R = axis_angle_matrix(np.asarray(axis), a)
+        assert np.allclose(quaternion_to_matrix(matrix_to_quaternion(R)), R, atol=1e-9)
+
+    def test_small_angle(self):
+        R = rotvec_to_matrix([1e-14, 0, 0])
+        assert np.allclose(R, np.eye(3))
+
+
+class TestCheckRotation:
+    def test_rejects_reflection(self):
+        with pytest.raises(ValueError, match="reflection"):
+            check_rotation(np.diag([1.0, 1.0, -1.0]))
+
+    def test_rejects_shape_and_scale(self):
+        with pytest.raises(ValueError, match="shape"):
+            check_rotation(np.eye(2))
+        with pytest.raises(ValueError, match="orthonormal"):
+            check_rotation(2 * np.eye(3))
+
+
+class TestSwingTwist:
+    @given(vec3, angle)
+    def test_pure_twist(self, axis, a):
+        R = axis_angle_matrix(np.asarray(axis), a)
+        twist, swing = swing_twist(R, np.asarray(axis))
+        assert twist == pytest.approx(a, abs=1e-7)
+        assert swing == pytest.approx(0.0, abs=1e-6)
+
+    @given(vec3, angle, st.floats(-1.0, 1.0))
+    def test_decomposition(self, axis, a, s):
+        a_vec = check_axis(axis)
+        perp = np.cross(a_vec, [0.3, -0.5, 0.8])
+        perp /= np.linalg.norm(perp)
+        R = axis_angle_matrix(perp, s) @ axis_angle_matrix(a_vec, a)
+        twist, swing = swing_twist(R, a_vec)
+        assert twist == pytest.approx(a, abs=1e-6)
+        assert swing == pytest.approx(abs(s), abs=1e-6)
+
+    def test_sign_right_hand(self):
+        # +10 deg about +y turns +z towards +x
+        R = axis_angle_matrix(np.array([0.0, 1.0, 0.0]), math.radians(10))
+        assert (R @ [0, 0, 1])[0] > 0
+        assert math.degrees(swing_twist(R, [0, 1, 0])[0]) == pytest.approx(10)
+        assert math.degrees(swing_twist(R, [0, -1, 0])[0]) == pytest.approx(-10)
+
+
+class TestParseAxis:
+    @pytest.mark.parametrize("text,expected", [("y", (0, 1, 0)), ("-z", (0, 0, -1)), ("1,0,0", (1, 0, 0)),
+                                               ("0 3 4", (0, 0.6, 0.8))])
+    def test_parses(self, text, expected):
+        assert np.allclose(parse_axis(text), expected)
+
+    @pytest.mark.parametrize("text", ["w", "0,0,0", "1,2", "nan,0,1", ""])
+    def test_rejects(self, text):
+        with pytest.raises(ValueError):
+            parse_axis(text)
+
+    @given(vec3)
+    def test_text_round_trip(self, v):
+        assert np.allclose(parse_axis(axis_to_text(np.asarray(v))), check_axis(v))
+
+
+class TestAverageRotations:
+    def test_robust_to_outliers(self):
+        rng = np.random.default_rng(3)
+        true = axis_angle_matrix(np.array([0.2, 1.0, 0.1]), 0.05)
+        rs = [true @ rotvec_to_matrix(rng.normal(0, 0.002, 3)) for _ in range(40)]
+        rs += [true @ axis_angle_matrix(np.array([1.0, 0, 0]), 1.2) for _ in range(5)]  # flipped poses
+        mean, resid = average_rotations(rs)
+        assert rotation_angle_deg(mean.T @ true) < 0.05
+        assert (resid > 30).sum() == 5
+
+    def test_empty(self):
+        with pytest.raises(ValueError):
+            average_rotations([])
+
+
+@settings(max_examples=30)
+@given(vec3, angle)
+def test_rotation_angle(axis, a):
+    assert rotation_angle_deg(axis_angle_matrix(np.asarray(axis), a)) == pytest.approx(abs(math.degrees(a)), abs=1e-6)

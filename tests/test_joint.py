@@ -1,0 +1,170 @@
+import math
+
+import numpy as np
+import pytest
+
+from jointvision.errors import ConfigError
+from jointvision.geometry import axis_angle_matrix, rotation_angle_deg
+from jointvision.joint import (
+    STATUS_AMBIGUOUS,
+    STATUS_HELD_PROXIMAL,
+    STATUS_MISSING_BOTH,
+    STATUS_MISSING_DISTAL,
+    STATUS_MISSING_PROXIMAL,
+    STATUS_OK,
+    STATUS_OUT_OF_LIMITS,
+    EstimatorSettings,
+    JointEstimator,
+    JointModel,
+    load_joint,
+    save_joint,
+)
+from jointvision.pose import estimate_marker_pose, marker_object_points
+
+from .conftest import K_REF, look, project, synthetic_pair
+
+
+class TestEstimateMarkerPose:
+    def test_true_pose_among_solutions(self):
+        obj = marker_object_points(9.0)
+        R, t = look(120.0, 25.0, 40.0, (0.0, 0.0, 0.0))
+        img = project(obj @ R.T + t)
+        mp = estimate_marker_pose(30, img, 9.0, K_REF)
+        assert len(mp.solutions) == 2
+        best = mp.best
+        assert rotation_angle_deg(best.R.T @ R) < 1e-4
+        assert np.allclose(best.tvec, t, atol=1e-4)
+        assert best.reproj_px < 1e-6
+        # the other planar solution is a genuinely different orientation
+        assert rotation_angle_deg(mp.solutions[1].R.T @ R) > 5
+
+    def test_ambiguity_grows_with_noise_and_small_size(self):
+        rng = np.random.default_rng(1)
+        obj = marker_object_points(9.0)
+        R, t = look(190.0, 10.0, 0.0, (0.0, 0.0, 0.0))
+        img = project(obj @ R.T + t) + rng.normal(0, 0.3, (4, 2))
+        assert estimate_marker_pose(30, img, 9.0, K_REF).error_ratio > 0.1
+
+
+class TestJointEstimator:
+    @pytest.mark.parametrize("axis,hinge", [((0, 1, 0), (8, 0, -3)), ((0, 0, 1), (9, 0, 0)), ((1, 0, 0), (8, 0, -3))])
+    @pytest.mark.parametrize("angle", [-40.0, -12.5, 0.0, 7.0, 40.0])
+    def test_exact_projection(self, axis, hinge, angle):
+        spacing = 18.0 if axis == (0, 0, 1) else 16.0
+        dets = synthetic_pair(angle, axis, hinge, spacing_mm=spacing)
+        est = JointEstimator(JointModel(axis=axis), K_REF).estimate(dets)
+        assert est.status == STATUS_OK
+        assert est.angle_deg == pytest.approx(angle, abs=1e-4)
+        assert est.swing_deg < 1e-3
+        assert est.reproj_px < 1e-4
+
+    def test_zero_offset_removed(self):
+        zero = axis_angle_matrix(np.array([0.3, -0.2, 1.0]), math.radians(2.5))
+        dets = synthetic_pair(15.0, zero_R=zero)
+        model = JointModel().with_zero(zero, 0.0, 1)
+        assert JointEstimator(model, K_REF).estimate(dets).angle_deg == pytest.approx(15.0, abs=1e-4)
+        # without the zero the hinge model does not fit: the misfit shows in the reprojection error
+        wrong = JointEstimator(JointModel(), K_REF).estimate(dets)
+        assert wrong.reproj_px > 0.1
+        assert not wrong.has_angle or abs(wrong.angle_deg - 15.0) > 0.3
+
+    def test_noise_accuracy_and_uncertainty(self):
+        rng = np.random.default_rng(7)
+        errs, sig = [], []
+        for _ in range(60):
+            a = rng.uniform(-40, 40)
+            dets = synthetic_pair(a, noise_px=0.03, rng=rng, azimuth_deg=rng.uniform(0, 360),
+                                  oblique_deg=rng.uniform(15, 30), distance_mm=rng.uniform(105, 135))
+            est = JointEstimator(JointModel(), K_REF).estimate(dets)
+            assert est.has_angle
+            errs.append(est.angle_deg - a)
+            sig.append(est.sigma_deg)
+        rms = math.sqrt(np.mean(np.square(errs)))
+        assert rms < 0.3
+        # the reported uncertainty is of the right size (within a factor of two of the actual error)
+        assert 0.5 < rms / math.sqrt(np.mean(np.square(sig))) < 2.0
+
+    def test_no_flips_where_naive_flips(self):
+        """Small, noisy, nearly frontal markers: per-marker choice flips; the joint estimate does not."""
+        rng = np.random.default_rng(11)
+        naive_big, joint_big, n_ambiguous = 0, 0, 0
+        for _ in range(80):
+            a = rng.uniform(-40, 40)
+            dets = synthetic_pair(a, noise_px=0.25, rng=rng, distance_mm=rng.uniform(160, 200),
+                                  oblique_deg=rng.uniform(5, 20), azimuth_deg=rng.uniform(0, 360))
+            naive = JointEstimator(JointModel(), K_REF, EstimatorSettings(constrained=False)).estimate(dets)
+            est = JointEstimator(JointModel(), K_REF).estimate(dets)
+            naive_big += abs(naive.angle_deg - a) > 20
+            if est.status == STATUS_AMBIGUOUS:
+                n_ambiguous += 1
+                assert math.isnan(est.angle_deg)
+            else:
+                joint_big += abs(est.angle_deg - a) > 20
+                # what remains is noise, of the size the estimate reports
+                assert abs(est.angle_deg - a) < 7 * est.sigma_deg
+        assert naive_big >= 3
+        assert joint_big == 0
+        assert n_ambiguous < 25
+
+    def test_sequence_prior_resolves_ambiguity(self):
+        rng = np.random.default_rng(5)
+        settings = EstimatorSettings()
+        single_amb, seq_amb, seq_wrong = 0, 0, 0
+        est_seq = JointEstimator(JointModel(), K_REF, settings)
+        for k in range(120):
+            a = 20 * math.sin(k / 15)
+            dets = synthetic_pair(a, noise_px=0.3, rng=rng, distance_mm=190, oblique_deg=8, azimuth_deg=70)
+            single_amb += JointEstimator(JointModel(), K_REF).estimate(dets).status == STATUS_AMBIGUOUS
+            e = est_seq.estimate(dets, t_s=k / 30)
+            seq_amb += e.status == STATUS_AMBIGUOUS
+            seq_wrong += e.has_angle and abs(e.angle_deg - a) > 20
+        assert seq_wrong == 0
+        assert seq_amb <= single_amb
+
+    def test_missing_markers(self):
+        dets = synthetic_pair(10.0)
+        est = JointEstimator(JointModel(), K_REF)
+        assert est.estimate([dets[1]]).status == STATUS_MISSING_PROXIMAL
+        assert est.estimate([dets[0]]).status == STATUS_MISSING_DISTAL
+        assert est.estimate([]).status == STATUS_MISSING_BOTH
+        assert not est.estimate([]).has_angle
+
+    def test_hidden_proximal_is_held(self):
+        est = JointEstimator(JointModel(), K_REF, EstimatorSettings(hold_s=1.0))
+        assert est.estimate(synthetic_pair(5.0), t_s=0.0).status == STATUS_OK
+        e = est.estimate([synthetic_pair(12.0)[1]], t_s=0.5)
+        assert e.status == STATUS_HELD_PROXIMAL
+        assert e.angle_deg == pytest.approx(12.0, abs=1e-3)
+        # too long hidden: no angle
+        assert est.estimate([synthetic_pair(12.0)[1]], t_s=1.6).status == STATUS_MISSING_PROXIMAL
+
+    def test_limits(self):
+        est = JointEstimator(JointModel(limits_deg=(-30.0, 30.0)), K_REF).estimate(synthetic_pair(35.0))
+        assert est.status == STATUS_OUT_OF_LIMITS
+        assert est.angle_deg == pytest.approx(35.0, abs=1e-3)
+
+
+class TestJointModel:
+    def test_file_round_trip(self, tmp_path):
+        m = JointModel(dictionary="DICT_ARUCO_ORIGINAL", proximal_id=860, distal_id=759, marker_mm=14.5,
+                       axis=(0.0, 0.0, 1.0)).with_zero(axis_angle_matrix(np.array([1.0, 2, 3]), 0.03), 0.12, 40)
+        save_joint(m, tmp_path / "j.toml")
+        back = load_joint(tmp_path / "j.toml")
+        assert back == m
+
+    @pytest.mark.parametrize("kwargs", [dict(proximal_id=3, distal_id=3), dict(marker_mm=-1.0),
+                                        dict(axis=(0.0, 0.0, 0.0)), dict(limits_deg=(10.0, -10.0))])
+    def test_invalid(self, kwargs):
+        with pytest.raises(ConfigError):
+            JointModel(**kwargs)
+
+    def test_malformed_file(self, tmp_path):
+        p = tmp_path / "bad.toml"
+        p.write_text("proximal_id = [\n")
+        with pytest.raises(ConfigError, match="not valid TOML"):
+            load_joint(p)
+        p.write_text('axis = "sideways"\n')
+        with pytest.raises(ConfigError, match="malformed"):
+            load_joint(p)
+        with pytest.raises(ConfigError, match="does not exist"):
+            load_joint(tmp_path / "none.toml")
