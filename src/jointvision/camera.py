@@ -135,8 +135,8 @@ def load_camera(path: str | Path) -> CameraModel:
     if text.lstrip().startswith("%YAML") or "!!opencv-matrix" in text:
         try:
             return _read_opencv_yaml(path)
-        except cv2.error as exc:
-            raise CalibrationError(f"{path}: malformed OpenCV YAML ({exc.err})") from None
+        except (cv2.error, SystemError):
+            raise CalibrationError(f"{path}: malformed OpenCV YAML camera file") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -275,6 +275,9 @@ def demo(
 
 def main() -> None:
     """Console entry point."""
+    import cv2
+
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR - 1)  # our own messages say what failed
     try:
         app()
     except BrokenPipeError:  # e.g. piped into head

@@ -53,14 +53,13 @@ def load_dictionary(spec: str) -> MarkerDictionary:
     if path.suffix.lower() in (".yml", ".yaml", ".json", ".xml") or path.is_file():
         if not path.is_file():
             raise ConfigError(f"dictionary file {path} does not exist")
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        d = cv2.aruco.Dictionary()
         try:
-            d = cv2.aruco.Dictionary()
+            fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
             ok = fs.isOpened() and d.readDictionary(fs.root())
-        except cv2.error:
-            ok = False
-        finally:
             fs.release()
+        except (cv2.error, SystemError):
+            ok = False
         if not ok or d.bytesList is None or d.bytesList.shape[0] == 0:
             raise ConfigError(
                 f"{path} is not an OpenCV dictionary file (expected nmarkers, markersize, marker_0 ...)"

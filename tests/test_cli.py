@@ -1,0 +1,203 @@
+import csv
+
+import cv2
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from jointvision.camera import load_camera, write_opencv_yaml, write_ros_yaml
+from jointvision.cli import app
+from jointvision.errors import SourceError
+from jointvision.outputs import CSV_COLUMNS
+from jointvision.sim.scenes import Motion, sequence, sim_camera, to_camera_model
+from jointvision.sources import CameraCapture
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """A folder of rendered frames (joint locked at 0 deg, then moving), its camera file and truths."""
+    root = tmp_path_factory.mktemp("scene")
+    cam = to_camera_model(sim_camera())
+    write_opencv_yaml(cam, root / "camera.yaml")
+    write_ros_yaml(cam, root / "camera_ros.yaml")
+    (root / "zero").mkdir()
+    (root / "move").mkdir()
+    for t, f in sequence(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=4), seed=1):
+        cv2.imwrite(str(root / "zero" / f"z{int(t * 30):03d}.png"), f.image)
+    truths = []
+    for i, (_, f) in enumerate(sequence(Motion(kind="sweep", amplitude_deg=30, step_deg=15, frames_per_angle=1),
+                                        seed=2)):
+        cv2.imwrite(str(root / "move" / f"m{i:03d}.png"), f.image)
+        truths.append(f.angle_deg)
+    return root, truths
+
+
+def _read(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_zero_then_track(scene, tmp_path):
+    root, truths = scene
+    r = runner.invoke(app, ["zero", str(root / "zero"), "--camera", str(root / "camera.yaml"), "--axis", "y",
+                            "--out", str(tmp_path / "joint.toml")])
+    assert r.exit_code == 0, r.output
+    assert "zero offset" in r.output
+    r = runner.invoke(app, ["track", str(root / "move"), "--camera", str(root / "camera_ros.yaml"), "--joint",
+                            str(tmp_path / "joint.toml"), "--out", str(tmp_path / "angles.csv")])
+    assert r.exit_code == 0, r.output
+    rows = _read(tmp_path / "angles.csv")
+    assert list(rows[0].keys())[: len(CSV_COLUMNS)] == CSV_COLUMNS
+    assert [int(x["frame"]) for x in rows] == list(range(len(truths)))
+    assert rows[0]["file"].endswith("m000.png")
+    for row, truth in zip(rows, truths, strict=True):
+        assert row["status"] == "ok"
+        # the zero measured on the sim's glued-off distal marker is removed
+        assert float(row["angle_deg"]) == pytest.approx(truth, abs=0.5)
+        assert float(row["reproj_error_px"]) < 0.2
+
+
+def test_track_glob_and_live_lines(scene):
+    root, truths = scene
+    r = runner.invoke(app, ["track", str(root / "move" / "m00[0-2].png"), "--camera", str(root / "camera.yaml")])
+    assert r.exit_code == 0, r.output
+    assert r.output.count(" fps") == 3
+
+
+def test_overrides_and_wrong_dictionary(scene, tmp_path):
+    root, _ = scene
+    r = runner.invoke(app, ["track", str(root / "move"), "--camera", str(root / "camera.yaml"), "--dictionary",
+                            "DICT_ARUCO_ORIGINAL", "--proximal-id", "860", "--distal-id", "759", "--marker-mm",
+                            "14.5", "--axis", "z", "--out", str(tmp_path / "a.csv")])
+    assert r.exit_code == 0, r.output
+    rows = _read(tmp_path / "a.csv")
+    assert rows and all(x["status"] == "missing_both" and x["angle_deg"] == "" for x in rows)
+
+
+def test_corrupt_image_is_flagged_not_fatal(scene, tmp_path):
+    root, _ = scene
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for p in sorted((root / "move").iterdir())[:2]:
+        (folder / p.name).write_bytes(p.read_bytes())
+    (folder / "m001b.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    r = runner.invoke(app, ["track", str(folder), "--camera", str(root / "camera.yaml"), "--out",
+                            str(tmp_path / "a.csv")])
+    assert r.exit_code == 0, r.output
+    rows = _read(tmp_path / "a.csv")
+    assert [x["status"] for x in rows] == ["ok", "ok", "bad_frame"]
+    assert "corrupt" in rows[2]["error"] and rows[2]["file"].endswith("m001b.png")
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--camera", "{root}/missing.yaml"], "does not exist"),
+        (["--camera", "{root}/bad.yaml"], "camera"),
+        (["--camera", "{root}/camera.yaml", "--dictionary", "DICT_9X9_1"], "unknown dictionary"),
+        (["--camera", "{root}/camera.yaml", "--proximal-id", "77"], "not in DICT_4X4_50"),
+        (["--camera", "{root}/camera.yaml", "--axis", "0,0,0"], "not a direction"),
+        (["--camera", "{root}/camera.yaml", "--axis", "sideways"], "axis"),
+        (["--camera", "{root}/camera.yaml", "--joint", "{root}/bad.yaml"], "TOML"),
+        ([], "--camera is required"),
+    ],
+)
+def test_bad_input_one_line_exit_2(scene, args, message):
+    root, _ = scene
+    (root / "bad.yaml").write_text("%YAML:1.0\ncamera_matrix: [1, 2\n")
+    args = [a.format(root=root) for a in args]
+    r = runner.invoke(app, ["track", str(root / "move"), *args])
+    assert r.exit_code == 2, r.output
+    assert message in r.output
+    assert "Traceback" not in r.output
+    assert len(r.output.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("source,message", [("nowhere/*.png", "no images match"), ("99", "does not open"),
+                                            ("{root}/video.avi", "cannot decode")])
+def test_bad_sources(scene, source, message):
+    root, _ = scene
+    (root / "video.avi").write_bytes(b"RIFF\x00\x00\x00\x00AVI garbage" * 10)
+    r = runner.invoke(app, ["track", source.format(root=root), "--camera", str(root / "camera.yaml")])
+    assert r.exit_code == 2, r.output
+    assert message in r.output
+
+
+def test_video_file(scene, tmp_path):
+    root, truths = scene
+    path = tmp_path / "clip.avi"
+    frames = sorted((root / "move").iterdir())
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (640, 480), isColor=False)
+    if not w.isOpened():
+        pytest.skip("this OpenCV build cannot write MJPG video")
+    for p in frames:
+        w.write(cv2.imread(str(p), cv2.IMREAD_GRAYSCALE))
+    w.release()
+    r = runner.invoke(app, ["track", str(path), "--camera", str(root / "camera.yaml"), "--out",
+                            str(tmp_path / "v.csv")])
+    assert r.exit_code == 0, r.output
+    rows = _read(tmp_path / "v.csv")
+    assert len(rows) == len(frames)
+    assert float(rows[1]["t_s"]) == pytest.approx(0.1)
+    assert all(x["file"] == "" for x in rows)
+
+
+class _FakeCapture:
+    """Delivers n frames, then fails (a camera unplugged mid-run)."""
+
+    def __init__(self, frames, opened=True):
+        self.frames = list(frames)
+        self.opened = opened
+
+    def isOpened(self):
+        return self.opened
+
+    def read(self):
+        return (True, self.frames.pop(0)) if self.frames else (False, None)
+
+    def set(self, *_):
+        return True
+
+    def release(self):
+        pass
+
+
+class TestCameraCapture:
+    def test_unplugged_mid_run(self):
+        img = np.zeros((48, 64), np.uint8)
+        clock = iter(np.arange(0, 100, 0.5))
+        cap = CameraCapture(0, now=lambda: float(next(clock)), capture_factory=lambda i: _FakeCapture([img] * 3),
+                            max_failures=2)
+        frames = list(cap)
+        assert [f.image is not None for f in frames] == [True, True, True, False]
+        assert "stopped delivering" in frames[-1].error
+        assert frames[1].t_s > frames[0].t_s
+
+    def test_not_opening(self):
+        with pytest.raises(SourceError, match="does not open"):
+            CameraCapture(3, capture_factory=lambda i: _FakeCapture([], opened=False))
+
+
+def test_demo(tmp_path):
+    r = runner.invoke(app, ["demo", "--out-dir", str(tmp_path), "--duration-s", "1.0"])
+    assert r.exit_code == 0, r.output
+    rows = _read(tmp_path / "angles.csv")
+    assert len(rows) == 30
+    assert (tmp_path / "angles.png").stat().st_size > 10_000
+    assert "error vs true angle" in r.output
+    err = [abs(float(x["angle_deg"]) - float(x["true_angle_deg"])) for x in rows if x["angle_deg"]]
+    assert len(err) >= 20 and max(err) < 1.0
+
+
+def test_camera_files_round_trip(tmp_path, data_dir):
+    cam = load_camera(data_dir / "tutorial_camera_charuco.yml")
+    assert (cam.width, cam.height) == (640, 480)
+    assert cam.fx == pytest.approx(452.51, abs=0.01)
+    write_ros_yaml(cam, tmp_path / "ros.yaml")
+    back = load_camera(tmp_path / "ros.yaml")
+    assert np.allclose(back.K, cam.K) and np.allclose(back.dist, cam.dist)
+    # no image size in the file: taken from the first image
+    nosize = load_camera(data_dir / "tutorial_camera_params.yml")
+    assert nosize.width == 0 and nosize.for_image(640, 480).width == 640
