@@ -6,6 +6,7 @@ into the proximal marker frame.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -83,11 +84,17 @@ def skew(v: np.ndarray) -> np.ndarray:
 def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
     """Rodrigues: rotation vector (3,) in radians -> rotation matrix (3, 3)."""
     r = np.asarray(rotvec, dtype=np.float64).reshape(3)
-    theta = float(np.linalg.norm(r))
+    theta = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
     if theta < 1e-12:
         return np.eye(3) + skew(r)
-    k = skew(r / theta)
-    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
+    x, y, z = r / theta
+    c, s = math.cos(theta), math.sin(theta)
+    C = 1.0 - c
+    return np.array([
+        [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+        [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+        [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
+    ])
 
 
 def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:

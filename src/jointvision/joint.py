@@ -232,6 +232,10 @@ class _HingeFit:
     axis: np.ndarray
     zero_R: np.ndarray
 
+    def __post_init__(self) -> None:
+        self._zobj = self.obj @ self.zero_R.T  # zero_R applied to the marker corners
+        self._a_x_zobj = np.cross(self.axis, self._zobj)  # d(Rot(a, theta) zobj)/d theta at theta = 0
+
     def rotations(self, Rp: np.ndarray, theta: float) -> np.ndarray:
         return Rp @ axis_angle_matrix(self.axis, theta) @ self.zero_R
 
@@ -239,36 +243,32 @@ class _HingeFit:
         self, Rp: np.ndarray, tp: np.ndarray, theta: float, td: np.ndarray, mp: np.ndarray | None,
         md: np.ndarray | None, free_rot: bool,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Stacked residuals and Jacobian with columns [delta(3) if free_rot, tp(3) if mp, theta, td(3) if md]."""
-        Rd = self.rotations(Rp, theta)
-        blocks_r, blocks_J = [], []
-        zobj = self.obj @ self.zero_R.T  # Z obj
+        """Stacked residuals and Jacobian, columns [delta(3) if free_rot, tp(3) if mp, theta, td(3) if md]."""
         ncols = (3 if free_rot else 0) + (3 if mp is not None else 0) + 1 + (3 if md is not None else 0)
-        col = 0
+        th_col = (3 if free_rot else 0) + (3 if mp is not None else 0)
+        r = np.empty(16 if mp is not None and md is not None else 8)
+        J = np.zeros((r.size, ncols))
+        row = 0
         if mp is not None:
             Xp = self.obj @ Rp.T + tp
             uv, D = _project_jac(Xp, self.K)
-            J = np.zeros((4, 2, ncols))
+            Jb = J[row:row + 8].reshape(4, 2, ncols)
             if free_rot:
-                J[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xp - tp))
-                col = 3
-            J[:, :, col:col + 3] = D
-            blocks_r.append((uv - mp).reshape(-1))
-            blocks_J.append(J.reshape(8, ncols))
-        th_col = (3 if free_rot else 0) + (3 if mp is not None else 0)
+                Jb[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xp - tp))
+            Jb[:, :, th_col - 3:th_col] = D
+            r[row:row + 8] = (uv - mp).reshape(-1)
+            row = 8
         if md is not None:
-            Xd = self.obj @ Rd.T + td
+            RA = Rp @ axis_angle_matrix(self.axis, theta)
+            Xd = self._zobj @ RA.T + td
             uv, D = _project_jac(Xd, self.K)
-            J = np.zeros((4, 2, ncols))
+            Jb = J[row:row + 8].reshape(4, 2, ncols)
             if free_rot:
-                J[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xd - td))
-            A = Rp @ axis_angle_matrix(self.axis, theta)
-            dX_dtheta = np.cross(self.axis, zobj) @ A.T
-            J[:, :, th_col] = np.einsum("nij,nj->ni", D, dX_dtheta)
-            J[:, :, th_col + 1:th_col + 4] = D
-            blocks_r.append((uv - md).reshape(-1))
-            blocks_J.append(J.reshape(8, ncols))
-        return np.concatenate(blocks_r), np.vstack(blocks_J)
+                Jb[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xd - td))
+            Jb[:, :, th_col] = np.einsum("nij,nj->ni", D, self._a_x_zobj @ RA.T)
+            Jb[:, :, th_col + 1:th_col + 4] = D
+            r[row:row + 8] = (uv - md).reshape(-1)
+        return r, J
 
     def fit(
         self, Rp: np.ndarray, tp: np.ndarray, theta: float, td: np.ndarray, mp: np.ndarray | None,
@@ -293,7 +293,7 @@ class _HingeFit:
                 rn, Jn = self.residuals(*new, mp, md, free_rot)
                 cn = float(rn @ rn)
                 if cn <= cost:
-                    converged = cost - cn <= 1e-10 * cost + 1e-14
+                    converged = cost - cn <= 1e-7 * cost + 1e-12
                     state, r, J, cost = new, rn, Jn, cn
                     lam = max(lam * 0.1, 1e-10)
                     accepted = True

@@ -7,6 +7,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+
 from jointvision.sim.render import (
     Imaging,
     InstrumentGeometry,

@@ -1,0 +1,44 @@
+"""Frame rate of detection + estimation per resolution (single thread, frames rendered beforehand).
+
+    python benchmarks/speed.py [--frames 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from jointvision.joint import JointModel
+from jointvision.pipeline import Tracker
+from jointvision.sim.render import Imaging, look_at, render
+from jointvision.sim.scenes import GEOMETRIES, sim_camera, to_camera_model
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=60)
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    geom = GEOMETRIES["y"]
+    print(f"{'resolution':<12}{'marker px':>10}{'first ms':>10}{'median ms':>11}{'p95 ms':>9}{'fps':>8}")
+    for w, h in ((640, 480), (1920, 1080), (3840, 2160)):
+        cam = sim_camera(w, h)
+        T = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
+        frames = [render(cam, geom, T, a, Imaging(supersample=2), rng).image for a in (-20.0, 0.0, 20.0)]
+        tracker = Tracker(JointModel(), to_camera_model(cam))
+        times = []
+        side = 0.0
+        for i in range(args.frames):
+            t0 = time.perf_counter()
+            est = tracker.process(frames[i % 3], i / 30)
+            times.append((time.perf_counter() - t0) * 1000)
+            side = np.mean([d.side_px for d in est.detections])
+        t = np.array(times)
+        print(f"{w}x{h:<7}{side:10.0f}{t[0]:10.1f}{np.median(t[1:]):11.1f}{np.percentile(t[1:], 95):9.1f}"
+              f"{1000 / np.median(t[1:]):8.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
