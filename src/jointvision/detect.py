@@ -73,48 +73,49 @@ def _fit_line(points: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, floa
 
 
 def _edge_points(
-    gray: np.ndarray, p0: np.ndarray, p1: np.ndarray, inside: np.ndarray, search_px: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Sub-pixel positions of the dark-to-bright edge along the side p0 -> p1 (distorted pixels).
+    gray: np.ndarray, corners: np.ndarray, search_px: float
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Sub-pixel positions of the dark-to-bright edge along each side k (corner k -> k+1), distorted px.
 
-    For samples along the side, the intensity profile along the outward normal is read at 0.25 px steps;
-    the edge is the centroid of the positive derivative in a window that is re-centred on the centroid,
-    which for a blurred step edge is the edge itself whatever the (symmetric) blur.
-    Returns (points (n, 2), strength (n,)).
+    At samples along each side, the intensity profile along the outward normal is read at 0.25 px steps;
+    the edge is the centroid of the positive derivative in a +-1.5 px window re-centred on the centroid,
+    which for a blurred step edge is the edge itself whatever the (symmetric) blur. All four sides are
+    sampled in one pass. Returns per side (points (n, 2), strength (n,)).
     """
-    side = p1 - p0
-    length = float(np.linalg.norm(side))
-    u = side / length
-    n = np.array([-u[1], u[0]])
-    if np.dot(n, (p0 + p1) / 2 - inside) < 0:
-        n = -n
-    margin = min(0.3, (search_px + 1.5) / length)
-    count = int(np.clip(length * (1 - 2 * margin), 6, 200))
-    t = np.linspace(margin, 1 - margin, count)
-    base = p0[None, :] + t[:, None] * side[None, :]
+    p0 = corners
+    side = np.roll(corners, -1, axis=0) - corners
+    length = np.linalg.norm(side, axis=1)
+    u = side / length[:, None]
+    n = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    outward = np.einsum("ij,ij->i", n, p0 + side / 2 - corners.mean(0))
+    n[outward < 0] *= -1
+    margin = np.minimum(0.3, (search_px + 1.5) / length)
+    count = int(np.clip(length.min() * (1 - 2 * margin.max()), 6, 200))
+    t = margin[:, None] + np.linspace(0.0, 1.0, count)[None, :] * (1 - 2 * margin[:, None])  # (4, count)
+    base = p0[:, None, :] + t[:, :, None] * side[:, None, :]  # (4, count, 2)
     step = 0.25
     s = np.arange(-search_px, search_px + 1e-9, step)
-    pts = base[:, None, :] + s[None, :, None] * n[None, None, :]
-    mapx = pts[..., 0].astype(np.float32)
-    mapy = pts[..., 1].astype(np.float32)
-    prof = cv2.remap(gray, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    pts = base[:, :, None, :] + s[None, None, :, None] * n[:, None, None, :]  # (4, count, ns, 2)
+    ns = s.size
+    maps = pts.reshape(4 * count, ns, 2).astype(np.float32)
+    prof = cv2.remap(gray, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     prof = cv2.GaussianBlur(prof, (0, 0), sigmaX=1.0, sigmaY=1e-3)  # along the profile only
-    deriv = np.gradient(prof, axis=1)
-    deriv = np.clip(deriv, 0, None)
+    deriv = np.clip(prof[:, 2:] - prof[:, :-2], 0, None)  # central difference, positive part
     sm = s[1:-1]
-    deriv = deriv[:, 1:-1]
     # start at the derivative peak, then re-centre a +-1.5 px window on the centroid
     centre = sm[np.argmax(deriv, axis=1)]
     half = 1.5
     for _ in range(3):
-        win = np.abs(sm[None, :] - centre[:, None]) <= half
-        w = deriv * win
+        w = deriv * (np.abs(sm[None, :] - centre[:, None]) <= half)
         tot = w.sum(1)
-        centre = np.where(tot > 0, (w * sm[None, :]).sum(1) / np.maximum(tot, 1e-12), centre)
+        centre = np.where(tot > 0, (w @ sm) / np.maximum(tot, 1e-12), centre)
     strength = deriv.max(1)
     ok = (np.abs(centre) < search_px - half * 0.5) & (strength > 0)
-    edge = base + centre[:, None] * n[None, :]
-    return edge[ok], strength[ok]
+    edge = base.reshape(-1, 2) + centre[:, None] * np.repeat(n, count, axis=0)
+    ok = ok.reshape(4, count)
+    edge = edge.reshape(4, count, 2)
+    strength = strength.reshape(4, count)
+    return [(edge[k][ok[k]], strength[k][ok[k]]) for k in range(4)]
 
 
 def refine_corners_lines(
@@ -130,16 +131,17 @@ def refine_corners_lines(
     ideal = None
     rms_all = 0.0
     for p in range(passes):
-        centre = corners.mean(0)
         side_len = np.mean(np.linalg.norm(corners - np.roll(corners, -1, 0), axis=1))
         search = min(search_px if p == 0 else search_px * 0.6, max(1.0, 0.18 * side_len))
+        sides = _edge_points(gray, corners, search)
+        if min(len(pts) for pts, _ in sides) < 4:
+            return None
+        allpts = np.vstack([pts for pts, _ in sides])
+        und_all = camera.undistort_points(allpts) if camera is not None else allpts
+        splits = np.cumsum([len(pts) for pts, _ in sides])[:-1]
         lines = []
         rms_all = 0.0
-        for k in range(4):
-            pts, strength = _edge_points(gray, corners[k], corners[(k + 1) % 4], centre, search)
-            if len(pts) < 4:
-                return None
-            und = camera.undistort_points(pts) if camera is not None else pts
+        for und, (_, strength) in zip(np.split(und_all, splits), sides, strict=True):
             line, rms = _fit_line(und, strength)
             # one robust pass: drop points far from the line, refit
             dist = np.abs(und @ line[:2] - line[2])
