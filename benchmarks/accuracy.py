@@ -1,10 +1,14 @@
 """Per-frame accuracy on the simulator's scenes, next to the naive algorithm of the reference work.
 
-Prints, per scene and hinge axis: RMS and max error (deg), share of frames measured, share flagged, and the
-same for the naive algorithm (default ArucoDetector corners, per-marker iterative PnP, R = Rp^T Rd) run on
-the same frames. No temporal filtering: every frame is estimated on its own.
+Per scene and hinge axis, the zero offset and the hinge are first measured with the functions behind
+'jointvision zero' and 'jointvision hinge' (from views in several directions); then other random views
+(distance, obliqueness, azimuth, roll and angle drawn anew for each frame) are estimated one by one, without
+temporal filtering.
+Printed: RMS and max error (deg), share of frames measured and share flagged ambiguous, for the pinned model
+(hinge known), the rotation-only model, and the naive algorithm of the reference work (default
+ArucoDetector corners, per-marker iterative PnP, R = Rp^T Rd) on the same frames.
 
-    python benchmarks/accuracy.py [--frames 200] [--scenes near far hd]
+    python benchmarks/accuracy.py [--frames 200] [--scenes near far hd] [--supersample 8]
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -20,11 +25,22 @@ from jointvision.detect import MarkerDetector
 from jointvision.geometry import swing_twist
 from jointvision.joint import JointEstimator, JointModel
 from jointvision.markers import load_dictionary
+from jointvision.pipeline import Tracker, measure_hinge, measure_zero_offset
 from jointvision.pose import marker_object_points
-from jointvision.sim.scenes import GEOMETRIES, SCENES, random_views, sim_camera, to_camera_model
+from jointvision.sim.scenes import (
+    GEOMETRIES,
+    SCENES,
+    instrument,
+    random_views,
+    sim_camera,
+    to_camera_model,
+    with_imaging,
+)
+from jointvision.sources import Frame
 
 
-def naive_angle(image: np.ndarray, cam, axis: np.ndarray, detector: cv2.aruco.ArucoDetector) -> float:
+def naive_angle(image: np.ndarray, cam, axis: np.ndarray, detector: cv2.aruco.ArucoDetector,
+                zero_R: np.ndarray) -> float:
     """The reference work's Algorithm 1: detect, one pose per marker, R = Rp^T Rd, angle about the axis."""
     corners, ids, _ = detector.detectMarkers(image)
     if ids is None:
@@ -37,40 +53,71 @@ def naive_angle(image: np.ndarray, cam, axis: np.ndarray, detector: cv2.aruco.Ar
     for i in (30, 42):
         ok, rvec, _ = cv2.solvePnP(obj, found[i], cam.K, cam.dist, flags=cv2.SOLVEPNP_ITERATIVE)
         Rs.append(cv2.Rodrigues(rvec)[0])
-    return math.degrees(swing_twist(Rs[0].T @ Rs[1], axis)[0])
+    return math.degrees(swing_twist(Rs[0].T @ Rs[1] @ zero_R.T, axis)[0])
 
 
-def run(scene: str, axis: str, frames: int, seed: int) -> dict[str, float]:
-    spec = SCENES[scene]
+def _views(spec, axis: str, n: int, seed: int, angles: tuple[float, float]):
+    for i, f in enumerate(random_views(spec, axis, n, seed, angle_range_deg=angles, geometry=instrument(axis))):
+        yield Frame(f.image, i / 30.0, i)
+
+
+def calibrate(spec, axis: str, seed: int) -> JointModel:
+    """Zero and hinge measured with the functions behind 'zero' and 'hinge', from views in several directions
+    (the instrument moved around in front of the camera, as the README advises): 30 frames locked at 0 deg,
+    40 frames over -40..40 deg."""
     cam = to_camera_model(sim_camera(spec.width, spec.height))
-    d = load_dictionary("DICT_4X4_50")
-    ax = np.asarray(GEOMETRIES[axis].hinge_axis)
-    model = JointModel(axis=tuple(ax))
-    naive_det = cv2.aruco.ArucoDetector(d.dictionary, cv2.aruco.DetectorParameters())
-    err, nerr, flagged, ms = [], [], 0, []
-    for f in random_views(spec, axis, frames, seed):
-        det = MarkerDetector(d, (30, 42), cam)
-        t0 = time.perf_counter()
-        est = JointEstimator(model, cam.K).estimate(det.detect(f.image))
-        ms.append((time.perf_counter() - t0) * 1000)
-        if est.has_angle:
-            err.append(est.angle_deg - f.angle_deg)
-        elif est.status == "ambiguous":
-            flagged += 1
-        a = naive_angle(f.image, cam, ax, naive_det)
-        if math.isfinite(a):
-            nerr.append(a - f.angle_deg)
-    e, ne = np.array(err), np.array(nerr)
+    model = JointModel(axis=tuple(GEOMETRIES[axis].hinge_axis))
+    z = measure_zero_offset(_views(spec, axis, 30, seed + 100, (0.0, 0.0)), Tracker(model, cam))
+    model = model.with_zero(z.prox_R_dist, z.spread_deg, z.frames_used, z.rest_offset_mm)
+    h = measure_hinge(_views(spec, axis, 40, seed + 200, (-40.0, 40.0)), Tracker(model, cam))
+    return model.with_hinge(h.hinge_point_mm, h.rest_offset_mm, h.rms_mm)
+
+
+def _stats(err: list[float], flagged: int, frames: int) -> dict[str, float]:
+    e = np.array(err)
     return {
         "rms": float(np.sqrt(np.mean(e**2))) if e.size else math.nan,
         "max": float(np.abs(e).max()) if e.size else math.nan,
         "measured": e.size / frames,
         "flagged": flagged / frames,
-        "naive_rms": float(np.sqrt(np.mean(ne**2))) if ne.size else math.nan,
-        "naive_max": float(np.abs(ne).max()) if ne.size else math.nan,
-        "naive_measured": ne.size / frames,
-        "ms": float(np.median(ms)),
     }
+
+
+def run(scene: str, axis: str, frames: int, seed: int, supersample: int) -> dict[str, dict[str, float]]:
+    spec = with_imaging(SCENES[scene], supersample=supersample)
+    cam = to_camera_model(sim_camera(spec.width, spec.height))
+    d = load_dictionary("DICT_4X4_50")
+    pinned = calibrate(spec, axis, seed)
+    models = {
+        "pinned": pinned,
+        "rotation": replace(pinned, hinge_point_mm=None, rest_offset_mm=None),
+    }
+    ax = np.asarray(pinned.axis)
+    naive_det = cv2.aruco.ArucoDetector(d.dictionary, cv2.aruco.DetectorParameters())
+    err = {k: [] for k in models}
+    flagged = dict.fromkeys(models, 0)
+    nerr, ms = [], []
+    zero_R = pinned.zero_R
+    for f in random_views(spec, axis, frames, seed, geometry=instrument(axis)):
+        det = MarkerDetector(d, (30, 42), cam)
+        dets = det.detect(f.image)
+        for name, model in models.items():
+            t0 = time.perf_counter()
+            est = JointEstimator(model, cam.K).estimate(dets)
+            if name == "pinned":
+                ms.append((time.perf_counter() - t0) * 1000)
+            if est.has_angle:
+                err[name].append(est.angle_deg - f.angle_deg)
+            elif est.status == "ambiguous":
+                flagged[name] += 1
+        a = naive_angle(f.image, cam, ax, naive_det, zero_R)
+        if math.isfinite(a):
+            nerr.append(a - f.angle_deg)
+    out = {k: _stats(err[k], flagged[k], frames) for k in models}
+    out["naive"] = _stats(nerr, 0, frames)
+    out["pinned"]["ms"] = float(np.median(ms))
+    out["pinned"]["hinge_rms_mm"] = pinned.hinge_rms_mm
+    return out
 
 
 def main() -> None:
@@ -79,18 +126,24 @@ def main() -> None:
     ap.add_argument("--scenes", nargs="+", default=list(SCENES))
     ap.add_argument("--axes", nargs="+", default=["z", "y"])
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--supersample", type=int, default=8,
+                    help="renderer subsamples per pixel side (8: the renderer's own edge error is 0.009 px RMS)")
     args = ap.parse_args()
-    print(f"{'scene':<6}{'axis':<5}{'RMS deg':>9}{'max deg':>9}{'measured':>10}{'ambig.':>8}"
-          f"{'| naive RMS':>12}{'max':>8}{'measured':>10}{'ms/frame':>10}")
+    print(f"{'scene':<6}{'axis':<5}{'model':<10}{'RMS deg':>9}{'max deg':>9}{'measured':>10}{'ambig.':>8}")
     for scene in args.scenes:
         n = args.frames if scene != "hd" else max(20, args.frames // 4)
         for axis in args.axes:
-            r = run(scene, axis, n, args.seed)
-            print(f"{scene:<6}{axis:<5}{r['rms']:9.3f}{r['max']:9.3f}{r['measured']:10.1%}{r['flagged']:8.1%}"
-                  f"{'|':>3}{r['naive_rms']:9.2f}{r['naive_max']:8.1f}{r['naive_measured']:10.1%}{r['ms']:10.1f}",
-                  flush=True)
+            r = run(scene, axis, n, args.seed, args.supersample)
+            for name in ("pinned", "rotation", "naive"):
+                x = r[name]
+                print(f"{scene:<6}{axis:<5}{name:<10}{x['rms']:9.3f}{x['max']:9.3f}{x['measured']:10.1%}"
+                      f"{x['flagged']:8.1%}", flush=True)
+            print(f"{'':<11}estimation {r['pinned']['ms']:.1f} ms/frame (median), hinge fit misfit "
+                  f"{r['pinned']['hinge_rms_mm']:.3f} mm", flush=True)
     print("targets: near RMS <= 0.12, max <= 0.4; far RMS <= 1.5, max <= 5, >= 98% measured; "
           "hd RMS <= 0.04, max <= 0.1 (deg)")
+    print("models: pinned = zero and hinge measured by 'zero' and 'hinge'; rotation = the same zero, hinge "
+          "point unknown; naive = the reference work's algorithm with the same zero")
 
 
 if __name__ == "__main__":

@@ -56,3 +56,12 @@ def synthetic_pair(
     cp = project(obj @ R.T + t) + rng.normal(0, noise_px, (4, 2))
     cd = project((obj @ Rd.T + td) @ R.T + t) + rng.normal(0, noise_px, (4, 2))
     return [MarkerDetection(30, cp, cp.copy()), MarkerDetection(42, cd, cd.copy())]
+
+
+def synthetic_cam_t_dist(angle_deg: float, hinge=(8.0, 0.0, -3.0), axis=(0.0, 1.0, 0.0), **view) -> np.ndarray:
+    """cam_t_dist of ``synthetic_pair`` with the same arguments (default view)."""
+    R, t = look(view.get("distance_mm", 120.0), view.get("oblique_deg", 22.0), view.get("azimuth_deg", 30.0),
+                (8.0, 0.0, 0.0))
+    A = axis_angle_matrix(np.asarray(axis, float), math.radians(angle_deg))
+    hp = np.asarray(hinge, float)
+    return R @ (hp + A @ (np.array([16.0, 0.0, 0.0]) - hp)) + t

@@ -59,6 +59,32 @@ def test_zero_then_track(scene, tmp_path):
         assert float(row["reproj_error_px"]) < 0.2
 
 
+def test_zero_hinge_track(scene, tmp_path):
+    root, truths = scene
+    joint = tmp_path / "joint.toml"
+    cam = str(root / "camera.yaml")
+    assert runner.invoke(app, ["zero", str(root / "zero"), "--camera", cam, "--out", str(joint)]).exit_code == 0
+    r = runner.invoke(app, ["hinge", str(root / "move"), "--camera", cam, "--joint", str(joint)])
+    assert r.exit_code == 0, r.output
+    assert "hinge point" in r.output and "[hinge]" in joint.read_text()
+    r = runner.invoke(app, ["track", str(root / "move"), "--camera", cam, "--joint", str(joint), "--out",
+                            str(tmp_path / "a.csv")])
+    assert r.exit_code == 0, r.output
+    for row, truth in zip(_read(tmp_path / "a.csv"), truths, strict=True):
+        assert float(row["angle_deg"]) == pytest.approx(truth, abs=0.5)
+
+
+def test_hinge_needs_motion(scene, tmp_path):
+    root, _ = scene
+    joint = tmp_path / "joint.toml"
+    cam = str(root / "camera.yaml")
+    runner.invoke(app, ["zero", str(root / "zero"), "--camera", cam, "--out", str(joint)])
+    before = joint.read_text()
+    r = runner.invoke(app, ["hinge", str(root / "zero"), "--camera", cam, "--joint", str(joint)])
+    assert r.exit_code == 2 and "moved over only" in r.output
+    assert joint.read_text() == before  # nothing half-written
+
+
 def test_track_glob_and_live_lines(scene):
     root, truths = scene
     r = runner.invoke(app, ["track", str(root / "move" / "m00[0-2].png"), "--camera", str(root / "camera.yaml")])

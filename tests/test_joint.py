@@ -16,12 +16,13 @@ from jointvision.joint import (
     EstimatorSettings,
     JointEstimator,
     JointModel,
+    fit_hinge,
     load_joint,
     save_joint,
 )
 from jointvision.pose import estimate_marker_pose, marker_object_points
 
-from .conftest import K_REF, look, project, synthetic_pair
+from .conftest import K_REF, look, project, synthetic_cam_t_dist, synthetic_pair
 
 
 class TestEstimateMarkerPose:
@@ -168,3 +169,60 @@ class TestJointModel:
             load_joint(p)
         with pytest.raises(ConfigError, match="does not exist"):
             load_joint(tmp_path / "none.toml")
+
+
+class TestFitHinge:
+    def test_recovers_pin(self):
+        rng = np.random.default_rng(0)
+        p, r, a = np.array([8.0, 0.0, -3.0]), np.array([16.0, 0.2, 0.1]), np.array([0.0, 1.0, 0.0])
+        angles = rng.uniform(-40, 40, 30)
+        pos = np.array([p + axis_angle_matrix(a, math.radians(t)) @ (r - p) for t in angles])
+        res = fit_hinge(angles, pos + rng.normal(0, 0.005, pos.shape), a)
+        assert np.allclose(res.rest_offset_mm, r, atol=0.01)
+        # p is returned in the plane through r perpendicular to the axis
+        assert np.allclose(res.hinge_point_mm, [8.0, 0.2, -3.0], atol=0.02)
+        assert res.rms_mm < 0.02
+
+    def test_not_a_pin(self):
+        angles = np.linspace(-40, 40, 20)
+        pos = np.array([[16.0 + 0.02 * t, 0.0, 0.01 * t * t] for t in angles])  # sliding, not turning
+        assert fit_hinge(angles, pos, np.array([0.0, 1.0, 0.0])).rms_mm > 0.25
+
+    def test_needs_motion(self):
+        with pytest.raises(ConfigError, match="moved over only"):
+            fit_hinge(np.array([0.0, 2.0, 4.0]), np.zeros((3, 3)), np.array([0.0, 1.0, 0.0]))
+        with pytest.raises(ConfigError, match="several angles"):
+            fit_hinge(np.array([0.0]), np.zeros((1, 3)), np.array([0.0, 1.0, 0.0]))
+
+
+class TestPinnedModel:
+    PINNED = JointModel(rest_offset_mm=(16.0, 0.0, 0.0), hinge_point_mm=(8.0, 0.0, -3.0))
+
+    @pytest.mark.parametrize("angle", [-35.0, 0.0, 22.0])
+    def test_exact(self, angle):
+        est = JointEstimator(self.PINNED, K_REF).estimate(synthetic_pair(angle))
+        assert est.status == STATUS_OK
+        assert est.angle_deg == pytest.approx(angle, abs=1e-4)
+        assert np.allclose(est.cam_T_dist[:3, 3], synthetic_cam_t_dist(angle), atol=1e-3)
+
+    def test_more_precise_where_a_marker_is_face_on(self):
+        """Camera tilted about the hinge axis: at 22 deg the distal marker faces the camera."""
+        rng = np.random.default_rng(4)
+        e_rot, e_pin = [], []
+        for _ in range(40):
+            dets = synthetic_pair(22.0, noise_px=0.03, rng=rng, oblique_deg=22.0, azimuth_deg=0.0)
+            e_rot.append(JointEstimator(JointModel(), K_REF).estimate(dets).angle_deg - 22.0)
+            e_pin.append(JointEstimator(self.PINNED, K_REF).estimate(dets).angle_deg - 22.0)
+        rms_rot, rms_pin = np.sqrt(np.mean(np.square(e_rot))), np.sqrt(np.mean(np.square(e_pin)))
+        assert rms_pin < 0.5 * rms_rot
+
+    def test_held_proximal(self):
+        est = JointEstimator(self.PINNED, K_REF)
+        est.estimate(synthetic_pair(0.0), t_s=0.0)
+        e = est.estimate([synthetic_pair(-18.0)[1]], t_s=0.3)
+        assert e.status == STATUS_HELD_PROXIMAL
+        assert e.angle_deg == pytest.approx(-18.0, abs=1e-3)
+
+    def test_new_zero_drops_hinge(self):
+        m = self.PINNED.with_zero(np.eye(3), 0.1, 10, np.array([16.0, 0.0, 0.0]))
+        assert m.hinge_point_mm is None and m.rest_offset_mm == (16.0, 0.0, 0.0)

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
@@ -20,7 +21,7 @@ from .geometry import parse_axis
 from .joint import JointModel, load_joint, save_joint
 from .markers import DEFAULT_DICTIONARY, load_dictionary
 from .outputs import CsvSink
-from .pipeline import Tracker, measure_zero_offset, track
+from .pipeline import Tracker, measure_hinge, measure_zero_offset, track
 from .sim.scenes import SCENES, Motion
 from .sources import FrameSource, SimSource, open_source
 
@@ -162,7 +163,7 @@ def zero(
             res = measure_zero_offset(src, tracker, on_frame)
         finally:
             src.close()
-    model = model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used)
+    model = model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used, res.rest_offset_mm)
     save_joint(model, out_path)
     z = ", ".join(f"{v:.3f}" for v in model.zero_rotvec_deg)
     out.print(
@@ -171,6 +172,55 @@ def zero(
     )
     if res.spread_deg > 1.0:
         err.print(f"warning: the zero spread {res.spread_deg:.2f} deg is large: was the joint locked and still?")
+    out.print("next: move the joint over its range and run 'jointvision hinge' to locate the hinge "
+              "(more accurate angles), or track now", highlight=False)
+
+
+#: largest RMS misfit of the pin-joint model accepted by 'hinge' (mm)
+HINGE_MAX_RMS_MM = 0.25
+
+
+@app.command()
+@_cli_errors
+def hinge(
+    source: SourceArg,
+    joint: Annotated[Path, typer.Option("--joint", help="Joint file with the zero offset (from 'zero').")],
+    out_path: Annotated[Path | None, typer.Option("--out", help="Joint file to write [the --joint file].")] = None,
+    camera: CameraOpt = None,
+    fps: FpsOpt = None,
+    sim_seed: SimSeedOpt = 0,
+) -> None:
+    """Locate the hinge from SOURCE showing the joint moved over its range (15 deg or more).
+
+    With the hinge known, the distal marker's position constrains the angle as well as its orientation,
+    which makes the angle several times more precise where a marker is seen nearly face-on."""
+    model = load_joint(joint)
+    motion = Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2)
+    src, cam = _open(source, model, camera, fps, motion, "near", sim_seed)
+    total = len(src) if hasattr(src, "__len__") else None
+    with _progress() as prog:
+        task = prog.add_task("hinge", total=total, info="")
+        used = {"n": 0}
+
+        def on_frame(frame: Any, ok: bool) -> None:
+            used["n"] += ok
+            prog.update(task, advance=1, info=f"{used['n']} frames used")
+
+        try:
+            res = measure_hinge(src, Tracker(model, cam), on_frame)
+        finally:
+            src.close()
+    p = ", ".join(f"{v:.2f}" for v in res.hinge_point_mm)
+    if res.rms_mm > HINGE_MAX_RMS_MM:
+        raise ConfigError(
+            f"the joint does not move like a pin joint (misfit {res.rms_mm:.2f} mm RMS > {HINGE_MAX_RMS_MM} mm); "
+            "the hinge was not saved, track with the rotation-only model"
+        )
+    model = model.with_hinge(res.hinge_point_mm, res.rest_offset_mm, res.rms_mm)
+    target = out_path or joint
+    save_joint(model, target)
+    out.print(f"hinge point [{p}] mm (proximal marker frame), misfit {res.rms_mm:.3f} mm RMS over "
+              f"{res.frames_used} frames spanning {res.angle_span_deg:.0f} deg -> {target}", highlight=False)
 
 
 def _run_track(
@@ -246,25 +296,31 @@ def demo(
     scene: SimSceneOpt = "near",
     seed: SimSeedOpt = 0,
 ) -> None:
-    """The main job on the built-in simulated instrument: zero, track a motion, plot measured vs true."""
+    """The main job on the built-in simulated instrument: zero, hinge, track a motion, plot measured vs true."""
     out_dir.mkdir(parents=True, exist_ok=True)
     model = _model(None, None, None, None, None, axis)
     # 1. zero with the joint locked at 0 deg
     zsrc = SimSource(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15), _sim_axis(model), scene,
                      seed)
     res = measure_zero_offset(zsrc, Tracker(model, zsrc.camera))
-    model = model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used)
+    model = model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used, res.rest_offset_mm)
+    out.print(f"zero: {res.frames_used} frames, spread {res.spread_deg:.3f} deg", highlight=False)
+    # 2. locate the hinge from a sweep over the range
+    hsrc = SimSource(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2),
+                     _sim_axis(model), scene, seed + 2)
+    hres = measure_hinge(hsrc, Tracker(model, hsrc.camera))
+    model = model.with_hinge(hres.hinge_point_mm, hres.rest_offset_mm, hres.rms_mm)
     save_joint(model, out_dir / "joint.toml")
-    out.print(f"zero: {res.frames_used} frames, spread {res.spread_deg:.3f} deg -> {out_dir / 'joint.toml'}",
-              highlight=False)
-    # 2. track a smooth motion; the proximal marker is hidden for 0.5 s (its last pose is held), then the
+    out.print(f"hinge: point {np.round(hres.hinge_point_mm, 2)} mm, misfit {hres.rms_mm:.3f} mm RMS "
+              f"-> {out_dir / 'joint.toml'}", highlight=False)
+    # 3. track a smooth motion; the proximal marker is hidden for 0.5 s (its last pose is held), then the
     #    distal marker for 0.3 s (no angle: those rows are flagged)
     t_hide = duration_s * 0.4
     hide = {model.proximal_id: (t_hide, t_hide + 0.5), model.distal_id: (t_hide + 1.0, t_hide + 1.3)}
     src = SimSource(Motion(kind="smooth", duration_s=duration_s), _sim_axis(model), scene, seed + 1, hide)
     csv_path = out_dir / "angles.csv"
     rows = _run_track(src, Tracker(model, src.camera), csv_path, ["true_angle_deg"])
-    # 3. summary and plot
+    # 4. summary and plot
     from .report import plot_tracking, tracking_summary
 
     summary = tracking_summary(rows)

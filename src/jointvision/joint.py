@@ -64,6 +64,9 @@ class JointModel:
     limits_deg: tuple[float, float] = (-90.0, 90.0)
     zero_spread_deg: float | None = None
     zero_frames: int | None = None
+    rest_offset_mm: tuple[float, float, float] | None = None
+    hinge_point_mm: tuple[float, float, float] | None = None
+    hinge_rms_mm: float | None = None
 
     def __post_init__(self) -> None:
         if self.proximal_id == self.distal_id:
@@ -80,21 +83,41 @@ class JointModel:
         lo, hi = self.limits_deg
         if not lo < hi:
             raise ConfigError(f"joint limits must be increasing, got {self.limits_deg}")
-        z = np.asarray(self.zero_rotvec_deg, dtype=float)
-        if z.shape != (3,) or not np.all(np.isfinite(z)):
-            raise ConfigError(f"zero offset must be three finite numbers, got {self.zero_rotvec_deg}")
+        for name in ("zero_rotvec_deg", "rest_offset_mm", "hinge_point_mm"):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            a = np.asarray(v, dtype=float)
+            if a.shape != (3,) or not np.all(np.isfinite(a)):
+                raise ConfigError(f"{name} must be three finite numbers, got {v}")
+            object.__setattr__(self, name, tuple(float(x) for x in a))
 
     @property
     def zero_R(self) -> np.ndarray:
         """prox_R_dist at 0 deg, shape (3, 3)."""
         return rotvec_to_matrix(np.radians(self.zero_rotvec_deg))
 
-    def with_zero(self, prox_R_dist: np.ndarray, spread_deg: float, frames: int) -> JointModel:
+    def with_zero(
+        self, prox_R_dist: np.ndarray, spread_deg: float, frames: int, rest_offset_mm: np.ndarray | None = None
+    ) -> JointModel:
+        """This model with a new zero offset (and the distal marker's position at 0 deg, when measured).
+        A new zero invalidates the hinge point, which was measured relative to the old one."""
         return replace(
             self,
             zero_rotvec_deg=tuple(float(v) for v in np.degrees(matrix_to_rotvec(prox_R_dist))),
             zero_spread_deg=float(spread_deg),
             zero_frames=int(frames),
+            rest_offset_mm=None if rest_offset_mm is None else tuple(float(v) for v in rest_offset_mm),
+            hinge_point_mm=None,
+            hinge_rms_mm=None,
+        )
+
+    def with_hinge(self, hinge_point_mm: np.ndarray, rest_offset_mm: np.ndarray, rms_mm: float) -> JointModel:
+        return replace(
+            self,
+            hinge_point_mm=tuple(float(v) for v in hinge_point_mm),
+            rest_offset_mm=tuple(float(v) for v in rest_offset_mm),
+            hinge_rms_mm=float(rms_mm),
         )
 
     def to_toml(self) -> dict:
@@ -111,6 +134,12 @@ class JointModel:
             d["zero"]["spread_deg"] = self.zero_spread_deg
         if self.zero_frames is not None:
             d["zero"]["frames"] = self.zero_frames
+        if self.rest_offset_mm is not None:
+            d["zero"]["distal_offset_mm"] = list(self.rest_offset_mm)
+        if self.hinge_point_mm is not None:
+            d["hinge"] = {"point_mm": list(self.hinge_point_mm)}
+            if self.hinge_rms_mm is not None:
+                d["hinge"]["fit_rms_mm"] = self.hinge_rms_mm
         return d
 
 
@@ -119,6 +148,8 @@ def save_joint(model: JointModel, path: str | Path) -> None:
     header = (
         "# jointvision joint file: markers, hinge axis (proximal marker frame) and zero offset\n"
         "# zero.rotvec_deg: relative rotation prox_R_dist with the joint locked at 0 deg (rotation vector, deg)\n"
+        "# zero.distal_offset_mm: distal marker origin in the proximal marker frame at 0 deg\n"
+        "# hinge.point_mm: a point of the hinge axis in the proximal marker frame (from 'jointvision hinge')\n"
     )
     Path(path).write_text(header + tomli_w.dumps(model.to_toml()), encoding="utf-8")
 
@@ -134,6 +165,7 @@ def load_joint(path: str | Path) -> JointModel:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     try:
         zero = data.get("zero", {})
+        hinge = data.get("hinge", {})
         axis = data.get("axis", "y")
         return JointModel(
             dictionary=str(data.get("dictionary", DEFAULT_DICTIONARY)),
@@ -145,6 +177,9 @@ def load_joint(path: str | Path) -> JointModel:
             limits_deg=tuple(float(v) for v in data.get("limits_deg", (-90.0, 90.0))),
             zero_spread_deg=zero.get("spread_deg"),
             zero_frames=zero.get("frames"),
+            rest_offset_mm=zero.get("distal_offset_mm"),
+            hinge_point_mm=hinge.get("point_mm"),
+            hinge_rms_mm=hinge.get("fit_rms_mm"),
         )
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: malformed joint file ({exc})") from None
@@ -220,66 +255,92 @@ def _skew_rows(V: np.ndarray) -> np.ndarray:
 
 @dataclass
 class _HingeFit:
-    """Gauss-Newton / Levenberg-Marquardt fit of both marker poses under the hinge constraint.
+    """Gauss-Newton / Levenberg-Marquardt fit of both marker poses under the hinge model.
 
-    State: cam_R_prox (updated on the left by exp(delta)), cam_t_prox, theta, cam_t_dist. When
-    ``held_prox`` (or ``held_dist``) is given, that marker's pose is fixed and only theta and the other
-    marker's translation are free.
+    State: cam_R_prox (updated on the left by exp(delta)), cam_t_prox, theta, cam_t_dist. The distal rotation
+    is always cam_R_prox Rot(axis, theta) zero_R. When the hinge geometry is known (``hinge_point`` on the
+    axis and ``rest``, the distal marker origin at 0 deg, both in the proximal frame), the distal position
+    follows from theta as well: p + Rot(axis, theta) (rest - p). Without ``mp`` (proximal corners) the
+    proximal pose is held fixed and only theta (and the distal translation, if free) is fitted.
     """
 
     K: np.ndarray
     obj: np.ndarray
     axis: np.ndarray
     zero_R: np.ndarray
+    hinge_point: np.ndarray | None = None
+    rest: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        self._zobj = self.obj @ self.zero_R.T  # zero_R applied to the marker corners
-        self._a_x_zobj = np.cross(self.axis, self._zobj)  # d(Rot(a, theta) zobj)/d theta at theta = 0
+        self.pinned = self.hinge_point is not None and self.rest is not None
+        # distal corners before Rot(axis, theta): zero_R obj (+ rest - p when the hinge geometry is known)
+        self._q = self.obj @ self.zero_R.T
+        if self.pinned:
+            self._q = self._q + (np.asarray(self.rest) - np.asarray(self.hinge_point))
+        self._a_x_q = np.cross(self.axis, self._q)  # d(Rot(a, theta) q)/d theta, before rotation
 
     def rotations(self, Rp: np.ndarray, theta: float) -> np.ndarray:
         return Rp @ axis_angle_matrix(self.axis, theta) @ self.zero_R
 
+    def distal_translation(self, Rp: np.ndarray, tp: np.ndarray, theta: float) -> np.ndarray:
+        """cam_t_dist implied by the hinge geometry (pinned model only)."""
+        p = np.asarray(self.hinge_point)
+        A = axis_angle_matrix(self.axis, theta)
+        return Rp @ (p + A @ (np.asarray(self.rest) - p)) + tp
+
+    def _columns(self, free_prox: bool) -> tuple[int, int]:
+        """(number of parameters, index of theta)."""
+        th = 6 if free_prox else 0
+        return th + 1 + (0 if self.pinned else 3), th
+
     def residuals(
         self, Rp: np.ndarray, tp: np.ndarray, theta: float, td: np.ndarray, mp: np.ndarray | None,
-        md: np.ndarray | None, free_rot: bool,
+        md: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Stacked residuals and Jacobian, columns [delta(3) if free_rot, tp(3) if mp, theta, td(3) if md]."""
-        ncols = (3 if free_rot else 0) + (3 if mp is not None else 0) + 1 + (3 if md is not None else 0)
-        th_col = (3 if free_rot else 0) + (3 if mp is not None else 0)
-        r = np.empty(16 if mp is not None and md is not None else 8)
+        """Residuals (px) and Jacobian; columns [delta(3), tp(3) if mp is given][theta][td(3) if not pinned]."""
+        free_prox = mp is not None
+        ncols, th = self._columns(free_prox)
+        r = np.empty(16 if free_prox else 8)
         J = np.zeros((r.size, ncols))
         row = 0
-        if mp is not None:
+        if free_prox:
             Xp = self.obj @ Rp.T + tp
             uv, D = _project_jac(Xp, self.K)
-            Jb = J[row:row + 8].reshape(4, 2, ncols)
-            if free_rot:
-                Jb[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xp - tp))
-            Jb[:, :, th_col - 3:th_col] = D
-            r[row:row + 8] = (uv - mp).reshape(-1)
+            Jb = J[0:8].reshape(4, 2, ncols)
+            Jb[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xp - tp))
+            Jb[:, :, 3:6] = D
+            r[0:8] = (uv - mp).reshape(-1)
             row = 8
-        if md is not None:
-            RA = Rp @ axis_angle_matrix(self.axis, theta)
-            Xd = self._zobj @ RA.T + td
-            uv, D = _project_jac(Xd, self.K)
-            Jb = J[row:row + 8].reshape(4, 2, ncols)
-            if free_rot:
-                Jb[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xd - td))
-            Jb[:, :, th_col] = np.einsum("nij,nj->ni", D, self._a_x_zobj @ RA.T)
-            Jb[:, :, th_col + 1:th_col + 4] = D
-            r[row:row + 8] = (uv - md).reshape(-1)
+        RA = Rp @ axis_angle_matrix(self.axis, theta)
+        if self.pinned:
+            origin = Rp @ np.asarray(self.hinge_point) + tp
+        else:
+            origin = td
+        Xd = self._q @ RA.T + origin
+        uv, D = _project_jac(Xd, self.K)
+        Jb = J[row:row + 8].reshape(4, 2, ncols)
+        if free_prox:
+            Jb[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xd - tp if self.pinned else Xd - td))
+            if self.pinned:
+                Jb[:, :, 3:6] = D
+        Jb[:, :, th] = np.einsum("nij,nj->ni", D, self._a_x_q @ RA.T)
+        if not self.pinned:
+            Jb[:, :, th + 1:th + 4] = D
+        r[row:row + 8] = (uv - md).reshape(-1)
         return r, J
 
     def fit(
         self, Rp: np.ndarray, tp: np.ndarray, theta: float, td: np.ndarray, mp: np.ndarray | None,
-        md: np.ndarray | None, free_rot: bool = True, iters: int = 20,
+        md: np.ndarray, iters: int = 20,
     ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float, float]:
         """Returns (Rp, tp, theta, td, cost, var_theta_unit) where var_theta_unit is (J^T J)^-1 at theta."""
+        free_prox = mp is not None
         state = (Rp, tp.copy(), float(theta), td.copy())
-        r, J = self.residuals(*state, mp, md, free_rot)
+        r, J = self.residuals(*state, mp, md)
         cost = float(r @ r)
-        lam = 1e-4
-        th_col = (3 if free_rot else 0) + (3 if mp is not None else 0)
+        lam = 1e-6
+        _, th_col = self._columns(free_prox)
+        converged = False
         for _ in range(iters):
             JtJ, g = J.T @ J, J.T @ r
             accepted = False
@@ -289,8 +350,8 @@ class _HingeFit:
                 except np.linalg.LinAlgError:
                     lam *= 10
                     continue
-                new = self._step(state, dx, mp is not None, md is not None, free_rot)
-                rn, Jn = self.residuals(*new, mp, md, free_rot)
+                new = self._step(state, dx, free_prox)
+                rn, Jn = self.residuals(*new, mp, md)
                 cn = float(rn @ rn)
                 if cn <= cost:
                     converged = cost - cn <= 1e-7 * cost + 1e-12
@@ -306,22 +367,20 @@ class _HingeFit:
         except np.linalg.LinAlgError:
             var = float("inf")
         Rp, tp, theta, td = state
+        if self.pinned:
+            td = self.distal_translation(Rp, tp, theta)
         return Rp, tp, (theta + np.pi) % (2 * np.pi) - np.pi, td, cost, var
 
-    @staticmethod
-    def _step(state: tuple, dx: np.ndarray, has_p: bool, has_d: bool, free_rot: bool) -> tuple:
+    def _step(self, state: tuple, dx: np.ndarray, free_prox: bool) -> tuple:
         Rp, tp, theta, td = state
         i = 0
-        if free_rot:
+        if free_prox:
             Rp = rotvec_to_matrix(dx[0:3]) @ Rp
-            i = 3
-        if has_p:
-            tp = tp + dx[i:i + 3]
-            i += 3
+            tp = tp + dx[3:6]
+            i = 6
         theta = theta + dx[i]
-        i += 1
-        if has_d:
-            td = td + dx[i:i + 3]
+        if not self.pinned:
+            td = td + dx[i + 1:i + 4]
         return Rp, tp, theta, td
 
 
@@ -335,7 +394,13 @@ class JointEstimator:
         self.axis = np.asarray(model.axis)
         self.zero_R = model.zero_R
         self.obj = marker_object_points(model.marker_mm)
-        self._fitter = _HingeFit(self.K, self.obj, self.axis, self.zero_R)
+        self._fitter = _HingeFit(
+            self.K, self.obj, self.axis, self.zero_R,
+            None if model.hinge_point_mm is None else np.asarray(model.hinge_point_mm),
+            None if model.rest_offset_mm is None else np.asarray(model.rest_offset_mm),
+        )
+        self._dof_pair = 16 - self._fitter._columns(True)[0]
+        self._dof_held = 8 - self._fitter._columns(False)[0]
         self._prev_angle: float | None = None
         self._prev_t: float | None = None
         self._last: dict[str, tuple[PoseSolution, float]] = {}
@@ -367,9 +432,7 @@ class JointEstimator:
     def _fit_held(self, held: PoseSolution, ideal: np.ndarray, sol: PoseSolution) -> _Candidate:
         """theta and the distal translation with the proximal pose fixed at ``held``."""
         theta0, _ = self._relative_twist(held.R, sol.R)
-        Rp, tp, theta, td, cost, var = self._fitter.fit(
-            held.R, held.tvec, theta0, sol.tvec, None, ideal, free_rot=False
-        )
+        Rp, tp, theta, td, cost, var = self._fitter.fit(held.R, held.tvec, theta0, sol.tvec, None, ideal)
         return _Candidate(cost, float(theta), (Rp, tp, td), math.sqrt(max(var, 0.0)))
 
     def _decide(
@@ -440,11 +503,11 @@ class JointEstimator:
         if not s.constrained:
             return self._estimate_unconstrained(pp, pd, t_s)
         cands = [self._fit_pair(ip, idist, sp, sd) for sp in pp.solutions for sd in pd.solutions]
-        best, p_alt, alt_deg = self._decide(cands, 16 - 10, t_s)
+        best, p_alt, alt_deg = self._decide(cands, self._dof_pair, t_s)
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
         reproj = math.sqrt(best.cost / 8)
-        sigma2 = max(best.cost / 6, s.corner_sigma_floor_px**2)
+        sigma2 = max(best.cost / self._dof_pair, s.corner_sigma_floor_px**2)
         status = STATUS_AMBIGUOUS if p_alt > s.ambiguity_threshold else STATUS_OK
         angle = math.degrees(best.theta) if status == STATUS_OK else float("nan")
         return JointEstimate(
@@ -486,11 +549,11 @@ class JointEstimator:
             return JointEstimate(float("nan"), STATUS_MISSING_PROXIMAL)
         ideal = dets[m.distal_id].corners_ideal_px
         cands = [self._fit_held(held[0], ideal, sol) for sol in poses[m.distal_id].solutions]
-        best, p_alt, alt_deg = self._decide(cands, 8 - 4, t_s)
+        best, p_alt, alt_deg = self._decide(cands, self._dof_held, t_s)
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
         ambiguous = p_alt > s.ambiguity_threshold
-        sigma2 = max(best.cost / 4, s.corner_sigma_floor_px**2)
+        sigma2 = max(best.cost / self._dof_held, s.corner_sigma_floor_px**2)
         return JointEstimate(
             angle_deg=float("nan") if ambiguous else math.degrees(best.theta),
             status=STATUS_AMBIGUOUS if ambiguous else STATUS_HELD_PROXIMAL,
@@ -523,6 +586,50 @@ class ZeroResult:
     frames_used: int
     frames_total: int
     residual_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    rest_offset_mm: np.ndarray | None = None  # distal marker origin in the proximal frame at 0 deg
+
+
+@dataclass(frozen=True)
+class HingeResult:
+    """A point of the hinge axis and the distal marker origin at 0 deg, both in the proximal frame (mm)."""
+
+    hinge_point_mm: np.ndarray
+    rest_offset_mm: np.ndarray
+    rms_mm: float
+    frames_used: int
+    angle_span_deg: float
+
+
+def fit_hinge(
+    angles_deg: np.ndarray, prox_t_dist_mm: np.ndarray, axis: np.ndarray, min_span_deg: float = 15.0
+) -> HingeResult:
+    """Least-squares pin-joint geometry from distal positions seen at several angles.
+
+    Model: prox_t_dist(theta) = p + Rot(axis, theta) (rest - p), linear in (rest, p). The component of p
+    along the axis is not observable; p is returned in the plane through ``rest`` perpendicular to the axis.
+    """
+    a = check_axis(axis)
+    th = np.radians(np.asarray(angles_deg, dtype=float))
+    t = np.asarray(prox_t_dist_mm, dtype=float).reshape(-1, 3)
+    if th.size < 3:
+        raise ConfigError(f"the hinge needs frames at several angles; only {th.size} usable frames")
+    span = float(np.degrees(th.max() - th.min()))
+    if span < min_span_deg:
+        raise ConfigError(
+            f"the joint moved over only {span:.1f} deg; move it over at least {min_span_deg:.0f} deg to "
+            "locate the hinge"
+        )
+    rows = []
+    for theta in th:
+        A = axis_angle_matrix(a, float(theta))
+        rows.append(np.hstack([A, np.eye(3) - A]))
+    M = np.vstack(rows)
+    x, *_ = np.linalg.lstsq(M, t.reshape(-1), rcond=1e-10)
+    rest, p = x[:3], x[3:]
+    p = p - (p @ a - rest @ a) * a
+    resid = (M @ np.concatenate([rest, p]) - t.reshape(-1)).reshape(-1, 3)
+    rms = float(np.sqrt(np.mean(np.sum(resid**2, axis=1))))
+    return HingeResult(p, rest, rms, int(th.size), span)
 
 
 def measure_zero(relative_rotations: list[np.ndarray], frames_total: int) -> ZeroResult:

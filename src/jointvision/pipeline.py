@@ -4,21 +4,23 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .camera import CameraModel
-from .detect import DetectorSettings, MarkerDetector
+from .detect import DetectorSettings, MarkerDetection, MarkerDetector
 from .errors import ConfigError
-from .geometry import rotation_angle_deg
+from .geometry import invert_transform, rotation_angle_deg
 from .joint import (
     STATUS_BAD_FRAME,
     EstimatorSettings,
+    HingeResult,
     JointEstimate,
     JointEstimator,
     JointModel,
     ZeroResult,
+    fit_hinge,
     measure_zero,
 )
 from .markers import load_dictionary
@@ -89,6 +91,13 @@ def track(
         yield frame, est, row_for(frame, est, (now() - t0) * 1000.0, tracker.model)
 
 
+def _detect_frame(tracker: Tracker, frame: Frame) -> dict[int, MarkerDetection]:
+    h, w = frame.image.shape[:2]
+    if tracker._size != (w, h):
+        tracker._setup(w, h)
+    return {d.marker_id: d for d in tracker.detector.detect(frame.image)}
+
+
 def measure_zero_offset(
     source: FrameSource, tracker: Tracker, on_frame: Callable[[Frame, bool], None] | None = None
 ) -> ZeroResult:
@@ -96,19 +105,19 @@ def measure_zero_offset(
 
     Each frame offers up to four relative rotations (two planar solutions per marker). The robust average
     of every frame's best pair is refined by choosing, per frame, the pair closest to it, and averaging
-    again (geodesic median, outliers dropped); the spread is the RMS distance to the result.
+    again (geodesic median, outliers dropped); the spread is the RMS distance to the result. With that
+    zero, each frame is fitted again under the hinge model at 0 deg to locate the distal marker in the
+    proximal frame (the median over frames is the rest offset).
     """
     pairs: list[list[np.ndarray]] = []
+    kept: list[tuple[MarkerDetection, MarkerDetection]] = []
     total = 0
     m = tracker.model
     for frame in source:
         total += 1
         found = False
         if frame.image is not None:
-            h, w = frame.image.shape[:2]
-            if tracker._size != (w, h):
-                tracker._setup(w, h)
-            dets = {d.marker_id: d for d in tracker.detector.detect(frame.image)}
+            dets = _detect_frame(tracker, frame)
             if m.proximal_id in dets and m.distal_id in dets:
                 K = tracker.estimator.K
                 pp = estimate_marker_pose(m.proximal_id, dets[m.proximal_id].corners_ideal_px, m.marker_mm, K)
@@ -116,6 +125,7 @@ def measure_zero_offset(
                 cands = [sp.R.T @ sd.R for sp in pp.solutions for sd in pd.solutions]
                 if cands:
                     pairs.append(cands)
+                    kept.append((dets[m.proximal_id], dets[m.distal_id]))
                     found = True
         if on_frame is not None:
             on_frame(frame, found)
@@ -123,4 +133,37 @@ def measure_zero_offset(
         raise ConfigError(f"none of the {total} frames showed both markers {m.proximal_id} and {m.distal_id}")
     first = measure_zero([c[0] for c in pairs], total)
     closest = [min(c, key=lambda R: rotation_angle_deg(first.prox_R_dist.T @ R)) for c in pairs]
-    return measure_zero(closest, total)
+    result = measure_zero(closest, total)
+    zeroed = replace(m.with_zero(result.prox_R_dist, result.spread_deg, result.frames_used), limits_deg=(-5, 5))
+    est = JointEstimator(zeroed, tracker.estimator.K, EstimatorSettings(hold_s=0.0))
+    offsets = []
+    for dp, dd in kept:
+        e = est.estimate([dp, dd])
+        if e.has_angle and e.status == "ok":
+            offsets.append(invert_transform(e.cam_T_prox)[:3, :3] @ (e.cam_T_dist[:3, 3] - e.cam_T_prox[:3, 3]))
+    if offsets:
+        result.rest_offset_mm = np.median(np.array(offsets), axis=0)
+    return result
+
+
+def measure_hinge(
+    source: FrameSource, tracker: Tracker, on_frame: Callable[[Frame, bool], None] | None = None,
+    max_sigma_deg: float = 0.5,
+) -> HingeResult:
+    """Locate the hinge from a motion over a range of angles (the model's zero must be known).
+
+    Every frame is tracked with the rotation-only hinge model; frames whose angle is well determined
+    (``sigma_deg`` <= ``max_sigma_deg``) give the distal marker's position in the proximal frame, and the
+    pin-joint geometry is fitted to those positions (``fit_hinge``).
+    """
+    base = replace(tracker.model, hinge_point_mm=None, rest_offset_mm=None, limits_deg=(-180.0, 180.0))
+    plain = Tracker(base, tracker.camera, tracker.detector_settings, EstimatorSettings(hold_s=0.0))
+    angles, offsets = [], []
+    for frame, est, _ in track(source, plain):
+        use = est is not None and est.status == "ok" and est.sigma_deg <= max_sigma_deg
+        if use:
+            angles.append(est.angle_deg)
+            offsets.append(invert_transform(est.cam_T_prox)[:3, :3] @ (est.cam_T_dist[:3, 3] - est.cam_T_prox[:3, 3]))
+        if on_frame is not None:
+            on_frame(frame, use)
+    return fit_hinge(np.array(angles), np.array(offsets), np.asarray(base.axis))

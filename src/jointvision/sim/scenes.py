@@ -68,13 +68,21 @@ def to_camera_model(cam: SimCamera) -> CameraModel:
     return CameraModel(np.array(cam.K), np.array(cam.dist), cam.width, cam.height)
 
 
+def instrument(axis: str, mount_error_deg: tuple[float, float, float] | None = None) -> InstrumentGeometry:
+    """The simulated instrument bending about ``axis`` ('y' or 'z'), its distal marker glued
+    ``mount_error_deg`` off (default SIM_MOUNT_ERROR_DEG)."""
+    mount = SIM_MOUNT_ERROR_DEG if mount_error_deg is None else mount_error_deg
+    return replace(GEOMETRIES[axis], mount_error_deg=tuple(mount))
+
+
 def random_views(
-    spec: SceneSpec, axis: str, n: int, seed: int = 0, angle_range_deg: tuple[float, float] = (-40.0, 40.0)
+    spec: SceneSpec, axis: str, n: int, seed: int = 0, angle_range_deg: tuple[float, float] = (-40.0, 40.0),
+    geometry: InstrumentGeometry | None = None,
 ) -> Iterator[SimFrame]:
     """``n`` independent frames: random view within the scene's ranges, random angle, fresh noise."""
     rng = np.random.default_rng(seed)
     cam = sim_camera(spec.width, spec.height)
-    geom = GEOMETRIES[axis]
+    geom = geometry or GEOMETRIES[axis]
     target = (geom.spacing_mm / 2, 0.0, 0.0)
     for _ in range(n):
         cam_T_prox = look_at(
@@ -108,12 +116,12 @@ class Motion:
 
 
 def sequence(
-    motion: Motion, axis: str = "y", scene: str = "near", seed: int = 0, distance_mm: float | None = None,
-    oblique_deg: float = 22.0, azimuth_deg: float = 30.0, occlude: dict[int, tuple[float, float]] | None = None,
-    geometry: InstrumentGeometry | None = None,
+    motion: Motion, axis: str = "y", scene: str | SceneSpec = "near", seed: int = 0,
+    distance_mm: float | None = None, oblique_deg: float = 22.0, azimuth_deg: float = 30.0,
+    occlude: dict[int, tuple[float, float]] | None = None, geometry: InstrumentGeometry | None = None,
 ) -> Iterator[tuple[float, SimFrame]]:
     """Frames of a motion seen by a fixed camera. ``occlude``: marker id -> (start_s, end_s) hidden."""
-    spec = SCENES[scene]
+    spec = SCENES[scene] if isinstance(scene, str) else scene
     rng = np.random.default_rng(seed)
     cam = sim_camera(spec.width, spec.height)
     geom = geometry or GEOMETRIES[axis]

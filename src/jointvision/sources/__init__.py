@@ -10,7 +10,7 @@ from __future__ import annotations
 import glob as globmod
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
@@ -170,21 +170,22 @@ class CameraCapture:
 class SimSource:
     """The built-in simulated instrument (``SOURCE`` = ``sim``): frames carry the true angle."""
 
-    def __init__(self, motion: object | None = None, axis: str = "y", scene: str = "near", seed: int = 0,
+    def __init__(self, motion: object | None = None, axis: str = "y", scene: object = "near", seed: int = 0,
                  occlude: dict[int, tuple[float, float]] | None = None,
                  mount_error_deg: tuple[float, float, float] | None = None) -> None:
-        from ..sim.scenes import GEOMETRIES, SCENES, SIM_MOUNT_ERROR_DEG, Motion, sim_camera, to_camera_model
+        """``scene``: a name of ``jointvision.sim.scenes.SCENES`` or a ``SceneSpec``."""
+        from ..sim.scenes import SCENES, Motion, instrument, sim_camera, to_camera_model
 
-        if scene not in SCENES:
-            raise SourceError(f"unknown simulated scene {scene!r}: use one of {', '.join(SCENES)}")
+        if isinstance(scene, str):
+            if scene not in SCENES:
+                raise SourceError(f"unknown simulated scene {scene!r}: use one of {', '.join(SCENES)}")
+            scene = SCENES[scene]
         if axis not in ("y", "z"):
             raise SourceError(f"the simulated instrument bends about y or z, not {axis!r}")
         self.motion = motion if motion is not None else Motion()
         self.axis, self.scene, self.seed, self.occlude = axis, scene, seed, occlude
-        mount = SIM_MOUNT_ERROR_DEG if mount_error_deg is None else tuple(mount_error_deg)
-        self.geometry = replace(GEOMETRIES[axis], mount_error_deg=mount)
-        spec = SCENES[scene]
-        self.camera = to_camera_model(sim_camera(spec.width, spec.height))
+        self.geometry = instrument(axis, mount_error_deg)
+        self.camera = to_camera_model(sim_camera(scene.width, scene.height))
         self._n = len(self.motion.angles()[0])
 
     def __len__(self) -> int:
