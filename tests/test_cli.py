@@ -117,6 +117,22 @@ def test_corrupt_image_is_flagged_not_fatal(scene, tmp_path):
     assert "corrupt" in rows[2]["error"] and rows[2]["file"].endswith("m001b.png")
 
 
+def test_image_of_wrong_size_is_flagged(scene, tmp_path):
+    root, _ = scene
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    first = sorted((root / "move").iterdir())[0]
+    (folder / "a.png").write_bytes(first.read_bytes())
+    cv2.imwrite(str(folder / "b.png"), np.full((300, 300), 128, np.uint8))
+    r = runner.invoke(app, ["track", str(folder), "--camera", str(root / "camera.yaml"), "--out",
+                            str(tmp_path / "a.csv")])
+    assert r.exit_code == 0, r.output
+    rows = _read(tmp_path / "a.csv")
+    assert [x["status"] for x in rows] == ["ok", "bad_frame"]
+    assert "aspect ratio" in rows[1]["error"]
+    assert "1 of 2 frames could not be processed" in r.output
+
+
 @pytest.mark.parametrize(
     "args,message",
     [

@@ -255,6 +255,10 @@ def _run_track(
         src.close()
         if sink is not None:
             sink.close()
+    bad = [r for r in rows if r.get("status") == "bad_frame"]
+    if bad:
+        err.print(f"warning: {len(bad)} of {len(rows)} frames could not be processed "
+                  f"(first: frame {bad[0]['frame']}: {bad[0].get('error')})", highlight=False)
     return rows
 
 

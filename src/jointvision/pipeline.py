@@ -10,7 +10,7 @@ import numpy as np
 
 from .camera import CameraModel
 from .detect import DetectorSettings, MarkerDetection, MarkerDetector
-from .errors import ConfigError
+from .errors import CalibrationError, ConfigError
 from .geometry import invert_transform, rotation_angle_deg
 from .joint import (
     STATUS_BAD_FRAME,
@@ -87,7 +87,12 @@ def track(
     """Process every frame of ``source`` in order; yields (frame, estimate or None, CSV row)."""
     for frame in source:
         t0 = now()
-        est = tracker.process(frame.image, frame.t_s) if frame.image is not None else None
+        est = None
+        if frame.image is not None:
+            try:
+                est = tracker.process(frame.image, frame.t_s)
+            except CalibrationError as exc:  # e.g. an image of another size than the camera's
+                frame.error = str(exc)
         yield frame, est, row_for(frame, est, (now() - t0) * 1000.0, tracker.model)
 
 
