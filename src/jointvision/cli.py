@@ -130,6 +130,25 @@ def _progress() -> Progress:
     )
 
 
+def _measure_with_progress(
+    name: str, src: FrameSource, tracker: Tracker, measure: Callable[..., Any], label: str
+) -> Any:
+    """Run ``measure(src, tracker, on_frame)`` with a progress bar counting the frames it could use."""
+    total = len(src) if hasattr(src, "__len__") else None
+    with _progress() as prog:
+        task = prog.add_task(name, total=total, info="")
+        used = [0]
+
+        def on_frame(frame: Any, ok: bool) -> None:
+            used[0] += ok
+            prog.update(task, advance=1, info=f"{label} {used[0]}")
+
+        try:
+            return measure(src, tracker, on_frame)
+        finally:
+            src.close()
+
+
 @app.command()
 @_cli_errors
 def zero(
@@ -149,20 +168,7 @@ def zero(
     model = _model(joint, dictionary, proximal_id, distal_id, marker_mm, axis)
     motion = Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15)
     src, cam = _open(source, model, camera, fps, motion, "near", sim_seed)
-    tracker = Tracker(model, cam)
-    total = len(src) if hasattr(src, "__len__") else None
-    with _progress() as prog:
-        task = prog.add_task("zero", total=total, info="")
-        seen = {"both": 0}
-
-        def on_frame(frame: Any, found: bool) -> None:
-            seen["both"] += found
-            prog.update(task, advance=1, info=f"both markers in {seen['both']}")
-
-        try:
-            res = measure_zero_offset(src, tracker, on_frame)
-        finally:
-            src.close()
+    res = _measure_with_progress("zero", src, Tracker(model, cam), measure_zero_offset, "both markers in")
     model = model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used, res.rest_offset_mm)
     save_joint(model, out_path)
     z = ", ".join(f"{v:.3f}" for v in model.zero_rotvec_deg)
@@ -197,19 +203,7 @@ def hinge(
     model = load_joint(joint)
     motion = Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2)
     src, cam = _open(source, model, camera, fps, motion, "near", sim_seed)
-    total = len(src) if hasattr(src, "__len__") else None
-    with _progress() as prog:
-        task = prog.add_task("hinge", total=total, info="")
-        used = {"n": 0}
-
-        def on_frame(frame: Any, ok: bool) -> None:
-            used["n"] += ok
-            prog.update(task, advance=1, info=f"{used['n']} frames used")
-
-        try:
-            res = measure_hinge(src, Tracker(model, cam), on_frame)
-        finally:
-            src.close()
+    res = _measure_with_progress("hinge", src, Tracker(model, cam), measure_hinge, "frames used:")
     p = ", ".join(f"{v:.2f}" for v in res.hinge_point_mm)
     if res.rms_mm > HINGE_MAX_RMS_MM:
         raise ConfigError(
