@@ -120,11 +120,12 @@ def _edge_points(
 
 def refine_corners_lines(
     gray: np.ndarray, corners_px: np.ndarray, camera: CameraModel | None, search_px: float = 3.0,
-    passes: int = 2,
+    passes: int = 2, origin: tuple[int, int] = (0, 0),
 ) -> tuple[np.ndarray, np.ndarray, float] | None:
     """Refine a marker's four corners by edge-line fitting.
 
-    gray : float32 image; corners_px : (4, 2) initial corners (distorted pixels).
+    gray : float32 image, or a crop of it whose top-left pixel is ``origin`` in the full image;
+    corners_px : (4, 2) initial corners (distorted pixels of the full image).
     Returns (corners_px (4, 2), corners_ideal_px (4, 2), edge_rms_px) or None when an edge is not found.
     """
     corners = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
@@ -133,10 +134,10 @@ def refine_corners_lines(
     for p in range(passes):
         side_len = np.mean(np.linalg.norm(corners - np.roll(corners, -1, 0), axis=1))
         search = min(search_px if p == 0 else search_px * 0.6, max(1.0, 0.18 * side_len))
-        sides = _edge_points(gray, corners, search)
+        sides = _edge_points(gray, corners - origin, search)
         if min(len(pts) for pts, _ in sides) < 4:
             return None
-        allpts = np.vstack([pts for pts, _ in sides])
+        allpts = np.vstack([pts for pts, _ in sides]) + origin
         und_all = camera.undistort_points(allpts) if camera is not None else allpts
         splits = np.cumsum([len(pts) for pts, _ in sides])[:-1]
         lines = []
@@ -251,12 +252,15 @@ class MarkerDetector:
 
     def _refine(self, gray: np.ndarray, found: dict[int, np.ndarray]) -> list[MarkerDetection]:
         out = []
-        grayf = None
+        h, w = gray.shape
+        pad = int(np.ceil(self.settings.edge_search_px)) + 8
         for i, c in sorted(found.items()):
             if self.settings.refine == "lines":
-                if grayf is None:
-                    grayf = gray.astype(np.float32)
-                res = refine_corners_lines(grayf, c, self.camera, self.settings.edge_search_px)
+                # work on a float copy of the marker's neighbourhood only (cheap on large frames)
+                x0, y0 = np.maximum(np.floor(c.min(0)).astype(int) - pad, 0)
+                x1, y1 = np.minimum(np.ceil(c.max(0)).astype(int) + pad + 1, (w, h))
+                crop = gray[y0:y1, x0:x1].astype(np.float32)
+                res = refine_corners_lines(crop, c, self.camera, self.settings.edge_search_px, origin=(x0, y0))
                 if res is not None:
                     cd, ci, rms = res
                     if np.max(np.linalg.norm(cd - c, axis=1)) < 3.0:

@@ -232,36 +232,48 @@ class _Candidate:
 
 
 def _project_jac(X: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pinhole projection of camera-frame points X (n, 3) -> (uv (n, 2), d uv / d X (n, 2, 3))."""
+    """Pinhole projection of camera-frame points X (..., 3) -> (uv (..., 2), d uv / d X (..., 2, 3))."""
     fx, fy = K[0, 0], K[1, 1]
-    iz = 1.0 / X[:, 2]
-    uv = np.stack([fx * X[:, 0] * iz + K[0, 2], fy * X[:, 1] * iz + K[1, 2]], axis=1)
-    D = np.zeros((X.shape[0], 2, 3))
-    D[:, 0, 0] = fx * iz
-    D[:, 0, 2] = -fx * X[:, 0] * iz**2
-    D[:, 1, 1] = fy * iz
-    D[:, 1, 2] = -fy * X[:, 1] * iz**2
+    iz = 1.0 / X[..., 2]
+    x, y = X[..., 0] * iz, X[..., 1] * iz
+    uv = np.stack([fx * x + K[0, 2], fy * y + K[1, 2]], axis=-1)
+    D = np.zeros(X.shape[:-1] + (2, 3))
+    D[..., 0, 0] = fx * iz
+    D[..., 0, 2] = -fx * x * iz
+    D[..., 1, 1] = fy * iz
+    D[..., 1, 2] = -fy * y * iz
     return uv, D
 
 
-def _skew_rows(V: np.ndarray) -> np.ndarray:
-    """Cross-product matrices of the rows of V (n, 3) -> (n, 3, 3)."""
-    S = np.zeros((V.shape[0], 3, 3))
-    S[:, 0, 1], S[:, 0, 2] = -V[:, 2], V[:, 1]
-    S[:, 1, 0], S[:, 1, 2] = V[:, 2], -V[:, 0]
-    S[:, 2, 0], S[:, 2, 1] = -V[:, 1], V[:, 0]
-    return S
+def _cross_jac(D: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """D @ (-[V]x) for D (..., 2, 3) and V (..., 3): the Jacobian of a left rotation increment."""
+    # -[V]x = [[0, V2, -V1], [-V2, 0, V0], [V1, -V0, 0]]
+    v0, v1, v2 = V[..., None, 0], V[..., None, 1], V[..., None, 2]
+    d0, d1, d2 = D[..., 0], D[..., 1], D[..., 2]
+    return np.stack([-d1 * v2 + d2 * v1, d0 * v2 - d2 * v0, -d0 * v1 + d1 * v0], axis=-1)
+
+
+def _rotvecs_to_matrices(r: np.ndarray) -> np.ndarray:
+    """Rodrigues for a batch of rotation vectors (B, 3) -> (B, 3, 3)."""
+    theta = np.linalg.norm(r, axis=1)
+    safe = np.where(theta < 1e-12, 1.0, theta)
+    k = r / safe[:, None]
+    K = np.zeros((r.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(theta)[:, None, None], (1.0 - np.cos(theta))[:, None, None]
+    return np.eye(3) + s * K + c * (K @ K)
 
 
 @dataclass
 class _HingeFit:
-    """Gauss-Newton / Levenberg-Marquardt fit of both marker poses under the hinge model.
+    """Levenberg-Marquardt fit of both marker poses under the hinge model, for a batch of starting points.
 
-    State: cam_R_prox (updated on the left by exp(delta)), cam_t_prox, theta, cam_t_dist. The distal rotation
-    is always cam_R_prox Rot(axis, theta) zero_R. When the hinge geometry is known (``hinge_point`` on the
+    State per start: cam_R_prox (updated on the left by exp(delta)), cam_t_prox, theta, cam_t_dist. The distal
+    rotation is cam_R_prox Rot(axis, theta) zero_R. When the hinge geometry is known (``hinge_point`` on the
     axis and ``rest``, the distal marker origin at 0 deg, both in the proximal frame), the distal position
-    follows from theta as well: p + Rot(axis, theta) (rest - p). Without ``mp`` (proximal corners) the
-    proximal pose is held fixed and only theta (and the distal translation, if free) is fitted.
+    follows from theta too: p + Rot(axis, theta) (rest - p). Without proximal corners the proximal pose is
+    held fixed and only theta (and the distal translation, if free) is fitted.
     """
 
     K: np.ndarray
@@ -278,15 +290,16 @@ class _HingeFit:
         if self.pinned:
             self._q = self._q + (np.asarray(self.rest) - np.asarray(self.hinge_point))
         self._a_x_q = np.cross(self.axis, self._q)  # d(Rot(a, theta) q)/d theta, before rotation
+        a = self.axis
+        self._ax = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+    def _axis_rotations(self, theta: np.ndarray) -> np.ndarray:
+        """Rot(axis, theta) for a batch of angles (B,) -> (B, 3, 3)."""
+        s, c = np.sin(theta)[:, None, None], (1.0 - np.cos(theta))[:, None, None]
+        return np.eye(3) + s * self._ax + c * (self._ax @ self._ax)
 
     def rotations(self, Rp: np.ndarray, theta: float) -> np.ndarray:
         return Rp @ axis_angle_matrix(self.axis, theta) @ self.zero_R
-
-    def distal_translation(self, Rp: np.ndarray, tp: np.ndarray, theta: float) -> np.ndarray:
-        """cam_t_dist implied by the hinge geometry (pinned model only)."""
-        p = np.asarray(self.hinge_point)
-        A = axis_angle_matrix(self.axis, theta)
-        return Rp @ (p + A @ (np.asarray(self.rest) - p)) + tp
 
     def _columns(self, free_prox: bool) -> tuple[int, int]:
         """(number of parameters, index of theta)."""
@@ -294,94 +307,115 @@ class _HingeFit:
         return th + 1 + (0 if self.pinned else 3), th
 
     def residuals(
-        self, Rp: np.ndarray, tp: np.ndarray, theta: float, td: np.ndarray, mp: np.ndarray | None,
+        self, Rp: np.ndarray, tp: np.ndarray, theta: np.ndarray, td: np.ndarray, mp: np.ndarray | None,
         md: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals (px) and Jacobian; columns [delta(3), tp(3) if mp is given][theta][td(3) if not pinned]."""
+        """Residuals (B, m) in px and Jacobians (B, m, n); columns [delta(3), tp(3) if mp][theta][td(3)]."""
         free_prox = mp is not None
         ncols, th = self._columns(free_prox)
-        r = np.empty(16 if free_prox else 8)
-        J = np.zeros((r.size, ncols))
+        B = theta.shape[0]
+        nres = 16 if free_prox else 8
+        r = np.empty((B, nres))
+        J = np.zeros((B, nres, ncols))
         row = 0
         if free_prox:
-            Xp = self.obj @ Rp.T + tp
-            uv, D = _project_jac(Xp, self.K)
-            Jb = J[0:8].reshape(4, 2, ncols)
-            Jb[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xp - tp))
-            Jb[:, :, 3:6] = D
-            r[0:8] = (uv - mp).reshape(-1)
+            V = np.einsum("ij,bkj->bik", self.obj, Rp)  # Rp obj, (B, 4, 3)
+            uv, D = _project_jac(V + tp[:, None, :], self.K)
+            Jb = J[:, 0:8].reshape(B, 4, 2, ncols)
+            Jb[..., 0:3] = _cross_jac(D, V)
+            Jb[..., 3:6] = D
+            r[:, 0:8] = (uv - mp).reshape(B, 8)
             row = 8
-        RA = Rp @ axis_angle_matrix(self.axis, theta)
+        RA = Rp @ self._axis_rotations(theta)
+        V = np.einsum("ij,bkj->bik", self._q, RA)  # (B, 4, 3)
         if self.pinned:
-            origin = Rp @ np.asarray(self.hinge_point) + tp
+            hp = np.einsum("j,bkj->bk", np.asarray(self.hinge_point), Rp)
+            V = V + hp[:, None, :]
+            origin = tp
         else:
             origin = td
-        Xd = self._q @ RA.T + origin
-        uv, D = _project_jac(Xd, self.K)
-        Jb = J[row:row + 8].reshape(4, 2, ncols)
+        uv, D = _project_jac(V + origin[:, None, :], self.K)
+        Jb = J[:, row:row + 8].reshape(B, 4, 2, ncols)
         if free_prox:
-            Jb[:, :, 0:3] = -np.einsum("nij,njk->nik", D, _skew_rows(Xd - tp if self.pinned else Xd - td))
+            Jb[..., 0:3] = _cross_jac(D, V)
             if self.pinned:
-                Jb[:, :, 3:6] = D
-        Jb[:, :, th] = np.einsum("nij,nj->ni", D, self._a_x_q @ RA.T)
+                Jb[..., 3:6] = D
+        dX = np.einsum("ij,bkj->bik", self._a_x_q, RA)
+        Jb[..., th] = np.einsum("bnij,bnj->bni", D, dX)
         if not self.pinned:
-            Jb[:, :, th + 1:th + 4] = D
-        r[row:row + 8] = (uv - md).reshape(-1)
+            Jb[..., th + 1:th + 4] = D
+        r[:, row:row + 8] = (uv - md).reshape(B, 8)
         return r, J
 
     def fit(
-        self, Rp: np.ndarray, tp: np.ndarray, theta: float, td: np.ndarray, mp: np.ndarray | None,
-        md: np.ndarray, iters: int = 20,
-    ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float, float]:
-        """Returns (Rp, tp, theta, td, cost, var_theta_unit) where var_theta_unit is (J^T J)^-1 at theta."""
+        self, Rp: np.ndarray, tp: np.ndarray, theta: np.ndarray, td: np.ndarray, mp: np.ndarray | None,
+        md: np.ndarray, iters: int = 20, drop_floor: float = 0.05**2,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Fit every start of the batch (Rp (B, 3, 3), tp (B, 3), theta (B,), td (B, 3)).
+
+        Returns (Rp, tp, theta, td, cost (B,), var_theta_unit (B,)); var_theta_unit is (J^T J)^-1 at theta.
+        ``drop_floor``: squared corner noise (px^2) below which cost differences are not worth pursuing."""
         free_prox = mp is not None
-        state = (Rp, tp.copy(), float(theta), td.copy())
+        n, th_col = self._columns(free_prox)
+        state = [Rp.copy(), tp.copy(), theta.astype(float).copy(), td.copy()]
         r, J = self.residuals(*state, mp, md)
-        cost = float(r @ r)
-        lam = 1e-6
-        _, th_col = self._columns(free_prox)
-        converged = False
-        for _ in range(iters):
-            JtJ, g = J.T @ J, J.T @ r
-            accepted = False
-            for _ in range(6):
-                try:
-                    dx = -np.linalg.solve(JtJ + lam * np.diag(np.diag(JtJ) + 1e-12), g)
-                except np.linalg.LinAlgError:
-                    lam *= 10
-                    continue
-                new = self._step(state, dx, free_prox)
-                rn, Jn = self.residuals(*new, mp, md)
-                cn = float(rn @ rn)
-                if cn <= cost:
-                    converged = cost - cn <= 1e-7 * cost + 1e-12
-                    state, r, J, cost = new, rn, Jn, cn
-                    lam = max(lam * 0.1, 1e-10)
-                    accepted = True
-                    break
-                lam *= 10
-            if not accepted or converged:
+        cost = np.einsum("bi,bi->b", r, r)
+        lam = np.full(cost.shape, 1e-6)
+        active = np.ones(cost.shape, bool)
+        eye = np.eye(n)
+        for it in range(iters):
+            JtJ = np.einsum("bij,bik->bjk", J, J)
+            g = np.einsum("bij,bi->bj", J, r)
+            diag = np.einsum("bii->bi", JtJ) + 1e-12
+            A = JtJ + lam[:, None, None] * diag[:, :, None] * eye
+            try:
+                dx = -np.linalg.solve(A, g[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                dx = -np.einsum("bij,bj->bi", np.linalg.pinv(A), g)
+            # stop where the linear model promises no worthwhile decrease; after a few iterations, also
+            # stop starts whose cost is far above the best one (they can neither win nor cause ambiguity)
+            active &= -np.einsum("bi,bi->b", g, dx) > 1e-8 * cost + 1e-12
+            if it >= 3:
+                active &= cost <= 25.0 * (cost.min() + 16 * drop_floor)
+            if not active.any():
                 break
+            dx[~active] = 0.0
+            new = self._step(state, dx, free_prox)
+            rn, Jn = self.residuals(*new, mp, md)
+            cn = np.einsum("bi,bi->b", rn, rn)
+            better = (cn <= cost) & active
+            # converged: the cost no longer falls, or the step no longer moves theta (1e-6 deg)
+            done = better & ((cost - cn <= 1e-7 * cost + 1e-12) | (np.abs(dx[:, th_col]) < 2e-8))
+            for k, (old, nw) in enumerate(zip(state, new, strict=True)):
+                state[k] = np.where(better.reshape((-1,) + (1,) * (old.ndim - 1)), nw, old)
+            r = np.where(better[:, None], rn, r)
+            J = np.where(better[:, None, None], Jn, J)
+            cost = np.where(better, cn, cost)
+            lam = np.where(better, np.maximum(lam * 0.1, 1e-10), lam * 10)
+            active &= ~done
+        JtJ = np.einsum("bij,bik->bjk", J, J)
         try:
-            var = float(np.linalg.inv(J.T @ J)[th_col, th_col])
+            var = np.linalg.inv(JtJ)[:, th_col, th_col]
         except np.linalg.LinAlgError:
-            var = float("inf")
+            var = np.full(cost.shape, np.inf)
         Rp, tp, theta, td = state
         if self.pinned:
-            td = self.distal_translation(Rp, tp, theta)
+            A = self._axis_rotations(theta)
+            p = np.asarray(self.hinge_point)
+            td = np.einsum("bij,bj->bi", Rp, p + np.einsum("bij,j->bi", A, np.asarray(self.rest) - p)) + tp
         return Rp, tp, (theta + np.pi) % (2 * np.pi) - np.pi, td, cost, var
 
-    def _step(self, state: tuple, dx: np.ndarray, free_prox: bool) -> tuple:
+    def _step(self, state: list, dx: np.ndarray, free_prox: bool) -> list:
         Rp, tp, theta, td = state
         i = 0
         if free_prox:
-            Rp = rotvec_to_matrix(dx[0:3]) @ Rp
-            tp = tp + dx[3:6]
+            Rp = _rotvecs_to_matrices(dx[:, 0:3]) @ Rp
+            tp = tp + dx[:, 3:6]
             i = 6
-        theta = theta + dx[i]
+        theta = theta + dx[:, i]
         if not self.pinned:
-            td = td + dx[i + 1:i + 4]
-        return Rp, tp, theta, td
+            td = td + dx[:, i + 1:i + 4]
+        return [Rp, tp, theta, td]
 
 
 class JointEstimator:
@@ -424,16 +458,20 @@ class JointEstimator:
         s = self.settings
         return self._prev_angle, s.prior_sigma_deg + s.max_rate_deg_s * dt
 
-    def _fit_pair(self, ip: np.ndarray, idist: np.ndarray, sp: PoseSolution, sd: PoseSolution) -> _Candidate:
-        theta0, _ = self._relative_twist(sp.R, sd.R)
-        Rp, tp, theta, td, cost, var = self._fitter.fit(sp.R, sp.tvec, theta0, sd.tvec, ip, idist)
-        return _Candidate(cost, float(theta), (Rp, tp, td), math.sqrt(max(var, 0.0)))
-
-    def _fit_held(self, held: PoseSolution, ideal: np.ndarray, sol: PoseSolution) -> _Candidate:
-        """theta and the distal translation with the proximal pose fixed at ``held``."""
-        theta0, _ = self._relative_twist(held.R, sol.R)
-        Rp, tp, theta, td, cost, var = self._fitter.fit(held.R, held.tvec, theta0, sol.tvec, None, ideal)
-        return _Candidate(cost, float(theta), (Rp, tp, td), math.sqrt(max(var, 0.0)))
+    def _fit(self, starts: list[tuple[PoseSolution, PoseSolution]], mp: np.ndarray | None,
+             md: np.ndarray) -> list[_Candidate]:
+        """Fit the hinge model from each (proximal, distal) starting pose pair, all in one batch."""
+        Rp = np.array([sp.R for sp, _ in starts])
+        Rd = np.array([sd.R for _, sd in starts])
+        theta0 = np.array([self._relative_twist(a, b)[0] for a, b in zip(Rp, Rd, strict=True)])
+        tp = np.array([sp.tvec for sp, _ in starts])
+        td = np.array([sd.tvec for _, sd in starts])
+        floor = self.settings.corner_sigma_floor_px**2
+        Rp, tp, theta, td, cost, var = self._fitter.fit(Rp, tp, theta0, td, mp, md, drop_floor=floor)
+        return [
+            _Candidate(float(cost[k]), float(theta[k]), (Rp[k], tp[k], td[k]), math.sqrt(max(float(var[k]), 0.0)))
+            for k in range(len(starts))
+        ]
 
     def _decide(
         self, cands: list[_Candidate], dof: int, t_s: float | None
@@ -502,7 +540,7 @@ class JointEstimator:
         ip, idist = dets[m.proximal_id].corners_ideal_px, dets[m.distal_id].corners_ideal_px
         if not s.constrained:
             return self._estimate_unconstrained(pp, pd, t_s)
-        cands = [self._fit_pair(ip, idist, sp, sd) for sp in pp.solutions for sd in pd.solutions]
+        cands = self._fit([(sp, sd) for sp in pp.solutions for sd in pd.solutions], ip, idist)
         best, p_alt, alt_deg = self._decide(cands, self._dof_pair, t_s)
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
@@ -548,7 +586,7 @@ class JointEstimator:
         if held is None or t_s is None or s.hold_s <= 0 or t_s - held[1] > s.hold_s or not s.constrained:
             return JointEstimate(float("nan"), STATUS_MISSING_PROXIMAL)
         ideal = dets[m.distal_id].corners_ideal_px
-        cands = [self._fit_held(held[0], ideal, sol) for sol in poses[m.distal_id].solutions]
+        cands = self._fit([(held[0], sol) for sol in poses[m.distal_id].solutions], None, ideal)
         best, p_alt, alt_deg = self._decide(cands, self._dof_held, t_s)
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
