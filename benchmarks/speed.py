@@ -1,5 +1,8 @@
 """Frame rate of detection + estimation per resolution (single thread, frames rendered beforehand).
 
+The joint moves 2 deg per frame (60 deg/s at 30 fps) back and forth over three rendered frames; the first
+frame searches the whole image, the others the region around the markers of the frame before.
+
     python benchmarks/speed.py [--frames 60]
 """
 
@@ -26,13 +29,13 @@ def main() -> None:
     for w, h in ((640, 480), (1920, 1080), (3840, 2160)):
         cam = sim_camera(w, h)
         T = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
-        frames = [render(cam, geom, T, a, Imaging(supersample=2), rng).image for a in (-20.0, 0.0, 20.0)]
+        frames = [render(cam, geom, T, a, Imaging(supersample=2), rng).image for a in (0.0, 2.0, 4.0)]
         tracker = Tracker(JointModel(), to_camera_model(cam))
         times = []
         side = 0.0
         for i in range(args.frames):
             t0 = time.perf_counter()
-            est = tracker.process(frames[i % 3], i / 30)
+            est = tracker.process(frames[(0, 1, 2, 1)[i % 4]], i / 30)
             times.append((time.perf_counter() - t0) * 1000)
             side = np.mean([d.side_px for d in est.detections])
         t = np.array(times)

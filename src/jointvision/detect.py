@@ -90,7 +90,7 @@ def _edge_points(
     outward = np.einsum("ij,ij->i", n, p0 + side / 2 - corners.mean(0))
     n[outward < 0] *= -1
     margin = np.minimum(0.3, (search_px + 1.5) / length)
-    count = int(np.clip(length.min() * (1 - 2 * margin.max()), 6, 200))
+    count = int(np.clip(length.min() * (1 - 2 * margin.max()), 6, 100))
     t = margin[:, None] + np.linspace(0.0, 1.0, count)[None, :] * (1 - 2 * margin[:, None])  # (4, count)
     base = p0[:, None, :] + t[:, :, None] * side[:, None, :]  # (4, count, 2)
     step = 0.25
@@ -133,7 +133,7 @@ def refine_corners_lines(
     rms_all = 0.0
     for p in range(passes):
         side_len = np.mean(np.linalg.norm(corners - np.roll(corners, -1, 0), axis=1))
-        search = min(search_px if p == 0 else search_px * 0.6, max(1.0, 0.18 * side_len))
+        search = min(search_px if p == 0 else min(search_px, 3.0) * 0.6, max(1.0, 0.18 * side_len))
         sides = _edge_points(gray, corners - origin, search)
         if min(len(pts) for pts, _ in sides) < 4:
             return None
@@ -202,12 +202,16 @@ class MarkerDetector:
             setattr(params, name, type(getattr(params, name))(value))
         self._detector = cv2.aruco.ArucoDetector(dictionary.dictionary, params)
         self._roi: tuple[int, int, int, int] | None = None
+        self._scale = 1
 
     def reset(self) -> None:
         """Forget the tracked region (e.g. after a jump in the video)."""
         self._roi = None
 
-    def _raw_detect(self, gray: np.ndarray, x0: int = 0, y0: int = 0) -> dict[int, np.ndarray]:
+    def _raw_detect(self, gray: np.ndarray, x0: int = 0, y0: int = 0, scale: int = 1) -> dict[int, np.ndarray]:
+        """Detect in ``gray`` (a crop at (x0, y0) of the frame), on an image reduced ``scale`` times."""
+        if scale > 1:
+            gray = cv2.resize(gray, (gray.shape[1] // scale, gray.shape[0] // scale), interpolation=cv2.INTER_AREA)
         corners, ids, _ = self._detector.detectMarkers(gray)
         found: dict[int, np.ndarray] = {}
         if ids is None:
@@ -216,7 +220,7 @@ class MarkerDetector:
             i = int(i)
             if self.ids is not None and i not in self.ids:
                 continue
-            c = c.reshape(4, 2).astype(np.float64) + (x0, y0)
+            c = (c.reshape(4, 2).astype(np.float64) + 0.5) * scale - 0.5 + (x0, y0)
             if i in found:  # duplicate id: keep the larger
                 if cv2.contourArea(c.astype(np.float32)) <= cv2.contourArea(found[i].astype(np.float32)):
                     continue
@@ -228,42 +232,53 @@ class MarkerDetector:
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         h, w = gray.shape
         found: dict[int, np.ndarray] = {}
+        scale = 1
         if self.settings.roi_tracking and self._roi is not None:
             x0, y0, x1, y1 = self._roi
-            found = self._raw_detect(gray[y0:y1, x0:x1], x0, y0)
+            scale = self._scale
+            found = self._raw_detect(gray[y0:y1, x0:x1], x0, y0, scale)
+            if self.ids is not None and set(found) != self.ids:
+                found = {}
+        if not found and scale > 1:  # lost the region: the whole frame, still reduced
+            found = self._raw_detect(gray, 0, 0, scale)
             if self.ids is not None and set(found) != self.ids:
                 found = {}
         if not found:
+            scale = 1
             found = self._raw_detect(gray)
         if self.settings.roi_tracking:
             self._update_roi(found, w, h)
-        return self._refine(gray, found)
+        return self._refine(gray, found, scale)
 
     def _update_roi(self, found: dict[int, np.ndarray], w: int, h: int) -> None:
         if not found or (self.ids is not None and set(found) != self.ids):
             self._roi = None
             return
         pts = np.vstack(list(found.values()))
+        # large markers are found as well, and much faster, in a reduced image (the edge fit restores precision)
+        side = min(float(np.linalg.norm(c - np.roll(c, -1, 0), axis=1).min()) for c in found.values())
+        self._scale = int(np.clip(side // 64, 1, 4))
         lo, hi = pts.min(0), pts.max(0)
         c, half = (lo + hi) / 2, (hi - lo) / 2 * self.settings.roi_margin + 20
         x0, y0 = np.maximum(np.floor(c - half), 0).astype(int)
         x1, y1 = np.minimum(np.ceil(c + half), (w, h)).astype(int)
         self._roi = (int(x0), int(y0), int(x1), int(y1))
 
-    def _refine(self, gray: np.ndarray, found: dict[int, np.ndarray]) -> list[MarkerDetection]:
+    def _refine(self, gray: np.ndarray, found: dict[int, np.ndarray], scale: int = 1) -> list[MarkerDetection]:
         out = []
         h, w = gray.shape
-        pad = int(np.ceil(self.settings.edge_search_px)) + 8
+        search = max(self.settings.edge_search_px, 1.5 * scale + 1.0)  # corners from a reduced image are coarser
+        pad = int(np.ceil(search)) + 8
         for i, c in sorted(found.items()):
             if self.settings.refine == "lines":
                 # work on a float copy of the marker's neighbourhood only (cheap on large frames)
                 x0, y0 = np.maximum(np.floor(c.min(0)).astype(int) - pad, 0)
                 x1, y1 = np.minimum(np.ceil(c.max(0)).astype(int) + pad + 1, (w, h))
                 crop = gray[y0:y1, x0:x1].astype(np.float32)
-                res = refine_corners_lines(crop, c, self.camera, self.settings.edge_search_px, origin=(x0, y0))
+                res = refine_corners_lines(crop, c, self.camera, search, origin=(x0, y0))
                 if res is not None:
                     cd, ci, rms = res
-                    if np.max(np.linalg.norm(cd - c, axis=1)) < 3.0:
+                    if np.max(np.linalg.norm(cd - c, axis=1)) < search:
                         out.append(MarkerDetection(i, cd, ci, rms))
                         continue
             ideal = self.camera.undistort_points(c) if self.camera is not None else c.copy()
