@@ -23,7 +23,7 @@ import numpy as np
 
 from jointvision.detect import MarkerDetector
 from jointvision.geometry import swing_twist
-from jointvision.joint import JointEstimator, JointModel
+from jointvision.joint import PIN_MAX_RMS_MM, JointEstimator, JointModel
 from jointvision.markers import load_dictionary
 from jointvision.pipeline import Tracker, measure_hinge, measure_zero_offset
 from jointvision.pose import marker_object_points
@@ -73,6 +73,13 @@ def calibrate(spec, axis: str, seed: int) -> JointModel:
     return model.with_hinge(h.hinge_point_mm, h.rest_offset_mm, h.rms_mm)
 
 
+def as_saved(model: JointModel) -> JointModel:
+    """What 'jointvision hinge' keeps: the hinge only when the pin-joint model fits."""
+    if model.hinge_rms_mm is not None and model.hinge_rms_mm > PIN_MAX_RMS_MM:
+        return replace(model, hinge_point_mm=None)
+    return model
+
+
 def _stats(err: list[float], flagged: int, frames: int) -> dict[str, float]:
     e = np.array(err)
     return {
@@ -91,6 +98,7 @@ def run(scene: str, axis: str, frames: int, seed: int, supersample: int) -> dict
     models = {
         "pinned": pinned,
         "rotation": replace(pinned, hinge_point_mm=None, rest_offset_mm=None),
+        "saved": as_saved(pinned),
     }
     ax = np.asarray(pinned.axis)
     naive_det = cv2.aruco.ArucoDetector(d.dictionary, cv2.aruco.DetectorParameters())
@@ -104,7 +112,7 @@ def run(scene: str, axis: str, frames: int, seed: int, supersample: int) -> dict
         for name, model in models.items():
             t0 = time.perf_counter()
             est = JointEstimator(model, cam.K).estimate(dets)
-            if name == "pinned":
+            if name == "saved":
                 ms.append((time.perf_counter() - t0) * 1000)
             if est.has_angle:
                 err[name].append(est.angle_deg - f.angle_deg)
@@ -115,7 +123,7 @@ def run(scene: str, axis: str, frames: int, seed: int, supersample: int) -> dict
             nerr.append(a - f.angle_deg)
     out = {k: _stats(err[k], flagged[k], frames) for k in models}
     out["naive"] = _stats(nerr, 0, frames)
-    out["pinned"]["ms"] = float(np.median(ms))
+    out["saved"]["ms"] = float(np.median(ms))
     out["pinned"]["hinge_rms_mm"] = pinned.hinge_rms_mm
     return out
 
@@ -134,16 +142,17 @@ def main() -> None:
         n = args.frames if scene != "hd" else max(20, args.frames // 4)
         for axis in args.axes:
             r = run(scene, axis, n, args.seed, args.supersample)
-            for name in ("pinned", "rotation", "naive"):
+            for name in ("saved", "pinned", "rotation", "naive"):
                 x = r[name]
                 print(f"{scene:<6}{axis:<5}{name:<10}{x['rms']:9.3f}{x['max']:9.3f}{x['measured']:10.1%}"
                       f"{x['flagged']:8.1%}", flush=True)
-            print(f"{'':<11}estimation {r['pinned']['ms']:.1f} ms/frame (median), hinge fit misfit "
+            print(f"{'':<11}estimation {r['saved']['ms']:.1f} ms/frame (median), hinge fit misfit "
                   f"{r['pinned']['hinge_rms_mm']:.3f} mm", flush=True)
     print("targets: near RMS <= 0.12, max <= 0.4; far RMS <= 1.5, max <= 5, >= 98% measured; "
           "hd RMS <= 0.04, max <= 0.1 (deg)")
-    print("models: pinned = zero and hinge measured by 'zero' and 'hinge'; rotation = the same zero, hinge "
-          "point unknown; naive = the reference work's algorithm with the same zero")
+    print("models: saved = what 'zero' and 'hinge' write (the hinge only where its misfit is <= "
+          f"{PIN_MAX_RMS_MM} mm); pinned = with the hinge regardless; rotation = the same zero, no hinge; "
+          "naive = the reference work's algorithm with the same zero")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from .camera import CameraModel, load_camera
 from .errors import ConfigError, JointVisionError
 from .geometry import parse_axis
-from .joint import JointModel, load_joint, save_joint
+from .joint import PIN_MAX_RMS_MM, JointModel, load_joint, save_joint
 from .markers import DEFAULT_DICTIONARY, load_dictionary
 from .outputs import CsvSink
 from .pipeline import Tracker, measure_hinge, measure_zero_offset, track
@@ -58,17 +58,25 @@ CameraOpt = Annotated[
     Path | None,
     typer.Option("--camera", help="Camera file: OpenCV YAML or ROS camera_info YAML (optional for 'sim')."),
 ]
-JointOpt = Annotated[Path | None, typer.Option("--joint", help="Joint file (TOML) written by 'jointvision zero'.")]
+JointOpt = Annotated[
+    Path | None, typer.Option("--joint", help="Joint file (TOML) written by 'jointvision zero' (and 'hinge').")
+]
 DictOpt = Annotated[
     str | None,
-    typer.Option("--dictionary", help=f"Predefined dictionary name or dictionary YAML file [{DEFAULT_DICTIONARY}]."),
+    typer.Option(
+        "--dictionary", help=f"Predefined dictionary name or dictionary YAML file (default {DEFAULT_DICTIONARY})."
+    ),
 ]
-ProxOpt = Annotated[int | None, typer.Option("--proximal-id", help="Id of the proximal marker [30].")]
-DistOpt = Annotated[int | None, typer.Option("--distal-id", help="Id of the distal marker [42].")]
-SizeOpt = Annotated[float | None, typer.Option("--marker-mm", help="Marker side in mm, black border included [9].")]
+ProxOpt = Annotated[int | None, typer.Option("--proximal-id", help="Id of the proximal marker (default 30).")]
+DistOpt = Annotated[int | None, typer.Option("--distal-id", help="Id of the distal marker (default 42).")]
+SizeOpt = Annotated[
+    float | None, typer.Option("--marker-mm", help="Marker side in mm, black border included (default 9).")
+]
 AxisOpt = Annotated[
     str | None,
-    typer.Option("--axis", help="Hinge axis in the proximal marker frame: x, y, z, -x, -y, -z or 'ax,ay,az' [y]."),
+    typer.Option(
+        "--axis", help="Hinge axis in the proximal marker frame: x, y, z, -x, -y, -z or 'ax,ay,az' (default y)."
+    ),
 ]
 FpsOpt = Annotated[float | None, typer.Option("--fps", help="Frame rate of an image sequence, for t_s.")]
 SimMotionOpt = Annotated[str, typer.Option("--sim-motion", help="sim source: 'smooth' or 'sweep'.")]
@@ -182,16 +190,14 @@ def zero(
               "(more accurate angles), or track now", highlight=False)
 
 
-#: largest RMS misfit of the pin-joint model accepted by 'hinge' (mm)
-HINGE_MAX_RMS_MM = 0.25
-
-
 @app.command()
 @_cli_errors
 def hinge(
     source: SourceArg,
     joint: Annotated[Path, typer.Option("--joint", help="Joint file with the zero offset (from 'zero').")],
-    out_path: Annotated[Path | None, typer.Option("--out", help="Joint file to write [the --joint file].")] = None,
+    out_path: Annotated[
+        Path | None, typer.Option("--out", help="Joint file to write (default: the --joint file).")
+    ] = None,
     camera: CameraOpt = None,
     fps: FpsOpt = None,
     sim_seed: SimSeedOpt = 0,
@@ -205,9 +211,9 @@ def hinge(
     src, cam = _open(source, model, camera, fps, motion, "near", sim_seed)
     res = _measure_with_progress("hinge", src, Tracker(model, cam), measure_hinge, "frames used:")
     p = ", ".join(f"{v:.2f}" for v in res.hinge_point_mm)
-    if res.rms_mm > HINGE_MAX_RMS_MM:
+    if res.rms_mm > PIN_MAX_RMS_MM:
         raise ConfigError(
-            f"the joint does not move like a pin joint (misfit {res.rms_mm:.2f} mm RMS > {HINGE_MAX_RMS_MM} mm); "
+            f"the joint does not move like a pin joint (misfit {res.rms_mm:.2f} mm RMS > {PIN_MAX_RMS_MM} mm); "
             "the hinge was not saved, track with the rotation-only model"
         )
     model = model.with_hinge(res.hinge_point_mm, res.rest_offset_mm, res.rms_mm)

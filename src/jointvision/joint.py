@@ -627,6 +627,10 @@ class ZeroResult:
     rest_offset_mm: np.ndarray | None = None  # distal marker origin in the proximal frame at 0 deg
 
 
+#: largest RMS misfit (mm) of the pin-joint model for the hinge to be used
+PIN_MAX_RMS_MM = 0.25
+
+
 @dataclass(frozen=True)
 class HingeResult:
     """A point of the hinge axis and the distal marker origin at 0 deg, both in the proximal frame (mm)."""
@@ -657,17 +661,16 @@ def fit_hinge(
             f"the joint moved over only {span:.1f} deg; move it over at least {min_span_deg:.0f} deg to "
             "locate the hinge"
         )
-    rows = []
-    for theta in th:
-        A = axis_angle_matrix(a, float(theta))
-        rows.append(np.hstack([A, np.eye(3) - A]))
-    M = np.vstack(rows)
-    x, *_ = np.linalg.lstsq(M, t.reshape(-1), rcond=1e-10)
+    M = np.array([np.hstack([A, np.eye(3) - A]) for A in (axis_angle_matrix(a, float(x)) for x in th)])
+    keep = np.ones(th.size, bool)
+    for _ in range(2):  # least squares, then again without the frames far off the first fit
+        x, *_ = np.linalg.lstsq(M[keep].reshape(-1, 6), t[keep].reshape(-1), rcond=1e-10)
+        dist = np.linalg.norm(np.einsum("nij,j->ni", M, x) - t, axis=1)
+        keep = dist <= max(3.0 * float(np.median(dist)), 1e-6)
     rest, p = x[:3], x[3:]
     p = p - (p @ a - rest @ a) * a
-    resid = (M @ np.concatenate([rest, p]) - t.reshape(-1)).reshape(-1, 3)
-    rms = float(np.sqrt(np.mean(np.sum(resid**2, axis=1))))
-    return HingeResult(p, rest, rms, int(th.size), span)
+    rms = float(np.sqrt(np.mean(dist[keep] ** 2)))
+    return HingeResult(p, rest, rms, int(keep.sum()), span)
 
 
 def measure_zero(relative_rotations: list[np.ndarray], frames_total: int) -> ZeroResult:
