@@ -85,6 +85,16 @@ def test_hinge_needs_motion(scene, tmp_path):
     assert joint.read_text() == before  # nothing half-written
 
 
+def test_first_frames(scene, tmp_path):
+    root, _ = scene
+    r = runner.invoke(app, ["track", str(root / "move"), "--camera", str(root / "camera.yaml"), "--frames", "2",
+                            "--out", str(tmp_path / "a.csv")])
+    assert r.exit_code == 0, r.output
+    assert len(_read(tmp_path / "a.csv")) == 2
+    assert runner.invoke(app, ["track", str(root / "move"), "--camera", str(root / "camera.yaml"), "--frames",
+                               "0"]).exit_code == 2
+
+
 def test_track_glob_and_live_lines(scene):
     root, truths = scene
     r = runner.invoke(app, ["track", str(root / "move" / "m00[0-2].png"), "--camera", str(root / "camera.yaml")])

@@ -23,7 +23,7 @@ from .markers import DEFAULT_DICTIONARY, load_dictionary
 from .outputs import CsvSink
 from .pipeline import Tracker, measure_hinge, measure_zero_offset, track
 from .sim.scenes import SCENES, Motion
-from .sources import FrameSource, SimSource, open_source
+from .sources import CameraCapture, FirstFrames, FrameSource, SimSource, open_source
 
 app = typer.Typer(
     add_completion=False,
@@ -83,6 +83,10 @@ SimMotionOpt = Annotated[str, typer.Option("--sim-motion", help="sim source: 'sm
 SimSceneOpt = Annotated[str, typer.Option("--sim-scene", help=f"sim source: {', '.join(SCENES)}.")]
 SimDurOpt = Annotated[float, typer.Option("--sim-duration-s", help="sim source: length of the smooth motion, s.")]
 SimSeedOpt = Annotated[int, typer.Option("--sim-seed", help="sim source: random seed.")]
+FramesOpt = Annotated[
+    int | None,
+    typer.Option("--frames", help="Use only the first N frames (a live camera: 'zero' and 'hinge' take 60).", min=1),
+]
 
 
 def _model(
@@ -119,16 +123,20 @@ def _sim_axis(model: JointModel) -> str:
 
 def _open(
     source: str, model: JointModel, camera: Path | None, fps: float | None, motion: Motion,
-    scene: str, seed: int,
+    scene: str, seed: int, frames: int | None = None, live_default: int | None = None,
 ) -> tuple[FrameSource, CameraModel]:
+    """Open SOURCE and its camera; ``frames`` limits the count (``live_default`` for a live camera)."""
     if source.strip().lower() == "sim":
-        src = SimSource(motion, _sim_axis(model), scene, seed)
+        src: FrameSource = SimSource(motion, _sim_axis(model), scene, seed)
         cam = load_camera(camera) if camera is not None else src.camera
-        return src, cam
-    if camera is None:
-        raise ConfigError("--camera is required for real images: give the camera's calibration file")
-    cam = load_camera(camera)
-    return open_source(source, fps), cam
+    else:
+        if camera is None:
+            raise ConfigError("--camera is required for real images: give the camera's calibration file")
+        cam = load_camera(camera)
+        src = open_source(source, fps)
+    if frames is None and isinstance(src, CameraCapture):
+        frames = live_default
+    return (FirstFrames(src, frames) if frames is not None else src), cam
 
 
 def _progress() -> Progress:
@@ -157,6 +165,10 @@ def _measure_with_progress(
             src.close()
 
 
+#: frames that 'zero' and 'hinge' take from a live camera unless --frames says otherwise
+LIVE_FRAMES = 60
+
+
 @app.command()
 @_cli_errors
 def zero(
@@ -170,12 +182,13 @@ def zero(
     marker_mm: SizeOpt = None,
     axis: AxisOpt = None,
     fps: FpsOpt = None,
+    frames: FramesOpt = None,
     sim_seed: SimSeedOpt = 0,
 ) -> None:
     """Measure the zero offset with the joint locked at 0 deg, over all frames of SOURCE."""
     model = _model(joint, dictionary, proximal_id, distal_id, marker_mm, axis)
     motion = Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15)
-    src, cam = _open(source, model, camera, fps, motion, "near", sim_seed)
+    src, cam = _open(source, model, camera, fps, motion, "near", sim_seed, frames, LIVE_FRAMES)
     res = _measure_with_progress("zero", src, Tracker(model, cam), measure_zero_offset, "both markers in")
     model = model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used, res.rest_offset_mm)
     save_joint(model, out_path)
@@ -200,6 +213,7 @@ def hinge(
     ] = None,
     camera: CameraOpt = None,
     fps: FpsOpt = None,
+    frames: FramesOpt = None,
     sim_seed: SimSeedOpt = 0,
 ) -> None:
     """Locate the hinge from SOURCE showing the joint moved over its range (15 deg or more).
@@ -208,7 +222,7 @@ def hinge(
     which makes the angle several times more precise where a marker is seen nearly face-on."""
     model = load_joint(joint)
     motion = Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2)
-    src, cam = _open(source, model, camera, fps, motion, "near", sim_seed)
+    src, cam = _open(source, model, camera, fps, motion, "near", sim_seed, frames, LIVE_FRAMES)
     res = _measure_with_progress("hinge", src, Tracker(model, cam), measure_hinge, "frames used:")
     p = ", ".join(f"{v:.2f}" for v in res.hinge_point_mm)
     if res.rms_mm > PIN_MAX_RMS_MM:
@@ -275,6 +289,7 @@ def track_cmd(
     marker_mm: SizeOpt = None,
     axis: AxisOpt = None,
     fps: FpsOpt = None,
+    frames: FramesOpt = None,
     sim_motion: SimMotionOpt = "smooth",
     sim_scene: SimSceneOpt = "near",
     sim_duration_s: SimDurOpt = 8.0,
@@ -283,7 +298,7 @@ def track_cmd(
     """Track the joint angle in SOURCE; write a CSV with --out, else print a line per frame."""
     model = _model(joint, dictionary, proximal_id, distal_id, marker_mm, axis)
     motion = Motion(kind=sim_motion, duration_s=sim_duration_s)
-    src, cam = _open(source, model, camera, fps, motion, sim_scene, sim_seed)
+    src, cam = _open(source, model, camera, fps, motion, sim_scene, sim_seed, frames)
     extra = ["true_angle_deg"] if isinstance(src, SimSource) else []
     rows = _run_track(src, tracker=Tracker(model, cam), out_path=out_path, extra=extra)
     if out_path is not None:

@@ -204,6 +204,28 @@ class SimSource:
         pass
 
 
+class FirstFrames:
+    """The first ``n`` frames of another source (e.g. a fixed number of frames from a live camera)."""
+
+    def __init__(self, source: FrameSource, n: int) -> None:
+        if n < 1:
+            raise SourceError(f"the number of frames must be at least 1, got {n}")
+        self.source, self.n = source, n
+
+    def __len__(self) -> int:
+        inner = len(self.source) if hasattr(self.source, "__len__") else 0
+        return min(self.n, inner) if inner else self.n
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i, frame in enumerate(self.source):
+            if i >= self.n:
+                break
+            yield frame
+
+    def close(self) -> None:
+        self.source.close()
+
+
 def open_source(spec: str, fps: float | None = None, **sim_options: object) -> FrameSource:
     """Open SOURCE: an integer camera index, a video file, a folder of images, a glob, or ``sim``."""
     s = str(spec).strip()
