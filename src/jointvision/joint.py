@@ -27,6 +27,7 @@ from .geometry import (
     axis_angle_matrix,
     axis_to_text,
     check_axis,
+    make_transform,
     matrix_to_rotvec,
     parse_axis,
     rotvec_to_matrix,
@@ -539,7 +540,7 @@ class JointEstimator:
         pp, pd = poses[m.proximal_id], poses[m.distal_id]
         ip, idist = dets[m.proximal_id].corners_ideal_px, dets[m.distal_id].corners_ideal_px
         if not s.constrained:
-            return self._estimate_unconstrained(pp, pd, t_s)
+            return self._estimate_unconstrained(pp, pd)
         cands = self._fit([(sp, sd) for sp in pp.solutions for sd in pd.solutions], ip, idist)
         best, p_alt, alt_deg = self._decide(cands, self._dof_pair, t_s)
         Rp, tp, td = best.x
@@ -556,11 +557,11 @@ class JointEstimator:
             swing_deg=self._swing_deg(poses, Rp, Rd),
             ambiguity=p_alt,
             alt_angle_deg=alt_deg if status == STATUS_OK else math.degrees(best.theta),
-            cam_T_prox=_T(Rp, tp),
-            cam_T_dist=_T(Rd, td),
+            cam_T_prox=make_transform(Rp, tp),
+            cam_T_dist=make_transform(Rd, td),
         )
 
-    def _estimate_unconstrained(self, pp: MarkerPose, pd: MarkerPose, t_s: float | None) -> JointEstimate:
+    def _estimate_unconstrained(self, pp: MarkerPose, pd: MarkerPose) -> JointEstimate:
         """Each marker's best solution on its own (the algorithm of the reference work, for comparison)."""
         sp, sd = pp.best, pd.best
         twist, swing = self._relative_twist(sp.R, sd.R)
@@ -570,8 +571,8 @@ class JointEstimator:
             reproj_px=math.sqrt((sp.reproj_px**2 + sd.reproj_px**2) / 2),
             swing_deg=math.degrees(swing),
             ambiguity=max(pp.error_ratio, pd.error_ratio),
-            cam_T_prox=_T(sp.R, sp.tvec),
-            cam_T_dist=_T(sd.R, sd.tvec),
+            cam_T_prox=make_transform(sp.R, sp.tvec),
+            cam_T_dist=make_transform(sd.R, sd.tvec),
         )
 
     def _estimate_held(
@@ -599,16 +600,9 @@ class JointEstimator:
             reproj_px=math.sqrt(best.cost / 4),
             ambiguity=p_alt,
             alt_angle_deg=alt_deg,
-            cam_T_prox=_T(Rp, tp),
-            cam_T_dist=_T(Rd, td),
+            cam_T_prox=make_transform(Rp, tp),
+            cam_T_dist=make_transform(Rd, td),
         )
-
-
-def _T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = t
-    return T
 
 
 def _solution_from_T(T: np.ndarray) -> PoseSolution:
