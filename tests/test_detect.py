@@ -82,7 +82,12 @@ def _pair_angles(img, dspec, cam, ids=None, axes=((1, 0, 0), (0, 1, 0), (0, 0, 1
 
 
 class TestRealImages:
-    """Markers printed on one flat sheet: the true relative angle about every axis is 0."""
+    """Markers printed on one flat sheet: the true relative angle about every axis is 0.
+
+    Reached with the published intrinsics of these 640x480 photos (markers 23-60 px): median 0.6-0.7 deg,
+    at most 4.5-5 deg about axes in the sheet's plane (a small marker's tilt is its weakest direction, and
+    the photos' calibration and the sheet's flatness are not known better), and median 0.4 deg, at most
+    1.5 deg about the sheet's normal."""
 
     def test_single_markers_sheet(self, data_dir):
         img = cv2.imread(str(data_dir / "singlemarkersoriginal.jpg"), cv2.IMREAD_GRAYSCALE)
@@ -104,3 +109,6 @@ class TestRealImages:
         assert np.median(angles) < 1.0
         assert np.percentile(angles, 95) < 4.0
         assert angles.max() < 6.0
+        # about the sheet's normal (the markers turn in their own plane) the angle is far better determined
+        _, in_plane, _ = _pair_angles(img, str(data_dir / "tutorial_dict.yml"), cam, axes=((0, 0, 1),))
+        assert np.median(in_plane) < 0.6 and in_plane.max() < 2.0
