@@ -6,7 +6,7 @@ import functools
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -15,7 +15,8 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from .camera import CameraModel, load_camera
+from .calibration import BoardSpec, calibrate_views, check_camera, collect_views, load_board_spec
+from .camera import CameraModel, load_camera, write_opencv_yaml, write_ros_yaml
 from .errors import ConfigError, JointVisionError
 from .geometry import parse_axis
 from .joint import PIN_MAX_RMS_MM, JointModel, load_joint, save_joint
@@ -23,15 +24,15 @@ from .markers import DEFAULT_DICTIONARY, load_dictionary
 from .outputs import CsvSink
 from .pipeline import Tracker, measure_hinge, measure_zero_offset, track
 from .sim.scenes import SCENES, Motion
-from .sources import CameraCapture, FirstFrames, FrameSource, SimSource, open_source
+from .sources import CameraCapture, FirstFrames, FrameSource, ImageFiles, SimSource, open_source
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     help="Measure the joint angle of a tendon-driven instrument from two ArUco markers in camera images.",
 )
-err = Console(stderr=True)
-out = Console()
+err = Console(stderr=True, soft_wrap=True)
+out = Console(soft_wrap=True)
 
 
 def _cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -47,6 +48,11 @@ def _cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
         except KeyboardInterrupt:
             err.print("interrupted; everything written so far is kept")
             raise typer.Exit(130) from None
+        except (typer.Exit, typer.Abort):
+            raise
+        except Exception as exc:  # a bug: still one line, and what was written so far stays
+            err.print(f"internal error: {type(exc).__name__}: {exc}", highlight=False, markup=False)
+            raise typer.Exit(3) from None
 
     return wrapper
 
@@ -133,6 +139,8 @@ def _open(
         if camera is None:
             raise ConfigError("--camera is required for real images: give the camera's calibration file")
         cam = load_camera(camera)
+        for w in check_camera(cam):
+            err.print(f"warning: {camera}: {w}", highlight=False)
         src = open_source(source, fps)
     if frames is None and isinstance(src, CameraCapture):
         frames = live_default
@@ -346,6 +354,122 @@ def demo(
     plot_tracking(rows, out_dir / "angles.png", title=f"simulated instrument, axis {axis}, scene {scene}")
     out.print(summary, highlight=False)
     out.print(f"-> {csv_path}, {out_dir / 'angles.png'}", highlight=False)
+
+
+def _board_spec(board: Path | None, chessboard: str | None, square_mm: float | None) -> BoardSpec:
+    if chessboard is not None:
+        try:
+            nx, ny = (int(v) for v in chessboard.lower().split("x"))
+        except ValueError:
+            raise ConfigError(f"--chessboard wants inner corners as COLSxROWS, e.g. 9x6, not {chessboard!r}") from None
+        if square_mm is None:
+            raise ConfigError("--chessboard needs --square-mm (the side of one square)")
+        return BoardSpec(kind="chessboard", squares_x=nx, squares_y=ny, square_mm=square_mm)
+    if board is None:
+        raise ConfigError("give the board: --board board.toml (from 'jointvision board') or --chessboard 9x6")
+    return load_board_spec(board)
+
+
+def _write_atomic(path: Path, writer: Callable[[Path], None]) -> None:
+    """Write through a temporary file so that a failure leaves no half-written file behind."""
+    tmp = path.with_name(".partial-" + path.name)  # same suffix: OpenCV picks the format from it
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        writer(tmp)
+        tmp.replace(path)
+    except OSError as exc:
+        raise ConfigError(f"cannot write {path}: {exc.strerror}") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+@app.command()
+@_cli_errors
+def calibrate(
+    source: SourceArg,
+    out_path: Annotated[Path, typer.Option("--out", help="Camera file to write (OpenCV YAML).")] = Path(
+        "camera.yaml"
+    ),
+    board: Annotated[Path | None, typer.Option("--board", help="Board file (TOML) from 'jointvision board'.")] = None,
+    chessboard: Annotated[
+        str | None, typer.Option("--chessboard", help="A classic chessboard instead: inner corners, e.g. 9x6.")
+    ] = None,
+    square_mm: Annotated[float | None, typer.Option("--square-mm", help="Chessboard square side, mm.")] = None,
+    ros: Annotated[bool, typer.Option("--ros", help="Also write ROS camera_info YAML (<out>_ros.yaml).")] = False,
+    views: Annotated[
+        int, typer.Option("--views", help="Live camera or video: stop after this many informative views.", min=4)
+    ] = 25,
+    frames: FramesOpt = None,
+) -> None:
+    """Calibrate the camera from a ChArUco board (or chessboard) in an image folder, glob, video or camera.
+
+    From a video or a live camera only views that add information are kept (new positions, sizes and tilts;
+    no blurred or repeated frames). Views far worse than the others are dropped and the camera solved again.
+    The report (RMS, per-view errors, uncertainties, coverage, verdict and advice) is printed and saved
+    beside the camera file."""
+    spec = _board_spec(board, chessboard, square_mm)
+    src = open_source(source)
+    if frames is not None:
+        src = FirstFrames(src, frames)
+    select = not isinstance(src, ImageFiles)
+    total = len(src) if hasattr(src, "__len__") and len(src) else None
+    kept = [0]
+
+    def frame_stream() -> Iterator[tuple[Any, str]]:
+        for f in src:
+            if f.image is None and f.error.startswith("camera"):
+                break
+            yield f.image, (Path(f.file).name if f.file else f"frame {f.index}")
+            if select and kept[0] >= views:
+                break
+
+    with _progress() as prog:
+        task = prog.add_task("calibrate", total=total, info="")
+
+        def on_view(seen: int, n: int, _kept: bool) -> None:
+            kept[0] = n
+            prog.update(task, completed=seen, info=f"views {n}")
+
+        try:
+            found, size = collect_views(frame_stream(), spec, select=select, on_view=on_view)
+        finally:
+            src.close()
+    res = calibrate_views(found, size)
+    report = res.report(spec)
+    stem = out_path.with_suffix("")
+    _write_atomic(out_path, lambda p: write_opencv_yaml(res.camera, p))
+    written = [str(out_path)]
+    if ros:
+        ros_path = Path(f"{stem}_ros.yaml")
+        _write_atomic(ros_path, lambda p: write_ros_yaml(res.camera, p))
+        written.append(str(ros_path))
+    report_path = Path(f"{stem}_report.txt")
+    _write_atomic(report_path, lambda p: p.write_text(report + "\n", encoding="utf-8"))
+    from .report import plot_coverage
+
+    _write_atomic(Path(f"{stem}_coverage.png"), lambda p: plot_coverage(res, p))
+    written += [str(report_path), f"{stem}_coverage.png"]
+    out.print(report, highlight=False)
+    out.print("-> " + ", ".join(written), highlight=False)
+
+
+@app.command("camera-check")
+@_cli_errors
+def camera_check(
+    camera: Annotated[Path, typer.Argument(help="Camera file (OpenCV YAML or ROS camera_info YAML).")],
+) -> None:
+    """Check a camera file: plausible focal lengths and principal point, and a distortion that does not fold
+    the image. Exit code 1 when there are warnings."""
+    cam = load_camera(camera)
+    warnings = check_camera(cam)
+    size = f"{cam.width}x{cam.height}" if cam.width else "size not given"
+    out.print(f"{camera}: fx {cam.fx:.1f} fy {cam.fy:.1f} cx {cam.K[0, 2]:.1f} cy {cam.K[1, 2]:.1f} px, {size}, "
+              f"distortion {np.array2string(cam.dist, precision=4)}", highlight=False)
+    for w in warnings:
+        err.print(f"warning: {w}", highlight=False)
+    if warnings:
+        raise typer.Exit(1)
+    out.print("ok", highlight=False)
 
 
 def main() -> None:

@@ -75,3 +75,28 @@ def plot_tracking(rows: list[dict[str, object]], path: str | Path, title: str = 
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_coverage(result: object, path: str | Path) -> None:
+    """The calibration views' corners over the image frame, and the per-view errors."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cam = result.camera
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.4, 1]})
+    for v in result.views:
+        ax.plot(v.image_points[:, 0], v.image_points[:, 1], ".", ms=2)
+    ax.set_xlim(0, cam.width)
+    ax.set_ylim(cam.height, 0)
+    ax.set_aspect("equal")
+    ax.set_title(f"board corners of {len(result.views)} views")
+    bx.bar(range(len(result.per_view_px)), result.per_view_px, color="C0")
+    bx.axhline(result.rms_px, color="C3", lw=1, label=f"overall RMS {result.rms_px:.3f} px")
+    bx.set_xlabel("view")
+    bx.set_ylabel("RMS reprojection error (px)")
+    bx.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
