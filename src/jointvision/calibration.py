@@ -204,6 +204,7 @@ class CalibrationResult:
     rejected: list[tuple[str, float]]
     coverage: np.ndarray
     tilts_deg: np.ndarray
+    dropped_points: int = 0
     verdict: str = ""
     advice: list[str] = field(default_factory=list)
 
@@ -212,7 +213,8 @@ class CalibrationResult:
         lines = [
             f"board: {spec.describe()}",
             f"views used: {len(self.views)}"
-            + (f" ({len(self.rejected)} rejected as outliers)" if self.rejected else ""),
+            + (f" ({len(self.rejected)} rejected as outliers)" if self.rejected else "")
+            + (f"; {self.dropped_points} single corners dropped as outliers" if self.dropped_points else ""),
             f"RMS reprojection error: {self.rms_px:.3f} px",
             f"fx {c.fx:.2f} +- {self.std['fx']:.2f}  fy {c.fy:.2f} +- {self.std['fy']:.2f}  "
             f"cx {c.K[0, 2]:.2f} +- {self.std['cx']:.2f}  cy {c.K[1, 2]:.2f} +- {self.std['cy']:.2f}  (px)",
@@ -273,16 +275,38 @@ def calibrate_views(
         )
     rejected: list[tuple[str, float]] = []
     current = list(views)
-    for _ in range(3):
-        obj = [v.object_points.astype(np.float32) for v in current]
-        img = [v.image_points.astype(np.float32) for v in current]
+    dropped_points = 0
+
+    def solve(vs: list[View]) -> tuple:
         try:
-            rms, K, dist, rvecs, tvecs, std_in, _, per_view = cv2.calibrateCameraExtended(
-                obj, img, size, None, None, flags=flags
+            return cv2.calibrateCameraExtended(
+                [v.object_points.astype(np.float32) for v in vs], [v.image_points.astype(np.float32) for v in vs],
+                size, None, None, flags=flags,
             )
         except cv2.error as exc:
             raise CalibrationError(f"calibration failed ({exc.err}); the views may be too few or too similar") from None
+
+    for _ in range(3):
+        rms, K, dist, rvecs, tvecs, std_in, _, per_view = solve(current)
         per_view = per_view.reshape(-1)
+        # single corners far off the model (a mislocated corner at the frame's edge, a glare): drop them
+        resid = [np.linalg.norm(cv2.projectPoints(v.object_points, r, t, K, dist)[0].reshape(-1, 2)
+                                - v.image_points, axis=1) for v, r, t in zip(current, rvecs, tvecs, strict=True)]
+        sigma = 1.4826 * float(np.median(np.concatenate(resid)))
+        point_limit = max(5.0 * sigma, 0.15)
+        if any((r > point_limit).any() for r in resid):
+            trimmed = []
+            for v, r in zip(current, resid, strict=True):
+                keep = r <= point_limit
+                dropped_points += int((~keep).sum())
+                if keep.sum() >= 6:
+                    trimmed.append(View(v.image_points[keep], v.object_points[keep], v.label, v.sharpness, v.markers))
+                else:
+                    rejected.append((v.label, float(np.sqrt(np.mean(r**2)))))
+            if len(trimmed) >= min_views:
+                current = trimmed
+                rms, K, dist, rvecs, tvecs, std_in, _, per_view = solve(current)
+                per_view = per_view.reshape(-1)
         limit = max(reject_factor * float(np.median(per_view)), 0.3)
         bad = [i for i, e in enumerate(per_view) if e > limit]
         if not bad or len(current) - len(bad) < min_views:
@@ -294,7 +318,8 @@ def calibrate_views(
     std = {n: float(s) for n, s in zip(names, std_in, strict=False)}
     tilts = np.array([math.degrees(math.acos(min(1.0, abs(cv2.Rodrigues(r)[0][2, 2])))) for r in rvecs])
     cam = CameraModel(K, dist.reshape(-1), size[0], size[1])
-    res = CalibrationResult(cam, float(rms), current, per_view, std, rejected, coverage_map(current, size), tilts)
+    res = CalibrationResult(cam, float(rms), current, per_view, std, rejected, coverage_map(current, size), tilts,
+                            dropped_points=dropped_points)
     _verdict(res, size)
     return res
 

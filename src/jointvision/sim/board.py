@@ -89,10 +89,11 @@ def render_board(
 
 def calibration_views(
     camera: SimCamera, spec: BoardSpec, n: int, rng: np.random.Generator,
-    distance_mm: tuple[float, float] = (250.0, 420.0), max_tilt_deg: float = 45.0, **imaging: float,
+    distance_mm: tuple[float, float] = (250.0, 420.0), max_tilt_deg: float = 45.0, spread: float = 0.55,
+    **imaging: float,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``n`` views spread over the image (the board centre aimed at a 4x3 grid of image points), tilted
-    10 to ``max_tilt_deg`` in varied directions: (image, true corners)."""
+    """``n`` views spread over the image (the board centre aimed at a 4x3 grid of image points covering
+    ``spread`` of the frame), tilted 10 to ``max_tilt_deg`` in varied directions: (image, true corners)."""
     if spec.kind == "charuco":
         centre = np.array([spec.squares_x * spec.square_mm / 2, spec.squares_y * spec.square_mm / 2, 0.0])
     else:
@@ -105,7 +106,7 @@ def calibration_views(
         T = look_at(rng.uniform(*distance_mm), rng.uniform(10.0, max_tilt_deg), rng.uniform(0, 360),
                     rng.uniform(-30, 30), flip[:3, :3] @ centre) @ flip
         gx, gy = (i % 4 + 0.5) / 4, ((i // 4) % 3 + 0.5) / 3
-        target = np.array([(gx - 0.5) * camera.width * 0.55, (gy - 0.5) * camera.height * 0.55])
+        target = np.array([(gx - 0.5) * camera.width * spread, (gy - 0.5) * camera.height * spread])
         depth = (T[:3, :3] @ centre + T[:3, 3])[2]
         T[:3, 3] += np.array([target[0] / K[0, 0], target[1] / K[1, 1], 0.0]) * depth
         out.append(render_board(camera, spec, T, rng, **imaging))
