@@ -326,10 +326,12 @@ def calibrate_views(
 
 def collect_views(
     frames: Iterable[tuple[np.ndarray | None, str]], spec: BoardSpec, select: bool = False,
-    on_view: Callable[[int, int, bool], None] | None = None,
+    on_view: Callable[[int, list[View], tuple[int, int], bool], None] | None = None,
 ) -> tuple[list[View], tuple[int, int]]:
     """Detect the board in every (image, label); with ``select``, keep only views that add information.
 
+    ``on_view(images_seen, views_so_far, image_size, kept)`` is called after every image (the list is the
+    one being filled, so a caller can still use it when the stream is interrupted).
     Raises CalibrationError naming the problem when no image shows the board."""
     det = BoardDetector(spec)
     views: list[View] = []
@@ -360,7 +362,7 @@ def collect_views(
             views.append(view)
             kept = True
         if on_view is not None:
-            on_view(seen, len(views), kept)
+            on_view(seen, views, size, kept)
     if seen == unreadable:
         raise CalibrationError(f"none of the {seen} image(s) could be read")
     if not views:

@@ -15,7 +15,15 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from .calibration import BoardSpec, calibrate_views, check_camera, collect_views, load_board_spec
+from .calibration import (
+    BoardSpec,
+    calibrate_views,
+    check_camera,
+    collect_views,
+    coverage_map,
+    load_board_spec,
+    save_board_spec,
+)
 from .camera import CameraModel, load_camera, write_opencv_yaml, write_ros_yaml
 from .errors import ConfigError, JointVisionError
 from .geometry import parse_axis
@@ -356,6 +364,101 @@ def demo(
     out.print(f"-> {csv_path}, {out_dir / 'angles.png'}", highlight=False)
 
 
+PageOpt = Annotated[str, typer.Option("--page", help="Paper: A4 or Letter.")]
+
+
+def _printing_error(exc: ValueError) -> ConfigError:
+    return ConfigError(str(exc))
+
+
+@app.command()
+@_cli_errors
+def board(
+    out_path: Annotated[Path, typer.Option("--out", help="PDF to write; SVG, PNG and TOML go beside it.")] = Path(
+        "board.pdf"
+    ),
+    squares_x: Annotated[int, typer.Option("--squares-x", help="Squares across.")] = 11,
+    squares_y: Annotated[int, typer.Option("--squares-y", help="Squares down.")] = 8,
+    square_mm: Annotated[float, typer.Option("--square-mm", help="Square side, mm.")] = 15.6,
+    marker_mm: Annotated[float, typer.Option("--marker-mm", help="Marker side, mm.")] = 11.7,
+    dictionary: Annotated[str, typer.Option("--dictionary", help="Marker dictionary.")] = "DICT_6X6_250",
+    legacy: Annotated[
+        bool, typer.Option("--legacy", help="OpenCV's legacy ChArUco pattern (boards before 4.6).")
+    ] = False,
+    page: PageOpt = "A4",
+    dpi: Annotated[int, typer.Option("--dpi", help="Resolution of the PNG.", min=72)] = 300,
+) -> None:
+    """Write a ChArUco calibration board: vector PDF at exact millimetres (with a scale bar and the board's
+    parameters), SVG, PNG at --dpi, and the board file (TOML) that 'calibrate --board' reads."""
+    from . import printing
+
+    d = load_dictionary(dictionary)
+    spec = BoardSpec(squares_x=squares_x, squares_y=squares_y, square_mm=square_mm, marker_mm=marker_mm,
+                     dictionary=d.spec, legacy=legacy)
+    spec.charuco_board()  # checks that the dictionary has enough markers
+    try:
+        drawing = printing.board_page(squares_x, squares_y, square_mm, marker_mm, d.dictionary, d.spec, legacy, page)
+        image = printing.Drawing(
+            squares_x * square_mm, squares_y * square_mm,
+            printing.charuco_rects(squares_x, squares_y, square_mm, marker_mm, d.dictionary, legacy),
+        ).render(dpi)
+    except ValueError as exc:
+        raise _printing_error(exc) from None
+    stem = out_path.with_suffix("")
+    paths = {
+        "pdf": out_path.with_suffix(".pdf"), "svg": Path(f"{stem}.svg"), "png": Path(f"{stem}.png"),
+        "toml": Path(f"{stem}.toml"),
+    }
+    _write_atomic(paths["pdf"], lambda p: printing.write_pdf(p, [drawing]))
+    _write_atomic(paths["svg"], lambda p: p.write_text(printing.svg_string(drawing), encoding="utf-8"))
+    _write_atomic(paths["png"], lambda p: printing.write_png(p, image, dpi))
+    _write_atomic(paths["toml"], lambda p: save_board_spec(spec, p))
+    out.print(f"{spec.describe()} on {page} -> " + ", ".join(str(p) for p in paths.values()), highlight=False)
+    out.print("print at 100 % (no fit to page) and check the 50 mm scale bar with a ruler", highlight=False)
+
+
+@app.command()
+@_cli_errors
+def markers(
+    out_path: Annotated[Path, typer.Option("--out", help="PDF sheet to write; one PNG per marker beside it.")] = Path(
+        "markers.pdf"
+    ),
+    ids: Annotated[str, typer.Option("--ids", help="Marker ids, comma separated.")] = "30,42",
+    marker_mm: Annotated[float, typer.Option("--marker-mm", help="Marker side (black border included), mm.")] = 9.0,
+    platform_mm: Annotated[
+        float, typer.Option("--platform-mm", help="Side of the white platform around each marker, mm.")
+    ] = 11.0,
+    dictionary: DictOpt = None,
+    page: PageOpt = "A4",
+    dpi: Annotated[int, typer.Option("--dpi", help="Resolution of the PNGs.", min=72)] = 600,
+) -> None:
+    """Write print-ready marker sheets at exact scale (each marker on its white platform with a cut outline)
+    and one PNG per marker (the white margin included)."""
+    from . import printing
+
+    d = load_dictionary(dictionary or DEFAULT_DICTIONARY)
+    try:
+        id_list = [int(v) for v in ids.replace(" ", "").split(",") if v]
+    except ValueError:
+        raise ConfigError(f"--ids wants numbers separated by commas, e.g. 30,42, not {ids!r}") from None
+    for i in id_list:
+        d.check_id(i)
+    try:
+        pages = printing.marker_sheet(d.dictionary, d.spec, id_list, marker_mm, platform_mm, page)
+        pngs = {i: printing.marker_png(d.dictionary, i, marker_mm, platform_mm, dpi) for i in id_list}
+    except ValueError as exc:
+        raise _printing_error(exc) from None
+    pdf = out_path.with_suffix(".pdf")
+    _write_atomic(pdf, lambda p: printing.write_pdf(p, pages))
+    written = [str(pdf)]
+    for i, img in pngs.items():
+        png = Path(f"{out_path.with_suffix('')}_id{i}.png")
+        _write_atomic(png, lambda p, img=img: printing.write_png(p, img, dpi))
+        written.append(str(png))
+    out.print(f"{len(id_list)} marker(s) of {d.spec}, {marker_mm:g} mm on {platform_mm:g} mm, {len(pages)} page(s) -> "
+              + ", ".join(written), highlight=False)
+
+
 def _board_spec(board: Path | None, chessboard: str | None, square_mm: float | None) -> BoardSpec:
     if chessboard is not None:
         try:
@@ -404,7 +507,9 @@ def calibrate(
     """Calibrate the camera from a ChArUco board (or chessboard) in an image folder, glob, video or camera.
 
     From a video or a live camera only views that add information are kept (new positions, sizes and tilts;
-    no blurred or repeated frames). Views far worse than the others are dropped and the camera solved again.
+    no blurred or repeated frames) until --views are taken; Ctrl-C ends a live session early and calibrates
+    with the views taken. Single corners and views far worse than the others are dropped and the camera
+    solved again.
     The report (RMS, per-view errors, uncertainties, coverage, verdict and advice) is printed and saved
     beside the camera file."""
     spec = _board_spec(board, chessboard, square_mm)
@@ -413,25 +518,30 @@ def calibrate(
         src = FirstFrames(src, frames)
     select = not isinstance(src, ImageFiles)
     total = len(src) if hasattr(src, "__len__") and len(src) else None
-    kept = [0]
+    progress: dict[str, Any] = {"views": [], "size": None}
 
     def frame_stream() -> Iterator[tuple[Any, str]]:
         for f in src:
             if f.image is None and f.error.startswith("camera"):
                 break
             yield f.image, (Path(f.file).name if f.file else f"frame {f.index}")
-            if select and kept[0] >= views:
+            if select and len(progress["views"]) >= views:
                 break
 
     with _progress() as prog:
         task = prog.add_task("calibrate", total=total, info="")
 
-        def on_view(seen: int, n: int, _kept: bool) -> None:
-            kept[0] = n
-            prog.update(task, completed=seen, info=f"views {n}")
+        def on_view(seen: int, found: list, size: tuple[int, int], _kept: bool) -> None:
+            progress["views"], progress["size"] = found, size
+            cover = (coverage_map(found, size) > 0).mean() if found else 0.0
+            prog.update(task, completed=seen, info=f"views {len(found)}, image covered {cover:.0%}")
 
         try:
             found, size = collect_views(frame_stream(), spec, select=select, on_view=on_view)
+        except KeyboardInterrupt:  # a live session ended by hand: calibrate with the views taken
+            found, size = progress["views"], progress["size"]
+            if size is None:
+                raise
         finally:
             src.close()
     res = calibrate_views(found, size)
