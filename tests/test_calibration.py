@@ -211,3 +211,45 @@ class TestCalibrateCommand:
         r = runner.invoke(app, ["camera-check", str(bad)])
         assert r.exit_code == 1 and "tangential" in r.output
         assert runner.invoke(app, ["camera-check", str(tmp_path / "none.yaml")]).exit_code == 2
+
+
+class TestCalibrateBadInput:
+    def test_folder_without_board(self, tmp_path):
+        for i in range(3):
+            cv2.imwrite(str(tmp_path / f"{i}.png"), np.full((120, 160), 90 + i, np.uint8))
+        save_board_spec(TUTORIAL_BOARD, tmp_path / "b.toml")
+        r = runner.invoke(app, ["calibrate", str(tmp_path), "--board", str(tmp_path / "b.toml"), "--out",
+                                str(tmp_path / "cam.yaml")])
+        assert r.exit_code == 2 and "found in any of the 3 image(s)" in r.output
+        assert not (tmp_path / "cam.yaml").exists()
+
+    def test_unreadable_images(self, tmp_path):
+        (tmp_path / "imgs").mkdir()
+        for i in range(2):
+            (tmp_path / "imgs" / f"{i}.jpg").write_bytes(b"not a jpeg")
+        save_board_spec(TUTORIAL_BOARD, tmp_path / "b.toml")
+        r = runner.invoke(app, ["calibrate", str(tmp_path / "imgs"), "--board", str(tmp_path / "b.toml")])
+        assert r.exit_code == 2 and "could be read" in r.output
+
+    def test_too_few_views_cli(self, data_dir, tmp_path):
+        save_board_spec(TUTORIAL_BOARD, tmp_path / "b.toml")
+        r = runner.invoke(app, ["calibrate", str(data_dir / "img_0[01].jpg"), "--board", str(tmp_path / "b.toml"),
+                                "--out", str(tmp_path / "cam.yaml")])
+        assert r.exit_code == 2 and "at least 4" in r.output
+        assert not (tmp_path / "cam.yaml").exists()
+
+    @pytest.mark.parametrize("args,message", [(["--chessboard", "9x6"], "--square-mm"),
+                                              (["--chessboard", "nine"], "COLSxROWS"), ([], "give the board")])
+    def test_board_options(self, tmp_path, args, message):
+        r = runner.invoke(app, ["calibrate", str(tmp_path), *args])
+        assert r.exit_code == 2 and message in r.output
+
+    def test_track_warns_about_a_folding_camera(self, tmp_path):
+        from jointvision.camera import write_opencv_yaml
+
+        K = np.array([[748.0, 0.0, 317.0], [0.0, 749.0, 249.0], [0.0, 0.0, 1.0]])
+        write_opencv_yaml(CameraModel(K, np.array([1.90, -2.39, 2.05, -1.47, -1.15]), 640, 480), tmp_path / "c.yaml")
+        cv2.imwrite(str(tmp_path / "a.png"), np.full((480, 640), 128, np.uint8))
+        r = runner.invoke(app, ["track", str(tmp_path / "a.png"), "--camera", str(tmp_path / "c.yaml")])
+        assert r.exit_code == 0
+        assert "warning" in r.output and "folds" in r.output
