@@ -68,7 +68,7 @@ def read_em_csv(path: str | Path, fps: float = 40.0) -> EmRecording:
         raise ConfigError(f"{path}: empty EM recording")
     header = [h.strip().lower() for h in rows[0]]
     body = rows[1:]
-    if "port" in header and "q0" in header:  # long format: one row per tool
+    if "port" in header and header.count("q0") == 1:  # long format: one row per tool and sample
         return _read_long(path, header, body, fps)
     groups = [i for i, h in enumerate(header) if h == "q0"]
     if not groups:
