@@ -582,6 +582,152 @@ def camera_check(
     out.print("ok", highlight=False)
 
 
+analyze_app = typer.Typer(no_args_is_help=True, help="Validation experiments: errors against a gold standard.")
+app.add_typer(analyze_app, name="analyze")
+simulate_app = typer.Typer(no_args_is_help=True, help="Simulated experiments with known truth, for 'analyze'.")
+app.add_typer(simulate_app, name="simulate")
+
+EmOpt = Annotated[Path | None, typer.Option("--em", help="EM recording (NDI export CSV or jointvision EM log).")]
+EmToolsOpt = Annotated[str, typer.Option("--em-tools", help="EM tools: proximal,distal (ports or names).")]
+EmAxisOpt = Annotated[
+    str, typer.Option("--em-axis", help="Hinge axis in the proximal EM sensor's frame, or 'auto' (from the motion).")
+]
+ReportOpt = Annotated[Path, typer.Option("--out", help="Folder for report.html and the tables (CSV).")]
+
+
+def _em_args(em_tools: str, em_axis: str) -> tuple[tuple[str, str], Any]:
+    tools = tuple(t.strip() for t in em_tools.split(","))
+    if len(tools) != 2 or not all(tools):
+        raise ConfigError(f"--em-tools wants two tools, proximal,distal, not {em_tools!r}")
+    if em_axis.strip().lower() == "auto":
+        return tools, None  # type: ignore[return-value]
+    try:
+        return tools, parse_axis(em_axis)  # type: ignore[return-value]
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _write_report(out_dir: Path, title: str, sections: list, tables: dict[str, list], pdf: bool) -> None:
+    from .report import write_html_report, write_pdf_report, write_tables_csv
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name, rows in tables.items():
+        write_tables_csv(rows, out_dir / f"{name}.csv")
+    write_html_report(out_dir / "report.html", title, sections)
+    if pdf:
+        write_pdf_report(out_dir / "report.pdf", title, sections)
+
+
+@analyze_app.command("discrete")
+@_cli_errors
+def analyze_discrete_cmd(
+    protocol: Annotated[Path, typer.Option("--protocol", help="Protocol CSV: one row per held angle.")],
+    vision: Annotated[Path, typer.Option("--vision", help="CSV written by 'jointvision track'.")],
+    out_dir: ReportOpt = Path("report"),
+    em: EmOpt = None,
+    em_tools: EmToolsOpt = "1,2",
+    em_axis: EmAxisOpt = "auto",
+    tendon: Annotated[Path | None, typer.Option("--tendon", help="Derived tendon model (TOML).")] = None,
+    svg_dir: Annotated[
+        Path | None, typer.Option("--svg-dir", help="Folder the protocol's svg column is relative to.")
+    ] = None,
+    gold: Annotated[str, typer.Option("--gold", help="Gold standard: em, vision, svg or model.")] = "em",
+    pdf: Annotated[bool, typer.Option("--pdf", help="Also write report.pdf.")] = False,
+) -> None:
+    """Discretized angles: every method against the gold standard (max/min absolute error, mean, std, RMS),
+    per-angle precision, and the calibrated model (a line per motor and direction) fitted to the gold."""
+    from .kinematics import load_tendon_joint, save_calibrated
+    from .validation import analyze_discrete, calibrated_model, plot_discrete
+
+    tools, axis = _em_args(em_tools, em_axis)
+    try:
+        model = load_tendon_joint(tendon) if tendon is not None else None
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    res = analyze_discrete(protocol, vision, em, tools, axis, model, svg_dir, gold)
+    fits = [{"motor": m, "direction": d, "slope_deg_per_mm": f.slope, "intercept_deg": f.intercept, "r2": f.r2,
+             "residual_se_deg": f.residual_se, "n": f.n} for (m, d), f in sorted(res.fits.items())]
+    sections = [
+        (f"Errors against the gold standard ({gold})", [res.errors]),
+        ("Per step", [res.steps]),
+        ("Precision of the vision readings per angle", [res.precision]),
+        ("Calibrated model: joint angle = slope * tendon change + intercept", [fits]),
+        ("Plots", plot_discrete(res)),
+    ]
+    _write_report(out_dir, "Discretized angle measurements", sections,
+                  {"errors": res.errors, "steps": res.steps, "precision": res.precision, "readings": res.readings,
+                   "calibrated_fits": fits}, pdf)
+    if res.fits:
+        save_calibrated(calibrated_model(res), out_dir / "calibrated.toml")
+    for e in res.errors:
+        out.print(f"{e['method']:<26} RMS {e['rms_error_deg']:7.3f}  max {e['abs_max_error_deg']:7.3f}  "
+                  f"mean {e['mean_error_deg']:+7.3f}  std {e['std_error_deg']:6.3f} deg  (n {e['n']})", highlight=False)
+    out.print(f"-> {out_dir / 'report.html'}, tables and calibrated.toml in {out_dir}", highlight=False)
+
+
+@analyze_app.command("continuous")
+@_cli_errors
+def analyze_continuous_cmd(
+    vision: Annotated[Path, typer.Option("--vision", help="CSV written by 'jointvision track'.")],
+    em: Annotated[Path, typer.Option("--em", help="EM recording (NDI export CSV or jointvision EM log).")],
+    out_dir: ReportOpt = Path("report"),
+    em_tools: EmToolsOpt = "1,2",
+    em_axis: EmAxisOpt = "auto",
+    zero_s: Annotated[float, typer.Option("--zero-s", help="EM zero: the first seconds, joint at 0 deg.")] = 0.5,
+    max_lag_s: Annotated[float, typer.Option("--max-lag-s", help="Largest lag searched, s.")] = 1.0,
+    pdf: Annotated[bool, typer.Option("--pdf", help="Also write report.pdf.")] = False,
+) -> None:
+    """Continuous motion: vision and EM on one time base, the lag between them by cross-correlation (to a
+    fraction of a frame), and the errors after alignment."""
+    from .validation import analyze_continuous, plot_continuous
+
+    tools, axis = _em_args(em_tools, em_axis)
+    res = analyze_continuous(vision, em, tools, axis, zero_s, max_lag_s)
+    summary = [{"lag_s": res.lag_s, "correlation": res.correlation}]
+    stats = [{"alignment": "as recorded", **res.stats_raw}, {"alignment": "after the lag", **res.stats_aligned}]
+    _write_report(out_dir, "Continuous tracking against the EM sensor",
+                  [("Lag of the EM signal behind vision", [summary]), ("Errors (vision - EM)", [stats]),
+                   ("Overlay", [plot_continuous(res)])], {"lag": summary, "errors": stats}, pdf)
+    out.print(f"EM lags vision by {res.lag_s * 1000:+.1f} ms (correlation {res.correlation:.4f}); after alignment "
+              f"RMS {res.stats_aligned['rms_error_deg']:.3f} deg, max {res.stats_aligned['abs_max_error_deg']:.3f} "
+              f"deg -> {out_dir / 'report.html'}", highlight=False)
+
+
+@simulate_app.command("discrete")
+@_cli_errors
+def simulate_discrete_cmd(
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the experiment's files.")] = Path("experiment"),
+    step_deg: Annotated[float, typer.Option("--step-deg", help="Angle step of the protocol.")] = 5.0,
+    readings: Annotated[int, typer.Option("--readings", help="Vision readings per angle.", min=1)] = 15,
+    seed: SimSeedOpt = 0,
+) -> None:
+    """A discretized experiment on the simulator (as-built joint differs from the derived model; EM sensor
+    with 0.30 deg RMS orientation error; lines drawn on side views), ready for 'analyze discrete'."""
+    from .sim.experiment import simulate_discrete
+
+    steps = simulate_discrete(out_dir, seed, step_deg, readings)
+    out.print(f"{len(steps)} steps -> {out_dir}; analyse with: jointvision analyze discrete --protocol "
+              f"{out_dir}/protocol.csv --vision {out_dir}/vision.csv --em {out_dir}/em.csv --tendon "
+              f"{out_dir}/tendon.toml --svg-dir {out_dir}", highlight=False)
+
+
+@simulate_app.command("continuous")
+@_cli_errors
+def simulate_continuous_cmd(
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the experiment's files.")] = Path("experiment"),
+    duration_s: Annotated[float, typer.Option("--duration-s", help="Length of the motion, s.")] = 8.0,
+    em_delay_s: Annotated[float, typer.Option("--em-delay-s", help="How much later the EM shows the motion.")] = 0.1,
+    seed: SimSeedOpt = 0,
+) -> None:
+    """A continuous experiment on the simulator: vision at 4-30 fps, EM at 40 fps delayed by --em-delay-s."""
+    from .sim.experiment import simulate_continuous
+
+    info = simulate_continuous(out_dir, seed, duration_s, em_delay_s)
+    out.print(f"{int(info['vision_frames'])} vision frames, EM delayed by {em_delay_s} s -> {out_dir}; analyse "
+              f"with: jointvision analyze continuous --vision {out_dir}/vision.csv --em {out_dir}/em.csv",
+              highlight=False)
+
+
 def main() -> None:
     """Console entry point."""
     import cv2

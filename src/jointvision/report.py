@@ -100,3 +100,103 @@ def plot_coverage(result: object, path: str | Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def figure_png(fig: object) -> bytes:
+    """A matplotlib figure as PNG bytes (and closes it)."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _cell(v: object) -> str:
+    import html
+
+    if isinstance(v, float):
+        return "" if not math.isfinite(v) else f"{v:.3f}"
+    return html.escape(str(v))
+
+
+def html_table(rows: list[dict[str, object]]) -> str:
+    if not rows:
+        return "<p>(no rows)</p>"
+    cols = list(rows[0])
+    head = "".join(f"<th>{_cell(c)}</th>" for c in cols)
+    body = "".join("<tr>" + "".join(f"<td>{_cell(r.get(c))}</td>" for c in cols) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def write_tables_csv(rows: list[dict[str, object]], path: str | Path) -> None:
+    import csv
+
+    with Path(path).open("w", newline="", encoding="utf-8") as fh:
+        if not rows:
+            return
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
+
+
+def write_html_report(path: str | Path, title: str, sections: list[tuple[str, list[object]]]) -> None:
+    """One self-contained HTML file: each section is (heading, parts); a part is HTML text, a list of row
+    dicts (a table) or PNG bytes (an embedded image)."""
+    import base64
+    import html
+
+    out = [
+        "<!DOCTYPE html><html><head><meta charset='utf-8'>",
+        f"<title>{html.escape(title)}</title>",
+        "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}"
+        "table{border-collapse:collapse;margin:1em 0;font-size:13px}"
+        "td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}"
+        "img{max-width:100%}</style></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+    ]
+    for heading, parts in sections:
+        out.append(f"<h2>{html.escape(heading)}</h2>")
+        for p in parts:
+            if isinstance(p, bytes):
+                out.append(f"<img src='data:image/png;base64,{base64.b64encode(p).decode()}'>")
+            elif isinstance(p, list):
+                out.append(html_table(p))
+            else:
+                out.append(str(p))
+    out.append("</body></html>")
+    Path(path).write_text("\n".join(out), encoding="utf-8")
+
+
+def write_pdf_report(path: str | Path, title: str, sections: list[tuple[str, list[object]]]) -> None:
+    """The same report as a PDF: a page per table (as text) and per figure."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.image as mpimg
+    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    with PdfPages(str(path)) as pdf:
+        for heading, parts in sections:
+            for p in parts:
+                fig = plt.figure(figsize=(8.27, 11.69))
+                fig.text(0.05, 0.96, f"{title}: {heading}", fontsize=11, weight="bold")
+                if isinstance(p, bytes):
+                    ax = fig.add_axes((0.05, 0.1, 0.9, 0.8))
+                    ax.imshow(mpimg.imread(io.BytesIO(p), format="png"))
+                    ax.axis("off")
+                elif isinstance(p, list) and p:
+                    cols = list(p[0])
+                    lines = ["  ".join(f"{c[:14]:>14}" for c in cols)]
+                    lines += ["  ".join(f"{_cell(r.get(c))[:14]:>14}" for c in cols) for r in p[:60]]
+                    fig.text(0.03, 0.92, "\n".join(lines), family="monospace", fontsize=6, va="top")
+                else:
+                    continue
+                pdf.savefig(fig)
+                plt.close(fig)
