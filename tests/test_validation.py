@@ -1,0 +1,101 @@
+"""End to end on the simulator: a discretized and a continuous experiment analysed by one command each."""
+
+import csv
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from jointvision.cli import app
+from jointvision.kinematics import load_calibrated
+from jointvision.sim.experiment import simulate_continuous, simulate_discrete
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def discrete(tmp_path_factory):
+    root = tmp_path_factory.mktemp("discrete")
+    simulate_discrete(root, seed=3, step_deg=10.0, readings=3, hold_s=0.5)
+    return root
+
+
+def _errors(path):
+    with open(path, newline="") as fh:
+        return {r["method"]: r for r in csv.DictReader(fh)}
+
+
+def test_discrete_experiment(discrete, tmp_path):
+    r = runner.invoke(app, ["analyze", "discrete", "--protocol", str(discrete / "protocol.csv"), "--vision",
+                            str(discrete / "vision.csv"), "--em", str(discrete / "em.csv"), "--tendon",
+                            str(discrete / "tendon.toml"), "--svg-dir", str(discrete), "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    err = _errors(tmp_path / "errors.csv")
+    rms = {k: float(v["rms_error_deg"]) for k, v in err.items()}
+    # the derived model shows the as-built joint's bias; the calibrated model removes most of it
+    assert rms["tendon kinematic model"] > 2.0
+    assert rms["calibrated model"] < 0.25 * rms["tendon kinematic model"]
+    # vision agrees with the EM sensor at the EM sensor's own accuracy level
+    assert rms["vision (per reading)"] < 0.3
+    assert 0.2 < rms["vector graphics"] < 2.0
+    # against the truth: the EM angle per step is the true angle within its noise
+    with open(discrete / "truth.csv", newline="") as fh:
+        truth = {int(x["step"]): float(x["true_deg"]) for x in csv.DictReader(fh)}
+    with open(tmp_path / "steps.csv", newline="") as fh:
+        steps = list(csv.DictReader(fh))
+    em_err = [float(s["em_mean_deg"]) - truth[int(s["step"])] for s in steps]
+    assert np.sqrt(np.mean(np.square(em_err))) < 0.15
+    model = load_calibrated(tmp_path / "calibrated.toml")
+    assert set(model.fits) == {(1, "out"), (1, "back"), (2, "out"), (2, "back")}
+    html = (tmp_path / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 2 and "calibrated model" in html
+
+
+def test_continuous_lag(tmp_path):
+    simulate_continuous(tmp_path / "exp", seed=1, duration_s=5.0, em_delay_s=0.085)
+    r = runner.invoke(app, ["analyze", "continuous", "--vision", str(tmp_path / "exp" / "vision.csv"), "--em",
+                            str(tmp_path / "exp" / "em.csv"), "--out", str(tmp_path / "rep")])
+    assert r.exit_code == 0, r.output
+    with open(tmp_path / "rep" / "lag.csv", newline="") as fh:
+        lag = float(next(csv.DictReader(fh))["lag_s"])
+    assert lag == pytest.approx(0.085, abs=0.004)
+    with open(tmp_path / "rep" / "errors.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert float(rows[1]["rms_error_deg"]) < 0.3 < float(rows[0]["rms_error_deg"])
+
+
+@pytest.mark.parametrize("change,message", [
+    (lambda p: p.write_text("step,target_deg\n1,0\n"), "lacks the column"),
+    (lambda p: p.write_text(""), "is empty"),
+    (lambda p: p.unlink(), "does not exist"),
+])
+def test_bad_protocol(discrete, tmp_path, change, message):
+    proto = tmp_path / "protocol.csv"
+    proto.write_bytes((discrete / "protocol.csv").read_bytes())
+    change(proto)
+    r = runner.invoke(app, ["analyze", "discrete", "--protocol", str(proto), "--vision", str(discrete / "vision.csv"),
+                            "--out", str(tmp_path / "rep")])
+    assert r.exit_code == 2 and message in r.output
+
+
+def test_em_without_overlap(discrete, tmp_path):
+    shifted = tmp_path / "em.csv"
+    with open(discrete / "em.csv", newline="") as fh, open(shifted, "w", newline="") as out:
+        rows = list(csv.reader(fh))
+        w = csv.writer(out)
+        w.writerow(rows[0])
+        for row in rows[1:]:
+            w.writerow([f"{float(row[0]) + 1000:.6f}", *row[1:]])
+    r = runner.invoke(app, ["analyze", "discrete", "--protocol", str(discrete / "protocol.csv"), "--vision",
+                            str(discrete / "vision.csv"), "--em", str(shifted), "--out", str(tmp_path / "rep")])
+    assert r.exit_code == 2 and "do the clocks match" in r.output
+    r = runner.invoke(app, ["analyze", "continuous", "--vision", str(discrete / "vision.csv"), "--em", str(shifted),
+                            "--out", str(tmp_path / "rep")])
+    assert r.exit_code == 2 and "overlap" in r.output
+
+
+def test_bad_em_tools(discrete, tmp_path):
+    r = runner.invoke(app, ["analyze", "discrete", "--protocol", str(discrete / "protocol.csv"), "--vision",
+                            str(discrete / "vision.csv"), "--em", str(discrete / "em.csv"), "--em-tools", "1,9",
+                            "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "no tool '9'" in r.output
