@@ -49,6 +49,15 @@ def test_discrete_experiment(discrete, tmp_path):
     assert set(model.fits) == {(1, "out"), (1, "back"), (2, "out"), (2, "back")}
     html = (tmp_path / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 2 and "calibrated model" in html
+    # the calibrated actuation map pulls more tendon than the derived one to reach the same angle (the joint as
+    # built bends less than designed)
+    r = runner.invoke(app, ["actuate", "20", "--tendon", str(discrete / "tendon.toml"), "--calibrated",
+                            str(tmp_path / "calibrated.toml"), "--out", str(tmp_path / "cal.csv")])
+    assert r.exit_code == 0, r.output
+    runner.invoke(app, ["actuate", "20", "--tendon", str(discrete / "tendon.toml"), "--out", str(tmp_path / "d.csv")])
+    with open(tmp_path / "cal.csv", newline="") as fh, open(tmp_path / "d.csv", newline="") as fd:
+        cal, der = next(csv.DictReader(fh)), next(csv.DictReader(fd))
+    assert float(cal["servo2_deg"]) > float(der["servo2_deg"]) + 1.0
 
 
 def test_continuous_lag(tmp_path):

@@ -728,6 +728,79 @@ def simulate_continuous_cmd(
               highlight=False)
 
 
+@app.command()
+@_cli_errors
+def actuate(
+    targets: Annotated[str, typer.Argument(help="Target joint angles in deg, comma separated, e.g. 20,-15,0.")],
+    tendon: Annotated[Path, typer.Option("--tendon", help="Tendon model (TOML) with geometry and servos.")],
+    calibrated: Annotated[
+        Path | None, typer.Option("--calibrated", help="Calibrated model (from 'analyze discrete') to use instead.")
+    ] = None,
+    start_deg: Annotated[float, typer.Option("--start-deg", help="Joint angle at the start.")] = 0.0,
+    out_path: Annotated[Path | None, typer.Option("--out", help="CSV of the command sequence.")] = None,
+) -> None:
+    """The servo command sequence for a list of target angles (the actuation map): which motor pulls, in
+    which regime, and both servo commands, from the derived tendon model or the calibrated one."""
+    from .kinematics import load_calibrated, load_tendon_joint
+
+    try:
+        joint = load_tendon_joint(tendon)
+        model = load_calibrated(calibrated) if calibrated is not None else None
+        values = [float(v) for v in targets.replace(" ", "").split(",") if v]
+        commands = joint.command_sequence(values, start_deg)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    rows = []
+    for c in commands:
+        s1, s2 = c.servo1_deg, c.servo2_deg
+        if model is not None and c.target_deg != 0.0:
+            try:
+                dl = model.dl_mm(c.motor, c.target_deg, c.direction)
+            except (KeyError, ValueError) as exc:
+                raise ConfigError(f"the calibrated model cannot command motor {c.motor} {c.direction}: {exc}") from None
+            if c.motor == 1:
+                s1 = joint.motor1.servo_for_pulled_deg(dl)
+            else:
+                s2 = joint.motor2.servo_for_pulled_deg(dl)
+        rows.append({"target_deg": c.target_deg, "motor": c.motor, "direction": c.direction, "servo1_deg": s1,
+                     "servo2_deg": s2, "model": "calibrated" if model is not None else "derived"})
+    for r in rows:
+        out.print(f"{r['target_deg']:7.2f} deg: motor {r['motor']} {r['direction']:<4}  servo1 {r['servo1_deg']:8.3f} "
+                  f"deg  servo2 {r['servo2_deg']:8.3f} deg  ({r['model']})", highlight=False)
+    if out_path is not None:
+        from .report import write_tables_csv
+
+        _write_atomic(out_path, lambda p: write_tables_csv(rows, p))
+
+
+@app.command("measure-lines")
+@_cli_errors
+def measure_lines(
+    image: Annotated[Path, typer.Argument(help="Side view of the instrument (PNG or JPEG).")],
+    out_path: Annotated[Path, typer.Option("--out", help="CSV the angles are appended to.")] = Path("lines.csv"),
+    points: Annotated[
+        str | None,
+        typer.Option("--points", help="x1,y1,x2,y2,x3,y3,x4,y4 in px: the two lines without clicking."),
+    ] = None,
+    port: Annotated[int, typer.Option("--port", help="Port of the local page (0: any free port).")] = 0,
+) -> None:
+    """Angle between two lines drawn along the links on an image: click two points on the proximal link, then
+    two on the distal link, in a local web page (or give --points). Each measurement is appended to --out."""
+    from .lines import LinesRecorder, serve_lines_page
+
+    rec = LinesRecorder(image, out_path)
+    if points is not None:
+        try:
+            vals = [float(v) for v in points.split(",")]
+        except ValueError:
+            raise ConfigError("--points wants eight numbers: x1,y1,x2,y2,x3,y3,x4,y4") from None
+        angle = rec.record(vals)
+        out.print(f"{image}: {angle:.2f} deg -> {out_path}", highlight=False)
+        return
+    serve_lines_page(rec, port, lambda url: out.print(f"open {url} and click the two lines; Ctrl-C to stop",
+                                                      highlight=False))
+
+
 def main() -> None:
     """Console entry point."""
     import cv2
