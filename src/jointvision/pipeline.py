@@ -51,11 +51,16 @@ class Tracker:
         self.estimator = JointEstimator(self.model, cam.K, self.estimator_settings)
         self._size = (width, height)
 
-    def process(self, image: np.ndarray, t_s: float | None) -> JointEstimate:
+    def detect(self, image: np.ndarray) -> list[MarkerDetection]:
+        """The joint's markers in ``image`` (the detector and estimator follow the image size)."""
         h, w = image.shape[:2]
         if self._size != (w, h):
             self._setup(w, h)
-        return self.estimator.estimate(self.detector.detect(image), t_s)
+        return self.detector.detect(image)
+
+    def process(self, image: np.ndarray, t_s: float | None) -> JointEstimate:
+        detections = self.detect(image)  # first: it sets the estimator up for this image size
+        return self.estimator.estimate(detections, t_s)
 
 
 def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: JointModel) -> dict[str, object]:
@@ -96,13 +101,6 @@ def track(
         yield frame, est, row_for(frame, est, (now() - t0) * 1000.0, tracker.model)
 
 
-def _detect_frame(tracker: Tracker, frame: Frame) -> dict[int, MarkerDetection]:
-    h, w = frame.image.shape[:2]
-    if tracker._size != (w, h):
-        tracker._setup(w, h)
-    return {d.marker_id: d for d in tracker.detector.detect(frame.image)}
-
-
 def measure_zero_offset(
     source: FrameSource, tracker: Tracker, on_frame: Callable[[Frame, bool], None] | None = None
 ) -> ZeroResult:
@@ -122,7 +120,7 @@ def measure_zero_offset(
         total += 1
         found = False
         if frame.image is not None:
-            dets = _detect_frame(tracker, frame)
+            dets = {d.marker_id: d for d in tracker.detect(frame.image)}
             if m.proximal_id in dets and m.distal_id in dets:
                 K = tracker.estimator.K
                 pp = estimate_marker_pose(m.proximal_id, dets[m.proximal_id].corners_ideal_px, m.marker_mm, K)

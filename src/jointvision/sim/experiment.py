@@ -17,7 +17,7 @@ import numpy as np
 
 from ..geometry import axis_angle_matrix, matrix_to_quaternion, rotvec_to_matrix
 from ..joint import JointModel
-from ..kinematics import Servo, TendonGeometry, TendonJoint, save_tendon_joint
+from ..kinematics import Command, Servo, TendonGeometry, TendonJoint, save_tendon_joint
 from ..outputs import CsvSink
 from ..pipeline import Tracker, measure_zero_offset, track
 from ..references import ToolTrack, write_em_log
@@ -39,14 +39,10 @@ PROTOCOL_COLUMNS = ["step", "target_deg", "motor", "direction", "servo1_deg", "s
 
 @dataclass(frozen=True)
 class Step:
+    """One held angle of the protocol: the command that reached it, its hold and the angle really reached."""
+
     step: int
-    target_deg: float
-    motor: int
-    direction: str
-    servo1_deg: float
-    servo2_deg: float
-    dl1_mm: float
-    dl2_mm: float
+    command: Command
     dl_mm: float  # the pulling motor's tendon change r (servo - taut), mm
     t_start_s: float
     t_end_s: float
@@ -131,20 +127,19 @@ def simulate_discrete(out_dir: str | Path, seed: int = 0, step_deg: float = 5.0,
     steps: list[Step] = []
     t = 0.0
     s1, s2 = DESIGNED.servo_deg(0.0)
-    steps.append(Step(0, 0.0, 0, "zero", s1, s2, 0.0, 0.0, 0.0, t, t + hold_s, "svg/step_000.svg", 0.0))
+    steps.append(Step(0, Command(0.0, 0, "zero", s1, s2, 0.0, 0.0), 0.0, t, t + hold_s, "svg/step_000.svg", 0.0))
     for k, cmd in enumerate(DESIGNED.command_sequence(discretized_protocol(step_deg)), start=1):
         t += hold_s
-        servo_active = cmd.servo1_deg if cmd.motor == 1 else cmd.servo2_deg
-        dl = DESIGNED.servo(cmd.motor).pulled_mm(servo_active)
+        dl = cmd.dl1_mm if cmd.motor == 1 else cmd.dl2_mm
         true = _plant_angle(cmd.motor, cmd.direction, cmd.servo1_deg, cmd.servo2_deg)
-        steps.append(Step(k, cmd.target_deg, cmd.motor, cmd.direction, cmd.servo1_deg, cmd.servo2_deg, cmd.dl1_mm,
-                          cmd.dl2_mm, dl, t, t + hold_s, f"svg/step_{k:03d}.svg", true))
+        steps.append(Step(k, cmd, dl, t, t + hold_s, f"svg/step_{k:03d}.svg", true))
     with (out / "protocol.csv").open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(PROTOCOL_COLUMNS)
         for s in steps:
-            w.writerow([s.step, f"{s.target_deg:g}", s.motor, s.direction, f"{s.servo1_deg:.4f}",
-                        f"{s.servo2_deg:.4f}", f"{s.dl1_mm:.5f}", f"{s.dl2_mm:.5f}", f"{s.dl_mm:.5f}",
+            c = s.command
+            w.writerow([s.step, f"{c.target_deg:g}", c.motor, c.direction, f"{c.servo1_deg:.4f}",
+                        f"{c.servo2_deg:.4f}", f"{c.dl1_mm:.5f}", f"{c.dl2_mm:.5f}", f"{s.dl_mm:.5f}",
                         f"{s.t_start_s:.3f}", f"{s.t_end_s:.3f}", s.svg])
             _svg(out / s.svg, s.true_deg, rng)
     save_tendon_joint(DESIGNED, out / "tendon.toml")
@@ -159,7 +154,7 @@ def simulate_discrete(out_dir: str | Path, seed: int = 0, step_deg: float = 5.0,
         w = csv.writer(fh)
         w.writerow(["step", "target_deg", "true_deg"])
         for s in steps:
-            w.writerow([s.step, f"{s.target_deg:g}", f"{s.true_deg:.6f}"])
+            w.writerow([s.step, f"{s.command.target_deg:g}", f"{s.true_deg:.6f}"])
     return steps
 
 
