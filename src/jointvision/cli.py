@@ -728,6 +728,27 @@ def simulate_continuous_cmd(
               highlight=False)
 
 
+@app.command("record-em")
+@_cli_errors
+def record_em_cmd(
+    out_path: Annotated[Path, typer.Option("--out", help="EM log CSV to write (flushed as it goes).")] = Path(
+        "em.csv"
+    ),
+    duration_s: Annotated[float, typer.Option("--duration-s", help="How long to record, s.")] = 30.0,
+    serial_port: Annotated[str | None, typer.Option("--serial-port", help="The Aurora's serial port.")] = None,
+    rate_hz: Annotated[float, typer.Option("--rate-hz", help="Samples per second.")] = 40.0,
+) -> None:
+    """Record an NDI Aurora (via scikit-surgerynditracker) into the EM log that 'analyze' reads."""
+    from .devices.tracker import AuroraTracker, record_em
+
+    tracker = AuroraTracker(serial_port)
+    try:
+        n = record_em(tracker, out_path, duration_s, rate_hz)
+    finally:
+        tracker.close()
+    out.print(f"{n} samples -> {out_path}", highlight=False)
+
+
 @app.command()
 @_cli_errors
 def actuate(
