@@ -39,8 +39,8 @@ app = typer.Typer(
     no_args_is_help=True,
     help="Measure the joint angle of a tendon-driven instrument from two ArUco markers in camera images.",
 )
-err = Console(stderr=True, soft_wrap=True)
-out = Console(soft_wrap=True)
+err = Console(stderr=True, soft_wrap=True, markup=False, highlight=False)
+out = Console(soft_wrap=True, markup=False, highlight=False)
 
 
 def _cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -51,7 +51,7 @@ def _cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
         try:
             return fn(*args, **kwargs)
         except JointVisionError as exc:
-            err.print(f"[red]error:[/red] {exc}", highlight=False, markup=True, soft_wrap=True)
+            err.print(f"error: {exc}")
             raise typer.Exit(2) from None
         except KeyboardInterrupt:
             err.print("interrupted; everything written so far is kept")
