@@ -103,6 +103,20 @@ def test_em_without_overlap(discrete, tmp_path):
     assert r.exit_code == 2 and "overlap" in r.output
 
 
+def test_mismatched_protocol(discrete, tmp_path):
+    with open(discrete / "protocol.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    with open(tmp_path / "p.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            r["t_start_s"], r["t_end_s"] = str(float(r["t_start_s"]) + 500), str(float(r["t_end_s"]) + 500)
+            w.writerow(r)
+    r = runner.invoke(app, ["analyze", "discrete", "--protocol", str(tmp_path / "p.csv"), "--vision",
+                            str(discrete / "vision.csv"), "--out", str(tmp_path / "rep")])
+    assert r.exit_code == 2 and "same run" in r.output
+
+
 def test_bad_em_tools(discrete, tmp_path):
     r = runner.invoke(app, ["analyze", "discrete", "--protocol", str(discrete / "protocol.csv"), "--vision",
                             str(discrete / "vision.csv"), "--em", str(discrete / "em.csv"), "--em-tools", "1,9",

@@ -116,6 +116,9 @@ def analyze_discrete(
         steps.append(row)
         for k, v in enumerate(vis):
             readings.append({"step": p["step"], "target_deg": p["target_deg"], "reading": k, "vision_deg": float(v)})
+    if not readings:
+        raise ConfigError("no vision reading falls inside the protocol's holds: do the protocol and the vision CSV "
+                          "belong to the same run (same clock)?")
     gold_col = {"em": "em_mean_deg", "vision": "vision_mean_deg", "svg": "svg_deg", "model": "model_deg"}.get(gold)
     if gold_col is None or gold_col not in steps[0]:
         raise ConfigError(f"gold standard {gold!r} is not available (give its data, or choose another)")
@@ -129,11 +132,11 @@ def analyze_discrete(
         y = np.array([0.0] + [gold_v[i] for i in sel])
         if len(sel) >= 2:
             fits[key] = fit_line(x, y)
-    for s in steps:
+    for s, g in zip(steps, gold_v, strict=True):
         key = (int(s["motor"]), str(s["direction"]))
         s["calibrated_deg"] = float(fits[key].predict(float(s["dl_mm"]))) if key in fits else (
             0.0 if s["direction"] == "zero" else math.nan)
-        s["gold_deg"] = float(gold_v[steps.index(s)])
+        s["gold_deg"] = float(g)
     errors = []
     per_reading_gold = {int(s["step"]): s["gold_deg"] for s in steps}
     methods = {
