@@ -72,6 +72,9 @@ def test_zero_hinge_track(scene, tmp_path):
     assert r.exit_code == 0, r.output
     for row, truth in zip(_read(tmp_path / "a.csv"), truths, strict=True):
         assert float(row["angle_deg"]) == pytest.approx(truth, abs=0.5)
+    r = runner.invoke(app, ["track", str(root / "move"), "--camera", cam, "--joint", str(joint), "--axis", "z",
+                            "--frames", "1"])
+    assert r.exit_code == 0 and "hinge is not used" in r.output
 
 
 def test_hinge_needs_motion(scene, tmp_path):

@@ -125,6 +125,12 @@ def _model(
     if not changes:
         return base
     fields = base.__dict__ | changes
+    if base.hinge_point_mm is not None and any(
+        k in changes and changes[k] != getattr(base, k) for k in ("axis", "marker_mm", "proximal_id", "distal_id")
+    ):
+        # the hinge was measured with the file's markers and axis: it does not hold for other ones
+        fields |= {"hinge_point_mm": None, "rest_offset_mm": None, "hinge_rms_mm": None}
+        err.print("warning: the options change the joint file's markers or axis: its hinge is not used")
     return JointModel(**fields)
 
 
