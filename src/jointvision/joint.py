@@ -621,8 +621,9 @@ class ZeroResult:
     rest_offset_mm: np.ndarray | None = None  # distal marker origin in the proximal frame at 0 deg
 
 
-#: largest RMS misfit (mm) of the pin-joint model for the hinge to be used
-PIN_MAX_RMS_MM = 0.25
+#: largest RMS misfit (mm) of the pin-joint model for the hinge to be used: above it the distal positions are
+#: too noisy (small markers) or the joint is no pin, and the rotation-only model is the better one
+PIN_MAX_RMS_MM = 0.1
 
 
 @dataclass(frozen=True)
