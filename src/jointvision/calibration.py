@@ -4,7 +4,6 @@ selection, calibration with outlier rejection, a quality report with advice, and
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -16,6 +15,7 @@ import tomli_w
 from .camera import CameraModel
 from .errors import CalibrationError, ConfigError
 from .markers import load_dictionary
+from .tomlfile import read_toml
 
 DEFAULT_BOARD_DICTIONARY = "DICT_6X6_250"
 
@@ -77,14 +77,9 @@ def save_board_spec(spec: BoardSpec, path: str | Path) -> None:
 
 
 def load_board_spec(path: str | Path) -> BoardSpec:
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"board file {path} does not exist (write one with 'jointvision board')")
+    data = read_toml(path, "board file", " (write one with 'jointvision board')")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
         return BoardSpec(**data)
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     except TypeError as exc:
         raise ConfigError(f"{path}: malformed board file ({exc})") from None
 

@@ -39,8 +39,8 @@ app = typer.Typer(
     no_args_is_help=True,
     help="Measure the joint angle of a tendon-driven instrument from two ArUco markers in camera images.",
 )
-err = Console(stderr=True, soft_wrap=True, markup=False, highlight=False)
-out = Console(soft_wrap=True, markup=False, highlight=False)
+err = Console(stderr=True, soft_wrap=True, markup=False)
+out = Console(soft_wrap=True, markup=False)
 
 
 def _cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -59,7 +59,7 @@ def _cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
         except (typer.Exit, typer.Abort):
             raise
         except Exception as exc:  # a bug: still one line, and what was written so far stays
-            err.print(f"internal error: {type(exc).__name__}: {exc}", highlight=False, markup=False)
+            err.print(f"internal error: {type(exc).__name__}: {exc}")
             raise typer.Exit(3) from None
 
     return wrapper
@@ -154,7 +154,7 @@ def _open(
             raise ConfigError("--camera is required for real images: give the camera's calibration file")
         cam = load_camera(camera)
         for w in check_camera(cam):
-            err.print(f"warning: {camera}: {w}", highlight=False)
+            err.print(f"warning: {camera}: {w}")
         src = open_source(source, fps)
     if frames is None and isinstance(src, CameraCapture):
         frames = live_default
@@ -217,12 +217,11 @@ def zero(
     z = ", ".join(f"{v:.3f}" for v in model.zero_rotvec_deg)
     out.print(
         f"zero offset (rotation vector) [{z}] deg from {res.frames_used}/{res.frames_total} frames, "
-        f"spread {res.spread_deg:.3f} deg RMS -> {out_path}", highlight=False,
-    )
+        f"spread {res.spread_deg:.3f} deg RMS -> {out_path}")
     if res.spread_deg > 1.0:
         err.print(f"warning: the zero spread {res.spread_deg:.2f} deg is large: was the joint locked and still?")
     out.print("next: move the joint over its range and run 'jointvision hinge' to locate the hinge "
-              "(more accurate angles), or track now", highlight=False)
+              "(more accurate angles), or track now")
 
 
 @app.command()
@@ -256,7 +255,7 @@ def hinge(
     target = out_path or joint
     save_joint(model, target)
     out.print(f"hinge point [{p}] mm (proximal marker frame), misfit {res.rms_mm:.3f} mm RMS over "
-              f"{res.frames_used} frames spanning {res.angle_span_deg:.0f} deg -> {target}", highlight=False)
+              f"{res.frames_used} frames spanning {res.angle_span_deg:.0f} deg -> {target}")
 
 
 def _run_track(
@@ -286,7 +285,7 @@ def _run_track(
                     a = row.get("angle_deg")
                     angle = f"{a:8.2f} deg" if isinstance(a, float) else "       - deg"
                     out.print(f"frame {row['frame']:>6}  t {row['t_s']:8.3f} s  {angle}  "
-                              f"{row['status']:<16} {fps:6.1f} fps", highlight=False)
+                              f"{row['status']:<16} {fps:6.1f} fps")
     finally:
         src.close()
         if sink is not None:
@@ -294,7 +293,7 @@ def _run_track(
     bad = [r for r in rows if r.get("status") == "bad_frame"]
     if bad:
         err.print(f"warning: {len(bad)} of {len(rows)} frames could not be processed "
-                  f"(first: frame {bad[0]['frame']}: {bad[0].get('error')})", highlight=False)
+                  f"(first: frame {bad[0]['frame']}: {bad[0].get('error')})")
     return rows
 
 
@@ -325,7 +324,7 @@ def track_cmd(
     rows = _run_track(src, tracker=Tracker(model, cam), out_path=out_path, extra=extra)
     if out_path is not None:
         n_ok = sum(1 for r in rows if isinstance(r.get("angle_deg"), float))
-        out.print(f"{len(rows)} frames, {n_ok} with an angle -> {out_path}", highlight=False)
+        out.print(f"{len(rows)} frames, {n_ok} with an angle -> {out_path}")
 
 
 @app.command()
@@ -345,7 +344,7 @@ def demo(
                      seed)
     res = measure_zero_offset(zsrc, Tracker(model, zsrc.camera))
     model = model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used, res.rest_offset_mm)
-    out.print(f"zero: {res.frames_used} frames, spread {res.spread_deg:.3f} deg", highlight=False)
+    out.print(f"zero: {res.frames_used} frames, spread {res.spread_deg:.3f} deg")
     # 2. locate the hinge from a sweep over the range
     hsrc = SimSource(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2),
                      _sim_axis(model), scene, seed + 2)
@@ -353,7 +352,7 @@ def demo(
     model = model.with_hinge(hres.hinge_point_mm, hres.rest_offset_mm, hres.rms_mm)
     save_joint(model, out_dir / "joint.toml")
     out.print(f"hinge: point {np.round(hres.hinge_point_mm, 2)} mm, misfit {hres.rms_mm:.3f} mm RMS "
-              f"-> {out_dir / 'joint.toml'}", highlight=False)
+              f"-> {out_dir / 'joint.toml'}")
     # 3. track a smooth motion; the proximal marker is hidden for 0.5 s (its last pose is held), then the
     #    distal marker for 0.3 s (no angle: those rows are flagged)
     t_hide = duration_s * 0.4
@@ -366,8 +365,8 @@ def demo(
 
     summary = tracking_summary(rows)
     plot_tracking(rows, out_dir / "angles.png", title=f"simulated instrument, axis {axis}, scene {scene}")
-    out.print(summary, highlight=False)
-    out.print(f"-> {csv_path}, {out_dir / 'angles.png'}", highlight=False)
+    out.print(summary)
+    out.print(f"-> {csv_path}, {out_dir / 'angles.png'}")
 
 
 PageOpt = Annotated[str, typer.Option("--page", help="Paper: A4 or Letter.")]
@@ -419,8 +418,8 @@ def board(
     _write_atomic(paths["svg"], lambda p: p.write_text(printing.svg_string(drawing), encoding="utf-8"))
     _write_atomic(paths["png"], lambda p: printing.write_png(p, image, dpi))
     _write_atomic(paths["toml"], lambda p: save_board_spec(spec, p))
-    out.print(f"{spec.describe()} on {page} -> " + ", ".join(str(p) for p in paths.values()), highlight=False)
-    out.print("print at 100 % (no fit to page) and check the 50 mm scale bar with a ruler", highlight=False)
+    out.print(f"{spec.describe()} on {page} -> " + ", ".join(str(p) for p in paths.values()))
+    out.print("print at 100 % (no fit to page) and check the 50 mm scale bar with a ruler")
 
 
 @app.command()
@@ -462,7 +461,7 @@ def markers(
         _write_atomic(png, lambda p, img=img: printing.write_png(p, img, dpi))
         written.append(str(png))
     out.print(f"{len(id_list)} marker(s) of {d.spec}, {marker_mm:g} mm on {platform_mm:g} mm, {len(pages)} page(s) -> "
-              + ", ".join(written), highlight=False)
+              + ", ".join(written))
 
 
 def _board_spec(board: Path | None, chessboard: str | None, square_mm: float | None) -> BoardSpec:
@@ -565,8 +564,8 @@ def calibrate(
 
     _write_atomic(Path(f"{stem}_coverage.png"), lambda p: plot_coverage(res, p))
     written += [str(report_path), f"{stem}_coverage.png"]
-    out.print(report, highlight=False)
-    out.print("-> " + ", ".join(written), highlight=False)
+    out.print(report)
+    out.print("-> " + ", ".join(written))
 
 
 @app.command("camera-check")
@@ -580,12 +579,12 @@ def camera_check(
     warnings = check_camera(cam)
     size = f"{cam.width}x{cam.height}" if cam.width else "size not given"
     out.print(f"{camera}: fx {cam.fx:.1f} fy {cam.fy:.1f} cx {cam.K[0, 2]:.1f} cy {cam.K[1, 2]:.1f} px, {size}, "
-              f"distortion {np.array2string(cam.dist, precision=4)}", highlight=False)
+              f"distortion {np.array2string(cam.dist, precision=4)}")
     for w in warnings:
-        err.print(f"warning: {w}", highlight=False)
+        err.print(f"warning: {w}")
     if warnings:
         raise typer.Exit(1)
-    out.print("ok", highlight=False)
+    out.print("ok")
 
 
 analyze_app = typer.Typer(no_args_is_help=True, help="Validation experiments: errors against a gold standard.")
@@ -599,6 +598,7 @@ EmAxisOpt = Annotated[
     str, typer.Option("--em-axis", help="Hinge axis in the proximal EM sensor's frame, or 'auto' (from the motion).")
 ]
 ReportOpt = Annotated[Path, typer.Option("--out", help="Folder for report.html and the tables (CSV).")]
+ExperimentDirOpt = Annotated[Path, typer.Option("--out", help="Folder for the experiment's files.")]
 
 
 def _em_args(em_tools: str, em_axis: str) -> tuple[tuple[str, str], Any]:
@@ -667,8 +667,8 @@ def analyze_discrete_cmd(
         save_calibrated(calibrated_model(res), out_dir / "calibrated.toml")
     for e in res.errors:
         out.print(f"{e['method']:<26} RMS {e['rms_error_deg']:7.3f}  max {e['abs_max_error_deg']:7.3f}  "
-                  f"mean {e['mean_error_deg']:+7.3f}  std {e['std_error_deg']:6.3f} deg  (n {e['n']})", highlight=False)
-    out.print(f"-> {out_dir / 'report.html'}, tables and calibrated.toml in {out_dir}", highlight=False)
+                  f"mean {e['mean_error_deg']:+7.3f}  std {e['std_error_deg']:6.3f} deg  (n {e['n']})")
+    out.print(f"-> {out_dir / 'report.html'}, tables and calibrated.toml in {out_dir}")
 
 
 @analyze_app.command("continuous")
@@ -696,13 +696,13 @@ def analyze_continuous_cmd(
                    ("Overlay", [plot_continuous(res)])], {"lag": summary, "errors": stats}, pdf)
     out.print(f"EM lags vision by {res.lag_s * 1000:+.1f} ms (correlation {res.correlation:.4f}); after alignment "
               f"RMS {res.stats_aligned['rms_error_deg']:.3f} deg, max {res.stats_aligned['abs_max_error_deg']:.3f} "
-              f"deg -> {out_dir / 'report.html'}", highlight=False)
+              f"deg -> {out_dir / 'report.html'}")
 
 
 @simulate_app.command("discrete")
 @_cli_errors
 def simulate_discrete_cmd(
-    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the experiment's files.")] = Path("experiment"),
+    out_dir: ExperimentDirOpt = Path("experiment"),
     step_deg: Annotated[float, typer.Option("--step-deg", help="Angle step of the protocol.")] = 5.0,
     readings: Annotated[int, typer.Option("--readings", help="Vision readings per angle.", min=1)] = 15,
     seed: SimSeedOpt = 0,
@@ -714,13 +714,13 @@ def simulate_discrete_cmd(
     steps = simulate_discrete(out_dir, seed, step_deg, readings)
     out.print(f"{len(steps)} steps -> {out_dir}; analyse with: jointvision analyze discrete --protocol "
               f"{out_dir}/protocol.csv --vision {out_dir}/vision.csv --em {out_dir}/em.csv --tendon "
-              f"{out_dir}/tendon.toml --svg-dir {out_dir}", highlight=False)
+              f"{out_dir}/tendon.toml --svg-dir {out_dir}")
 
 
 @simulate_app.command("continuous")
 @_cli_errors
 def simulate_continuous_cmd(
-    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the experiment's files.")] = Path("experiment"),
+    out_dir: ExperimentDirOpt = Path("experiment"),
     duration_s: Annotated[float, typer.Option("--duration-s", help="Length of the motion, s.")] = 8.0,
     em_delay_s: Annotated[float, typer.Option("--em-delay-s", help="How much later the EM shows the motion.")] = 0.1,
     seed: SimSeedOpt = 0,
@@ -730,8 +730,7 @@ def simulate_continuous_cmd(
 
     info = simulate_continuous(out_dir, seed, duration_s, em_delay_s)
     out.print(f"{int(info['vision_frames'])} vision frames, EM delayed by {em_delay_s} s -> {out_dir}; analyse "
-              f"with: jointvision analyze continuous --vision {out_dir}/vision.csv --em {out_dir}/em.csv",
-              highlight=False)
+              f"with: jointvision analyze continuous --vision {out_dir}/vision.csv --em {out_dir}/em.csv")
 
 
 @app.command("record-em")
@@ -752,7 +751,7 @@ def record_em_cmd(
         n = record_em(tracker, out_path, duration_s, rate_hz)
     finally:
         tracker.close()
-    out.print(f"{n} samples -> {out_path}", highlight=False)
+    out.print(f"{n} samples -> {out_path}")
 
 
 @app.command()
@@ -793,7 +792,7 @@ def actuate(
                      "servo2_deg": s2, "model": "calibrated" if model is not None else "derived"})
     for r in rows:
         out.print(f"{r['target_deg']:7.2f} deg: motor {r['motor']} {r['direction']:<4}  servo1 {r['servo1_deg']:8.3f} "
-                  f"deg  servo2 {r['servo2_deg']:8.3f} deg  ({r['model']})", highlight=False)
+                  f"deg  servo2 {r['servo2_deg']:8.3f} deg  ({r['model']})")
     if out_path is not None:
         from .report import write_tables_csv
 
@@ -822,10 +821,9 @@ def measure_lines(
         except ValueError:
             raise ConfigError("--points wants eight numbers: x1,y1,x2,y2,x3,y3,x4,y4") from None
         angle = rec.record(vals)
-        out.print(f"{image}: {angle:.2f} deg -> {out_path}", highlight=False)
+        out.print(f"{image}: {angle:.2f} deg -> {out_path}")
         return
-    serve_lines_page(rec, port, lambda url: out.print(f"open {url} and click the two lines; Ctrl-C to stop",
-                                                      highlight=False))
+    serve_lines_page(rec, port, lambda url: out.print(f"open {url} and click the two lines; Ctrl-C to stop"))
 
 
 def main() -> None:

@@ -14,7 +14,6 @@ flagged ``ambiguous`` instead of guessed.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -35,6 +34,7 @@ from .geometry import (
 )
 from .markers import DEFAULT_DICTIONARY
 from .pose import MarkerPose, PoseSolution, estimate_marker_pose, marker_object_points
+from .tomlfile import read_toml
 
 STATUS_OK = "ok"
 STATUS_MISSING_PROXIMAL = "missing_proximal"
@@ -157,13 +157,7 @@ def save_joint(model: JointModel, path: str | Path) -> None:
 
 def load_joint(path: str | Path) -> JointModel:
     """Read a joint file written by ``save_joint`` (``jointvision zero``)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"joint file {path} does not exist")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "joint file")
     try:
         zero = data.get("zero", {})
         hinge = data.get("hinge", {})

@@ -730,15 +730,12 @@ def save_tendon_joint(joint: TendonJoint, path: str | Path) -> None:
     }
     if joint.theta_max_deg is not None:
         data["theta_max_deg"] = joint.theta_max_deg
-    import tomli_w
-
     Path(path).write_text("# jointvision tendon joint (derived model): lengths in mm, angles in deg\n"
                           + tomli_w.dumps(data), encoding="utf-8")
 
 
 def load_tendon_joint(path: str | Path) -> TendonJoint:
-    import tomllib
-
+    """Read a tendon model written by ``save_tendon_joint``."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"tendon model {path} does not exist")
