@@ -16,27 +16,18 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import replace
 
 import cv2
 import numpy as np
 
-from jointvision.detect import MarkerDetector
 from jointvision.geometry import swing_twist
-from jointvision.joint import PIN_MAX_RMS_MM, JointEstimator, JointModel
-from jointvision.markers import load_dictionary
-from jointvision.pipeline import Tracker, measure_hinge, measure_zero_offset
-from jointvision.pose import marker_object_points
-from jointvision.sim.scenes import (
-    GEOMETRIES,
-    SCENES,
-    instrument,
-    random_views,
-    sim_camera,
-    to_camera_model,
-    with_imaging,
-)
-from jointvision.sources import Frame
+from jointvision.io.sources import Frame
+from jointvision.joint import JointEstimator, JointModel, Status
+from jointvision.markers.detect import MarkerDetector
+from jointvision.markers.dictionary import load_dictionary
+from jointvision.markers.pose import marker_object_points
+from jointvision.sim.scenes import GEOMETRIES, SCENES, instrument, random_views, sim_camera, with_imaging
+from jointvision.workflows import PIN_MAX_RMS_MM, JointCalibration, calibrate_joint
 
 
 def naive_angle(image: np.ndarray, cam, axis: np.ndarray, detector: cv2.aruco.ArucoDetector,
@@ -61,23 +52,14 @@ def _views(spec, axis: str, n: int, seed: int, angles: tuple[float, float]):
         yield Frame(f.image, i / 30.0, i)
 
 
-def calibrate(spec, axis: str, seed: int) -> JointModel:
-    """Zero and hinge measured with the functions behind 'zero' and 'hinge', from views in several directions
+def calibrate(spec, axis: str, seed: int) -> JointCalibration:
+    """Zero and hinge measured by the workflow behind 'zero' and 'hinge', from views in several directions
     (the instrument moved around in front of the camera, as the README advises): 30 frames locked at 0 deg,
     40 frames over -40..40 deg."""
-    cam = to_camera_model(sim_camera(spec.width, spec.height))
+    cam = sim_camera(spec.width, spec.height)
     model = JointModel(axis=tuple(GEOMETRIES[axis].hinge_axis))
-    z = measure_zero_offset(_views(spec, axis, 30, seed + 100, (0.0, 0.0)), Tracker(model, cam))
-    model = model.with_zero(z.prox_R_dist, z.spread_deg, z.frames_used, z.rest_offset_mm)
-    h = measure_hinge(_views(spec, axis, 40, seed + 200, (-40.0, 40.0)), Tracker(model, cam))
-    return model.with_hinge(h.hinge_point_mm, h.rest_offset_mm, h.rms_mm)
-
-
-def as_saved(model: JointModel) -> JointModel:
-    """What 'jointvision hinge' keeps: the hinge only when the pin-joint model fits."""
-    if model.hinge_rms_mm is not None and model.hinge_rms_mm > PIN_MAX_RMS_MM:
-        return replace(model, hinge_point_mm=None)
-    return model
+    return calibrate_joint(model, cam, _views(spec, axis, 30, seed + 100, (0.0, 0.0)),
+                           _views(spec, axis, 40, seed + 200, (-40.0, 40.0)))
 
 
 def _stats(err: list[float], flagged: int, frames: int) -> dict[str, float]:
@@ -92,14 +74,11 @@ def _stats(err: list[float], flagged: int, frames: int) -> dict[str, float]:
 
 def run(scene: str, axis: str, frames: int, seed: int, supersample: int) -> dict[str, dict[str, float]]:
     spec = with_imaging(SCENES[scene], supersample=supersample)
-    cam = to_camera_model(sim_camera(spec.width, spec.height))
+    cam = sim_camera(spec.width, spec.height)
     d = load_dictionary("DICT_4X4_50")
-    pinned = calibrate(spec, axis, seed)
-    models = {
-        "pinned": pinned,
-        "rotation": replace(pinned, hinge_point_mm=None, rest_offset_mm=None),
-        "saved": as_saved(pinned),
-    }
+    cal = calibrate(spec, axis, seed)
+    pinned = cal.with_hinge_regardless()
+    models = {"pinned": pinned, "rotation": pinned.without_hinge(), "saved": cal.model}
     ax = np.asarray(pinned.axis)
     naive_det = cv2.aruco.ArucoDetector(d.dictionary, cv2.aruco.DetectorParameters())
     err = {k: [] for k in models}
@@ -116,7 +95,7 @@ def run(scene: str, axis: str, frames: int, seed: int, supersample: int) -> dict
                 ms.append((time.perf_counter() - t0) * 1000)
             if est.has_angle:
                 err[name].append(est.angle_deg - f.angle_deg)
-            elif est.status == "ambiguous":
+            elif est.status == Status.AMBIGUOUS:
                 flagged[name] += 1
         a = naive_angle(f.image, cam, ax, naive_det, zero_R)
         if math.isfinite(a):

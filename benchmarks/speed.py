@@ -16,7 +16,7 @@ import numpy as np
 from jointvision.joint import JointModel
 from jointvision.pipeline import Tracker
 from jointvision.sim.render import Imaging, look_at, render
-from jointvision.sim.scenes import GEOMETRIES, sim_camera, to_camera_model
+from jointvision.sim.scenes import GEOMETRIES, sim_camera
 
 
 def main() -> None:
@@ -30,7 +30,7 @@ def main() -> None:
         cam = sim_camera(w, h)
         T = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
         frames = [render(cam, geom, T, a, Imaging(supersample=2), rng).image for a in (0.0, 2.0, 4.0)]
-        tracker = Tracker(JointModel(), to_camera_model(cam))
+        tracker = Tracker(JointModel(), cam)
         times = []
         side = 0.0
         for i in range(args.frames):

@@ -1,4 +1,4 @@
-"""Shared helpers: the third-party data folder, synthetic marker projections, small rendered scenes."""
+"""Shared helpers: the third-party data in tests/data, synthetic marker projections, small rendered scenes."""
 
 from __future__ import annotations
 
@@ -8,18 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jointvision.detect import MarkerDetection
 from jointvision.geometry import axis_angle_matrix
-from jointvision.pose import marker_object_points
+from jointvision.markers.detect import MarkerDetection
+from jointvision.markers.pose import marker_object_points
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "opencv_contrib_aruco"
+DATA = Path(__file__).resolve().parent / "data" / "opencv_contrib_aruco"
 K_REF = np.array([[748.0, 0.0, 317.0], [0.0, 749.0, 249.0], [0.0, 0.0, 1.0]])
 
 
 @pytest.fixture
 def data_dir() -> Path:
-    if not DATA.is_dir():
-        pytest.skip(f"third-party test images not present at {DATA}")
+    """The third-party photos and files in tests/data (see its README for their origin and licence)."""
     return DATA
 
 

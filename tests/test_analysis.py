@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from jointvision.analysis import compare_in_time, error_stats, estimate_lag, precision_by_angle, resample
-from jointvision.errors import ConfigError
+from jointvision.errors import MeasurementError
+from jointvision.validation.stats import compare_in_time, error_stats, estimate_lag, precision_by_angle, resample
 
 
 class TestErrorStats:
@@ -17,7 +17,7 @@ class TestErrorStats:
         assert s["std_error_deg"] == pytest.approx(np.std([-0.5, 0.0, 1.0], ddof=1))
 
     def test_empty(self):
-        with pytest.raises(ConfigError):
+        with pytest.raises(MeasurementError):
             error_stats(np.array([np.nan]), np.array([1.0]))
 
 
@@ -68,5 +68,5 @@ class TestEstimateLag:
 
     def test_no_overlap(self):
         tv, v, te, e = _signals(0.0)
-        with pytest.raises(ConfigError, match="overlap"):
+        with pytest.raises(MeasurementError, match="overlap"):
             estimate_lag(tv, v, te + 100.0, e)

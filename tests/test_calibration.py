@@ -5,21 +5,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from jointvision.calibration import (
-    BoardDetector,
-    BoardSpec,
-    ViewSelector,
-    calibrate_views,
-    check_camera,
-    collect_views,
-    load_board_spec,
-    save_board_spec,
-)
 from jointvision.camera import CameraModel, load_camera
+from jointvision.camera.board import BoardSpec, load_board_spec, save_board_spec
+from jointvision.camera.calibration import BoardDetector, ViewSelector, calibrate_views, collect_views
+from jointvision.camera.checks import check_camera
 from jointvision.cli import app
 from jointvision.errors import CalibrationError, ConfigError
 from jointvision.sim.board import calibration_views
-from jointvision.sim.render import SimCamera
 
 runner = CliRunner()
 TUTORIAL_BOARD = BoardSpec(squares_x=5, squares_y=7, square_mm=40.0, marker_mm=20.0, dictionary="DICT_6X6_250")
@@ -65,7 +57,7 @@ class TestRealCalibration:
             calibrate_views(views, size)
 
 
-TRUE_CAM = SimCamera(np.array([[600.0, 0.0, 330.0], [0.0, 602.0, 236.0], [0.0, 0.0, 1.0]]),
+TRUE_CAM = CameraModel(np.array([[600.0, 0.0, 330.0], [0.0, 602.0, 236.0], [0.0, 0.0, 1.0]]),
                      np.array([-0.12, 0.05, 0.0005, -0.0003, 0.0]), 640, 480)
 SIM_BOARD = BoardSpec(squares_x=12, squares_y=9, square_mm=15.0, marker_mm=11.0)
 CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)

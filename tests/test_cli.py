@@ -8,9 +8,9 @@ from typer.testing import CliRunner
 from jointvision.camera import load_camera, write_opencv_yaml, write_ros_yaml
 from jointvision.cli import app
 from jointvision.errors import SourceError
-from jointvision.outputs import CSV_COLUMNS
-from jointvision.sim.scenes import Motion, sequence, sim_camera, to_camera_model
-from jointvision.sources import CameraCapture
+from jointvision.io.sinks import CSV_COLUMNS
+from jointvision.io.sources import CameraCapture
+from jointvision.sim.scenes import Motion, sequence, sim_camera
 
 runner = CliRunner()
 
@@ -19,7 +19,7 @@ runner = CliRunner()
 def scene(tmp_path_factory):
     """A folder of rendered frames (joint locked at 0 deg, then moving), its camera file and truths."""
     root = tmp_path_factory.mktemp("scene")
-    cam = to_camera_model(sim_camera())
+    cam = sim_camera()
     write_opencv_yaml(cam, root / "camera.yaml")
     write_ros_yaml(cam, root / "camera_ros.yaml")
     (root / "zero").mkdir()

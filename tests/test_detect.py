@@ -5,10 +5,11 @@ import numpy as np
 import pytest
 
 from jointvision.camera import CameraModel
-from jointvision.detect import DetectorSettings, MarkerDetector
+from jointvision.errors import ConfigError
 from jointvision.joint import JointEstimator, JointModel
-from jointvision.markers import load_dictionary
-from jointvision.sim.scenes import SCENES, random_views, sim_camera, to_camera_model
+from jointvision.markers.detect import DetectorSettings, MarkerDetector
+from jointvision.markers.dictionary import load_dictionary
+from jointvision.sim.scenes import SCENES, random_views, sim_camera
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +18,7 @@ def near_frames():
 
 
 def _corner_errors(frames, refine):
-    cam = to_camera_model(sim_camera())
+    cam = sim_camera()
     det = MarkerDetector(load_dictionary("DICT_4X4_50"), {30, 42}, cam, DetectorSettings(refine=refine))
     errs = []
     for f in frames:
@@ -40,7 +41,7 @@ class TestMarkerDetector:
         assert _corner_errors(near_frames, "lines").mean() < 0.5 * _corner_errors(near_frames, "subpix").mean()
 
     def test_roi_tracking_same_result(self, near_frames):
-        cam = to_camera_model(sim_camera())
+        cam = sim_camera()
         d = load_dictionary("DICT_4X4_50")
         tracked = MarkerDetector(d, {30, 42}, cam)
         f = near_frames[0]
@@ -56,7 +57,7 @@ class TestMarkerDetector:
         assert det.detect(np.full((120, 160), 128, np.uint8)) == []
 
     def test_bad_refine(self):
-        with pytest.raises(ValueError):
+        with pytest.raises(ConfigError):
             MarkerDetector(load_dictionary("DICT_4X4_50"), settings=DetectorSettings(refine="magic"))
 
 

@@ -3,9 +3,9 @@ import math
 import numpy as np
 import pytest
 
-from jointvision.devices.tracker import AuroraTracker, FakeTracker, record_em
+from jointvision.devices.ndi import AuroraTracker, FakeTracker, record_em
 from jointvision.errors import DeviceError
-from jointvision.references import em_joint_angles, read_em_csv
+from jointvision.validation.em import em_joint_angles, read_em_csv
 
 
 class Clock:

@@ -3,24 +3,11 @@ import math
 import numpy as np
 import pytest
 
-from jointvision.errors import ConfigError
+from jointvision.errors import ConfigError, MeasurementError
 from jointvision.geometry import axis_angle_matrix, rotation_angle_deg
-from jointvision.joint import (
-    STATUS_AMBIGUOUS,
-    STATUS_HELD_PROXIMAL,
-    STATUS_MISSING_BOTH,
-    STATUS_MISSING_DISTAL,
-    STATUS_MISSING_PROXIMAL,
-    STATUS_OK,
-    STATUS_OUT_OF_LIMITS,
-    EstimatorSettings,
-    JointEstimator,
-    JointModel,
-    fit_hinge,
-    load_joint,
-    save_joint,
-)
-from jointvision.pose import estimate_marker_pose, marker_object_points
+from jointvision.joint import EstimatorSettings, JointEstimator, JointModel, Status, load_joint, save_joint
+from jointvision.joint.setup import fit_hinge
+from jointvision.markers.pose import estimate_marker_pose, marker_object_points
 
 from .conftest import K_REF, look, project, synthetic_cam_t_dist, synthetic_pair
 
@@ -54,7 +41,7 @@ class TestJointEstimator:
         spacing = 18.0 if axis == (0, 0, 1) else 16.0
         dets = synthetic_pair(angle, axis, hinge, spacing_mm=spacing)
         est = JointEstimator(JointModel(axis=axis), K_REF).estimate(dets)
-        assert est.status == STATUS_OK
+        assert est.status == Status.OK
         assert est.angle_deg == pytest.approx(angle, abs=1e-4)
         assert est.swing_deg < 1e-3
         assert est.reproj_px < 1e-4
@@ -96,7 +83,7 @@ class TestJointEstimator:
             naive = JointEstimator(JointModel(), K_REF, EstimatorSettings(constrained=False)).estimate(dets)
             est = JointEstimator(JointModel(), K_REF).estimate(dets)
             naive_big += abs(naive.angle_deg - a) > 20
-            if est.status == STATUS_AMBIGUOUS:
+            if est.status == Status.AMBIGUOUS:
                 n_ambiguous += 1
                 assert math.isnan(est.angle_deg)
             else:
@@ -115,9 +102,9 @@ class TestJointEstimator:
         for k in range(120):
             a = 20 * math.sin(k / 15)
             dets = synthetic_pair(a, noise_px=0.3, rng=rng, distance_mm=190, oblique_deg=8, azimuth_deg=70)
-            single_amb += JointEstimator(JointModel(), K_REF).estimate(dets).status == STATUS_AMBIGUOUS
+            single_amb += JointEstimator(JointModel(), K_REF).estimate(dets).status == Status.AMBIGUOUS
             e = est_seq.estimate(dets, t_s=k / 30)
-            seq_amb += e.status == STATUS_AMBIGUOUS
+            seq_amb += e.status == Status.AMBIGUOUS
             seq_wrong += e.has_angle and abs(e.angle_deg - a) > 20
         assert seq_wrong == 0
         assert seq_amb <= single_amb
@@ -125,23 +112,23 @@ class TestJointEstimator:
     def test_missing_markers(self):
         dets = synthetic_pair(10.0)
         est = JointEstimator(JointModel(), K_REF)
-        assert est.estimate([dets[1]]).status == STATUS_MISSING_PROXIMAL
-        assert est.estimate([dets[0]]).status == STATUS_MISSING_DISTAL
-        assert est.estimate([]).status == STATUS_MISSING_BOTH
+        assert est.estimate([dets[1]]).status == Status.MISSING_PROXIMAL
+        assert est.estimate([dets[0]]).status == Status.MISSING_DISTAL
+        assert est.estimate([]).status == Status.MISSING_BOTH
         assert not est.estimate([]).has_angle
 
     def test_hidden_proximal_is_held(self):
         est = JointEstimator(JointModel(), K_REF, EstimatorSettings(hold_s=1.0))
-        assert est.estimate(synthetic_pair(5.0), t_s=0.0).status == STATUS_OK
+        assert est.estimate(synthetic_pair(5.0), t_s=0.0).status == Status.OK
         e = est.estimate([synthetic_pair(12.0)[1]], t_s=0.5)
-        assert e.status == STATUS_HELD_PROXIMAL
+        assert e.status == Status.HELD_PROXIMAL
         assert e.angle_deg == pytest.approx(12.0, abs=1e-3)
         # too long hidden: no angle
-        assert est.estimate([synthetic_pair(12.0)[1]], t_s=1.6).status == STATUS_MISSING_PROXIMAL
+        assert est.estimate([synthetic_pair(12.0)[1]], t_s=1.6).status == Status.MISSING_PROXIMAL
 
     def test_limits(self):
         est = JointEstimator(JointModel(limits_deg=(-30.0, 30.0)), K_REF).estimate(synthetic_pair(35.0))
-        assert est.status == STATUS_OUT_OF_LIMITS
+        assert est.status == Status.OUT_OF_LIMITS
         assert est.angle_deg == pytest.approx(35.0, abs=1e-3)
 
 
@@ -164,8 +151,8 @@ class TestJointModel:
         p.write_text("proximal_id = [\n")
         with pytest.raises(ConfigError, match="not valid TOML"):
             load_joint(p)
-        p.write_text('axis = "sideways"\n')
-        with pytest.raises(ConfigError, match="malformed"):
+        p.write_text('axis = "sideways"\n[zero]\nrotvec_deg = [0.0, 0.0, 0.0]\n')
+        with pytest.raises(ConfigError, match="field 'axis'"):
             load_joint(p)
         with pytest.raises(ConfigError, match="does not exist"):
             load_joint(tmp_path / "none.toml")
@@ -189,9 +176,9 @@ class TestFitHinge:
         assert fit_hinge(angles, pos, np.array([0.0, 1.0, 0.0])).rms_mm > 0.25
 
     def test_needs_motion(self):
-        with pytest.raises(ConfigError, match="moved over only"):
+        with pytest.raises(MeasurementError, match="moved over only"):
             fit_hinge(np.array([0.0, 2.0, 4.0]), np.zeros((3, 3)), np.array([0.0, 1.0, 0.0]))
-        with pytest.raises(ConfigError, match="several angles"):
+        with pytest.raises(MeasurementError, match="several angles"):
             fit_hinge(np.array([0.0]), np.zeros((1, 3)), np.array([0.0, 1.0, 0.0]))
 
 
@@ -201,7 +188,7 @@ class TestPinnedModel:
     @pytest.mark.parametrize("angle", [-35.0, 0.0, 22.0])
     def test_exact(self, angle):
         est = JointEstimator(self.PINNED, K_REF).estimate(synthetic_pair(angle))
-        assert est.status == STATUS_OK
+        assert est.status == Status.OK
         assert est.angle_deg == pytest.approx(angle, abs=1e-4)
         assert np.allclose(est.cam_T_dist[:3, 3], synthetic_cam_t_dist(angle), atol=1e-3)
 
@@ -220,7 +207,7 @@ class TestPinnedModel:
         est = JointEstimator(self.PINNED, K_REF)
         est.estimate(synthetic_pair(0.0), t_s=0.0)
         e = est.estimate([synthetic_pair(-18.0)[1]], t_s=0.3)
-        assert e.status == STATUS_HELD_PROXIMAL
+        assert e.status == Status.HELD_PROXIMAL
         assert e.angle_deg == pytest.approx(-18.0, abs=1e-3)
 
     def test_new_zero_drops_hinge(self):

@@ -1,4 +1,4 @@
-"""Tests for jointvision.kinematics."""
+"""Tests for jointvision.tendon (the derived and the calibrated model)."""
 
 from __future__ import annotations
 
@@ -9,20 +9,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from jointvision.kinematics import (
-    CalibratedModel,
-    LinearFit,
-    Servo,
-    TendonGeometry,
-    TendonJoint,
-    f_deg,
-    f_inverse_mm,
-    fit_line,
-    g_deg,
-    g_inverse_mm,
-    load_calibrated,
-    save_calibrated,
-)
+from jointvision.errors import ConfigError
+from jointvision.tendon.fit import CalibratedModel, LinearFit, fit_line, load_calibrated, save_calibrated
+from jointvision.tendon.model import Servo, TendonGeometry, TendonJoint, f_deg, f_inverse_mm, g_deg, g_inverse_mm
 
 GEOMETRIES = [
     TendonGeometry(5.0, 7.0, 6.0),
@@ -136,24 +125,24 @@ def test_against_rotated_points(geom: TendonGeometry) -> None:
 
 
 def test_invalid_geometry_and_ranges() -> None:
-    with pytest.raises(ValueError, match=r"l_mm = 13 mm is inconsistent.*12 mm"):
+    with pytest.raises(ConfigError, match=r"l_mm = 13 mm is inconsistent.*12 mm"):
         TendonGeometry(5.0, 7.0, 6.0, l_mm=13.0)
-    with pytest.raises(ValueError, match="l1_mm"):
+    with pytest.raises(ConfigError, match="l1_mm"):
         TendonGeometry(-1.0, 7.0, 6.0)
-    with pytest.raises(ValueError, match="diameter_mm"):
+    with pytest.raises(ConfigError, match="diameter_mm"):
         TendonGeometry(1.0, 7.0, float("nan"))
     g = TendonGeometry(5.0, 7.0, 6.0)
-    with pytest.raises(ValueError, match=r"dL = -0.1 mm .*valid range.*\[0, 10\.2.*\] mm"):
+    with pytest.raises(ConfigError, match=r"dL = -0.1 mm .*valid range.*\[0, 10\.2.*\] mm"):
         f_deg(g, -0.1)
-    with pytest.raises(ValueError, match=r"dL = 11 mm .*valid range"):
+    with pytest.raises(ConfigError, match=r"dL = 11 mm .*valid range"):
         f_deg(g, np.array([1.0, 11.0]))
-    with pytest.raises(ValueError, match=r"dL = 1.5 mm .*valid range.*\[0, 1\.44.*\] mm"):
+    with pytest.raises(ConfigError, match=r"dL = 1.5 mm .*valid range.*\[0, 1\.44.*\] mm"):
         g_deg(g, 1.5)
-    with pytest.raises(ValueError, match=r"dL = -1e-06 mm"):
+    with pytest.raises(ConfigError, match=r"dL = -1e-06 mm"):
         g_deg(g, -1e-6)
-    with pytest.raises(ValueError, match=r"\|angle\| = 130 deg .*\[0, 125\.8.*\] deg"):
+    with pytest.raises(ConfigError, match=r"\|angle\| = 130 deg .*\[0, 125\.8.*\] deg"):
         f_inverse_mm(g, 130.0)
-    with pytest.raises(ValueError, match=r"\|angle\| = 60 deg .*\[0, 54\.16.*\] deg"):
+    with pytest.raises(ConfigError, match=r"\|angle\| = 60 deg .*\[0, 54\.16.*\] deg"):
         g_inverse_mm(g, -60.0)
 
 
@@ -211,25 +200,25 @@ def test_mirror_negative(joint: TendonJoint) -> None:
 
 
 def test_joint_errors(joint: TendonJoint) -> None:
-    with pytest.raises(ValueError, match=r"dL = -.* mm for 'out'.*>= 0 mm"):
+    with pytest.raises(ConfigError, match=r"dL = -.* mm for 'out'.*>= 0 mm"):
         joint.angle_deg(1, joint.motor1.taut_deg - 1.0, "out")
-    with pytest.raises(ValueError, match=r"for 'back'.*>= 0 mm"):
+    with pytest.raises(ConfigError, match=r"for 'back'.*>= 0 mm"):
         joint.angle_deg(2, joint.motor2.taut_deg + 1.0, "back")
-    with pytest.raises(ValueError, match="direction"):
+    with pytest.raises(ConfigError, match="direction"):
         joint.angle_deg(1, 20.0, "forward")
-    with pytest.raises(ValueError, match="motor must be 1 or 2"):
+    with pytest.raises(ConfigError, match="motor must be 1 or 2"):
         joint.angle_deg(3, 20.0, "out")
-    with pytest.raises(ValueError, match=r"\|angle\| = 60 deg"):
+    with pytest.raises(ConfigError, match=r"\|angle\| = 60 deg"):
         joint.servo_deg(60.0)
     limited = TendonJoint(joint.geometry, joint.motor1, joint.motor2, theta_max_deg=30.0)
-    with pytest.raises(ValueError, match=r"joint angle 31 deg is outside the mechanical limit \[-30, 30\] deg"):
+    with pytest.raises(ConfigError, match=r"joint angle 31 deg is outside the mechanical limit \[-30, 30\] deg"):
         limited.servo_deg(31.0)
     s2 = joint.servo_deg(35.0)[1]
-    with pytest.raises(ValueError, match="mechanical limit"):
+    with pytest.raises(ConfigError, match="mechanical limit"):
         limited.angle_deg(2, s2, "out")
-    with pytest.raises(ValueError, match="exceeds the geometric limit"):
+    with pytest.raises(ConfigError, match="exceeds the geometric limit"):
         TendonJoint(joint.geometry, joint.motor1, joint.motor2, theta_max_deg=80.0)
-    with pytest.raises(ValueError, match="moment_arm_mm"):
+    with pytest.raises(ConfigError, match="moment_arm_mm"):
         Servo(moment_arm_mm=0.0)
 
 
@@ -242,9 +231,9 @@ def test_active_motor(joint: TendonJoint) -> None:
     assert joint.active_motor(-10, -20) == (1, "out")
     assert joint.active_motor(-20, -5) == (2, "back")
     assert joint.active_motor(-5, 0) == (2, "back")
-    with pytest.raises(ValueError, match="crosses 0 deg"):
+    with pytest.raises(ConfigError, match="crosses 0 deg"):
         joint.active_motor(20, -15)
-    with pytest.raises(ValueError, match="zero length"):
+    with pytest.raises(ConfigError, match="zero length"):
         joint.active_motor(10, 10)
 
 
@@ -325,14 +314,14 @@ def test_confidence_band_coverage() -> None:
 
 
 def test_fit_errors() -> None:
-    with pytest.raises(ValueError, match="at least 3 points"):
+    with pytest.raises(ConfigError, match="at least 3 points"):
         fit_line([0.0, 1.0], [0.0, 1.0])
-    with pytest.raises(ValueError, match="constant"):
+    with pytest.raises(ConfigError, match="constant"):
         fit_line([1.0, 1.0, 1.0], [0.0, 1.0, 2.0])
-    with pytest.raises(ValueError, match="same length"):
+    with pytest.raises(ConfigError, match="same length"):
         fit_line([0.0, 1.0, 2.0], [0.0, 1.0])
     flat = fit_line([0.0, 1.0, 2.0], [3.0, 3.0, 3.0])
-    with pytest.raises(ValueError, match="slope is 0"):
+    with pytest.raises(ConfigError, match="slope is 0"):
         flat.inverse(1.0)
 
 
@@ -364,30 +353,30 @@ def test_calibrated_round_trip(tmp_path: Path) -> None:
         assert y == fit.predict(x)
         assert loaded.dl_mm(motor, y, direction) == pytest.approx(x, abs=1e-12)
     assert model.angle_deg(1, 1.0, "out") < 0 < model.angle_deg(2, 1.0, "out")
-    with pytest.raises(ValueError, match="no calibration"):
+    with pytest.raises(ConfigError, match="no calibration"):
         CalibratedModel({(1, "out"): model.fits[(1, "out")]}).angle_deg(2, 0.5, "out")
 
 
 def test_calibrated_malformed(tmp_path: Path) -> None:
     path = tmp_path / "bad.toml"
     path.write_text("this is = = not toml")
-    with pytest.raises(ValueError, match="not valid TOML"):
+    with pytest.raises(ConfigError, match="not valid TOML"):
         load_calibrated(path)
     path.write_text('format = "something else"\nversion = 1\n')
-    with pytest.raises(ValueError, match="'format' must be"):
+    with pytest.raises(ConfigError, match="'format' must be"):
         load_calibrated(path)
     save_calibrated(_model(), path)
     text = path.read_text()
     path.write_text(text.replace("motor = 2", "motor = 3", 1))
-    with pytest.raises(ValueError, match=r"fit #\d: 'motor' must be 1 or 2, got 3"):
+    with pytest.raises(ConfigError, match=r"field 'fit\[\d\]\.motor' must be <= 2, got 3"):
         load_calibrated(path)
     path.write_text("\n".join(line for line in text.splitlines() if not line.startswith("slope")))
-    with pytest.raises(ValueError, match="'slope' must be a number, got None"):
+    with pytest.raises(ConfigError, match=r"field 'fit\[0\]\.slope' is missing"):
         load_calibrated(path)
     path.write_text(text.replace("n = 10", 'n = "ten"', 1))
-    with pytest.raises(ValueError, match="'n' must be an integer"):
+    with pytest.raises(ConfigError, match=r"field 'fit\[0\]\.n' must be a whole number"):
         load_calibrated(path)
-    with pytest.raises(ValueError, match="direction"):
+    with pytest.raises(ConfigError, match="direction"):
         CalibratedModel({(1, "sideways"): _model().fits[(1, "out")]})
 
 

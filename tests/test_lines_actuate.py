@@ -10,9 +10,9 @@ from typer.testing import CliRunner
 
 from jointvision.cli import app
 from jointvision.errors import ConfigError
-from jointvision.kinematics import save_tendon_joint
-from jointvision.lines import LinesRecorder, lines_angle_deg, make_server
 from jointvision.sim.experiment import DESIGNED
+from jointvision.tendon.model import save_tendon_joint
+from jointvision.validation.drawn import LinesRecorder, lines_angle_deg, make_server
 
 runner = CliRunner()
 

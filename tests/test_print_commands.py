@@ -3,12 +3,13 @@ import subprocess
 
 import cv2
 import numpy as np
+import pdfplumber
 import pytest
 from typer.testing import CliRunner
 
-from jointvision.calibration import BoardDetector, load_board_spec
+from jointvision.camera.board import load_board_spec
+from jointvision.camera.calibration import BoardDetector
 from jointvision.cli import app
-from jointvision.printing import read_pdf_rectangles
 
 runner = CliRunner()
 
@@ -27,8 +28,10 @@ def test_board_files(tmp_path):
     predicted = view.object_points[:, :2] * px_per_mm - 0.5 + 40
     assert np.abs(view.image_points - predicted).max() < 0.5
     # the PDF's black squares are 15.6 mm
-    squares = [r for r in read_pdf_rectangles(tmp_path / "board.pdf") if abs(r[2] - 15.6) < 1e-6]
-    assert len(squares) == 44 and all(abs(r[3] - 15.6) < 1e-6 for r in squares)
+    with pdfplumber.open(str(tmp_path / "board.pdf")) as pdf:
+        k = 72 / 25.4
+        squares = [r for r in pdf.pages[0].rects if abs(r["width"] / k - 15.6) < 1e-4]
+        assert len(squares) == 44 and all(abs(r["height"] / k - 15.6) < 1e-4 for r in squares)
     assert "<svg" in (tmp_path / "board.svg").read_text()
 
 

@@ -1,4 +1,4 @@
-"""Tests for printing.py: PDF/SVG/PNG output, ChArUco board and marker layouts."""
+"""Tests for printing: PDF/SVG/PNG output (read back with pdfplumber and Pillow), ChArUco board and marker layouts."""
 
 from __future__ import annotations
 
@@ -9,19 +9,38 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pdfplumber
 import pytest
+from PIL import Image
 
-import jointvision.printing as P
+import jointvision.printing.layout as P
+from jointvision.camera.board import BoardSpec, board_y_down
+from jointvision.printing.pdf import write_pdf
+from jointvision.printing.raster import write_png
+from jointvision.printing.svg import svg_string
 
-SQ = P.DEFAULT_SQUARE_MM
-MK = P.DEFAULT_MARKER_MM
-NX, NY = P.DEFAULT_SQUARES_X, P.DEFAULT_SQUARES_Y
-TOL = 1e-6
+BOARD = BoardSpec()
+SQ, MK, NX, NY = BOARD.square_mm, BOARD.marker_mm, BOARD.squares_x, BOARD.squares_y
+TOL = 1e-4  # mm: the PDF stores 6 decimals of a point
 
 
-@pytest.fixture(scope="module")
-def dict6() -> cv2.aruco.Dictionary:
-    return cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250)
+def _spec(nx: int = NX, ny: int = NY, legacy: bool = False) -> BoardSpec:
+    return BoardSpec(squares_x=nx, squares_y=ny, square_mm=SQ, marker_mm=MK, legacy=legacy)
+
+
+def _pdf_pages(path: Path) -> list[dict]:
+    """Every page's filled rectangles (x, y, w, h) and stroked lines (x1, y1, x2, y2, width) in mm from the
+    top-left corner, and its text, as pdfplumber (pdfminer) reads them."""
+    k = 72.0 / 25.4
+    pages = []
+    with pdfplumber.open(str(path)) as pdf:
+        for page in pdf.pages:
+            rects = [(r["x0"] / k, r["top"] / k, r["width"] / k, r["height"] / k) for r in page.rects]
+            lines = [(ln["x0"] / k, ln["top"] / k, ln["x1"] / k, ln["bottom"] / k, ln["linewidth"] / k)
+                     for ln in page.lines]
+            pages.append({"rects": rects, "lines": lines, "text": page.extract_text() or "",
+                          "size_mm": (float(page.width) / k, float(page.height) / k)})
+    return pages
 
 
 @pytest.fixture(scope="module")
@@ -30,10 +49,10 @@ def dict4() -> cv2.aruco.Dictionary:
 
 
 @pytest.fixture(scope="module")
-def board_pdf(tmp_path_factory: pytest.TempPathFactory, dict6: cv2.aruco.Dictionary) -> tuple[P.Drawing, Path]:
-    page = P.board_page(NX, NY, SQ, MK, dict6, "DICT_6X6_250")
+def board_pdf(tmp_path_factory: pytest.TempPathFactory) -> tuple[P.Drawing, Path]:
+    page = P.board_page(BOARD)
     path = tmp_path_factory.mktemp("pdf") / "board.pdf"
-    page.to_pdf(path)
+    write_pdf(path, [page])
     return page, path
 
 
@@ -50,7 +69,9 @@ def test_default_marker_size() -> None:
 
 def test_pdf_board_squares(board_pdf: tuple[P.Drawing, Path]) -> None:
     page, path = board_pdf
-    rects = P.read_pdf_rectangles(path)
+    (read,) = _pdf_pages(path)
+    assert read["size_mm"] == pytest.approx((210.0, 297.0), abs=TOL)
+    rects = read["rects"]
     assert len(rects) == len(page.rects)
     squares = [r for r in rects if _is_square(r, SQ)]
     assert len(squares) == NX * NY // 2
@@ -75,46 +96,20 @@ def test_pdf_board_squares(board_pdf: tuple[P.Drawing, Path]) -> None:
 
 def test_pdf_scale_bar_ticks(board_pdf: tuple[P.Drawing, Path]) -> None:
     _, path = board_pdf
-    rects = P.read_pdf_rectangles(path)
-    ticks = [r for r in rects if abs(r[2] - P.SCALE_TICK_WIDTH_MM) < 1e-6 and abs(r[3] - P.SCALE_TICK_HEIGHT_MM) < 1e-6]
+    (read,) = _pdf_pages(path)
+    ticks = [r for r in read["rects"]
+             if abs(r[2] - P.SCALE_TICK_WIDTH_MM) < TOL and abs(r[3] - P.SCALE_TICK_HEIGHT_MM) < TOL]
     assert len(ticks) == 6
     centres = sorted(r[0] + r[2] / 2 for r in ticks)
     assert np.allclose(np.diff(centres), 10.0, atol=TOL, rtol=0)
     assert centres[-1] - centres[0] == pytest.approx(50.0, abs=TOL)
-    assert b"(50 mm: check with a ruler) Tj" in path.read_bytes()
+    assert "50 mm: check with a ruler" in read["text"]
 
 
 def test_pdf_board_parameters_text(board_pdf: tuple[P.Drawing, Path]) -> None:
-    data = board_pdf[1].read_bytes()
-    for s in (b"11 x 8 squares", b"square 15.6 mm", b"marker 11.7 mm", b"DICT_6X6_250", b"legacy pattern no"):
-        assert s in data
-
-
-def _check_pdf_structure(path: Path) -> int:
-    data = path.read_bytes()
-    assert data.startswith(b"%PDF-")
-    assert data.rstrip().endswith(b"%%EOF")
-    startxref = int(re.search(rb"startxref\s+(\d+)\s+%%EOF\s*$", data).group(1))
-    assert data[startxref : startxref + 4] == b"xref"
-    m = re.match(rb"xref\n0 (\d+)\n", data[startxref:])
-    count = int(m.group(1))
-    table = data[startxref + m.end() : startxref + m.end() + 20 * count]
-    entries = [table[i : i + 20] for i in range(0, len(table), 20)]
-    assert entries[0] == b"0000000000 65535 f \n"
-    for num, entry in enumerate(entries[1:], start=1):
-        assert re.fullmatch(rb"\d{10} 00000 n \n", entry)
-        offset = int(entry[:10])
-        assert data[offset:].startswith(b"%d 0 obj" % num)
-    assert re.search(rb"/Size %d\b" % count, data)
-    # stream lengths are right
-    for m in re.finditer(rb"/Length (\d+) >>\nstream\n", data):
-        end = m.end() + int(m.group(1))
-        assert data[end : end + 9] == b"endstream"
-    return count
-
-
-def test_pdf_well_formed(board_pdf: tuple[P.Drawing, Path]) -> None:
-    assert _check_pdf_structure(board_pdf[1]) == 6
+    (read,) = _pdf_pages(board_pdf[1])
+    for s in ("11 x 8 squares", "square 15.6 mm", "marker 11.7 mm", "DICT_6X6_250", "legacy pattern no"):
+        assert s in read["text"]
 
 
 def test_pdf_multi_page(tmp_path: Path) -> None:
@@ -122,34 +117,32 @@ def test_pdf_multi_page(tmp_path: Path) -> None:
     pages = P.marker_sheet(d, "DICT_4X4_100", list(range(100)), 9.0, 11.0)
     assert len(pages) >= 2
     path = tmp_path / "sheet.pdf"
-    P.write_pdf(path, pages)
-    _check_pdf_structure(path)
-    assert P.pdf_page_count(path) == len(pages)
-    for i, page in enumerate(pages):
-        rects = P.read_pdf_rectangles(path, page=i)
-        assert len(rects) == len(page.rects)
-        ticks = [r for r in rects if abs(r[3] - P.SCALE_TICK_HEIGHT_MM) < 1e-6]
+    write_pdf(path, pages)
+    read = _pdf_pages(path)
+    assert len(read) == len(pages)
+    for page, got in zip(pages, read, strict=True):
+        assert len(got["rects"]) == len(page.rects)
+        ticks = [r for r in got["rects"] if abs(r[3] - P.SCALE_TICK_HEIGHT_MM) < TOL]
         assert len(ticks) == 6  # scale bar on every page
     # every id appears exactly once over the pages
-    labels = re.findall(rb"\(id (\d+), ", path.read_bytes())
+    labels = re.findall(r"id (\d+), ", " ".join(p["text"] for p in read))
     assert sorted(int(v) for v in labels) == list(range(100))
 
 
 def test_pdf_text_escaping(tmp_path: Path) -> None:
     d = P.Drawing(100, 50, texts=[P.Text(10, 10, r"a (b) \c", 3.0)])
     path = tmp_path / "t.pdf"
-    d.to_pdf(path)
-    assert rb"(a \(b\) \\c) Tj" in path.read_bytes()
-    _check_pdf_structure(path)
+    write_pdf(path, [d])
+    assert _pdf_pages(path)[0]["text"] == r"a (b) \c"
 
 
-def test_letter_page_and_too_big(dict6: cv2.aruco.Dictionary) -> None:
-    page = P.board_page(dictionary=dict6, page="Letter")
+def test_letter_page_and_too_big() -> None:
+    page = P.board_page(BOARD, page="Letter")
     assert (page.width_mm, page.height_mm) == (215.9, 279.4)
     with pytest.raises(ValueError, match="does not fit|margins"):
-        P.board_page(14, 8, SQ, MK, dict6, "DICT_6X6_250")  # 218.4 mm wide
+        P.board_page(_spec(14, 8))  # 218.4 mm wide
     with pytest.raises(ValueError, match="unknown page size"):
-        P.board_page(dictionary=dict6, page="A3")
+        P.board_page(BOARD, page="A3")
 
 
 # ------------------------------------------------------------------------------------------------- board layout
@@ -159,13 +152,13 @@ def test_letter_page_and_too_big(dict6: cv2.aruco.Dictionary) -> None:
     ("nx", "ny", "legacy"),
     [(NX, NY, False), (NX, NY, True), (5, 7, False), (5, 7, True), (6, 4, True)],
 )
-def test_layout_matches_opencv_pixel_for_pixel(dict6: cv2.aruco.Dictionary, nx: int, ny: int, legacy: bool) -> None:
+def test_layout_matches_opencv_pixel_for_pixel(nx: int, ny: int, legacy: bool) -> None:
     # 0.4875 mm per pixel: a 15.6 mm square is 32 px and an 11.7 mm 6x6 marker is 8 cells of 3 px
     px_mm = 0.4875
-    board = P.make_charuco_board(nx, ny, SQ, MK, dict6, legacy)
-    assert P.board_y_down(board)  # OpenCV 4.6+: object-point y grows downwards in generateImage
+    board = _spec(nx, ny, legacy).charuco_board()
+    assert board_y_down(board)  # OpenCV 4.6+: object-point y grows downwards in generateImage
     ref = board.generateImage((nx * 32, ny * 32), marginSize=0, borderBits=1)
-    rects = P.charuco_rects(nx, ny, SQ, MK, dict6, legacy)
+    rects = P.charuco_rects(_spec(nx, ny, legacy))
     img = P.Drawing(nx * SQ, ny * SQ, rects).render(P.MM_PER_INCH / px_mm)
     assert img.shape == ref.shape
     assert int(np.count_nonzero(img != ref)) == 0
@@ -174,9 +167,9 @@ def test_layout_matches_opencv_pixel_for_pixel(dict6: cv2.aruco.Dictionary, nx: 
     assert np.count_nonzero(P.Drawing(nx * SQ, ny * SQ, flipped).render(P.MM_PER_INCH / px_mm) != ref) > 0
 
 
-def test_legacy_changes_even_row_boards_only(dict6: cv2.aruco.Dictionary) -> None:
-    assert P.charuco_rects(NX, NY, SQ, MK, dict6, False) != P.charuco_rects(NX, NY, SQ, MK, dict6, True)
-    assert P.charuco_rects(5, 7, SQ, MK, dict6, False) == P.charuco_rects(5, 7, SQ, MK, dict6, True)
+def test_legacy_changes_even_row_boards_only() -> None:
+    assert P.charuco_rects(_spec(NX, NY, False)) != P.charuco_rects(_spec(NX, NY, True))
+    assert P.charuco_rects(_spec(5, 7, False)) == P.charuco_rects(_spec(5, 7, True))
 
 
 def test_marker_rects_merge_runs(dict4: cv2.aruco.Dictionary) -> None:
@@ -195,19 +188,19 @@ def test_marker_rects_merge_runs(dict4: cv2.aruco.Dictionary) -> None:
     assert np.array_equal(img, ref)
 
 
-def test_raster_round_trip_detects_all_corners(dict6: cv2.aruco.Dictionary) -> None:
-    page = P.board_page(NX, NY, SQ, MK, dict6, "DICT_6X6_250")
+def test_raster_round_trip_detects_all_corners() -> None:
+    page = P.board_page(BOARD)
     x0, y0 = P.board_origin_mm(page, NX, NY, SQ)
     dpi, margin = 300.0, 5.0
     s = dpi / P.MM_PER_INCH
     img = page.render(dpi, (x0 - margin, y0 - margin, NX * SQ + 2 * margin, NY * SQ + 2 * margin))
-    board = P.make_charuco_board(NX, NY, SQ, MK, dict6)
+    board = BOARD.charuco_board()
     corners, ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(img)
     assert ids is not None
     ids = ids.ravel()
     n = (NX - 1) * (NY - 1)
     assert sorted(ids.tolist()) == list(range(n))
-    mm = P.charuco_corners_mm(NX, NY, SQ, MK, dict6) + margin
+    mm = P.charuco_corners_mm(BOARD) + margin
     # pixel i covers [i, i+1) / s mm, so OpenCV's pixel coordinate of a point at x mm is x * s - 0.5
     predicted = mm * s - 0.5
     found = corners.reshape(-1, 2)
@@ -239,15 +232,15 @@ def test_marker_sheet_pdf_sizes(tmp_path: Path, dict4: cv2.aruco.Dictionary) -> 
     pages = P.marker_sheet(dict4, "DICT_4X4_50", [30, 42], 9.0, 11.0)
     assert len(pages) == 1
     path = tmp_path / "markers.pdf"
-    P.write_pdf(path, pages)
-    rects = [r for r in P.read_pdf_rectangles(path) if abs(r[3] - P.SCALE_TICK_HEIGHT_MM) > 1e-6]
-    rects = [r for r in rects if abs(r[3] - P.SCALE_BAR_THICKNESS_MM) > 1e-6]
-    lines = P.read_pdf_lines(path)
+    write_pdf(path, pages)
+    (read,) = _pdf_pages(path)
+    rects = [r for r in read["rects"] if abs(r[3] - P.SCALE_TICK_HEIGHT_MM) > TOL]
+    rects = [r for r in rects if abs(r[3] - P.SCALE_BAR_THICKNESS_MM) > TOL]
+    lines = read["lines"]
     assert len(lines) == 8
     assert all(abs(ln[4] - 0.1) < TOL for ln in lines)
-    data = path.read_bytes()
-    assert b"(id 30, 9 mm on 11 mm, DICT_4X4_50) Tj" in data
-    assert b"(id 42, 9 mm on 11 mm, DICT_4X4_50) Tj" in data
+    assert "id 30, 9 mm on 11 mm, DICT_4X4_50" in read["text"]
+    assert "id 42, 9 mm on 11 mm, DICT_4X4_50" in read["text"]
     # split markers by x (they sit side by side in one row)
     xs = sorted({round(r[0] + r[2] / 2) for r in rects})
     groups: list[list[tuple[float, float, float, float]]] = [[], []]
@@ -279,10 +272,10 @@ def test_marker_sheet_validates(dict4: cv2.aruco.Dictionary) -> None:
 # ---------------------------------------------------------------------------------------------- SVG and PNG
 
 
-def test_svg_parses(tmp_path: Path, dict6: cv2.aruco.Dictionary) -> None:
-    page = P.board_page(dictionary=dict6)
+def test_svg_parses(tmp_path: Path) -> None:
+    page = P.board_page(BOARD)
     path = tmp_path / "board.svg"
-    page.to_svg(path)
+    path.write_text(svg_string(page), encoding="utf-8")
     root = ET.parse(path).getroot()
     assert root.tag.endswith("svg")
     assert root.attrib["width"].endswith("mm") and root.attrib["height"].endswith("mm")
@@ -296,14 +289,12 @@ def test_svg_parses(tmp_path: Path, dict6: cv2.aruco.Dictionary) -> None:
 def test_png_file_round_trip(tmp_path: Path, dict4: cv2.aruco.Dictionary) -> None:
     page = P.marker_sheet(dict4, "DICT_4X4_50", [30, 42], 9.0, 11.0)[0]
     path = tmp_path / "sheet.png"
-    page.to_png(path, 150)
+    write_png(path, page.render(150), 150)
     back = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     assert back.shape == (round(297 * 150 / 25.4), round(210 * 150 / 25.4))
     assert np.array_equal(back, page.render(150))
-    data = path.read_bytes()
-    i = data.index(b"pHYs")
-    ppm = int.from_bytes(data[i + 4 : i + 8], "big")
-    assert ppm == round(150 / 0.0254)
+    with Image.open(path) as im:
+        assert im.info["dpi"] == pytest.approx((150, 150), abs=0.02)  # PNG stores whole pixels per metre
 
 
 def test_render_pixel_centre_rule() -> None:

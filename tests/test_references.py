@@ -5,7 +5,8 @@ import pytest
 
 from jointvision.errors import ConfigError
 from jointvision.geometry import axis_angle_matrix, matrix_to_quaternion, rotvec_to_matrix
-from jointvision.references import ToolTrack, em_joint_angles, read_em_csv, svg_angle_deg, write_em_log
+from jointvision.validation.drawn import svg_angle_deg
+from jointvision.validation.em import ToolTrack, em_joint_angles, read_em_csv, write_em_log
 
 
 def _recording(angles_deg, axis=(0.0, 1.0, 0.0), seed=0):

@@ -7,8 +7,8 @@ import pytest
 from typer.testing import CliRunner
 
 from jointvision.cli import app
-from jointvision.kinematics import load_calibrated
 from jointvision.sim.experiment import simulate_continuous, simulate_discrete
+from jointvision.tendon.fit import load_calibrated
 
 runner = CliRunner()
 

@@ -1,4 +1,12 @@
-"""The package's error tree; the CLI turns each into a one-line message and exit code 2."""
+"""The package's error tree; the CLI turns each into a one-line message and exit code 2.
+
+    JointVisionError
+      ConfigError        an input is wrong: a file, a field of a file, an option
+      MeasurementError   a measurement cannot be made from the data given
+        CalibrationError   a camera calibration cannot be made from the views
+      SourceError        a frame source (camera, video, images) cannot be opened
+      DeviceError        a hardware device failed
+"""
 
 
 class JointVisionError(Exception):
@@ -6,11 +14,15 @@ class JointVisionError(Exception):
 
 
 class ConfigError(JointVisionError):
-    """A configuration value, joint file or command-line option is invalid."""
+    """A configuration value, file, field of a file or command-line option is invalid."""
 
 
-class CalibrationError(JointVisionError):
-    """A camera calibration file is missing, unreadable or implausible."""
+class MeasurementError(JointVisionError):
+    """A measurement cannot be made from the data given (no frame shows the markers, the joint did not move)."""
+
+
+class CalibrationError(MeasurementError):
+    """A camera calibration cannot be made from the views given."""
 
 
 class SourceError(JointVisionError):

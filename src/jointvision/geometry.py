@@ -108,6 +108,25 @@ def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
     return v / s * angle
 
 
+def rotvecs_to_matrices(rotvecs: np.ndarray) -> np.ndarray:
+    """Rodrigues for a batch: rotation vectors (B, 3) in radians -> rotation matrices (B, 3, 3)."""
+    r = np.asarray(rotvecs, dtype=np.float64).reshape(-1, 3)
+    theta = np.linalg.norm(r, axis=1)
+    safe = np.where(theta < 1e-12, 1.0, theta)
+    return axis_rotations(r / safe[:, None], theta)
+
+
+def axis_rotations(axes: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
+    """Rotations by ``angles_rad`` (B,) about unit ``axes`` ((3,) shared, or (B, 3)) -> (B, 3, 3)."""
+    th = np.asarray(angles_rad, dtype=np.float64).reshape(-1)
+    k = np.broadcast_to(np.asarray(axes, dtype=np.float64), (th.size, 3))
+    K = np.zeros((th.size, 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(th)[:, None, None], (1.0 - np.cos(th))[:, None, None]
+    return np.eye(3) + s * K + c * (K @ K)
+
+
 def axis_angle_matrix(axis: np.ndarray, angle_rad: float) -> np.ndarray:
     """Rotation by ``angle_rad`` about ``axis`` (right-hand rule)."""
     return rotvec_to_matrix(check_axis(axis) * angle_rad)
@@ -177,12 +196,19 @@ def swing_twist(R: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
     return float(twist), float(swing)
 
 
-def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """4x4 homogeneous transform from rotation (3, 3) and translation (3,)."""
+def make_transform(R: np.ndarray | None = None, t: np.ndarray | Sequence[float] | None = None) -> np.ndarray:
+    """4x4 homogeneous transform from rotation (3, 3) and translation (3,) (identity parts when omitted)."""
     T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
+    if R is not None:
+        T[:3, :3] = R
+    if t is not None:
+        T[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
     return T
+
+
+def apply_transform(a_T_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
+    """Points (n, 3) in frame b -> frame a."""
+    return np.asarray(points_b, dtype=np.float64) @ a_T_b[:3, :3].T + a_T_b[:3, 3]
 
 
 def invert_transform(a_T_b: np.ndarray) -> np.ndarray:

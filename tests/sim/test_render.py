@@ -8,22 +8,21 @@ import cv2
 import numpy as np
 import pytest
 
+from jointvision.camera import CameraModel, reference_camera
+from jointvision.markers.pose import marker_object_points as marker_corners
 from jointvision.sim.render import (
     Imaging,
     InstrumentGeometry,
-    SimCamera,
     SimFrame,
     held_angles,
     look_at,
-    marker_corners,
-    project,
     prox_T_dist,
-    reference_camera,
     render,
     smooth_trajectory,
 )
+from jointvision.sim.scenes import sim_camera
 
-CAM = reference_camera()
+CAM = sim_camera()
 GEOM = InstrumentGeometry()
 CRISP = Imaging(blur_px=0.0, noise_sigma=0.0, supersample=8)
 # 9 mm marker ~60 px wide at 112 mm with fx 748.
@@ -100,14 +99,14 @@ def test_prox_T_dist() -> None:
 
 
 def _edge_errors(
-    cam: SimCamera, frame: SimFrame, im: Imaging, marker_T: np.ndarray, x_mm: float
+    cam: CameraModel, frame: SimFrame, im: Imaging, marker_T: np.ndarray, x_mm: float
 ) -> np.ndarray:
     """Row-wise edge position of the marker's vertical border line x = x_mm, measured from the rendered
     pixels by the area integral of the box-filtered step, minus the analytic cv2.projectPoints crossing."""
     h = GEOM.marker_mm / 2.0
     ys = np.linspace(-h + 1.0, h - 1.0, 4001)
     pts = np.column_stack([np.full_like(ys, x_mm), ys, np.zeros_like(ys)])
-    line = project(cam, pts @ marker_T[:3, :3].T + marker_T[:3, 3])
+    line = cam.project(pts @ marker_T[:3, :3].T + marker_T[:3, 3])
     order = np.argsort(line[:, 1])
     u_line, v_line = line[order, 0], line[order, 1]
     img = frame.image.astype(np.float64)
@@ -171,7 +170,7 @@ def test_corners_consistent_with_poses(crisp_frame: SimFrame) -> None:
     mc = marker_corners(GEOM.marker_mm)
     T = crisp_frame.cam_T_dist
     np.testing.assert_allclose(T, crisp_frame.cam_T_prox @ prox_T_dist(GEOM, 20.0))
-    np.testing.assert_allclose(crisp_frame.corners_px[42], project(CAM, mc @ T[:3, :3].T + T[:3, 3]))
+    np.testing.assert_allclose(crisp_frame.corners_px[42], CAM.project(mc @ T[:3, :3].T + T[:3, 3]))
 
 
 def test_sequences() -> None:

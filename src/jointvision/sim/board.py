@@ -12,8 +12,9 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from ..calibration import BoardSpec
-from .render import SimCamera, look_at
+from ..camera.board import BoardSpec
+from ..camera.model import CameraModel
+from .render import look_at
 
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
 
@@ -55,7 +56,7 @@ def board_corners_mm(spec: BoardSpec) -> np.ndarray:
 
 
 def render_board(
-    camera: SimCamera, spec: BoardSpec, cam_T_board: np.ndarray, rng: np.random.Generator,
+    camera: CameraModel, spec: BoardSpec, cam_T_board: np.ndarray, rng: np.random.Generator,
     supersample: int = 3, blur_px: float = 0.5, noise_sigma: float = 1.5, px_per_mm: float = 8.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Grey image of the board at ``cam_T_board`` and the true corner pixels (n, 2), detector order."""
@@ -88,7 +89,7 @@ def render_board(
 
 
 def calibration_views(
-    camera: SimCamera, spec: BoardSpec, n: int, rng: np.random.Generator,
+    camera: CameraModel, spec: BoardSpec, n: int, rng: np.random.Generator,
     distance_mm: tuple[float, float] = (250.0, 420.0), max_tilt_deg: float = 45.0, spread: float = 0.55,
     **imaging: float,
 ) -> list[tuple[np.ndarray, np.ndarray]]:

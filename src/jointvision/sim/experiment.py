@@ -16,14 +16,15 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import axis_angle_matrix, matrix_to_quaternion, rotvec_to_matrix
-from ..joint import JointModel
-from ..kinematics import Command, Servo, TendonGeometry, TendonJoint, save_tendon_joint
-from ..outputs import CsvSink
-from ..pipeline import Tracker, measure_zero_offset, track
-from ..references import ToolTrack, write_em_log
-from ..sources import Frame
+from ..io.sinks import CsvSink
+from ..io.sources import Frame
+from ..joint.model import JointModel
+from ..joint.setup import measure_zero_offset
+from ..pipeline import Tracker, track
+from ..tendon.model import Command, Servo, TendonGeometry, TendonJoint, save_tendon_joint
+from ..validation.em import ToolTrack, write_em_log
 from .render import look_at, render
-from .scenes import SCENES, instrument, sim_camera, to_camera_model
+from .scenes import SCENES, instrument, sim_camera
 
 #: the model as designed, and the joint as built (longer proximal edge, wider tube, a stretchier tendon)
 DESIGNED = TendonJoint(TendonGeometry(2.5, 2.5, 6.0), Servo(5.0, 90.0), Servo(5.0, 90.0), theta_max_deg=60.0)
@@ -104,15 +105,15 @@ def _vision(frames: list[tuple[float, float]], axis: str, scene: str, rng: np.ra
     geom = instrument(axis)
     cam_T_prox = look_at(float(np.mean(spec.distance_mm)), 22.0, 30.0, 0.0, (geom.spacing_mm / 2, 0.0, 0.0))
     model = JointModel(axis=tuple(geom.hinge_axis))
-    camera = to_camera_model(cam)
+
     zero = [Frame(render(cam, geom, cam_T_prox, 0.0, spec.imaging, rng).image, i / 30, i) for i in range(zero_frames)]
-    z = measure_zero_offset(iter(zero), Tracker(model, camera))
+    z = measure_zero_offset(iter(zero), Tracker(model, cam))
     model = model.with_zero(z.prox_R_dist, z.spread_deg, z.frames_used, z.rest_offset_mm)
     source = [Frame(render(cam, geom, cam_T_prox, a, spec.imaging, rng).image, t, i)
               for i, (t, a) in enumerate(frames)]
     sink = CsvSink(out_csv)
     try:
-        for _, _, row in track(iter(source), Tracker(model, camera)):
+        for _, _, row in track(iter(source), Tracker(model, cam)):
             sink.write(row)
     finally:
         sink.close()

@@ -17,16 +17,16 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from ..camera.model import CameraModel
+from ..geometry import apply_transform, make_transform, rotvec_to_matrix
+from ..markers.pose import marker_object_points
+
 __all__ = [
-    "SimCamera",
     "InstrumentGeometry",
     "Imaging",
     "SimFrame",
-    "reference_camera",
     "look_at",
     "prox_T_dist",
-    "marker_corners",
-    "project",
     "render",
     "held_angles",
     "smooth_trajectory",
@@ -38,30 +38,6 @@ _CACHE_BYTES = 256 * 2**20
 
 
 # --------------------------------------------------------------------------------------------- data types
-@dataclass(frozen=True, eq=False)
-class SimCamera:
-    """Pinhole camera with OpenCV distortion coefficients (compared by identity)."""
-
-    K: np.ndarray
-    dist: np.ndarray
-    width: int
-    height: int
-
-    def __post_init__(self) -> None:
-        K = np.array(self.K, dtype=np.float64).reshape(3, 3)
-        dist = np.array(self.dist, dtype=np.float64).ravel()
-        K.setflags(write=False)
-        dist.setflags(write=False)
-        object.__setattr__(self, "K", K)
-        object.__setattr__(self, "dist", dist)
-        object.__setattr__(self, "width", int(self.width))
-        object.__setattr__(self, "height", int(self.height))
-
-    @property
-    def key(self) -> tuple[bytes, bytes, int, int]:
-        return self.K.tobytes(), self.dist.tobytes(), self.width, self.height
-
-
 @dataclass(frozen=True)
 class InstrumentGeometry:
     marker_mm: float = 9.0
@@ -105,34 +81,6 @@ class SimFrame:
 
 
 # ----------------------------------------------------------------------------------------------- geometry
-def reference_camera(
-    width: int = 640, height: int = 480, dist: Sequence[float] = (-0.05, 0.02, 0.0, 0.0, 0.0)
-) -> SimCamera:
-    """The reference camera (fx 748, fy 749, cx 317, cy 249 at 640x480), K scaled to width x height."""
-    sx, sy = width / 640.0, height / 480.0
-    K = np.array([[748.0 * sx, 0.0, 317.0 * sx], [0.0, 749.0 * sy, 249.0 * sy], [0.0, 0.0, 1.0]])
-    return SimCamera(K, np.asarray(dist, dtype=np.float64), width, height)
-
-
-def _rotvec(rvec: Sequence[float] | np.ndarray) -> np.ndarray:
-    return cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))[0]
-
-
-def _transform(R: np.ndarray | None = None, t: Sequence[float] | np.ndarray | None = None) -> np.ndarray:
-    T = np.eye(4)
-    if R is not None:
-        T[:3, :3] = R
-    if t is not None:
-        T[:3, 3] = np.asarray(t, dtype=np.float64)
-    return T
-
-
-def marker_corners(size_mm: float) -> np.ndarray:
-    """(4, 3) corners of a square of side size_mm in its own frame, IPPE_SQUARE order."""
-    h = size_mm / 2.0
-    return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-
-
 def look_at(
     distance_mm: float,
     oblique_deg: float,
@@ -147,10 +95,10 @@ def look_at(
     At oblique 0 and roll 0 the markers appear upright (marker +y = image up, +x = image right)."""
     ob, az = math.radians(oblique_deg), math.radians(azimuth_deg)
     direction = np.array([math.sin(ob) * math.cos(az), math.sin(ob) * math.sin(az), math.cos(ob)])
-    tilt = _rotvec(ob * np.array([-math.sin(az), math.cos(az), 0.0]))  # takes +z to `direction`
-    prox_R_cam = tilt @ np.diag([1.0, -1.0, -1.0]) @ _rotvec([0.0, 0.0, math.radians(roll_deg)])
+    tilt = rotvec_to_matrix(ob * np.array([-math.sin(az), math.cos(az), 0.0]))  # takes +z to `direction`
+    prox_R_cam = tilt @ np.diag([1.0, -1.0, -1.0]) @ rotvec_to_matrix([0.0, 0.0, math.radians(roll_deg)])
     centre = np.asarray(target_mm, dtype=np.float64) + distance_mm * direction
-    return np.linalg.inv(_transform(prox_R_cam, centre))
+    return np.linalg.inv(make_transform(prox_R_cam, centre))
 
 
 def prox_T_dist(geom: InstrumentGeometry, angle_deg: float) -> np.ndarray:
@@ -158,21 +106,11 @@ def prox_T_dist(geom: InstrumentGeometry, angle_deg: float) -> np.ndarray:
     axis = np.asarray(geom.hinge_axis, dtype=np.float64)
     axis = axis / np.linalg.norm(axis)
     p = np.asarray(geom.hinge_point_mm, dtype=np.float64)
-    hinge = _transform(t=p) @ _transform(_rotvec(axis * math.radians(angle_deg))) @ _transform(t=-p)
-    rest = _transform(t=(geom.spacing_mm, 0.0, 0.0))
-    mount = _transform(_rotvec(np.radians(np.asarray(geom.mount_error_deg, dtype=np.float64))))
+    turn = make_transform(rotvec_to_matrix(axis * math.radians(angle_deg)))
+    hinge = make_transform(t=p) @ turn @ make_transform(t=-p)
+    rest = make_transform(t=(geom.spacing_mm, 0.0, 0.0))
+    mount = make_transform(rotvec_to_matrix(np.radians(np.asarray(geom.mount_error_deg, dtype=np.float64))))
     return hinge @ rest @ mount
-
-
-def _apply(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    return pts @ T[:3, :3].T + T[:3, 3]
-
-
-def project(camera: SimCamera, pts_cam: np.ndarray) -> np.ndarray:
-    """cv2.projectPoints of (N, 3) camera-frame points -> (N, 2) distorted pixel coordinates."""
-    pts = np.ascontiguousarray(pts_cam, dtype=np.float64).reshape(-1, 1, 3)
-    uv, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), camera.K, camera.dist)
-    return uv.reshape(-1, 2)
 
 
 # ------------------------------------------------------------------------------------------ cached pieces
@@ -205,7 +143,7 @@ class _RayTiles:
         self.used = 0
         self.tiles: OrderedDict[tuple, np.ndarray] = OrderedDict()
 
-    def tile(self, camera: SimCamera, ss: int, ty: int, tx: int) -> np.ndarray:
+    def tile(self, camera: CameraModel, ss: int, ty: int, tx: int) -> np.ndarray:
         key = (camera.key, ss, ty, tx)
         hit = self.tiles.get(key)
         if hit is not None:
@@ -226,7 +164,7 @@ class _RayTiles:
             self.used -= self.tiles.popitem(last=False)[1].nbytes
         return rays
 
-    def region(self, camera: SimCamera, ss: int, ty: range, tx: range) -> np.ndarray:
+    def region(self, camera: CameraModel, ss: int, ty: range, tx: range) -> np.ndarray:
         return np.concatenate(
             [np.concatenate([self.tile(camera, ss, j, i) for i in tx], axis=1) for j in ty], axis=0
         )
@@ -277,13 +215,13 @@ def _cast(
 
 
 def _outline(geom: InstrumentGeometry, per_edge: int = 8) -> np.ndarray:
-    c = marker_corners(geom.platform_mm)
+    c = marker_object_points(geom.platform_mm)
     s = np.linspace(0.0, 1.0, per_edge, endpoint=False)[:, None]
     return np.concatenate([c[i] + s * (c[(i + 1) % 4] - c[i]) for i in range(4)])
 
 
 def _draw_links(
-    img: np.ndarray, camera: SimCamera, geom: InstrumentGeometry, cam_T: dict[str, np.ndarray]
+    img: np.ndarray, camera: CameraModel, geom: InstrumentGeometry, cam_T: dict[str, np.ndarray]
 ) -> None:
     hp = geom.platform_mm / 2.0
     bodies = {
@@ -292,10 +230,10 @@ def _draw_links(
     }
     for name, (poly, level) in bodies.items():
         pts = np.column_stack([poly[:, 0], poly[:, 1] * geom.platform_mm, np.full(len(poly), -1.5)])
-        pc = _apply(cam_T[name], pts)
+        pc = apply_transform(cam_T[name], pts)
         if (pc[:, 2] <= 1.0).any():
             continue
-        uv = project(camera, pc)
+        uv = camera.project(pc)
         if not np.isfinite(uv).all() or np.abs(uv).max() > 1e5:
             continue
         cv2.fillPoly(img, [np.round(uv * 16).astype(np.int32)], level, cv2.LINE_AA, shift=4)
@@ -308,7 +246,7 @@ def _corner_occluded(pts_cam: np.ndarray, cam_T_other: np.ndarray, half: float) 
 
 # ------------------------------------------------------------------------------------------------ render
 def render(
-    camera: SimCamera,
+    camera: CameraModel,
     geom: InstrumentGeometry,
     cam_T_prox: np.ndarray,
     angle_deg: float,
@@ -331,9 +269,9 @@ def render(
 
     # Ray-cast the platforms inside the (tile-aligned) bounding box of their projections.
     outline = _outline(geom)
-    pc = np.concatenate([_apply(T, outline) for T in poses.values()])
+    pc = np.concatenate([apply_transform(T, outline) for T in poses.values()])
     if (pc[:, 2] > 1e-6).all():
-        uv = project(camera, pc)
+        uv = camera.project(pc)
         lo = np.floor(uv.min(axis=0)) - 3
         hi = np.ceil(uv.max(axis=0)) + 3
         x0, y0 = int(max(lo[0], 0)), int(max(lo[1], 0))
@@ -355,11 +293,11 @@ def render(
     # Ground truth corners and visibility.
     corners: dict[int, np.ndarray] = {}
     visible: dict[int, bool] = {}
-    mc = marker_corners(geom.marker_mm)
+    mc = marker_object_points(geom.marker_mm)
     for name, T in poses.items():
         other = poses["dist" if name == "prox" else "prox"]
-        pts = _apply(T, mc)
-        uvc = project(camera, pts)
+        pts = apply_transform(T, mc)
+        uvc = camera.project(pts)
         corners[ids[name]] = uvc
         inside = (uvc[:, 0] >= 0) & (uvc[:, 0] <= W - 1) & (uvc[:, 1] >= 0) & (uvc[:, 1] <= H - 1)
         facing = T[:3, 3] @ T[:3, 2] < 0
@@ -368,9 +306,9 @@ def render(
             (pts[:, 2] > 0).all() and inside.all() and facing and not hidden and ids[name] not in occlude
         )
         if ids[name] in occlude:
-            blob = _apply(T, marker_corners(geom.platform_mm) * 1.15)
+            blob = apply_transform(T, marker_object_points(geom.platform_mm) * 1.15)
             if (blob[:, 2] > 0).all():
-                poly = np.round(project(camera, blob) * 16).astype(np.int32)
+                poly = np.round(camera.project(blob) * 16).astype(np.int32)
                 cv2.fillConvexPoly(img, poly, imaging.occluder_level, cv2.LINE_AA, shift=4)
 
     # Imaging chain: illumination -> optics blur -> sensor noise -> quantization -> JPEG.

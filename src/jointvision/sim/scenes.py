@@ -7,15 +7,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..camera import CameraModel
+from ..camera.model import CameraModel, reference_camera
+from ..errors import ConfigError
+from ..files import check_integer, check_number
 from .render import (
     Imaging,
     InstrumentGeometry,
-    SimCamera,
     SimFrame,
     held_angles,
     look_at,
-    reference_camera,
     render,
     smooth_trajectory,
 )
@@ -59,13 +59,13 @@ SCENES = {
 }
 
 
-def sim_camera(width: int = 640, height: int = 480) -> SimCamera:
+#: the simulated camera's lens: mild barrel distortion (k1, k2, p1, p2, k3)
+SIM_DISTORTION = (-0.05, 0.02, 0.0, 0.0, 0.0)
+
+
+def sim_camera(width: int = 640, height: int = 480) -> CameraModel:
     """The reference work's camera (fx 748, fy 749, cx 317, cy 249 at 640x480) with mild distortion."""
-    return reference_camera(width, height)
-
-
-def to_camera_model(cam: SimCamera) -> CameraModel:
-    return CameraModel(np.array(cam.K), np.array(cam.dist), cam.width, cam.height)
+    return reference_camera(width, height, SIM_DISTORTION)
 
 
 def instrument(axis: str, mount_error_deg: tuple[float, float, float] | None = None) -> InstrumentGeometry:
@@ -92,6 +92,11 @@ def random_views(
         yield render(cam, geom, cam_T_prox, float(rng.uniform(*angle_range_deg)), spec.imaging, rng)
 
 
+MOTIONS = ("smooth", "sweep")
+#: longest simulated motion, s (an hour of frames at 30 fps)
+MAX_SIM_DURATION_S = 3600.0
+
+
 @dataclass(frozen=True)
 class Motion:
     """A sequence for the ``sim`` source: held angles (a sweep) or a smooth trajectory."""
@@ -104,15 +109,23 @@ class Motion:
     step_deg: float = 10.0
     frames_per_angle: int = 5
 
+    def __post_init__(self) -> None:
+        if self.kind not in MOTIONS:
+            raise ConfigError(f"the simulated motion must be one of {', '.join(MOTIONS)}, got {self.kind!r}")
+        check_number(self.fps, "simulated frame rate", lo=0.0, lo_open=True, hi=1000.0)
+        check_number(self.duration_s, "--sim-duration-s", lo=0.0, lo_open=True, hi=MAX_SIM_DURATION_S)
+        check_number(self.amplitude_deg, "simulated amplitude (deg)", lo=0.0, hi=170.0)
+        check_number(self.period_s, "simulated period (s)", lo=0.0, lo_open=True, hi=3600.0)
+        check_number(self.step_deg, "simulated angle step (deg)", lo=0.0, lo_open=True, hi=180.0)
+        check_integer(self.frames_per_angle, "simulated frames per angle", lo=1, hi=10_000)
+
     def angles(self) -> tuple[np.ndarray, np.ndarray]:
         """(t_s, angle_deg) of every frame."""
         if self.kind == "sweep":
             targets = np.arange(-self.amplitude_deg, self.amplitude_deg + 1e-9, self.step_deg)
             a = held_angles(targets, self.frames_per_angle)
             return np.arange(a.size) / self.fps, a
-        if self.kind == "smooth":
-            return smooth_trajectory(self.duration_s, self.fps, self.amplitude_deg, self.period_s)
-        raise ValueError(f"motion must be 'smooth' or 'sweep', got {self.kind!r}")
+        return smooth_trajectory(self.duration_s, self.fps, self.amplitude_deg, self.period_s)
 
 
 def sequence(

@@ -1,0 +1,54 @@
+"""Command-line interface: each command parses its options, calls one workflow and prints. Errors in the input
+become one line and exit code 2 (usage errors included), never a traceback."""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from . import camera, joint, lab
+from .common import err, out
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Measure the joint angle of a tendon-driven instrument from two ArUco markers in camera images.",
+)
+joint.register(app)
+camera.register(app)
+lab.register(app)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point; returns (and exits with) the exit code."""
+    import cv2
+
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR - 1)  # our own messages say what failed
+    try:
+        code = app(args=argv, prog_name="jointvision", standalone_mode=False)
+    except typer.TyperException as exc:  # bad or missing options: one line, with where to look
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError":  # a group called alone: its help
+            out.print(exc.format_message())
+            code = 0
+        else:
+            cmd = ctx.command_path if ctx is not None else "jointvision"
+            message = " ".join(exc.format_message().split())
+            err.print(f"error: {message} (see '{cmd} --help')")
+            code = getattr(exc, "exit_code", 2)
+    except (typer.Abort, KeyboardInterrupt):
+        err.print("interrupted")
+        code = 130
+    except BrokenPipeError:  # e.g. piped into head
+        sys.stderr.close()
+        code = 0
+    code = code if isinstance(code, int) else 0
+    if argv is None:
+        sys.exit(code)
+    return code
+
+
+if __name__ == "__main__":
+    main()

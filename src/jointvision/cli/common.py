@@ -1,0 +1,116 @@
+"""What every command shares: the consoles, the error wrapper, option types and progress bars."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from ..errors import JointVisionError
+from ..markers.dictionary import DEFAULT_DICTIONARY
+from ..sim.scenes import SCENES
+
+err = Console(stderr=True, soft_wrap=True, markup=False, highlight=False)
+out = Console(soft_wrap=True, markup=False, highlight=False)
+
+
+def cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn the package's errors into one line on stderr and exit code 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except JointVisionError as exc:
+            err.print(f"error: {exc}")
+            raise typer.Exit(2) from None
+        except KeyboardInterrupt:
+            err.print("interrupted; everything written so far is kept")
+            raise typer.Exit(130) from None
+        except (typer.Exit, typer.Abort):
+            raise
+        except Exception as exc:  # a bug: still one line, and what was written so far stays
+            err.print(f"internal error: {type(exc).__name__}: {exc}")
+            raise typer.Exit(3) from None
+
+    return wrapper
+
+
+def warn(notes: list[str]) -> None:
+    for n in notes:
+        err.print(f"warning: {n}")
+
+
+@contextmanager
+def progress_bar(name: str, total: int | None) -> Iterator[Callable[[int, str], None]]:
+    """A progress bar on stderr; yields ``update(done, info)``."""
+    prog = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("{task.fields[info]}"), TimeRemainingColumn(), console=err, transient=False)
+    with prog:
+        task = prog.add_task(name, total=total, info="")
+
+        def update(done: int, info: str) -> None:
+            prog.update(task, completed=done, info=info)
+
+        yield update
+
+
+@contextmanager
+def frame_counter(name: str, total: int | None, label: str) -> Iterator[Callable[[Any, bool], None]]:
+    """A progress bar for 'zero' and 'hinge': yields ``on_frame(frame, used)``, counting frames and used ones."""
+    with progress_bar(name, total) as update:
+        seen = used = 0
+
+        def on_frame(_frame: Any, ok: bool) -> None:
+            nonlocal seen, used
+            seen += 1
+            used += ok
+            update(seen, f"{label} {used}")
+
+        yield on_frame
+
+
+SourceArg = Annotated[
+    str, typer.Argument(help="Camera index (0), video file, image folder, glob ('imgs/*.png') or 'sim'.")
+]
+CameraOpt = Annotated[
+    Path | None,
+    typer.Option("--camera", help="Camera file: OpenCV YAML/XML/JSON or ROS camera_info YAML (optional for 'sim')."),
+]
+JointOpt = Annotated[
+    Path | None, typer.Option("--joint", help="Joint file (TOML) written by 'jointvision zero' (and 'hinge').")
+]
+DictOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--dictionary", help=f"Predefined dictionary name or dictionary YAML file (default {DEFAULT_DICTIONARY})."
+    ),
+]
+ProxOpt = Annotated[int | None, typer.Option("--proximal-id", help="Id of the proximal marker (default 30).", min=0)]
+DistOpt = Annotated[int | None, typer.Option("--distal-id", help="Id of the distal marker (default 42).", min=0)]
+SizeOpt = Annotated[
+    float | None, typer.Option("--marker-mm", help="Marker side in mm, black border included (default 9).")
+]
+AxisOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--axis", help="Hinge axis in the proximal marker frame: x, y, z, -x, -y, -z or 'ax,ay,az' (default y)."
+    ),
+]
+FpsOpt = Annotated[float | None, typer.Option("--fps", help="Frame rate of an image sequence, for t_s (frames/s).")]
+SimMotionOpt = Annotated[str, typer.Option("--sim-motion", help="sim source: 'smooth' or 'sweep'.")]
+SimSceneOpt = Annotated[str, typer.Option("--sim-scene", help=f"sim source: {', '.join(SCENES)}.")]
+SimDurOpt = Annotated[float, typer.Option("--sim-duration-s", help="sim source: length of the smooth motion, s.")]
+SimSeedOpt = Annotated[int, typer.Option("--sim-seed", help="sim source: random seed.")]
+FramesOpt = Annotated[
+    int | None,
+    typer.Option("--frames", help="Use only the first N frames (a live camera: 'zero' and 'hinge' take 60).", min=1),
+]
+OverwriteOpt = Annotated[bool, typer.Option("--overwrite", help="Replace output files that exist.")]
+PageOpt = Annotated[str, typer.Option("--page", help="Paper: A4 or Letter.")]

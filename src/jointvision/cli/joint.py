@@ -1,0 +1,183 @@
+"""Commands that measure the joint: zero, hinge, track and the demo."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .. import workflows
+from ..io.sinks import TrackRow
+from ..sim.scenes import Motion
+from .common import (
+    AxisOpt,
+    CameraOpt,
+    DictOpt,
+    DistOpt,
+    FpsOpt,
+    FramesOpt,
+    JointOpt,
+    OverwriteOpt,
+    ProxOpt,
+    SimDurOpt,
+    SimMotionOpt,
+    SimSceneOpt,
+    SimSeedOpt,
+    SizeOpt,
+    SourceArg,
+    cli_errors,
+    err,
+    frame_counter,
+    out,
+    progress_bar,
+    warn,
+)
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(zero)
+    app.command()(hinge)
+    app.command("track")(track_cmd)
+    app.command()(demo)
+
+
+@cli_errors
+def zero(
+    source: SourceArg,
+    out_path: Annotated[Path, typer.Option("--out", help="Joint file (TOML) to write.")] = Path("joint.toml"),
+    camera: CameraOpt = None,
+    joint: JointOpt = None,
+    dictionary: DictOpt = None,
+    proximal_id: ProxOpt = None,
+    distal_id: DistOpt = None,
+    marker_mm: SizeOpt = None,
+    axis: AxisOpt = None,
+    fps: FpsOpt = None,
+    frames: FramesOpt = None,
+    sim_seed: SimSeedOpt = 0,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Measure the zero offset with the joint locked at 0 deg, over all frames of SOURCE."""
+    model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
+                                        marker_mm=marker_mm, axis=axis)
+    warn(notes)
+    sim = workflows.SimOptions(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15), "near", sim_seed)
+    inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES)
+    warn(inp.notes)
+    with frame_counter("zero", workflows._count(inp.source), "both markers in") as on_frame:
+        model, res = workflows.zero(inp, model, out_path, joint, overwrite, on_frame)
+    z = ", ".join(f"{v:.3f}" for v in model.zero_rotvec_deg)
+    out.print(
+        f"zero offset (rotation vector) [{z}] deg from {res.frames_used}/{res.frames_total} frames, "
+        f"spread {res.spread_deg:.3f} deg RMS -> {out_path}")
+    if res.spread_deg > 1.0:
+        err.print(f"warning: the zero spread {res.spread_deg:.2f} deg is large: was the joint locked and still?")
+    out.print("next: move the joint over its range and run 'jointvision hinge' to locate the hinge "
+              "(more accurate angles), or track now")
+
+
+@cli_errors
+def hinge(
+    source: SourceArg,
+    joint: Annotated[Path, typer.Option("--joint", help="Joint file with the zero offset (from 'zero').")],
+    out_path: Annotated[
+        Path | None, typer.Option("--out", help="Joint file to write (default: the --joint file, updated).")
+    ] = None,
+    camera: CameraOpt = None,
+    fps: FpsOpt = None,
+    frames: FramesOpt = None,
+    sim_seed: SimSeedOpt = 0,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Locate the hinge from SOURCE showing the joint moved over its range (15 deg or more).
+
+    With the hinge known, the distal marker's position constrains the angle as well as its orientation,
+    which makes the angle several times more precise where a marker is seen nearly face-on."""
+    model, _ = workflows.load_model(joint)
+    sim = workflows.SimOptions(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2), "near",
+                               sim_seed)
+    inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES)
+    warn(inp.notes)
+    with frame_counter("hinge", workflows._count(inp.source), "frames used:") as on_frame:
+        model, res, target = workflows.hinge(inp, model, joint, out_path, overwrite, on_frame)
+    p = ", ".join(f"{v:.2f}" for v in res.hinge_point_mm)
+    out.print(f"hinge point [{p}] mm (proximal marker frame), misfit {res.rms_mm:.3f} mm RMS over "
+              f"{res.frames_used} frames spanning {res.angle_span_deg:.0f} deg -> {target}")
+
+
+@cli_errors
+def track_cmd(
+    source: SourceArg,
+    camera: CameraOpt = None,
+    joint: JointOpt = None,
+    out_path: Annotated[Path | None, typer.Option("--out", help="CSV to write (one row per frame).")] = None,
+    dictionary: DictOpt = None,
+    proximal_id: ProxOpt = None,
+    distal_id: DistOpt = None,
+    marker_mm: SizeOpt = None,
+    axis: AxisOpt = None,
+    fps: FpsOpt = None,
+    frames: FramesOpt = None,
+    sim_motion: SimMotionOpt = "smooth",
+    sim_scene: SimSceneOpt = "near",
+    sim_duration_s: SimDurOpt = 8.0,
+    sim_seed: SimSeedOpt = 0,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Track the joint angle in SOURCE; write a CSV with --out, else print a line per frame."""
+    model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
+                                        marker_mm=marker_mm, axis=axis)
+    warn(notes)
+    sim = workflows.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed)
+    inp = workflows.open_input(source, model, camera, fps, sim, frames)
+    warn(inp.notes)
+    if joint is None and not inp.is_sim:
+        warn(["no joint file: the zero offset is taken as 0 (markers glued square); measure it with "
+              "'jointvision zero'"])
+    if out_path is not None:
+        with progress_bar("track", workflows._count(inp.source)) as update:
+            def on_row(row: TrackRow) -> None:
+                update(row.frame + 1, f"{row.angle_deg:7.2f} deg" if row.has_angle else str(row.status))
+
+            rows = workflows.track_file(inp, model, out_path, joint, overwrite, on_row)
+    else:
+        t_start = time.perf_counter()
+
+        def on_row(row: TrackRow) -> None:
+            fps_now = (row.frame + 1) / max(time.perf_counter() - t_start, 1e-9)
+            angle = f"{row.angle_deg:8.2f} deg" if row.has_angle else "       - deg"
+            out.print(f"frame {row.frame:>6}  t {row.t_s:8.3f} s  {angle}  {row.status:<16} {fps_now:6.1f} fps")
+
+        rows = workflows.track_file(inp, model, None, joint, overwrite, on_row)
+    bad = [r for r in rows if r.status == "bad_frame"]
+    if bad:
+        err.print(f"warning: {len(bad)} of {len(rows)} frames could not be processed "
+                  f"(first: frame {bad[0].frame}: {bad[0].error})")
+    if out_path is not None:
+        n_ok = sum(1 for r in rows if r.has_angle)
+        out.print(f"{len(rows)} frames, {n_ok} with an angle -> {out_path}")
+
+
+@cli_errors
+def demo(
+    out_dir: Annotated[Path, typer.Option("--out-dir", help="Folder for the demo's files.")] = Path("demo_out"),
+    axis: Annotated[str, typer.Option("--axis", help="Hinge axis of the simulated instrument: y or z.")] = "y",
+    duration_s: Annotated[float, typer.Option("--duration-s", help="Length of the motion, s.")] = 4.0,
+    scene: SimSceneOpt = "near",
+    seed: SimSeedOpt = 0,
+) -> None:
+    """The main job on the built-in simulated instrument: zero, hinge, track a motion, plot measured vs true."""
+    from ..validation.report import tracking_summary
+
+    with progress_bar("demo", None) as update:
+        res = workflows.demo(out_dir, axis, duration_s, scene, seed, lambda row: update(row.frame + 1, ""))
+    cal = res.calibration
+    out.print(f"zero: {cal.zero.frames_used} frames, spread {cal.zero.spread_deg:.3f} deg")
+    if cal.hinge is not None:
+        h = ", ".join(f"{v:.2f}" for v in cal.hinge.hinge_point_mm)
+        out.print(f"hinge: point [{h}] mm, misfit {cal.hinge.rms_mm:.3f} mm RMS"
+                  + (f"; {cal.hinge_note}" if cal.hinge_note else "") + f" -> {res.joint_path}")
+    out.print(tracking_summary(res.rows))
+    out.print(f"-> {res.csv_path}, {res.plot_path}")

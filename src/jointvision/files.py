@@ -1,0 +1,223 @@
+"""Reading and writing the package's files: TOML read with one-line errors, validated field access for every
+loader, atomic writes, and the guard that keeps a command from destroying its inputs.
+
+Every loader of a file format (camera, joint, board, tendon, calibrated model, protocol, dictionary) reads
+its fields through :class:`Fields`, so that a wrong field is reported as ``file: field 'name' must be ...``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import tomllib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+
+_MISSING: Any = object()
+
+
+def read_toml(path: str | Path, what: str, hint: str = "") -> dict[str, Any]:
+    """The contents of a TOML file; ConfigError naming ``what`` when it is missing or not valid TOML."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{what} {path} does not exist{hint}")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise ConfigError(f"{what} {path} cannot be read: {exc.strerror}") from None
+
+
+def check_number(
+    value: Any, what: str, *, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+    hi_open: bool = False,
+) -> float:
+    """``value`` as a finite float within [lo, hi] (open ends with ``lo_open``/``hi_open``); ConfigError naming
+    ``what`` otherwise. Booleans are not numbers."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{what} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{what} must be a finite number, got {value!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ConfigError(f"{what} must be {'>' if lo_open else '>='} {lo:g}, got {value!r}")
+    if hi is not None and (v > hi or (hi_open and v == hi)):
+        raise ConfigError(f"{what} must be {'<' if hi_open else '<='} {hi:g}, got {value!r}")
+    return v
+
+
+def check_integer(value: Any, what: str, *, lo: int | None = None, hi: int | None = None) -> int:
+    """``value`` as an int within [lo, hi]; 30.7, ``true`` and "30" are refused."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{what} must be a whole number, got {value!r}")
+    if lo is not None and value < lo:
+        raise ConfigError(f"{what} must be >= {lo}, got {value}")
+    if hi is not None and value > hi:
+        raise ConfigError(f"{what} must be <= {hi}, got {value}")
+    return int(value)
+
+
+class Fields:
+    """Checked access to one table of a file; every error names the file and the field.
+
+    ``Fields(data, "joint.toml").number("marker_mm", 9.0, lo=0.1, hi=1000)`` returns the field, its default
+    when absent, or raises ConfigError ``joint.toml: field 'marker_mm' must be ...``.
+    """
+
+    def __init__(self, data: Any, source: str | Path, prefix: str = "") -> None:
+        self.source = str(source)
+        self.prefix = prefix
+        if not isinstance(data, Mapping):
+            where = f"field '{prefix.rstrip('.')}'" if prefix else "the file"
+            raise ConfigError(f"{self.source}: {where} must be a table, got {data!r}")
+        self.data = data
+
+    def name(self, key: str) -> str:
+        return f"{self.source}: field '{self.prefix}{key}'"
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def _get(self, key: str, default: Any) -> Any:
+        if key in self.data:
+            return self.data[key]
+        if default is _MISSING:
+            raise ConfigError(f"{self.source}: field '{self.prefix}{key}' is missing")
+        return default
+
+    def table(self, key: str, required: bool = False) -> Fields:
+        """A sub-table (empty when absent and not ``required``)."""
+        return Fields(self._get(key, _MISSING if required else {}), self.source, f"{self.prefix}{key}.")
+
+    def tables(self, key: str) -> list[Fields]:
+        """An array of tables (``[[key]]``); empty when absent."""
+        value = self._get(key, [])
+        if not isinstance(value, list):
+            raise ConfigError(f"{self.name(key)} must be an array of tables, got {value!r}")
+        return [Fields(v, self.source, f"{self.prefix}{key}[{i}].") for i, v in enumerate(value)]
+
+    def number(self, key: str, default: Any = _MISSING, **limits: Any) -> float:
+        value = self._get(key, default)
+        if value is None and default is None:
+            return None  # type: ignore[return-value]
+        return check_number(value, self.name(key), **limits)
+
+    def optional_number(self, key: str, **limits: Any) -> float | None:
+        return None if key not in self.data else self.number(key, **limits)
+
+    def integer(self, key: str, default: Any = _MISSING, **limits: Any) -> int:
+        value = self._get(key, default)
+        if value is None and default is None:
+            return None  # type: ignore[return-value]
+        return check_integer(value, self.name(key), **limits)
+
+    def boolean(self, key: str, default: Any = _MISSING) -> bool:
+        value = self._get(key, default)
+        if not isinstance(value, bool):
+            raise ConfigError(f"{self.name(key)} must be true or false, got {value!r}")
+        return value
+
+    def string(self, key: str, default: Any = _MISSING, choices: Sequence[str] | None = None) -> str:
+        value = self._get(key, default)
+        if not isinstance(value, str):
+            raise ConfigError(f"{self.name(key)} must be a string, got {value!r}")
+        if choices is not None and value not in choices:
+            raise ConfigError(f"{self.name(key)} must be one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def numbers(self, key: str, n: int, default: Any = _MISSING, **limits: Any) -> tuple[float, ...]:
+        """A list of exactly ``n`` finite numbers."""
+        value = self._get(key, default)
+        if value is None and default is None:
+            return None  # type: ignore[return-value]
+        if not isinstance(value, list | tuple) or len(value) != n:
+            raise ConfigError(f"{self.name(key)} must be a list of {n} numbers, got {value!r}")
+        return tuple(check_number(v, f"{self.name(key)}[{i}]", **limits) for i, v in enumerate(value))
+
+    def optional_numbers(self, key: str, n: int, **limits: Any) -> tuple[float, ...] | None:
+        return None if key not in self.data else self.numbers(key, n, **limits)
+
+
+def atomic_write(path: str | Path, writer: Callable[[Path], None]) -> None:
+    """Write ``path`` through a temporary file in the same folder, renamed into place when complete, so that a
+    failure leaves the old file (or none) and never a half-written one. ``writer(tmp)`` writes the file; the
+    temporary name keeps the suffix (OpenCV picks the format from it)."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise ConfigError(f"cannot write {path}: {exc.strerror}") from None
+    tmp = Path(name)
+    try:
+        writer(tmp)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise ConfigError(f"cannot write {path}: {exc.strerror}") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+class Outputs:
+    """The files a command will write, checked before it processes anything.
+
+    A path is refused when it names one of the command's inputs (the camera, joint, board or tendon file, the
+    video or an image of the source), when it exists and ``overwrite`` is not given, or when its folder cannot
+    be written. ``in_place`` names an input the command is meant to update (the joint file for 'hinge')."""
+
+    def __init__(self, inputs: Iterable[str | Path | None] = (), overwrite: bool = False) -> None:
+        self.inputs = [Path(p) for p in inputs if p is not None]
+        self.overwrite = overwrite
+        self.paths: list[Path] = []
+        self._in_place: set[Path] = set()
+
+    def add_inputs(self, paths: Iterable[str | Path | None]) -> None:
+        self.inputs += [Path(p) for p in paths if p is not None]
+
+    def add(self, path: str | Path, in_place: bool = False) -> Path:
+        p = Path(path)
+        self.paths.append(p)
+        if in_place:
+            self._in_place.add(p)
+        return p
+
+    def check(self) -> None:
+        """ConfigError for the first output that would destroy an input, replace a file or fail to be written."""
+        for p in self.paths:
+            if p.is_dir():
+                raise ConfigError(f"output {p} is a folder: give a file name")
+            if p not in self._in_place:
+                for q in self.inputs:
+                    if _same_file(p, q) or p.resolve() == q.resolve():
+                        raise ConfigError(f"output {p} is one of the inputs: choose another --out")
+                if p.exists() and not self.overwrite:
+                    raise ConfigError(f"output {p} exists: give --overwrite to replace it, or another --out")
+            _check_writable(p)
+
+
+def _check_writable(path: Path) -> None:
+    folder = path.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=".jointvision-check-", dir=folder)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        raise ConfigError(f"cannot write {path}: {exc.strerror or exc}") from None

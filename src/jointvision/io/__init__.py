@@ -1,0 +1,1 @@
+"""Frames in (sources) and results out (sinks)."""

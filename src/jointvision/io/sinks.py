@@ -1,0 +1,146 @@
+"""Where each frame's result goes: the typed row of a frame, and the sinks that write rows incrementally.
+
+``CsvSink`` writes the CSV of ``jointvision track --out``: one whole row per frame, flushed as it goes, so
+that a crash loses at most the frame in flight and a full disk ends the file at the last complete row.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Protocol
+
+from ..errors import ConfigError
+from ..joint.status import Status
+
+#: the CSV contract of ``jointvision track --out`` (more columns may be added, never renamed)
+CSV_COLUMNS = [
+    "frame",
+    "file",
+    "t_s",
+    "angle_deg",
+    "status",
+    "sigma_deg",
+    "reproj_error_px",
+    "swing_deg",
+    "ambiguity",
+    "alt_angle_deg",
+    "proximal_side_px",
+    "distal_side_px",
+    "proc_ms",
+    "error",
+]
+#: columns written only when the source knows them
+OPTIONAL_COLUMNS = ["true_angle_deg"]
+
+_NAN = float("nan")
+
+
+@dataclass
+class TrackRow:
+    """One frame's result, as written to the CSV (see the README for every column's meaning)."""
+
+    frame: int
+    t_s: float
+    status: Status
+    file: str = ""
+    angle_deg: float | None = None
+    sigma_deg: float = _NAN
+    reproj_error_px: float = _NAN
+    swing_deg: float = _NAN
+    ambiguity: float = _NAN
+    alt_angle_deg: float = _NAN
+    proximal_side_px: float | None = None
+    distal_side_px: float | None = None
+    proc_ms: float = _NAN
+    error: str = ""
+    true_angle_deg: float | None = None
+
+    @property
+    def has_angle(self) -> bool:
+        return self.angle_deg is not None and math.isfinite(self.angle_deg)
+
+    def get(self, column: str, default: object = None) -> object:
+        """The value of a CSV column (``default`` for a column the row does not have)."""
+        return getattr(self, column, default)
+
+
+ROW_FIELDS = tuple(f.name for f in fields(TrackRow))
+
+
+class AngleSink(Protocol):
+    """Where rows go: a CSV file, a stream, a live view. ``write`` must not block the estimator for long."""
+
+    def write(self, row: TrackRow) -> None: ...
+
+    def close(self) -> None: ...
+
+
+def format_value(value: object) -> str:
+    """A value as the CSV writes it: empty for None and NaN, 6 significant digits for floats."""
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return ""
+        return f"{value:.6g}" if abs(value) < 1e6 else f"{value:.6f}"
+    return str(value)
+
+
+class CsvSink:
+    """One row per frame, appended and flushed as it goes.
+
+    Each row is written whole with one system call; if the disk refuses it (full, removed), the file is cut
+    back to the last complete row and a ConfigError says why."""
+
+    def __init__(self, path: str | Path, extra_columns: list[str] | None = None) -> None:
+        self.path = Path(path)
+        self.columns = CSV_COLUMNS + [c for c in (extra_columns or []) if c not in CSV_COLUMNS]
+        unknown = [c for c in self.columns if c not in ROW_FIELDS]
+        if unknown:
+            raise ValueError(f"unknown CSV column(s) {unknown}")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as exc:
+            raise ConfigError(f"cannot write {self.path}: {exc.strerror}") from None
+        self._size = 0
+        self._buf = io.StringIO()
+        self._writer = csv.writer(self._buf, lineterminator="\n")
+        self._emit(self.columns)
+
+    def _emit(self, values: list[str]) -> None:
+        self._buf.seek(0)
+        self._buf.truncate()
+        self._writer.writerow(values)
+        data = self._buf.getvalue().encode("utf-8")
+        try:
+            written = os.write(self._fd, data)
+            while written < len(data):
+                written += os.write(self._fd, data[written:])
+        except OSError as exc:
+            try:
+                os.ftruncate(self._fd, self._size)
+            except OSError:
+                pass
+            self.close()
+            raise ConfigError(f"cannot write {self.path}: {exc.strerror}; it ends with the last complete row") from None
+        self._size += len(data)
+
+    def write(self, row: TrackRow) -> None:
+        self._emit([format_value(getattr(row, c)) for c in self.columns])
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
+def read_angles_csv(path: str | Path) -> list[dict[str, str]]:
+    """Read a CSV written by CsvSink (rows as dicts of strings)."""
+    with Path(path).open(newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))

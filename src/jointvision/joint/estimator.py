@@ -1,0 +1,258 @@
+"""The JointEstimator: the joint angle of one frame from its marker detections.
+
+Both markers' poses are fitted jointly under the hinge constraint (``joint.fit``), starting from every pairing
+of the two planar (IPPE) solutions of each marker. Wrong pairings cannot satisfy the constraint and end with a
+much larger reprojection error; the remaining choice is scored by a likelihood ratio (with the previous
+frame's angle as a prior in a sequence) and a frame whose evidence is not decisive is flagged ``ambiguous``
+instead of guessed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..geometry import make_transform, matrix_to_rotvec, swing_twist
+from ..markers.detect import MarkerDetection
+from ..markers.pose import MarkerPose, PoseSolution, estimate_marker_pose, marker_object_points
+from .fit import HingeFit
+from .model import JointModel
+from .status import Status
+
+
+@dataclass(frozen=True)
+class JointEstimate:
+    """The angle of one frame and everything a consumer needs to decide whether to trust it."""
+
+    angle_deg: float
+    status: Status
+    sigma_deg: float = float("nan")
+    reproj_px: float = float("nan")
+    swing_deg: float = float("nan")
+    ambiguity: float = float("nan")
+    alt_angle_deg: float = float("nan")
+    cam_T_prox: np.ndarray | None = None
+    cam_T_dist: np.ndarray | None = None
+    detections: tuple[MarkerDetection, ...] = ()
+
+    @property
+    def has_angle(self) -> bool:
+        return self.status.has_angle and math.isfinite(self.angle_deg)
+
+
+@dataclass
+class EstimatorSettings:
+    """``ambiguity_threshold``: largest probability of the alternative pose pair accepted as decisive.
+    ``ambiguity_tolerance_deg``: alternatives closer than this in angle are not an ambiguity.
+    ``corner_sigma_floor_px``: the smallest corner noise assumed when weighing the evidence.
+    ``prior_sigma_deg`` and ``max_rate_deg_s``: the previous frame's angle as a prior.
+    ``hold_s``: how long the last pose of a hidden marker is used in its place (0 to switch off)."""
+
+    ambiguity_threshold: float = 0.01
+    ambiguity_tolerance_deg: float = 1.0
+    corner_sigma_floor_px: float = 0.05
+    prior_sigma_deg: float = 3.0
+    max_rate_deg_s: float = 300.0
+    hold_s: float = 1.0
+    constrained: bool = True
+
+
+@dataclass
+class _Candidate:
+    cost: float
+    theta: float
+    x: tuple[np.ndarray, np.ndarray, np.ndarray]  # cam_R_prox, cam_t_prox, cam_t_dist
+    sigma_theta: float
+    score: float = 0.0
+
+
+class JointEstimator:
+    """Turns the detections of one frame into a JointEstimate; keeps the previous frame as a prior."""
+
+    def __init__(self, model: JointModel, K: np.ndarray, settings: EstimatorSettings | None = None) -> None:
+        self.model = model
+        self.K = np.asarray(K, dtype=np.float64)
+        self.settings = settings or EstimatorSettings()
+        self.axis = np.asarray(model.axis)
+        self.zero_R = model.zero_R
+        self.obj = marker_object_points(model.marker_mm)
+        self._fitter = HingeFit(
+            self.K, self.obj, self.axis, self.zero_R,
+            None if model.hinge_point_mm is None else np.asarray(model.hinge_point_mm),
+            None if model.rest_offset_mm is None else np.asarray(model.rest_offset_mm),
+        )
+        self._dof_pair = 16 - self._fitter._columns(True)[0]
+        self._dof_held = 8 - self._fitter._columns(False)[0]
+        self._prev_angle: float | None = None
+        self._prev_t: float | None = None
+        self._last: dict[str, tuple[PoseSolution, float]] = {}
+
+    def reset(self) -> None:
+        self._prev_angle = None
+        self._prev_t = None
+        self._last.clear()
+
+    # -- helpers -------------------------------------------------------------------------------------
+    def _relative_twist(self, Rp: np.ndarray, Rd: np.ndarray) -> tuple[float, float]:
+        """(twist, swing) in radians of the zero-corrected relative rotation."""
+        return swing_twist(Rp.T @ Rd @ self.zero_R.T, self.axis)
+
+    def _prior(self, t_s: float | None) -> tuple[float, float] | None:
+        if self._prev_angle is None:
+            return None
+        dt = 0.0 if (t_s is None or self._prev_t is None) else max(0.0, t_s - self._prev_t)
+        if dt > 2.0:
+            return None
+        s = self.settings
+        return self._prev_angle, s.prior_sigma_deg + s.max_rate_deg_s * dt
+
+    def _fit(self, starts: list[tuple[PoseSolution, PoseSolution]], mp: np.ndarray | None,
+             md: np.ndarray) -> list[_Candidate]:
+        """Fit the hinge model from each (proximal, distal) starting pose pair, all in one batch."""
+        Rp = np.array([sp.R for sp, _ in starts])
+        Rd = np.array([sd.R for _, sd in starts])
+        theta0 = np.array([self._relative_twist(a, b)[0] for a, b in zip(Rp, Rd, strict=True)])
+        tp = np.array([sp.tvec for sp, _ in starts])
+        td = np.array([sd.tvec for _, sd in starts])
+        floor = self.settings.corner_sigma_floor_px**2
+        Rp, tp, theta, td, cost, var = self._fitter.fit(Rp, tp, theta0, td, mp, md, drop_floor=floor)
+        return [
+            _Candidate(float(cost[k]), float(theta[k]), (Rp[k], tp[k], td[k]), math.sqrt(max(float(var[k]), 0.0)))
+            for k in range(len(starts))
+        ]
+
+    def _decide(
+        self, cands: list[_Candidate], dof: int, t_s: float | None
+    ) -> tuple[_Candidate, float, float]:
+        """Choose among candidates: returns (best, probability of the alternative, alternative angle)."""
+        s = self.settings
+        best_cost = min(c.cost for c in cands)
+        sigma2 = max(best_cost / max(dof, 1), s.corner_sigma_floor_px**2)
+        prior = self._prior(t_s)
+        for c in cands:
+            c.score = c.cost / sigma2
+            if prior is not None:
+                c.score += (math.degrees(c.theta) - prior[0]) ** 2 / prior[1] ** 2
+        cands.sort(key=lambda c: c.score)
+        best = cands[0]
+        tol = math.radians(s.ambiguity_tolerance_deg)
+        rivals = [c for c in cands[1:] if abs(c.theta - best.theta) > tol]
+        if not rivals:
+            return best, 0.0, float("nan")
+        alt = rivals[0]
+        delta = alt.score - best.score
+        p_alt = 1.0 / (1.0 + math.exp(min(delta / 2.0, 700.0)))
+        p_alt = 0.0 if p_alt < 1e-12 else p_alt
+        return best, p_alt, math.degrees(alt.theta)
+
+    def _swing_deg(self, poses: dict[int, MarkerPose], Rp: np.ndarray, Rd: np.ndarray) -> float:
+        """Swing of the per-marker solutions closest to the fitted poses (the hinge model's misfit)."""
+        def closest(mp: MarkerPose, R: np.ndarray) -> np.ndarray:
+            return min((sol.R for sol in mp.solutions), key=lambda Rs: np.linalg.norm(Rs - R))
+        m = self.model
+        _, swing = self._relative_twist(closest(poses[m.proximal_id], Rp), closest(poses[m.distal_id], Rd))
+        return math.degrees(swing)
+
+    # -- main entry ----------------------------------------------------------------------------------
+    def estimate(self, detections: list[MarkerDetection], t_s: float | None = None) -> JointEstimate:
+        """The joint angle of one frame from its detections (others than the joint's ids are ignored)."""
+        m = self.model
+        dets = {d.marker_id: d for d in detections if d.marker_id in (m.proximal_id, m.distal_id)}
+        poses = {
+            i: estimate_marker_pose(i, d.corners_ideal_px, m.marker_mm, self.K) for i, d in dets.items()
+        }
+        poses = {i: p for i, p in poses.items() if p.solutions}
+        has_p, has_d = m.proximal_id in poses, m.distal_id in poses
+        dets_t = tuple(dets.values())
+        if has_p and has_d:
+            est = self._estimate_pair(poses, dets, t_s)
+        elif has_p or has_d:
+            est = self._estimate_held(poses, dets, t_s, has_p)
+        else:
+            est = JointEstimate(float("nan"), Status.MISSING_BOTH)
+        est = replace(est, detections=dets_t)
+        if est.has_angle:
+            lo, hi = m.limits_deg
+            if not lo <= est.angle_deg <= hi:
+                est = replace(est, status=Status.OUT_OF_LIMITS)
+            self._prev_angle, self._prev_t = est.angle_deg, t_s
+            if est.status == Status.OK and t_s is not None and est.cam_T_prox is not None:
+                self._last["prox"] = (_solution_from_T(est.cam_T_prox), t_s)
+        return est
+
+    def _estimate_pair(
+        self, poses: dict[int, MarkerPose], dets: dict[int, MarkerDetection], t_s: float | None
+    ) -> JointEstimate:
+        m, s = self.model, self.settings
+        pp, pd = poses[m.proximal_id], poses[m.distal_id]
+        ip, idist = dets[m.proximal_id].corners_ideal_px, dets[m.distal_id].corners_ideal_px
+        if not s.constrained:
+            return self._estimate_unconstrained(pp, pd)
+        cands = self._fit([(sp, sd) for sp in pp.solutions for sd in pd.solutions], ip, idist)
+        best, p_alt, alt_deg = self._decide(cands, self._dof_pair, t_s)
+        Rp, tp, td = best.x
+        Rd = self._fitter.rotations(Rp, best.theta)
+        reproj = math.sqrt(best.cost / 8)
+        sigma2 = max(best.cost / self._dof_pair, s.corner_sigma_floor_px**2)
+        status = Status.AMBIGUOUS if p_alt > s.ambiguity_threshold else Status.OK
+        angle = math.degrees(best.theta) if status == Status.OK else float("nan")
+        return JointEstimate(
+            angle_deg=angle,
+            status=status,
+            sigma_deg=math.degrees(best.sigma_theta * math.sqrt(sigma2)),
+            reproj_px=reproj,
+            swing_deg=self._swing_deg(poses, Rp, Rd),
+            ambiguity=p_alt,
+            alt_angle_deg=alt_deg if status == Status.OK else math.degrees(best.theta),
+            cam_T_prox=make_transform(Rp, tp),
+            cam_T_dist=make_transform(Rd, td),
+        )
+
+    def _estimate_unconstrained(self, pp: MarkerPose, pd: MarkerPose) -> JointEstimate:
+        """Each marker's best solution on its own (the algorithm of the reference work, for comparison)."""
+        sp, sd = pp.best, pd.best
+        twist, swing = self._relative_twist(sp.R, sd.R)
+        return JointEstimate(
+            angle_deg=math.degrees(twist),
+            status=Status.OK,
+            reproj_px=math.sqrt((sp.reproj_px**2 + sd.reproj_px**2) / 2),
+            swing_deg=math.degrees(swing),
+            ambiguity=max(pp.error_ratio, pd.error_ratio),
+            cam_T_prox=make_transform(sp.R, sp.tvec),
+            cam_T_dist=make_transform(sd.R, sd.tvec),
+        )
+
+    def _estimate_held(
+        self, poses: dict[int, MarkerPose], dets: dict[int, MarkerDetection], t_s: float | None, has_p: bool
+    ) -> JointEstimate:
+        """One marker visible. A hidden proximal marker is replaced by its last pose for ``hold_s`` (the
+        proximal link is the one that stays put); a hidden distal marker leaves the angle unknown."""
+        m, s = self.model, self.settings
+        if has_p:
+            return JointEstimate(float("nan"), Status.MISSING_DISTAL)
+        held = self._last.get("prox")
+        if held is None or t_s is None or s.hold_s <= 0 or t_s - held[1] > s.hold_s or not s.constrained:
+            return JointEstimate(float("nan"), Status.MISSING_PROXIMAL)
+        ideal = dets[m.distal_id].corners_ideal_px
+        cands = self._fit([(held[0], sol) for sol in poses[m.distal_id].solutions], None, ideal)
+        best, p_alt, alt_deg = self._decide(cands, self._dof_held, t_s)
+        Rp, tp, td = best.x
+        Rd = self._fitter.rotations(Rp, best.theta)
+        ambiguous = p_alt > s.ambiguity_threshold
+        sigma2 = max(best.cost / self._dof_held, s.corner_sigma_floor_px**2)
+        return JointEstimate(
+            angle_deg=float("nan") if ambiguous else math.degrees(best.theta),
+            status=Status.AMBIGUOUS if ambiguous else Status.HELD_PROXIMAL,
+            sigma_deg=math.degrees(best.sigma_theta * math.sqrt(sigma2)),
+            reproj_px=math.sqrt(best.cost / 4),
+            ambiguity=p_alt,
+            alt_angle_deg=alt_deg,
+            cam_T_prox=make_transform(Rp, tp),
+            cam_T_dist=make_transform(Rd, td),
+        )
+
+
+def _solution_from_T(T: np.ndarray) -> PoseSolution:
+    return PoseSolution(matrix_to_rotvec(T[:3, :3]), T[:3, 3].copy(), float("nan"))

@@ -1,0 +1,240 @@
+"""JointModel (markers, hinge axis, zero offset, limits, hinge point), its file (TOML) and option overrides."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from ..errors import ConfigError
+from ..files import Fields, read_toml, write_text_atomic
+from ..geometry import axis_to_text, check_axis, matrix_to_rotvec, parse_axis, rotvec_to_matrix
+from ..markers.dictionary import DEFAULT_DICTIONARY
+
+#: largest marker side accepted, mm
+MAX_MARKER_MM = 1000.0
+#: largest length of a position in the joint file (distal offset, hinge point), mm
+MAX_OFFSET_MM = 10_000.0
+
+
+@dataclass(frozen=True)
+class JointModel:
+    """What the estimator must know about the instrument.
+
+    axis : hinge axis in the proximal marker frame (unit vector)
+    zero_rotvec_deg : prox_R_dist with the joint locked at 0 deg, as a rotation vector in degrees
+    rest_offset_mm : the distal marker origin in the proximal marker frame at 0 deg
+    hinge_point_mm : a point of the hinge axis in the proximal marker frame
+    """
+
+    dictionary: str = DEFAULT_DICTIONARY
+    proximal_id: int = 30
+    distal_id: int = 42
+    marker_mm: float = 9.0
+    axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    zero_rotvec_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    limits_deg: tuple[float, float] = (-90.0, 90.0)
+    zero_spread_deg: float | None = None
+    zero_frames: int | None = None
+    rest_offset_mm: tuple[float, float, float] | None = None
+    hinge_point_mm: tuple[float, float, float] | None = None
+    hinge_rms_mm: float | None = None
+
+    def __post_init__(self) -> None:
+        for role in ("proximal_id", "distal_id"):
+            v = getattr(self, role)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 0:
+                raise ConfigError(f"{role.replace('_', ' ')} must be a whole number >= 0, got {v!r}")
+            object.__setattr__(self, role, int(v))
+        if self.proximal_id == self.distal_id:
+            raise ConfigError(f"proximal and distal ids must differ (both are {self.proximal_id})")
+        if not (isinstance(self.marker_mm, int | float) and math.isfinite(self.marker_mm)
+                and 0 < self.marker_mm <= MAX_MARKER_MM):
+            raise ConfigError(f"marker size must be a length in (0, {MAX_MARKER_MM:g}] mm, got {self.marker_mm}")
+        try:
+            axis = check_axis(self.axis)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        object.__setattr__(self, "axis", tuple(float(a) for a in axis))
+        lo, hi = (float(v) for v in self.limits_deg)
+        if not (math.isfinite(lo) and math.isfinite(hi) and -180.0 <= lo < hi <= 180.0):
+            raise ConfigError(f"joint limits must be increasing, within -180..180 deg, got {self.limits_deg}")
+        object.__setattr__(self, "limits_deg", (lo, hi))
+        for name, bound in (("zero_rotvec_deg", 180.0 + 1e-6), ("rest_offset_mm", MAX_OFFSET_MM),
+                            ("hinge_point_mm", MAX_OFFSET_MM)):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            a = np.asarray(v, dtype=float)
+            if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) > bound:
+                raise ConfigError(f"{name} must be three finite numbers of length <= {bound:g}, got {v}")
+            object.__setattr__(self, name, tuple(float(x) for x in a))
+
+    @property
+    def zero_R(self) -> np.ndarray:
+        """prox_R_dist at 0 deg, shape (3, 3)."""
+        return rotvec_to_matrix(np.radians(self.zero_rotvec_deg))
+
+    @property
+    def has_zero(self) -> bool:
+        """Whether the zero offset was measured (``zero``) rather than assumed."""
+        return self.zero_frames is not None
+
+    @property
+    def has_hinge(self) -> bool:
+        return self.hinge_point_mm is not None and self.rest_offset_mm is not None
+
+    def with_zero(
+        self, prox_R_dist: np.ndarray, spread_deg: float, frames: int, rest_offset_mm: np.ndarray | None = None
+    ) -> JointModel:
+        """This model with a new zero offset (and the distal marker's position at 0 deg, when measured).
+        A new zero invalidates the hinge point, which was measured relative to the old one."""
+        return replace(
+            self,
+            zero_rotvec_deg=tuple(float(v) for v in np.degrees(matrix_to_rotvec(prox_R_dist))),
+            zero_spread_deg=float(spread_deg),
+            zero_frames=int(frames),
+            rest_offset_mm=None if rest_offset_mm is None else tuple(float(v) for v in rest_offset_mm),
+            hinge_point_mm=None,
+            hinge_rms_mm=None,
+        )
+
+    def with_hinge(self, hinge_point_mm: np.ndarray, rest_offset_mm: np.ndarray, rms_mm: float) -> JointModel:
+        return replace(
+            self,
+            hinge_point_mm=tuple(float(v) for v in hinge_point_mm),
+            rest_offset_mm=tuple(float(v) for v in rest_offset_mm),
+            hinge_rms_mm=float(rms_mm),
+        )
+
+    def without_hinge(self) -> JointModel:
+        """The rotation-only model: the same zero, no hinge point."""
+        return replace(self, hinge_point_mm=None, rest_offset_mm=None, hinge_rms_mm=None)
+
+    def with_overrides(
+        self, dictionary: str | None = None, proximal_id: int | None = None, distal_id: int | None = None,
+        marker_mm: float | None = None, axis: str | None = None,
+    ) -> tuple[JointModel, list[str]]:
+        """This model with the options given on the command line; returns (model, warnings).
+
+        The hinge was measured with the file's markers and axis: options that change them drop it."""
+        from ..markers.dictionary import load_dictionary
+
+        changes: dict[str, Any] = {}
+        if dictionary is not None:
+            changes["dictionary"] = load_dictionary(dictionary).spec
+        if proximal_id is not None:
+            changes["proximal_id"] = proximal_id
+        if distal_id is not None:
+            changes["distal_id"] = distal_id
+        if marker_mm is not None:
+            changes["marker_mm"] = marker_mm
+        if axis is not None:
+            try:
+                changes["axis"] = tuple(parse_axis(axis))
+            except ValueError as exc:
+                raise ConfigError(str(exc)) from None
+        if not changes:
+            return self, []
+        model = replace(self, **changes)
+        notes = []
+        if self.hinge_point_mm is not None and any(
+            k in changes and changes[k] != getattr(self, k) for k in ("axis", "marker_mm", "proximal_id", "distal_id")
+        ):
+            model = model.without_hinge()
+            notes.append("the options change the joint file's markers or axis: its hinge is not used")
+        return model, notes
+
+    def to_toml(self) -> dict:
+        d: dict = {
+            "dictionary": self.dictionary,
+            "proximal_id": self.proximal_id,
+            "distal_id": self.distal_id,
+            "marker_mm": self.marker_mm,
+            "axis": axis_to_text(np.array(self.axis)),
+            "limits_deg": list(self.limits_deg),
+            "zero": {"rotvec_deg": list(self.zero_rotvec_deg)},
+        }
+        if self.zero_spread_deg is not None:
+            d["zero"]["spread_deg"] = self.zero_spread_deg
+        if self.zero_frames is not None:
+            d["zero"]["frames"] = self.zero_frames
+        if self.rest_offset_mm is not None:
+            d["zero"]["distal_offset_mm"] = list(self.rest_offset_mm)
+        if self.hinge_point_mm is not None:
+            d["hinge"] = {"point_mm": list(self.hinge_point_mm)}
+            if self.hinge_rms_mm is not None:
+                d["hinge"]["fit_rms_mm"] = self.hinge_rms_mm
+        return d
+
+
+JOINT_FILE_HEADER = (
+    "# jointvision joint file: markers, hinge axis (proximal marker frame) and zero offset\n"
+    "# zero.rotvec_deg: relative rotation prox_R_dist with the joint locked at 0 deg (rotation vector, deg)\n"
+    "# zero.distal_offset_mm: distal marker origin in the proximal marker frame at 0 deg\n"
+    "# hinge.point_mm: a point of the hinge axis in the proximal marker frame (from 'jointvision hinge')\n"
+)
+_TOP_KEYS = {"dictionary", "proximal_id", "distal_id", "marker_mm", "axis", "limits_deg", "zero", "hinge"}
+_ZERO_KEYS = {"rotvec_deg", "spread_deg", "frames", "distal_offset_mm"}
+_HINGE_KEYS = {"point_mm", "fit_rms_mm"}
+
+
+def save_joint(model: JointModel, path: str | Path) -> None:
+    """Write the joint file (TOML), atomically."""
+    write_text_atomic(path, JOINT_FILE_HEADER + tomli_w.dumps(model.to_toml()))
+
+
+def _unknown(f: Fields, known: set[str]) -> None:
+    extra = sorted(set(f.data) - known)
+    if extra:
+        where = f"table '{f.prefix.rstrip('.')}'" if f.prefix else "the file"
+        raise ConfigError(f"{f.source}: unknown field(s) {', '.join(extra)} in {where} (known: "
+                          f"{', '.join(sorted(known))})")
+
+
+def load_joint(path: str | Path) -> JointModel:
+    """Read a joint file written by ``save_joint`` (``jointvision zero``); every field is checked."""
+    f = Fields(read_toml(path, "joint file", " (write one with 'jointvision zero')"), path)
+    _unknown(f, _TOP_KEYS)
+    if not f.has("zero"):
+        raise ConfigError(f"{path}: no [zero] table: measure the zero offset with 'jointvision zero'")
+    zero, hinge = f.table("zero"), f.table("hinge")
+    _unknown(zero, _ZERO_KEYS)
+    _unknown(hinge, _HINGE_KEYS)
+    d = JointModel()
+    axis_value = f.data.get("axis", "y")
+    if isinstance(axis_value, str):
+        try:
+            axis = tuple(parse_axis(axis_value))
+        except ValueError as exc:
+            raise ConfigError(f"{f.name('axis')}: {exc}") from None
+    else:
+        axis = f.numbers("axis", 3)
+    limits = f.numbers("limits_deg", 2, d.limits_deg, lo=-180.0, hi=180.0)
+    if not limits[0] < limits[1]:
+        raise ConfigError(f"{f.name('limits_deg')} must be increasing, got {list(limits)}")
+    values = {
+        "dictionary": f.string("dictionary", d.dictionary),
+        "proximal_id": f.integer("proximal_id", d.proximal_id, lo=0),
+        "distal_id": f.integer("distal_id", d.distal_id, lo=0),
+        "marker_mm": f.number("marker_mm", d.marker_mm, lo=0.0, lo_open=True, hi=MAX_MARKER_MM),
+        "axis": axis,
+        "limits_deg": limits,
+        "zero_rotvec_deg": zero.numbers("rotvec_deg", 3, lo=-180.0, hi=180.0),
+        "zero_spread_deg": zero.optional_number("spread_deg", lo=0.0, hi=180.0),
+        "zero_frames": zero.integer("frames", None, lo=0),
+        "rest_offset_mm": zero.optional_numbers("distal_offset_mm", 3, lo=-MAX_OFFSET_MM, hi=MAX_OFFSET_MM),
+        "hinge_point_mm": hinge.optional_numbers("point_mm", 3, lo=-MAX_OFFSET_MM, hi=MAX_OFFSET_MM),
+        "hinge_rms_mm": hinge.optional_number("fit_rms_mm", lo=0.0),
+    }
+    if values["hinge_point_mm"] is not None and values["rest_offset_mm"] is None:
+        raise ConfigError(f"{path}: [hinge] point_mm needs [zero] distal_offset_mm: measure 'zero' again")
+    try:
+        return JointModel(**values)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+

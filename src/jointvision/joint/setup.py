@@ -1,0 +1,162 @@
+"""Setting the joint up: the zero offset (joint locked at 0 deg) and the hinge (a motion over the range), each
+measured over many frames, with the rule that decides whether the hinge is used."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..errors import MeasurementError
+from ..geometry import average_rotations, axis_angle_matrix, check_axis, invert_transform, rotation_angle_deg
+from ..io.sources import Frame
+from ..markers.detect import MarkerDetection
+from ..markers.pose import estimate_marker_pose
+from ..pipeline import Tracker, track
+from .estimator import EstimatorSettings, JointEstimator
+from .status import Status
+
+
+@dataclass
+class ZeroResult:
+    """Result of measuring the zero offset over many frames."""
+
+    prox_R_dist: np.ndarray
+    spread_deg: float
+    frames_used: int
+    frames_total: int
+    residual_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    rest_offset_mm: np.ndarray | None = None  # distal marker origin in the proximal frame at 0 deg
+
+
+#: largest RMS misfit (mm) of the pin-joint model for the hinge to be used: above it the distal positions are
+#: too noisy (small markers) or the joint is no pin, and the rotation-only model is the better one
+PIN_MAX_RMS_MM = 0.1
+
+
+@dataclass(frozen=True)
+class HingeResult:
+    """A point of the hinge axis and the distal marker origin at 0 deg, both in the proximal frame (mm)."""
+
+    hinge_point_mm: np.ndarray
+    rest_offset_mm: np.ndarray
+    rms_mm: float
+    frames_used: int
+    angle_span_deg: float
+
+    @property
+    def accepted(self) -> bool:
+        """Whether the pin-joint model fits well enough to be used (misfit <= PIN_MAX_RMS_MM)."""
+        return self.rms_mm <= PIN_MAX_RMS_MM
+
+
+def fit_hinge(
+    angles_deg: np.ndarray, prox_t_dist_mm: np.ndarray, axis: np.ndarray, min_span_deg: float = 15.0
+) -> HingeResult:
+    """Least-squares pin-joint geometry from distal positions seen at several angles.
+
+    Model: prox_t_dist(theta) = p + Rot(axis, theta) (rest - p), linear in (rest, p). The component of p
+    along the axis is not observable; p is returned in the plane through ``rest`` perpendicular to the axis.
+    """
+    a = check_axis(axis)
+    th = np.radians(np.asarray(angles_deg, dtype=float))
+    t = np.asarray(prox_t_dist_mm, dtype=float).reshape(-1, 3)
+    if th.size < 3:
+        raise MeasurementError(f"the hinge needs frames at several angles; only {th.size} usable frames")
+    span = float(np.degrees(th.max() - th.min()))
+    if span < min_span_deg:
+        raise MeasurementError(
+            f"the joint moved over only {span:.1f} deg; move it over at least {min_span_deg:.0f} deg to "
+            "locate the hinge"
+        )
+    M = np.array([np.hstack([A, np.eye(3) - A]) for A in (axis_angle_matrix(a, float(x)) for x in th)])
+    keep = np.ones(th.size, bool)
+    for _ in range(2):  # least squares, then again without the frames far off the first fit
+        x, *_ = np.linalg.lstsq(M[keep].reshape(-1, 6), t[keep].reshape(-1), rcond=1e-10)
+        dist = np.linalg.norm(np.einsum("nij,j->ni", M, x) - t, axis=1)
+        keep = dist <= max(3.0 * float(np.median(dist)), 1e-6)
+    rest, p = x[:3], x[3:]
+    p = p - (p @ a - rest @ a) * a
+    rms = float(np.sqrt(np.mean(dist[keep] ** 2)))
+    return HingeResult(p, rest, rms, int(keep.sum()), span)
+
+
+def measure_zero(relative_rotations: list[np.ndarray], frames_total: int) -> ZeroResult:
+    """Robust average of prox_R_dist over the frames with the joint locked at 0 deg."""
+    if not relative_rotations:
+        raise MeasurementError("no frame showed both markers: cannot measure the zero offset")
+    R, resid = average_rotations(relative_rotations)
+    spread = float(np.sqrt(np.mean(resid**2)))
+    return ZeroResult(R, spread, len(relative_rotations), frames_total, resid)
+
+
+def measure_zero_offset(
+    source: Iterable[Frame], tracker: Tracker, on_frame: Callable[[Frame, bool], None] | None = None
+) -> ZeroResult:
+    """Relative rotation prox_R_dist over all frames of ``source`` with the joint locked at 0 deg.
+
+    Each frame offers up to four relative rotations (two planar solutions per marker). The robust average
+    of every frame's best pair is refined by choosing, per frame, the pair closest to it, and averaging
+    again (geodesic median, outliers dropped); the spread is the RMS distance to the result. With that
+    zero, each frame is fitted again under the hinge model at 0 deg to locate the distal marker in the
+    proximal frame (the median over frames is the rest offset).
+    """
+    pairs: list[list[np.ndarray]] = []
+    kept: list[tuple[MarkerDetection, MarkerDetection]] = []
+    total = 0
+    m = tracker.model
+    for frame in source:
+        total += 1
+        found = False
+        if frame.image is not None:
+            dets = {d.marker_id: d for d in tracker.detect(frame.image)}
+            if m.proximal_id in dets and m.distal_id in dets:
+                K = tracker.estimator.K
+                pp = estimate_marker_pose(m.proximal_id, dets[m.proximal_id].corners_ideal_px, m.marker_mm, K)
+                pd = estimate_marker_pose(m.distal_id, dets[m.distal_id].corners_ideal_px, m.marker_mm, K)
+                cands = [sp.R.T @ sd.R for sp in pp.solutions for sd in pd.solutions]
+                if cands:
+                    pairs.append(cands)
+                    kept.append((dets[m.proximal_id], dets[m.distal_id]))
+                    found = True
+        if on_frame is not None:
+            on_frame(frame, found)
+    if not pairs:
+        raise MeasurementError(f"none of the {total} frames showed both markers {m.proximal_id} and {m.distal_id}")
+    first = measure_zero([c[0] for c in pairs], total)
+    closest = [min(c, key=lambda R: rotation_angle_deg(first.prox_R_dist.T @ R)) for c in pairs]
+    result = measure_zero(closest, total)
+    zeroed = replace(m.with_zero(result.prox_R_dist, result.spread_deg, result.frames_used), limits_deg=(-5, 5))
+    est = JointEstimator(zeroed, tracker.estimator.K, EstimatorSettings(hold_s=0.0))
+    offsets = []
+    for dp, dd in kept:
+        e = est.estimate([dp, dd])
+        if e.has_angle and e.status == Status.OK:
+            offsets.append(invert_transform(e.cam_T_prox)[:3, :3] @ (e.cam_T_dist[:3, 3] - e.cam_T_prox[:3, 3]))
+    if offsets:
+        result.rest_offset_mm = np.median(np.array(offsets), axis=0)
+    return result
+
+
+def measure_hinge(
+    source: Iterable[Frame], tracker: Tracker, on_frame: Callable[[Frame, bool], None] | None = None,
+    max_sigma_deg: float = 0.5,
+) -> HingeResult:
+    """Locate the hinge from a motion over a range of angles (the model's zero must be known).
+
+    Every frame is tracked with the rotation-only hinge model; frames whose angle is well determined
+    (``sigma_deg`` <= ``max_sigma_deg``) give the distal marker's position in the proximal frame, and the
+    pin-joint geometry is fitted to those positions (``fit_hinge``).
+    """
+    base = replace(tracker.model, hinge_point_mm=None, rest_offset_mm=None, limits_deg=(-180.0, 180.0))
+    plain = Tracker(base, tracker.camera, tracker.detector_settings, EstimatorSettings(hold_s=0.0))
+    angles, offsets = [], []
+    for frame, est, _ in track(source, plain):
+        use = est is not None and est.status == Status.OK and est.sigma_deg <= max_sigma_deg
+        if use:
+            angles.append(est.angle_deg)
+            offsets.append(invert_transform(est.cam_T_prox)[:3, :3] @ (est.cam_T_dist[:3, 3] - est.cam_T_prox[:3, 3]))
+        if on_frame is not None:
+            on_frame(frame, use)
+    return fit_hinge(np.array(angles), np.array(offsets), np.asarray(base.axis))

@@ -1,0 +1,216 @@
+"""Angles read off images by a person: lines drawn along the links in an SVG (as in Inkscape), or two lines
+clicked along the links in a small local web page."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import json
+import math
+import re
+import threading
+import time
+import xml.etree.ElementTree as ET
+from collections.abc import Callable, Sequence
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+
+
+def lines_angle_deg(points: Sequence[float]) -> float:
+    """The angle from line 1 (x1,y1 -> x2,y2) to line 2 (x3,y3 -> x4,y4) in image pixels, counter-clockwise
+    as seen on the image positive (image y points down), in (-180, 180]."""
+    if len(points) != 8 or not all(math.isfinite(v) for v in points):
+        raise ConfigError("two lines need eight finite numbers: x1,y1,x2,y2,x3,y3,x4,y4")
+    x1, y1, x2, y2, x3, y3, x4, y4 = points
+    ax, ay, bx, by = x2 - x1, y2 - y1, x4 - x3, y4 - y3
+    if math.hypot(ax, ay) == 0 or math.hypot(bx, by) == 0:
+        raise ConfigError("a line needs two different points")
+    return -math.degrees(math.atan2(ax * by - ay * bx, ax * bx + ay * by))
+
+
+class LinesRecorder:
+    """Appends each measurement (time, image, points, angle) to a CSV, flushed at once."""
+
+    COLUMNS = ["time_s", "image", "x1_px", "y1_px", "x2_px", "y2_px", "x3_px", "y3_px", "x4_px", "y4_px", "angle_deg"]
+
+    def __init__(self, image: str | Path, out_path: str | Path) -> None:
+        self.image = Path(image)
+        if not self.image.is_file():
+            raise ConfigError(f"image {self.image} does not exist")
+        self.out_path = Path(out_path)
+
+    def record(self, points: Sequence[float]) -> float:
+        angle = lines_angle_deg(points)
+        new = not self.out_path.exists() or self.out_path.stat().st_size == 0
+        with self.out_path.open("a", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            if new:
+                w.writerow(self.COLUMNS)
+            w.writerow([f"{time.time():.3f}", str(self.image), *(f"{v:.2f}" for v in points), f"{angle:.4f}"])
+        return angle
+
+
+_PAGE = """<!DOCTYPE html><html><head><meta charset="utf-8"><title>jointvision: measure lines</title>
+<style>body{font-family:sans-serif;margin:1em}canvas{border:1px solid #888;cursor:crosshair;max-width:100%}</style>
+</head><body><p id="msg">Click two points along the proximal link, then two along the distal link.</p>
+<canvas id="c"></canvas><script>
+const img=new Image(); const c=document.getElementById('c'); const g=c.getContext('2d'); let pts=[];
+img.onload=()=>{c.width=img.width;c.height=img.height;draw();}; img.src='data:image/MIME;base64,DATA';
+function draw(){g.drawImage(img,0,0);g.lineWidth=2;
+ for(let i=0;i<pts.length;i++){g.fillStyle=i<2?'#e22':'#22e';g.fillRect(pts[i][0]-3,pts[i][1]-3,6,6);}
+ for(let k=0;k+1<pts.length;k+=2){g.strokeStyle=k<2?'#e22':'#22e';g.beginPath();
+  g.moveTo(pts[k][0],pts[k][1]);g.lineTo(pts[k+1][0],pts[k+1][1]);g.stroke();}}
+c.onclick=e=>{const r=c.getBoundingClientRect();const s=c.width/r.width;
+ pts.push([(e.clientX-r.left)*s,(e.clientY-r.top)*s]);draw();
+ if(pts.length==4){fetch('/angle',{method:'POST',body:JSON.stringify(pts.flat())}).then(r=>r.json()).then(j=>{
+  document.getElementById('msg').textContent=j.error?j.error:('angle '+j.angle_deg.toFixed(2)+
+  ' deg, saved. Click again for another measurement.');pts=[];});}};
+</script></body></html>"""
+
+
+def page_html(image: Path) -> str:
+    mime = "png" if image.suffix.lower() == ".png" else "jpeg"
+    data = base64.b64encode(image.read_bytes()).decode()
+    return _PAGE.replace("MIME", mime).replace("DATA", data)
+
+
+def make_server(rec: LinesRecorder, port: int = 0) -> ThreadingHTTPServer:
+    """An HTTP server on 127.0.0.1: GET / shows the page, POST /angle records eight numbers."""
+    html = page_html(rec.image).encode()
+
+    class Handler(BaseHTTPRequestHandler):
+        def log_message(self, *args: object) -> None:  # quiet
+            pass
+
+        def _send(self, code: int, body: bytes, kind: str) -> None:
+            self.send_response(code)
+            self.send_header("Content-Type", kind)
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def do_GET(self) -> None:  # noqa: N802
+            self._send(200, html, "text/html; charset=utf-8")
+
+        def do_POST(self) -> None:  # noqa: N802
+            n = int(self.headers.get("Content-Length", "0"))
+            try:
+                pts = [float(v) for v in json.loads(self.rfile.read(n))]
+                body = {"angle_deg": rec.record(pts)}
+            except (ValueError, TypeError, ConfigError) as exc:
+                body = {"error": str(exc)}
+            self._send(200, json.dumps(body).encode(), "application/json")
+
+    return ThreadingHTTPServer(("127.0.0.1", port), Handler)
+
+
+def serve_lines_page(rec: LinesRecorder, port: int, announce: Callable[[str], None]) -> None:
+    server = make_server(rec, port)
+    announce(f"http://127.0.0.1:{server.server_address[1]}/")
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        while thread.is_alive():
+            thread.join(0.5)
+    finally:
+        server.shutdown()
+
+
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+
+
+def _transform(text: str | None) -> np.ndarray:
+    M = np.eye(3)
+    for name, args in re.findall(r"(\w+)\s*\(([^)]*)\)", text or ""):
+        v = [float(x) for x in re.findall(_NUM, args)]
+        if name == "translate":
+            T = np.array([[1, 0, v[0]], [0, 1, v[1] if len(v) > 1 else 0], [0, 0, 1]])
+        elif name == "scale":
+            T = np.diag([v[0], v[1] if len(v) > 1 else v[0], 1])
+        elif name == "rotate":
+            c, s = math.cos(math.radians(v[0])), math.sin(math.radians(v[0]))
+            T = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+            if len(v) == 3:
+                T = _transform(f"translate({v[1]},{v[2]})") @ T @ _transform(f"translate({-v[1]},{-v[2]})")
+        elif name == "matrix":
+            T = np.array([[v[0], v[2], v[4]], [v[1], v[3], v[5]], [0, 0, 1]])
+        else:
+            continue
+        M = M @ T
+    return M
+
+
+def _path_ends(d: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """First and last point of a path made of move/line commands (absolute or relative, as Inkscape writes)."""
+    tokens = re.findall(rf"[MmLlHhVvZz]|{_NUM}", d)
+    pts, cur, cmd, i = [], np.zeros(2), "M", 0
+    while i < len(tokens):
+        tk = tokens[i]
+        if tk.isalpha():
+            cmd = tk
+            i += 1
+            continue
+        if cmd in "MmLl":
+            xy = np.array([float(tokens[i]), float(tokens[i + 1])])
+            cur = cur + xy if cmd.islower() else xy
+            pts.append(cur.copy())
+            i += 2
+            if cmd == "M":
+                cmd = "L"
+            elif cmd == "m":
+                cmd = "l"
+        elif cmd in "Hh":
+            cur = np.array([float(tokens[i]) + (cur[0] if cmd == "h" else 0), cur[1]])
+            pts.append(cur.copy())
+            i += 1
+        elif cmd in "Vv":
+            cur = np.array([cur[0], float(tokens[i]) + (cur[1] if cmd == "v" else 0)])
+            pts.append(cur.copy())
+            i += 1
+        else:
+            return None
+    return (pts[0], pts[-1]) if len(pts) >= 2 else None
+
+
+def svg_lines(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Straight lines drawn in an SVG (``line`` elements and move/line ``path`` elements), in document order,
+    as (start, end) points in the document's user units, with all group transforms applied."""
+    try:
+        root = ET.parse(str(path)).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise ConfigError(f"{path}: not a readable SVG ({exc})") from None
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def walk(el: ET.Element, M: np.ndarray) -> None:
+        M = M @ _transform(el.get("transform"))
+        tag = el.tag.split("}")[-1]
+        ends = None
+        if tag == "line":
+            ends = (np.array([float(el.get("x1", 0)), float(el.get("y1", 0))]),
+                    np.array([float(el.get("x2", 0)), float(el.get("y2", 0))]))
+        elif tag == "path" and el.get("d"):
+            ends = _path_ends(el.get("d", ""))
+        if ends is not None:
+            out.append(((M @ np.append(ends[0], 1.0))[:2], (M @ np.append(ends[1], 1.0))[:2]))
+        for child in el:
+            walk(child, M)
+
+    walk(root, np.eye(3))
+    return out
+
+
+def svg_angle_deg(path: str | Path) -> float:
+    """The angle from the first line to the second line of an SVG (deg, counter-clockwise on the image
+    positive, in (-180, 180]); the direction of each line is from its first to its last point."""
+    lines = svg_lines(path)
+    if len(lines) < 2:
+        raise ConfigError(f"{path}: draw one line along each link; found {len(lines)} line(s)")
+    (a0, a1), (b0, b1) = lines[:2]
+    da, db = a1 - a0, b1 - b0
+    # image y points down: counter-clockwise as seen is a negative angle in (x, y) user coordinates
+    ang = math.degrees(math.atan2(da[0] * db[1] - da[1] * db[0], float(da @ db)))
+    return -ang
