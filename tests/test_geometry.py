@@ -4,19 +4,25 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from jointvision.geometry import (
+    apply_transform,
     average_rotations,
     axis_angle_matrix,
+    axis_rotations,
     axis_to_text,
     check_axis,
     check_rotation,
+    invert_transform,
+    make_transform,
     matrix_to_quaternion,
     matrix_to_rotvec,
     parse_axis,
     quaternion_to_matrix,
     rotation_angle_deg,
     rotvec_to_matrix,
+    rotvecs_to_matrices,
     swing_twist,
 )
 
@@ -42,6 +48,55 @@ class TestRotvec:
     def test_small_angle(self):
         R = rotvec_to_matrix([1e-14, 0, 0])
         assert np.allclose(R, np.eye(3))
+
+
+class TestAgainstScipy:
+    """Every conversion agrees with scipy's Rotation, an independent implementation."""
+
+    @given(vec3, angle)
+    def test_rotvec_to_matrix(self, axis, a):
+        r = np.asarray(axis) / np.linalg.norm(axis) * a
+        np.testing.assert_allclose(rotvec_to_matrix(r), Rotation.from_rotvec(r).as_matrix(), atol=1e-12)
+
+    @given(vec3, angle)
+    def test_matrix_to_rotvec(self, axis, a):
+        R = Rotation.from_rotvec(np.asarray(axis) / np.linalg.norm(axis) * a)
+        np.testing.assert_allclose(matrix_to_rotvec(R.as_matrix()), R.as_rotvec(), atol=1e-9)
+
+    @given(vec3, angle)
+    def test_quaternions(self, axis, a):
+        R = Rotation.from_rotvec(np.asarray(axis) / np.linalg.norm(axis) * a)
+        x, y, z, w = R.as_quat(canonical=True)  # scipy: scalar last
+        np.testing.assert_allclose(matrix_to_quaternion(R.as_matrix()), [w, x, y, z], atol=1e-12)
+        np.testing.assert_allclose(quaternion_to_matrix([w, x, y, z]), R.as_matrix(), atol=1e-12)
+
+    def test_batched(self):
+        rng = np.random.default_rng(4)
+        r = rng.normal(0, 1.2, (50, 3))
+        r[0] = 0.0
+        np.testing.assert_allclose(rotvecs_to_matrices(r), Rotation.from_rotvec(r).as_matrix(), atol=1e-12)
+        axis = np.array([0.3, -0.4, 0.866])
+        axis /= np.linalg.norm(axis)
+        th = rng.uniform(-3, 3, 20)
+        np.testing.assert_allclose(axis_rotations(axis, th), Rotation.from_rotvec(th[:, None] * axis).as_matrix(),
+                                   atol=1e-12)
+
+    @given(vec3, angle, vec3)
+    def test_swing_twist(self, axis, a, other):
+        """The twist is the rotation about the axis whose removal leaves a swing about a perpendicular axis."""
+        R = Rotation.from_rotvec(np.asarray(other)) * Rotation.from_rotvec(np.asarray(axis) / np.linalg.norm(axis) * a)
+        u = np.asarray(axis) / np.linalg.norm(axis)
+        twist, swing = swing_twist(R.as_matrix(), u)
+        rest = R * Rotation.from_rotvec(-twist * u)  # R = swing @ twist
+        assert abs(rest.as_rotvec() @ u) < 1e-7
+        assert rest.magnitude() == pytest.approx(swing, abs=1e-7)
+
+    def test_transforms(self):
+        R = Rotation.from_rotvec([0.2, -0.5, 1.0])
+        T = make_transform(R.as_matrix(), [1.0, 2.0, 3.0])
+        pts = np.random.default_rng(0).normal(size=(5, 3))
+        np.testing.assert_allclose(apply_transform(T, pts), R.apply(pts) + [1.0, 2.0, 3.0], atol=1e-12)
+        np.testing.assert_allclose(apply_transform(invert_transform(T), apply_transform(T, pts)), pts, atol=1e-12)
 
 
 class TestCheckRotation:

@@ -15,6 +15,7 @@ from PIL import Image
 
 import jointvision.printing.layout as P
 from jointvision.camera.board import BoardSpec, board_y_down
+from jointvision.errors import ConfigError
 from jointvision.printing.pdf import write_pdf
 from jointvision.printing.raster import write_png
 from jointvision.printing.svg import svg_string
@@ -139,9 +140,9 @@ def test_pdf_text_escaping(tmp_path: Path) -> None:
 def test_letter_page_and_too_big() -> None:
     page = P.board_page(BOARD, page="Letter")
     assert (page.width_mm, page.height_mm) == (215.9, 279.4)
-    with pytest.raises(ValueError, match="does not fit|margins"):
+    with pytest.raises(ConfigError, match="does not fit|margins"):
         P.board_page(_spec(14, 8))  # 218.4 mm wide
-    with pytest.raises(ValueError, match="unknown page size"):
+    with pytest.raises(ConfigError, match="unknown page size"):
         P.board_page(BOARD, page="A3")
 
 
@@ -263,9 +264,9 @@ def test_marker_sheet_pdf_sizes(tmp_path: Path, dict4: cv2.aruco.Dictionary) -> 
 
 
 def test_marker_sheet_validates(dict4: cv2.aruco.Dictionary) -> None:
-    with pytest.raises(ValueError, match="id 50"):
+    with pytest.raises(ConfigError, match="id 50"):
         P.marker_sheet(dict4, "DICT_4X4_50", [50], 9.0, 11.0)
-    with pytest.raises(ValueError, match="platform"):
+    with pytest.raises(ConfigError, match="platform"):
         P.marker_sheet(dict4, "DICT_4X4_50", [1], 12.0, 11.0)
 
 

@@ -137,7 +137,7 @@ class Fields:
             return None  # type: ignore[return-value]
         if not isinstance(value, list | tuple) or len(value) != n:
             raise ConfigError(f"{self.name(key)} must be a list of {n} numbers, got {value!r}")
-        return tuple(check_number(v, f"{self.name(key)}[{i}]", **limits) for i, v in enumerate(value))
+        return tuple(check_number(v, self.name(f"{key}[{i}]"), **limits) for i, v in enumerate(value))
 
     def optional_numbers(self, key: str, n: int, **limits: Any) -> tuple[float, ...] | None:
         return None if key not in self.data else self.numbers(key, n, **limits)
@@ -209,10 +209,11 @@ class Outputs:
                         raise ConfigError(f"output {p} is one of the inputs: choose another --out")
                 if p.exists() and not self.overwrite:
                     raise ConfigError(f"output {p} exists: give --overwrite to replace it, or another --out")
-            _check_writable(p)
+            check_writable(p)
 
 
-def _check_writable(path: Path) -> None:
+def check_writable(path: Path) -> None:
+    """ConfigError unless a file can be created in the folder of ``path`` (the folder is made if missing)."""
     folder = path.parent
     try:
         folder.mkdir(parents=True, exist_ok=True)

@@ -24,7 +24,16 @@ from .camera.model import CameraModel
 from .errors import ConfigError, MeasurementError
 from .files import Outputs, atomic_write, write_text_atomic
 from .io.sinks import CsvSink, TrackRow
-from .io.sources import CameraCapture, FirstFrames, Frame, FrameSource, ImageFiles, SimSource, open_source
+from .io.sources import (
+    CameraCapture,
+    FirstFrames,
+    Frame,
+    FrameSource,
+    ImageFiles,
+    SimSource,
+    check_fps,
+    open_source,
+)
 from .joint.model import JointModel, load_joint, save_joint
 from .joint.setup import PIN_MAX_RMS_MM, HingeResult, ZeroResult, measure_hinge, measure_zero_offset
 from .pipeline import Tracker, track
@@ -101,6 +110,7 @@ def open_input(
     ``frames`` is not given). The camera file is checked (its warnings are in ``notes``)."""
     files: list[Path] = []
     notes: list[str] = []
+    check_fps(fps)
     if spec.strip().lower() == "sim":
         sim = sim or SimOptions()
         src: FrameSource = SimSource(sim.motion, sim_axis(model), sim.scene, sim.seed, sim.occlude)
@@ -222,8 +232,6 @@ def hinge(
     on_frame: Callable[[Frame, bool], None] | None = None,
 ) -> tuple[JointModel, HingeResult, Path]:
     """'jointvision hinge': locate the hinge and update the joint file (or write ``out_path``)."""
-    if not model.has_zero:
-        raise ConfigError(f"{joint_path}: the zero offset was not measured: run 'jointvision zero' first")
     target = Path(out_path or joint_path)
     outputs = Outputs(inp.files + [joint_path], overwrite)
     outputs.add(target, in_place=target == Path(joint_path))
@@ -430,12 +438,8 @@ def board_files(spec: BoardSpec, out_path: Path, page: str = "A4", dpi: int = 30
     for p in paths:
         outputs.add(p)
     outputs.check()
-    try:
-        drawing = board_page(spec, page)
-        image = Drawing(spec.squares_x * spec.square_mm, spec.squares_y * spec.square_mm,
-                        charuco_rects(spec)).render(dpi)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+    drawing = board_page(spec, page)
+    image = Drawing(spec.squares_x * spec.square_mm, spec.squares_y * spec.square_mm, charuco_rects(spec)).render(dpi)
     write_pdf(paths[0], [drawing])
     write_text_atomic(paths[1], svg_string(drawing))
     atomic_write(paths[2], lambda p: write_png(p, image, dpi))
@@ -461,11 +465,8 @@ def marker_files(dictionary: str, ids: Sequence[int], marker_mm: float, platform
     for p in [pdf, *pngs.values()]:
         outputs.add(p)
     outputs.check()
-    try:
-        pages = marker_sheet(d.dictionary, d.spec, list(ids), marker_mm, platform_mm, page)
-        images = {i: marker_png(d.dictionary, i, marker_mm, platform_mm, dpi) for i in ids}
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+    pages = marker_sheet(d.dictionary, d.spec, list(ids), marker_mm, platform_mm, page)
+    images = {i: marker_png(d.dictionary, i, marker_mm, platform_mm, dpi) for i in ids}
     write_pdf(pdf, pages)
     for i, img in images.items():
         atomic_write(pngs[i], lambda p, img=img: write_png(p, img, dpi))
@@ -549,3 +550,16 @@ def continuous_report(
                   [("Lag of the EM signal behind vision", [summary]), ("Errors (vision - EM)", [stats]),
                    ("Overlay", [plot_continuous(res)])], {"lag": summary, "errors": stats}, pdf)
     return res
+
+
+def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **options: Any) -> Any:
+    """'jointvision simulate discrete|continuous': the experiment's files (as a lab records them) in
+    ``out_dir``, with the simulated truth beside them."""
+    from .sim import experiment
+
+    names = {"discrete": ["protocol.csv", "vision.csv", "em.csv", "tendon.toml", "truth.csv"],
+             "continuous": ["vision.csv", "em.csv"]}[kind]
+    _report_outputs(out_dir, names, (), overwrite)
+    if kind == "discrete":
+        return experiment.simulate_discrete(out_dir, **options)
+    return experiment.simulate_continuous(out_dir, **options)

@@ -49,16 +49,25 @@ def warn(notes: list[str]) -> None:
 
 @contextmanager
 def progress_bar(name: str, total: int | None) -> Iterator[Callable[[int, str], None]]:
-    """A progress bar on stderr; yields ``update(done, info)``."""
-    prog = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TextColumn("{task.fields[info]}"), TimeRemainingColumn(), console=err, transient=False)
-    with prog:
-        task = prog.add_task(name, total=total, info="")
+    """A progress bar on stderr, shown from the first update (an error before any work prints its line
+    alone); yields ``update(done, info)``."""
+    prog: Progress | None = None
+    task = None
 
-        def update(done: int, info: str) -> None:
-            prog.update(task, completed=done, info=info)
+    def update(done: int, info: str) -> None:
+        nonlocal prog, task
+        if prog is None:
+            prog = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                            TextColumn("{task.fields[info]}"), TimeRemainingColumn(), console=err, transient=False)
+            prog.start()
+            task = prog.add_task(name, total=total, info="")
+        prog.update(task, completed=done, info=info)
 
+    try:
         yield update
+    finally:
+        if prog is not None:
+            prog.stop()
 
 
 @contextmanager

@@ -12,7 +12,7 @@ from .. import workflows
 from ..errors import ConfigError
 from ..files import Outputs, atomic_write, check_number
 from ..geometry import parse_axis
-from .common import OverwriteOpt, SimSeedOpt, cli_errors, out
+from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
 
 analyze_app = typer.Typer(no_args_is_help=True, help="Validation experiments: errors against a gold standard.")
 simulate_app = typer.Typer(no_args_is_help=True, help="Simulated experiments with known truth, for 'analyze'.")
@@ -69,6 +69,7 @@ def analyze_discrete_cmd(
     per-angle precision, and the calibrated model (a line per motor and direction) fitted to the gold."""
     tools, axis = _em_args(em_tools, em_axis)
     res = workflows.discrete_report(protocol, vision, out_dir, em, tools, axis, tendon, svg_dir, gold, pdf, overwrite)
+    warn(res.notes)
     for e in res.errors:
         out.print(f"{e['method']:<26} RMS {e['rms_error_deg']:7.3f}  max {e['abs_max_error_deg']:7.3f}  "
                   f"mean {e['mean_error_deg']:+7.3f}  std {e['std_error_deg']:6.3f} deg  (n {e['n']})")
@@ -104,13 +105,13 @@ def simulate_discrete_cmd(
     step_deg: Annotated[float, typer.Option("--step-deg", help="Angle step of the protocol.")] = 5.0,
     readings: Annotated[int, typer.Option("--readings", help="Vision readings per angle.", min=1, max=1000)] = 15,
     seed: SimSeedOpt = 0,
+    overwrite: OverwriteOpt = False,
 ) -> None:
     """A discretized experiment on the simulator (as-built joint differs from the derived model; EM sensor
     with 0.30 deg RMS orientation error; lines drawn on side views), ready for 'analyze discrete'."""
-    from ..sim.experiment import simulate_discrete
-
     check_number(step_deg, "--step-deg", lo=0.5, hi=40.0)
-    steps = simulate_discrete(out_dir, seed, step_deg, readings)
+    steps = workflows.simulate_experiment("discrete", out_dir, overwrite, seed=seed, step_deg=step_deg,
+                                          readings=readings)
     out.print(f"{len(steps)} steps -> {out_dir}; analyse with: jointvision analyze discrete --protocol "
               f"{out_dir}/protocol.csv --vision {out_dir}/vision.csv --em {out_dir}/em.csv --tendon "
               f"{out_dir}/tendon.toml --svg-dir {out_dir}")
@@ -123,13 +124,13 @@ def simulate_continuous_cmd(
     duration_s: Annotated[float, typer.Option("--duration-s", help="Length of the motion, s.")] = 8.0,
     em_delay_s: Annotated[float, typer.Option("--em-delay-s", help="How much later the EM shows the motion.")] = 0.1,
     seed: SimSeedOpt = 0,
+    overwrite: OverwriteOpt = False,
 ) -> None:
     """A continuous experiment on the simulator: vision at 4-30 fps, EM at 40 fps delayed by --em-delay-s."""
-    from ..sim.experiment import simulate_continuous
-
     check_number(duration_s, "--duration-s", lo=1.0, hi=600.0)
     check_number(em_delay_s, "--em-delay-s", lo=-5.0, hi=5.0)
-    info = simulate_continuous(out_dir, seed, duration_s, em_delay_s)
+    info = workflows.simulate_experiment("continuous", out_dir, overwrite, seed=seed, duration_s=duration_s,
+                                         em_delay_s=em_delay_s)
     out.print(f"{int(info['vision_frames'])} vision frames, EM delayed by {em_delay_s} s -> {out_dir}; analyse "
               f"with: jointvision analyze continuous --vision {out_dir}/vision.csv --em {out_dir}/em.csv")
 

@@ -5,6 +5,7 @@ board and marker layouts use OpenCV's own bit patterns so that a printed board i
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -12,6 +13,7 @@ import cv2
 import numpy as np
 
 from ..camera.board import BoardSpec, board_y_down
+from ..errors import ConfigError
 
 PT_PER_MM = 72.0 / 25.4
 MM_PER_INCH = 25.4
@@ -109,11 +111,11 @@ def page_size_mm(page: str | tuple[float, float]) -> tuple[float, float]:
     if isinstance(page, str):
         key = page.strip().upper()
         if key not in PAGE_SIZES_MM:
-            raise ValueError(f"unknown page size {page!r}: use 'A4', 'Letter' or (width_mm, height_mm)")
+            raise ConfigError(f"unknown page size {page!r}: use 'A4', 'Letter' or (width_mm, height_mm)")
         return PAGE_SIZES_MM[key]
     w, h = (float(v) for v in page)
     if w <= 0 or h <= 0:
-        raise ValueError(f"page size must be positive, got {w} x {h} mm")
+        raise ConfigError(f"page size must be positive, got {w} x {h} mm")
     return w, h
 
 
@@ -134,13 +136,13 @@ def _text_start_mm(t: Text) -> float:
         return t.x_mm - width / 2.0
     if t.anchor == "end":
         return t.x_mm - width
-    raise ValueError(f"text anchor must be 'start', 'middle' or 'end', got {t.anchor!r}")
+    raise ConfigError(f"text anchor must be 'start', 'middle' or 'end', got {t.anchor!r}")
 
 
 def _marker_cells(dictionary: cv2.aruco.Dictionary, marker_id: int) -> np.ndarray:
     n_ids = int(dictionary.bytesList.shape[0])
     if not 0 <= marker_id < n_ids:
-        raise ValueError(f"marker id {marker_id} is not in the dictionary (it has ids 0..{n_ids - 1})")
+        raise ConfigError(f"marker id {marker_id} is not in the dictionary (it has ids 0..{n_ids - 1})")
     cells = int(dictionary.markerSize) + 2
     return cv2.aruco.generateImageMarker(dictionary, int(marker_id), cells, borderBits=1)
 
@@ -151,7 +153,7 @@ def marker_rects(
     """Black areas of one marker (one-cell black border included), side ``marker_mm``, top-left at (x_mm, y_mm).
     Horizontal runs of black cells are merged into one rectangle."""
     if marker_mm <= 0:
-        raise ValueError(f"marker size must be positive, got {marker_mm} mm")
+        raise ConfigError(f"marker size must be positive, got {marker_mm} mm")
     cells = _marker_cells(dictionary, marker_id)
     n = cells.shape[0]
     cell = marker_mm / n
@@ -248,7 +250,7 @@ def board_page(spec: BoardSpec | None = None, page: str | tuple[float, float] = 
     avail_w, avail_h = page_w - 2 * PAGE_MARGIN_MM, page_h - 2 * PAGE_MARGIN_MM
     page_name = page if isinstance(page, str) else "page"
     if board_w > avail_w or board_h + below_mm > avail_h:
-        raise ValueError(
+        raise ConfigError(
             f"a {squares_x} x {squares_y} board of {_num(square_mm)} mm squares is {_num(board_w)} x {_num(board_h)} mm"
             f" and needs {_num(below_mm)} mm below it for the scale bar and labels; {page_name} "
             f"({_num(page_w)} x {_num(page_h)} mm) with {_num(PAGE_MARGIN_MM)} mm margins leaves "
@@ -277,6 +279,12 @@ def board_origin_mm(drawing: Drawing, squares_x: int, squares_y: int, square_mm:
     return min(r.x_mm for r in board_rects), min(r.y_mm for r in board_rects)
 
 
+def _check_platform(marker_mm: float, platform_mm: float) -> None:
+    if not (math.isfinite(marker_mm) and math.isfinite(platform_mm) and 0 < marker_mm <= platform_mm <= 1000.0):
+        raise ConfigError(f"marker ({marker_mm} mm) must be positive and no larger than its platform "
+                          f"({platform_mm} mm, at most 1000 mm)")
+
+
 def marker_label(marker_id: int, marker_mm: float, platform_mm: float, dictionary_name: str) -> str:
     return f"id {marker_id}, {_num(marker_mm)} mm on {_num(platform_mm)} mm, {dictionary_name}"
 
@@ -292,9 +300,8 @@ def marker_sheet(
     """Pages of markers in a grid: each marker centred on a white platform square of side ``platform_mm`` with a
     thin grey cut outline on the platform's edge and a label under it; a 50 mm scale bar at the foot of each page."""
     if not ids:
-        raise ValueError("no marker ids given")
-    if not 0 < marker_mm <= platform_mm:
-        raise ValueError(f"marker ({marker_mm} mm) must be positive and no larger than its platform ({platform_mm} mm)")
+        raise ConfigError("no marker ids given")
+    _check_platform(marker_mm, platform_mm)
     for marker_id in ids:
         _marker_cells(dictionary, marker_id)
     page_w, page_h = page_size_mm(page)
@@ -307,7 +314,7 @@ def marker_sheet(
     per_row = int(avail_w // cell_w)
     per_col = int(avail_h // cell_h)
     if per_row < 1 or per_col < 1:
-        raise ValueError(
+        raise ConfigError(
             f"a {_num(platform_mm)} mm platform with its label ({_num(cell_w)} x {_num(cell_h)} mm) does not fit "
             f"{_num(page_w)} x {_num(page_h)} mm with {_num(PAGE_MARGIN_MM)} mm margins"
         )
@@ -338,8 +345,7 @@ def marker_png(
     dictionary: cv2.aruco.Dictionary, marker_id: int, marker_mm: float, platform_mm: float, dpi: float
 ) -> np.ndarray:
     """One marker centred on its white platform (the white margin included) as a uint8 image at ``dpi``."""
-    if not 0 < marker_mm <= platform_mm:
-        raise ValueError(f"marker ({marker_mm} mm) must be positive and no larger than its platform ({platform_mm} mm)")
+    _check_platform(marker_mm, platform_mm)
     inset = (platform_mm - marker_mm) / 2.0
     d = Drawing(platform_mm, platform_mm, marker_rects(dictionary, marker_id, marker_mm, inset, inset))
     return d.render(dpi)

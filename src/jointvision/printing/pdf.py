@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+from ..errors import ConfigError
 from ..files import atomic_write
 from .layout import PT_PER_MM, Drawing, _num, _text_start_mm
 
@@ -52,7 +53,7 @@ def _content_stream(d: Drawing) -> bytes:
 def pdf_bytes(drawings: Sequence[Drawing]) -> bytes:
     """A PDF document with one page per drawing (uncompressed, Helvetica not embedded)."""
     if not drawings:
-        raise ValueError("a PDF needs at least one page")
+        raise ConfigError("a PDF needs at least one page")
     n_pages = len(drawings)
     # objects: 1 catalog, 2 pages, 3 font, then (page, contents) pairs
     page_ids = [4 + 2 * i for i in range(n_pages)]

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 from PIL import Image
 
+from ..errors import ConfigError
 from .layout import MM_PER_INCH, Drawing
 
 
@@ -23,7 +24,7 @@ def render(d: Drawing, dpi: float, region_mm: tuple[float, float, float, float] 
     the same way when axis-aligned (at least one pixel wide; anti-aliased otherwise); text is approximated with a
     Hershey font, so use the PDF or SVG for printing text."""
     if dpi <= 0:
-        raise ValueError(f"dpi must be positive, got {dpi}")
+        raise ConfigError(f"dpi must be positive, got {dpi}")
     s = dpi / MM_PER_INCH
     x0, y0, w, h = region_mm if region_mm is not None else (0.0, 0.0, d.width_mm, d.height_mm)
     cols, rows = round(float(w * s)), round(float(h * s))
@@ -68,5 +69,5 @@ def write_png(path: str | Path, img: np.ndarray, dpi: float) -> None:
     """A grey image as PNG with its resolution (pHYs), written by Pillow."""
     a = np.asarray(img)
     if a.dtype != np.uint8 or a.ndim != 2:
-        raise ValueError(f"expected a 2-D uint8 grey image, got {a.dtype} {a.shape}")
+        raise ConfigError(f"expected a 2-D uint8 grey image, got {a.dtype} {a.shape}")
     Image.fromarray(a, mode="L").save(str(path), format="PNG", dpi=(float(dpi), float(dpi)))

@@ -19,10 +19,10 @@ from ..geometry import axis_angle_matrix, matrix_to_quaternion, rotvec_to_matrix
 from ..io.sinks import CsvSink
 from ..io.sources import Frame
 from ..joint.model import JointModel
-from ..joint.setup import measure_zero_offset
 from ..pipeline import Tracker, track
 from ..tendon.model import Command, Servo, TendonGeometry, TendonJoint, save_tendon_joint
 from ..validation.em import ToolTrack, write_em_log
+from ..workflows import calibrate_joint
 from .render import look_at, render
 from .scenes import SCENES, instrument, sim_camera
 
@@ -105,10 +105,8 @@ def _vision(frames: list[tuple[float, float]], axis: str, scene: str, rng: np.ra
     geom = instrument(axis)
     cam_T_prox = look_at(float(np.mean(spec.distance_mm)), 22.0, 30.0, 0.0, (geom.spacing_mm / 2, 0.0, 0.0))
     model = JointModel(axis=tuple(geom.hinge_axis))
-
     zero = [Frame(render(cam, geom, cam_T_prox, 0.0, spec.imaging, rng).image, i / 30, i) for i in range(zero_frames)]
-    z = measure_zero_offset(iter(zero), Tracker(model, cam))
-    model = model.with_zero(z.prox_R_dist, z.spread_deg, z.frames_used, z.rest_offset_mm)
+    model = calibrate_joint(model, cam, zero).model
     source = [Frame(render(cam, geom, cam_T_prox, a, spec.imaging, rng).image, t, i)
               for i, (t, a) in enumerate(frames)]
     sink = CsvSink(out_csv)

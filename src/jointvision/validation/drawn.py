@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..files import check_writable
 
 
 def lines_angle_deg(points: Sequence[float]) -> float:
@@ -42,6 +43,14 @@ class LinesRecorder:
         if not self.image.is_file():
             raise ConfigError(f"image {self.image} does not exist")
         self.out_path = Path(out_path)
+        if self.out_path.exists() and self.out_path.resolve() == self.image.resolve():
+            raise ConfigError(f"output {self.out_path} is the image: choose another --out")
+        if self.out_path.is_file() and self.out_path.stat().st_size:
+            with self.out_path.open(encoding="utf-8", errors="replace") as fh:
+                first = fh.readline().strip()
+            if first != ",".join(self.COLUMNS):
+                raise ConfigError(f"{self.out_path} exists and is not a CSV of measured lines: choose another --out")
+        check_writable(self.out_path)
 
     def record(self, points: Sequence[float]) -> float:
         angle = lines_angle_deg(points)
@@ -78,8 +87,28 @@ def page_html(image: Path) -> str:
     return _PAGE.replace("MIME", mime).replace("DATA", data)
 
 
+#: host names a loopback page is reached under
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
+_MAX_BODY_BYTES = 4096
+
+
+def _host_name(value: str) -> str:
+    """The host of a Host header or an Origin URL, without scheme and port."""
+    v = value.strip().lower()
+    if "://" in v:
+        v = v.split("://", 1)[1]
+    v = v.split("/", 1)[0]
+    if v.startswith("["):
+        return v.split("]", 1)[0] + "]"
+    return v.rsplit(":", 1)[0] if ":" in v else v
+
+
 def make_server(rec: LinesRecorder, port: int = 0) -> ThreadingHTTPServer:
-    """An HTTP server on 127.0.0.1: GET / shows the page, POST /angle records eight numbers."""
+    """An HTTP server on 127.0.0.1: GET / shows the page, POST /angle records eight numbers.
+
+    Requests whose Host or Origin is not a loopback name are refused (a page on another site cannot post to
+    it); anything but GET / and POST /angle is answered 404 or 405; a measurement that cannot be written is
+    reported to the page; a client that goes away is ignored."""
     html = page_html(rec.image).encode()
 
     class Handler(BaseHTTPRequestHandler):
@@ -87,25 +116,64 @@ def make_server(rec: LinesRecorder, port: int = 0) -> ThreadingHTTPServer:
             pass
 
         def _send(self, code: int, body: bytes, kind: str) -> None:
-            self.send_response(code)
-            self.send_header("Content-Type", kind)
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
+            try:
+                self.send_response(code)
+                self.send_header("Content-Type", kind)
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+            except (BrokenPipeError, ConnectionResetError):  # the client went away
+                pass
+
+        def _json(self, code: int, body: dict) -> None:
+            self._send(code, json.dumps(body).encode(), "application/json")
+
+        def _local(self) -> bool:
+            host = self.headers.get("Host")
+            origin = self.headers.get("Origin")
+            if host is None or _host_name(host) not in LOOPBACK_HOSTS:
+                return False
+            return origin is None or _host_name(origin) in LOOPBACK_HOSTS
 
         def do_GET(self) -> None:  # noqa: N802
-            self._send(200, html, "text/html; charset=utf-8")
+            if not self._local():
+                self._json(403, {"error": "only pages on this computer may use this server"})
+            elif self.path.split("?", 1)[0] != "/":
+                self._json(404, {"error": "not found"})
+            else:
+                self._send(200, html, "text/html; charset=utf-8")
 
         def do_POST(self) -> None:  # noqa: N802
-            n = int(self.headers.get("Content-Length", "0"))
+            if not self._local():
+                self._json(403, {"error": "only pages on this computer may use this server"})
+                return
+            if self.path != "/angle":
+                self._json(404, {"error": "not found"})
+                return
             try:
+                n = int(self.headers.get("Content-Length", "0"))
+                if not 0 < n <= _MAX_BODY_BYTES:
+                    raise ValueError("the request must hold eight numbers")
                 pts = [float(v) for v in json.loads(self.rfile.read(n))]
                 body = {"angle_deg": rec.record(pts)}
             except (ValueError, TypeError, ConfigError) as exc:
                 body = {"error": str(exc)}
-            self._send(200, json.dumps(body).encode(), "application/json")
+            except OSError as exc:
+                body = {"error": f"cannot write {rec.out_path}: {exc.strerror or exc}"}
+            self._json(200, body)
 
-    return ThreadingHTTPServer(("127.0.0.1", port), Handler)
+        def do_PUT(self) -> None:  # noqa: N802
+            self._json(405, {"error": "method not allowed"})
+
+        do_DELETE = do_PATCH = do_PUT  # noqa: N815
+
+    class Server(ThreadingHTTPServer):
+        daemon_threads = True
+
+        def handle_error(self, request: object, client_address: object) -> None:  # a client that went away
+            pass
+
+    return Server(("127.0.0.1", port), Handler)
 
 
 def serve_lines_page(rec: LinesRecorder, port: int, announce: Callable[[str], None]) -> None:

@@ -110,10 +110,16 @@ def _read_long(path: Path, header: list[str], body: list[list[str]], fps: float)
     ip = header.index("port")
     frame_all = _column(header, body, ("frame",))
     t_all = _time(header, body, frame_all, fps)
-    keys = sorted(set(np.round(t_all, 9)))
+    keys = sorted(set(np.round(t_all[np.isfinite(t_all)], 9)))
+    if not keys:
+        raise ConfigError(f"{path}: no sample has a time stamp")
     index = {k: i for i, k in enumerate(keys)}
     n = len(keys)
     tools: dict[str, ToolTrack] = {}
+    missing = [c for c in QUAT_COLS if c not in header]
+    if missing:
+        raise ConfigError(f"{path}: no column(s) {', '.join(missing)}: each sample needs its quaternion "
+                          "q0, qx, qy, qz")
     qi = [header.index(c) for c in QUAT_COLS]
     pos_names = ("x_mm", "y_mm", "z_mm") if "x_mm" in header else POS_COLS
     try:
@@ -123,6 +129,8 @@ def _read_long(path: Path, header: list[str], body: list[list[str]], fps: float)
     iq = header.index("quality") if "quality" in header else None
     frames = np.full(n, np.nan)
     for r, t, f in zip(body, t_all, frame_all, strict=True):
+        if len(r) < len(header) or not math.isfinite(t):
+            continue  # a cut or damaged line
         name = r[ip].strip()
         if name not in tools:
             tools[name] = ToolTrack(name, np.full((n, 4), np.nan), np.full((n, 3), np.nan), np.full(n, np.nan))

@@ -24,8 +24,11 @@ REQUIRED_PROTOCOL = ("step", "target_deg", "motor", "direction", "servo1_deg", "
 def _read_csv(path: Path, what: str, required: tuple[str, ...]) -> list[dict[str, str]]:
     if not path.is_file():
         raise ConfigError(f"{what} {path} does not exist")
-    with path.open(newline="", encoding="utf-8", errors="replace") as fh:
-        rows = list(csv.DictReader(fh))
+    try:
+        with path.open(newline="", encoding="utf-8", errors="replace") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, csv.Error) as exc:
+        raise ConfigError(f"{what} {path} cannot be read ({exc})") from None
     if not rows:
         raise ConfigError(f"{what} {path} is empty")
     missing = [c for c in required if c not in rows[0]]
@@ -41,16 +44,42 @@ def _f(v: str | None) -> float:
         return math.nan
 
 
+def _number(path: Path, line: int, column: str, text: str | None, finite: bool = True) -> float:
+    try:
+        v = float(text) if text is not None else math.nan
+    except ValueError:
+        v = math.nan
+    if finite and not math.isfinite(v):
+        raise ConfigError(f"{path}: line {line}: column '{column}' must be a finite number, got {text!r}")
+    return v
+
+
+#: the pulling motor of a protocol step: 1 or 2, 0 for the zero hold
+PROTOCOL_MOTORS = (0, 1, 2)
+PROTOCOL_DIRECTIONS = ("zero", "out", "back")
+
+
 def read_protocol(path: str | Path) -> list[dict[str, object]]:
-    rows = _read_csv(Path(path), "protocol", REQUIRED_PROTOCOL)
+    """The protocol CSV, one row per held angle; every value is checked (ConfigError naming line and column)."""
+    path = Path(path)
+    rows = _read_csv(path, "protocol", REQUIRED_PROTOCOL)
     out = []
-    for r in rows:
-        d: dict[str, object] = {k: _f(r[k]) for k in REQUIRED_PROTOCOL if k != "direction"}
-        d["step"], d["motor"] = int(_f(r["step"])), int(_f(r["motor"]))
-        d["direction"] = r["direction"].strip()
+    for line, r in enumerate(rows, start=2):
+        d: dict[str, object] = {k: _number(path, line, k, r[k]) for k in REQUIRED_PROTOCOL
+                                if k not in ("direction", "step", "motor")}
+        step, motor = _number(path, line, "step", r["step"]), _number(path, line, "motor", r["motor"])
+        if step != int(step) or motor not in PROTOCOL_MOTORS:
+            raise ConfigError(f"{path}: line {line}: 'step' must be a whole number and 'motor' one of 0, 1, 2 "
+                              f"(got {r['step']!r}, {r['motor']!r})")
+        d["step"], d["motor"] = int(step), int(motor)
+        d["direction"] = (r["direction"] or "").strip()
+        if d["direction"] not in PROTOCOL_DIRECTIONS:
+            raise ConfigError(f"{path}: line {line}: 'direction' must be zero, out or back, got {r['direction']!r}")
+        if (d["direction"] == "zero") != (d["motor"] == 0):
+            raise ConfigError(f"{path}: line {line}: the zero hold has motor 0, and only it")
         d["svg"] = (r.get("svg") or "").strip()
         if not d["t_start_s"] < d["t_end_s"]:
-            raise ConfigError(f"protocol step {d['step']}: t_start_s must be before t_end_s")
+            raise ConfigError(f"{path}: line {line}: t_start_s must be before t_end_s")
         out.append(d)
     return out
 
@@ -69,6 +98,16 @@ class DiscreteResult:
     precision: list[dict[str, object]]
     fits: dict[tuple[int, str], LinearFit] = field(default_factory=dict)
     gold: str = "em"
+    notes: list[str] = field(default_factory=list)
+
+
+def _inside(folder: Path, relative: str) -> Path:
+    """``folder / relative``, refused when it leads out of ``folder`` (an absolute path, '..')."""
+    base = Path(folder).resolve()
+    path = (base / relative).resolve()
+    if not path.is_relative_to(base):
+        raise ConfigError(f"the protocol's svg path {relative!r} leads outside --svg-dir {folder}")
+    return path
 
 
 def _window(t: np.ndarray, v: np.ndarray, t0: float, t1: float) -> np.ndarray:
@@ -113,14 +152,20 @@ def analyze_discrete(
             else:
                 row["model_deg"] = 0.0
         if svg_dir is not None and p["svg"]:
-            svg = svg_dir / str(p["svg"])
+            svg = _inside(svg_dir, str(p["svg"]))
             row["svg_deg"] = svg_angle_deg(svg) if svg.is_file() else math.nan
         steps.append(row)
         for k, v in enumerate(vis):
             readings.append({"step": p["step"], "target_deg": p["target_deg"], "reading": k, "vision_deg": float(v)})
-    if not readings:
-        raise ConfigError("no vision reading falls inside the protocol's holds: do the protocol and the vision CSV "
-                          "belong to the same run (same clock)?")
+    held = sum(1 for st in steps if st["vision_n"])
+    if held < max(1, len(steps) / 2):
+        raise ConfigError(f"only {held} of the protocol's {len(steps)} holds have vision readings: the protocol and "
+                          "the vision CSV do not belong to the same run (or not to the same clock)")
+    notes = []
+    if held < len(steps):
+        empty = [str(st["step"]) for st in steps if not st["vision_n"]]
+        notes.append(f"{len(empty)} of {len(steps)} holds have no vision reading (steps {', '.join(empty[:10])}"
+                     f"{' ...' if len(empty) > 10 else ''}); they are left out")
     gold_col = {"em": "em_mean_deg", "vision": "vision_mean_deg", "svg": "svg_deg", "model": "model_deg"}.get(gold)
     if gold_col is None or gold_col not in steps[0]:
         raise ConfigError(f"gold standard {gold!r} is not available (give its data, or choose another)")
@@ -159,7 +204,7 @@ def analyze_discrete(
             errors.append({"method": name, "gold": gold, **error_stats(m, g)})
     precision = precision_by_angle(np.array([r["target_deg"] for r in readings], float),
                                    np.array([r["vision_deg"] for r in readings]))
-    return DiscreteResult(steps, readings, errors, precision, fits, gold)
+    return DiscreteResult(steps, readings, errors, precision, fits, gold, notes)
 
 
 def calibrated_model(result: DiscreteResult) -> CalibratedModel:
