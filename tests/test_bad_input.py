@@ -345,7 +345,7 @@ def test_csv_keeps_whole_rows_on_a_full_disk(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match="No space left on device"):
         sink.write(TrackRow(frame=1, t_s=0.1, status=Status.OK, angle_deg=2.5))
     assert path.read_bytes() == good
-    assert good.decode().splitlines()[-1].startswith("0,,0,1.5,ok")
+    assert good.decode().splitlines()[-1].startswith("0,,0.000000,1.5,ok")
 
 
 class TestLinesPage:

@@ -33,6 +33,7 @@ class Tracker:
         self.dictionary.check_id(self.model.proximal_id, "proximal")
         self.dictionary.check_id(self.model.distal_id, "distal")
         self._size: tuple[int, int] | None = None
+        self.last_timing: dict[str, float] = {}
 
     def _setup(self, width: int, height: int) -> None:
         cam = self.camera.for_image(width, height)
@@ -50,14 +51,21 @@ class Tracker:
         return self.detector.detect(image)
 
     def process(self, image: np.ndarray, t_s: float | None) -> JointEstimate:
+        """The estimate of one frame; ``last_timing`` then holds detect_ms, refine_ms and estimate_ms."""
         detections = self.detect(image)  # first: it sets the estimator up for this image size
-        return self.estimator.estimate(detections, t_s)
+        t0 = time.perf_counter()
+        est = self.estimator.estimate(detections, t_s)
+        self.last_timing = {**self.detector.last_timing, "estimate_ms": (time.perf_counter() - t0) * 1e3}
+        return est
 
 
-def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: JointModel) -> TrackRow:
-    """The CSV row of a frame: its estimate, or a ``bad_frame`` row with the reason."""
+def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: JointModel,
+            ready_s: float = float("nan")) -> TrackRow:
+    """The CSV row of a frame: its estimate, or a ``bad_frame`` row with the reason. ``ready_s``: when the
+    angle was ready (host monotonic clock, as ``Frame.arrival_s``)."""
     row = TrackRow(frame=frame.index, t_s=frame.t_s, status=Status.BAD_FRAME, file=frame.file, proc_ms=proc_ms,
-                   true_angle_deg=frame.truth_deg)
+                   true_angle_deg=frame.truth_deg, capture_time_s=frame.arrival_s, ready_time_s=ready_s,
+                   latency_ms=(ready_s - frame.arrival_s) * 1e3, dropped_frames=frame.dropped)
     if est is None:
         row.error = frame.error
         return row
@@ -75,9 +83,10 @@ def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: Join
 
 
 def track(
-    source: Iterable[Frame], tracker: Tracker, now: Callable[[], float] = time.perf_counter
+    source: Iterable[Frame], tracker: Tracker, now: Callable[[], float] = time.monotonic
 ) -> Iterator[tuple[Frame, JointEstimate | None, TrackRow]]:
-    """Process every frame of ``source`` in order; yields (frame, estimate or None, row).
+    """Process every frame of ``source`` in order; yields (frame, estimate or None, row). ``now`` is the clock
+    of the frames' ``arrival_s`` (host monotonic).
 
     A frame whose size does not fit the camera (a resolution change mid-stream) is flagged ``bad_frame``."""
     for frame in source:
@@ -88,4 +97,5 @@ def track(
                 est = tracker.process(frame.image, frame.t_s)
             except ConfigError as exc:  # an image of another size than the camera's
                 frame.error = str(exc)
-        yield frame, est, row_for(frame, est, (now() - t0) * 1000.0, tracker.model)
+        t1 = now()
+        yield frame, est, row_for(frame, est, (t1 - t0) * 1000.0, tracker.model, t1)

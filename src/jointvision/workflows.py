@@ -26,6 +26,7 @@ from .files import Outputs, atomic_write, write_text_atomic
 from .io.sinks import CsvSink, TrackRow
 from .io.sources import (
     CameraCapture,
+    CameraSettings,
     FirstFrames,
     Frame,
     FrameSource,
@@ -33,6 +34,7 @@ from .io.sources import (
     SimSource,
     check_fps,
     open_source,
+    threaded,
 )
 from .joint.model import JointModel, load_joint, save_joint
 from .joint.setup import PIN_MAX_RMS_MM, HingeResult, ZeroResult, measure_hinge, measure_zero_offset
@@ -75,10 +77,12 @@ class Input:
     camera: CameraModel
     files: list[Path] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    kind: str = "files"  # "files", "video", "camera" or "sim"
+    granted: dict[str, object] = field(default_factory=dict)  # a live camera's actual settings
 
     @property
     def is_sim(self) -> bool:
-        return isinstance(self.source, SimSource) or isinstance(getattr(self.source, "source", None), SimSource)
+        return self.kind == "sim"
 
 
 def sim_axis(model: JointModel) -> str:
@@ -105,9 +109,11 @@ def load_model(joint_path: Path | None, **overrides: Any) -> tuple[JointModel, l
 def open_input(
     spec: str, model: JointModel, camera_path: Path | None = None, fps: float | None = None,
     sim: SimOptions | None = None, frames: int | None = None, live_frames: int | None = None,
+    camera_settings: CameraSettings | None = None,
 ) -> Input:
     """Open SOURCE and its camera. ``frames`` keeps the first N frames (``live_frames`` for a live camera when
-    ``frames`` is not given). The camera file is checked (its warnings are in ``notes``)."""
+    ``frames`` is not given). The camera file is checked (its warnings are in ``notes``). The source is read on
+    a thread of its own: every frame in order from files, the newest frame from a live camera."""
     files: list[Path] = []
     notes: list[str] = []
     check_fps(fps)
@@ -120,18 +126,21 @@ def open_input(
             raise ConfigError("--camera is required for real images: give the camera's calibration file")
         cam = load_camera(camera_path)
         notes += [f"{camera_path}: {w}" for w in check_camera(cam)]
-        src = open_source(spec, fps)
+        src = open_source(spec, fps, camera_settings)
     if camera_path is not None:
         files.append(Path(camera_path))
+    kind = {SimSource: "sim", CameraCapture: "camera", ImageFiles: "files"}.get(type(src), "video")
+    granted = src.granted() if isinstance(src, CameraCapture) else {}
     if isinstance(src, ImageFiles):
         files += src.paths
-    elif not isinstance(src, CameraCapture | SimSource):
+    elif kind == "video":
         files.append(Path(spec))
-    if frames is None and isinstance(src, CameraCapture):
+    if frames is None and kind == "camera":
         frames = live_frames
+    src = threaded(src)
     if frames is not None:
         src = FirstFrames(src, frames)
-    return Input(src, cam, files, notes)
+    return Input(src, cam, files, notes, kind, granted)
 
 
 def _first_frame_checked(source: Iterable[Frame], camera: CameraModel) -> Iterator[Frame]:

@@ -7,7 +7,7 @@ import sys
 
 import typer
 
-from . import camera, joint, lab
+from . import bench, camera, joint, lab
 from .common import err, out
 
 app = typer.Typer(
@@ -19,6 +19,7 @@ app = typer.Typer(
 joint.register(app)
 camera.register(app)
 lab.register(app)
+bench.register(app)
 
 
 def main(argv: list[str] | None = None) -> int:

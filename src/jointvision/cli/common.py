@@ -47,6 +47,20 @@ def warn(notes: list[str]) -> None:
         err.print(f"warning: {n}")
 
 
+def camera_settings(resolution: str | None, fourcc: str | None, exposure: float | None,
+                    autofocus: bool | None) -> Any:
+    """The live-camera options as the settings asked of the camera."""
+    from ..io.sources import CameraSettings, parse_resolution
+
+    return CameraSettings(parse_resolution(resolution), None, fourcc, exposure, autofocus)
+
+
+def show_granted(granted: dict[str, object]) -> None:
+    """What a live camera runs at (cameras silently refuse or round some requests)."""
+    if granted:
+        err.print("camera: " + ", ".join(f"{k} {v}" for k, v in granted.items()))
+
+
 @contextmanager
 def progress_bar(name: str, total: int | None) -> Iterator[Callable[[int, str], None]]:
     """A progress bar on stderr, shown from the first update (an error before any work prints its line
@@ -120,6 +134,18 @@ SimSeedOpt = Annotated[int, typer.Option("--sim-seed", help="sim source: random 
 FramesOpt = Annotated[
     int | None,
     typer.Option("--frames", help="Use only the first N frames (a live camera: 'zero' and 'hinge' take 60).", min=1),
+]
+ResolutionOpt = Annotated[
+    str | None, typer.Option("--resolution", help="Live camera: frame size to ask for, WIDTHxHEIGHT (px).")
+]
+FourccOpt = Annotated[
+    str | None, typer.Option("--fourcc", help="Live camera: pixel format, e.g. MJPG (default from 1280x720) or YUYV.")
+]
+ExposureOpt = Annotated[
+    float | None, typer.Option("--exposure", help="Live camera: fixed exposure in the camera's unit (V4L2: 100 us).")
+]
+AutofocusOpt = Annotated[
+    bool | None, typer.Option("--autofocus/--no-autofocus", help="Live camera: autofocus on or off.")
 ]
 OverwriteOpt = Annotated[bool, typer.Option("--overwrite", help="Replace output files that exist.")]
 PageOpt = Annotated[str, typer.Option("--page", help="Paper: A4 or Letter.")]

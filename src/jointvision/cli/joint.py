@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Annotated
 
@@ -12,26 +11,32 @@ from .. import workflows
 from ..io.sinks import TrackRow
 from ..sim.scenes import Motion
 from .common import (
+    AutofocusOpt,
     AxisOpt,
     CameraOpt,
     DictOpt,
     DistOpt,
+    ExposureOpt,
+    FourccOpt,
     FpsOpt,
     FramesOpt,
     JointOpt,
     OverwriteOpt,
     ProxOpt,
+    ResolutionOpt,
     SimDurOpt,
     SimMotionOpt,
     SimSceneOpt,
     SimSeedOpt,
     SizeOpt,
     SourceArg,
+    camera_settings,
     cli_errors,
     err,
     frame_counter,
     out,
     progress_bar,
+    show_granted,
     warn,
 )
 
@@ -58,14 +63,20 @@ def zero(
     frames: FramesOpt = None,
     sim_seed: SimSeedOpt = 0,
     overwrite: OverwriteOpt = False,
+    resolution: ResolutionOpt = None,
+    fourcc: FourccOpt = None,
+    exposure: ExposureOpt = None,
+    autofocus: AutofocusOpt = None,
 ) -> None:
     """Measure the zero offset with the joint locked at 0 deg, over all frames of SOURCE."""
     model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
                                         marker_mm=marker_mm, axis=axis)
     warn(notes)
     sim = workflows.SimOptions(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15), "near", sim_seed)
-    inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES)
+    inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES,
+                               camera_settings(resolution, fourcc, exposure, autofocus))
     warn(inp.notes)
+    show_granted(inp.granted)
     with frame_counter("zero", workflows._count(inp.source), "both markers in") as on_frame:
         model, res = workflows.zero(inp, model, out_path, joint, overwrite, on_frame)
     z = ", ".join(f"{v:.3f}" for v in model.zero_rotvec_deg)
@@ -90,6 +101,10 @@ def hinge(
     frames: FramesOpt = None,
     sim_seed: SimSeedOpt = 0,
     overwrite: OverwriteOpt = False,
+    resolution: ResolutionOpt = None,
+    fourcc: FourccOpt = None,
+    exposure: ExposureOpt = None,
+    autofocus: AutofocusOpt = None,
 ) -> None:
     """Locate the hinge from SOURCE showing the joint moved over its range (15 deg or more).
 
@@ -98,13 +113,32 @@ def hinge(
     model, _ = workflows.load_model(joint)
     sim = workflows.SimOptions(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2), "near",
                                sim_seed)
-    inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES)
+    inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES,
+                               camera_settings(resolution, fourcc, exposure, autofocus))
     warn(inp.notes)
+    show_granted(inp.granted)
     with frame_counter("hinge", workflows._count(inp.source), "frames used:") as on_frame:
         model, res, target = workflows.hinge(inp, model, joint, out_path, overwrite, on_frame)
     p = ", ".join(f"{v:.2f}" for v in res.hinge_point_mm)
     out.print(f"hinge point [{p}] mm (proximal marker frame), misfit {res.rms_mm:.3f} mm RMS over "
               f"{res.frames_used} frames spanning {res.angle_span_deg:.0f} deg -> {target}")
+
+
+class _Rate:
+    """The frame rate over the last second of rows (by their ready times)."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+
+    def add(self, row: TrackRow) -> None:
+        self.times.append(row.ready_time_s)
+        while len(self.times) > 2 and self.times[-1] - self.times[0] > 1.0:
+            self.times.pop(0)
+
+    @property
+    def fps(self) -> float:
+        span = self.times[-1] - self.times[0] if len(self.times) > 1 else 0.0
+        return (len(self.times) - 1) / span if span > 0 else float("nan")
 
 
 @cli_errors
@@ -125,30 +159,40 @@ def track_cmd(
     sim_duration_s: SimDurOpt = 8.0,
     sim_seed: SimSeedOpt = 0,
     overwrite: OverwriteOpt = False,
+    resolution: ResolutionOpt = None,
+    fourcc: FourccOpt = None,
+    exposure: ExposureOpt = None,
+    autofocus: AutofocusOpt = None,
 ) -> None:
-    """Track the joint angle in SOURCE; write a CSV with --out, else print a line per frame."""
+    """Track the joint angle in SOURCE; write a CSV with --out, else print a line per frame (angle, status,
+    frame rate and latency)."""
     model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
                                         marker_mm=marker_mm, axis=axis)
     warn(notes)
     sim = workflows.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed)
-    inp = workflows.open_input(source, model, camera, fps, sim, frames)
+    inp = workflows.open_input(source, model, camera, fps, sim, frames,
+                               camera_settings=camera_settings(resolution, fourcc, exposure, autofocus))
     warn(inp.notes)
+    show_granted(inp.granted)
     if joint is None and not inp.is_sim:
         warn(["no joint file: the zero offset is taken as 0 (markers glued square); measure it with "
               "'jointvision zero'"])
+    rate = _Rate()
     if out_path is not None:
         with progress_bar("track", workflows._count(inp.source)) as update:
             def on_row(row: TrackRow) -> None:
-                update(row.frame + 1, f"{row.angle_deg:7.2f} deg" if row.has_angle else str(row.status))
+                rate.add(row)
+                angle = f"{row.angle_deg:7.2f} deg" if row.has_angle else str(row.status)
+                update(row.frame + 1, f"{angle}  {rate.fps:5.1f} fps  latency {row.latency_ms:5.1f} ms")
 
             rows = workflows.track_file(inp, model, out_path, joint, overwrite, on_row)
     else:
-        t_start = time.perf_counter()
-
         def on_row(row: TrackRow) -> None:
-            fps_now = (row.frame + 1) / max(time.perf_counter() - t_start, 1e-9)
+            rate.add(row)
             angle = f"{row.angle_deg:8.2f} deg" if row.has_angle else "       - deg"
-            out.print(f"frame {row.frame:>6}  t {row.t_s:8.3f} s  {angle}  {row.status:<16} {fps_now:6.1f} fps")
+            out.print(f"frame {row.frame:>6}  t {row.t_s:8.3f} s  {angle}  {row.status:<16} {rate.fps:6.1f} fps  "
+                      f"latency {row.latency_ms:6.1f} ms" + (f"  dropped {row.dropped_frames}"
+                                                              if row.dropped_frames else ""))
 
         rows = workflows.track_file(inp, model, None, joint, overwrite, on_row)
     bad = [r for r in rows if r.status == "bad_frame"]

@@ -33,7 +33,13 @@ CSV_COLUMNS = [
     "distal_side_px",
     "proc_ms",
     "error",
+    "capture_time_s",
+    "ready_time_s",
+    "latency_ms",
+    "dropped_frames",
 ]
+#: time stamps, written with microseconds whatever their size
+TIME_COLUMNS = {"t_s", "capture_time_s", "ready_time_s"}
 #: columns written only when the source knows them
 OPTIONAL_COLUMNS = ["true_angle_deg"]
 
@@ -58,6 +64,10 @@ class TrackRow:
     distal_side_px: float | None = None
     proc_ms: float = _NAN
     error: str = ""
+    capture_time_s: float = _NAN  # host monotonic clock, when the frame was captured or read
+    ready_time_s: float = _NAN  # host monotonic clock, when its angle was ready
+    latency_ms: float = _NAN
+    dropped_frames: int = 0
     true_angle_deg: float | None = None
 
     @property
@@ -80,13 +90,16 @@ class AngleSink(Protocol):
     def close(self) -> None: ...
 
 
-def format_value(value: object) -> str:
-    """A value as the CSV writes it: empty for None and NaN, 6 significant digits for floats."""
+def format_value(value: object, column: str = "") -> str:
+    """A value as the CSV writes it: empty for None and NaN, 6 significant digits for floats, time stamps to
+    the microsecond."""
     if value is None:
         return ""
     if isinstance(value, float):
         if not math.isfinite(value):
             return ""
+        if column in TIME_COLUMNS:
+            return f"{value:.6f}"
         return f"{value:.6g}" if abs(value) < 1e6 else f"{value:.6f}"
     return str(value)
 
@@ -132,7 +145,7 @@ class CsvSink:
         self._size += len(data)
 
     def write(self, row: TrackRow) -> None:
-        self._emit([format_value(getattr(row, c)) for c in self.columns])
+        self._emit([format_value(getattr(row, c), c) for c in self.columns])
 
     def close(self) -> None:
         if self._fd >= 0:

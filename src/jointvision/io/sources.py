@@ -12,7 +12,7 @@ import math
 import re
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
@@ -28,7 +28,11 @@ IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".p
 
 @dataclass
 class Frame:
-    """One image with its time stamp (seconds), 0-based index in source order, and file path if any."""
+    """One image with its time stamp (seconds), 0-based index in source order, and file path if any.
+
+    ``arrival_s``: when the frame was captured or read, on the host's monotonic clock (``time.monotonic``);
+    ``read_ms``/``decode_ms``: the time its reading and decoding took; ``dropped``: frames of a live camera
+    skipped before this one because processing was busy."""
 
     image: np.ndarray | None
     t_s: float
@@ -36,6 +40,10 @@ class Frame:
     file: str = ""
     error: str = ""
     truth_deg: float | None = None  # known true angle (simulated sources)
+    arrival_s: float = field(default_factory=time.monotonic)
+    read_ms: float = float("nan")
+    decode_ms: float = float("nan")
+    dropped: int = 0
 
 
 class FrameSource(Protocol):
@@ -145,15 +153,76 @@ class VideoFile:
         self._cap.release()
 
 
+@dataclass(frozen=True)
+class CameraSettings:
+    """What to ask of a live camera; None leaves the camera's own setting. Cameras silently refuse some
+    requests: ``CameraCapture.granted`` says what they gave.
+
+    resolution : (width, height) in px
+    fps : frames per second
+    fourcc : pixel format, e.g. "MJPG" (the default from 1280x720 up: USB cameras deliver high resolutions at
+        full rate only compressed) or "YUYV"
+    exposure : exposure in the camera's own unit (V4L2: 100 us); None keeps automatic exposure
+    autofocus : True or False; None leaves it
+    """
+
+    resolution: tuple[int, int] | None = None
+    fps: float | None = None
+    fourcc: str | None = None
+    exposure: float | None = None
+    autofocus: bool | None = None
+
+    def __post_init__(self) -> None:
+        if self.resolution is not None:
+            w, h = self.resolution
+            if not (isinstance(w, int) and isinstance(h, int) and 16 <= w <= 16384 and 16 <= h <= 16384):
+                raise ConfigError(f"--resolution must be WIDTHxHEIGHT in 16..16384 px, got {self.resolution}")
+        if self.fps is not None:
+            check_fps(self.fps)
+        if self.fourcc is not None and (len(self.fourcc) != 4 or not self.fourcc.isascii()):
+            raise ConfigError(f"--fourcc must be four characters such as MJPG or YUYV, got {self.fourcc!r}")
+        if self.exposure is not None and not (math.isfinite(self.exposure) and self.exposure > 0):
+            raise ConfigError(f"--exposure must be a positive number, got {self.exposure}")
+
+    @property
+    def pixel_format(self) -> str | None:
+        if self.fourcc is not None:
+            return self.fourcc.upper()
+        if self.resolution is not None and self.resolution[0] * self.resolution[1] >= 1280 * 720:
+            return "MJPG"
+        return None
+
+
+def parse_resolution(text: str | None) -> tuple[int, int] | None:
+    """``"1920x1080"`` -> (1920, 1080)."""
+    if text is None:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"--resolution wants WIDTHxHEIGHT, e.g. 1920x1080, not {text!r}") from None
+    return w, h
+
+
+def _fourcc_text(value: float) -> str:
+    code = int(value)
+    text = "".join(chr((code >> (8 * k)) & 0xFF) for k in range(4))
+    return text if text.isprintable() and text.strip() else ""
+
+
 class CameraCapture:
-    """A live camera through OpenCV VideoCapture. Stops with a flagged frame when frames stop coming."""
+    """A live camera through OpenCV VideoCapture. Stops with a flagged frame when frames stop coming.
+
+    With MJPG the frames are taken as the camera sends them (``CAP_PROP_CONVERT_RGB`` off) and decoded straight
+    to grey with libjpeg-turbo. ``now`` is the clock frames are stamped with (host monotonic by default)."""
 
     def __init__(
-        self, index: int, width: int | None = None, height: int | None = None,
-        now: Callable[[], float] = time.monotonic, capture_factory: Callable[[int], object] | None = None,
-        max_failures: int = 30, max_frames: int | None = None,
+        self, index: int, settings: CameraSettings | None = None, now: Callable[[], float] = time.monotonic,
+        capture_factory: Callable[[int], object] | None = None, max_failures: int = 30,
+        max_frames: int | None = None,
     ) -> None:
         self.index = index
+        self.settings = settings or CameraSettings()
         self.now = now
         self.max_failures = max_failures
         self.max_frames = max_frames
@@ -161,25 +230,69 @@ class CameraCapture:
         self._cap = factory(index)
         if not self._cap.isOpened():
             raise SourceError(f"camera {index} does not open (is it plugged in and not used by another program?)")
-        if width:
-            self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
-        if height:
-            self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
+        self._apply(self.settings)
+
+    def _apply(self, s: CameraSettings) -> None:
+        cap = self._cap
+        fmt = s.pixel_format
+        if fmt is not None:
+            cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*fmt))
+        if s.resolution is not None:
+            cap.set(cv2.CAP_PROP_FRAME_WIDTH, s.resolution[0])
+            cap.set(cv2.CAP_PROP_FRAME_HEIGHT, s.resolution[1])
+        if s.fps is not None:
+            cap.set(cv2.CAP_PROP_FPS, s.fps)
+        if s.exposure is not None:
+            cap.set(cv2.CAP_PROP_AUTO_EXPOSURE, 1)  # V4L2: manual exposure
+            cap.set(cv2.CAP_PROP_EXPOSURE, s.exposure)
+        if s.autofocus is not None:
+            cap.set(cv2.CAP_PROP_AUTOFOCUS, 1 if s.autofocus else 0)
+        if fmt == "MJPG":
+            cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)  # the JPEG as it came: decoded here, to grey only
+
+    def granted(self) -> dict[str, object]:
+        """What the camera actually runs at (it may have refused or rounded what was asked)."""
+        cap = self._cap
+        return {
+            "resolution": f"{int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))}x{int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))}",
+            "fps": round(float(cap.get(cv2.CAP_PROP_FPS)), 2),
+            "fourcc": _fourcc_text(cap.get(cv2.CAP_PROP_FOURCC)),
+            "exposure": float(cap.get(cv2.CAP_PROP_EXPOSURE)),
+            "autofocus": float(cap.get(cv2.CAP_PROP_AUTOFOCUS)),
+        }
 
     def __iter__(self) -> Iterator[Frame]:
+        from .jpeg import decode_gray
+
         t0 = self.now()
         i = 0
         failures = 0
         while self.max_frames is None or i < self.max_frames:
-            ok, img = self._cap.read()
+            r0 = time.perf_counter()
+            try:
+                ok, img = self._cap.read()
+            except cv2.error:
+                ok, img = False, None
+            arrival = self.now()
+            r1 = time.perf_counter()
             if not ok or img is None:
                 failures += 1
                 if failures >= self.max_failures:
-                    yield Frame(None, self.now() - t0, i, "", error=f"camera {self.index} stopped delivering frames")
+                    yield Frame(None, arrival - t0, i, "", error=f"camera {self.index} stopped delivering frames",
+                                arrival_s=arrival)
                     return
                 continue
             failures = 0
-            yield Frame(_to_gray8(img), self.now() - t0, i, "")
+            error = ""
+            if img.ndim == 1 or (img.ndim == 2 and min(img.shape) == 1):  # a compressed frame (MJPG)
+                try:
+                    img = decode_gray(img.reshape(-1))
+                except ValueError as exc:
+                    img, error = None, f"corrupt frame from camera {self.index} ({exc})"
+            else:
+                img = _to_gray8(img)
+            yield Frame(img, arrival - t0, i, "", error=error, arrival_s=arrival, read_ms=(r1 - r0) * 1e3,
+                        decode_ms=(time.perf_counter() - r1) * 1e3)
             i += 1
 
     def close(self) -> None:
@@ -223,6 +336,149 @@ class SimSource:
         pass
 
 
+_END = object()
+
+
+class Prefetch:
+    """Another source read (and decoded) on a thread of its own, up to ``depth`` frames ahead, so that reading
+    never waits for processing and processing never waits for reading. Every frame, in order. An error of
+    the reader is raised where the frames are consumed."""
+
+    def __init__(self, source: FrameSource, depth: int = 4) -> None:
+        import queue
+
+        self.source = source
+        self._queue: queue.Queue = queue.Queue(maxsize=max(1, depth))
+        self._stop = False
+        self._thread: object = None
+
+    def __len__(self) -> int:
+        return len(self.source) if hasattr(self.source, "__len__") else 0  # type: ignore[arg-type]
+
+    def _read(self) -> None:
+        import queue
+
+        def put(item: object) -> bool:
+            while not self._stop:
+                try:
+                    self._queue.put(item, timeout=0.1)
+                    return True
+                except queue.Full:
+                    continue
+            return False
+
+        try:
+            for frame in self.source:
+                if not put(frame):
+                    return
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
+            put(exc)
+            return
+        put(_END)
+
+    def __iter__(self) -> Iterator[Frame]:
+        import threading
+
+        self._stop = False
+        self._thread = threading.Thread(target=self._read, name="jointvision-reader", daemon=True)
+        self._thread.start()
+        try:
+            while True:
+                item = self._queue.get()
+                if item is _END:
+                    return
+                if isinstance(item, BaseException):
+                    raise item
+                yield item
+        finally:
+            self._halt()
+
+    def _halt(self) -> None:
+        self._stop = True
+        thread = self._thread
+        if thread is not None:
+            thread.join(timeout=5.0)  # type: ignore[attr-defined]
+            self._thread = None
+
+    def close(self) -> None:
+        self._halt()
+        self.source.close()
+
+
+class Latest:
+    """A live source read on a thread of its own; the consumer always gets the newest frame, the frames it
+    had no time for are dropped and counted (``Frame.dropped``), so that no queue can grow. Flagged frames
+    (a camera that stopped) are never dropped."""
+
+    def __init__(self, source: FrameSource) -> None:
+        import threading
+
+        self.source = source
+        self._cond = threading.Condition()
+        self._newest: Frame | None = None
+        self._pending: list[object] = []  # flagged frames, the end, an error: delivered in order
+        self._dropped = 0
+        self.dropped_total = 0
+        self._stop = False
+        self._thread: object = None
+
+    def _read(self) -> None:
+        try:
+            for frame in self.source:
+                with self._cond:
+                    if self._stop:
+                        return
+                    if frame.image is None:
+                        self._pending.append(frame)
+                    else:
+                        if self._newest is not None:
+                            self._dropped += 1
+                        self._newest = frame
+                    self._cond.notify()
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
+            with self._cond:
+                self._pending.append(exc)
+                self._cond.notify()
+            return
+        with self._cond:
+            self._pending.append(_END)
+            self._cond.notify()
+
+    def __iter__(self) -> Iterator[Frame]:
+        import threading
+
+        self._thread = threading.Thread(target=self._read, name="jointvision-camera", daemon=True)
+        self._thread.start()
+        try:
+            while True:
+                with self._cond:
+                    while self._newest is None and not self._pending:
+                        self._cond.wait()
+                    if self._newest is not None:
+                        frame, self._newest = self._newest, None
+                        frame.dropped, self._dropped = self._dropped, 0
+                        self.dropped_total += frame.dropped
+                        item: object = frame
+                    else:
+                        item = self._pending.pop(0)
+                if item is _END:
+                    return
+                if isinstance(item, BaseException):
+                    raise item
+                yield item  # type: ignore[misc]
+        finally:
+            with self._cond:
+                self._stop = True
+
+    def close(self) -> None:
+        with self._cond:
+            self._stop = True
+        thread = self._thread
+        if thread is not None:
+            thread.join(timeout=2.0)  # type: ignore[attr-defined]  (a read in progress ends within a frame)
+        self.source.close()
+
+
 class FirstFrames:
     """The first ``n`` frames of another source (e.g. a fixed number of frames from a live camera)."""
 
@@ -245,8 +501,14 @@ class FirstFrames:
         self.source.close()
 
 
-def open_source(spec: str, fps: float | None = None, **sim_options: object) -> FrameSource:
-    """Open SOURCE: an integer camera index, a video file, a folder of images, a glob, or ``sim``."""
+def open_source(spec: str, fps: float | None = None, camera: CameraSettings | None = None,
+                **sim_options: object) -> FrameSource:
+    """Open SOURCE: an integer camera index, a video file, a folder of images, a glob, or ``sim``.
+
+    ``fps`` is the frame rate of an image sequence (its time stamps), or the rate asked of a camera; video
+    files are read by the fastest reader for their codec (``io.decode.open_video``)."""
+    from .decode import open_video
+
     s = str(spec).strip()
     fps = check_fps(fps)
     if s.lower() == "sim":
@@ -255,14 +517,26 @@ def open_source(spec: str, fps: float | None = None, **sim_options: object) -> F
         index = int(s)
         if index > MAX_CAMERA_INDEX:
             raise SourceError(f"camera index {s} is out of range (0..{MAX_CAMERA_INDEX})")
-        return CameraCapture(index)
+        settings = camera or CameraSettings()
+        if fps is not None and settings.fps is None:
+            settings = CameraSettings(settings.resolution, fps, settings.fourcc, settings.exposure,
+                                      settings.autofocus)
+        return CameraCapture(index, settings)
     p = Path(s)
     if p.is_dir():
         return ImageFiles.from_spec(s, fps)
     if p.is_file():
         if p.suffix.lower() in IMAGE_SUFFIXES:
             return ImageFiles([p], fps)
-        return VideoFile(p)
+        return open_video(p)  # type: ignore[return-value]
     if any(ch in s for ch in "*?["):
         return ImageFiles.from_spec(s, fps)
     raise SourceError(f"source {s!r} is not a camera index, a file, a folder, a glob or 'sim'")
+
+
+def threaded(source: FrameSource) -> FrameSource:
+    """``source`` read on a thread of its own: every frame for files and the simulator (``Prefetch``), the
+    newest frame for a live camera (``Latest``)."""
+    if isinstance(source, CameraCapture):
+        return Latest(source)
+    return Prefetch(source)

@@ -3,6 +3,7 @@ frame's markers), then each corner is refined by the edge-line fit of ``markers.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -79,6 +80,7 @@ class MarkerDetector:
         self._detector = cv2.aruco.ArucoDetector(dictionary.dictionary, params)
         self._roi: tuple[int, int, int, int] | None = None
         self._scale = 1
+        self.last_timing: dict[str, float] = {}
 
     def reset(self) -> None:
         """Forget the tracked region (e.g. after a jump in the video)."""
@@ -104,7 +106,10 @@ class MarkerDetector:
         return found
 
     def detect(self, image: np.ndarray) -> list[MarkerDetection]:
-        """Detect, decode and refine the markers of interest in ``image`` (grey or BGR uint8)."""
+        """Detect, decode and refine the markers of interest in ``image`` (grey or BGR uint8).
+
+        ``last_timing`` then holds the time the search (``detect_ms``) and the refinement (``refine_ms``) took."""
+        t0 = time.perf_counter()
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         h, w = gray.shape
         found: dict[int, np.ndarray] = {}
@@ -124,7 +129,10 @@ class MarkerDetector:
             found = self._raw_detect(gray)
         if self.settings.roi_tracking:
             self._update_roi(found, w, h)
-        return self._refine(gray, found, scale)
+        t1 = time.perf_counter()
+        out = self._refine(gray, found, scale)
+        self.last_timing = {"detect_ms": (t1 - t0) * 1e3, "refine_ms": (time.perf_counter() - t1) * 1e3}
+        return out
 
     def _update_roi(self, found: dict[int, np.ndarray], w: int, h: int) -> None:
         if not found or (self.ids is not None and set(found) != self.ids):

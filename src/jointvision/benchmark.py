@@ -1,0 +1,202 @@
+"""Speed against the video itself: for rendered 4K, 1080p and 640x480 sequences written as MJPEG and H.264,
+the frame rate of OpenCV merely reading the file, of the reference work's naive pipeline, and of jointvision
+end to end (file to CSV, start-up included), with where the time goes. ``jointvision bench`` prints it."""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .camera.model import CameraModel
+from .io.sinks import CsvSink
+from .io.sources import threaded
+from .joint.model import JointModel
+from .markers.pose import marker_object_points
+from .pipeline import Tracker, track
+
+RESOLUTIONS = {"4k": (3840, 2160), "1080p": (1920, 1080), "480p": (640, 480)}
+CODECS = ("mjpeg", "h264")
+
+
+def machine() -> str:
+    """Cores and CPU of this machine."""
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} cores, {model}, Python {platform.python_version()}, OpenCV {cv2.__version__}"
+
+
+def render_sequence(width: int, height: int, frames: int, seed: int = 0) -> tuple[list[np.ndarray], CameraModel]:
+    """Colour frames of the simulated joint swinging +-40 deg at 30 fps (up to 60 deg/s), seen at 120 mm."""
+    from .sim.render import Imaging, look_at, render
+    from .sim.scenes import GEOMETRIES, sim_camera
+
+    rng = np.random.default_rng(seed)
+    cam = sim_camera(width, height)
+    pose = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
+    imaging = Imaging(supersample=2, color=True, noise_sigma=2.0)
+    angles = 40.0 * np.sin(2 * np.pi * np.arange(frames) / 30.0 / 4.0)
+    return [render(cam, GEOMETRIES["y"], pose, float(a), imaging, rng).image for a in angles], cam
+
+
+def write_video(path: Path, frames: list[np.ndarray], codec: str, fps: float = 30.0) -> Path:
+    """MJPEG (OpenCV's writer, quality 95) or H.264 (PyAV's libx264, yuv420p)."""
+    h, w = frames[0].shape[:2]
+    if codec == "mjpeg":
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h))
+        writer.set(cv2.VIDEOWRITER_PROP_QUALITY, 95)
+        for f in frames:
+            writer.write(f)
+        writer.release()
+        return path
+    import av
+
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("libx264", rate=int(fps))
+        stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
+        stream.options = {"crf": "18", "preset": "veryfast"}
+        for f in frames:
+            for packet in stream.encode(av.VideoFrame.from_ndarray(f, format="bgr24")):
+                out.mux(packet)
+        for packet in stream.encode():
+            out.mux(packet)
+    return path
+
+
+def opencv_read_fps(path: Path) -> float:
+    """Frames per second of ``cv2.VideoCapture`` reading the file and nothing else."""
+    t0 = time.perf_counter()
+    cap = cv2.VideoCapture(str(path))
+    n = 0
+    while True:
+        ok, _ = cap.read()
+        if not ok:
+            break
+        n += 1
+    cap.release()
+    return n / (time.perf_counter() - t0)
+
+
+def naive_fps(path: Path, camera: CameraModel, model: JointModel) -> float:
+    """The reference work's pipeline: VideoCapture, the default ArUco detector on the full frame, one
+    iterative PnP per marker, R = Rp^T Rd."""
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    detector = cv2.aruco.ArucoDetector(d, cv2.aruco.DetectorParameters())
+    obj = marker_object_points(model.marker_mm)
+    K, dist = np.array(camera.K), np.array(camera.dist)
+    t0 = time.perf_counter()
+    cap = cv2.VideoCapture(str(path))
+    n = 0
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        corners, ids, _ = detector.detectMarkers(img)
+        if ids is not None:
+            found = {int(i): c.reshape(4, 2) for c, i in zip(corners, ids.reshape(-1), strict=True)}
+            if model.proximal_id in found and model.distal_id in found:
+                Rs = []
+                for i in (model.proximal_id, model.distal_id):
+                    _, rvec, _ = cv2.solvePnP(obj, found[i], K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+                    Rs.append(cv2.Rodrigues(rvec)[0])
+                _ = Rs[0].T @ Rs[1]
+        n += 1
+    cap.release()
+    return n / (time.perf_counter() - t0)
+
+
+@dataclass
+class RunResult:
+    fps: float
+    frames: int
+    measured: int
+    stages_ms: dict[str, float] = field(default_factory=dict)  # median per frame
+
+
+def jointvision_run(path: Path, camera: CameraModel, model: JointModel, csv_path: Path) -> RunResult:
+    """jointvision end to end: the file opened (the fastest reader for its codec, on its own thread), every
+    frame tracked, each row written to the CSV; start-up included."""
+    from .io.sources import open_source
+
+    t0 = time.perf_counter()
+    source = threaded(open_source(str(path)))
+    tracker = Tracker(model, camera)
+    sink = CsvSink(csv_path)
+    stages: dict[str, list[float]] = {k: [] for k in ("read", "decode", "detect", "refine", "estimate", "write")}
+    n = measured = 0
+    try:
+        for frame, _est, row in track(source, tracker):
+            w0 = time.perf_counter()
+            sink.write(row)
+            stages["write"].append((time.perf_counter() - w0) * 1e3)
+            stages["read"].append(frame.read_ms)
+            stages["decode"].append(frame.decode_ms)
+            for k in ("detect", "refine", "estimate"):
+                stages[k].append(tracker.last_timing.get(f"{k}_ms", math.nan))
+            n += 1
+            measured += row.has_angle
+    finally:
+        source.close()
+        sink.close()
+    elapsed = time.perf_counter() - t0
+    med = {k: float(np.nanmedian(v)) if v and np.isfinite(v).any() else math.nan for k, v in stages.items()}
+    return RunResult(n / elapsed, n, measured, med)
+
+
+@dataclass
+class BenchRow:
+    resolution: str
+    codec: str
+    opencv_read_fps: float
+    naive_fps: float
+    jointvision_fps: float
+    frames: int
+    measured: int
+    stages_ms: dict[str, float]
+
+    @property
+    def vs_read(self) -> float:
+        return self.jointvision_fps / self.opencv_read_fps
+
+    @property
+    def vs_naive(self) -> float:
+        return self.jointvision_fps / self.naive_fps
+
+
+def run_bench(
+    out_dir: Path, resolutions: list[str], codecs: list[str], frames: int = 90, repeats: int = 3,
+    naive: bool = True, on_result: Callable[[BenchRow], None] | None = None,
+) -> list[BenchRow]:
+    """Render, write and time every resolution and codec (median of ``repeats`` runs of each reader)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model = JointModel()
+    rows = []
+    for res in resolutions:
+        w, h = RESOLUTIONS[res]
+        images, cam = render_sequence(w, h, frames)
+        for codec in codecs:
+            path = write_video(out_dir / f"{res}_{codec}.{'avi' if codec == 'mjpeg' else 'mp4'}", images, codec)
+            read = statistics.median(opencv_read_fps(path) for _ in range(repeats))
+            nai = statistics.median(naive_fps(path, cam, model) for _ in range(repeats)) if naive else math.nan
+            runs = [jointvision_run(path, cam, model, out_dir / f"{res}_{codec}.csv") for _ in range(repeats)]
+            best = sorted(runs, key=lambda r: r.fps)[len(runs) // 2]
+            row = BenchRow(res, codec, read, nai, best.fps, best.frames, best.measured, best.stages_ms)
+            rows.append(row)
+            if on_result is not None:
+                on_result(row)
+    return rows

@@ -1,0 +1,57 @@
+"""The speed benchmark: jointvision against OpenCV merely reading the same video."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .common import cli_errors, out
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(bench)
+
+
+@cli_errors
+def bench(
+    frames: Annotated[int, typer.Option("--frames", help="Frames per sequence (30 fps).", min=10, max=3000)] = 90,
+    repeats: Annotated[int, typer.Option("--repeats", help="Runs of each reader; the median is shown.", min=1,
+                                         max=20)] = 3,
+    resolutions: Annotated[str, typer.Option("--resolutions", help="Comma separated: 4k, 1080p, 480p.")] = (
+        "4k,1080p,480p"),
+    codecs: Annotated[str, typer.Option("--codecs", help="Comma separated: mjpeg, h264.")] = "mjpeg,h264",
+    naive: Annotated[bool, typer.Option("--naive/--no-naive", help="Also time the reference work's pipeline.")] = True,
+    out_dir: Annotated[Path | None, typer.Option("--out-dir", help="Keep the videos and CSVs here.")] = None,
+) -> None:
+    """Render 4K, 1080p and 640x480 sequences of the simulated joint, write them as MJPEG and H.264, and print
+    for each the frame rate of OpenCV merely reading the file, of the reference work's naive pipeline
+    (full-frame default detector, per-marker PnP) and of jointvision end to end (file to CSV, start-up
+    included), the ratios, and where jointvision's time goes (median ms per frame)."""
+    from ..benchmark import CODECS, RESOLUTIONS, machine, run_bench
+    from ..errors import ConfigError
+
+    res = [r.strip().lower() for r in resolutions.split(",") if r.strip()]
+    cod = [c.strip().lower() for c in codecs.split(",") if c.strip()]
+    bad = [r for r in res if r not in RESOLUTIONS] + [c for c in cod if c not in CODECS]
+    if bad or not res or not cod:
+        raise ConfigError(f"unknown resolution or codec {', '.join(bad) or '(none given)'}: use "
+                          f"{', '.join(RESOLUTIONS)} and {', '.join(CODECS)}")
+    out.print(f"machine: {machine()}")
+    out.print(f"{'video':<13}{'read-only':>10}{'naive':>8}{'jointvision':>12}{'x read':>8}{'x naive':>8}"
+              f"{'measured':>10}   stages ms/frame: read decode | detect refine estimate write")
+
+    def show(r: object) -> None:
+        s = r.stages_ms  # type: ignore[attr-defined]
+        out.print(f"{r.resolution + ' ' + r.codec:<13}{r.opencv_read_fps:8.1f}  {r.naive_fps:6.1f}  "  # type: ignore[attr-defined]
+                  f"{r.jointvision_fps:10.1f}  {r.vs_read:6.2f}  {r.vs_naive:6.2f}  "  # type: ignore[attr-defined]
+                  f"{r.measured:>4}/{r.frames:<4}   {s['read']:5.1f} {s['decode']:6.1f} | {s['detect']:6.1f} "  # type: ignore[attr-defined]
+                  f"{s['refine']:6.1f} {s['estimate']:8.1f} {s['write']:5.2f}")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run_bench(out_dir or Path(tmp), res, cod, frames, repeats, naive, show)
+    out.print("fps: frames per second (median of the runs); x read: jointvision / OpenCV read-only, "
+              "x naive: jointvision / naive pipeline; read and decode run on the reader thread beside the rest")
+    out.print("targets: 4k mjpeg >= 1.5x read and >= 3x naive; 1080p mjpeg >= 1.5x read; 4k h264 >= 1.0x read")

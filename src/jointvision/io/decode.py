@@ -1,0 +1,181 @@
+"""Decoding only what is needed: compressed frames read as they are stored and decoded straight to grey.
+
+- MJPEG files: PyAV demuxes each frame's JPEG (a fraction of a millisecond) and libjpeg-turbo (simplejpeg)
+  decodes it to grey, skipping the colour conversion ``cv2.VideoCapture`` does; at reduced scale (DCT
+  scaling) when only a coarse image is needed.
+- H.264, H.265 and other codecs: PyAV decodes with frame threads and the luma plane is taken as it is.
+- Anything PyAV cannot open goes through OpenCV's ``VideoCapture`` (``sources.VideoFile``).
+
+Every source yields ``sources.Frame``; a packet that does not decode becomes a flagged frame, never an
+exception, and a video whose frames change size is passed on frame by frame (the pipeline flags frames that
+do not fit the camera).
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Iterator
+from fractions import Fraction
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import SourceError
+from .jpeg import decode_gray
+from .sources import Frame
+
+
+def _open_container(path: Path) -> object | None:
+    """A PyAV container with a video stream, or None when PyAV cannot read the file."""
+    try:
+        import av
+    except ImportError:  # pragma: no cover - av is a dependency
+        return None
+    try:
+        container = av.open(str(path))
+    except Exception:  # noqa: BLE001 - PyAV raises many kinds for files it cannot read
+        return None
+    if not container.streams.video:
+        container.close()
+        return None
+    return container
+
+
+class _AvSource:
+    """What the PyAV sources share: the stream, its frame count and frame rate, time stamps."""
+
+    def __init__(self, path: Path, container: object) -> None:
+        self.path = path
+        self._container = container
+        self._stream = container.streams.video[0]  # type: ignore[attr-defined]
+        rate = self._stream.average_rate or self._stream.guessed_rate
+        self.fps = float(rate) if rate else 0.0
+        self._count = int(self._stream.frames or 0)
+        self._time_base = self._stream.time_base or Fraction(1, 1)
+        self._pts0: int | None = None
+
+    def __len__(self) -> int:
+        return max(self._count, 0)
+
+    def _t(self, index: int, pts: int | None) -> float:
+        if self.fps > 0 or pts is None:
+            return index / self.fps if self.fps > 0 else float(index)
+        if self._pts0 is None:
+            self._pts0 = pts
+        return float((pts - self._pts0) * self._time_base)
+
+    def _ended_early(self, i: int) -> Iterator[Frame]:
+        if self._count and i < self._count - 1:
+            yield Frame(None, self._t(i, None), i, "",
+                        error=f"video ended early at frame {i} of {self._count} (truncated or corrupt)")
+
+    def close(self) -> None:
+        try:
+            self._container.close()  # type: ignore[attr-defined]
+        except Exception:  # noqa: BLE001 - closing a broken container
+            pass
+
+
+class MjpegVideo(_AvSource):
+    """An MJPEG file: each packet is one JPEG, decoded to grey with libjpeg-turbo."""
+
+    def __iter__(self) -> Iterator[Frame]:
+        i = 0
+        try:
+            packets = self._container.demux(self._stream)  # type: ignore[attr-defined]
+            for packet in packets:
+                if packet.size == 0:
+                    continue
+                t0 = time.perf_counter()
+                data = bytes(packet)
+                t1 = time.perf_counter()
+                try:
+                    img = decode_gray(data)
+                    error = ""
+                except ValueError as exc:
+                    img, error = None, f"corrupt frame ({exc})"
+                t2 = time.perf_counter()
+                yield Frame(img, self._t(i, packet.pts), i, "", error=error, read_ms=(t1 - t0) * 1e3,
+                            decode_ms=(t2 - t1) * 1e3, arrival_s=time.monotonic())
+                i += 1
+        except Exception as exc:  # noqa: BLE001 - a broken container mid-file: flag the rest
+            yield Frame(None, self._t(i, None), i, "", error=f"the video cannot be read past frame {i} ({exc})")
+            return
+        yield from self._ended_early(i)
+
+
+class AvVideo(_AvSource):
+    """Any codec PyAV decodes (H.264, H.265, ...), with frame threads; the luma plane taken as it is."""
+
+    def __init__(self, path: Path, container: object) -> None:
+        super().__init__(path, container)
+        self._stream.thread_type = "AUTO"
+
+    def __iter__(self) -> Iterator[Frame]:
+        import av
+
+        i = 0
+        it = self._container.decode(self._stream)  # type: ignore[attr-defined]
+        while True:
+            t0 = time.perf_counter()
+            try:
+                frame = next(it)
+            except StopIteration:
+                break
+            except av.error.InvalidDataError as exc:  # one damaged packet: flag it and go on
+                yield Frame(None, self._t(i, None), i, "", error=f"corrupt frame ({exc})")
+                i += 1
+                continue
+            except Exception as exc:  # noqa: BLE001 - the container broke
+                yield Frame(None, self._t(i, None), i, "", error=f"the video cannot be read past frame {i} ({exc})")
+                return
+            t1 = time.perf_counter()
+            img = luma(frame)
+            t2 = time.perf_counter()
+            yield Frame(img, self._t(i, frame.pts), i, "", read_ms=(t1 - t0) * 1e3, decode_ms=(t2 - t1) * 1e3,
+                        arrival_s=time.monotonic())
+            i += 1
+        yield from self._ended_early(i)
+
+
+#: limited-range ("MPEG", 16-235) luma to the full 0-255 range, as OpenCV's colour conversion gives it
+_LIMITED_TO_FULL = np.clip(np.round((np.arange(256) - 16) * 255.0 / 219.0), 0, 255).astype(np.uint8)
+_FULL_RANGE = 2  # AVCOL_RANGE_JPEG
+
+#: pixel formats whose first plane is the 8-bit luma (grey) image
+_LUMA_FIRST = re.compile(r"^(yuvj?4[0-9]{2}p|nv12|nv21|gray)$")
+
+
+def luma(frame: object) -> np.ndarray:
+    """The grey image of a PyAV video frame: the Y plane itself for planar 8-bit YUV, a conversion otherwise."""
+    fmt = frame.format.name  # type: ignore[attr-defined]
+    w, h = frame.width, frame.height  # type: ignore[attr-defined]
+    if _LUMA_FIRST.match(fmt):
+        plane = frame.planes[0]  # type: ignore[attr-defined]
+        y = np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)[:h, :w]
+        full = fmt.startswith("yuvj") or fmt == "gray" or getattr(frame, "color_range", 0) == _FULL_RANGE
+        return y.copy() if full else cv2.LUT(y, _LIMITED_TO_FULL)
+    return frame.to_ndarray(format="gray")  # type: ignore[attr-defined]
+
+
+def open_video(path: str | Path) -> object:
+    """The fastest reader for a video file: MJPEG through PyAV and libjpeg-turbo, other codecs through PyAV,
+    anything else through OpenCV's VideoCapture."""
+    from .sources import VideoFile
+
+    p = Path(path)
+    if not p.is_file():
+        raise SourceError(f"video file {p} does not exist")
+    container = _open_container(p)
+    if container is None:
+        return VideoFile(p)
+    codec = container.streams.video[0].codec_context.name  # type: ignore[attr-defined]
+    source: _AvSource = MjpegVideo(p, container) if codec == "mjpeg" else AvVideo(p, container)
+    first = next(iter(source), None)
+    source.close()
+    if first is None or first.image is None:  # PyAV opens it but cannot decode it: let OpenCV try
+        return VideoFile(p)
+    container = _open_container(p)
+    return MjpegVideo(p, container) if codec == "mjpeg" else AvVideo(p, container)

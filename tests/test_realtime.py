@@ -1,0 +1,225 @@
+"""The real-time path: compressed frames decoded straight to grey, reading on its own thread, live cameras that
+always give the newest frame, latency columns, and damaged or changing videos flagged rather than fatal."""
+
+from __future__ import annotations
+
+import csv
+import threading
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from jointvision.cli import main
+from jointvision.io.decode import AvVideo, MjpegVideo, open_video
+from jointvision.io.sources import CameraCapture, CameraSettings, Frame, Latest, Prefetch, VideoFile
+from jointvision.joint import JointModel, Status
+from jointvision.pipeline import Tracker, track
+from jointvision.sim.camera import SimulatedCapture
+from jointvision.sim.render import Imaging, look_at, render
+from jointvision.sim.scenes import GEOMETRIES, sim_camera
+
+
+@pytest.fixture(scope="module")
+def frames():
+    rng = np.random.default_rng(0)
+    cam = sim_camera()
+    pose = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
+    return [render(cam, GEOMETRIES["y"], pose, a, Imaging(color=True), rng).image for a in (0.0, 5.0, 10.0, 15.0)]
+
+
+@pytest.fixture(scope="module")
+def videos(frames, tmp_path_factory):
+    from jointvision.benchmark import write_video
+
+    root = tmp_path_factory.mktemp("videos")
+    return {c: write_video(root / f"v.{'avi' if c == 'mjpeg' else 'mp4'}", frames * 3, c, 30.0)
+            for c in ("mjpeg", "h264")}
+
+
+@pytest.mark.parametrize("codec,kind", [("mjpeg", MjpegVideo), ("h264", AvVideo)])
+def test_fast_readers_give_what_opencv_gives(videos, codec, kind):
+    src = open_video(videos[codec])
+    assert isinstance(src, kind)
+    ours = list(src)
+    src.close()
+    cap = cv2.VideoCapture(str(videos[codec]))
+    ref = []
+    while (got := cap.read())[0]:
+        ref.append(cv2.cvtColor(got[1], cv2.COLOR_BGR2GRAY))
+    assert len(ours) == len(ref) == 12
+    for i, (a, b) in enumerate(zip(ours, ref, strict=True)):
+        assert a.image.shape == (480, 640) and a.index == i
+        assert a.t_s == pytest.approx(i / 30.0, abs=1e-6)
+        # the same pixels up to the decoders' rounding (OpenCV goes through colour and back; the luma of
+        # limited-range video is expanded to 0-255 as OpenCV's conversion does)
+        assert np.abs(a.image.astype(int) - b).mean() < 2.0  # measured: 0.6 (MJPEG), 1.5 (H.264)
+        assert np.isfinite(a.decode_ms)
+
+
+def test_opencv_fallback_for_files_pyav_cannot_read(tmp_path):
+    path = tmp_path / "x.avi"
+    path.write_bytes(b"RIFF\x00\x00\x00\x00AVI " + b"\x00" * 400)
+    with pytest.raises(Exception, match="cannot decode"):
+        open_video(path)
+    assert issubclass(VideoFile, object)
+
+
+def test_corrupt_frames_and_a_size_change_are_flagged(frames, tmp_path):
+    """A raw MJPEG stream: frames of another size (same aspect: tracked on the scaled camera; other aspect:
+    flagged) and a damaged frame (flagged); every frame gets a row, in order."""
+    gray = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]
+    jpeg = [cv2.imencode(".jpg", g)[1].tobytes() for g in gray]
+    half = cv2.imencode(".jpg", cv2.resize(gray[1], (320, 240)))[1].tobytes()
+    square = cv2.imencode(".jpg", gray[2][:, :480])[1].tobytes()
+    damaged = jpeg[3][: len(jpeg[3]) // 2]
+    path = tmp_path / "mixed.mjpeg"
+    path.write_bytes(b"".join([jpeg[0], half, square, damaged, jpeg[0]]))
+    src = open_video(path)
+    rows = [row for _, _, row in track(src, Tracker(JointModel(), sim_camera()))]
+    src.close()
+    assert [r.frame for r in rows] == [0, 1, 2, 3, 4]
+    assert rows[0].status != Status.BAD_FRAME and rows[4].status != Status.BAD_FRAME
+    assert rows[1].status != Status.BAD_FRAME  # 320x240: the same camera at half the resolution
+    assert rows[2].status == Status.BAD_FRAME and "aspect ratio" in rows[2].error
+    assert rows[3].status == Status.BAD_FRAME and "corrupt" in rows[3].error
+
+
+def _numbered(n, fail_at=None):
+    for i in range(n):
+        if i == fail_at:
+            raise RuntimeError("the disk went away")
+        yield Frame(np.zeros((2, 2), np.uint8), i / 30, i)
+
+
+class _Iter:
+    def __init__(self, gen):
+        self.gen, self.closed = gen, False
+
+    def __iter__(self):
+        return self.gen
+
+    def close(self):
+        self.closed = True
+
+
+def test_prefetch_keeps_every_frame_in_order_and_passes_errors_on():
+    src = Prefetch(_Iter(_numbered(50)), depth=3)
+    assert [f.index for f in src] == list(range(50))
+    src = Prefetch(_Iter(_numbered(50, fail_at=7)))
+    got = []
+    with pytest.raises(RuntimeError, match="disk went away"):
+        for f in src:
+            got.append(f.index)
+    assert got == list(range(7))
+    src.close()
+    assert src.source.closed
+
+
+def test_prefetch_reads_while_the_consumer_works():
+    delay = 0.02
+
+    def slow():
+        for i in range(10):
+            time.sleep(delay)  # reading and decoding
+            yield Frame(None, 0.0, i)
+
+    t0 = time.perf_counter()
+    for _ in Prefetch(_Iter(slow())):
+        time.sleep(delay)  # processing
+    assert time.perf_counter() - t0 < 10 * 2 * delay * 0.8  # overlapped, not one after the other
+
+
+def test_live_camera_gives_the_newest_frame_and_counts_the_rest(frames):
+    cap = SimulatedCapture(frames, fps=30.0, stop_after=40)
+    src = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1))
+    got = []
+    for f in src:
+        if f.image is None:
+            break
+        got.append(f)
+        time.sleep(0.08)  # a consumer slower than the camera: 2-3 frames come while it works
+    src.close()
+    assert got and sum(f.dropped for f in got) + len(got) == 40
+    assert np.mean([f.dropped for f in got[1:]]) > 1.0
+    # never a backlog: each frame handed over is at most one frame period old
+    ages = [(g.arrival_s, h.arrival_s) for g, h in zip(got, got[1:], strict=False)]
+    assert all(b - a < 0.08 + 2 / 30.0 for a, b in ages)
+
+
+def test_live_latency_of_a_fast_consumer(frames):
+    """Processing faster than the camera: no frame dropped, each handed over as it comes."""
+    cap = SimulatedCapture(frames, fps=30.0, stop_after=20)
+    src = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1))
+    lat = []
+    for f in src:
+        if f.image is None:
+            break
+        lat.append(time.monotonic() - f.arrival_s)
+        assert f.dropped == 0
+        time.sleep(0.005)
+    src.close()
+    assert len(lat) == 20 and np.percentile(lat, 95) < 1 / 30.0
+
+
+class _Recorder(SimulatedCapture):
+    pass
+
+
+def test_camera_settings_asked_and_granted(frames):
+    cap = _Recorder(frames, jpeg=True, stop_after=2)
+    cam = CameraCapture(0, CameraSettings(resolution=(1920, 1080), fps=30.0, exposure=50.0, autofocus=False),
+                        capture_factory=lambda i: cap, max_failures=1)
+    p = cap.props
+    assert p[cv2.CAP_PROP_FOURCC] == cv2.VideoWriter_fourcc(*"MJPG")  # the default at 1080p
+    assert (p[cv2.CAP_PROP_FRAME_WIDTH], p[cv2.CAP_PROP_FRAME_HEIGHT], p[cv2.CAP_PROP_FPS]) == (1920, 1080, 30.0)
+    assert p[cv2.CAP_PROP_CONVERT_RGB] == 0 and p[cv2.CAP_PROP_EXPOSURE] == 50.0 and p[cv2.CAP_PROP_AUTOFOCUS] == 0
+    assert cam.granted()["resolution"] == "1920x1080" and cam.granted()["fourcc"] == "MJPG"
+    got = list(cam)
+    assert got[0].image.shape == (480, 640) and got[0].image.dtype == np.uint8  # JPEG bytes decoded to grey
+    assert got[-1].image is None and "stopped delivering" in got[-1].error
+    with pytest.raises(Exception, match="--fourcc"):
+        CameraSettings(fourcc="MJPEG")
+
+
+def test_marker_that_leaves_the_search_region_is_found_in_the_same_frame():
+    rng = np.random.default_rng(1)
+    cam = sim_camera()
+    near = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
+    moved = near.copy()
+    moved[:3, 3] += (-25.0, -15.0, 0.0)  # the instrument jumps ~180 px in the image between two frames
+    a = render(cam, GEOMETRIES["y"], near, 0.0, Imaging(), rng).image
+    b = render(cam, GEOMETRIES["y"], moved, 0.0, Imaging(), rng).image
+    tracker = Tracker(JointModel(), cam)
+    assert tracker.process(a, 0.0).status != Status.MISSING_BOTH
+    est = tracker.process(b, 1 / 30)
+    assert {d.marker_id for d in est.detections} == {30, 42}
+
+
+def test_track_csv_has_latency(videos, tmp_path, capsys):
+    from jointvision.camera.io import write_opencv_yaml
+
+    write_opencv_yaml(sim_camera(), tmp_path / "cam.yaml")
+    out = tmp_path / "a.csv"
+    code = main(["track", str(videos["mjpeg"]), "--camera", str(tmp_path / "cam.yaml"), "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    with open(out) as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 12
+    for r in rows:
+        assert float(r["ready_time_s"]) >= float(r["capture_time_s"])
+        assert float(r["latency_ms"]) == pytest.approx(
+            (float(r["ready_time_s"]) - float(r["capture_time_s"])) * 1000, abs=0.01)
+        assert r["dropped_frames"] == "0"
+
+
+def test_threads_end_with_the_run(videos, tmp_path):
+    before = threading.active_count()
+    src = Prefetch(open_video(videos["mjpeg"]))
+    for f in src:
+        if f.index == 3:
+            break
+    src.close()
+    time.sleep(0.2)
+    assert threading.active_count() <= before
