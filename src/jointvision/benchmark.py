@@ -200,3 +200,36 @@ def run_bench(
             if on_result is not None:
                 on_result(row)
     return rows
+
+
+@dataclass
+class LiveResult:
+    resolution: str
+    fps: float
+    frames: int
+    dropped: int
+    latency_p50_ms: float
+    latency_p95_ms: float
+
+
+def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg: bool = True) -> LiveResult:
+    """A simulated camera delivering ``fps`` (MJPG: JPEG bytes decoded on the reader thread) tracked live:
+    the latency from capture to angle ready, and the frames dropped because processing was busy."""
+    from .io.sources import CameraCapture, Latest
+    from .sim.camera import SimulatedCapture
+
+    w, h = RESOLUTIONS[resolution]
+    images, cam = render_sequence(w, h, 8)
+    cap = SimulatedCapture(images, fps=fps, stop_after=int(seconds * fps), jpeg=jpeg)
+    source = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1))
+    latencies, n = [], 0
+    try:
+        for frame, _, row in track(source, Tracker(JointModel(), cam)):
+            if frame.image is None:
+                break
+            n += 1
+            latencies.append(row.latency_ms)
+    finally:
+        source.close()
+    return LiveResult(resolution, fps, n, int(source.dropped_total), float(np.percentile(latencies, 50)),
+                      float(np.percentile(latencies, 95)))

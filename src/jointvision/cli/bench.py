@@ -24,13 +24,14 @@ def bench(
         "4k,1080p,480p"),
     codecs: Annotated[str, typer.Option("--codecs", help="Comma separated: mjpeg, h264.")] = "mjpeg,h264",
     naive: Annotated[bool, typer.Option("--naive/--no-naive", help="Also time the reference work's pipeline.")] = True,
+    live: Annotated[bool, typer.Option("--live/--no-live", help="Also the latency of a simulated camera.")] = True,
     out_dir: Annotated[Path | None, typer.Option("--out-dir", help="Keep the videos and CSVs here.")] = None,
 ) -> None:
     """Render 4K, 1080p and 640x480 sequences of the simulated joint, write them as MJPEG and H.264, and print
     for each the frame rate of OpenCV merely reading the file, of the reference work's naive pipeline
     (full-frame default detector, per-marker PnP) and of jointvision end to end (file to CSV, start-up
     included), the ratios, and where jointvision's time goes (median ms per frame)."""
-    from ..benchmark import CODECS, RESOLUTIONS, machine, run_bench
+    from ..benchmark import CODECS, RESOLUTIONS, live_latency, machine, run_bench
     from ..errors import ConfigError
 
     res = [r.strip().lower() for r in resolutions.split(",") if r.strip()]
@@ -55,3 +56,11 @@ def bench(
     out.print("fps: frames per second (median of the runs); x read: jointvision / OpenCV read-only, "
               "x naive: jointvision / naive pipeline; read and decode run on the reader thread beside the rest")
     out.print("targets: 4k mjpeg >= 1.5x read and >= 3x naive; 1080p mjpeg >= 1.5x read; 4k h264 >= 1.0x read")
+    if live:
+        out.print("live: a simulated MJPG camera at 30 fps (frame period 33.3 ms), tracked as it delivers")
+        out.print(f"{'camera':<10}{'frames':>8}{'dropped':>9}{'latency p50 ms':>16}{'p95 ms':>9}")
+        for r in res:
+            lv = live_latency(r)
+            out.print(f"{r:<10}{lv.frames:8d}{lv.dropped:9d}{lv.latency_p50_ms:16.1f}{lv.latency_p95_ms:9.1f}")
+        out.print("target: latency p95 below one frame period (33.3 ms); frames that come while one is processed "
+                  "are dropped, never queued")
