@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import reprlib
 import tempfile
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -18,6 +19,15 @@ from typing import Any
 from .errors import ConfigError
 
 _MISSING: Any = object()
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = 60
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxdict = 6
+_REPR.maxlevel = 2
+
+
+def shown(value: Any) -> str:
+    """A value for an error message: its repr, cut short (a malformed file may hold anything)."""
+    return _REPR.repr(value)
 
 
 def read_toml(path: str | Path, what: str, hint: str = "") -> dict[str, Any]:
@@ -40,21 +50,24 @@ def check_number(
     """``value`` as a finite float within [lo, hi] (open ends with ``lo_open``/``hi_open``); ConfigError naming
     ``what`` otherwise. Booleans are not numbers."""
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{what} must be a number, got {value!r}")
-    v = float(value)
+        raise ConfigError(f"{what} must be a number, got {shown(value)}")
+    try:
+        v = float(value)
+    except OverflowError:
+        v = math.inf
     if not math.isfinite(v):
-        raise ConfigError(f"{what} must be a finite number, got {value!r}")
+        raise ConfigError(f"{what} must be a finite number, got {shown(value)}")
     if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ConfigError(f"{what} must be {'>' if lo_open else '>='} {lo:g}, got {value!r}")
+        raise ConfigError(f"{what} must be {'>' if lo_open else '>='} {lo:g}, got {shown(value)}")
     if hi is not None and (v > hi or (hi_open and v == hi)):
-        raise ConfigError(f"{what} must be {'<' if hi_open else '<='} {hi:g}, got {value!r}")
+        raise ConfigError(f"{what} must be {'<' if hi_open else '<='} {hi:g}, got {shown(value)}")
     return v
 
 
 def check_integer(value: Any, what: str, *, lo: int | None = None, hi: int | None = None) -> int:
     """``value`` as an int within [lo, hi]; 30.7, ``true`` and "30" are refused."""
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{what} must be a whole number, got {value!r}")
+        raise ConfigError(f"{what} must be a whole number, got {shown(value)}")
     if lo is not None and value < lo:
         raise ConfigError(f"{what} must be >= {lo}, got {value}")
     if hi is not None and value > hi:
@@ -74,7 +87,7 @@ class Fields:
         self.prefix = prefix
         if not isinstance(data, Mapping):
             where = f"field '{prefix.rstrip('.')}'" if prefix else "the file"
-            raise ConfigError(f"{self.source}: {where} must be a table, got {data!r}")
+            raise ConfigError(f"{self.source}: {where} must be a table, got {shown(data)}")
         self.data = data
 
     def name(self, key: str) -> str:
@@ -98,7 +111,7 @@ class Fields:
         """An array of tables (``[[key]]``); empty when absent."""
         value = self._get(key, [])
         if not isinstance(value, list):
-            raise ConfigError(f"{self.name(key)} must be an array of tables, got {value!r}")
+            raise ConfigError(f"{self.name(key)} must be an array of tables, got {shown(value)}")
         return [Fields(v, self.source, f"{self.prefix}{key}[{i}].") for i, v in enumerate(value)]
 
     def number(self, key: str, default: Any = _MISSING, **limits: Any) -> float:
@@ -119,15 +132,15 @@ class Fields:
     def boolean(self, key: str, default: Any = _MISSING) -> bool:
         value = self._get(key, default)
         if not isinstance(value, bool):
-            raise ConfigError(f"{self.name(key)} must be true or false, got {value!r}")
+            raise ConfigError(f"{self.name(key)} must be true or false, got {shown(value)}")
         return value
 
     def string(self, key: str, default: Any = _MISSING, choices: Sequence[str] | None = None) -> str:
         value = self._get(key, default)
         if not isinstance(value, str):
-            raise ConfigError(f"{self.name(key)} must be a string, got {value!r}")
+            raise ConfigError(f"{self.name(key)} must be a string, got {shown(value)}")
         if choices is not None and value not in choices:
-            raise ConfigError(f"{self.name(key)} must be one of {', '.join(choices)}, got {value!r}")
+            raise ConfigError(f"{self.name(key)} must be one of {', '.join(choices)}, got {shown(value)}")
         return value
 
     def numbers(self, key: str, n: int, default: Any = _MISSING, **limits: Any) -> tuple[float, ...]:
@@ -136,7 +149,7 @@ class Fields:
         if value is None and default is None:
             return None  # type: ignore[return-value]
         if not isinstance(value, list | tuple) or len(value) != n:
-            raise ConfigError(f"{self.name(key)} must be a list of {n} numbers, got {value!r}")
+            raise ConfigError(f"{self.name(key)} must be a list of {n} numbers, got {shown(value)}")
         return tuple(check_number(v, self.name(f"{key}[{i}]"), **limits) for i, v in enumerate(value))
 
     def optional_numbers(self, key: str, n: int, **limits: Any) -> tuple[float, ...] | None:

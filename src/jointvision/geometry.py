@@ -7,6 +7,7 @@ into the proximal marker frame.
 from __future__ import annotations
 
 import math
+import reprlib
 from collections.abc import Sequence
 
 import numpy as np
@@ -44,10 +45,10 @@ def check_axis(axis: Sequence[float] | np.ndarray) -> np.ndarray:
     """Return ``axis`` normalised to a unit (3,) vector, or raise ``ValueError`` if it is not a direction."""
     a = np.asarray(axis, dtype=np.float64).reshape(-1)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"axis must be three finite numbers, got {axis!r}")
+        raise ValueError(f"axis must be three finite numbers, got {reprlib.repr(axis)}")
     n = np.linalg.norm(a)
     if n < 1e-9:
-        raise ValueError(f"axis {axis!r} has zero length: it is not a direction")
+        raise ValueError(f"axis {reprlib.repr(axis)} has zero length: it is not a direction")
     return a / n
 
 
@@ -61,7 +62,7 @@ def parse_axis(text: str) -> np.ndarray:
         values = [float(p) for p in parts]
     except ValueError:
         raise ValueError(
-            f"axis {text!r} is not x, y, z, -x, -y, -z or three numbers such as '0,1,0'"
+            f"axis {reprlib.repr(text)} is not x, y, z, -x, -y, -z or three numbers such as '0,1,0'"
         ) from None
     return check_axis(values)
 

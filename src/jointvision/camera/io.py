@@ -11,7 +11,7 @@ import numpy as np
 import yaml
 
 from ..errors import ConfigError
-from ..files import Fields, atomic_write
+from ..files import Fields, atomic_write, shown
 from .model import CameraModel
 
 #: file suffixes OpenCV's FileStorage writes (and this module reads)
@@ -72,7 +72,7 @@ def _ros_numbers(f: Fields, key: str, n: int | None) -> np.ndarray:
     table = f.table(key, required=True)
     data = table.data.get("data")
     if not isinstance(data, list) or (n is not None and len(data) != n):
-        raise ConfigError(f"{table.name('data')} must be a list of {n or 'the'} numbers, got {data!r}")
+        raise ConfigError(f"{table.name('data')} must be a list of {n or 'the'} numbers, got {shown(data)}")
     return np.array(table.numbers("data", len(data)))
 
 

@@ -35,8 +35,8 @@ class CameraModel:
         if K.shape != (3, 3) or not np.all(np.isfinite(K)):
             raise ConfigError(f"camera matrix must be 3x3 finite numbers, got shape {K.shape}")
         fx, fy = K[0, 0], K[1, 1]
-        if not (0 < fx < 1e7 and 0 < fy < 1e7):
-            raise ConfigError(f"focal lengths must be positive and below 1e7 px, got fx={fx:g}, fy={fy:g}")
+        if not (1.0 <= fx < 1e7 and 1.0 <= fy < 1e7 and 0.05 <= fx / fy <= 20.0):
+            raise ConfigError(f"focal lengths must be 1-1e7 px and of similar size, got fx={fx:g}, fy={fy:g}")
         if K[2, 2] != 1.0 or K[1, 0] != 0.0 or K[2, 0] != 0.0 or K[2, 1] != 0.0:
             raise ConfigError(
                 "camera matrix must have the form [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got "

@@ -8,7 +8,7 @@ import sys
 import typer
 
 from . import bench, camera, joint, lab
-from .common import err, out
+from .common import err, one_line, out
 
 app = typer.Typer(
     add_completion=False,
@@ -24,9 +24,14 @@ bench.register(app)
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point; returns (and exits with) the exit code."""
+    import warnings
+
     import cv2
+    import numpy as np
 
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR - 1)  # our own messages say what failed
+    np.seterr(all="ignore")  # overflow in a malformed input is caught by the checks, not printed
+    warnings.simplefilter("ignore", RuntimeWarning)
     try:
         code = app(args=argv, prog_name="jointvision", standalone_mode=False)
     except typer.TyperException as exc:  # bad or missing options: one line, with where to look
@@ -36,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
             code = 0
         else:
             cmd = ctx.command_path if ctx is not None else "jointvision"
-            message = " ".join(exc.format_message().split())
+            message = one_line(" ".join(exc.format_message().split()))
             err.print(f"error: {message} (see '{cmd} --help')")
             code = getattr(exc, "exit_code", 2)
     except (typer.Abort, KeyboardInterrupt):

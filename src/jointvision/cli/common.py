@@ -20,15 +20,35 @@ err = Console(stderr=True, soft_wrap=True, markup=False, highlight=False)
 out = Console(soft_wrap=True, markup=False, highlight=False)
 
 
+#: longest error message printed, characters (a malformed file may hold anything)
+MAX_MESSAGE = 600
+
+
+def one_line(text: str) -> str:
+    """``text`` as one printable line of reasonable length."""
+    line = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
+    return line if len(line) <= MAX_MESSAGE else line[: MAX_MESSAGE - 3] + "..."
+
+
 def cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn the package's errors into one line on stderr and exit code 2."""
+    """Turn the package's errors, and the system's refusals to read or write a file, into one line on stderr
+    and exit code 2."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
         except JointVisionError as exc:
-            err.print(f"error: {exc}")
+            err.print(f"error: {one_line(str(exc))}")
+            raise typer.Exit(2) from None
+        except BrokenPipeError:  # the output was piped into a program that stopped reading: main() ends quietly
+            raise
+        except OSError as exc:  # a path too long, a file that vanished, a full disk, no permission
+            name = f"{exc.filename}: " if exc.filename else ""
+            err.print(f"error: {one_line(name + (exc.strerror or str(exc)))}")
+            raise typer.Exit(2) from None
+        except MemoryError:
+            err.print("error: out of memory (is an input far larger than it should be?)")
             raise typer.Exit(2) from None
         except KeyboardInterrupt:
             err.print("interrupted; everything written so far is kept")
@@ -36,7 +56,7 @@ def cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
         except (typer.Exit, typer.Abort):
             raise
         except Exception as exc:  # a bug: still one line, and what was written so far stays
-            err.print(f"internal error: {type(exc).__name__}: {exc}")
+            err.print(f"internal error: {type(exc).__name__}: {one_line(str(exc))}")
             raise typer.Exit(3) from None
 
     return wrapper
@@ -44,7 +64,7 @@ def cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def warn(notes: list[str]) -> None:
     for n in notes:
-        err.print(f"warning: {n}")
+        err.print(f"warning: {one_line(n)}")
 
 
 def camera_settings(resolution: str | None, fourcc: str | None, exposure: float | None,

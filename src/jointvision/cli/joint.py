@@ -136,9 +136,9 @@ class _Rate:
             self.times.pop(0)
 
     @property
-    def fps(self) -> float:
+    def text(self) -> str:
         span = self.times[-1] - self.times[0] if len(self.times) > 1 else 0.0
-        return (len(self.times) - 1) / span if span > 0 else float("nan")
+        return f"{(len(self.times) - 1) / span:5.1f}" if span > 0 else "    -"
 
 
 @cli_errors
@@ -183,14 +183,14 @@ def track_cmd(
             def on_row(row: TrackRow) -> None:
                 rate.add(row)
                 angle = f"{row.angle_deg:7.2f} deg" if row.has_angle else str(row.status)
-                update(row.frame + 1, f"{angle}  {rate.fps:5.1f} fps  latency {row.latency_ms:5.1f} ms")
+                update(row.frame + 1, f"{angle}  {rate.text} fps  latency {row.latency_ms:5.1f} ms")
 
             rows = workflows.track_file(inp, model, out_path, joint, overwrite, on_row)
     else:
         def on_row(row: TrackRow) -> None:
             rate.add(row)
             angle = f"{row.angle_deg:8.2f} deg" if row.has_angle else "       - deg"
-            out.print(f"frame {row.frame:>6}  t {row.t_s:8.3f} s  {angle}  {row.status:<16} {rate.fps:6.1f} fps  "
+            out.print(f"frame {row.frame:>6}  t {row.t_s:8.3f} s  {angle}  {row.status:<16} {rate.text:>6} fps  "
                       f"latency {row.latency_ms:6.1f} ms" + (f"  dropped {row.dropped_frames}"
                                                               if row.dropped_frames else ""))
 

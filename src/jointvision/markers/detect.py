@@ -160,11 +160,12 @@ class MarkerDetector:
                 x1, y1 = np.minimum(np.ceil(c.max(0)).astype(int) + pad + 1, (w, h))
                 crop = gray[y0:y1, x0:x1].astype(np.float32)
                 res = refine_corners_lines(crop, c, self.camera, search, origin=(x0, y0))
-                if res is not None:
+                if res is not None and np.all(np.isfinite(res[0])) and np.all(np.isfinite(res[1])):
                     cd, ci, rms = res
                     if np.max(np.linalg.norm(cd - c, axis=1)) < search:
                         out.append(MarkerDetection(i, cd, ci, rms))
                         continue
             ideal = self.camera.undistort_points(c) if self.camera is not None else c.copy()
-            out.append(MarkerDetection(i, c, ideal))
+            if np.all(np.isfinite(ideal)):  # a lens model that cannot undo its distortion here: no corners
+                out.append(MarkerDetection(i, c, ideal))
         return out

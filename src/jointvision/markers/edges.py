@@ -90,6 +90,8 @@ def refine_corners_lines(
     ideal = None
     rms_all = 0.0
     for p in range(passes):
+        if not np.all(np.isfinite(corners)):
+            return None
         side_len = np.mean(np.linalg.norm(corners - np.roll(corners, -1, 0), axis=1))
         search = min(search_px if p == 0 else min(search_px, 3.0) * 0.6, max(1.0, 0.18 * side_len))
         sides = _edge_points(gray, corners - origin, search)
