@@ -14,9 +14,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from jointvision.tendon.model import TendonGeometry, f_inverse_mm, g_inverse_mm  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.patches import Arc, Circle, Polygon  # noqa: E402
+
+from jointvision.tendon.model import TendonGeometry, f_inverse_mm, g_inverse_mm  # noqa: E402
 
 GEOM = TendonGeometry(l1_mm=5.0, l2_mm=7.0, diameter_mm=6.0)
 THETA_DEG = 30.0

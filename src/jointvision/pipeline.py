@@ -5,11 +5,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from .camera.model import CameraModel
 from .errors import ConfigError
+from .filters import FilterOutput
 from .io.sinks import TrackRow
 from .io.sources import Frame
 from .joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
@@ -17,6 +19,12 @@ from .joint.model import JointModel
 from .joint.status import Status
 from .markers.detect import DetectorSettings, MarkerDetection, MarkerDetector
 from .markers.dictionary import load_dictionary
+
+
+class AngleFilter(Protocol):
+    """What filters the angle over time (``filters.AngleKalman``, ``filters.OneEuro``)."""
+
+    def step(self, t_s: float, angle_deg: float | None, sigma_deg: float = ...) -> FilterOutput: ...
 
 
 @dataclass
@@ -82,11 +90,30 @@ def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: Join
     return row
 
 
+def apply_filter(row: TrackRow, angle_filter: AngleFilter) -> TrackRow:
+    """The row with the filtered angle: ``angle_deg`` and ``sigma_deg`` become the filter's, the per-frame angle
+    moves to ``angle_raw_deg``; a frame without a measurement is ``coasting`` (predicted) or ``stale``."""
+    out = angle_filter.step(row.t_s, row.angle_deg, row.sigma_deg)
+    row.angle_raw_deg, row.status_raw = row.angle_deg, str(row.status)
+    row.rate_deg_s = out.rate_deg_s
+    row.filter = "stale" if out.stale else "outlier" if out.outlier else "coasting" if out.coasting else "accepted"
+    if out.stale:
+        row.angle_deg, row.sigma_deg = None, out.sigma_deg
+        if row.status != Status.BAD_FRAME:
+            row.status = Status.STALE
+        return row
+    row.angle_deg, row.sigma_deg = out.angle_deg, out.sigma_deg
+    if out.coasting and row.status != Status.BAD_FRAME:
+        row.status = Status.COASTING
+    return row
+
+
 def track(
-    source: Iterable[Frame], tracker: Tracker, now: Callable[[], float] = time.monotonic
+    source: Iterable[Frame], tracker: Tracker, now: Callable[[], float] = time.monotonic,
+    angle_filter: AngleFilter | None = None,
 ) -> Iterator[tuple[Frame, JointEstimate | None, TrackRow]]:
     """Process every frame of ``source`` in order; yields (frame, estimate or None, row). ``now`` is the clock
-    of the frames' ``arrival_s`` (host monotonic).
+    of the frames' ``arrival_s`` (host monotonic); ``angle_filter`` (``filters``) smooths the angle over time.
 
     A frame whose size does not fit the camera (a resolution change mid-stream) is flagged ``bad_frame``."""
     for frame in source:
@@ -97,5 +124,9 @@ def track(
                 est = tracker.process(frame.image, frame.t_s)
             except ConfigError as exc:  # an image of another size than the camera's
                 frame.error = str(exc)
+        row = row_for(frame, est, 0.0, tracker.model)
+        if angle_filter is not None:
+            row = apply_filter(row, angle_filter)
         t1 = now()
-        yield frame, est, row_for(frame, est, (t1 - t0) * 1000.0, tracker.model, t1)
+        row.proc_ms, row.ready_time_s, row.latency_ms = (t1 - t0) * 1e3, t1, (t1 - frame.arrival_s) * 1e3
+        yield frame, est, row

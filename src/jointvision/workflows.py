@@ -23,7 +23,8 @@ from .camera.io import check_camera_path, load_camera, write_opencv_yaml, write_
 from .camera.model import CameraModel
 from .errors import ConfigError, MeasurementError
 from .files import Outputs, atomic_write, write_text_atomic
-from .io.sinks import CsvSink, TrackRow
+from .filters import make_filter
+from .io.sinks import FILTER_COLUMNS, CsvSink, TrackRow
 from .io.sources import (
     CameraCapture,
     CameraSettings,
@@ -256,14 +257,18 @@ def hinge(
 # --------------------------------------------------------------------------------------------- tracking
 def run_track(
     source: FrameSource, tracker: Tracker, out_path: Path | None = None, extra_columns: Sequence[str] = (),
-    on_row: Callable[[TrackRow], None] | None = None, keep_rows: bool = True,
+    on_row: Callable[[TrackRow], None] | None = None, keep_rows: bool = True, angle_filter: str = "none",
 ) -> list[TrackRow]:
     """Track every frame of ``source``; rows go to the CSV at ``out_path`` (flushed as they go) and to
-    ``on_row``. The first frame must fit the camera: a mismatch stops before any row is written."""
+    ``on_row``. The first frame must fit the camera: a mismatch stops before any row is written.
+    ``angle_filter``: 'kalman', 'one-euro' or 'none' (``filters``)."""
+    filt = make_filter(angle_filter)
+    if filt is not None:
+        extra_columns = [*FILTER_COLUMNS, *extra_columns]
     sink: CsvSink | None = None
     rows: list[TrackRow] = []
     try:
-        for _, _, row in track(_first_frame_checked(source, tracker.camera), tracker):
+        for _, _, row in track(_first_frame_checked(source, tracker.camera), tracker, angle_filter=filt):
             if sink is None and out_path is not None:
                 sink = CsvSink(out_path, list(extra_columns))
             if sink is not None:
@@ -283,15 +288,79 @@ def run_track(
 
 def track_file(
     inp: Input, model: JointModel, out_path: Path | None = None, joint_path: Path | None = None,
-    overwrite: bool = False, on_row: Callable[[TrackRow], None] | None = None,
+    overwrite: bool = False, on_row: Callable[[TrackRow], None] | None = None, angle_filter: str = "none",
 ) -> list[TrackRow]:
     """'jointvision track': the angle of every frame of the input, to a CSV when ``out_path`` is given."""
+    make_filter(angle_filter)  # a wrong name stops before any work
     if out_path is not None:
         outputs = Outputs(inp.files + [joint_path], overwrite)
         outputs.add(out_path)
         outputs.check()
     extra = ["true_angle_deg"] if inp.is_sim else []
-    return run_track(inp.source, Tracker(model, inp.camera), out_path, extra, on_row)
+    return run_track(inp.source, Tracker(model, inp.camera), out_path, extra, on_row, angle_filter=angle_filter)
+
+
+def smooth_file(csv_path: Path, out_path: Path, method: str = "rts", width_s: float = 0.1,
+                overwrite: bool = False) -> int:
+    """'jointvision smooth': a recording written by 'track' smoothed offline (every frame estimated from the
+    frames before and after it); the CSV comes back with ``angle_smoothed_deg`` and ``sigma_smoothed_deg``.
+    Returns the number of frames with a smoothed angle."""
+    import csv
+
+    from .files import check_number
+    from .filters import gaussian_smooth, rts_smooth
+
+    if method not in ("rts", "gaussian"):
+        raise ConfigError(f"--method must be rts or gaussian, got {method!r}")
+    check_number(width_s, "--width-s", lo=0.001, hi=60.0)
+    outputs = Outputs([csv_path], overwrite)
+    outputs.add(out_path)
+    outputs.check()
+    rows = read_track_csv(csv_path)
+    raw = "angle_raw_deg" if "angle_raw_deg" in rows[0] else "angle_deg"
+
+    def col(name: str) -> np.ndarray:
+        vals = []
+        for r in rows:
+            try:
+                vals.append(float(r.get(name) or "nan"))
+            except ValueError:
+                vals.append(math.nan)
+        return np.array(vals)
+
+    t = col("t_s")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+        raise ConfigError(f"{csv_path}: column t_s must hold increasing time stamps")
+    fn = rts_smooth if method == "rts" else gaussian_smooth
+    res = fn(t, col(raw), col("sigma_deg")) if method == "rts" else fn(t, col(raw), col("sigma_deg"), width_s)
+    fields = list(rows[0]) + [c for c in ("angle_smoothed_deg", "sigma_smoothed_deg") if c not in rows[0]]
+
+    def write(p: Path) -> None:
+        with p.open("w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=fields, lineterminator="\n")
+            w.writeheader()
+            for r, a, sg in zip(rows, res.angle_deg, res.sigma_deg, strict=True):
+                w.writerow({**r, "angle_smoothed_deg": "" if not math.isfinite(a) else f"{a:.6g}",
+                            "sigma_smoothed_deg": "" if not math.isfinite(sg) else f"{sg:.6g}"})
+
+    atomic_write(out_path, write)
+    return int(np.isfinite(res.angle_deg).sum())
+
+
+def read_track_csv(path: Path) -> list[dict[str, str]]:
+    """The rows of a CSV written by 'track' (ConfigError when it is not one)."""
+    import csv
+
+    if not Path(path).is_file():
+        raise ConfigError(f"track CSV {path} does not exist")
+    try:
+        with Path(path).open(newline="", encoding="utf-8", errors="replace") as fh:
+            rows = list(csv.DictReader(fh))
+    except csv.Error as exc:
+        raise ConfigError(f"{path}: not a readable CSV ({exc})") from None
+    if not rows or not {"t_s", "angle_deg", "sigma_deg"} <= set(rows[0]):
+        raise ConfigError(f"{path}: not a CSV written by 'jointvision track' (needs t_s, angle_deg, sigma_deg)")
+    return rows
 
 
 @dataclass

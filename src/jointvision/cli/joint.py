@@ -45,7 +45,23 @@ def register(app: typer.Typer) -> None:
     app.command()(zero)
     app.command()(hinge)
     app.command("track")(track_cmd)
+    app.command()(smooth)
     app.command()(demo)
+
+
+@cli_errors
+def smooth(
+    csv_path: Annotated[Path, typer.Argument(help="CSV written by 'jointvision track'.")],
+    out_path: Annotated[Path, typer.Option("--out", help="CSV to write: the input with the smoothed angle.")] = Path(
+        "smoothed.csv"),
+    method: Annotated[str, typer.Option("--method", help="rts (Rauch-Tung-Striebel) or gaussian (kernel).")] = "rts",
+    width_s: Annotated[float, typer.Option("--width-s", help="gaussian: the kernel's 1-sigma width, s.")] = 0.1,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Smooth a recording offline: every frame's angle estimated from the frames before and after it (weighted by
+    each frame's sigma_deg); adds angle_smoothed_deg and sigma_smoothed_deg."""
+    n = workflows.smooth_file(csv_path, out_path, method, width_s, overwrite)
+    out.print(f"{n} frames smoothed ({method}) -> {out_path}")
 
 
 @cli_errors
@@ -163,9 +179,12 @@ def track_cmd(
     fourcc: FourccOpt = None,
     exposure: ExposureOpt = None,
     autofocus: AutofocusOpt = None,
+    angle_filter: Annotated[str, typer.Option(
+        "--filter", help="Filter the angle over time: kalman (uses each frame's sigma), one-euro, or none.")] = "none",
 ) -> None:
     """Track the joint angle in SOURCE; write a CSV with --out, else print a line per frame (angle, status,
-    frame rate and latency)."""
+    frame rate and latency). With --filter, angle_deg and sigma_deg are the filtered ones and the per-frame
+    angle is in angle_raw_deg."""
     model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
                                         marker_mm=marker_mm, axis=axis)
     warn(notes)
@@ -185,7 +204,7 @@ def track_cmd(
                 angle = f"{row.angle_deg:7.2f} deg" if row.has_angle else str(row.status)
                 update(row.frame + 1, f"{angle}  {rate.text} fps  latency {row.latency_ms:5.1f} ms")
 
-            rows = workflows.track_file(inp, model, out_path, joint, overwrite, on_row)
+            rows = workflows.track_file(inp, model, out_path, joint, overwrite, on_row, angle_filter)
     else:
         def on_row(row: TrackRow) -> None:
             rate.add(row)
@@ -194,7 +213,7 @@ def track_cmd(
                       f"latency {row.latency_ms:6.1f} ms" + (f"  dropped {row.dropped_frames}"
                                                               if row.dropped_frames else ""))
 
-        rows = workflows.track_file(inp, model, None, joint, overwrite, on_row)
+        rows = workflows.track_file(inp, model, None, joint, overwrite, on_row, angle_filter)
     bad = [r for r in rows if r.status == "bad_frame"]
     if bad:
         err.print(f"warning: {len(bad)} of {len(rows)} frames could not be processed "

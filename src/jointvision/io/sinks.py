@@ -38,6 +38,8 @@ CSV_COLUMNS = [
     "latency_ms",
     "dropped_frames",
 ]
+#: columns of a filtered track (``--filter``)
+FILTER_COLUMNS = ["angle_raw_deg", "status_raw", "rate_deg_s", "filter"]
 #: time stamps, written with microseconds whatever their size
 TIME_COLUMNS = {"t_s", "capture_time_s", "ready_time_s"}
 #: columns written only when the source knows them
@@ -68,6 +70,10 @@ class TrackRow:
     ready_time_s: float = _NAN  # host monotonic clock, when its angle was ready
     latency_ms: float = _NAN
     dropped_frames: int = 0
+    angle_raw_deg: float | None = None  # filtered tracks: the per-frame angle
+    status_raw: str = ""  # filtered tracks: the per-frame status
+    rate_deg_s: float = _NAN  # filtered tracks: the angle's rate of change
+    filter: str = ""  # filtered tracks: accepted, outlier, coasting or stale
     true_angle_deg: float | None = None
 
     @property

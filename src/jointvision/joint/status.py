@@ -16,6 +16,8 @@ class Status(StrEnum):
     OUT_OF_LIMITS = "out_of_limits"
     HELD_PROXIMAL = "held_proximal"
     BAD_FRAME = "bad_frame"
+    COASTING = "coasting"  # filtered: no measurement this frame, the angle predicted from the ones before
+    STALE = "stale"  # filtered: no measurement for longer than the filter trusts its prediction
 
     @property
     def has_angle(self) -> bool:
@@ -24,4 +26,4 @@ class Status(StrEnum):
 
 
 #: statuses whose angle a controller may use
-ANGLE_STATUSES = frozenset({Status.OK, Status.OUT_OF_LIMITS, Status.HELD_PROXIMAL})
+ANGLE_STATUSES = frozenset({Status.OK, Status.OUT_OF_LIMITS, Status.HELD_PROXIMAL, Status.COASTING})
