@@ -398,3 +398,88 @@ class TestLinesPage:
         s.sendall(b"POST /angle HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 100\r\n\r\n[1,")
         s.close()
         assert self._request(srv)[0] == 200  # still serving
+
+
+class TestHostileInputs:
+    """Inputs no camera makes: still one line each (found by generating many malformed inputs)."""
+
+    def test_huge_axis_components(self, lab, tmp_path, capsys):
+        joint = tmp_path / "j.toml"
+        joint.write_text("axis = [1e308, 1e308, 0.0]\n[zero]\nrotvec_deg = [0.0, 0.0, 0.0]\n")
+        code, _, err = run(capsys, "track", lab / "imgs", "--camera", lab / "camera.yaml", "--joint", joint,
+                           "--frames", "1")
+        assert code == 0, err  # the direction (1, 1, 0) / sqrt 2 is a direction
+
+    @pytest.mark.parametrize("source", ["²", "x" * 300 + ".avi", "a\nb"])
+    def test_strange_sources(self, lab, capsys, source):
+        code, _, err = run(capsys, "track", source, "--camera", lab / "camera.yaml")
+        assert_one_line(code, err, "")
+
+    def test_file_name_too_long(self, lab, capsys):
+        code, _, err = run(capsys, "track", lab / "imgs", "--camera", "x" * 300 + ".yaml")
+        assert_one_line(code, err, "")
+
+    def test_negative_seed(self, capsys):
+        code, _, err = run(capsys, "track", "sim", "--sim-seed", "-1")
+        assert_one_line(code, err, "--sim-seed")
+
+    def test_csv_field_too_long(self, tmp_path, capsys):
+        (tmp_path / "em.csv").write_text("t_s,frame,port,q0,qx,qy,qz,x_mm,y_mm,z_mm,quality\n0,0,1,1,0,0,0,0,0,0,"
+                                         + "9" * 200_000 + "\n")
+        _vision(tmp_path / "v.csv", np.arange(0, 2, 0.1))
+        code, _, err = run(capsys, "analyze", "continuous", "--vision", tmp_path / "v.csv", "--em",
+                           tmp_path / "em.csv", "--out", tmp_path / "r")
+        assert_one_line(code, err, "not a readable CSV")
+
+    @pytest.mark.parametrize("body", ['<line x1="abc" y1="0" x2="1" y2="1"/>', '<g transform="translate()">'
+                                      '<path d="M0,0 L1,1"/></g>', '<path d="M 0 0 1"/>',
+                                      "<g>" * 3000 + "</g>" * 3000, "not svg at all"])
+    def test_malformed_svg(self, tmp_path, capsys, body):
+        from jointvision.validation.drawn import svg_angle_deg
+
+        p = tmp_path / "a.svg"
+        p.write_text(f'<svg xmlns="http://www.w3.org/2000/svg">{body}</svg>')
+        with pytest.raises(ConfigError):
+            svg_angle_deg(p)
+
+    def test_image_claiming_a_huge_size_is_flagged(self, lab, tmp_path, capsys):
+        import struct
+        import zlib
+
+        folder = tmp_path / "imgs"
+        folder.mkdir()
+        (folder / "a.png").write_bytes((lab / "imgs" / "f0.png").read_bytes())
+        ihdr = struct.pack(">IIBBBBB", 50000, 50000, 8, 0, 0, 0, 0)
+        chunk = b"IHDR" + ihdr
+        (folder / "b.png").write_bytes(b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + chunk
+                                       + struct.pack(">I", zlib.crc32(chunk)))
+        code, _, err = run(capsys, "track", folder, "--camera", lab / "camera.yaml", "--joint", lab / "joint.toml",
+                           "--out", tmp_path / "a.csv")
+        assert code == 0, err
+        with open(tmp_path / "a.csv") as fh:
+            rows = list(csv.DictReader(fh))
+        assert rows[1]["status"] == "bad_frame" and rows[1]["error"]
+
+    @pytest.mark.parametrize("out", [".", "/", ""])
+    def test_output_that_is_no_file_name(self, tmp_path, capsys, out):
+        code, _, err = run(capsys, "board", "--out", out)
+        assert_one_line(code, err, "not a file name")
+
+    def test_dictionary_file_is_an_input(self, lab, tmp_path, capsys, data_dir):
+        d = tmp_path / "d.yml"
+        d.write_bytes((data_dir / "tutorial_dict.yml").read_bytes())
+        before = d.read_bytes()
+        code, _, err = run(capsys, "track", "sim", "--frames", "1", "--dictionary", d, "--proximal-id", "0",
+                           "--distal-id", "1", "--out", d, "--overwrite")
+        assert_one_line(code, err, "is one of the inputs")
+        assert d.read_bytes() == before
+
+    def test_tiny_board_markers(self, tmp_path, capsys):
+        code, _, err = run(capsys, "board", "--marker-mm", "0.01", "--out", tmp_path / "b.pdf")
+        assert_one_line(code, err, "at least a tenth")
+
+    def test_demo_keeps_files_it_did_not_write(self, tmp_path, capsys):
+        (tmp_path / "angles.csv").write_text("my measurements\n")
+        code, _, err = run(capsys, "demo", "--out-dir", tmp_path, "--duration-s", "0.5")
+        assert_one_line(code, err, "not written by this command")
+        assert (tmp_path / "angles.csv").read_text() == "my measurements\n"

@@ -180,10 +180,13 @@ class BenchRow:
 
 def run_bench(
     out_dir: Path, resolutions: list[str], codecs: list[str], frames: int = 90, repeats: int = 3,
-    naive: bool = True, on_result: Callable[[BenchRow], None] | None = None,
+    naive: bool = True, on_result: Callable[[BenchRow], None] | None = None, overwrite: bool = False,
 ) -> list[BenchRow]:
     """Render, write and time every resolution and codec (median of ``repeats`` runs of each reader)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+    from .workflows import _claim_folder
+
+    _claim_folder(out_dir, ".jointvision-bench",
+                  [f"{r}_{c}.{e}" for r in resolutions for c in codecs for e in ("avi", "mp4", "csv")], overwrite)
     model = JointModel()
     rows = []
     for res in resolutions:

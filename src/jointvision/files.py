@@ -182,9 +182,12 @@ def write_text_atomic(path: str | Path, text: str) -> None:
 
 
 def _same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (the same inode, or the same place once resolved)."""
     try:
-        return a.exists() and b.exists() and os.path.samefile(a, b)
-    except OSError:
+        if a.exists() and b.exists() and os.path.samefile(a, b):
+            return True
+        return a.resolve() == b.resolve()
+    except (OSError, RuntimeError, ValueError):  # a symlink loop, a name too long, a NUL byte
         return False
 
 
@@ -206,6 +209,8 @@ class Outputs:
 
     def add(self, path: str | Path, in_place: bool = False) -> Path:
         p = Path(path)
+        if p.name in ("", ".", "..") or str(path).endswith(("/", os.sep)):
+            raise ConfigError(f"output {str(path)!r} is not a file name: give a file, e.g. --out result.csv")
         self.paths.append(p)
         if in_place:
             self._in_place.add(p)
@@ -218,7 +223,7 @@ class Outputs:
                 raise ConfigError(f"output {p} is a folder: give a file name")
             if p not in self._in_place:
                 for q in self.inputs:
-                    if _same_file(p, q) or p.resolve() == q.resolve():
+                    if _same_file(p, q):
                         raise ConfigError(f"output {p} is one of the inputs: choose another --out")
                 if p.exists() and not self.overwrite:
                     raise ConfigError(f"output {p} exists: give --overwrite to replace it, or another --out")

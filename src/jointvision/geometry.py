@@ -43,13 +43,17 @@ def check_rotation(R: np.ndarray, tolerance: float = 1e-6) -> np.ndarray:
 
 def check_axis(axis: Sequence[float] | np.ndarray) -> np.ndarray:
     """Return ``axis`` normalised to a unit (3,) vector, or raise ``ValueError`` if it is not a direction."""
-    a = np.asarray(axis, dtype=np.float64).reshape(-1)
+    try:
+        a = np.asarray(axis, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"axis must be three finite numbers, got {reprlib.repr(axis)}") from None
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ValueError(f"axis must be three finite numbers, got {reprlib.repr(axis)}")
-    n = np.linalg.norm(a)
-    if n < 1e-9:
+    big = float(np.abs(a).max())
+    if big < 1e-12:
         raise ValueError(f"axis {reprlib.repr(axis)} has zero length: it is not a direction")
-    return a / n
+    a = a / big  # no overflow in the norm of huge components
+    return a / np.linalg.norm(a)
 
 
 def parse_axis(text: str) -> np.ndarray:

@@ -130,6 +130,7 @@ def open_input(
         src = open_source(spec, fps, camera_settings)
     if camera_path is not None:
         files.append(Path(camera_path))
+    files += _existing_files([model.dictionary])
     kind = {SimSource: "sim", CameraCapture: "camera", ImageFiles: "files"}.get(type(src), "video")
     granted = src.granted() if isinstance(src, CameraCapture) else {}
     if isinstance(src, ImageFiles):
@@ -142,6 +143,18 @@ def open_input(
     if frames is not None:
         src = FirstFrames(src, frames)
     return Input(src, cam, files, notes, kind, granted)
+
+
+def _existing_files(names: Iterable[str]) -> list[Path]:
+    """Those of ``names`` that are files (a dictionary given as a file, not by name)."""
+    found = []
+    for n in names:
+        try:
+            if Path(n).is_file():
+                found.append(Path(n))
+        except (OSError, ValueError):
+            pass
+    return found
 
 
 def _first_frame_checked(source: Iterable[Frame], camera: CameraModel) -> Iterator[Frame]:
@@ -363,6 +376,26 @@ def read_track_csv(path: Path) -> list[dict[str, str]]:
     return rows
 
 
+DEMO_STAMP = ".jointvision-demo"
+
+
+def _claim_folder(folder: Path, stamp: str, names: Sequence[str], overwrite: bool = False) -> None:
+    """A folder a command fills with its own files: refused when it holds any of ``names`` that this command
+    did not write (no ``stamp`` file in it) unless ``overwrite``; the stamp is left for the next run."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot write the folder {folder}: {exc.strerror}") from None
+    if not folder.is_dir():
+        raise ConfigError(f"{folder} is not a folder")
+    if not (folder / stamp).exists() and not overwrite:
+        taken = [n for n in names if (folder / n).exists()]
+        if taken:
+            raise ConfigError(f"{folder} holds {', '.join(taken)} not written by this command: give another folder "
+                              "or --overwrite")
+    write_text_atomic(folder / stamp, "written by jointvision; its files here may be replaced by the next run\n")
+
+
 @dataclass
 class DemoResult:
     joint_path: Path
@@ -383,6 +416,7 @@ def demo(
 
     model, _ = JointModel().with_overrides(axis=axis)
     ax = sim_axis(model)
+    _claim_folder(out_dir, DEMO_STAMP, ["joint.toml", "angles.csv", "angles.png"])
     zsrc = SimSource(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15), ax, scene, seed)
     hsrc = SimSource(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2), ax, scene,
                      seed + 2)
@@ -501,6 +535,11 @@ def calibrate_camera(
     return CameraCalibration(res, report, list(paths.values()))
 
 
+def _file_name(path: Path) -> None:
+    if Path(path).name in ("", ".", "..") or str(path).endswith("/"):
+        raise ConfigError(f"output {str(path)!r} is not a file name: give a file, e.g. --out board.pdf")
+
+
 def board_files(spec: BoardSpec, out_path: Path, page: str = "A4", dpi: int = 300,
                 overwrite: bool = False) -> list[Path]:
     """'jointvision board': the board as vector PDF (exact mm, scale bar, parameters), SVG, PNG at ``dpi`` and
@@ -510,9 +549,10 @@ def board_files(spec: BoardSpec, out_path: Path, page: str = "A4", dpi: int = 30
     from .printing.raster import write_png
     from .printing.svg import svg_string
 
+    _file_name(out_path)
     stem = out_path.with_suffix("")
     paths = [out_path.with_suffix(".pdf"), Path(f"{stem}.svg"), Path(f"{stem}.png"), Path(f"{stem}.toml")]
-    outputs = Outputs((), overwrite)
+    outputs = Outputs(_existing_files([spec.dictionary]), overwrite)
     for p in paths:
         outputs.add(p)
     outputs.check()
@@ -537,9 +577,10 @@ def marker_files(dictionary: str, ids: Sequence[int], marker_mm: float, platform
     d = load_dictionary(dictionary)
     for i in ids:
         d.check_id(i)
+    _file_name(out_path)
     pdf = out_path.with_suffix(".pdf")
     pngs = {i: Path(f"{out_path.with_suffix('')}_id{i}.png") for i in ids}
-    outputs = Outputs((), overwrite)
+    outputs = Outputs(_existing_files([dictionary]), overwrite)
     for p in [pdf, *pngs.values()]:
         outputs.add(p)
     outputs.check()
@@ -635,9 +676,12 @@ def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **opt
     ``out_dir``, with the simulated truth beside them."""
     from .sim import experiment
 
-    names = {"discrete": ["protocol.csv", "vision.csv", "em.csv", "tendon.toml", "truth.csv"],
+    names = {"discrete": ["protocol.csv", "vision.csv", "em.csv", "tendon.toml", "truth.csv", "svg"],
              "continuous": ["vision.csv", "em.csv"]}[kind]
-    _report_outputs(out_dir, names, (), overwrite)
+    if not overwrite and out_dir.is_dir() and any((out_dir / n).exists() for n in names):
+        taken = [n for n in names if (out_dir / n).exists()]
+        raise ConfigError(f"{out_dir} holds {', '.join(taken)}: give --overwrite to replace them, or another --out")
+    _report_outputs(out_dir, [n for n in names if n != "svg"], (), True)
     if kind == "discrete":
         return experiment.simulate_discrete(out_dir, **options)
     return experiment.simulate_continuous(out_dir, **options)

@@ -43,10 +43,10 @@ class BoardSpec:
         if not (isinstance(self.square_mm, int | float) and 0.1 <= self.square_mm <= 2000):
             raise ConfigError(f"square size must be 0.1-2000 mm, got {self.square_mm!r} mm")
         if self.kind == "charuco" and not (
-            isinstance(self.marker_mm, int | float) and 0 < self.marker_mm < self.square_mm
+            isinstance(self.marker_mm, int | float) and 0.1 * self.square_mm <= self.marker_mm < self.square_mm
         ):
             raise ConfigError(
-                f"marker size must be positive and smaller than the square ({self.marker_mm} mm vs "
+                f"marker size must be smaller than the square and at least a tenth of it ({self.marker_mm} mm vs "
                 f"{self.square_mm} mm)"
             )
 

@@ -132,12 +132,15 @@ def write_opencv_yaml(camera: CameraModel, path: str | Path) -> None:
     check_camera_path(path)
 
     def write(tmp: Path) -> None:
-        fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
-        fs.write("image_width", camera.width)
-        fs.write("image_height", camera.height)
-        fs.write("camera_matrix", np.array(camera.K))
-        fs.write("distortion_coefficients", np.array(camera.dist).reshape(1, -1))
-        fs.release()
+        try:
+            fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
+            fs.write("image_width", camera.width)
+            fs.write("image_height", camera.height)
+            fs.write("camera_matrix", np.array(camera.K))
+            fs.write("distortion_coefficients", np.array(camera.dist).reshape(1, -1))
+            fs.release()
+        except cv2.error:
+            raise ConfigError(f"cannot write the camera file {path} (OpenCV refused the name)") from None
 
     atomic_write(path, write)
 

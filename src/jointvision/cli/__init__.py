@@ -24,12 +24,16 @@ bench.register(app)
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point; returns (and exits with) the exit code."""
+    import os
     import warnings
 
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # our own messages say what failed
+    import av
     import cv2
     import numpy as np
 
-    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR - 1)  # our own messages say what failed
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    av.logging.set_level(None)
     np.seterr(all="ignore")  # overflow in a malformed input is caught by the checks, not printed
     warnings.simplefilter("ignore", RuntimeWarning)
     try:

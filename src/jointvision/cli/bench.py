@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from .common import cli_errors, out
+from .common import OverwriteOpt, cli_errors, out
 
 
 def register(app: typer.Typer) -> None:
@@ -26,6 +26,7 @@ def bench(
     naive: Annotated[bool, typer.Option("--naive/--no-naive", help="Also time the reference work's pipeline.")] = True,
     live: Annotated[bool, typer.Option("--live/--no-live", help="Also the latency of a simulated camera.")] = True,
     out_dir: Annotated[Path | None, typer.Option("--out-dir", help="Keep the videos and CSVs here.")] = None,
+    overwrite: OverwriteOpt = False,
 ) -> None:
     """Render 4K, 1080p and 640x480 sequences of the simulated joint, write them as MJPEG and H.264, and print
     for each the frame rate of OpenCV merely reading the file, of the reference work's naive pipeline
@@ -52,7 +53,7 @@ def bench(
                   f"{s['refine']:6.1f} {s['estimate']:8.1f} {s['write']:5.2f}")
 
     with tempfile.TemporaryDirectory() as tmp:
-        run_bench(out_dir or Path(tmp), res, cod, frames, repeats, naive, show)
+        run_bench(out_dir or Path(tmp), res, cod, frames, repeats, naive, show, overwrite)
     out.print("fps: frames per second (median of the runs); x read: jointvision / OpenCV read-only, "
               "x naive: jointvision / naive pipeline; read and decode run on the reader thread beside the rest")
     out.print("targets: 4k mjpeg >= 1.5x read and >= 3x naive; 1080p mjpeg >= 1.5x read; 4k h264 >= 1.0x read")

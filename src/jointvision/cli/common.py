@@ -150,7 +150,7 @@ FpsOpt = Annotated[float | None, typer.Option("--fps", help="Frame rate of an im
 SimMotionOpt = Annotated[str, typer.Option("--sim-motion", help="sim source: 'smooth' or 'sweep'.")]
 SimSceneOpt = Annotated[str, typer.Option("--sim-scene", help=f"sim source: {', '.join(SCENES)}.")]
 SimDurOpt = Annotated[float, typer.Option("--sim-duration-s", help="sim source: length of the smooth motion, s.")]
-SimSeedOpt = Annotated[int, typer.Option("--sim-seed", help="sim source: random seed.")]
+SimSeedOpt = Annotated[int, typer.Option("--sim-seed", help="sim source: random seed.", min=0, max=2**63 - 1)]
 FramesOpt = Annotated[
     int | None,
     typer.Option("--frames", help="Use only the first N frames (a live camera: 'zero' and 'hinge' take 60).", min=1),

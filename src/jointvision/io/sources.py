@@ -93,14 +93,19 @@ class ImageFiles:
         return len(self.paths)
 
     def __iter__(self) -> Iterator[Frame]:
+        from .jpeg import read_gray
+
         for i, path in enumerate(self.paths):
             t = i / self.fps if self.fps else float(i)
-            img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
-            if img is None:
-                why = "missing" if not path.is_file() else "unreadable or corrupt image"
+            r0 = time.perf_counter()
+            try:
+                img = read_gray(path)
+            except (ValueError, OSError) as exc:
+                why = "missing" if not path.is_file() else (
+                    str(exc) if isinstance(exc, ValueError) else f"cannot be read ({exc.strerror or exc})")
                 yield Frame(None, t, i, str(path), error=why)
                 continue
-            yield Frame(_to_gray8(img), t, i, str(path))
+            yield Frame(img, t, i, str(path), decode_ms=(time.perf_counter() - r0) * 1e3)
 
     def close(self) -> None:
         pass
@@ -122,7 +127,7 @@ class VideoFile:
         self.path = Path(path)
         if not self.path.is_file():
             raise SourceError(f"video file {self.path} does not exist")
-        self._cap = cv2.VideoCapture(str(self.path))
+        self._cap = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG)  # (the built-in AVI reader prints to stderr)
         ok, first = self._cap.read() if self._cap.isOpened() else (False, None)
         if not ok or first is None:
             self._cap.release()
@@ -513,7 +518,7 @@ def open_source(spec: str, fps: float | None = None, camera: CameraSettings | No
     fps = check_fps(fps)
     if s.lower() == "sim":
         return SimSource(**sim_options)
-    if s.isdigit():
+    if s.isascii() and s.isdigit():
         index = int(s)
         if index > MAX_CAMERA_INDEX:
             raise SourceError(f"camera index {s} is out of range (0..{MAX_CAMERA_INDEX})")

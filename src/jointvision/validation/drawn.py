@@ -7,10 +7,8 @@ import base64
 import csv
 import json
 import math
-import re
 import threading
 import time
-import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -18,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..files import check_writable
+from ..files import check_writable, shown
 
 
 def lines_angle_deg(points: Sequence[float]) -> float:
@@ -188,86 +186,29 @@ def serve_lines_page(rec: LinesRecorder, port: int, announce: Callable[[str], No
         server.shutdown()
 
 
-_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-
-
-def _transform(text: str | None) -> np.ndarray:
-    M = np.eye(3)
-    for name, args in re.findall(r"(\w+)\s*\(([^)]*)\)", text or ""):
-        v = [float(x) for x in re.findall(_NUM, args)]
-        if name == "translate":
-            T = np.array([[1, 0, v[0]], [0, 1, v[1] if len(v) > 1 else 0], [0, 0, 1]])
-        elif name == "scale":
-            T = np.diag([v[0], v[1] if len(v) > 1 else v[0], 1])
-        elif name == "rotate":
-            c, s = math.cos(math.radians(v[0])), math.sin(math.radians(v[0]))
-            T = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-            if len(v) == 3:
-                T = _transform(f"translate({v[1]},{v[2]})") @ T @ _transform(f"translate({-v[1]},{-v[2]})")
-        elif name == "matrix":
-            T = np.array([[v[0], v[2], v[4]], [v[1], v[3], v[5]], [0, 0, 1]])
-        else:
-            continue
-        M = M @ T
-    return M
-
-
-def _path_ends(d: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """First and last point of a path made of move/line commands (absolute or relative, as Inkscape writes)."""
-    tokens = re.findall(rf"[MmLlHhVvZz]|{_NUM}", d)
-    pts, cur, cmd, i = [], np.zeros(2), "M", 0
-    while i < len(tokens):
-        tk = tokens[i]
-        if tk.isalpha():
-            cmd = tk
-            i += 1
-            continue
-        if cmd in "MmLl":
-            xy = np.array([float(tokens[i]), float(tokens[i + 1])])
-            cur = cur + xy if cmd.islower() else xy
-            pts.append(cur.copy())
-            i += 2
-            if cmd == "M":
-                cmd = "L"
-            elif cmd == "m":
-                cmd = "l"
-        elif cmd in "Hh":
-            cur = np.array([float(tokens[i]) + (cur[0] if cmd == "h" else 0), cur[1]])
-            pts.append(cur.copy())
-            i += 1
-        elif cmd in "Vv":
-            cur = np.array([cur[0], float(tokens[i]) + (cur[1] if cmd == "v" else 0)])
-            pts.append(cur.copy())
-            i += 1
-        else:
-            return None
-    return (pts[0], pts[-1]) if len(pts) >= 2 else None
-
-
 def svg_lines(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Straight lines drawn in an SVG (``line`` elements and move/line ``path`` elements), in document order,
-    as (start, end) points in the document's user units, with all group transforms applied."""
+    """Lines drawn in an SVG (``line`` elements and ``path`` elements, straight or curved: a path counts from its
+    first to its last point), in document order, as (start, end) points with every transform applied, read by
+    svgelements."""
+    import svgelements
+
     try:
-        root = ET.parse(str(path)).getroot()
-    except (ET.ParseError, OSError) as exc:
-        raise ConfigError(f"{path}: not a readable SVG ({exc})") from None
-    out: list[tuple[np.ndarray, np.ndarray]] = []
-
-    def walk(el: ET.Element, M: np.ndarray) -> None:
-        M = M @ _transform(el.get("transform"))
-        tag = el.tag.split("}")[-1]
-        ends = None
-        if tag == "line":
-            ends = (np.array([float(el.get("x1", 0)), float(el.get("y1", 0))]),
-                    np.array([float(el.get("x2", 0)), float(el.get("y2", 0))]))
-        elif tag == "path" and el.get("d"):
-            ends = _path_ends(el.get("d", ""))
-        if ends is not None:
-            out.append(((M @ np.append(ends[0], 1.0))[:2], (M @ np.append(ends[1], 1.0))[:2]))
-        for child in el:
-            walk(child, M)
-
-    walk(root, np.eye(3))
+        doc = svgelements.SVG.parse(str(path), reify=True)
+        out: list[tuple[np.ndarray, np.ndarray]] = []
+        for el in doc.elements():
+            if isinstance(el, svgelements.SimpleLine):
+                ends = ((el.x1, el.y1), (el.x2, el.y2))
+            elif isinstance(el, svgelements.Path) and len(el) and el.first_point is not None:
+                ends = ((el.first_point.x, el.first_point.y), (el.current_point.x, el.current_point.y))
+            else:
+                continue
+            a, b = np.array(ends[0], float), np.array(ends[1], float)
+            if np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
+                out.append((a, b))
+    except (OSError, RecursionError, MemoryError) as exc:
+        raise ConfigError(f"{path}: not a readable SVG ({type(exc).__name__})") from None
+    except Exception as exc:  # noqa: BLE001 - the SVG parser raises many kinds for malformed files
+        raise ConfigError(f"{path}: not a readable SVG ({shown(str(exc))})") from None
     return out
 
 

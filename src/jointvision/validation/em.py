@@ -60,12 +60,17 @@ def read_em_csv(path: str | Path, fps: float = 40.0) -> EmRecording:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"EM recording {path} does not exist")
-    with path.open(newline="", encoding="utf-8", errors="replace") as fh:
-        rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r)]
+    try:
+        with path.open(newline="", encoding="utf-8", errors="replace") as fh:
+            rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r)]
+    except csv.Error as exc:
+        raise ConfigError(f"{path}: not a readable CSV ({exc})") from None
     if len(rows) < 2:
         raise ConfigError(f"{path}: empty EM recording")
     header = [h.strip().lower() for h in rows[0]]
-    body = rows[1:]
+    body = [r for r in rows[1:] if len(r) >= len(header)]  # a cut or damaged line is left out
+    if not body:
+        raise ConfigError(f"{path}: no complete line of samples (each needs {len(header)} columns)")
     if "port" in header and header.count("q0") == 1:  # long format: one row per tool and sample
         return _read_long(path, header, body, fps)
     groups = [i for i, h in enumerate(header) if h == "q0"]

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..files import shown
 from ..tendon.fit import CalibratedModel, LinearFit, fit_line
 from ..tendon.model import TendonJoint
 from .drawn import svg_angle_deg
@@ -27,7 +28,7 @@ def _read_csv(path: Path, what: str, required: tuple[str, ...]) -> list[dict[str
     try:
         with path.open(newline="", encoding="utf-8", errors="replace") as fh:
             rows = list(csv.DictReader(fh))
-    except (OSError, csv.Error) as exc:
+    except (OSError, csv.Error, UnicodeError) as exc:
         raise ConfigError(f"{what} {path} cannot be read ({exc})") from None
     if not rows:
         raise ConfigError(f"{what} {path} is empty")
@@ -87,7 +88,14 @@ def read_protocol(path: str | Path) -> list[dict[str, object]]:
 def read_vision(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(t_s, angle_deg) of a CSV written by 'jointvision track' (frames without an angle are NaN)."""
     rows = _read_csv(Path(path), "vision CSV", ("t_s", "angle_deg"))
-    return np.array([_f(r["t_s"]) for r in rows]), np.array([_f(r["angle_deg"]) for r in rows])
+    t = np.array([_f(r["t_s"]) for r in rows])
+    a = np.array([_f(r["angle_deg"]) for r in rows])
+    good = np.isfinite(t)
+    back = np.flatnonzero(np.diff(t[good]) < 0)
+    if back.size:
+        line = int(np.flatnonzero(good)[back[0] + 1]) + 2
+        raise ConfigError(f"{path}: t_s goes back in time at line {line}: not one recording of 'jointvision track'")
+    return t, a
 
 
 @dataclass
@@ -103,8 +111,11 @@ class DiscreteResult:
 
 def _inside(folder: Path, relative: str) -> Path:
     """``folder / relative``, refused when it leads out of ``folder`` (an absolute path, '..')."""
-    base = Path(folder).resolve()
-    path = (base / relative).resolve()
+    try:
+        base = Path(folder).resolve()
+        path = (base / relative).resolve()
+    except (OSError, RuntimeError, ValueError):  # a NUL byte, a symlink loop
+        raise ConfigError(f"the protocol's svg path {shown(relative)} cannot be a file name") from None
     if not path.is_relative_to(base):
         raise ConfigError(f"the protocol's svg path {relative!r} leads outside --svg-dir {folder}")
     return path

@@ -100,10 +100,15 @@ def estimate_lag(
     if grid_s is None:
         dts = [np.median(np.diff(np.sort(t[f]))) for t, f in ((ta, fa), (tb, fb))]
         grid_s = max(min(dts) / 4, 1e-4)
+    # a grid of at most 200 000 points and 2 000 lags each way (the lag is refined off the grid below)
+    span = float(ta[fa].max() - ta[fa].min())
+    grid_s = max(grid_s, span / 200_000, max_lag_s / 2_000)
     grid = np.arange(ta[fa].min(), ta[fa].max(), grid_s)
     ga = resample(ta, va, grid)
     gb = resample(tb, vb, grid)
-    max_k = int(round(max_lag_s / grid_s))
+    max_k = min(int(round(max_lag_s / grid_s)), grid.size - 8)
+    if max_k < 1:
+        raise MeasurementError("the recordings are too short to estimate a lag")
     best_k, best_c, cs = 0, -np.inf, {}
     for k in range(-max_k, max_k + 1):
         x, y = (ga[: ga.size - k], gb[k:]) if k >= 0 else (ga[-k:], gb[: gb.size + k])
