@@ -9,6 +9,10 @@ Printed: RMS and max error (deg), share of frames measured and share flagged amb
 ArucoDetector corners, per-marker iterative PnP, R = Rp^T Rd) on the same frames.
 
     python benchmarks/accuracy.py [--frames 200] [--scenes near far hd] [--supersample 8]
+        [--imaging highlight_level=90 falloff=4 blur_px=2.5]   (lit or defocused scenes: any Imaging field)
+        [--refine lines]                                       (another corner refinement)
+
+benchmarks/lighting_defocus.py compares corner refinements over the lit and defocused scenes.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import numpy as np
 from jointvision.geometry import swing_twist
 from jointvision.io.sources import Frame
 from jointvision.joint import JointEstimator, JointModel, Status
-from jointvision.markers.detect import MarkerDetector
+from jointvision.markers.detect import REFINE_METHODS, DetectorSettings, MarkerDetector
 from jointvision.markers.dictionary import load_dictionary
 from jointvision.markers.pose import marker_object_points
 from jointvision.sim.scenes import GEOMETRIES, SCENES, instrument, random_views, sim_camera, with_imaging
@@ -52,14 +56,14 @@ def _views(spec, axis: str, n: int, seed: int, angles: tuple[float, float]):
         yield Frame(f.image, i / 30.0, i)
 
 
-def calibrate(spec, axis: str, seed: int) -> JointCalibration:
+def calibrate(spec, axis: str, seed: int, settings: DetectorSettings | None = None) -> JointCalibration:
     """Zero and hinge measured by the workflow behind 'zero' and 'hinge', from views in several directions
     (the instrument moved around in front of the camera, as the README advises): 30 frames locked at 0 deg,
     40 frames over -40..40 deg."""
     cam = sim_camera(spec.width, spec.height)
     model = JointModel(axis=tuple(GEOMETRIES[axis].hinge_axis))
     return calibrate_joint(model, cam, _views(spec, axis, 30, seed + 100, (0.0, 0.0)),
-                           _views(spec, axis, 40, seed + 200, (-40.0, 40.0)))
+                           _views(spec, axis, 40, seed + 200, (-40.0, 40.0)), settings)
 
 
 def _stats(err: list[float], flagged: int, frames: int) -> dict[str, float]:
@@ -72,11 +76,13 @@ def _stats(err: list[float], flagged: int, frames: int) -> dict[str, float]:
     }
 
 
-def run(scene: str, axis: str, frames: int, seed: int, supersample: int) -> dict[str, dict[str, float]]:
-    spec = with_imaging(SCENES[scene], supersample=supersample)
+def run(scene: str, axis: str, frames: int, seed: int, supersample: int, imaging: dict | None = None,
+        refine: str = "model") -> dict[str, dict[str, float]]:
+    spec = with_imaging(SCENES[scene], supersample=supersample, **(imaging or {}))
     cam = sim_camera(spec.width, spec.height)
     d = load_dictionary("DICT_4X4_50")
-    cal = calibrate(spec, axis, seed)
+    settings = DetectorSettings(refine=refine)
+    cal = calibrate(spec, axis, seed, settings)
     pinned = cal.with_hinge_regardless()
     models = {"pinned": pinned, "rotation": pinned.without_hinge(), "saved": cal.model}
     ax = np.asarray(pinned.axis)
@@ -86,7 +92,7 @@ def run(scene: str, axis: str, frames: int, seed: int, supersample: int) -> dict
     nerr, ms = [], []
     zero_R = pinned.zero_R
     for f in random_views(spec, axis, frames, seed, geometry=instrument(axis)):
-        det = MarkerDetector(d, (30, 42), cam)
+        det = MarkerDetector(d, (30, 42), cam, settings)
         dets = det.detect(f.image)
         for name, model in models.items():
             t0 = time.perf_counter()
@@ -115,18 +121,25 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--supersample", type=int, default=8,
                     help="renderer subsamples per pixel side (8: the renderer's own edge error is 0.009 px RMS)")
+    ap.add_argument("--imaging", nargs="*", default=[], metavar="FIELD=VALUE",
+                    help="change the scenes' imaging, e.g. highlight_level=90 falloff=4 blur_px=2.5")
+    ap.add_argument("--refine", default="model", choices=REFINE_METHODS, help="corner refinement")
     args = ap.parse_args()
+    imaging = {k: float(v) for k, v in (item.split("=", 1) for item in args.imaging)}
+    if imaging:
+        print("imaging: " + ", ".join(f"{k}={v:g}" for k, v in imaging.items()))
     print(f"{'scene':<6}{'axis':<5}{'model':<10}{'RMS deg':>9}{'max deg':>9}{'measured':>10}{'ambig.':>8}")
     for scene in args.scenes:
         n = args.frames if scene != "hd" else max(20, args.frames // 4)
         for axis in args.axes:
-            r = run(scene, axis, n, args.seed, args.supersample)
+            r = run(scene, axis, n, args.seed, args.supersample, imaging, args.refine)
             for name in ("saved", "pinned", "rotation", "naive"):
                 x = r[name]
                 print(f"{scene:<6}{axis:<5}{name:<10}{x['rms']:9.3f}{x['max']:9.3f}{x['measured']:10.1%}"
                       f"{x['flagged']:8.1%}", flush=True)
+            misfit = r["pinned"]["hinge_rms_mm"]
             print(f"{'':<11}estimation {r['saved']['ms']:.1f} ms/frame (median), hinge fit misfit "
-                  f"{r['pinned']['hinge_rms_mm']:.3f} mm", flush=True)
+                  + (f"{misfit:.3f} mm" if misfit is not None else "- (not measured)"), flush=True)
     print("targets: near RMS <= 0.12, max <= 0.4; far RMS <= 1.5, max <= 5, >= 98% measured; "
           "hd RMS <= 0.04, max <= 0.1 (deg)")
     print("models: saved = what 'zero' and 'hinge' write (the hinge only where its misfit is <= "

@@ -57,6 +57,9 @@ def test_zero_then_track(scene, tmp_path):
         # the zero measured on the sim's glued-off distal marker is removed
         assert float(row["angle_deg"]) == pytest.approx(truth, abs=0.5)
         assert float(row["reproj_error_px"]) < 0.2
+        # the markers' blur as the edge model estimates it (the sim renders 0.6 px), and their edges' quality
+        assert 0.3 < float(row["blur_px"]) < 0.9
+        assert row["edge_quality"] == "ok"
 
 
 def test_zero_hinge_track(scene, tmp_path):

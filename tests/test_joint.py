@@ -72,6 +72,24 @@ class TestJointEstimator:
         # the reported uncertainty is of the right size (within a factor of two of the actual error)
         assert 0.5 < rms / math.sqrt(np.mean(np.square(sig))) < 2.0
 
+    def test_uncertainty_from_the_edge_fits(self):
+        # with each marker's corner uncertainty from its edge fits, sigma_deg pools it with the residual's
+        # estimate and follows it; without it (other refinements), the residual with its floor as before
+        from dataclasses import replace
+
+        dets = synthetic_pair(12.0, noise_px=0.01, rng=np.random.default_rng(3))
+        est = JointEstimator(JointModel(), K_REF)
+        plain = est.estimate(dets).sigma_deg
+        small = est.estimate([replace(d, corner_sigma_px=0.01) for d in dets]).sigma_deg
+        large = est.estimate([replace(d, corner_sigma_px=0.1) for d in dets]).sigma_deg
+        assert small < plain  # the floor (0.05 px) no longer dominates
+        assert 5.0 < large / small < 10.0
+        s = est.settings
+        r2 = s.residual_scale**2 * (est.estimate(dets).reproj_px**2 * 8 / est._dof_pair)
+        c2 = s.edge_scale**2 * 0.1**2
+        pooled = (est._dof_pair * r2 + s.edge_dof * c2) / (est._dof_pair + s.edge_dof)
+        assert large / plain == pytest.approx(math.sqrt(pooled) / s.corner_sigma_floor_px, rel=1e-6)
+
     def test_no_flips_where_naive_flips(self):
         """Small, noisy, nearly frontal markers: per-marker choice flips; the joint estimate does not."""
         rng = np.random.default_rng(11)
@@ -213,3 +231,13 @@ class TestPinnedModel:
     def test_new_zero_drops_hinge(self):
         m = self.PINNED.with_zero(np.eye(3), 0.1, 10, np.array([16.0, 0.0, 0.0]))
         assert m.hinge_point_mm is None and m.rest_offset_mm == (16.0, 0.0, 0.0)
+
+
+def test_platform_in_the_joint_file(tmp_path):
+    m = JointModel(marker_mm=14.5, platform_mm=18.5)
+    assert m.platform_margin == pytest.approx(2.0 / 14.5)
+    assert JointModel().platform_margin == pytest.approx(1.0 / 9.0)  # 9 mm on 11 mm, as 'markers' prints them
+    save_joint(m, tmp_path / "j.toml")
+    assert load_joint(tmp_path / "j.toml").platform_mm == 18.5
+    with pytest.raises(ConfigError):
+        JointModel(marker_mm=9.0, platform_mm=8.0)

@@ -6,7 +6,8 @@ import tomllib
 
 from jointvision import workflows
 from jointvision.io.sources import SimSource
-from jointvision.joint import JointModel
+from jointvision.joint import JointModel, setup
+from jointvision.markers.detect import DetectorSettings
 from jointvision.sim.scenes import Motion
 
 
@@ -24,15 +25,17 @@ def test_hinge_kept_where_the_pin_model_fits():
 
 
 def test_hinge_refused_on_small_markers_everywhere():
-    """32 px markers locate the hinge to ~0.2 mm only: the set-up keeps the rotation-only model, as 'hinge' does."""
+    """32 px markers with the edge-centroid corners locate the hinge to ~0.2 mm only: the set-up keeps the
+    rotation-only model, as 'hinge' does."""
     zero, sweep = _sources("far")
-    cal = workflows.calibrate_joint(JointModel(), zero.camera, zero, sweep)
+    cal = workflows.calibrate_joint(JointModel(), zero.camera, zero, sweep, DetectorSettings(refine="lines"))
     assert cal.hinge is not None and cal.hinge.rms_mm > workflows.PIN_MAX_RMS_MM
     assert not cal.model.has_hinge and "hinge not used" in cal.hinge_note
     assert cal.with_hinge_regardless().has_hinge
 
 
-def test_demo_far_scene_saves_no_refused_hinge(tmp_path):
+def test_demo_saves_no_refused_hinge(tmp_path, monkeypatch):
+    monkeypatch.setattr(setup, "PIN_MAX_RMS_MM", 0.001)  # a rule no sweep passes
     res = workflows.demo(tmp_path, scene="far", duration_s=0.5)
     saved = tomllib.loads(res.joint_path.read_text())
     assert "hinge" not in saved and "zero" in saved

@@ -17,7 +17,7 @@ from .io.sources import Frame
 from .joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
 from .joint.model import JointModel
 from .joint.status import Status
-from .markers.detect import DetectorSettings, MarkerDetection, MarkerDetector
+from .markers.detect import QUALITY_OK, DetectorSettings, MarkerDetection, MarkerDetector
 from .markers.dictionary import load_dictionary
 
 
@@ -45,9 +45,9 @@ class Tracker:
 
     def _setup(self, width: int, height: int) -> None:
         cam = self.camera.for_image(width, height)
-        self.detector = MarkerDetector(
-            self.dictionary, (self.model.proximal_id, self.model.distal_id), cam, self.detector_settings
-        )
+        # the edge model needs the markers' platforms: from the joint model unless the settings say
+        settings = self.detector_settings or DetectorSettings(platform_margin=self.model.platform_margin)
+        self.detector = MarkerDetector(self.dictionary, (self.model.proximal_id, self.model.distal_id), cam, settings)
         self.estimator = JointEstimator(self.model, cam.K, self.estimator_settings)
         self._size = (width, height)
 
@@ -78,6 +78,11 @@ def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: Join
         row.error = frame.error
         return row
     sides = {d.marker_id: d.side_px for d in est.detections}
+    blur = [d.blur_px for d in est.detections if np.isfinite(d.blur_px)]
+    roles = {model.proximal_id: "proximal", model.distal_id: "distal"}
+    flags = [f"{roles.get(d.marker_id, d.marker_id)}:{d.quality}" for d in est.detections if d.quality != QUALITY_OK]
+    row.blur_px = float(np.mean(blur)) if blur else None
+    row.edge_quality = " ".join(flags) if flags else (QUALITY_OK if est.detections else "")
     row.status = est.status
     row.angle_deg = est.angle_deg if est.has_angle else None
     row.sigma_deg = est.sigma_deg

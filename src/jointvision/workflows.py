@@ -39,6 +39,7 @@ from .io.sources import (
 )
 from .joint.model import JointModel, load_joint, save_joint
 from .joint.setup import PIN_MAX_RMS_MM, HingeResult, ZeroResult, measure_hinge, measure_zero_offset
+from .markers.detect import DetectorSettings
 from .pipeline import Tracker, track
 from .sim.scenes import Motion
 
@@ -171,22 +172,23 @@ def _first_frame_checked(source: Iterable[Frame], camera: CameraModel) -> Iterat
 # ----------------------------------------------------------------------------------------- joint set-up
 def zero_model(
     model: JointModel, camera: CameraModel, source: Iterable[Frame],
-    on_frame: Callable[[Frame, bool], None] | None = None,
+    on_frame: Callable[[Frame, bool], None] | None = None, detector_settings: DetectorSettings | None = None,
 ) -> tuple[JointModel, ZeroResult]:
     """The model with its zero offset measured on ``source`` (the joint locked at 0 deg). A new zero drops
     the hinge (it was measured against the old one)."""
-    res = measure_zero_offset(_first_frame_checked(source, camera), Tracker(model, camera), on_frame)
+    res = measure_zero_offset(_first_frame_checked(source, camera), Tracker(model, camera, detector_settings),
+                              on_frame)
     return model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used, res.rest_offset_mm), res
 
 
 def hinge_model(
     model: JointModel, camera: CameraModel, source: Iterable[Frame],
-    on_frame: Callable[[Frame, bool], None] | None = None,
+    on_frame: Callable[[Frame, bool], None] | None = None, detector_settings: DetectorSettings | None = None,
 ) -> tuple[JointModel, HingeResult]:
     """The hinge located from ``source`` (the joint moved over its range) and the model that uses it.
 
     MeasurementError when the pin model does not fit (``HingeResult.accepted``): the model is then unchanged."""
-    res = measure_hinge(_first_frame_checked(source, camera), Tracker(model, camera), on_frame)
+    res = measure_hinge(_first_frame_checked(source, camera), Tracker(model, camera, detector_settings), on_frame)
     if not res.accepted:
         raise MeasurementError(
             f"the joint does not move like a pin joint, or its markers are too small to locate the hinge (misfit "
@@ -216,15 +218,20 @@ class JointCalibration:
 
 def calibrate_joint(
     model: JointModel, camera: CameraModel, zero_source: Iterable[Frame],
-    hinge_source: Iterable[Frame] | None = None,
+    hinge_source: Iterable[Frame] | None = None, detector_settings: DetectorSettings | None = None,
 ) -> JointCalibration:
     """Zero offset from ``zero_source``, then (optionally) the hinge from ``hinge_source``, with the rule
-    that keeps the hinge only where the pin model fits."""
-    zeroed, zres = zero_model(model, camera, zero_source)
+    that keeps the hinge only where the pin model fits. A hinge that cannot be measured at all (too few good
+    frames, too little motion) leaves the rotation-only model, with the reason in ``hinge_note``."""
+    zeroed, zres = zero_model(model, camera, zero_source, detector_settings=detector_settings)
     cal = JointCalibration(zeroed, zres)
     if hinge_source is None:
         return cal
-    res = measure_hinge(hinge_source, Tracker(zeroed, camera))
+    try:
+        res = measure_hinge(hinge_source, Tracker(zeroed, camera, detector_settings))
+    except MeasurementError as exc:
+        cal.hinge_note = f"hinge not measured: {exc}"
+        return cal
     cal.hinge = res
     if res.accepted:
         cal.model = zeroed.with_hinge(res.hinge_point_mm, res.rest_offset_mm, res.rms_mm)

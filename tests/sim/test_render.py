@@ -178,3 +178,48 @@ def test_sequences() -> None:
     t, a = smooth_trajectory(2.0, 30.0, amplitude_deg=40.0, period_s=4.0)
     assert len(t) == 60 and t[1] == pytest.approx(1 / 30)
     assert a[0] == 0.0 and np.abs(a).max() <= 40.0
+
+
+def test_light_falloff() -> None:
+    from jointvision.sim.render import _light_gain
+
+    gain = _light_gain(640, 480, Imaging(falloff=4.0))
+    assert gain.max() == pytest.approx(1.0, abs=1e-3)  # brightest where the light's axis meets the image
+    corners = [gain[0, 0], gain[0, -1], gain[-1, 0], gain[-1, -1]]
+    assert min(corners) == pytest.approx(0.25, rel=1e-3)  # 4 times darker at the far corner
+    assert _light_gain(640, 480, Imaging()) is None
+    with pytest.raises(ValueError):
+        _light_gain(640, 480, Imaging(falloff=0.5))
+
+
+def test_specular_highlight_saturates_and_moves_with_the_view() -> None:
+    lit = Imaging(highlight_level=90.0, noise_sigma=0.0, supersample=4)
+    even = Imaging(noise_sigma=0.0, supersample=4)
+    a = render(CAM, GEOM, POSE, 20.0, lit, np.random.default_rng(1)).image.astype(float)
+    b = render(CAM, GEOM, POSE, 20.0, even, np.random.default_rng(1)).image.astype(float)
+    added = a - b
+    assert (a >= 255).sum() > 100  # the white margin clips where the highlight is brightest
+    assert 85 <= added.max() <= 91  # +90 grey levels at its centre, on the black border too
+    assert np.abs(added[:, :100]).max() < 1  # on the platforms only
+    other = look_at(112.0, 25.0, azimuth_deg=120.0, roll_deg=7.0)
+    c = render(CAM, GEOM, other, 20.0, lit, np.random.default_rng(1)).image.astype(float)
+    d = render(CAM, GEOM, other, 20.0, even, np.random.default_rng(1)).image.astype(float)
+    here = np.unravel_index(np.argmax(added), added.shape)
+    there = np.unravel_index(np.argmax(c - d), added.shape)
+    assert np.hypot(here[0] - there[0], here[1] - there[1]) > 10
+
+
+def test_strong_defocus_is_gaussian() -> None:
+    # blur 6 px at 1920x1080 is the crisp image convolved with a Gaussian of sigma 6, kernel and all: compared
+    # with a reference convolution reaching 8 sigma (the crisp image was quantized: half a grey level)
+    cam = reference_camera(1920, 1080)
+    pose = look_at(112.0, 20.0, azimuth_deg=40.0)
+    blurred = render(cam, GEOM, pose, 10.0, Imaging(blur_px=6.0, noise_sigma=0.0, supersample=4),
+                     np.random.default_rng(0)).image.astype(np.float64)
+    crisp = render(cam, GEOM, pose, 10.0, Imaging(blur_px=0.0, noise_sigma=0.0, supersample=4),
+                   np.random.default_rng(0)).image.astype(np.float64)
+    x = np.arange(-48, 49)
+    k = np.exp(-0.5 * (x / 6.0) ** 2)
+    ref = cv2.sepFilter2D(crisp, -1, k / k.sum(), k / k.sum(), borderType=cv2.BORDER_REFLECT_101)
+    inner = (slice(60, -60), slice(60, -60))
+    assert np.abs(blurred - ref)[inner].max() < 1.0

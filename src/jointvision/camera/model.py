@@ -116,6 +116,15 @@ class CameraModel:
         und = cv2.undistortPoints(pts, self.K, self.dist, R=None, P=self.K, criteria=crit)
         return und.reshape(-1, 2)
 
+    def distort_points(self, ideal_px: np.ndarray) -> np.ndarray:
+        """Ideal pinhole pixel coordinates (n, 2) -> distorted pixel coordinates (n, 2) (``undistort_points``'s
+        inverse)."""
+        p = np.asarray(ideal_px, dtype=np.float64).reshape(-1, 2)
+        K = self.K
+        xn = (p[:, 0] - K[0, 2]) / K[0, 0]
+        yn = (p[:, 1] - K[1, 2]) / K[1, 1]
+        return self.project(np.stack([xn, yn, np.ones_like(xn)], axis=1))
+
     def project(self, points_cam: np.ndarray) -> np.ndarray:
         """Project points in the camera frame (n, 3) to distorted pixels (n, 2)."""
         pts = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)

@@ -140,6 +140,10 @@ DistOpt = Annotated[int | None, typer.Option("--distal-id", help="Id of the dist
 SizeOpt = Annotated[
     float | None, typer.Option("--marker-mm", help="Marker side in mm, black border included (default 9).")
 ]
+PlatformOpt = Annotated[
+    float | None,
+    typer.Option("--platform-mm", help="Side of the white platform under each marker, mm (default: marker + 2)."),
+]
 AxisOpt = Annotated[
     str | None,
     typer.Option(

@@ -22,6 +22,7 @@ from .common import (
     FramesOpt,
     JointOpt,
     OverwriteOpt,
+    PlatformOpt,
     ProxOpt,
     ResolutionOpt,
     SimDurOpt,
@@ -74,6 +75,7 @@ def zero(
     proximal_id: ProxOpt = None,
     distal_id: DistOpt = None,
     marker_mm: SizeOpt = None,
+    platform_mm: PlatformOpt = None,
     axis: AxisOpt = None,
     fps: FpsOpt = None,
     frames: FramesOpt = None,
@@ -86,7 +88,7 @@ def zero(
 ) -> None:
     """Measure the zero offset with the joint locked at 0 deg, over all frames of SOURCE."""
     model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
-                                        marker_mm=marker_mm, axis=axis)
+                                        marker_mm=marker_mm, axis=axis, platform_mm=platform_mm)
     warn(notes)
     sim = workflows.SimOptions(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15), "near", sim_seed)
     inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES,
@@ -167,6 +169,7 @@ def track_cmd(
     proximal_id: ProxOpt = None,
     distal_id: DistOpt = None,
     marker_mm: SizeOpt = None,
+    platform_mm: PlatformOpt = None,
     axis: AxisOpt = None,
     fps: FpsOpt = None,
     frames: FramesOpt = None,
@@ -186,7 +189,7 @@ def track_cmd(
     frame rate and latency). With --filter, angle_deg and sigma_deg are the filtered ones and the per-frame
     angle is in angle_raw_deg."""
     model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
-                                        marker_mm=marker_mm, axis=axis)
+                                        marker_mm=marker_mm, axis=axis, platform_mm=platform_mm)
     warn(notes)
     sim = workflows.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed)
     inp = workflows.open_input(source, model, camera, fps, sim, frames,

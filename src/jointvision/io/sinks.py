@@ -37,6 +37,8 @@ CSV_COLUMNS = [
     "ready_time_s",
     "latency_ms",
     "dropped_frames",
+    "blur_px",
+    "edge_quality",
 ]
 #: columns of a filtered track (``--filter``)
 FILTER_COLUMNS = ["angle_raw_deg", "status_raw", "rate_deg_s", "filter"]
@@ -70,6 +72,8 @@ class TrackRow:
     ready_time_s: float = _NAN  # host monotonic clock, when its angle was ready
     latency_ms: float = _NAN
     dropped_frames: int = 0
+    blur_px: float | None = None  # the markers' edge blur (Gaussian sigma) as the edge model estimates it, px
+    edge_quality: str = ""  # ok, or which marker's corners are weak or unrefined
     angle_raw_deg: float | None = None  # filtered tracks: the per-frame angle
     status_raw: str = ""  # filtered tracks: the per-frame status
     rate_deg_s: float = _NAN  # filtered tracks: the angle's rate of change

@@ -46,13 +46,23 @@ class JointEstimate:
 class EstimatorSettings:
     """``ambiguity_threshold``: largest probability of the alternative pose pair accepted as decisive.
     ``ambiguity_tolerance_deg``: alternatives closer than this in angle are not an ambiguity.
-    ``corner_sigma_floor_px``: the smallest corner noise assumed when weighing the evidence.
+    ``corner_sigma_floor_px``: the smallest corner noise assumed when weighing the evidence (and, for corners
+    without their own uncertainty, in ``sigma_deg``).
+    ``residual_scale``, ``edge_scale``, ``edge_dof``: the corner noise behind ``sigma_deg`` when the detector
+    reports each marker's corner uncertainty from its edge fits (``MarkerDetection.corner_sigma_px``): the
+    reprojection residual's estimate (it misses the part of the corner errors the poses absorb; they come
+    from whole edge lines) and the edge fits' (they miss errors shared by a marker's edges, such as its blur
+    estimate's), each scaled up, pooled as if the edge fits' were worth ``edge_dof`` residual degrees of
+    freedom. The scales were fitted to the simulator's errors over blur 0.6-2.5 px and uneven light.
     ``prior_sigma_deg`` and ``max_rate_deg_s``: the previous frame's angle as a prior.
     ``hold_s``: how long the last pose of a hidden marker is used in its place (0 to switch off)."""
 
     ambiguity_threshold: float = 0.01
     ambiguity_tolerance_deg: float = 1.0
     corner_sigma_floor_px: float = 0.05
+    residual_scale: float = 1.6
+    edge_scale: float = 2.4
+    edge_dof: float = 12.0
     prior_sigma_deg: float = 3.0
     max_rate_deg_s: float = 300.0
     hold_s: float = 1.0
@@ -147,6 +157,16 @@ class JointEstimator:
         p_alt = 0.0 if p_alt < 1e-12 else p_alt
         return best, p_alt, math.degrees(alt.theta)
 
+    def _corner_var(self, cost: float, dof: int, dets: list[MarkerDetection]) -> float:
+        """Corner noise variance (px^2) behind sigma_deg: from the fit's residual and, where the detector
+        reports it, from the edge fits (see EstimatorSettings)."""
+        s = self.settings
+        edge = [d.corner_sigma_px**2 for d in dets if math.isfinite(d.corner_sigma_px)]
+        if len(edge) < len(dets):
+            return max(cost / max(dof, 1), s.corner_sigma_floor_px**2)
+        resid = s.residual_scale**2 * cost / max(dof, 1)
+        return (dof * resid + s.edge_dof * s.edge_scale**2 * float(np.mean(edge))) / (dof + s.edge_dof)
+
     def _swing_deg(self, poses: dict[int, MarkerPose], Rp: np.ndarray, Rd: np.ndarray) -> float:
         """Swing of the per-marker solutions closest to the fitted poses (the hinge model's misfit)."""
         def closest(mp: MarkerPose, R: np.ndarray) -> np.ndarray:
@@ -195,7 +215,7 @@ class JointEstimator:
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
         reproj = math.sqrt(best.cost / 8)
-        sigma2 = max(best.cost / self._dof_pair, s.corner_sigma_floor_px**2)
+        sigma2 = self._corner_var(best.cost, self._dof_pair, [dets[m.proximal_id], dets[m.distal_id]])
         status = Status.AMBIGUOUS if p_alt > s.ambiguity_threshold else Status.OK
         angle = math.degrees(best.theta) if status == Status.OK else float("nan")
         return JointEstimate(
@@ -241,7 +261,7 @@ class JointEstimator:
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
         ambiguous = p_alt > s.ambiguity_threshold
-        sigma2 = max(best.cost / self._dof_held, s.corner_sigma_floor_px**2)
+        sigma2 = self._corner_var(best.cost, self._dof_held, [dets[m.distal_id]])
         return JointEstimate(
             angle_deg=float("nan") if ambiguous else math.degrees(best.theta),
             status=Status.AMBIGUOUS if ambiguous else Status.HELD_PROXIMAL,

@@ -25,6 +25,8 @@ MAX_OFFSET_MM = 10_000.0
 class JointModel:
     """What the estimator must know about the instrument.
 
+    platform_mm : side of the white platform each marker is printed on (None: the marker plus a 1 mm
+        margin each way, as 'jointvision markers' prints 9 mm markers)
     axis : hinge axis in the proximal marker frame (unit vector)
     zero_rotvec_deg : prox_R_dist with the joint locked at 0 deg, as a rotation vector in degrees
     rest_offset_mm : the distal marker origin in the proximal marker frame at 0 deg
@@ -35,6 +37,7 @@ class JointModel:
     proximal_id: int = 30
     distal_id: int = 42
     marker_mm: float = 9.0
+    platform_mm: float | None = None
     axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
     zero_rotvec_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     limits_deg: tuple[float, float] = (-90.0, 90.0)
@@ -55,6 +58,11 @@ class JointModel:
         if not (isinstance(self.marker_mm, int | float) and math.isfinite(self.marker_mm)
                 and 0 < self.marker_mm <= MAX_MARKER_MM):
             raise ConfigError(f"marker size must be a length in (0, {MAX_MARKER_MM:g}] mm, got {self.marker_mm}")
+        platform = self.platform_mm
+        if platform is not None and not (isinstance(platform, int | float) and math.isfinite(platform)
+                                         and self.marker_mm <= platform <= 4 * self.marker_mm):
+            raise ConfigError(f"the platform ({self.platform_mm} mm) must be at least as large as the marker "
+                              f"({self.marker_mm} mm) and at most 4 times as large")
         try:
             axis = check_axis(self.axis)
         except ValueError as exc:
@@ -73,6 +81,12 @@ class JointModel:
             if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) > bound:
                 raise ConfigError(f"{name} must be three finite numbers of length <= {bound:g}, got {v}")
             object.__setattr__(self, name, tuple(float(x) for x in a))
+
+    @property
+    def platform_margin(self) -> float:
+        """The platform's white margin beyond the marker, in marker sides."""
+        platform = self.marker_mm + 2.0 if self.platform_mm is None else self.platform_mm
+        return (platform - self.marker_mm) / 2.0 / self.marker_mm
 
     @property
     def zero_R(self) -> np.ndarray:
@@ -117,7 +131,7 @@ class JointModel:
 
     def with_overrides(
         self, dictionary: str | None = None, proximal_id: int | None = None, distal_id: int | None = None,
-        marker_mm: float | None = None, axis: str | None = None,
+        marker_mm: float | None = None, axis: str | None = None, platform_mm: float | None = None,
     ) -> tuple[JointModel, list[str]]:
         """This model with the options given on the command line; returns (model, warnings).
 
@@ -133,6 +147,8 @@ class JointModel:
             changes["distal_id"] = distal_id
         if marker_mm is not None:
             changes["marker_mm"] = marker_mm
+        if platform_mm is not None:
+            changes["platform_mm"] = platform_mm
         if axis is not None:
             try:
                 changes["axis"] = tuple(parse_axis(axis))
@@ -155,6 +171,7 @@ class JointModel:
             "proximal_id": self.proximal_id,
             "distal_id": self.distal_id,
             "marker_mm": self.marker_mm,
+            **({"platform_mm": self.platform_mm} if self.platform_mm is not None else {}),
             "axis": axis_to_text(np.array(self.axis)),
             "limits_deg": list(self.limits_deg),
             "zero": {"rotvec_deg": list(self.zero_rotvec_deg)},
@@ -178,7 +195,8 @@ JOINT_FILE_HEADER = (
     "# zero.distal_offset_mm: distal marker origin in the proximal marker frame at 0 deg\n"
     "# hinge.point_mm: a point of the hinge axis in the proximal marker frame (from 'jointvision hinge')\n"
 )
-_TOP_KEYS = {"dictionary", "proximal_id", "distal_id", "marker_mm", "axis", "limits_deg", "zero", "hinge"}
+_TOP_KEYS = {"dictionary", "proximal_id", "distal_id", "marker_mm", "platform_mm", "axis", "limits_deg", "zero",
+             "hinge"}
 _ZERO_KEYS = {"rotvec_deg", "spread_deg", "frames", "distal_offset_mm"}
 _HINGE_KEYS = {"point_mm", "fit_rms_mm"}
 
@@ -222,6 +240,7 @@ def load_joint(path: str | Path) -> JointModel:
         "proximal_id": f.integer("proximal_id", d.proximal_id, lo=0),
         "distal_id": f.integer("distal_id", d.distal_id, lo=0),
         "marker_mm": f.number("marker_mm", d.marker_mm, lo=0.0, lo_open=True, hi=MAX_MARKER_MM),
+        "platform_mm": f.optional_number("platform_mm", lo=0.0, lo_open=True, hi=4 * MAX_MARKER_MM),
         "axis": axis,
         "limits_deg": limits,
         "zero_rotvec_deg": zero.numbers("rotvec_deg", 3, lo=-180.0, hi=180.0),

@@ -1,5 +1,11 @@
 """Marker detection: OpenCV's ArucoDetector finds and decodes the markers (searching first around the last
-frame's markers), then each corner is refined by the edge-line fit of ``markers.edges``."""
+frame's markers), then the corners are refined at sub-pixel precision.
+
+The edge points come from a fit of the blurred edge profile with its neighbouring edges and a smooth
+background (``refine="model"``, ``markers.edge_model``), which neither defocus nor uneven light moves, or from
+the centroid of the profile's derivative (``refine="lines"``, ``markers.edges``: faster, biased by blur
+reaching the platform's edge and by brightness gradients); lines fitted to them per side in the ideal
+(undistorted) image are intersected."""
 
 from __future__ import annotations
 
@@ -13,9 +19,16 @@ import numpy as np
 from ..camera.model import CameraModel
 from ..errors import ConfigError
 from .dictionary import MarkerDictionary
+from .edge_model import EdgeRefinement, MarkerLayout, refine_markers_model
 from .edges import refine_corners_lines
 
-REFINE_METHODS = ("lines", "subpix", "none")
+REFINE_METHODS = ("model", "lines", "subpix", "none")
+#: MarkerDetection.quality: corners from the edge model on every side; a side with too few profiles that
+#: fit the model (kept at the detector's line); corners not refined (the detector's own)
+QUALITY_OK = "ok"
+QUALITY_WEAK_SIDE = "weak_side"
+QUALITY_UNREFINED = "unrefined"
+QUALITY_FALLBACK = "fallback"  # the edge model did not fit: corners from the edge-centroid lines
 
 
 @dataclass(frozen=True)
@@ -26,12 +39,21 @@ class MarkerDetection:
         bottom-right, bottom-left of the marker image)
     corners_ideal_px : array, shape (4, 2), the same corners in the ideal (undistorted) pinhole image
     edge_rms_px : RMS distance of the edge points to their fitted lines (NaN without line refinement)
+    blur_px : estimated blur of the marker's edges, Gaussian sigma of the point-spread function in px (NaN
+        unless refined with the edge model)
+    corner_sigma_px : 1-sigma uncertainty of a corner coordinate from the edge fits (NaN when not known)
+    quality : QUALITY_OK, QUALITY_WEAK_SIDE (``weak_sides`` lists them), QUALITY_FALLBACK (the edge model
+        did not fit; the edge-centroid lines were used) or QUALITY_UNREFINED
     """
 
     marker_id: int
     corners_px: np.ndarray
     corners_ideal_px: np.ndarray
     edge_rms_px: float = float("nan")
+    blur_px: float = float("nan")
+    corner_sigma_px: float = float("nan")
+    quality: str = QUALITY_OK
+    weak_sides: tuple[int, ...] = ()
 
     @property
     def side_px(self) -> float:
@@ -42,13 +64,31 @@ class MarkerDetection:
 
 @dataclass
 class DetectorSettings:
-    """Detector tuning. ``refine``: 'lines' (edge-line fit, most accurate), 'subpix' or 'none'."""
+    """Detector tuning. ``refine``: 'model' (edge-model fit, most accurate, robust to blur and uneven
+    light), 'lines' (edge-centroid line fit), 'subpix' or 'none'. ``platform_margin``: the white margin of
+    the marker's platform beyond the marker, in marker sides (1/9: 9 mm markers on 11 mm platforms, as
+    'jointvision markers' prints them; None when the platform's edge is not within a few pixels of the
+    marker, e.g. a marker on a large sheet). ``platform_tolerance``: how far off (relative) a side's margin
+    may be (0: as given, the most precise under strong blur; e.g. 0.3 for platforms cut by hand: each side's
+    platform edge is then located too)."""
 
-    refine: str = "lines"
+    refine: str = "model"
     roi_tracking: bool = True
     roi_margin: float = 1.5  # ROI half-size in multiples of the markers' bounding box half-size
     edge_search_px: float = 3.0
+    platform_margin: float | None = 1.0 / 9.0
+    platform_tolerance: float = 0.0
     aruco_params: dict[str, float] = field(default_factory=dict)
+
+
+#: an edge-model fit is not trusted when this many sides are weak, or its blur is below this (px): the model of a
+#: blurred step does not describe the edges (sharpened images overshoot)
+MODEL_MAX_WEAK_SIDES = 2
+MODEL_MIN_BLUR_PX = 0.25
+
+
+def _model_misfit(det: MarkerDetection) -> bool:
+    return len(det.weak_sides) > MODEL_MAX_WEAK_SIDES or not det.blur_px >= MODEL_MIN_BLUR_PX
 
 
 class MarkerDetector:
@@ -152,10 +192,18 @@ class MarkerDetector:
         out = []
         h, w = gray.shape
         search = max(self.settings.edge_search_px, 1.5 * scale + 1.0)  # corners from a reduced image are coarser
-        pad = int(np.ceil(search)) + 8
+        method = self.settings.refine
+        model = self._refine_model(gray, found, search) if method == "model" else {}
         for i, c in sorted(found.items()):
-            if self.settings.refine == "lines":
+            if i in model and not _model_misfit(model[i]):
+                out.append(model[i])
+                continue
+            # where the edge model does not describe the marker's edges (a camera that sharpens its images
+            # leaves no blurred step: sides without usable profiles, no blur), the edge-centroid lines are the
+            # better corners; a side or two spoilt by saturation stays flagged
+            if method in ("lines", "model"):
                 # work on a float copy of the marker's neighbourhood only (cheap on large frames)
+                pad = int(np.ceil(search)) + 8
                 x0, y0 = np.maximum(np.floor(c.min(0)).astype(int) - pad, 0)
                 x1, y1 = np.minimum(np.ceil(c.max(0)).astype(int) + pad + 1, (w, h))
                 crop = gray[y0:y1, x0:x1].astype(np.float32)
@@ -163,9 +211,64 @@ class MarkerDetector:
                 if res is not None and np.all(np.isfinite(res[0])) and np.all(np.isfinite(res[1])):
                     cd, ci, rms = res
                     if np.max(np.linalg.norm(cd - c, axis=1)) < search:
-                        out.append(MarkerDetection(i, cd, ci, rms))
+                        quality = QUALITY_FALLBACK if method == "model" else QUALITY_OK
+                        out.append(MarkerDetection(i, cd, ci, rms, quality=quality))
                         continue
             ideal = self.camera.undistort_points(c) if self.camera is not None else c.copy()
             if np.all(np.isfinite(ideal)):  # a lens model that cannot undo its distortion here: no corners
-                out.append(MarkerDetection(i, c, ideal))
+                quality = QUALITY_UNREFINED if method in ("lines", "model") else QUALITY_OK
+                out.append(MarkerDetection(i, c, ideal, quality=quality))
         return out
+
+    def _refine_model(
+        self, gray: np.ndarray, found: dict[int, np.ndarray], search: float
+    ) -> dict[int, MarkerDetection]:
+        """Edge-model refinement of all markers at once, on a crop reaching a third of a side beyond each (the
+        platform's edge and what lies behind it). Under strong blur the detector's corners can be farther
+        off than ``search``: a marker not refined is tried once more with twice the search range."""
+        layout = MarkerLayout(1.0 / (self.dictionary.bits + 2), self.settings.platform_margin,
+                              self.settings.platform_tolerance)
+        done: dict[int, MarkerDetection] = {}
+        todo = dict(found)
+        # the detector's corners are off by up to about the blur, which a large marker tolerates more of
+        sides = [float(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).mean()) for c in found.values()]
+        search = max(search, max(sides, default=0.0) / 32.0)
+        for reach in (search, 2.0 * search):
+            if not todo:
+                break
+            # markers of about one size are fitted together (they share the profiles' layout)
+            size = {i: float(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).mean()) for i, c in todo.items()}
+            batches: list[list[int]] = []
+            for i in sorted(todo, key=size.__getitem__):
+                if batches and size[i] <= 2.0 * size[batches[-1][0]]:
+                    batches[-1].append(i)
+                else:
+                    batches.append([i])
+            fits: list[EdgeRefinement | None] = []
+            for batch in batches:
+                fits += self._model_fits(gray, [todo[i] for i in batch], reach, layout)
+            for i, fit in zip([i for b in batches for i in b], fits, strict=True):
+                if fit is None or not np.isfinite(fit.corners_px).all() or not np.isfinite(fit.corners_ideal_px).all():
+                    continue
+                # the fit may follow an edge a little beyond the search range (by its blur)
+                moved = np.max(np.linalg.norm(fit.corners_px - todo[i], axis=1))
+                if moved < reach + 2.0 * fit.blur_px:
+                    quality = QUALITY_WEAK_SIDE if fit.weak_sides else QUALITY_OK
+                    done[i] = MarkerDetection(i, fit.corners_px, fit.corners_ideal_px, fit.edge_rms_px, fit.blur_px,
+                                              fit.corner_sigma_px, quality, fit.weak_sides)
+                    del todo[i]
+        return done
+
+    def _model_fits(self, gray: np.ndarray, corners: list[np.ndarray], search: float,
+                    layout: MarkerLayout) -> list[EdgeRefinement | None]:
+        h, w = gray.shape
+        lo, hi = np.array([w, h]), np.array([0, 0])
+        for c in corners:
+            side = float(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).max())
+            pad = int(np.ceil(search + 0.35 * side)) + 3
+            lo = np.minimum(lo, np.floor(c.min(0)).astype(int) - pad)
+            hi = np.maximum(hi, np.ceil(c.max(0)).astype(int) + pad + 1)
+        x0, y0 = np.maximum(lo, 0)
+        x1, y1 = np.minimum(hi, (w, h))
+        crop = gray[y0:y1, x0:x1].astype(np.float32)
+        return refine_markers_model(crop, corners, self.camera, layout, search, origin=(int(x0), int(y0)))

@@ -117,18 +117,9 @@ def refine_corners_lines(
         except np.linalg.LinAlgError:
             return None
         if camera is not None and np.any(camera.dist):
-            corners = _distort_ideal(ideal, camera)
+            corners = camera.distort_points(ideal)
         else:
             corners = ideal.copy()
     if ideal is None or not np.all(np.isfinite(ideal)):
         return None
     return corners, ideal, float(np.sqrt(rms_all / 4))
-
-
-def _distort_ideal(ideal_px: np.ndarray, camera: CameraModel) -> np.ndarray:
-    """Ideal pinhole pixels -> distorted pixels."""
-    K = camera.K
-    xn = (ideal_px[:, 0] - K[0, 2]) / K[0, 0]
-    yn = (ideal_px[:, 1] - K[1, 2]) / K[1, 1]
-    pts = np.stack([xn, yn, np.ones_like(xn)], axis=1)
-    return camera.project(pts)

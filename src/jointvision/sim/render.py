@@ -68,6 +68,20 @@ class Imaging:
     illumination_gradient: float = 0.0  # relative gain change across the image (0 = flat)
     illumination_angle_deg: float = 0.0  # direction of the gain increase (0 = +u, 90 = +v)
     occluder_level: float = 110.0  # grey level of an occluding blob
+    # A light beside the lens (endoscope): its beam is brightest where its axis meets the image, at
+    # light_centre (fractions of the image size from the image centre), and falls off as
+    # (1 + a r^2)^-2 (cos^4-like), ``falloff`` times darker at the image corner farthest from it (1 = even).
+    falloff: float = 1.0
+    light_centre: tuple[float, float] = (0.12, -0.1)
+    # Soft specular highlights on the glossy (laminated) platforms, added to the light they reflect
+    # diffusely: highlight_level grey levels at the centre (0 = none), highlight_fwhm_mm wide on the
+    # platform. Each platform is a shallow dome of radius highlight_dome_mm, so the highlight sits where its
+    # normal bisects the directions to the camera and to the light (at light_mm in the camera frame) and
+    # moves with the view.
+    highlight_level: float = 0.0
+    highlight_fwhm_mm: float = 6.5
+    highlight_dome_mm: float = 12.0
+    light_mm: tuple[float, float, float] = (6.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -187,13 +201,25 @@ def _plane_hit(
     return t, lx, ly
 
 
+def _highlight_centre(cam_T_m: np.ndarray, im: Imaging) -> np.ndarray:
+    """Marker-frame (x, y) of the specular highlight on a platform domed with radius highlight_dome_mm: the
+    point whose normal is the half vector of the directions to the camera and to the light."""
+    R, c = cam_T_m[:3, :3], cam_T_m[:3, 3]
+    to_cam = R.T @ -c
+    to_light = R.T @ (np.asarray(im.light_mm, dtype=np.float64) - c)
+    h = to_cam / np.linalg.norm(to_cam) + to_light / np.linalg.norm(to_light)
+    return im.highlight_dome_mm * h[:2] / np.linalg.norm(h)
+
+
 def _cast(
     rays: np.ndarray, planes: list[tuple[np.ndarray, np.ndarray]], geom: InstrumentGeometry, im: Imaging
-) -> np.ndarray:
-    """Grey level per subsample ray; NaN where no platform is hit."""
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Diffuse grey level per subsample ray (NaN where no platform is hit) and the specular light added on
+    the platforms' faces (None without highlights)."""
     x, y = rays[..., 0], rays[..., 1]
     depth = np.full(x.shape, np.inf)
     value = np.full(x.shape, np.nan)
+    spec = np.zeros(x.shape) if im.highlight_level > 0 else None
     hp, sm, s = geom.platform_mm / 2.0, geom.marker_mm / 2.0, geom.marker_mm
     for cam_T_m, tex in planes:
         t, lx, ly = _plane_hit(cam_T_m, x, y, 1.0)
@@ -201,6 +227,8 @@ def _cast(
         if not hit.any():
             continue
         depth[hit] = t[hit]
+        if spec is not None:
+            spec[hit] = 0.0
         if cam_T_m[:3, 3] @ cam_T_m[:3, 2] >= 0:  # camera behind the marker face
             value[hit] = im.back_level
             continue
@@ -211,7 +239,33 @@ def _cast(
         inside = (np.abs(hx) < sm) & (np.abs(hy) < sm)
         texel = np.where(inside, tex[v, u], 1.0)
         value[hit] = im.black_level + (im.white_level - im.black_level) * texel
-    return value
+        if spec is not None:
+            cx, cy = _highlight_centre(cam_T_m, im)
+            d2 = (hx - cx) ** 2 + (hy - cy) ** 2
+            spec[hit] = im.highlight_level * np.exp(-4.0 * math.log(2.0) * d2 / im.highlight_fwhm_mm**2)
+    return value, spec
+
+
+def _light_gain(width: int, height: int, im: Imaging) -> np.ndarray | None:
+    """Relative irradiance per pixel (None when even): the linear gradient times the light's fall-off."""
+    gain = None
+    if im.illumination_gradient:
+        a = math.radians(im.illumination_angle_deg)
+        u = (np.arange(width, dtype=np.float32) - width / 2) / max(width, height)
+        v = (np.arange(height, dtype=np.float32) - height / 2) / max(width, height)
+        gain = 1.0 + im.illumination_gradient * (u[None, :] * math.cos(a) + v[:, None] * math.sin(a))
+    if im.falloff != 1.0:
+        if im.falloff < 1.0:
+            raise ValueError(f"falloff is how many times darker the far corner is (>= 1), got {im.falloff}")
+        cx = (width - 1) / 2 + im.light_centre[0] * width
+        cy = (height - 1) / 2 + im.light_centre[1] * height
+        r2_max = max((x - cx) ** 2 + (y - cy) ** 2 for x in (0, width - 1) for y in (0, height - 1))
+        a2 = (math.sqrt(im.falloff) - 1.0) / r2_max
+        u = (np.arange(width, dtype=np.float32) - cx) ** 2
+        v = (np.arange(height, dtype=np.float32) - cy) ** 2
+        fall = (1.0 + a2 * (u[None, :] + v[:, None])) ** -2
+        gain = fall if gain is None else gain * fall
+    return gain
 
 
 def _outline(geom: InstrumentGeometry, per_edge: int = 8) -> np.ndarray:
@@ -264,6 +318,7 @@ def render(
     img = _background(
         W, H, imaging.background_level, imaging.background_texture, imaging.background_seed
     ).copy()
+    spec = None  # specular light, added after the diffuse light's fall-off
     if imaging.links:
         _draw_links(img, camera, geom, poses)
 
@@ -282,13 +337,16 @@ def render(
         ty, tx = range(y0 // _TILE, y1 // _TILE + 1), range(x0 // _TILE, x1 // _TILE + 1)
         rays = _RAYS.region(camera, ss, ty, tx)
         planes = [(poses[k], _texture(geom.dictionary, ids[k])) for k in poses]
-        val = _cast(rays, planes, geom, imaging)
+        val, spec_ss = _cast(rays, planes, geom, imaging)
         py0, px0 = ty.start * _TILE, tx.start * _TILE
         h, w = val.shape[0] // ss, val.shape[1] // ss
         bg = img[py0 : py0 + h, px0 : px0 + w].astype(np.float64)
         val = val.reshape(h, ss, w, ss)
         val = np.where(np.isnan(val), bg[:, None, :, None], val)
         img[py0 : py0 + h, px0 : px0 + w] = val.mean(axis=(1, 3))
+        if spec_ss is not None:
+            spec = np.zeros_like(img)
+            spec[py0 : py0 + h, px0 : px0 + w] = spec_ss.reshape(h, ss, w, ss).mean(axis=(1, 3))
 
     # Ground truth corners and visibility.
     corners: dict[int, np.ndarray] = {}
@@ -311,12 +369,14 @@ def render(
                 poly = np.round(camera.project(blob) * 16).astype(np.int32)
                 cv2.fillConvexPoly(img, poly, imaging.occluder_level, cv2.LINE_AA, shift=4)
 
-    # Imaging chain: illumination -> optics blur -> sensor noise -> quantization -> JPEG.
-    if imaging.illumination_gradient:
-        a = math.radians(imaging.illumination_angle_deg)
-        u = (np.arange(W, dtype=np.float32) - W / 2) / max(W, H)
-        v = (np.arange(H, dtype=np.float32) - H / 2) / max(W, H)
-        img *= 1.0 + imaging.illumination_gradient * (u[None, :] * math.cos(a) + v[:, None] * math.sin(a))
+    # Imaging chain: illumination (diffuse light times the light's fall-off, plus specular highlights) ->
+    # optics blur -> sensor noise -> saturation and quantization -> JPEG. The sensor saturates at the top
+    # of the ADC range, so light beyond it (a highlight on the white margin) reads 255, noise or not.
+    gain = _light_gain(W, H, imaging)
+    if gain is not None:
+        img *= gain
+    if spec is not None:
+        img += spec
     if imaging.blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), imaging.blur_px)
     if imaging.noise_sigma > 0:

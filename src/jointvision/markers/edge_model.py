@@ -1,0 +1,866 @@
+"""Corner refinement by fitting a model of the marker's edge profile: unbiased under defocus and uneven light.
+
+Outwards across each side of a marker the image crosses, in order, the rows of the marker's pattern, its
+black border (one cell wide), the white platform margin and, at the platform's edge, whatever lies behind
+the platform. The profiles are read along the image of the marker plane's normal to the side (so that the
+pattern's cell boundaries and the other sides' edges run beside them, as without perspective), a few
+sub-profiles about a pixel apart along the side averaged into one. Blurred by the lens, with the light
+varying smoothly over the marker, each profile is modelled as
+
+    y(s) = c0 + c1 s + a0 Phi((s - e) / sigma) + ap Phi((s - e - mu m) / sigma)
+           + sum_k ak Phi((s - e + k b) / sigma)
+
+(Phi the normal distribution function): a linear background (a smooth fall-off or a specular highlight
+across the edge), the marker's outer edge at e, the platform edge at its printed distance m from it (mu = 1;
+with a tolerance, mu is fitted per side, for platforms cut off their outline), and the edges between the
+border and the pattern's cell rows at k b (b the border width), all blurred by one Gaussian of sigma px
+estimated per marker. The distances come from the marker's image homography, first from the detector's
+corners, then from the edges found. A neighbouring edge is modelled only where the blur reaches it; each
+profile is fitted only as far as the model holds (short of an unmodelled edge, and only just past the
+platform edge). The levels c and a are free per profile (pattern, background and links differ along a
+side); e per profile, sigma per marker (and mu per side) are found by Gauss-Newton with the levels
+projected out (variable projection) and the profiles' edge positions eliminated by their Schur complement.
+
+Saturated pixels are left out. Where they clip a profile near its edge, the step height at the edge is
+taken from the unclipped profiles (a plane over the marker: a highlight adds light to black and white
+alike, so it leaves the step height alone), which keeps the clipped profile's edge determined by the part
+of the step that is left. A side with too few profiles that fit is weak: it is reported, not trusted.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..camera.model import CameraModel
+
+_INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
+#: variance added to the optical blur by the pixels' area (1/12) and by bilinear sampling (1/6 on average)
+SAMPLING_VAR_PX2 = 0.25
+#: grey level from which a pixel counts as saturated
+SATURATED = 254.0
+#: how far past the platform edge the window runs, in blur sigmas: far enough to see the level behind the
+#: platform, not so far that clutter behind it (a link's end, another platform) comes in
+PLATFORM_REACH = 2.5
+#: an unmodelled edge stays this many blur sigmas outside the window
+CLEAR = 2.5
+#: Gauss-Newton iterations at most, and the edge step (px) below which the fit has converged
+ITERS = 7
+TOL_PX = 1e-2
+#: the neighbours are placed anew when a corner of the quad through the edges moved more than this (px)
+RELOCATE_PX = 0.1
+#: sample spacing along the profiles: half the blur sigma, within these bounds (px)
+H_MIN = 0.5
+H_MAX = 2.0
+#: sub-profiles per profile: one per GROUP_PX of the marker's side, at most GROUP_MAX
+GROUP_PX = 14.0
+GROUP_MAX = 12
+#: model error of the edge in a clipped profile (px): the background's misfit under a highlight, seen only
+#: at the foot of the edge
+CLIPPED_EDGE_PX = 0.1
+#: relative width of the prior on a clipped profile's step height at the edge (from the other profiles)
+AMP_TOL_CLIPPED = 0.01
+# unit-square corners and outward normals of its sides (side k from corner k to corner k + 1)
+_SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+_SQUARE_OUT = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class MarkerLayout:
+    """The printed geometry around a marker's outer edge, as fractions of the marker side.
+
+    border : width of the black border (1 cell of markerSize + 2; 1/6 for 4x4 dictionaries)
+    margin : white platform margin beyond the marker (1/9 for 9 mm markers on 11 mm platforms); None when
+        the marker has no platform edge nearby (printed on a large sheet)
+    margin_tolerance : how far off (relative) each side's margin may be, e.g. 0.3 for platforms cut by hand;
+        0 holds the margin as given (the most precise under strong blur, when the platforms are cut true)
+    """
+
+    border: float = 1.0 / 6.0
+    margin: float | None = 1.0 / 9.0
+    margin_tolerance: float = 0.0
+
+
+#: reads profiles at offsets (P, N) along them -> (grey levels, usable samples, saturated samples), (P, N) each
+Sampler = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+#: given the first estimates of (edge (P,), usable (P,), sigma per marker): new neighbour distances
+#: (inner_px, platform_px), or None to keep them
+Relocate = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray | None] | None]
+
+
+@dataclass(frozen=True)
+class ProfileFit:
+    """Result of ``fit_profiles``.
+
+    edge : (P,) edge position per profile (px along the profile)
+    sigma : (n_markers,) blur of each marker's edges (Gaussian sigma across the edge in px, sampling included)
+    margin_scale : (n_sides,) fitted platform-edge distance over the nominal one, per side
+    amplitude : (P,) step height at the edge (grey levels)
+    rms : (P,) residual RMS per profile (grey levels)
+    info : (P,) information about ``edge`` per unit noise variance (1 / variance times noise^2)
+    usable : (P,) profiles that fit the model
+    clipped : (P,) profiles with saturated samples near the edge (their step height is taken from the others)
+    noise : residual RMS over the usable profiles (grey levels)
+    """
+
+    edge: np.ndarray
+    sigma: np.ndarray
+    margin_scale: np.ndarray
+    amplitude: np.ndarray
+    rms: np.ndarray
+    info: np.ndarray
+    usable: np.ndarray
+    clipped: np.ndarray
+    noise: float
+
+
+@dataclass(frozen=True)
+class EdgeRefinement:
+    """Result of ``refine_corners_model`` for one marker.
+
+    corners_px, corners_ideal_px : (4, 2) refined corners (distorted and ideal pinhole pixels)
+    edge_rms_px : RMS distance of the edge points to their lines
+    blur_px : estimated optical blur (Gaussian sigma of the point-spread function, px)
+    corner_sigma_px : 1-sigma uncertainty of a corner coordinate propagated from the edge lines (px)
+    weak_sides : sides (k: corner k -> k + 1) with too few profiles that fit the model
+    """
+
+    corners_px: np.ndarray
+    corners_ideal_px: np.ndarray
+    edge_rms_px: float
+    blur_px: float
+    corner_sigma_px: float
+    weak_sides: tuple[int, ...] = ()
+
+
+# Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7): the normal distribution function from the density's exp
+_AS_P = 0.3275911 / math.sqrt(2.0)
+_AS_A = (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429)
+
+
+def _normal(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(density phi(z), distribution Phi(z)) of the standard normal distribution (in z's precision)."""
+    ex = np.exp(-0.5 * z * z)
+    t = 1.0 / (1.0 + _AS_P * np.abs(z))
+    a1, a2, a3, a4, a5 = _AS_A
+    tail = (0.5 * ex) * (t * (a1 + t * (a2 + t * (a3 + t * (a4 + t * a5)))))  # Phi(-|z|)
+    return ex * _INV_SQRT_2PI, np.where(z >= 0, 1.0 - tail, tail)
+
+
+# a Gaussian peak of width x (in half-windows) seen in a window of half-width 1 looks x (2 Phi(1/x) - 1) wide
+_TRUNC_TRUE = np.linspace(0.02, 1.2, 60)
+_TRUNC_SEEN = _TRUNC_TRUE * (2.0 * _normal(1.0 / _TRUNC_TRUE)[1] - 1.0)
+
+
+def _median(x: np.ndarray) -> float:
+    """Median of a non-empty 1-D array (np.median costs more than a partition on short arrays)."""
+    lo, hi = (x.size - 1) // 2, x.size // 2
+    part = np.partition(x, (lo, hi))
+    return 0.5 * float(part[lo] + part[hi])
+
+
+def centroid_edges(
+    s: np.ndarray, y: np.ndarray, valid: np.ndarray, reach: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plain edge location per profile sampled at offsets ``s`` (N,), evenly spaced: the centroid of the
+    positive derivative around its peak within ``|s| <= reach``.
+
+    Returns (edge (P,), blur estimate (P,) from the derivative's height and area, found (P,))."""
+    h = s[1] - s[0]
+    d = np.clip(y[:, 2:] - y[:, :-2], 0.0, None) * (valid[:, 2:] & valid[:, :-2]) / (2 * h)
+    sm = s[1:-1]
+    central = np.abs(sm) <= reach
+    peak_i = np.argmax(d * central - (~central), axis=1)
+    peak = d[np.arange(d.shape[0]), peak_i]
+    centre = sm[peak_i]
+    # the area under the derivative's peak is the step height, its ratio to the peak height the width (the
+    # window cuts off the tails of a wide peak: undone through the ratio's known curve)
+    ratio = d.sum(1) * h / np.maximum(peak, 1e-9) * _INV_SQRT_2PI / (0.5 * (sm[-1] - sm[0]))
+    width = np.maximum(np.interp(ratio, _TRUNC_SEEN, _TRUNC_TRUE) * 0.5 * (sm[-1] - sm[0]), 0.3)
+    half = min(max(_median(width), 0.7), 6.0) * 1.5
+    for _ in range(3):
+        wgt = d * (np.abs(sm[None, :] - centre[:, None]) <= half)
+        tot = wgt.sum(1)
+        centre = np.where(tot > 0, (wgt @ sm) / np.maximum(tot, 1e-12), centre)
+    ok = (peak > 0) & (np.abs(centre) <= reach)
+    return centre, width, ok
+
+
+def _windows(sigma: np.ndarray, inner_px: np.ndarray | None, platform_px: np.ndarray | None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the model holds on each profile, (lo, hi) relative to the edge, and which neighbouring edges
+    it models, (P, 1 + K) (column 0 the platform edge, then the cell rows), for the blur sigma (P,) along
+    the profiles: about 4 sigma each way. Inside the marker, the edges between the border and the cell rows
+    of the pattern (inner_px (P, K), ascending) are modelled as far as the blur reaches them, and the window
+    ends CLEAR sigma short of the first one that is not (but not before the last modelled one). Outside,
+    the platform edge is modelled when a platform cut up to 40 % narrow would reach the window, and the
+    window then runs PLATFORM_REACH sigma past it."""
+    core = 4.0 * sigma + 2.0
+    P = sigma.size
+    K = 0 if inner_px is None else inner_px.shape[1]
+    edges = np.zeros((P, 1 + K))
+    lo = -core
+    if K:
+        # model the first k rows, k the smallest count whose next row is clear of the core window
+        clear = inner_px - (CLEAR + 3.0) * sigma[:, None] >= 1.0
+        k = np.where(clear.any(1), np.argmax(clear, axis=1), K)
+        rows = np.arange(P)
+        nx = np.where(k < K, inner_px[rows, np.minimum(k, K - 1)], np.inf)
+        ls = np.where(k > 0, inner_px[rows, np.maximum(k - 1, 0)], 0.0)
+        reach = np.minimum(np.where(k == 0, core, ls + CLEAR * sigma), nx - CLEAR * sigma)
+        lo = -np.maximum(reach, ls)
+        edges[:, 1:] = np.arange(K)[None, :] < k[:, None]
+    hi = core
+    if platform_px is not None:
+        near = 0.6 * platform_px - CLEAR * sigma < core  # a platform cut 40 % narrow would reach the window
+        hi = np.where(near, platform_px + PLATFORM_REACH * sigma, np.minimum(core, 0.6 * platform_px - CLEAR * sigma))
+        edges[:, 0] = near
+    return np.broadcast_to(lo, (P,)), np.broadcast_to(hi, (P,)), edges
+
+
+def _offsets(sigma: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Sample offsets covering every window (with 15 % to spare), about sigma / 2 apart."""
+    h = min(max(0.5 * float(sigma.min()), H_MIN), H_MAX)
+    n_lo, n_hi = int(math.ceil(-1.15 * float(lo.min()) / h)), int(math.ceil(1.15 * float(hi.max()) / h))
+    return np.arange(-n_lo, n_hi + 1) * h
+
+
+def _amplitude_plane(pos: np.ndarray, amp: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Step height predicted at every profile from a plane through the heights of the ``ok`` profiles (the
+    light over a marker changes smoothly; a highlight adds to black and white alike)."""
+    if ok.sum() < 6:
+        return np.full(amp.shape, _median(amp[ok]) if ok.any() else 0.0)
+    X = np.column_stack([np.ones(len(pos)), pos - pos[ok].mean(0)])
+    keep = ok.copy()
+    coef = np.zeros(3)
+    for _ in range(2):
+        Xk = X[keep]
+        coef = np.linalg.solve(Xk.T @ Xk + 1e-9 * np.eye(3), Xk.T @ amp[keep])
+        dev = np.abs(amp - X @ coef)
+        keep = ok & (dev <= 3.0 * 1.4826 * _median(dev[keep]) + 1e-6)
+        if keep.sum() < 6:
+            break
+    return X @ coef
+
+
+def fit_profiles(
+    sample: Sampler,
+    side: np.ndarray,
+    inner_px: np.ndarray | None,
+    platform_px: np.ndarray | None,
+    edge0: np.ndarray,
+    sigma0: float | np.ndarray,
+    reach_px: float,
+    pos: np.ndarray | None = None,
+    n_sides: int = 4,
+    iterations: int = ITERS,
+    usable: np.ndarray | None = None,
+    relocate: Relocate | None = None,
+    margin_tolerance: float = 0.0,
+    scale: np.ndarray | None = None,
+    marker: np.ndarray | None = None,
+    relocate_early: float | np.ndarray = 0.0,
+) -> ProfileFit:
+    """Fit the blurred edge model to P dark-to-bright profiles.
+
+    sample : reads the profiles at given offsets (P, N) along them
+    side : (P,) side index of each profile (0..n_sides-1): profiles of a side share the platform's scale
+    inner_px : (P, K) distances inside the edge of the edges between the border and the pattern's cell
+        rows (1, 2, ... cells in), ascending; None: not modelled
+    platform_px : (P,) nominal distance of the platform edge outside it (None: no platform edge)
+    edge0, sigma0 : starting edge positions (P,) and blur (one per marker), e.g. from ``centroid_edges``
+    reach_px : edges farther than this from 0 are not accepted
+    pos : (P, 2) where the profiles are (for the plane of step heights; default: along a line)
+    usable : (P,) profiles to use (default all)
+    relocate : called once the edges are located roughly, to place the neighbours anew from them (the
+        detector's corners, from which they were placed, can be off under blur)
+    margin_tolerance : relative uncertainty of platform_px, per side (0: exact; else each side's platform
+        scale is fitted, with this as its prior's width)
+    scale : (P,) cosine of the angle between each profile and its edge's normal (profiles run across their
+        edge obliquely, the blur along them is sigma / scale; default 1)
+    marker : (P,) which marker each profile belongs to (each marker has its own blur; default all one)
+    relocate_early : per marker, the blur below which the edges are good enough to relocate from after one
+        iteration (else after two)
+
+    Per iteration, one Gram matrix per profile of [levels' basis | data | the edges' derivative terms]
+    gives, by Gaussian elimination of the levels, the residual and the Gauss-Newton system of the edge
+    position, the blur and the platform scale with the levels projected out. Several markers are fitted
+    together (numpy's cost is mostly per call, not per profile).
+    """
+    side = np.asarray(side, dtype=np.intp)
+    e = np.asarray(edge0, dtype=np.float64).copy()
+    P = e.size
+    mk = np.zeros(P, np.intp) if marker is None else np.asarray(marker, dtype=np.intp)
+    n_mk = int(mk.max()) + 1
+    usable = np.ones(P, bool) if usable is None else np.asarray(usable, dtype=bool).copy()
+    pos = np.column_stack([np.arange(P), np.zeros(P)]).astype(float) if pos is None else np.asarray(pos, float)
+    inner = None if inner_px is None else np.asarray(inner_px, dtype=np.float64).reshape(P, -1)
+    M = None if platform_px is None else np.asarray(platform_px, dtype=np.float64)
+    sigma = np.maximum(np.broadcast_to(np.asarray(sigma0, dtype=np.float64), (n_mk,)), 0.4)
+    kappa = np.ones(P) if scale is None else np.asarray(scale, dtype=np.float64)
+    mu = np.ones(n_sides)
+    fit_mu = M is not None and margin_tolerance > 0
+    noise2 = 1.0
+    amp = np.zeros(P)
+    A_ee = np.zeros(P)
+    rms = np.zeros(P)
+    clipped = np.zeros(P, bool)
+    expect = np.zeros(P)  # step height expected from the other profiles (0: none yet)
+    tight = np.zeros(P)  # its prior's weight per unit noise variance
+    sampled = np.zeros(n_mk)
+    stale = True
+    free_sigma = True  # the blur is fitted until it settles, then held (its derivative columns dropped)
+    for it in range(iterations):
+        if relocate is not None and it == (1 if np.all(sigma < relocate_early) else 2):
+            moved = relocate(e, usable, sigma)
+            if moved is not None:
+                inner = None if moved[0] is None else np.asarray(moved[0], dtype=np.float64).reshape(P, -1)
+                M = None if moved[1] is None else np.asarray(moved[1], dtype=np.float64)
+                stale = True
+        sig_p = sigma[mk] / kappa  # the blur along each profile
+        wins = None
+        if np.any(np.abs(np.log(sigma / np.maximum(sampled, 1e-9))) > 0.3):  # (re)sample for this blur
+            wins = _windows(sig_p, inner, None if M is None else M * mu[side])
+            offsets = _offsets(sig_p, wins[0], wins[1])
+            S = e[:, None] + offsets[None, :]
+            Y, valid, sat = sample(S)
+            sampled = sigma.copy()
+            stale = True
+            F = np.empty((P, 1, offsets.size))
+        if stale:  # which samples and neighbouring edges each profile's model takes in
+            lo, hi, edges = wins or _windows(sig_p, inner, None if M is None else M * mu[side])
+            rel0 = offsets[None, :]
+            inwin = (rel0 >= lo[:, None]) & (rel0 <= hi[:, None])
+            V = (valid & inwin).astype(np.float64)
+            clipped = (sat & inwin).any(1)
+            cols = np.flatnonzero(edges.any(0))  # the neighbouring edges some profile models
+            plat_k = int(np.flatnonzero(cols == 0)[0]) + 1 if (cols == 0).any() else 0
+            ne = 1 + cols.size
+            on = np.ones((P, ne))
+            on[:, 1:] = edges[:, cols]
+            nl = 2  # the background: constant and slope
+            nb = nl + ne
+            dg = np.arange(nb)
+            if F.shape[1] != nb + 1 + (1 + free_sigma) * ne:
+                F = np.empty((P, nb + 1 + (1 + free_sigma) * ne, offsets.size))
+            F[:, 0] = 1.0
+            F[:, 1] = offsets / (offsets[-1] - offsets[0])
+            F[:, nb] = Y
+            n_valid = V.sum(1)
+            n_par = 1.0 + nl + on.sum(1)  # background, levels and edge position
+            dist = np.zeros((ne, P))
+            for k, j in enumerate(cols, start=1):
+                if j:
+                    dist[k] = -inner[:, j - 1]
+            stale = False
+            W = None
+        if W is None:
+            W = (V * usable[:, None])[:, None, :]
+            ridge = np.zeros((P, nb))
+            ridge[:, nl:] = 1.0 - on  # a level a profile does not model is held at 0
+            ridge += 1e-9 + (~usable)[:, None]
+        if plat_k:
+            dist[plat_k] = M * mu[side]
+        # single precision is plenty for the model's shape, and twice as fast
+        inv = (1.0 / sig_p).astype(np.float32)[:, None]
+        z = ((S - e[:, None]).astype(np.float32) * inv)[:, None, :] - (dist.T.astype(np.float32) * inv)[:, :, None]
+        phi, Phi = _normal(z)  # (P, ne, N)
+        F[:, nl:nb] = Phi * on[:, :, None]
+        F[:, nb + 1 : nb + 1 + ne] = phi
+        if free_sigma:
+            F[:, nb + 1 + ne :] = z * phi
+        Gam = (F * W) @ F.transpose(0, 2, 1)  # (P, nF, nF)
+        Gam[:, dg, dg] += ridge
+        if tight.any():  # the step height's prior: one more observation, sqrt(lam) (a0 - expect) = 0
+            lam = tight * noise2
+            Gam[:, nl, nl] += lam
+            Gam[:, nl, nb] += lam * expect
+            Gam[:, nb, nl] += lam * expect
+            Gam[:, nb, nb] += lam * expect**2
+        # Gaussian elimination of the levels: leaves the Gram matrix of [data, derivative columns] projected
+        # off their span, and (by back substitution) the levels of the edges
+        for k in range(nb):
+            Gam[:, k, k + 1 :] /= Gam[:, k, k : k + 1]
+            Gam[:, k + 1 :, k + 1 :] -= Gam[:, k + 1 :, k : k + 1] * Gam[:, k : k + 1, k + 1 :]
+        a_l = np.empty((P, ne))
+        for k in range(nb - 1, nl - 1, -1):
+            a_l[:, k - nl] = Gam[:, k, nb] - (Gam[:, k, k + 1 : nb] * a_l[:, k + 1 - nl :]).sum(1)
+        a_l *= on
+        amp = a_l[:, 0]
+        ss = np.maximum(Gam[:, nb, nb], 0.0) * usable
+        rms = np.sqrt(ss / np.maximum(n_valid - n_par, 1.0))
+        noise2 = max(float(ss.sum()) / max(float(((n_valid - n_par) * usable).sum()) - n_mk, 1.0), 1e-6)
+        if it == 1 and usable.any():
+            # screen the profiles: the edge must rise, fit the model, and be sampled on both sides (a clipped
+            # profile needs the foot of its edge, and is judged at the end, with the step height of its
+            # unclipped neighbours)
+            rel = S - e[:, None]
+            near = rel >= -2.0 * sig_p[:, None]
+            below = ((rel < 0) & near & (V > 0)).sum(1)
+            above = ((rel > 0) & (rel <= 2.0 * sig_p[:, None]) & (V > 0)).sum(1)
+            # a clipped profile must show the foot of its edge rising above the border's level
+            top = np.where(near & (rel <= 0) & (V > 0), Y, -np.inf).max(1)
+            foot = (V > 0) & ~near & (rel >= -4.0 * sig_p[:, None])
+            rise = top - (Y * foot).sum(1) / np.maximum(foot.sum(1), 1)
+            good = (below >= 2) & (above >= 2) & (np.abs(e) <= reach_px + sig_p)
+            for m in range(n_mk):
+                of = mk == m
+                free = of & usable & ~clipped
+                ref = free if free.any() else of & usable
+                if ref.any():
+                    good[of] &= (amp[of] > 0.3 * _median(amp[ref])) & (rms[of] <= 3.0 * _median(rms[ref]) + 1.0)
+            a_ref = _median(amp[usable & ~clipped]) if (usable & ~clipped).any() else 0.0
+            shows_foot = (below >= 2) & (foot.sum(1) >= 2) & (rise >= 0.1 * a_ref)
+            usable &= good | (clipped & shows_foot & (np.abs(e) <= reach_px + sig_p))
+            W = None
+            if not usable.any():
+                break
+        if it == 1 and (clipped & usable).any():
+            # a clipped profile's step height (its top is cut off) is held at that of its unclipped
+            # neighbours: it changes smoothly over the marker, and a highlight adds to black and white alike;
+            # without enough unclipped ones on the marker, the clipped ones are not fitted
+            expect = np.zeros(P)
+            for m in range(n_mk):
+                of = mk == m
+                if (of & clipped & usable).any():
+                    if (of & usable & ~clipped).sum() >= 6:
+                        expect[of] = _amplitude_plane(pos[of], amp[of], (usable & ~clipped)[of])
+                    else:
+                        usable &= ~(of & clipped)
+            expect *= clipped & usable
+            tight = (expect != 0) / (AMP_TOL_CLIPPED * np.maximum(np.abs(expect), 1.0)) ** 2
+            W = None
+        # the model's derivatives by (e, sigma, mu) in terms of the phi and z phi columns
+        L = np.zeros((P, (1 + free_sigma) * ne, 3))
+        L[:, :ne, 0] = a_l
+        if free_sigma:
+            L[:, ne:, 1] = a_l / kappa[:, None]  # d z / d sigma = -z / sigma
+        if plat_k:
+            L[:, plat_k, 2] = a_l[:, plat_k] * M
+        L *= (-1.0 / sig_p)[:, None, None]
+        Lt = L.transpose(0, 2, 1)
+        A = Lt @ Gam[:, nb + 1 :, nb + 1 :] @ L  # (P, 3, 3)
+        g = (Lt @ Gam[:, nb + 1 :, nb : nb + 1])[:, :, 0]
+        u = usable & (A[:, 0, 0] > 1e-12)
+        A_ee = np.where(u, A[:, 0, 0], 0.0)
+        inv_ee = u / np.where(u, A[:, 0, 0], 1.0)
+        # a clipped profile with a free step height says little about the shared blur: it joins once held
+        inv_sh = inv_ee * (~clipped | (tight > 0))
+        u_sh = inv_sh > 0
+        # Schur complement over the profiles' edges; the shared parameters are each marker's blur (and each
+        # side's platform scale)
+        hss = np.bincount(mk, u_sh * A[:, 1, 1] - A[:, 0, 1] ** 2 * inv_sh, n_mk) * (1.0 + 1e-3) + 1e-12
+        rs = np.bincount(mk, u_sh * g[:, 1] - A[:, 0, 1] * g[:, 0] * inv_sh, n_mk)
+        dmu = np.zeros(n_sides)
+        if fit_mu and plat_k:
+            side_mk = np.zeros(n_sides, np.intp)
+            side_mk[side] = mk  # each side's marker
+            prior = noise2 / margin_tolerance**2
+            H = np.zeros((n_mk + n_sides, n_mk + n_sides))
+            H[np.arange(n_mk), np.arange(n_mk)] = hss
+            cross = np.bincount(side, u_sh * A[:, 1, 2] - A[:, 0, 1] * A[:, 0, 2] * inv_sh, n_sides)
+            H[side_mk, n_mk + np.arange(n_sides)] = H[n_mk + np.arange(n_sides), side_mk] = cross
+            mm = np.bincount(side, u_sh * A[:, 2, 2] - A[:, 0, 2] ** 2 * inv_sh, n_sides) + prior
+            H[n_mk + np.arange(n_sides), n_mk + np.arange(n_sides)] = mm * (1.0 + 1e-3)
+            rm = np.bincount(side, u_sh * g[:, 2] - A[:, 0, 2] * g[:, 0] * inv_sh, n_sides) - prior * (mu - 1.0)
+            try:
+                dth = np.linalg.solve(H, np.concatenate([rs, rm]))
+            except np.linalg.LinAlgError:
+                break
+            dsig, dmu = dth[:n_mk], np.clip(dth[n_mk:], -0.2, 0.2)
+        else:
+            dsig = rs / hss
+        dsig = np.clip(dsig, -0.3 * sigma, 0.3 * sigma) * free_sigma
+        de = np.clip((g[:, 0] - A[:, 0, 1] * dsig[mk] - A[:, 0, 2] * dmu[side]) * inv_ee, -sig_p, sig_p)
+        e += de * u
+        sigma = np.clip(sigma + dsig, 0.3, 50.0)
+        mu = np.clip(mu + dmu, 0.3, 3.0)
+        # converged: the step (taken with the neighbours and profiles as they now are) is small, after the
+        # screening (and, with clipped profiles, once their step height is held)
+        if it >= (3 if tight.any() else 1) and np.abs(de * u).max() < TOL_PX and np.all(np.abs(dsig) < TOL_PX * sigma):
+            break
+        if free_sigma and it >= 2 and np.all(np.abs(dsig) < 1e-3 * sigma) and not fit_mu:
+            free_sigma = False
+            F = F[:, : nb + 1 + ne]
+    judged = usable & clipped
+    if judged.any() and (usable & ~clipped).any():
+        usable &= ~judged | (rms <= 3.0 * _median(rms[usable & ~clipped]) + 1.0)
+    return ProfileFit(e, sigma, mu, amp, rms, np.where(usable, A_ee, 0.0), usable, clipped, math.sqrt(noise2))
+
+
+def _intersections(lines: list[np.ndarray]) -> np.ndarray | None:
+    """Corner k at the intersection of side k - 1 and side k (lines as (a, b, c), a x + b y = c)."""
+    out = np.empty((4, 2))
+    for k in range(4):
+        (a1, b1, c1), (a2, b2, c2) = lines[(k - 1) % 4], lines[k]
+        det = a1 * b2 - a2 * b1
+        if abs(det) < 1e-9:
+            return None
+        out[k] = ((c1 * b2 - c2 * b1) / det, (a1 * c2 - a2 * c1) / det)
+    return out
+
+
+def _corner_sigma(lines: list[np.ndarray], stats: list[tuple[np.ndarray, float, float]],
+                  corners: np.ndarray) -> float:
+    """RMS 1-sigma corner-coordinate uncertainty propagated from the four lines' offset and angle errors."""
+    total = 0.0
+    for k in range(4):
+        a, b = (k - 1) % 4, k
+        N = np.array([lines[a][:2], lines[b][:2]])
+        det = N[0, 0] * N[1, 1] - N[0, 1] * N[1, 0]
+        if abs(det) < 1e-9:
+            return float("inf")
+        v = []
+        for j in (a, b):
+            mean, var_d, var_a = stats[j]
+            along = (corners[k] - mean) @ np.array([-lines[j][1], lines[j][0]])
+            v.append(var_d + along**2 * var_a)
+        # corner shift = N^-1 (line shifts): its covariance trace, with N^-1 = adj(N) / det
+        total += 0.5 * ((N[1, 1] ** 2 + N[1, 0] ** 2) * v[0] + (N[0, 1] ** 2 + N[0, 0] ** 2) * v[1]) / det**2
+    return math.sqrt(total / 4)
+
+
+def _lines_of_sides(points: np.ndarray, side: np.ndarray, ok: np.ndarray, n: int = 4,
+                    weights: np.ndarray | None = None) -> np.ndarray | None:
+    """Total least squares line (a, b, c) per side (a x + b y = c, a^2 + b^2 = 1) through the ``ok`` points
+    of each (weighted by ``weights``), all ``n`` at once; None when a side has fewer than 3 points."""
+    w = ok.astype(np.float64) if weights is None else ok * weights
+    if np.bincount(side, ok, n).min() < 3:
+        return None
+    tot = np.bincount(side, w, n)
+    mx = np.bincount(side, w * points[:, 0], n) / tot
+    my = np.bincount(side, w * points[:, 1], n) / tot
+    dx, dy = points[:, 0] - mx[side], points[:, 1] - my[side]
+    sxx = np.bincount(side, w * dx * dx, n)
+    syy = np.bincount(side, w * dy * dy, n)
+    sxy = np.bincount(side, w * dx * dy, n)
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # the lines' directions
+    a, b = -np.sin(theta), np.cos(theta)
+    return np.stack([a, b, a * mx + b * my], axis=1)
+
+
+def _homography(quad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The homography from the unit square (corners (0,0), (1,0), (1,1), (0,1)) to ``quad`` (4, 2), in
+    closed form, and its inverse."""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = quad.tolist()
+    dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
+    dy1, dy2, dy3 = y1 - y2, y3 - y2, y0 - y1 + y2 - y3
+    den = dx1 * dy2 - dx2 * dy1
+    g = (dx3 * dy2 - dx2 * dy3) / den
+    h = (dx1 * dy3 - dx3 * dy1) / den
+    H = np.array([[x1 - x0 + g * x1, x3 - x0 + h * x3, x0], [y1 - y0 + g * y1, y3 - y0 + h * y3, y0], [g, h, 1.0]])
+    a, b, c, d, e, f, p, q, r = H.ravel().tolist()
+    adj = np.array([[e * r - f * q, c * q - b * r, b * f - c * e], [f * p - d * r, a * r - c * p, c * d - a * f],
+                    [d * q - e * p, b * p - a * q, a * e - b * d]])
+    return H, adj / (a * adj[0, 0] + b * adj[1, 0] + c * adj[2, 0])
+
+
+def _apply_h(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Points (..., 2) mapped by the homography H."""
+    p = pts @ H[:, :2].T + H[:, 2]
+    return p[..., :2] / p[..., 2:]
+
+
+def _clear_of_corners(quads: np.ndarray, mk: np.ndarray, side: np.ndarray, centres: np.ndarray,
+                      normals: np.ndarray, edge: np.ndarray, sigma: np.ndarray, inner_px: np.ndarray,
+                      platform_px: np.ndarray | None) -> np.ndarray:
+    """Profiles whose window, with 2 sigma to spare, no edge of the two adjacent sides of their marker
+    crosses (their outer edge, platform edge or first cell rows). quads (n, 4, 2); mk, side (P,): each
+    profile's marker and side (0..3)."""
+    n_mk = quads.shape[0]
+    nxt = np.roll(quads, -1, axis=1)
+    nu = np.stack([nxt[..., 1] - quads[..., 1], quads[..., 0] - nxt[..., 0]], axis=-1)  # (n, 4, 2)
+    nu /= np.sqrt((nu**2).sum(-1))[..., None]
+    nu *= np.where(((quads - quads.mean(1, keepdims=True)) * nu).sum(-1) < 0, -1.0, 1.0)[..., None]  # outward
+    off = (nu * quads).sum(-1)  # (n, 4)
+    g = 4 * mk + side
+    cnt = np.maximum(np.bincount(g, None, 4 * n_mk), 1)
+    inner = np.bincount(g, inner_px[:, min(2, inner_px.shape[1] - 1)], 4 * n_mk) / cnt
+    plat = np.zeros(4 * n_mk) if platform_px is None else np.bincount(g, platform_px, 4 * n_mk) / cnt
+    w_lo = edge - inner_px[:, 0] - 4.0 * sigma
+    w_hi = edge + (platform_px if platform_px is not None else 0.0) + 4.5 * sigma
+    ok = np.ones(side.size, bool)
+    for step in (-1, 1):
+        q = (side + step) % 4
+        nq = nu[mk, q]
+        cos = (nq * normals).sum(1)
+        cos = np.where(np.abs(cos) < 1e-6, 1e-6, cos)
+        base = off[mk, q] - (nq * centres).sum(1)
+        qi, qp = inner[4 * mk + q], plat[4 * mk + q]
+        # crossings of the innermost and the outermost of those edges; the others cross between them, or,
+        # where the profile starts between them, everywhere but between them
+        s1, s2 = (base - qi) / cos, (base + qp) / cos
+        lo, hi = np.minimum(s1, s2), np.maximum(s1, s2)
+        between = (base - qi < 0) & (base + qp > 0)
+        ok &= np.where(between, (lo < w_lo) & (hi > w_hi), (hi < w_lo) | (lo > w_hi))
+    return ok
+
+
+@dataclass
+class _Profiles:
+    """Where one marker's profiles run (crop coordinates)."""
+
+    corners: np.ndarray  # (4, 2) initial corners
+    length: np.ndarray  # (4,) side lengths
+    sub: np.ndarray  # (P, group, 2) sub-profile starts on the initial sides
+    centres: np.ndarray  # (P, 2)
+    normals: np.ndarray  # (P, 2) outward directions: the image of the marker plane's normal to the side
+    kappa: np.ndarray  # (P,) cosine between the profile and the side's image normal
+    side: np.ndarray  # (P,)
+    n_groups: int
+
+
+def _place_profiles(quads: list[np.ndarray], search_px: float, group: int) -> list[_Profiles | None]:
+    """Profiles across the sides of each marker (quads (4, 2) each), as many on each (at least 3) for all."""
+    Q = np.stack(quads)  # (n, 4, 2)
+    side = np.roll(Q, -1, axis=1) - Q
+    length = np.sqrt((side**2).sum(-1))  # (n, 4)
+    ok = length.min(1) >= 8
+    if not ok.any():
+        return [None] * len(quads)
+    u = side / np.maximum(length, 1e-9)[..., None]
+    n = np.stack([-u[..., 1], u[..., 0]], axis=-1)
+    n *= np.where(((Q + side / 2 - Q.mean(1, keepdims=True)) * n).sum(-1) < 0, -1.0, 1.0)[..., None]  # outward
+    tm = np.minimum(0.3, (search_px + 1.5) / np.maximum(length, 1e-9))
+    n_groups = int(min(max(np.floor(length[ok] * (1 - 2 * tm[ok]) / group).min(), 3), 40))
+    m = n_groups * group
+    t = tm[..., None] + (np.arange(m) + 0.5) / m * (1 - 2 * tm[..., None])  # (n, 4, m)
+    P = 4 * n_groups
+    sub = (Q[:, :, None, :] + t[..., None] * side[:, :, None, :]).reshape(len(quads), P, group, 2)
+    side_of = np.repeat(np.arange(4), n_groups)
+    centres = sub.mean(2)  # (n, P, 2)
+    out = []
+    for k, q in enumerate(quads):
+        if not ok[k]:
+            out.append(None)
+            continue
+        # the profiles run along the image of the marker plane's normal to the side, not along the image
+        # normal: then the pattern's cell boundaries and the other sides' edges run beside them, as under no
+        # perspective
+        H, Hi = _homography(q)
+        normals = _apply_h(H, _apply_h(Hi, centres[k]) + 0.01 * _SQUARE_OUT[side_of]) - centres[k]
+        normals /= np.sqrt((normals**2).sum(1))[:, None]
+        kappa = np.abs((normals * n[k, side_of]).sum(1))
+        out.append(_Profiles(q, length[k], sub[k], centres[k], normals, kappa, side_of, n_groups))
+    return out
+
+
+def refine_markers_model(
+    gray: np.ndarray,
+    corners_px: list[np.ndarray],
+    camera: CameraModel | None,
+    layout: MarkerLayout | None = None,
+    search_px: float = 3.0,
+    origin: tuple[int, int] = (0, 0),
+    min_usable: float = 0.4,
+) -> list[EdgeRefinement | None]:
+    """Refine the four corners of each marker by fitting the blurred edge model to profiles across its
+    sides (all the markers in one fit: the cost is mostly numpy's per call).
+
+    gray : float32 image, or a crop of it whose top-left pixel is ``origin`` in the full image (reaching
+        about a third of each marker's side beyond it)
+    corners_px : per marker, (4, 2) initial corners (distorted pixels of the full image, OpenCV order),
+        within ``search_px`` of the truth
+    min_usable : share of a side's profiles that must fit the model; fewer make the side weak
+    Returns per marker an EdgeRefinement, or None when its edges cannot be found.
+    """
+    layout = layout or MarkerLayout()
+    quads = [np.asarray(c, dtype=np.float64).reshape(4, 2) - origin for c in corners_px]
+    sides = [float(np.sqrt(((np.roll(q, -1, 0) - q) ** 2).sum(1)).mean()) for q in quads]
+    # profiles of ``group`` sub-profiles about 1 px apart, averaged: at least 8 of them on each side
+    h_img, w_img = gray.shape
+    sat_img = (gray >= SATURATED).astype(np.float32) if gray.max() >= SATURATED else None
+    span = min(sides) - 2.0 * (search_px + 1.5) if quads else 0.0
+    group = int(min(max(round(float(np.mean(sides)) / GROUP_PX), 1), GROUP_MAX, max(span // 8, 1))) if quads else 1
+    placed = _place_profiles(quads, search_px, group) if quads else []
+
+    def sampler(pr: list[_Profiles]) -> Sampler:
+        sub = np.concatenate([p.sub for p in pr])
+        nrm = np.concatenate([p.normals for p in pr])
+        P = sub.shape[0]
+        sx, sy = sub[..., 0:1].astype(np.float32), sub[..., 1:2].astype(np.float32)
+        nx, ny = nrm[:, 0:1, None].astype(np.float32), nrm[:, 1:2, None].astype(np.float32)
+
+        def sample(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            off = offsets.astype(np.float32)[:, None, :]
+            mx = (sx + off * nx).reshape(P * group, -1)
+            my = (sy + off * ny).reshape(P * group, -1)
+            shape = (P, group, offsets.shape[1])
+            prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            prof = prof.reshape(shape).mean(1)
+            ok = np.ones(offsets.shape, bool)
+            if mx.min() < 0 or my.min() < 0 or mx.max() > w_img - 1 or my.max() > h_img - 1:
+                ok = ((mx >= 0) & (mx <= w_img - 1) & (my >= 0) & (my <= h_img - 1)).reshape(shape).all(1)
+            sat = np.zeros(offsets.shape, bool)
+            if sat_img is not None:
+                sat = cv2.remap(sat_img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) > 0
+                sat = sat.reshape(shape).any(1)
+            return prof.astype(np.float64), ok & ~sat, sat
+
+        return sample
+
+    # a first look: the plain edge centroid and a rough blur, in a window the initial corners' error allows
+    s0 = np.arange(-(search_px + 2.0), search_px + 2.0 + 1e-9, 0.5)
+    live = [i for i, p in enumerate(placed) if p is not None]
+    if live:
+        pr = [placed[i] for i in live]
+        y0, v0, sat0 = sampler(pr)(np.broadcast_to(s0, (sum(p.centres.shape[0] for p in pr), s0.size)))
+        c_edge, c_width, c_ok = centroid_edges(s0, y0, v0, search_px)
+        c_clear = ~sat0.any(1)  # a clipped profile's centroid is pulled off the edge
+        splits = np.cumsum([p.centres.shape[0] for p in pr])[:-1]
+        keep = [i for i, ok in zip(live, np.split(c_ok, splits), strict=True) if ok.sum() >= 8]
+        pieces = {i: (e, w, ok, cl) for i, e, w, ok, cl in zip(
+            live, np.split(c_edge, splits), np.split(c_width, splits), np.split(c_ok, splits),
+            np.split(c_clear, splits), strict=True)}
+        live = keep
+    if not live:
+        return [None] * len(quads)
+    pr = [placed[i] for i in live]
+    counts = [p.centres.shape[0] for p in pr]
+    splits = np.cumsum(counts)[:-1]
+    mk = np.repeat(np.arange(len(pr)), counts)
+    side_of = np.concatenate([p.side for p in pr]) + 4 * mk
+    centres = np.concatenate([p.centres for p in pr])
+    normals = np.concatenate([p.normals for p in pr])
+    kappa = np.concatenate([p.kappa for p in pr])
+    c_edge = np.concatenate([pieces[i][0] for i in live])
+    c_ok = np.concatenate([pieces[i][2] for i in live])
+    c_clear = np.concatenate([pieces[i][3] for i in live])
+    sigma0 = np.array([_median(pieces[i][1][pieces[i][2]] * placed[i].kappa[pieces[i][2]]) for i in live])
+    # the edges inside: between the border and the first cell row, between rows, up to the far border
+    n_rows = max(int(round(1.0 / layout.border)) - 1, 1)
+    deltas = np.array([-k * layout.border for k in range(1, n_rows + 1)]
+                      + ([layout.margin] if layout.margin is not None else []))
+    q_out = _SQUARE_OUT[side_of % 4]
+
+    def neighbours(quads_now: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+        """Distances along the profiles from each marker's edge to the pattern's cell rows inside it and to
+        the platform edge outside it, from the image homography of the marker ``quad`` (4, 2)."""
+        hs = [_homography(q) for q in quads_now]
+        Hm = np.stack([hh[0].ravel() for hh in hs])[mk].T  # (9, P) each profile's marker homography
+        Hi = np.stack([hh[1].ravel() for hh in hs])[mk].T
+        cx, cy = centres[:, 0], centres[:, 1]
+        w = Hi[6] * cx + Hi[7] * cy + Hi[8]
+        X = (Hi[0] * cx + Hi[1] * cy + Hi[2]) / w + deltas[:, None] * q_out[:, 0]  # (D, P) in the marker plane
+        Y = (Hi[3] * cx + Hi[4] * cy + Hi[5]) / w + deltas[:, None] * q_out[:, 1]
+        w = Hm[6] * X + Hm[7] * Y + Hm[8]
+        d = (((Hm[0] * X + Hm[1] * Y + Hm[2]) / w - cx) * normals[:, 0]
+             + ((Hm[3] * X + Hm[4] * Y + Hm[5]) / w - cy) * normals[:, 1]).T  # (P, D)
+        return -d[:, :n_rows], (d[:, n_rows] if layout.margin is not None else None)
+
+    located = [p.corners for p in pr]
+    placed_now: list[tuple[np.ndarray, np.ndarray | None]] = []
+
+    def locate(edge: np.ndarray, ok: np.ndarray, tol: float = 0.0) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """The neighbours placed from the quads through the edges found so far (None: no quad moved more
+        than ``tol``)."""
+        lines = _lines_of_sides(centres + edge[:, None] * normals, side_of, ok, 4 * len(pr))
+        moved = False
+        for m in range(len(pr)):
+            quad = None if lines is None else _intersections(list(lines[4 * m : 4 * m + 4]))
+            if quad is not None and np.all(np.isfinite(quad)) and np.abs(quad - pr[m].corners).max() < 3 * search_px:
+                moved |= bool(np.abs(quad - located[m]).max() > tol)
+                located[m] = quad
+        if not moved and placed_now:
+            return None
+        placed_now[:] = [neighbours(located)]
+        return placed_now[0]
+
+    def relocate(edge: np.ndarray, ok: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray | None] | None:
+        # the plain centroid's edges placed them: again from the model's, where they moved
+        return locate(edge, ok, RELOCATE_PX)
+
+    inner_px, platform_px = locate(c_edge, c_ok & c_clear)  # type: ignore[misc]
+    if not c_clear.all():  # a clipped profile starts on the line through its side's unclipped ones
+        q = np.stack(located)[mk]  # (P, 4, 2)
+        a = q[np.arange(q.shape[0]), side_of % 4]
+        b = q[np.arange(q.shape[0]), (side_of + 1) % 4]
+        nu = np.stack([b[:, 1] - a[:, 1], a[:, 0] - b[:, 0]], axis=1)
+        along = (normals * nu).sum(1)
+        cross = ((a - centres) * nu).sum(1) / np.where(np.abs(along) < 1e-9, 1e-9, along)
+        c_edge = np.where(c_clear | (np.abs(cross) > search_px), c_edge, cross)
+    fit = fit_profiles(sampler(pr), side_of, inner_px, platform_px, c_edge, sigma0, search_px, centres,
+                       n_sides=4 * len(pr), usable=c_ok, relocate=relocate,
+                       margin_tolerance=layout.margin_tolerance, scale=kappa, marker=mk,
+                       relocate_early=0.36 * min(layout.border, layout.margin or 1.0)
+                       * np.array([p.length.mean() for p in pr]))
+    inner_px, platform_px = placed_now[0]
+    points = centres + fit.edge[:, None] * normals
+    # near a corner the other side's edges (its outer edge, platform edge and cell rows) run beside the
+    # profile: that only changes the levels while they run along it, but where one crosses the profile within
+    # the blur's reach of the modelled window the model fails: leave those profiles out
+    ok_all = fit.usable & _clear_of_corners(np.stack(located), mk, side_of % 4, centres, normals, fit.edge,
+                                            fit.sigma[mk] / kappa, inner_px, platform_px)
+    n_sd = 4 * len(pr)
+    count = np.bincount(side_of, ok_all, n_sd)
+    weak_sd = count < np.maximum(4, min_usable * np.repeat([p.n_groups for p in pr], 4))
+    bare = (count < 3)[side_of]
+    ok_all |= bare  # a side with nothing to fit keeps the detector's line
+    points[bare] = centres[bare]
+    pts = points + origin
+    und = camera.undistort_points(pts) if camera is not None else pts
+    # line weights: the inverse variance of each edge point, noise and (a clipped profile, seen only at the
+    # foot of its edge) the background's misfit under the highlight; a weak side's points count alike
+    var = fit.noise**2 / np.maximum(fit.info, 1e-12) + np.where(fit.clipped, CLIPPED_EDGE_PX**2, 0.0)
+    w = np.where(weak_sd[side_of], 1.0, 1.0 / var)
+    lines = _lines_of_sides(und, side_of, ok_all, n_sd, w)
+    if lines is None:
+        return [None] * len(quads)
+    # one robust pass: without the points far from their line
+    dist = np.abs((und * lines[side_of, :2]).sum(1) - lines[side_of, 2])
+    wn = ok_all * w / np.bincount(side_of, ok_all * w, n_sd)[side_of]
+    rms = np.sqrt(np.bincount(side_of, wn * dist**2, n_sd))
+    keep = ok_all & (dist < np.maximum(3.0 * rms, 0.05)[side_of])
+    keep = np.where((np.bincount(side_of, keep, n_sd) >= 4)[side_of], keep, ok_all)
+    lines = _lines_of_sides(und, side_of, keep, n_sd, w)
+    if lines is None:
+        return [None] * len(quads)
+    dist = (und * lines[side_of, :2]).sum(1) - lines[side_of, 2]
+    wn = keep * w / np.bincount(side_of, keep * w, n_sd)[side_of]
+    rms = np.sqrt(np.bincount(side_of, wn * dist**2, n_sd))
+    # each line's offset and angle variances, from the scatter of its points
+    cnt = np.bincount(side_of, keep, n_sd).astype(float)
+    mean = np.stack([np.bincount(side_of, keep * und[:, 0], n_sd), np.bincount(side_of, keep * und[:, 1], n_sd)], 1)
+    mean /= cnt[:, None]
+    along = ((und - mean[side_of]) * np.stack([-lines[side_of, 1], lines[side_of, 0]], 1)).sum(1)
+    var_pt = rms**2 * cnt / np.maximum(cnt - 2, 1)
+    var_d = var_pt / cnt
+    var_a = var_pt / np.maximum(np.bincount(side_of, keep * along**2, n_sd), 1e-9)
+    lengths = np.concatenate([p.length for p in pr])
+    var_d = np.where(weak_sd, np.maximum(var_d, 0.25), var_d)  # no better than the detector's line
+    var_a = np.where(weak_sd, np.maximum(var_a, 0.25 / lengths**2), var_a)
+    out: list[EdgeRefinement | None] = [None] * len(quads)
+    ideals = []
+    for m in range(len(pr)):
+        ideal = _intersections(list(lines[4 * m : 4 * m + 4]))
+        ideals.append(ideal if ideal is not None and np.all(np.isfinite(ideal)) else None)
+    good = [m for m in range(len(pr)) if ideals[m] is not None]
+    if not good:
+        return out
+    allideal = np.concatenate([ideals[m] for m in good])
+    refined = camera.distort_points(allideal) if camera is not None and np.any(camera.dist) else allideal.copy()
+    for j, m in enumerate(good):
+        sl = slice(4 * m, 4 * m + 4)
+        stats = [(mean[4 * m + k], float(var_d[4 * m + k]), float(var_a[4 * m + k])) for k in range(4)]
+        blur = math.sqrt(max(float(fit.sigma[m]) ** 2 - SAMPLING_VAR_PX2, 0.0))
+        out[live[m]] = EdgeRefinement(refined[4 * j : 4 * j + 4], ideals[m], math.sqrt(float((rms[sl] ** 2).mean())),
+                                      blur, _corner_sigma(list(lines[sl]), stats, ideals[m]),
+                                      tuple(int(k) for k in np.flatnonzero(weak_sd[sl])))
+    return out
+
+
+def refine_corners_model(
+    gray: np.ndarray,
+    corners_px: np.ndarray,
+    camera: CameraModel | None,
+    layout: MarkerLayout | None = None,
+    search_px: float = 3.0,
+    origin: tuple[int, int] = (0, 0),
+    min_usable: float = 0.4,
+) -> EdgeRefinement | None:
+    """``refine_markers_model`` for one marker."""
+    return refine_markers_model(gray, [corners_px], camera, layout, search_px, origin, min_usable)[0]

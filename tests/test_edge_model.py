@@ -1,0 +1,178 @@
+"""The edge-profile model: synthetic profiles with an analytic truth, and rendered markers."""
+
+import numpy as np
+import pytest
+from scipy.special import ndtr
+
+from jointvision.markers.detect import QUALITY_OK, QUALITY_WEAK_SIDE, DetectorSettings, MarkerDetector
+from jointvision.markers.dictionary import load_dictionary
+from jointvision.markers.edge_model import MarkerLayout, centroid_edges, fit_profiles, refine_corners_model
+from jointvision.sim.render import Imaging, InstrumentGeometry, look_at, render
+from jointvision.sim.scenes import sim_camera
+
+P = 32
+BORDER, MARGIN = 9.0, 6.0  # px: the cell rows inside the edge, the platform edge outside it
+
+
+def synthetic(sigma, margin_true=MARGIN, slope=3.0, highlight=0.0, lit=None, noise=1.0, seed=0):
+    """Sampler of P profiles across a blurred marker edge at a random offset per profile (the truth), with
+    a linear background, the border's inner edge (a white or black cell row) at -BORDER and the platform
+    edge (to a grey background) at +margin_true, Gaussian blur ``sigma``, noise and saturation at 255.
+    ``highlight`` grey levels are added (smoothly) to the profiles ``lit``."""
+    rng = np.random.default_rng(seed)
+    truth = rng.uniform(-1.0, 1.0, P)
+    bg = rng.choice([75.0, 90.0, 120.0], P)
+    inner = rng.choice([20.0, 230.0], P)
+    lit = np.ones(P, bool) if lit is None else lit
+
+    def sample(S):
+        x = S - truth[:, None]
+
+        def step(d):
+            return ndtr((x - d) / sigma)
+
+        y = 20.0 + slope * x / 10.0 + highlight * lit[:, None] * np.exp(-0.5 * ((x - 2.0) / 15.0) ** 2)
+        y += (inner[:, None] - 20.0) * (1.0 - step(-BORDER)) + 210.0 * step(0.0)
+        y += (bg[:, None] - 230.0) * step(margin_true)
+        y += rng.normal(0.0, noise, S.shape)
+        sat = y >= 254.0
+        return np.minimum(np.rint(y), 255.0), ~sat, sat
+
+    return sample, truth
+
+
+def fit(sample, tolerance=0.0):
+    s0 = np.arange(-5.0, 5.01, 0.5)
+    y0, v0, _ = sample(np.broadcast_to(s0, (P, s0.size)))
+    e0, w0, ok = centroid_edges(s0, y0, v0, 3.0)
+    side = np.repeat(np.arange(4), P // 4)
+    inner = np.tile([BORDER, 2 * BORDER, 3 * BORDER], (P, 1))
+    return fit_profiles(sample, side, inner, np.full(P, MARGIN), e0, float(np.median(w0[ok])), 3.0, usable=ok,
+                        margin_tolerance=tolerance), e0, ok
+
+
+class TestFitProfiles:
+    # measured: edge RMS 0.005 / 0.010 / 0.025 px, blur within 0.3 %
+    @pytest.mark.parametrize("sigma, tol_px", [(0.8, 0.012), (1.5, 0.02), (2.5, 0.05)])
+    def test_blurred_step_beside_the_platform_and_the_pattern(self, sigma, tol_px):
+        sample, truth = synthetic(sigma)
+        f, _, _ = fit(sample)
+        assert f.usable.all()
+        err = f.edge - truth
+        assert abs(err.mean()) < 0.5 * tol_px
+        assert np.sqrt(np.mean(err**2)) < tol_px
+        assert f.sigma[0] == pytest.approx(sigma, rel=0.01)
+
+    def test_centroid_is_pulled_by_the_platform_edge(self):
+        # what the model is for: the plain derivative centroid is pulled inwards once the blur reaches the
+        # platform edge
+        sample, truth = synthetic(2.5)
+        f, e0, ok = fit(sample)
+        assert np.mean(e0[ok] - truth[ok]) < -0.2
+        assert abs(np.mean(f.edge - truth)) < 0.025
+
+    def test_brightness_gradient_does_not_move_the_edge(self):
+        # 100 grey levels per 10 px across the edge (a steep fall-off or the flank of a highlight)
+        sample, truth = synthetic(1.5, slope=100.0)
+        f, _, _ = fit(sample)
+        err = f.edge - truth
+        assert abs(err.mean()) < 0.01 and np.sqrt(np.mean(err**2)) < 0.02
+
+    def test_platform_cut_narrow(self):
+        # a platform margin 1/6 narrower than nominal biases the edge when held as given; a tolerance fits it
+        sample, truth = synthetic(1.5, margin_true=5.0)
+        held, _, _ = fit(sample)
+        assert np.mean(held.edge - truth) < -0.15
+        free, _, _ = fit(sample, tolerance=0.3)
+        assert abs(np.mean(free.edge - truth)) < 0.01  # measured 0.001
+        assert free.margin_scale == pytest.approx(5.0 / 6.0, abs=0.03)
+
+    def test_saturated_profiles(self):
+        # half the profiles under a highlight that clips the white margin at 255: their step height is that
+        # of the others, their edge found from what is left of it
+        lit = np.arange(P) % 2 == 0
+        sample, truth = synthetic(1.5, highlight=60.0, lit=lit)
+        f, _, _ = fit(sample)
+        assert f.clipped[lit].all() and not f.clipped[~lit].any()
+        assert f.usable.sum() >= P - 2
+        err = (f.edge - truth)[f.usable]
+        assert np.sqrt(np.mean(err**2)) < 0.06  # measured 0.03
+        assert f.sigma[0] == pytest.approx(1.5, rel=0.03)
+
+    def test_all_profiles_saturated_are_not_fitted(self):
+        sample, _ = synthetic(1.5, highlight=60.0)
+        f, _, _ = fit(sample)
+        assert f.clipped.all() and not f.usable.any()
+
+
+CAM = sim_camera()
+GEOM = InstrumentGeometry()
+POSE = look_at(115.0, 22.0, azimuth_deg=30.0, roll_deg=7.0)
+
+
+def _detect(imaging, refine="model", seed=1, spoil=None):
+    frame = render(CAM, GEOM, POSE, 20.0, imaging, np.random.default_rng(seed))
+    image = frame.image if spoil is None else spoil(frame.image.copy(), frame.corners_px)
+    det = MarkerDetector(load_dictionary("DICT_4X4_50"), (30, 42), CAM,
+                         DetectorSettings(refine=refine, roi_tracking=False))
+    dets = det.detect(image)
+    assert {d.marker_id for d in dets} == {30, 42}
+    err = np.concatenate([np.linalg.norm(d.corners_px - frame.corners_px[d.marker_id], axis=1) for d in dets])
+    return dets, err
+
+
+class TestRenderedMarkers:
+    def test_defocus(self):
+        # blur 2.5 px on 55 px markers: measured corner error 0.04 RMS / 0.08 max (the centroid: 0.5 / 0.7)
+        dets, err = _detect(Imaging(blur_px=2.5, supersample=4))
+        assert np.sqrt(np.mean(err**2)) < 0.08 and err.max() < 0.16
+        assert all(d.quality == QUALITY_OK and d.blur_px == pytest.approx(2.5, abs=0.1) for d in dets)
+        assert all(0 < d.corner_sigma_px < 0.1 for d in dets)
+        _, old = _detect(Imaging(blur_px=2.5, supersample=4), refine="lines")
+        assert np.sqrt(np.mean(old**2)) > 4 * np.sqrt(np.mean(err**2))
+
+    def test_highlight(self):
+        # +90 grey levels over the markers, the white margin clipped at 255: measured 0.04 RMS / 0.09 max
+        # (the centroid: 0.15 / 0.39)
+        dets, err = _detect(Imaging(highlight_level=90.0, supersample=4))
+        assert np.sqrt(np.mean(err**2)) < 0.08 and err.max() < 0.18
+        _, old = _detect(Imaging(highlight_level=90.0, supersample=4), refine="lines")
+        assert np.sqrt(np.mean(old**2)) > 2 * np.sqrt(np.mean(err**2))
+
+    def test_even_light(self):
+        dets, err = _detect(Imaging(supersample=4))
+        assert np.sqrt(np.mean(err**2)) < 0.03 and err.max() < 0.06  # measured 0.014 / 0.028
+        assert all(d.blur_px == pytest.approx(0.6, abs=0.1) for d in dets)
+
+    def test_saturated_side_is_weak(self):
+        def spoil(image, corners):
+            # side 1 (corner 1 -> 2) of marker 42 saturated from just inside its edge to beyond the margin
+            c = corners[42]
+            a, b = c[1], c[2]
+            n = np.array([b[1] - a[1], a[0] - b[0]]) / np.linalg.norm(b - a)
+            if n @ (a - c.mean(0)) < 0:
+                n = -n
+            yy, xx = np.mgrid[0 : image.shape[0], 0 : image.shape[1]]
+            d = (np.stack([xx, yy], -1) - a) @ n
+            t = (np.stack([xx, yy], -1) - a) @ ((b - a) / np.linalg.norm(b - a))
+            image[(d > -2.5) & (d < 6) & (t > -8) & (t < np.linalg.norm(b - a) + 8)] = 255
+            return image
+
+        dets, _ = _detect(Imaging(supersample=4), spoil=spoil)
+        d42 = next(d for d in dets if d.marker_id == 42)
+        assert d42.quality == QUALITY_WEAK_SIDE and 1 in d42.weak_sides
+        assert d42.corner_sigma_px > 0.2  # no better than the detector's line
+        assert next(d for d in dets if d.marker_id == 30).quality == QUALITY_OK
+
+    def test_refine_corners_model_on_a_crop(self):
+        frame = render(CAM, GEOM, POSE, 20.0, Imaging(blur_px=1.5, supersample=4), np.random.default_rng(3))
+        c = frame.corners_px[30]
+        x0, y0 = (np.floor(c.min(0)) - 25).astype(int)
+        x1, y1 = (np.ceil(c.max(0)) + 25).astype(int)
+        crop = frame.image[y0:y1, x0:x1].astype(np.float32)
+        start = c + np.random.default_rng(0).uniform(-1.5, 1.5, c.shape)  # as far off as a detector's corners
+        res = refine_corners_model(crop, start, None, MarkerLayout(), 3.0, origin=(int(x0), int(y0)))
+        assert res is not None and not res.weak_sides
+        # no camera: the ideal corners are the distorted ones (the truth is in distorted pixels)
+        assert np.linalg.norm(res.corners_px - c, axis=1).max() < 0.1
+        assert res.blur_px == pytest.approx(1.5, abs=0.08)
