@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from jointvision.geometry import (
+    angle_between_deg,
     apply_transform,
     average_rotations,
     axis_angle_matrix,
@@ -15,15 +16,21 @@ from jointvision.geometry import (
     check_axis,
     check_rotation,
     invert_transform,
+    left_jacobians,
     make_transform,
+    matrices_to_rotvecs,
     matrix_to_quaternion,
     matrix_to_rotvec,
     parse_axis,
     quaternion_to_matrix,
+    right_jacobians_inv,
     rotation_angle_deg,
     rotvec_to_matrix,
     rotvecs_to_matrices,
+    skews,
     swing_twist,
+    swing_twists,
+    tangent_basis,
 )
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
@@ -90,6 +97,30 @@ class TestAgainstScipy:
         rest = R * Rotation.from_rotvec(-twist * u)  # R = swing @ twist
         assert abs(rest.as_rotvec() @ u) < 1e-7
         assert rest.magnitude() == pytest.approx(swing, abs=1e-7)
+
+    def test_batched_log_swing_twist_and_jacobians(self):
+        rng = np.random.default_rng(7)
+        r = rng.normal(0, 0.8, (40, 3))
+        R = Rotation.from_rotvec(r).as_matrix()
+        np.testing.assert_allclose(matrices_to_rotvecs(R), r, atol=1e-9)
+        axis = check_axis([0.2, 1.0, -0.3])
+        tw, sw = swing_twists(R, axis)
+        for k in range(5):
+            assert (tw[k], sw[k]) == pytest.approx(swing_twist(R[k], axis), abs=1e-9)
+        # left Jacobian: exp(phi + e) ~ exp(J e) exp(phi) for a small e (scipy composes the rotations)
+        e = 1e-6 * rng.normal(size=3)
+        for phi in r[:5]:
+            lhs = Rotation.from_rotvec(phi + e)
+            rhs = Rotation.from_rotvec(left_jacobians(phi) @ e) * Rotation.from_rotvec(phi)
+            assert (lhs * rhs.inv()).magnitude() < 1e-11
+            # right Jacobian: exp(phi + Jr^-1 e) ~ exp(phi) exp(e)
+            lhs = Rotation.from_rotvec(phi + right_jacobians_inv(phi) @ e)
+            rhs = Rotation.from_rotvec(phi) * Rotation.from_rotvec(e)
+            assert (lhs * rhs.inv()).magnitude() < 1e-11
+        np.testing.assert_allclose(skews(r[:3]) @ np.ones(3), np.cross(r[:3], np.ones(3)), atol=1e-15)
+        B = tangent_basis(axis)
+        np.testing.assert_allclose(np.column_stack([B, axis]).T @ np.column_stack([B, axis]), np.eye(3), atol=1e-12)
+        assert angle_between_deg([1, 0, 0], [1, 1, 0]) == pytest.approx(45.0)
 
     def test_transforms(self):
         R = Rotation.from_rotvec([0.2, -0.5, 1.0])

@@ -132,6 +132,77 @@ def axis_rotations(axes: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
     return np.eye(3) + s * K + c * (K @ K)
 
 
+def skews(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices for a batch: vectors (..., 3) -> (..., 3, 3)."""
+    v = np.asarray(v, dtype=np.float64)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return S
+
+
+def matrices_to_rotvecs(R: np.ndarray) -> np.ndarray:
+    """Inverse Rodrigues for a batch: rotations (..., 3, 3) -> rotation vectors (..., 3), radians. Exact for
+    angles well below pi (residuals, increments); use ``matrix_to_rotvec`` near pi."""
+    R = np.asarray(R, dtype=np.float64)
+    c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    th = np.arccos(c)
+    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    s = np.sin(th)
+    f = np.where(th < 1e-6, 0.5 + th**2 / 12.0, th / (2.0 * np.where(s < 1e-12, 1.0, s)))
+    return w * f[..., None]
+
+
+def swing_twists(R: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``swing_twist`` for a batch of rotations (n, 3, 3) about one unit ``axis``: (twist, swing), radians."""
+    a = check_axis(axis)
+    rv = matrices_to_rotvecs(R)
+    th = np.linalg.norm(rv, axis=-1)
+    w = np.cos(th / 2)
+    p = np.sin(th / 2) * (rv @ a) / np.maximum(th, 1e-15)
+    twist = 2.0 * np.arctan2(p, w)
+    swing = 2.0 * np.arccos(np.minimum(1.0, np.hypot(w, p)))
+    return twist, swing
+
+
+def left_jacobians(phi: np.ndarray) -> np.ndarray:
+    """Left Jacobians of SO(3) at rotation vectors (..., 3) -> (..., 3, 3): d exp(phi + e) = exp(J e) exp(phi)."""
+    phi = np.asarray(phi, dtype=np.float64)
+    th = np.linalg.norm(phi, axis=-1)[..., None, None]
+    S = skews(phi)
+    small = th < 1e-6
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)
+    b = np.where(small, 1.0 / 6.0, (safe - np.sin(safe)) / safe**3)
+    return np.eye(3) + a * S + b * (S @ S)
+
+
+def right_jacobians_inv(phi: np.ndarray) -> np.ndarray:
+    """Inverse right Jacobians of SO(3) at rotation vectors (..., 3) -> (..., 3, 3)."""
+    phi = np.asarray(phi, dtype=np.float64)
+    th = np.linalg.norm(phi, axis=-1)[..., None, None]
+    S = skews(phi)
+    small = th < 1e-4
+    safe = np.where(small, 1.0, th)
+    c = np.where(small, 1.0 / 12.0, 1.0 / safe**2 - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    return np.eye(3) + 0.5 * S + c * (S @ S)
+
+
+def tangent_basis(axis: np.ndarray) -> np.ndarray:
+    """Two unit vectors (3, 2) completing ``axis`` to a right-handed orthonormal frame."""
+    a = check_axis(axis)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = ref - (ref @ a) * a
+    e1 /= np.linalg.norm(e1)
+    return np.column_stack([e1, np.cross(a, e1)])
+
+
+def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle between two directions, deg."""
+    c = float(np.clip(check_axis(a) @ check_axis(b), -1.0, 1.0))
+    return math.degrees(math.acos(c))
+
+
 def axis_angle_matrix(axis: np.ndarray, angle_rad: float) -> np.ndarray:
     """Rotation by ``angle_rad`` about ``axis`` (right-hand rule)."""
     return rotvec_to_matrix(check_axis(axis) * angle_rad)
