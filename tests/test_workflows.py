@@ -20,7 +20,7 @@ def _sources(scene: str):
 def test_hinge_kept_where_the_pin_model_fits():
     zero, sweep = _sources("near")
     cal = workflows.calibrate_joint(JointModel(), zero.camera, zero, sweep)
-    assert cal.hinge is not None and cal.hinge.rms_mm < 0.05
+    assert cal.hinge is not None and cal.hinge.pin.rms_mm < 0.05
     assert cal.model.has_hinge and not cal.hinge_note
 
 
@@ -29,8 +29,8 @@ def test_hinge_refused_on_small_markers_everywhere():
     rotation-only model, as 'hinge' does."""
     zero, sweep = _sources("far")
     cal = workflows.calibrate_joint(JointModel(), zero.camera, zero, sweep, DetectorSettings(refine="lines"))
-    assert cal.hinge is not None and cal.hinge.rms_mm > workflows.PIN_MAX_RMS_MM
-    assert not cal.model.has_hinge and "hinge not used" in cal.hinge_note
+    assert cal.hinge is not None and cal.hinge.pin.rms_mm > workflows.PIN_MAX_RMS_MM
+    assert not cal.model.has_hinge and "hinge point not used" in cal.hinge_note
     assert cal.with_hinge_regardless().has_hinge
 
 
@@ -38,5 +38,5 @@ def test_demo_saves_no_refused_hinge(tmp_path, monkeypatch):
     monkeypatch.setattr(setup, "PIN_MAX_RMS_MM", 0.001)  # a rule no sweep passes
     res = workflows.demo(tmp_path, scene="far", duration_s=0.5)
     saved = tomllib.loads(res.joint_path.read_text())
-    assert "hinge" not in saved and "zero" in saved
+    assert "point_mm" not in saved["hinge"] and "axis" in saved["hinge"] and "zero" in saved
     assert res.csv_path.is_file() and res.plot_path.is_file()

@@ -14,6 +14,7 @@ from .errors import ConfigError
 from .filters import FilterOutput
 from .io.sinks import TrackRow
 from .io.sources import Frame
+from .joint.axis import AxisMonitor
 from .joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
 from .joint.model import JointModel
 from .joint.status import Status
@@ -29,12 +30,17 @@ class AngleFilter(Protocol):
 
 @dataclass
 class Tracker:
-    """Detector and estimator for one camera and joint; adapts to the frame size of the first image."""
+    """Detector and estimator for one camera and joint; adapts to the frame size of the first image.
+
+    With ``watch_axis`` and no calibrated axis in the model, an ``AxisMonitor`` watches the estimates for the
+    signature of a hinge axis off its nominal direction; its one warning goes to ``warnings``.
+    """
 
     model: JointModel
     camera: CameraModel
     detector_settings: DetectorSettings | None = None
     estimator_settings: EstimatorSettings | None = None
+    watch_axis: bool = True
 
     def __post_init__(self) -> None:
         self.dictionary = load_dictionary(self.model.dictionary)
@@ -42,6 +48,8 @@ class Tracker:
         self.dictionary.check_id(self.model.distal_id, "distal")
         self._size: tuple[int, int] | None = None
         self.last_timing: dict[str, float] = {}
+        self.warnings: list[str] = []
+        self.monitor: AxisMonitor | None = None
 
     def _setup(self, width: int, height: int) -> None:
         cam = self.camera.for_image(width, height)
@@ -50,6 +58,11 @@ class Tracker:
         self.detector = MarkerDetector(self.dictionary, (self.model.proximal_id, self.model.distal_id), cam, settings)
         self.estimator = JointEstimator(self.model, cam.K, self.estimator_settings)
         self._size = (width, height)
+        m = self.model
+        if self.watch_axis and m.calibrated_axis is None and self.estimator.settings.constrained:
+            self.monitor = AxisMonitor(np.asarray(m.axis), m.zero_R, m.marker_mm, m.proximal_id, m.distal_id)
+        else:
+            self.monitor = None
 
     def detect(self, image: np.ndarray) -> list[MarkerDetection]:
         """The joint's markers in ``image`` (the detector and estimator follow the image size)."""
@@ -64,6 +77,10 @@ class Tracker:
         t0 = time.perf_counter()
         est = self.estimator.estimate(detections, t_s)
         self.last_timing = {**self.detector.last_timing, "estimate_ms": (time.perf_counter() - t0) * 1e3}
+        if self.monitor is not None:
+            msg = self.monitor.update(est, self.estimator.K)
+            if msg is not None:
+                self.warnings.append(msg)
         return est
 
 
@@ -115,10 +132,11 @@ def apply_filter(row: TrackRow, angle_filter: AngleFilter) -> TrackRow:
 
 def track(
     source: Iterable[Frame], tracker: Tracker, now: Callable[[], float] = time.monotonic,
-    angle_filter: AngleFilter | None = None,
+    angle_filter: AngleFilter | None = None, on_warning: Callable[[str], None] | None = None,
 ) -> Iterator[tuple[Frame, JointEstimate | None, TrackRow]]:
     """Process every frame of ``source`` in order; yields (frame, estimate or None, row). ``now`` is the clock
     of the frames' ``arrival_s`` (host monotonic); ``angle_filter`` (``filters``) smooths the angle over time.
+    Warnings of the tracker (a hinge axis that looks off) go to ``on_warning`` as they arise.
 
     A frame whose size does not fit the camera (a resolution change mid-stream) is flagged ``bad_frame``."""
     for frame in source:
@@ -129,6 +147,9 @@ def track(
                 est = tracker.process(frame.image, frame.t_s)
             except ConfigError as exc:  # an image of another size than the camera's
                 frame.error = str(exc)
+        if on_warning is not None:
+            while tracker.warnings:
+                on_warning(tracker.warnings.pop(0))
         row = row_for(frame, est, 0.0, tracker.model)
         if angle_filter is not None:
             row = apply_filter(row, angle_filter)

@@ -38,7 +38,7 @@ from .io.sources import (
     threaded,
 )
 from .joint.model import JointModel, load_joint, save_joint
-from .joint.setup import PIN_MAX_RMS_MM, HingeResult, ZeroResult, measure_hinge, measure_zero_offset
+from .joint.setup import PIN_MAX_RMS_MM, HingeCalibration, ZeroResult, measure_hinge, measure_zero_offset
 from .markers.detect import DetectorSettings
 from .pipeline import Tracker, track
 from .sim.scenes import Motion
@@ -184,45 +184,50 @@ def zero_model(
 def hinge_model(
     model: JointModel, camera: CameraModel, source: Iterable[Frame],
     on_frame: Callable[[Frame, bool], None] | None = None, detector_settings: DetectorSettings | None = None,
-) -> tuple[JointModel, HingeResult]:
-    """The hinge located from ``source`` (the joint moved over its range) and the model that uses it.
-
-    MeasurementError when the pin model does not fit (``HingeResult.accepted``): the model is then unchanged."""
+) -> tuple[JointModel, HingeCalibration]:
+    """The hinge axis's direction and the hinge point measured from ``source`` (the joint moved over its
+    range), and the model that uses them: the direction always, the point only where the pin model fits
+    (``HingeCalibration.apply``)."""
     res = measure_hinge(_first_frame_checked(source, camera), Tracker(model, camera, detector_settings), on_frame)
-    if not res.accepted:
-        raise MeasurementError(
-            f"the joint does not move like a pin joint, or its markers are too small to locate the hinge (misfit "
-            f"{res.rms_mm:.2f} mm RMS > {PIN_MAX_RMS_MM} mm); the hinge was not saved: track with the "
-            "rotation-only model"
-        )
-    return model.with_hinge(res.hinge_point_mm, res.rest_offset_mm, res.rms_mm), res
+    return res.apply(model), res
+
+
+def pin_refused_note(res: HingeCalibration) -> str:
+    """Why the hinge point was not saved (empty when it was)."""
+    if res.pin_ok:
+        return ""
+    why = (f"the pin model does not fit (misfit {res.pin.rms_mm:.2f} mm RMS > {PIN_MAX_RMS_MM} mm: markers too "
+           "small to locate the hinge, or the joint is no pin joint)" if res.pin is not None else
+           f"the hinge point cannot be located ({res.pin_note})")
+    return (why + ": no hinge point is saved, the angle uses the rotation-only model"
+            + ("; the axis direction was estimated from the rotations alone" if res.axis is not None else ""))
 
 
 @dataclass
 class JointCalibration:
-    """Zero and hinge measured in one go. ``model`` is what the commands would save (the hinge only when it
-    was accepted); ``hinge_note`` says why it was left out."""
+    """Zero and hinge measured in one go. ``model`` is what the commands would save (the axis direction, and
+    the hinge point only when it was accepted); ``hinge_note`` says why the point was left out."""
 
     model: JointModel
     zero: ZeroResult
-    hinge: HingeResult | None = None
+    hinge: HingeCalibration | None = None
     hinge_note: str = ""
 
     def with_hinge_regardless(self) -> JointModel:
-        """The model with the fitted hinge even where it was refused (for comparisons)."""
-        if self.hinge is None:
+        """The model with the fitted hinge point even where it was refused (for comparisons)."""
+        if self.hinge is None or self.hinge.pin is None:
             return self.model
-        h = self.hinge
-        return self.model.with_hinge(h.hinge_point_mm, h.rest_offset_mm, h.rms_mm)
+        p = self.hinge.pin
+        return self.model.with_hinge(p.hinge_point_mm, p.rest_offset_mm, p.rms_mm)
 
 
 def calibrate_joint(
     model: JointModel, camera: CameraModel, zero_source: Iterable[Frame],
     hinge_source: Iterable[Frame] | None = None, detector_settings: DetectorSettings | None = None,
 ) -> JointCalibration:
-    """Zero offset from ``zero_source``, then (optionally) the hinge from ``hinge_source``, with the rule
-    that keeps the hinge only where the pin model fits. A hinge that cannot be measured at all (too few good
-    frames, too little motion) leaves the rotation-only model, with the reason in ``hinge_note``."""
+    """Zero offset from ``zero_source``, then (optionally) the hinge axis and point from ``hinge_source``, with
+    the rule that keeps the point only where the pin model fits. A hinge that cannot be measured at all (too
+    few good frames, too little motion) leaves the rotation-only model, with the reason in ``hinge_note``."""
     zeroed, zres = zero_model(model, camera, zero_source, detector_settings=detector_settings)
     cal = JointCalibration(zeroed, zres)
     if hinge_source is None:
@@ -233,11 +238,11 @@ def calibrate_joint(
         cal.hinge_note = f"hinge not measured: {exc}"
         return cal
     cal.hinge = res
-    if res.accepted:
-        cal.model = zeroed.with_hinge(res.hinge_point_mm, res.rest_offset_mm, res.rms_mm)
-    else:
-        cal.hinge_note = (f"hinge not used: misfit {res.rms_mm:.3f} mm RMS > {PIN_MAX_RMS_MM} mm "
-                          "(markers too small to locate it)")
+    cal.model = res.apply(zeroed)
+    if not res.pin_ok:
+        cal.hinge_note = (f"hinge point not used: misfit {res.pin.rms_mm:.3f} mm RMS > {PIN_MAX_RMS_MM} mm "
+                          "(markers too small to locate it)" if res.pin is not None else
+                          f"hinge point not located: {res.pin_note}")
     return cal
 
 
@@ -260,8 +265,9 @@ def zero(
 def hinge(
     inp: Input, model: JointModel, joint_path: Path, out_path: Path | None = None, overwrite: bool = False,
     on_frame: Callable[[Frame, bool], None] | None = None,
-) -> tuple[JointModel, HingeResult, Path]:
-    """'jointvision hinge': locate the hinge and update the joint file (or write ``out_path``)."""
+) -> tuple[JointModel, HingeCalibration, Path]:
+    """'jointvision hinge': measure the hinge axis and locate the hinge, and update the joint file (or write
+    ``out_path``)."""
     target = Path(out_path or joint_path)
     outputs = Outputs(inp.files + [joint_path], overwrite)
     outputs.add(target, in_place=target == Path(joint_path))
@@ -278,6 +284,7 @@ def hinge(
 def run_track(
     source: FrameSource, tracker: Tracker, out_path: Path | None = None, extra_columns: Sequence[str] = (),
     on_row: Callable[[TrackRow], None] | None = None, keep_rows: bool = True, angle_filter: str = "none",
+    on_warning: Callable[[str], None] | None = None,
 ) -> list[TrackRow]:
     """Track every frame of ``source``; rows go to the CSV at ``out_path`` (flushed as they go) and to
     ``on_row``. The first frame must fit the camera: a mismatch stops before any row is written.
@@ -288,7 +295,8 @@ def run_track(
     sink: CsvSink | None = None
     rows: list[TrackRow] = []
     try:
-        for _, _, row in track(_first_frame_checked(source, tracker.camera), tracker, angle_filter=filt):
+        for _, _, row in track(_first_frame_checked(source, tracker.camera), tracker, angle_filter=filt,
+                               on_warning=on_warning):
             if sink is None and out_path is not None:
                 sink = CsvSink(out_path, list(extra_columns))
             if sink is not None:
@@ -309,15 +317,18 @@ def run_track(
 def track_file(
     inp: Input, model: JointModel, out_path: Path | None = None, joint_path: Path | None = None,
     overwrite: bool = False, on_row: Callable[[TrackRow], None] | None = None, angle_filter: str = "none",
+    on_warning: Callable[[str], None] | None = None,
 ) -> list[TrackRow]:
-    """'jointvision track': the angle of every frame of the input, to a CSV when ``out_path`` is given."""
+    """'jointvision track': the angle of every frame of the input, to a CSV when ``out_path`` is given;
+    ``on_warning`` hears of a hinge axis that looks off (once)."""
     make_filter(angle_filter)  # a wrong name stops before any work
     if out_path is not None:
         outputs = Outputs(inp.files + [joint_path], overwrite)
         outputs.add(out_path)
         outputs.check()
     extra = ["true_angle_deg"] if inp.is_sim else []
-    return run_track(inp.source, Tracker(model, inp.camera), out_path, extra, on_row, angle_filter=angle_filter)
+    return run_track(inp.source, Tracker(model, inp.camera), out_path, extra, on_row, angle_filter=angle_filter,
+                     on_warning=on_warning)
 
 
 def smooth_file(csv_path: Path, out_path: Path, method: str = "rts", width_s: float = 0.1,

@@ -5,10 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 
 from .. import workflows
+from ..geometry import angle_between_deg, axis_to_text
 from ..io.sinks import TrackRow
+from ..joint.model import JointModel
 from ..sim.scenes import Motion
 from .common import (
     AutofocusOpt,
@@ -90,6 +93,8 @@ def zero(
     model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
                                         marker_mm=marker_mm, axis=axis, platform_mm=platform_mm)
     warn(notes)
+    if model.calibrated_axis is not None:
+        out.print(f"using the calibrated hinge axis of {joint} ({axis_summary(model)}); it is kept")
     sim = workflows.SimOptions(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15), "near", sim_seed)
     inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES,
                                camera_settings(resolution, fourcc, exposure, autofocus))
@@ -103,8 +108,8 @@ def zero(
         f"spread {res.spread_deg:.3f} deg RMS -> {out_path}")
     if res.spread_deg > 1.0:
         err.print(f"warning: the zero spread {res.spread_deg:.2f} deg is large: was the joint locked and still?")
-    out.print("next: move the joint over its range and run 'jointvision hinge' to locate the hinge "
-              "(more accurate angles), or track now")
+    out.print("next: move the joint over its range and run 'jointvision hinge' to measure the hinge axis and "
+              "locate the hinge (more accurate angles), or track now")
 
 
 @cli_errors
@@ -124,10 +129,13 @@ def hinge(
     exposure: ExposureOpt = None,
     autofocus: AutofocusOpt = None,
 ) -> None:
-    """Locate the hinge from SOURCE showing the joint moved over its range (15 deg or more).
+    """Measure the hinge axis and locate the hinge from SOURCE showing the joint moved over its range (15 deg
+    or more).
 
-    With the hinge known, the distal marker's position constrains the angle as well as its orientation,
-    which makes the angle several times more precise where a marker is seen nearly face-on."""
+    The axis's direction in the proximal marker frame is fitted to the frames' relative rotations (the file's
+    nominal axis is the starting guess); the angle is then measured about it. With the hinge point known, the
+    distal marker's position constrains the angle as well as its orientation, which makes the angle several
+    times more precise where a marker is seen nearly face-on."""
     model, _ = workflows.load_model(joint)
     sim = workflows.SimOptions(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2), "near",
                                sim_seed)
@@ -137,9 +145,28 @@ def hinge(
     show_granted(inp.granted)
     with frame_counter("hinge", workflows._count(inp.source), "frames used:") as on_frame:
         model, res, target = workflows.hinge(inp, model, joint, out_path, overwrite, on_frame)
-    p = ", ".join(f"{v:.2f}" for v in res.hinge_point_mm)
-    out.print(f"hinge point [{p}] mm (proximal marker frame), misfit {res.rms_mm:.3f} mm RMS over "
-              f"{res.frames_used} frames spanning {res.angle_span_deg:.0f} deg -> {target}")
+    fit, pin = res.axis, res.pin
+    if fit is not None:
+        out.print(f"hinge axis {axis_summary(model)} (proximal marker frame), from {fit.frames_used} frames "
+                  f"spanning {fit.span_deg:.0f} deg; median swing {fit.start_swing_deg:.2f} deg about the nominal "
+                  f"axis, {fit.swing_deg:.2f} deg about this one")
+    if res.pin_ok:
+        p = ", ".join(f"{v:.2f}" for v in pin.hinge_point_mm)
+        out.print(f"hinge point [{p}] mm (proximal marker frame), misfit {pin.rms_mm:.3f} mm RMS over "
+                  f"{pin.frames_used} frames spanning {pin.angle_span_deg:.0f} deg")
+    else:
+        warn([workflows.pin_refused_note(res)])
+    out.print(f"-> {target}")
+
+
+def axis_summary(model: JointModel) -> str:
+    """The axis the angle is measured about, against the nominal one."""
+    a = model.angle_axis
+    text = (f"[{', '.join(f'{v:.4f}' for v in a)}], {angle_between_deg(a, model.axis):.2f} deg from the nominal "
+            f"{axis_to_text(np.array(model.axis))}")
+    if model.calibrated_axis_sigma_deg is not None:
+        text += f", 1-sigma {model.calibrated_axis_sigma_deg:.2f} deg"
+    return text
 
 
 class _Rate:
@@ -207,7 +234,8 @@ def track_cmd(
                 angle = f"{row.angle_deg:7.2f} deg" if row.has_angle else str(row.status)
                 update(row.frame + 1, f"{angle}  {rate.text} fps  latency {row.latency_ms:5.1f} ms")
 
-            rows = workflows.track_file(inp, model, out_path, joint, overwrite, on_row, angle_filter)
+            rows = workflows.track_file(inp, model, out_path, joint, overwrite, on_row, angle_filter,
+                                        on_warning=lambda m: warn([m]))
     else:
         def on_row(row: TrackRow) -> None:
             rate.add(row)
@@ -216,7 +244,8 @@ def track_cmd(
                       f"latency {row.latency_ms:6.1f} ms" + (f"  dropped {row.dropped_frames}"
                                                               if row.dropped_frames else ""))
 
-        rows = workflows.track_file(inp, model, None, joint, overwrite, on_row, angle_filter)
+        rows = workflows.track_file(inp, model, None, joint, overwrite, on_row, angle_filter,
+                                    on_warning=lambda m: warn([m]))
     bad = [r for r in rows if r.status == "bad_frame"]
     if bad:
         err.print(f"warning: {len(bad)} of {len(rows)} frames could not be processed "
@@ -242,8 +271,10 @@ def demo(
     cal = res.calibration
     out.print(f"zero: {cal.zero.frames_used} frames, spread {cal.zero.spread_deg:.3f} deg")
     if cal.hinge is not None:
-        h = ", ".join(f"{v:.2f}" for v in cal.hinge.hinge_point_mm)
-        out.print(f"hinge: point [{h}] mm, misfit {cal.hinge.rms_mm:.3f} mm RMS"
-                  + (f"; {cal.hinge_note}" if cal.hinge_note else "") + f" -> {res.joint_path}")
+        pin = cal.hinge.pin
+        point = (f"point [{', '.join(f'{v:.2f}' for v in pin.hinge_point_mm)}] mm, misfit {pin.rms_mm:.3f} mm RMS"
+                 if pin is not None else "no point")
+        out.print(f"hinge: axis {axis_summary(cal.model)}; {point}" + (f"; {cal.hinge_note}" if cal.hinge_note else "")
+                  + f" -> {res.joint_path}")
     out.print(tracking_summary(res.rows))
     out.print(f"-> {res.csv_path}, {res.plot_path}")

@@ -309,8 +309,10 @@ class SimSource:
 
     def __init__(self, motion: object | None = None, axis: str = "y", scene: object = "near", seed: int = 0,
                  occlude: dict[int, tuple[float, float]] | None = None,
-                 mount_error_deg: tuple[float, float, float] | None = None) -> None:
-        """``scene``: a name of ``jointvision.sim.scenes.SCENES`` or a ``SceneSpec``."""
+                 mount_error_deg: tuple[float, float, float] | None = None, axis_tilt_deg: float = 0.0,
+                 axis_tilt_direction_deg: float = 0.0) -> None:
+        """``scene``: a name of ``jointvision.sim.scenes.SCENES`` or a ``SceneSpec``; ``axis_tilt_deg``: the
+        proximal marker's placement error (the hinge axis tilted in its frame, see ``sim.scenes.instrument``)."""
         from ..sim.scenes import SCENES, Motion, instrument, sim_camera
 
         if isinstance(scene, str):
@@ -321,7 +323,7 @@ class SimSource:
             raise SourceError(f"the simulated instrument bends about y or z, not {axis!r}")
         self.motion = motion if motion is not None else Motion()
         self.axis, self.scene, self.seed, self.occlude = axis, scene, seed, occlude
-        self.geometry = instrument(axis, mount_error_deg)
+        self.geometry = instrument(axis, mount_error_deg, axis_tilt_deg, axis_tilt_direction_deg)
         self.camera = sim_camera(scene.width, scene.height)
         self._n = len(self.motion.angles()[0])
 

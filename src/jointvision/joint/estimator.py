@@ -85,7 +85,7 @@ class JointEstimator:
         self.model = model
         self.K = np.asarray(K, dtype=np.float64)
         self.settings = settings or EstimatorSettings()
-        self.axis = np.asarray(model.axis)
+        self.axis = np.asarray(model.angle_axis)
         self.zero_R = model.zero_R
         self.obj = marker_object_points(model.marker_mm)
         self._fitter = HingeFit(

@@ -27,8 +27,12 @@ class JointModel:
 
     platform_mm : side of the white platform each marker is printed on (None: the marker plus a 1 mm
         margin each way, as 'jointvision markers' prints 9 mm markers)
-    axis : hinge axis in the proximal marker frame (unit vector)
+    axis : nominal hinge axis in the proximal marker frame (unit vector; ``--axis``, the starting guess of
+        ``hinge``)
     zero_rotvec_deg : prox_R_dist with the joint locked at 0 deg, as a rotation vector in degrees
+    calibrated_axis : the hinge axis's direction measured by ``hinge`` (proximal marker frame), with its 1-sigma
+        uncertainty in deg and the number of frames it was estimated from; when set, the angle is measured
+        about it (``angle_axis``)
     rest_offset_mm : the distal marker origin in the proximal marker frame at 0 deg
     hinge_point_mm : a point of the hinge axis in the proximal marker frame
     """
@@ -46,6 +50,9 @@ class JointModel:
     rest_offset_mm: tuple[float, float, float] | None = None
     hinge_point_mm: tuple[float, float, float] | None = None
     hinge_rms_mm: float | None = None
+    calibrated_axis: tuple[float, float, float] | None = None
+    calibrated_axis_sigma_deg: float | None = None
+    calibrated_axis_frames: int | None = None
 
     def __post_init__(self) -> None:
         for role in ("proximal_id", "distal_id"):
@@ -68,6 +75,17 @@ class JointModel:
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
         object.__setattr__(self, "axis", tuple(float(a) for a in axis))
+        if self.calibrated_axis is not None:
+            try:
+                cal = check_axis(self.calibrated_axis)
+            except ValueError as exc:
+                raise ConfigError(f"calibrated hinge axis: {exc}") from None
+            if cal @ axis <= 0:
+                raise ConfigError(
+                    f"the calibrated hinge axis {axis_to_text(cal)} points away from the nominal axis "
+                    f"{axis_to_text(axis)}: the angle's sign would flip"
+                )
+            object.__setattr__(self, "calibrated_axis", tuple(float(a) for a in cal))
         lo, hi = (float(v) for v in self.limits_deg)
         if not (math.isfinite(lo) and math.isfinite(hi) and -180.0 <= lo < hi <= 180.0):
             raise ConfigError(f"joint limits must be increasing, within -180..180 deg, got {self.limits_deg}")
@@ -81,6 +99,11 @@ class JointModel:
             if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) > bound:
                 raise ConfigError(f"{name} must be three finite numbers of length <= {bound:g}, got {v}")
             object.__setattr__(self, name, tuple(float(x) for x in a))
+
+    @property
+    def angle_axis(self) -> tuple[float, float, float]:
+        """The axis the angle is measured about: the calibrated direction when known, else the nominal axis."""
+        return self.calibrated_axis if self.calibrated_axis is not None else self.axis
 
     @property
     def platform_margin(self) -> float:
@@ -106,7 +129,8 @@ class JointModel:
         self, prox_R_dist: np.ndarray, spread_deg: float, frames: int, rest_offset_mm: np.ndarray | None = None
     ) -> JointModel:
         """This model with a new zero offset (and the distal marker's position at 0 deg, when measured).
-        A new zero invalidates the hinge point, which was measured relative to the old one."""
+        A new zero invalidates the hinge point, which was measured relative to the old one; the calibrated
+        axis direction is kept (it belongs to the proximal marker's frame, whatever the distal marker's zero)."""
         return replace(
             self,
             zero_rotvec_deg=tuple(float(v) for v in np.degrees(matrix_to_rotvec(prox_R_dist))),
@@ -117,7 +141,25 @@ class JointModel:
             hinge_rms_mm=None,
         )
 
+    def with_axis(self, axis: np.ndarray, sigma_deg: float, frames: int) -> JointModel:
+        """This model with a calibrated hinge axis direction; the hinge point (located about another axis) is
+        dropped."""
+        return replace(
+            self,
+            calibrated_axis=tuple(float(v) for v in check_axis(axis)),
+            calibrated_axis_sigma_deg=float(sigma_deg),
+            calibrated_axis_frames=int(frames),
+            hinge_point_mm=None,
+            hinge_rms_mm=None,
+        )
+
+    def without_calibration(self) -> JointModel:
+        """This model without what 'hinge' measured (axis direction and hinge point)."""
+        return replace(self, calibrated_axis=None, calibrated_axis_sigma_deg=None, calibrated_axis_frames=None,
+                       hinge_point_mm=None, hinge_rms_mm=None)
+
     def with_hinge(self, hinge_point_mm: np.ndarray, rest_offset_mm: np.ndarray, rms_mm: float) -> JointModel:
+        """This model with the hinge point located (about ``angle_axis``)."""
         return replace(
             self,
             hinge_point_mm=tuple(float(v) for v in hinge_point_mm),
@@ -158,11 +200,14 @@ class JointModel:
             return self, []
         model = replace(self, **changes)
         notes = []
-        if self.hinge_point_mm is not None and any(
+        calibrated = self.hinge_point_mm is not None or self.calibrated_axis is not None
+        if calibrated and any(
             k in changes and changes[k] != getattr(self, k) for k in ("axis", "marker_mm", "proximal_id", "distal_id")
         ):
-            model = model.without_hinge()
-            notes.append("the options change the joint file's markers or axis: its hinge is not used")
+            # the hinge was measured with the file's markers and about its axis: it does not hold for other ones
+            model = replace(model.without_calibration(), rest_offset_mm=None)
+            notes.append("the options change the joint file's markers or axis: its hinge is not used (neither its "
+                         "point nor its calibrated axis)")
         return model, notes
 
     def to_toml(self) -> dict:
@@ -182,23 +227,35 @@ class JointModel:
             d["zero"]["frames"] = self.zero_frames
         if self.rest_offset_mm is not None:
             d["zero"]["distal_offset_mm"] = list(self.rest_offset_mm)
+        hinge: dict = {}
+        if self.calibrated_axis is not None:
+            hinge["axis"] = list(self.calibrated_axis)
+            if self.calibrated_axis_sigma_deg is not None:
+                hinge["axis_sigma_deg"] = self.calibrated_axis_sigma_deg
+            if self.calibrated_axis_frames is not None:
+                hinge["axis_frames"] = self.calibrated_axis_frames
         if self.hinge_point_mm is not None:
-            d["hinge"] = {"point_mm": list(self.hinge_point_mm)}
+            hinge["point_mm"] = list(self.hinge_point_mm)
             if self.hinge_rms_mm is not None:
-                d["hinge"]["fit_rms_mm"] = self.hinge_rms_mm
+                hinge["fit_rms_mm"] = self.hinge_rms_mm
+        if hinge:
+            d["hinge"] = hinge
         return d
 
 
 JOINT_FILE_HEADER = (
     "# jointvision joint file: markers, hinge axis (proximal marker frame) and zero offset\n"
+    "# axis: the nominal hinge axis (--axis); hinge.axis, when present, is the one the angle is measured about\n"
     "# zero.rotvec_deg: relative rotation prox_R_dist with the joint locked at 0 deg (rotation vector, deg)\n"
     "# zero.distal_offset_mm: distal marker origin in the proximal marker frame at 0 deg\n"
+    "# hinge.axis: the hinge axis's direction measured from a sweep (from 'jointvision hinge'), unit vector;\n"
+    "#   hinge.axis_sigma_deg: its 1-sigma uncertainty (deg), hinge.axis_frames: frames it was measured from\n"
     "# hinge.point_mm: a point of the hinge axis in the proximal marker frame (from 'jointvision hinge')\n"
 )
 _TOP_KEYS = {"dictionary", "proximal_id", "distal_id", "marker_mm", "platform_mm", "axis", "limits_deg", "zero",
              "hinge"}
 _ZERO_KEYS = {"rotvec_deg", "spread_deg", "frames", "distal_offset_mm"}
-_HINGE_KEYS = {"point_mm", "fit_rms_mm"}
+_HINGE_KEYS = {"point_mm", "fit_rms_mm", "axis", "axis_sigma_deg", "axis_frames"}
 
 
 def save_joint(model: JointModel, path: str | Path) -> None:
@@ -214,6 +271,24 @@ def _unknown(f: Fields, known: set[str]) -> None:
                           f"{', '.join(sorted(known))})")
 
 
+def _axis_field(f: Fields, key: str, default: str | None) -> tuple[float, float, float] | None:
+    """An axis given as text (x, -y, 'ax,ay,az') or as a list of three numbers."""
+    value = f.data.get(key, default)
+    if value is None:
+        return None
+    if isinstance(value, str):
+        try:
+            a = parse_axis(value)
+        except ValueError as exc:
+            raise ConfigError(f"{f.name(key)}: {exc}") from None
+    else:
+        try:
+            a = check_axis(f.numbers(key, 3))
+        except ValueError as exc:
+            raise ConfigError(f"{f.name(key)}: {exc}") from None
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
 def load_joint(path: str | Path) -> JointModel:
     """Read a joint file written by ``save_joint`` (``jointvision zero``); every field is checked."""
     f = Fields(read_toml(path, "joint file", " (write one with 'jointvision zero')"), path)
@@ -224,14 +299,8 @@ def load_joint(path: str | Path) -> JointModel:
     _unknown(zero, _ZERO_KEYS)
     _unknown(hinge, _HINGE_KEYS)
     d = JointModel()
-    axis_value = f.data.get("axis", "y")
-    if isinstance(axis_value, str):
-        try:
-            axis = tuple(parse_axis(axis_value))
-        except ValueError as exc:
-            raise ConfigError(f"{f.name('axis')}: {exc}") from None
-    else:
-        axis = f.numbers("axis", 3)
+    axis = _axis_field(f, "axis", "y")
+    calibrated = _axis_field(hinge, "axis", None)
     limits = f.numbers("limits_deg", 2, d.limits_deg, lo=-180.0, hi=180.0)
     if not limits[0] < limits[1]:
         raise ConfigError(f"{f.name('limits_deg')} must be increasing, got {list(limits)}")
@@ -249,6 +318,9 @@ def load_joint(path: str | Path) -> JointModel:
         "rest_offset_mm": zero.optional_numbers("distal_offset_mm", 3, lo=-MAX_OFFSET_MM, hi=MAX_OFFSET_MM),
         "hinge_point_mm": hinge.optional_numbers("point_mm", 3, lo=-MAX_OFFSET_MM, hi=MAX_OFFSET_MM),
         "hinge_rms_mm": hinge.optional_number("fit_rms_mm", lo=0.0),
+        "calibrated_axis": calibrated,
+        "calibrated_axis_sigma_deg": hinge.optional_number("axis_sigma_deg", lo=0.0, hi=180.0),
+        "calibrated_axis_frames": hinge.integer("axis_frames", None, lo=0),
     }
     if values["hinge_point_mm"] is not None and values["rest_offset_mm"] is None:
         raise ConfigError(f"{path}: [hinge] point_mm needs [zero] distal_offset_mm: measure 'zero' again")

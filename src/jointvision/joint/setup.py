@@ -14,7 +14,9 @@ from ..io.sources import Frame
 from ..markers.detect import MarkerDetection
 from ..markers.pose import estimate_marker_pose
 from ..pipeline import Tracker, track
-from .estimator import EstimatorSettings, JointEstimator
+from .axis import AxisFit, fit_axis, observe
+from .estimator import EstimatorSettings, JointEstimate, JointEstimator
+from .model import JointModel
 from .status import Status
 
 
@@ -139,24 +141,88 @@ def measure_zero_offset(
     return result
 
 
+@dataclass(frozen=True)
+class HingeCalibration:
+    """What 'hinge' measures: the hinge axis's direction from the relative rotations (``axis``; None when it
+    was not estimated) and the pin-joint geometry located about that direction (``pin``; None when too few
+    frames were well enough determined to locate it, ``pin_note`` says why)."""
+
+    axis: AxisFit | None
+    pin: HingeResult | None
+    pin_note: str = ""
+
+    @property
+    def pin_ok(self) -> bool:
+        """Whether the pin model fits well enough to be used (misfit <= PIN_MAX_RMS_MM)."""
+        return self.pin is not None and self.pin.accepted
+
+    def apply(self, model: JointModel) -> JointModel:
+        """``model`` with what 'hinge' saves: the axis direction whenever it was estimated, the hinge point
+        only where the pin model fits."""
+        m = model
+        if self.axis is not None:
+            m = m.with_axis(self.axis.axis, self.axis.sigma_deg, self.axis.frames_used)
+        if self.pin is not None and self.pin_ok:
+            m = m.with_hinge(self.pin.hinge_point_mm, self.pin.rest_offset_mm, self.pin.rms_mm)
+        return m
+
+
+def _reestimate(model: JointModel, K: np.ndarray, frames: list[tuple[list[MarkerDetection], float | None]]
+                ) -> list[JointEstimate]:
+    """The rotation-only estimates of stored detections, in order (the previous frame as a prior)."""
+    est = JointEstimator(model, K, EstimatorSettings(hold_s=0.0))
+    return [est.estimate(dets, t_s) for dets, t_s in frames]
+
+
 def measure_hinge(
     source: Iterable[Frame], tracker: Tracker, on_frame: Callable[[Frame, bool], None] | None = None,
-    max_sigma_deg: float = 0.5,
-) -> HingeResult:
-    """Locate the hinge from a motion over a range of angles (the model's zero must be known).
+    max_sigma_deg: float = 0.5, estimate_axis: bool = True,
+) -> HingeCalibration:
+    """The hinge axis's direction and location from a motion over a range of angles (the zero must be known).
 
-    Every frame is tracked with the rotation-only hinge model; frames whose angle is well determined
-    (``sigma_deg`` <= ``max_sigma_deg``) give the distal marker's position in the proximal frame, and the
-    pin-joint geometry is fitted to those positions (``fit_hinge``).
+    With ``estimate_axis``, every frame is tracked with the rotation-only hinge model about the nominal axis
+    (``tracker.model.axis``, the starting guess) and the axis's direction is fitted to the frames' relative
+    rotations (``axis.fit_axis``: the swing of every frame, weighted by its uncertainty), the frames are
+    estimated again about the new axis and the direction fitted again (the pose pairing can change). Then
+    frames whose angle is well determined (``sigma_deg`` <= ``max_sigma_deg``) give the distal marker's
+    position in the proximal frame, and the pin-joint geometry is fitted to those positions about the axis
+    (``fit_hinge``). Without ``estimate_axis`` the model's own axis (``angle_axis``) is kept and only the pin
+    is located.
     """
-    base = replace(tracker.model, hinge_point_mm=None, rest_offset_mm=None, limits_deg=(-180.0, 180.0))
-    plain = Tracker(base, tracker.camera, tracker.detector_settings, EstimatorSettings(hold_s=0.0))
-    angles, offsets = [], []
+    m = tracker.model
+    nominal = np.asarray(m.axis)
+    base = m.without_calibration() if estimate_axis else replace(m, hinge_point_mm=None, hinge_rms_mm=None)
+    base = replace(base, rest_offset_mm=None, limits_deg=(-180.0, 180.0))
+    plain = Tracker(base, tracker.camera, tracker.detector_settings, EstimatorSettings(hold_s=0.0),
+                    watch_axis=False)
+    frames: list[tuple[list[MarkerDetection], float | None]] = []
+    ids = {m.proximal_id, m.distal_id}
     for frame, est, _ in track(source, plain):
-        use = est is not None and est.status == Status.OK and est.sigma_deg <= max_sigma_deg
+        # every frame with both markers is kept: one ambiguous about the starting axis may not be about the
+        # measured one
+        use = est is not None and ids <= {d.marker_id for d in est.detections}
         if use:
-            angles.append(est.angle_deg)
-            offsets.append(invert_transform(est.cam_T_prox)[:3, :3] @ (est.cam_T_dist[:3, 3] - est.cam_T_prox[:3, 3]))
+            frames.append((list(est.detections), frame.t_s))
         if on_frame is not None:
             on_frame(frame, use)
-    return fit_hinge(np.array(angles), np.array(offsets), np.asarray(base.axis))
+    if not frames:
+        raise MeasurementError(f"no frame showed both markers {m.proximal_id} and {m.distal_id}")
+    K = plain.estimator.K
+    model, fit = base, None
+    if estimate_axis:
+        for _ in range(2):
+            obs = [observe(e, m.marker_mm, K, m.proximal_id, m.distal_id) for e in _reestimate(model, K, frames)]
+            fit = fit_axis([o for o in obs if o is not None], m.zero_R, nominal)
+            model = replace(model, calibrated_axis=tuple(float(v) for v in fit.axis))
+    angles, offsets = [], []
+    for est in _reestimate(model, K, frames):
+        if est.status == Status.OK and est.sigma_deg <= max_sigma_deg:
+            angles.append(est.angle_deg)
+            offsets.append(invert_transform(est.cam_T_prox)[:3, :3] @ (est.cam_T_dist[:3, 3] - est.cam_T_prox[:3, 3]))
+    try:
+        pin = fit_hinge(np.array(angles), np.array(offsets), np.asarray(model.angle_axis))
+    except MeasurementError as exc:
+        if fit is None:
+            raise
+        return HingeCalibration(fit, None, str(exc))
+    return HingeCalibration(fit, pin)

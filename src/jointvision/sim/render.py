@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from ..camera.model import CameraModel
-from ..geometry import apply_transform, make_transform, rotvec_to_matrix
+from ..geometry import apply_transform, check_axis, make_transform, rotvec_to_matrix
 from ..markers.pose import marker_object_points
 
 __all__ = [
@@ -27,6 +27,7 @@ __all__ = [
     "SimFrame",
     "look_at",
     "prox_T_dist",
+    "tilt_direction",
     "render",
     "held_angles",
     "smooth_trajectory",
@@ -40,15 +41,40 @@ _CACHE_BYTES = 256 * 2**20
 # --------------------------------------------------------------------------------------------- data types
 @dataclass(frozen=True)
 class InstrumentGeometry:
+    """The two links and their markers.
+
+    ``hinge_axis``, ``hinge_point_mm`` and ``spacing_mm`` are given in the proximal link's frame, which is the
+    proximal marker's frame when that marker is glued square (``axis_tilt_deg`` 0). ``axis_tilt_deg`` is a
+    placement error of the proximal marker: the marker is turned so that, in its own frame, the hinge axis is
+    tilted by that angle from ``hinge_axis``, towards the direction ``axis_tilt_direction_deg`` in the plane
+    perpendicular to the axis (see ``tilt_direction``: for the y axis 0 deg tilts it towards the marker's
+    +z, 90 deg towards its +x, i.e. the marker glued turned in its own plane). ``mount_error_deg`` is the
+    distal marker's placement error (rotation vector, distal frame).
+    """
+
     marker_mm: float = 9.0
     platform_mm: float = 11.0
     spacing_mm: float = 16.0  # centre-to-centre at rest, along +x
-    hinge_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # proximal frame, normalized on use
+    hinge_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # proximal link frame, normalized on use
     hinge_point_mm: tuple[float, float, float] = (8.0, 0.0, -3.0)
     mount_error_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rotation vector, distal frame
+    axis_tilt_deg: float = 0.0  # proximal marker placement error: tilt of the hinge axis in its frame
+    axis_tilt_direction_deg: float = 0.0
     dictionary: int = cv2.aruco.DICT_4X4_50
     proximal_id: int = 30
     distal_id: int = 42
+
+    @property
+    def prox_R_link(self) -> np.ndarray:
+        """Rotation from the proximal link frame to the proximal marker frame (identity when square)."""
+        a = check_axis(self.hinge_axis)
+        d = tilt_direction(a, self.axis_tilt_direction_deg)
+        return rotvec_to_matrix(np.cross(a, d) * math.radians(self.axis_tilt_deg))
+
+    @property
+    def true_axis(self) -> np.ndarray:
+        """The hinge axis in the proximal marker frame (unit vector), where the estimator must find it."""
+        return self.prox_R_link @ check_axis(self.hinge_axis)
 
 
 @dataclass(frozen=True)
@@ -95,6 +121,18 @@ class SimFrame:
 
 
 # ----------------------------------------------------------------------------------------------- geometry
+def tilt_direction(axis: Sequence[float] | np.ndarray, direction_deg: float) -> np.ndarray:
+    """Unit vector perpendicular to ``axis`` at ``direction_deg`` from the reference perpendicular ``e1``
+    towards ``e2 = axis x e1``; ``e1`` is the marker's +z made perpendicular to the axis (its +x for an axis
+    within 25 deg of z). For the y axis: 0 deg = +z, 90 deg = +x; for the z axis: 0 deg = +x, 90 deg = +y."""
+    a = check_axis(axis)
+    ref = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = check_axis(ref - (ref @ a) * a)
+    e2 = np.cross(a, e1)
+    phi = math.radians(direction_deg)
+    return math.cos(phi) * e1 + math.sin(phi) * e2
+
+
 def look_at(
     distance_mm: float,
     oblique_deg: float,
@@ -116,15 +154,16 @@ def look_at(
 
 
 def prox_T_dist(geom: InstrumentGeometry, angle_deg: float) -> np.ndarray:
-    """Distal marker pose in the proximal frame at joint angle `angle_deg` (right-handed about the axis)."""
-    axis = np.asarray(geom.hinge_axis, dtype=np.float64)
-    axis = axis / np.linalg.norm(axis)
+    """Distal marker pose in the proximal marker frame at joint angle `angle_deg` (right-handed about the
+    true hinge axis)."""
+    axis = check_axis(geom.hinge_axis)
     p = np.asarray(geom.hinge_point_mm, dtype=np.float64)
     turn = make_transform(rotvec_to_matrix(axis * math.radians(angle_deg)))
     hinge = make_transform(t=p) @ turn @ make_transform(t=-p)
     rest = make_transform(t=(geom.spacing_mm, 0.0, 0.0))
     mount = make_transform(rotvec_to_matrix(np.radians(np.asarray(geom.mount_error_deg, dtype=np.float64))))
-    return hinge @ rest @ mount
+    link = make_transform(geom.prox_R_link) if geom.axis_tilt_deg else np.eye(4)
+    return link @ hinge @ rest @ mount
 
 
 # ------------------------------------------------------------------------------------------ cached pieces

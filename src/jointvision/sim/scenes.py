@@ -68,11 +68,17 @@ def sim_camera(width: int = 640, height: int = 480) -> CameraModel:
     return reference_camera(width, height, SIM_DISTORTION)
 
 
-def instrument(axis: str, mount_error_deg: tuple[float, float, float] | None = None) -> InstrumentGeometry:
+def instrument(
+    axis: str, mount_error_deg: tuple[float, float, float] | None = None, axis_tilt_deg: float = 0.0,
+    axis_tilt_direction_deg: float = 0.0,
+) -> InstrumentGeometry:
     """The simulated instrument bending about ``axis`` ('y' or 'z'), its distal marker glued
-    ``mount_error_deg`` off (default SIM_MOUNT_ERROR_DEG)."""
+    ``mount_error_deg`` off (default SIM_MOUNT_ERROR_DEG), its proximal marker glued so that the hinge axis is
+    tilted ``axis_tilt_deg`` from the marker's ``axis`` towards ``axis_tilt_direction_deg`` (see
+    ``InstrumentGeometry``)."""
     mount = SIM_MOUNT_ERROR_DEG if mount_error_deg is None else mount_error_deg
-    return replace(GEOMETRIES[axis], mount_error_deg=tuple(mount))
+    return replace(GEOMETRIES[axis], mount_error_deg=tuple(mount), axis_tilt_deg=float(axis_tilt_deg),
+                   axis_tilt_direction_deg=float(axis_tilt_direction_deg))
 
 
 def random_views(

@@ -1,0 +1,209 @@
+"""The hinge axis from relative rotations (checked against scipy's rotations), its monitor, and the joint file."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from jointvision.errors import ConfigError, MeasurementError
+from jointvision.geometry import angle_between_deg
+from jointvision.joint import JointEstimator, JointModel, load_joint, save_joint
+from jointvision.joint.axis import AxisMonitor, RelativeRotation, fit_axis, observe, rotation_covariance
+from jointvision.markers.pose import estimate_marker_pose, marker_object_points
+from jointvision.sim.render import prox_T_dist
+from jointvision.sim.scenes import instrument
+
+from .conftest import K_REF, look, project, synthetic_pair
+
+TRUE_AXIS = np.array([0.04, 1.0, -0.03]) / np.linalg.norm([0.04, 1.0, -0.03])  # 2.9 deg from y
+ZERO = Rotation.from_rotvec(np.radians([1.5, -1.0, 2.0])).as_matrix()
+
+
+def _sweep(rng, n=40, axis=TRUE_AXIS, noise_deg=0.05, span=40.0):
+    """n relative rotations Rot(axis, theta) zero with anisotropic noise drawn from each one's covariance."""
+    out = []
+    for _ in range(n):
+        theta = rng.uniform(-span, span)
+        A = rng.normal(size=(3, 3)) * math.radians(noise_deg) * rng.uniform(0.5, 3.0)
+        cov = A @ A.T
+        e = rng.multivariate_normal(np.zeros(3), cov)
+        R = Rotation.from_rotvec(e) * Rotation.from_rotvec(axis * math.radians(theta)) * Rotation.from_matrix(ZERO)
+        out.append(RelativeRotation(R.as_matrix(), cov))
+    return out
+
+
+class TestFitAxis:
+    def test_recovers_axis_with_calibrated_uncertainty(self):
+        rng = np.random.default_rng(3)
+        errs, sigmas = [], []
+        for _ in range(30):
+            fit = fit_axis(_sweep(rng), ZERO, np.array([0.0, 1.0, 0.0]))
+            errs.append(angle_between_deg(fit.axis, TRUE_AXIS))
+            sigmas.append(fit.sigma_deg)
+            # the angles are those of the sweep about the true axis
+            assert fit.tilt_deg == pytest.approx(angle_between_deg(TRUE_AXIS, [0.0, 1.0, 0.0]), abs=0.2)
+        rms = math.sqrt(np.mean(np.square(errs)))
+        assert rms < 0.06  # measured 0.029 deg
+        # sigma is the largest semi-axis of the 2-d uncertainty, the RMS error its radial spread
+        assert 0.5 < rms / np.mean(sigmas) < 2.5
+
+    def test_angles_and_residuals(self):
+        rng = np.random.default_rng(5)
+        rots = _sweep(rng, n=20, noise_deg=0.0)
+        fit = fit_axis(rots, ZERO, np.array([0.0, 1.0, 0.0]))
+        assert angle_between_deg(fit.axis, TRUE_AXIS) < 1e-6
+        for r, a in zip(rots, fit.angles_deg, strict=True):
+            expected = Rotation.from_matrix(r.prox_R_dist @ ZERO.T).as_rotvec() @ TRUE_AXIS
+            assert a == pytest.approx(math.degrees(expected), abs=1e-6)
+        assert np.abs(fit.residual_deg).max() < 1e-6
+
+    def test_outliers_are_left_out(self):
+        rng = np.random.default_rng(8)
+        rots = _sweep(rng)
+        for k in (3, 17):  # two frames with a flipped pose: tens of degrees off
+            rots[k] = RelativeRotation(Rotation.from_rotvec([0.5, 0.2, 0.1]).as_matrix() @ rots[k].prox_R_dist,
+                                       rots[k].cov)
+        fit = fit_axis(rots, ZERO, np.array([0.0, 1.0, 0.0]))
+        assert angle_between_deg(fit.axis, TRUE_AXIS) < 0.1
+        assert np.isnan(fit.angles_deg[[3, 17]]).all()
+        assert fit.frames_used >= 36
+
+    def test_start_guess_fixes_the_sign_and_may_be_far(self):
+        rng = np.random.default_rng(9)
+        rots = _sweep(rng)
+        far = Rotation.from_rotvec([math.radians(25.0), 0.0, 0.0]).apply([0.0, 1.0, 0.0])
+        assert angle_between_deg(fit_axis(rots, ZERO, far).axis, TRUE_AXIS) < 0.1
+        flipped = fit_axis(rots, ZERO, np.array([0.0, -1.0, 0.0]))
+        assert angle_between_deg(flipped.axis, -TRUE_AXIS) < 0.1
+        assert np.nanmean(flipped.angles_deg * fit_axis(rots, ZERO, far).angles_deg) < 0
+
+    def test_needs_motion(self):
+        rng = np.random.default_rng(1)
+        with pytest.raises(MeasurementError, match="moved over only"):
+            fit_axis(_sweep(rng, span=4.0), ZERO, np.array([0.0, 1.0, 0.0]))
+        with pytest.raises(MeasurementError, match="several angles"):
+            fit_axis(_sweep(rng, n=2), ZERO, np.array([0.0, 1.0, 0.0]))
+
+
+class TestObservations:
+    def test_rotation_covariance_matches_monte_carlo(self):
+        rng = np.random.default_rng(2)
+        obj = marker_object_points(9.0)
+        R, t = look(150.0, 25.0, 40.0, (0.0, 0.0, 0.0))
+        clean = project(obj @ R.T + t)
+        sigma_px = 0.05
+        errs = []
+        for _ in range(400):
+            sols = estimate_marker_pose(30, clean + rng.normal(0, sigma_px, clean.shape), 9.0, K_REF).solutions
+            Rs = min(sols, key=lambda s: np.linalg.norm(s.R - R)).R
+            errs.append(Rotation.from_matrix(Rs @ R.T).as_rotvec())  # left perturbation, camera frame
+        emp = np.cov(np.array(errs).T)
+        pred = rotation_covariance(R, t, 9.0, K_REF) * sigma_px**2
+        # each direction's variance within 30 %
+        for v in np.linalg.eigh(pred)[1].T:
+            assert v @ emp @ v == pytest.approx(v @ pred @ v, rel=0.3)
+
+    def test_observe_exact(self):
+        dets = synthetic_pair(25.0, axis=tuple(TRUE_AXIS), zero_R=ZERO)
+        est = JointEstimator(JointModel(), K_REF).estimate(dets)
+        obs = observe(est, 9.0, K_REF, 30, 42)
+        truth = Rotation.from_rotvec(TRUE_AXIS * math.radians(25.0)).as_matrix() @ ZERO
+        assert np.abs(obs.prox_R_dist - truth).max() < 1e-6
+        assert np.all(np.linalg.eigvalsh(obs.cov) > 0)
+
+
+def _monitor_sequence(axis, noise_px, distance_mm, n=90, seed=0):
+    """A smooth -40..40 deg motion seen from a fixed camera, corners with noise; returns the warnings."""
+    rng = np.random.default_rng(seed)
+    est = JointEstimator(JointModel(), K_REF)
+    mon = AxisMonitor(np.array([0.0, 1.0, 0.0]), np.eye(3), 9.0, 30, 42)
+    warnings = []
+    for k in range(n):
+        dets = synthetic_pair(40.0 * math.sin(2 * math.pi * k / 60), axis=tuple(axis), noise_px=noise_px,
+                              rng=rng, distance_mm=distance_mm)
+        msg = mon.update(est.estimate(dets, t_s=k / 30), K_REF)
+        if msg:
+            warnings.append(msg)
+    return warnings, mon
+
+
+class TestAxisMonitor:
+    def test_warns_once_for_a_2_deg_tilt(self):
+        tilted = Rotation.from_rotvec([0.0, 0.0, math.radians(2.0)]).apply([0.0, 1.0, 0.0])
+        warnings, mon = _monitor_sequence(tilted, 0.03, 120.0)
+        assert len(warnings) == 1
+        assert "tilted about 2.0 deg" in warnings[0] and "jointvision hinge" in warnings[0]
+        assert angle_between_deg(mon.last_fit.axis, tilted) < 0.05  # measured 0.018 deg
+
+    @pytest.mark.parametrize("noise_px,distance_mm", [(0.03, 120.0), (0.25, 180.0)])
+    def test_silent_when_aligned(self, noise_px, distance_mm):
+        warnings, mon = _monitor_sequence([0.0, 1.0, 0.0], noise_px, distance_mm)
+        assert warnings == []
+        assert mon.last_fit is not None  # it did look
+
+
+class TestSimulatedTilt:
+    @pytest.mark.parametrize("axis,direction,expected", [
+        ("y", 0.0, (0.0, 0.0, 1.0)), ("y", 90.0, (1.0, 0.0, 0.0)), ("z", 0.0, (1.0, 0.0, 0.0)),
+        ("z", 90.0, (0.0, 1.0, 0.0)),
+    ])
+    def test_true_axis(self, axis, direction, expected):
+        geom = instrument(axis, axis_tilt_deg=3.0, axis_tilt_direction_deg=direction)
+        nominal = np.asarray(geom.hinge_axis, float)
+        assert angle_between_deg(geom.true_axis, nominal) == pytest.approx(3.0, abs=1e-9)
+        # tilted towards the named direction
+        assert (geom.true_axis - nominal) @ np.asarray(expected) > 0.05
+        zero = prox_T_dist(geom, 0.0)[:3, :3]
+        for angle in (-30.0, 20.0):
+            Q = Rotation.from_matrix(prox_T_dist(geom, angle)[:3, :3] @ zero.T).as_rotvec()
+            np.testing.assert_allclose(Q, geom.true_axis * math.radians(angle), atol=1e-12)
+
+    def test_aligned_unchanged(self):
+        geom = instrument("y")
+        np.testing.assert_allclose(geom.true_axis, geom.hinge_axis)
+        np.testing.assert_allclose(geom.prox_R_link, np.eye(3))
+
+
+class TestJointFile:
+    def test_round_trip_with_calibrated_axis(self, tmp_path):
+        m = (JointModel().with_zero(ZERO, 0.05, 30, np.array([16.0, 0.1, 0.0]))
+             .with_axis(TRUE_AXIS, 0.03, 40).with_hinge(np.array([8.0, 0.0, -3.0]), np.array([16.0, 0, 0]), 0.02))
+        save_joint(m, tmp_path / "j.toml")
+        text = (tmp_path / "j.toml").read_text()
+        assert 'axis = "y"' in text and "axis_sigma_deg = 0.03" in text
+        back = load_joint(tmp_path / "j.toml")
+        assert back == m
+        np.testing.assert_allclose(back.angle_axis, TRUE_AXIS)
+        assert back.axis == (0.0, 1.0, 0.0)
+
+    def test_old_file_loads(self, tmp_path):
+        p = tmp_path / "old.toml"
+        p.write_text('dictionary = "DICT_4X4_50"\nproximal_id = 30\ndistal_id = 42\nmarker_mm = 9.0\naxis = "y"\n'
+                     "limits_deg = [-90.0, 90.0]\n\n[zero]\nrotvec_deg = [1.5, -1.0, 2.0]\nspread_deg = 0.05\n"
+                     "frames = 30\ndistal_offset_mm = [16.0, 0.0, 0.0]\n\n[hinge]\npoint_mm = [8.0, 0.0, -3.0]\n"
+                     "fit_rms_mm = 0.03\n")
+        m = load_joint(p)
+        assert m.calibrated_axis is None and m.angle_axis == (0.0, 1.0, 0.0)
+        assert m.hinge_point_mm == (8.0, 0.0, -3.0)
+
+    def test_calibration_lifecycle(self):
+        m = JointModel().with_axis(TRUE_AXIS, 0.03, 40).with_hinge(np.zeros(3), np.array([16.0, 0, 0]), 0.02)
+        # a new zero keeps the axis (it belongs to the proximal marker) but drops the hinge point
+        z = m.with_zero(ZERO, 0.05, 30)
+        assert z.calibrated_axis == m.calibrated_axis and z.hinge_point_mm is None
+        # a new axis drops the point located about the old one
+        assert m.with_axis([0.0, 1.0, 0.0], 0.02, 40).hinge_point_mm is None
+        assert m.without_calibration().angle_axis == (0.0, 1.0, 0.0)
+
+    def test_estimator_uses_the_calibrated_axis(self):
+        dets = synthetic_pair(25.0, axis=tuple(TRUE_AXIS), noise_px=0.0)
+        nominal = JointEstimator(JointModel(), K_REF).estimate(dets)
+        calibrated = JointEstimator(JointModel().with_axis(TRUE_AXIS, 0.03, 40), K_REF).estimate(dets)
+        assert calibrated.angle_deg == pytest.approx(25.0, abs=1e-4)
+        assert calibrated.swing_deg < 1e-3 < nominal.swing_deg
+        assert calibrated.reproj_px < 1e-4 < nominal.reproj_px
+
+    def test_opposite_axis_refused(self):
+        with pytest.raises(ConfigError, match="points away"):
+            JointModel(calibrated_axis=(0.0, -1.0, 0.0))
