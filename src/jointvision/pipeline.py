@@ -156,3 +156,10 @@ def track(
         t1 = now()
         row.proc_ms, row.ready_time_s, row.latency_ms = (t1 - t0) * 1e3, t1, (t1 - frame.arrival_s) * 1e3
         yield frame, est, row
+    if tracker.monitor is not None:  # a check still running when the frames ended
+        message = tracker.monitor.finish()
+        if message is not None:
+            tracker.warnings.append(message)
+    if on_warning is not None:
+        while tracker.warnings:
+            on_warning(tracker.warnings.pop(0))

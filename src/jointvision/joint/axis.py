@@ -15,6 +15,7 @@ The corner noise scale is estimated from the residuals, which makes the axis's c
 from __future__ import annotations
 
 import math
+import threading
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -79,12 +80,13 @@ def observe(est: JointEstimate, marker_mm: float, K: np.ndarray, proximal_id: in
     dets = {d.marker_id: d for d in est.detections}
     if proximal_id not in dets or distal_id not in dets:
         return None
+    known = {p.marker_id: p for p in est.poses}
     chosen = []
     for mid, T in ((proximal_id, est.cam_T_prox), (distal_id, est.cam_T_dist)):
-        sols = estimate_marker_pose(mid, dets[mid].corners_ideal_px, marker_mm, K).solutions
-        if not sols:
+        pose = known.get(mid) or estimate_marker_pose(mid, dets[mid].corners_ideal_px, marker_mm, K)
+        if not pose.solutions:
             return None
-        sol = min(sols, key=lambda s: float(np.linalg.norm(s.R - T[:3, :3])))
+        sol = min(pose.solutions, key=lambda s: float(np.linalg.norm(s.R - T[:3, :3])))
         chosen.append((sol.R, sol.tvec))
     (Rp, tp), (Rd, td) = chosen
     cov = Rp.T @ (rotation_covariance(Rp, tp, marker_mm, K) + rotation_covariance(Rd, td, marker_mm, K)) @ Rp
@@ -324,11 +326,19 @@ class AxisMonitor:
         self._since = 0
         self.warned = False
         self.last_fit: AxisFit | None = None
+        self._running: threading.Thread | None = None
+        self._result: tuple[AxisFit, float] | None = None
 
     def update(self, est: JointEstimate, K: np.ndarray) -> str | None:
-        """Add one frame's estimate; returns the warning the first time the axis shows to be off."""
+        """Add one frame's estimate; returns the warning the first time the axis shows to be off.
+
+        The fits run on a thread of their own (each takes tens of milliseconds): a live track never waits for
+        them; their verdict comes with a later frame."""
         if self.warned:
             return None
+        message = self._verdict()
+        if message is not None:
+            return message
         obs = observe(est, self.marker_mm, K, self.proximal_id, self.distal_id)
         if obs is None:
             return None
@@ -337,17 +347,41 @@ class AxisMonitor:
         self._angles.append(est.angle_deg)
         self._since += 1
         # checks get rarer as the frames pile up (each fit costs time in proportion to their number)
-        if len(self._obs) < self.min_frames or self._since < max(self.every, len(self._obs) // 4):
+        if self._running is not None or len(self._obs) < self.min_frames or self._since < max(
+                self.every, len(self._obs) // 4):
             return None
         angles = np.array(self._angles)
         if min((angles <= -self.side_deg).sum(), (angles >= self.side_deg).sum()) < max(
                 self.side_frames, self.side_share * angles.size):
             return None
         self._since = 0
-        try:
-            fit = fit_axis(list(self._obs), self.zero_R, self.axis, min_span_deg=2 * self.side_deg)
-        except MeasurementError:
+        self._start(list(self._obs), float(np.median(self._reproj)))
+        return None
+
+    def finish(self) -> str | None:
+        """Wait for a fit in progress and return its warning, if any (at the end of a recording)."""
+        if self._running is not None:
+            self._running.join()
+        return None if self.warned else self._verdict()
+
+    def _start(self, obs: list[RelativeRotation], reproj_px: float) -> None:
+        def work() -> None:
+            try:
+                self._result = (fit_axis(obs, self.zero_R, self.axis, min_span_deg=2 * self.side_deg), reproj_px)
+            except MeasurementError:
+                self._result = None
+
+        self._running = threading.Thread(target=work, name="jointvision-axis", daemon=True)
+        self._running.start()
+
+    def _verdict(self) -> str | None:
+        if self._running is None or self._running.is_alive():
             return None
+        self._running = None
+        result, self._result = self._result, None
+        if result is None:
+            return None
+        fit, reproj_px = result
         self.last_fit = fit
         if (fit.tilt_deg < max(self.warn_tilt_deg, self.swing_factor * fit.swing_deg)
                 or fit.z_score(self.axis) < self.z_threshold or fit.tilt_evidence(self.axis) < self.evidence):
@@ -356,8 +390,7 @@ class AxisMonitor:
         return (
             f"the hinge axis looks tilted about {fit.tilt_deg:.1f} deg from {axis_to_text(self.axis)} in the "
             f"proximal marker frame (median swing {fit.start_swing_deg:.2f} deg where noise alone gives "
-            f"{fit.swing_deg:.2f} deg, reprojection error {float(np.median(self._reproj)):.3f} px, over "
+            f"{fit.swing_deg:.2f} deg, reprojection error {reproj_px:.3f} px, over "
             f"{fit.frames_used} frames): the angles are off by up to a few tenths of a degree per degree of tilt; "
             "run 'jointvision hinge' on a sweep of the joint to calibrate the axis"
         )
-

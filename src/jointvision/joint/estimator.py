@@ -36,6 +36,7 @@ class JointEstimate:
     cam_T_prox: np.ndarray | None = None
     cam_T_dist: np.ndarray | None = None
     detections: tuple[MarkerDetection, ...] = ()
+    poses: tuple[MarkerPose, ...] = ()  # each marker's own planar pose solutions (IPPE)
 
     @property
     def has_angle(self) -> bool:
@@ -192,7 +193,7 @@ class JointEstimator:
             est = self._estimate_held(poses, dets, t_s, has_p)
         else:
             est = JointEstimate(float("nan"), Status.MISSING_BOTH)
-        est = replace(est, detections=dets_t)
+        est = replace(est, detections=dets_t, poses=tuple(poses.values()))
         if est.has_angle:
             lo, hi = m.limits_deg
             if not lo <= est.angle_deg <= hi:
