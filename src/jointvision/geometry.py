@@ -49,6 +49,8 @@ def check_axis(axis: Sequence[float] | np.ndarray) -> np.ndarray:
         raise ValueError(f"axis must be three finite numbers, got {reprlib.repr(axis)}") from None
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ValueError(f"axis must be three finite numbers, got {reprlib.repr(axis)}")
+    if abs(float(np.linalg.norm(a)) - 1.0) < 1e-14:  # unit already: kept as it is (a file read and saved again)
+        return a.copy()
     big = float(np.abs(a).max())
     if big < 1e-12:
         raise ValueError(f"axis {reprlib.repr(axis)} has zero length: it is not a direction")

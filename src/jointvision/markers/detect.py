@@ -81,6 +81,11 @@ class DetectorSettings:
     aruco_params: dict[str, float] = field(default_factory=dict)
 
 
+#: the adaptive threshold's window (px) of the quick search in the tracked region
+FAST_THRESHOLD_WINDOW_PX = 7
+#: a frame searched before any marker was seen is first reduced 4 or 2 times where that leaves this many rows
+COLD_SEARCH_MIN_PX = 480
+
 #: an edge-model fit is not trusted when this many sides are weak, or its blur is below this (px): the model of a
 #: blurred step does not describe the edges (sharpened images overshoot)
 MODEL_MAX_WEAK_SIDES = 2
@@ -118,19 +123,34 @@ class MarkerDetector:
         for name, value in self.settings.aruco_params.items():
             setattr(params, name, type(getattr(params, name))(value))
         self._detector = cv2.aruco.ArucoDetector(dictionary.dictionary, params)
+        # in the tracked region one adaptive threshold (instead of three) finds the markers seen a frame ago,
+        # in less than half the time; the full detector takes over where it does not
+        self._fast = self._detector
+        if not {"adaptiveThreshWinSizeMin", "adaptiveThreshWinSizeMax"} & set(self.settings.aruco_params):
+            fast = cv2.aruco.DetectorParameters()
+            fast.cornerRefinementMethod = params.cornerRefinementMethod
+            for name, value in self.settings.aruco_params.items():
+                setattr(fast, name, type(getattr(fast, name))(value))
+            fast.adaptiveThreshWinSizeMin = fast.adaptiveThreshWinSizeMax = FAST_THRESHOLD_WINDOW_PX
+            self._fast = cv2.aruco.ArucoDetector(dictionary.dictionary, fast)
         self._roi: tuple[int, int, int, int] | None = None
-        self._scale = 1
+        self._scale: int | None = None  # the reduction the markers were last found at (None: never found)
         self.last_timing: dict[str, float] = {}
 
     def reset(self) -> None:
         """Forget the tracked region (e.g. after a jump in the video)."""
         self._roi = None
 
-    def _raw_detect(self, gray: np.ndarray, x0: int = 0, y0: int = 0, scale: int = 1) -> dict[int, np.ndarray]:
-        """Detect in ``gray`` (a crop at (x0, y0) of the frame), on an image reduced ``scale`` times."""
-        if scale > 1:
-            gray = cv2.resize(gray, (gray.shape[1] // scale, gray.shape[0] // scale), interpolation=cv2.INTER_AREA)
-        corners, ids, _ = self._detector.detectMarkers(gray)
+    def _raw_detect(self, gray: np.ndarray, x0: int = 0, y0: int = 0, scale: int = 1,
+                    fast: bool = False) -> dict[int, np.ndarray]:
+        """Detect in ``gray`` (a crop at (x0, y0) of the frame), on an image reduced ``scale`` (1, 2 or 4) times;
+        ``fast``: with one adaptive threshold."""
+        factor = scale
+        while scale > 1:  # halvings: OpenCV's area reduction by exactly 2 is many times faster than by 3 or 4
+            h, w = gray.shape[0] // 2 * 2, gray.shape[1] // 2 * 2
+            gray = cv2.resize(gray[:h, :w], (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+            scale //= 2
+        corners, ids, _ = (self._fast if fast else self._detector).detectMarkers(gray)
         found: dict[int, np.ndarray] = {}
         if ids is None:
             return found
@@ -138,7 +158,7 @@ class MarkerDetector:
             i = int(i)
             if self.ids is not None and i not in self.ids:
                 continue
-            c = (c.reshape(4, 2).astype(np.float64) + 0.5) * scale - 0.5 + (x0, y0)
+            c = (c.reshape(4, 2).astype(np.float64) + 0.5) * factor - 0.5 + (x0, y0)
             if i in found:  # duplicate id: keep the larger
                 if cv2.contourArea(c.astype(np.float32)) <= cv2.contourArea(found[i].astype(np.float32)):
                     continue
@@ -153,17 +173,25 @@ class MarkerDetector:
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         h, w = gray.shape
         found: dict[int, np.ndarray] = {}
+        if self._scale is None:  # nothing seen yet: large markers are found much faster in a reduced frame
+            tries = [(s, False) for s in (4, 2) if min(h, w) >= COLD_SEARCH_MIN_PX * s]
+        else:
+            tries = [(self._scale, False)] if self._scale > 1 else []
         scale = 1
-        if self.settings.roi_tracking and self._roi is not None:
+        if self.settings.roi_tracking and self._roi is not None and self._scale is not None:
             x0, y0, x1, y1 = self._roi
             scale = self._scale
-            found = self._raw_detect(gray[y0:y1, x0:x1], x0, y0, scale)
+            for fast in (True, False):
+                found = self._raw_detect(gray[y0:y1, x0:x1], x0, y0, scale, fast)
+                if found and (self.ids is None or set(found) == self.ids):
+                    break
+                found = {}
+        for scale, fast in tries if not found else []:  # lost the region: the whole frame, still reduced
+            found = self._raw_detect(gray, 0, 0, scale, fast)
             if self.ids is not None and set(found) != self.ids:
                 found = {}
-        if not found and scale > 1:  # lost the region: the whole frame, still reduced
-            found = self._raw_detect(gray, 0, 0, scale)
-            if self.ids is not None and set(found) != self.ids:
-                found = {}
+            if found:
+                break
         if not found:
             scale = 1
             found = self._raw_detect(gray)
@@ -181,7 +209,7 @@ class MarkerDetector:
         pts = np.vstack(list(found.values()))
         # large markers are found as well, and much faster, in a reduced image (the edge fit restores precision)
         side = min(float(np.linalg.norm(c - np.roll(c, -1, 0), axis=1).min()) for c in found.values())
-        self._scale = int(np.clip(side // 64, 1, 4))
+        self._scale = 4 if side >= 256 else 2 if side >= 128 else 1
         lo, hi = pts.min(0), pts.max(0)
         c, half = (lo + hi) / 2, (hi - lo) / 2 * self.settings.roi_margin + 20
         x0, y0 = np.maximum(np.floor(c - half), 0).astype(int)
