@@ -96,6 +96,13 @@ def _model_misfit(det: MarkerDetection) -> bool:
     return len(det.weak_sides) > MODEL_MAX_WEAK_SIDES or not det.blur_px >= MODEL_MIN_BLUR_PX
 
 
+def _reduction(found: dict[int, np.ndarray]) -> int:
+    """How many times a frame can be reduced for these markers' search: large markers are found as well, and
+    much faster, in a reduced image (the edge fit restores precision)."""
+    side = min(float(np.linalg.norm(c - np.roll(c, -1, 0), axis=1).min()) for c in found.values())
+    return 4 if side >= 256 else 2 if side >= 128 else 1
+
+
 class MarkerDetector:
     """Finds the markers of interest in a frame and refines their corners.
 
@@ -190,8 +197,9 @@ class MarkerDetector:
             found = self._raw_detect(gray, 0, 0, scale, fast)
             if self.ids is not None and set(found) != self.ids:
                 found = {}
-            if found:
+            if found and _reduction(found) >= scale:  # markers as large as tracking would reduce them
                 break
+            found = {}
         if not found:
             scale = 1
             found = self._raw_detect(gray)
@@ -207,9 +215,7 @@ class MarkerDetector:
             self._roi = None
             return
         pts = np.vstack(list(found.values()))
-        # large markers are found as well, and much faster, in a reduced image (the edge fit restores precision)
-        side = min(float(np.linalg.norm(c - np.roll(c, -1, 0), axis=1).min()) for c in found.values())
-        self._scale = 4 if side >= 256 else 2 if side >= 128 else 1
+        self._scale = _reduction(found)
         lo, hi = pts.min(0), pts.max(0)
         c, half = (lo + hi) / 2, (hi - lo) / 2 * self.settings.roi_margin + 20
         x0, y0 = np.maximum(np.floor(c - half), 0).astype(int)
