@@ -64,6 +64,12 @@ class Tracker:
         else:
             self.monitor = None
 
+    def set_model(self, model: JointModel) -> None:
+        """Use ``model`` from the next frame on (a zero recorded while tracking): the detector and estimator are
+        set up again for it."""
+        self.model = model
+        self.__post_init__()
+
     def detect(self, image: np.ndarray) -> list[MarkerDetection]:
         """The joint's markers in ``image`` (the detector and estimator follow the image size)."""
         h, w = image.shape[:2]

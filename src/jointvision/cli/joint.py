@@ -38,6 +38,7 @@ from .common import (
     cli_errors,
     err,
     frame_counter,
+    one_line,
     out,
     progress_bar,
     show_granted,
@@ -211,21 +212,61 @@ def track_cmd(
     autofocus: AutofocusOpt = None,
     angle_filter: Annotated[str, typer.Option(
         "--filter", help="Filter the angle over time: kalman (uses each frame's sigma), one-euro, or none.")] = "none",
+    serve: Annotated[bool, typer.Option(
+        "--serve", help="Serve the live web view (picture with overlay, angle plot, status, zero and record "
+                        "buttons; needs no internet).")] = False,
+    host: Annotated[str, typer.Option(
+        "--host", help="--serve: address to serve on (default 127.0.0.1, this computer only; 0.0.0.0 for the "
+                       "lab's network).")] = "127.0.0.1",
+    port: Annotated[int, typer.Option("--port", help="--serve: port (another one is taken if it is in use).",
+                                      min=0, max=65535)] = 8080,
+    record_dir: Annotated[Path, typer.Option(
+        "--record-dir", help="--serve: folder for the recordings and zeros made with the page's buttons.")] = Path(
+        "recordings"),
+    publish: Annotated[str | None, typer.Option(
+        "--publish", help="Publish every estimate with ZeroMQ PUB as JointState-shaped JSON, e.g. "
+                          "tcp://127.0.0.1:5556 (jointvision[live]).")] = None,
+    udp: Annotated[str | None, typer.Option(
+        "--udp", help="Send every estimate as a JSON datagram to HOST:PORT (MATLAB/Simulink, LabVIEW).")] = None,
+    mcap: Annotated[Path | None, typer.Option(
+        "--mcap", help="Log to an MCAP file with Foxglove schemas: image, marker poses, angle "
+                       "(jointvision[live]).")] = None,
+    rosbag: Annotated[Path | None, typer.Option(
+        "--rosbag", help="Write a ROS 2 bag folder with /joint_states (sensor_msgs/msg/JointState; "
+                         "jointvision[live]).")] = None,
+    joint_name: Annotated[str, typer.Option(
+        "--joint-name", help="Name of the joint in the JointState messages.")] = "joint",
+    realtime: Annotated[bool, typer.Option(
+        "--realtime", help="Play a video, image folder or 'sim' at the pace of its time stamps, as a camera "
+                           "would deliver it (for --serve and the streams).")] = False,
 ) -> None:
     """Track the joint angle in SOURCE; write a CSV with --out, else print a line per frame (angle, status,
     frame rate and latency). With --filter, angle_deg and sigma_deg are the filtered ones and the per-frame
-    angle is in angle_raw_deg."""
+    angle is in angle_raw_deg. --serve, --publish, --udp, --mcap and --rosbag send the estimates to a live web
+    view, controllers and standard logs as they are made; none of them slows the estimator (what cannot keep up
+    is dropped and counted)."""
     model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
                                         marker_mm=marker_mm, axis=axis, platform_mm=platform_mm)
     warn(notes)
     sim = workflows.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed)
+    live = workflows.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite)
     inp = workflows.open_input(source, model, camera, fps, sim, frames,
-                               camera_settings=camera_settings(resolution, fourcc, exposure, autofocus))
+                               camera_settings=camera_settings(resolution, fourcc, exposure, autofocus),
+                               realtime=realtime)
     warn(inp.notes)
     show_granted(inp.granted)
     if joint is None and not inp.is_sim:
         warn(["no joint file: the zero offset is taken as 0 (markers glued square); measure it with "
               "'jointvision zero'"])
+    opened: list = []
+
+    def on_live(sinks: list) -> None:
+        opened.extend(sinks)
+        for s in sinks:
+            if s.where:
+                err.print(s.where)
+
+    live_args = {"live": live, "on_live": on_live, "on_message": lambda m: err.print(one_line(m))}
     rate = _Rate()
     if out_path is not None:
         with progress_bar("track", workflows._count(inp.source)) as update:
@@ -235,7 +276,7 @@ def track_cmd(
                 update(row.frame + 1, f"{angle}  {rate.text} fps  latency {row.latency_ms:5.1f} ms")
 
             rows = workflows.track_file(inp, model, out_path, joint, overwrite, on_row, angle_filter,
-                                        on_warning=lambda m: warn([m]))
+                                        on_warning=lambda m: warn([m]), **live_args)
     else:
         def on_row(row: TrackRow) -> None:
             rate.add(row)
@@ -245,7 +286,9 @@ def track_cmd(
                                                               if row.dropped_frames else ""))
 
         rows = workflows.track_file(inp, model, None, joint, overwrite, on_row, angle_filter,
-                                    on_warning=lambda m: warn([m]))
+                                    on_warning=lambda m: warn([m]), **live_args)
+    for s in opened:
+        err.print(s.stats.text)
     bad = [r for r in rows if r.status == "bad_frame"]
     if bad:
         err.print(f"warning: {len(bad)} of {len(rows)} frames could not be processed "

@@ -508,6 +508,33 @@ class FirstFrames:
         self.source.close()
 
 
+class Paced:
+    """The frames of a recording or the simulator at the pace of their time stamps (``track --realtime``), as a
+    camera would deliver them: each frame is released ``t_s`` after the first one and stamped then
+    (``arrival_s``). ``now`` and ``sleep`` are injectable clocks."""
+
+    def __init__(self, source: FrameSource, now: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        self.source, self.now, self.sleep = source, now, sleep
+
+    def __len__(self) -> int:
+        return len(self.source) if hasattr(self.source, "__len__") else 0  # type: ignore[arg-type]
+
+    def __iter__(self) -> Iterator[Frame]:
+        start: tuple[float, float] | None = None
+        for frame in self.source:
+            if start is None:
+                start = (self.now(), frame.t_s)
+            wait = start[0] + (frame.t_s - start[1]) - self.now()
+            if wait > 0:
+                self.sleep(wait)
+            frame.arrival_s = self.now()
+            yield frame
+
+    def close(self) -> None:
+        self.source.close()
+
+
 def open_source(spec: str, fps: float | None = None, camera: CameraSettings | None = None,
                 **sim_options: object) -> FrameSource:
     """Open SOURCE: an integer camera index, a video file, a folder of images, a glob, or ``sim``.

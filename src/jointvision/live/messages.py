@@ -1,0 +1,107 @@
+"""What the stream and the logs carry for one frame: a JSON object shaped like ROS ``sensor_msgs/JointState``.
+
+    {"header": {"stamp": {"sec": 1765672000, "nanosec": 123456789}, "frame_id": "camera"},
+     "stamp": 1765672000.123457, "seq": 41, "frame": 41, "t_s": 1.366667,
+     "name": ["joint"], "position": [0.1234], "velocity": [0.51], "effort": [],
+     "sigma": [0.0021], "valid": true, "status": "ok", "flags": [],
+     "angle_deg": 7.07, "sigma_deg": 0.12, "rate_deg_s": 29.2, "latency_ms": 8.1, "sent_time_s": ...}
+
+``position`` is in rad and ``velocity`` in rad/s (as JointState demands), ``sigma`` the 1-sigma of the position
+in rad; ``null`` where the frame gave no angle (``valid`` false, ``status`` and ``flags`` say why). ``stamp`` is
+when the frame was captured, on the wall clock (Unix time, s); ``t_s`` the source's time stamp as in the CSV;
+``sent_time_s`` when the message left (wall clock), for measuring the transport's latency.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+from ..io.sinks import TrackRow
+from ..joint.status import Status
+
+#: a velocity from two frames further apart than this is not given (s)
+MAX_RATE_GAP_S = 0.5
+
+
+def _finite(value: float | None) -> float | None:
+    return float(value) if value is not None and math.isfinite(value) else None
+
+
+def flags_of(row: TrackRow) -> list[str]:
+    """What a consumer should know about a row besides its angle: the status when it is not ``ok``, the filter's
+    state when not ``accepted``, weak marker edges."""
+    flags = []
+    if row.status != Status.OK:
+        flags.append(str(row.status))
+    if row.filter and row.filter != "accepted":
+        flags.append(row.filter)
+    if row.status_raw and row.status_raw not in (Status.OK, str(row.status)):
+        flags.append(f"raw:{row.status_raw}")
+    if row.edge_quality and row.edge_quality != "ok":
+        flags += row.edge_quality.split()
+    return flags
+
+
+class WallClock:
+    """Host monotonic times (``Frame.arrival_s``) as Unix times: the offset between the clocks is read once."""
+
+    def __init__(self, wall: Callable[[], float] = time.time, mono: Callable[[], float] = time.monotonic) -> None:
+        self.wall = wall
+        self.offset_s = wall() - mono()
+
+    def __call__(self, mono_s: float) -> float:
+        return mono_s + self.offset_s if math.isfinite(mono_s) else self.wall()
+
+
+class JointStateFormatter:
+    """Rows as JointState-shaped dicts; without a filter the velocity is the difference to the previous frame
+    with an angle (within ``MAX_RATE_GAP_S``)."""
+
+    def __init__(self, joint_name: str = "joint", frame_id: str = "camera", clock: WallClock | None = None) -> None:
+        self.joint_name = joint_name
+        self.frame_id = frame_id
+        self.clock = clock or WallClock()
+        self.seq = 0
+        self._last: tuple[float, float] | None = None  # (t_s, angle_deg) of the last frame with an angle
+
+    def velocity_deg_s(self, row: TrackRow) -> float | None:
+        if math.isfinite(row.rate_deg_s):
+            return row.rate_deg_s
+        if not row.has_angle:
+            return None
+        rate = None
+        if self._last is not None and 0 < row.t_s - self._last[0] <= MAX_RATE_GAP_S:
+            rate = (row.angle_deg - self._last[1]) / (row.t_s - self._last[0])
+        self._last = (row.t_s, row.angle_deg)
+        return rate
+
+    def message(self, row: TrackRow) -> dict:
+        stamp = self.clock(row.capture_time_s)
+        sec = math.floor(stamp)
+        angle = row.angle_deg if row.has_angle else None
+        rate = self.velocity_deg_s(row)
+        sigma = _finite(row.sigma_deg) if angle is not None else None
+        msg = {
+            "header": {"stamp": {"sec": int(sec), "nanosec": min(int(round((stamp - sec) * 1e9)), 999_999_999)},
+                       "frame_id": self.frame_id},
+            "stamp": stamp,
+            "seq": self.seq,
+            "frame": row.frame,
+            "t_s": row.t_s,
+            "name": [self.joint_name],
+            "position": [math.radians(angle) if angle is not None else None],
+            "velocity": [math.radians(rate) if rate is not None else None],
+            "effort": [],
+            "sigma": [math.radians(sigma) if sigma is not None else None],
+            "valid": angle is not None,
+            "status": str(row.status),
+            "flags": flags_of(row),
+            "angle_deg": angle,
+            "sigma_deg": sigma,
+            "rate_deg_s": rate,
+            "latency_ms": _finite(row.latency_ms),
+        }
+        self.seq += 1
+        return msg

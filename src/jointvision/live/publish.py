@@ -1,0 +1,159 @@
+"""The stream for controllers: every estimate as JointState-shaped JSON (``messages``), over ZeroMQ PUB
+(``--publish tcp://127.0.0.1:5556``) or as UDP datagrams (``--udp HOST:PORT``).
+
+Neither waits: a ZeroMQ subscriber that does not keep up fills its queue (``SNDHWM`` messages) and further
+messages are dropped and counted (the socket is an XPUB with ``XPUB_NODROP``, so that a full queue is seen
+instead of silently discarded); a datagram the system cannot take at once is dropped and counted. An address in
+use is a message, and tracking goes on without that stream.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from collections.abc import Callable
+
+from ..errors import ConfigError
+from ..io.sinks import TrackRow
+from ..io.sources import Frame
+from ..joint.estimator import JointEstimate
+from . import require
+from .messages import JointStateFormatter, WallClock
+from .queues import SinkStats
+
+#: messages a ZeroMQ subscriber may have queued before new ones are dropped (about 3 s at 30 fps)
+ZMQ_HWM = 100
+#: largest datagram sent (a message is a few hundred bytes)
+MAX_DATAGRAM = 8192
+
+Say = Callable[[str], None]
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+def encode(message: dict) -> bytes:
+    return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+
+
+class ZmqPublisher:
+    """``--publish ENDPOINT``: a ZeroMQ PUB socket bound to ``endpoint`` (``tcp://HOST:PORT`` or ``ipc://PATH``)
+    sending one JSON message per frame. Subscribers connect with a SUB socket and subscribe to ``b""``."""
+
+    def __init__(self, endpoint: str, joint_name: str = "joint", say: Say = _quiet,
+                 clock: WallClock | None = None) -> None:
+        zmq = require("zmq", "--publish")
+        self._zmq = zmq
+        if not endpoint.startswith(("tcp://", "ipc://")):
+            raise ConfigError(f"--publish {endpoint!r}: give a ZeroMQ endpoint such as tcp://127.0.0.1:5556")
+        self.endpoint = endpoint
+        self.stats = SinkStats("publish")
+        self.subscribers = 0
+        self.format = JointStateFormatter(joint_name, clock=clock)
+        self._ctx = zmq.Context.instance()
+        self._sock = self._ctx.socket(zmq.XPUB)
+        self._sock.setsockopt(zmq.SNDHWM, ZMQ_HWM)
+        self._sock.setsockopt(zmq.XPUB_NODROP, 1)
+        self._sock.setsockopt(zmq.LINGER, 200)
+        try:
+            self._sock.bind(endpoint)
+        except zmq.ZMQError as exc:
+            self._sock.close(0)
+            self._sock = None
+            if exc.errno == zmq.EADDRINUSE:
+                self.stats.note = f"{endpoint} in use: not published"
+                say(f"--publish {endpoint}: the address is in use (another program publishes there); the "
+                    "estimates are not published, tracking goes on")
+                return
+            raise ConfigError(f"--publish {endpoint!r}: {exc.strerror}") from None
+        self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT) or endpoint
+
+    @property
+    def where(self) -> str:
+        return f"publishing on {self.endpoint} (ZeroMQ PUB, JointState-shaped JSON)" if self.active else ""
+
+    @property
+    def active(self) -> bool:
+        return self._sock is not None
+
+    def _subscriptions(self) -> None:
+        zmq = self._zmq
+        while True:
+            try:
+                msg = self._sock.recv(zmq.NOBLOCK)
+            except zmq.Again:
+                return
+            if msg[:1] == b"\x01":
+                self.subscribers += 1
+            elif msg[:1] == b"\x00":
+                self.subscribers = max(0, self.subscribers - 1)
+
+    def put(self, frame: Frame | None, est: JointEstimate | None, row: TrackRow) -> None:
+        if self._sock is None:
+            return
+        self._subscriptions()
+        message = self.format.message(row)
+        message["sent_time_s"] = self.format.clock.wall()
+        try:
+            self._sock.send(encode(message), self._zmq.NOBLOCK)
+            self.stats.sent += 1
+        except self._zmq.Again:  # a subscriber's queue is full
+            self.stats.dropped += 1
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+
+def parse_host_port(text: str, option: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[::1]:9870`` for IPv6) as (host, port); ConfigError when it is not one."""
+    host, sep, port = text.strip().rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"{option} {text!r}: give HOST:PORT, e.g. 127.0.0.1:9870")
+    return host.strip("[]"), int(port)
+
+
+class UdpPublisher:
+    """``--udp HOST:PORT``: one JSON datagram per frame to ``HOST:PORT`` (MATLAB/Simulink, LabVIEW read them
+    with their UDP receive blocks). The socket never waits: a datagram the system cannot take is dropped."""
+
+    def __init__(self, target: str, joint_name: str = "joint", say: Say = _quiet,
+                 clock: WallClock | None = None) -> None:
+        host, port = parse_host_port(target, "--udp")
+        try:
+            infos = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+        except socket.gaierror as exc:
+            raise ConfigError(f"--udp {target!r}: unknown host ({exc.strerror})") from None
+        family, _, _, _, self.address = infos[0]
+        self.target = target
+        self._sock = socket.socket(family, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+        self.stats = SinkStats("udp")
+        self.format = JointStateFormatter(joint_name, clock=clock)
+        self._say = say
+        self._told = False
+
+    @property
+    def where(self) -> str:
+        return f"sending datagrams to {self.target} (JointState-shaped JSON)"
+
+    def put(self, frame: Frame | None, est: JointEstimate | None, row: TrackRow) -> None:
+        message = self.format.message(row)
+        message["sent_time_s"] = self.format.clock.wall()
+        data = encode(message)
+        try:
+            if len(data) > MAX_DATAGRAM:
+                raise BlockingIOError("message too long")
+            self._sock.sendto(data, self.address)
+            self.stats.sent += 1
+        except OSError as exc:  # a full buffer, no route, a refusal reported from an earlier datagram
+            self.stats.dropped += 1
+            if not self._told and not isinstance(exc, BlockingIOError):
+                self._told = True
+                self._say(f"--udp {self.target}: {exc.strerror or exc}; datagrams are dropped while it lasts, "
+                          "tracking goes on")
+
+    def close(self) -> None:
+        self._sock.close()
