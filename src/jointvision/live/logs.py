@@ -115,6 +115,8 @@ class McapSink:
         from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
         from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
         from mcap_protobuf.schema import register_schema
+        from scipy.spatial.transform import Rotation  # noqa: F401 - imported here, not on the first frame
+        from simplejpeg import encode_jpeg  # noqa: F401
 
         self.path = Path(path)
         self.camera, self.model = camera, model

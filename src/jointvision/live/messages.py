@@ -41,7 +41,7 @@ def flags_of(row: TrackRow) -> list[str]:
         flags.append(f"raw:{row.status_raw}")
     if row.edge_quality and row.edge_quality != "ok":
         flags += row.edge_quality.split()
-    return flags
+    return list(dict.fromkeys(flags))
 
 
 class WallClock:

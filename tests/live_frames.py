@@ -1,0 +1,65 @@
+"""Frames, estimates and rows of the simulated instrument for the live tests, made once per test session."""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import threading
+import time
+from collections.abc import Iterator
+
+from jointvision.io.sources import Frame, SimSource
+from jointvision.pipeline import Tracker, track
+from jointvision.sim.scenes import Motion
+from jointvision.workflows import load_model
+
+
+@functools.lru_cache(maxsize=4)
+def sim_track(amplitude_deg: float = 30.0, step_deg: float = 10.0) -> tuple:
+    """(frames, estimates, rows, camera, model) of a sweep of the near scene over +-``amplitude_deg`` (one frame
+    per angle; 7 frames by default, the first four with an angle, the rest ambiguous for lack of a zero)."""
+    model, _ = load_model(None)
+    motion = Motion(kind="sweep", amplitude_deg=amplitude_deg, step_deg=step_deg, frames_per_angle=1)
+    src = SimSource(motion, "y", "near", 3)
+    tracker = Tracker(model, src.camera)
+    out = list(track(src, tracker))
+    return [f for f, _, _ in out], [e for _, e, _ in out], [r for _, _, r in out], src.camera, model
+
+
+class Cycling:
+    """A frame source that repeats ``frames`` at ``fps`` (time stamps going on) until ``stop`` is set."""
+
+    def __init__(self, frames: list[Frame], fps: float = 20.0, limit: int = 100_000) -> None:
+        self.frames, self.fps, self.limit = frames, fps, limit
+        self.stop = threading.Event()
+
+    def __iter__(self) -> Iterator[Frame]:
+        t0 = time.monotonic()
+        for i, f in zip(range(self.limit), itertools.cycle(self.frames), strict=False):
+            if self.stop.is_set():
+                return
+            wait = t0 + i / self.fps - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            yield Frame(f.image, i / self.fps, i, truth_deg=f.truth_deg)
+
+    def close(self) -> None:
+        self.stop.set()
+
+
+class FrameList:
+    """A finite source of ``frames`` (fresh Frame objects each time it is read)."""
+
+    def __init__(self, frames: list[Frame]) -> None:
+        self.frames = frames
+        self.closed = False
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __iter__(self) -> Iterator[Frame]:
+        for f in self.frames:
+            yield Frame(f.image, f.t_s, f.index, truth_deg=f.truth_deg)
+
+    def close(self) -> None:
+        self.closed = True
