@@ -57,10 +57,12 @@ function draw() {
   }
   // per-frame angle: dots (the raw one of a filtered track)
   g.fillStyle = "#9aa";
+  let n = 0;
   for (const r of s) {
     const v = r.filtered ? r.angle_raw_deg : r.angle_deg;
-    if (v !== null && v !== undefined) g.fillRect(x(r.t_s) - 1, y(v) - 1, 2.5, 2.5);
+    if (v !== null && v !== undefined) { g.fillRect(x(r.t_s) - 1, y(v) - 1, 2.5, 2.5); n++; }
   }
+  jv.plotted = n;
   // filtered angle: a line
   if (s.some((r) => r.filtered)) {
     g.strokeStyle = "#5af"; g.lineWidth = 2; g.beginPath();

@@ -26,6 +26,7 @@ from __future__ import annotations
 import errno
 import json
 import math
+import select
 import socket
 import threading
 import time
@@ -376,8 +377,10 @@ def _make_handler(view: LiveView) -> type[BaseHTTPRequestHandler]:
                 self.connection.settimeout(WRITE_TIMEOUT_S)
                 self._head(200, "multipart/x-mixed-replace; boundary=jpegframe")
                 while not view.closed:
-                    got = view.next_jpeg(last, 1.0)
+                    got = view.next_jpeg(last, 0.5)
                     if got is None:
+                        if self._gone():
+                            raise ConnectionResetError
                         continue
                     n, _, data = got
                     skipped += max(0, n - last - 1) if sent else 0
@@ -395,6 +398,14 @@ def _make_handler(view: LiveView) -> type[BaseHTTPRequestHandler]:
             if not view.closed:
                 view.say(f"live view: client {self.client} {why} after {sent} pictures ({skipped} skipped while it "
                          "was busy); tracking goes on")
+
+        def _gone(self) -> bool:
+            """Whether the client closed its side (seen while no picture is coming)."""
+            try:
+                ready, _, _ = select.select([self.connection], [], [], 0)
+                return bool(ready) and self.connection.recv(1, socket.MSG_PEEK) == b""
+            except (OSError, ValueError):
+                return True
 
         def _events(self) -> None:
             """Server-sent events: every row, and the buttons' state when it changes."""

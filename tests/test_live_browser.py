@@ -1,0 +1,92 @@
+"""The live web view in a real headless browser: Debian's chromium driven by Playwright (no browser download:
+the executable is given). The page loads, the picture updates, the plot receives values, the buttons work."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+
+import pytest
+
+from jointvision import workflows
+from jointvision.io.sinks import read_angles_csv
+
+from .live_frames import Cycling, sim_track
+
+sync_api = pytest.importorskip("playwright.sync_api")
+CHROMIUM = os.environ.get("JOINTVISION_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
+pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (.ci/run installs it)")
+FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture
+def live(tmp_path):
+    frames, _, _, camera, model = sim_track()
+    src = Cycling(frames, fps=15.0, limit=3000)
+    inp = workflows.Input(src, camera, kind="sim")
+    opts = workflows.LiveOptions(serve=True, port=0, record_dir=tmp_path / "rec")
+    state = {}
+    t = threading.Thread(target=lambda: state.setdefault("rows", workflows.track_file(
+        inp, model, None, live=opts, on_live=lambda s: state.setdefault("view", s[-1]))), daemon=True)
+    t.start()
+    for _ in range(500):
+        if "view" in state:
+            break
+        t.join(0.02)
+    yield state["view"]
+    src.stop.set()
+    t.join(30)
+    assert not t.is_alive()
+
+
+def test_page_in_chromium(live, tmp_path):
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(live.url)
+            # the plot receives values
+            page.wait_for_function("() => window.jv && window.jv.events >= 10", timeout=30_000)
+            assert page.evaluate("() => window.jv.samples.length") >= 1
+            page.wait_for_function("() => document.getElementById('angle').textContent.endsWith('deg')")
+            page.wait_for_function("() => window.jv.plotted >= 3", timeout=30_000)
+            painted = page.evaluate("""() => {
+                const c = document.getElementById('plot'), d = c.getContext('2d').getImageData(0, 0, c.width,
+                c.height).data; let n = 0;
+                for (let i = 0; i < d.length; i += 4) if (d[i + 1] - d[i] >= 8 && d[i + 2] - d[i] >= 8) n++;
+                return n; }""")
+            assert painted >= 10  # the per-frame angles' dots (#9aa) are on the canvas
+            # the picture updates: the MJPEG image has a size, and changes (the sweep moves the joint)
+            page.wait_for_function("() => document.getElementById('view').naturalWidth > 0", timeout=30_000)
+            img = page.locator("#view")
+            first = img.screenshot()
+            shots = [first]
+            for _ in range(40):
+                page.wait_for_timeout(150)
+                shots.append(img.screenshot())
+                if shots[-1] != first:
+                    break
+            assert shots[-1] != first
+            page.screenshot(path=str(tmp_path / "live.png"))
+            # the record button starts and stops a recording
+            page.click("#record")
+            page.wait_for_function("() => window.jv.state.recording", timeout=10_000)
+            assert page.text_content("#record") == "Stop recording"
+            page.wait_for_function("() => window.jv.state.rows_recorded >= 3", timeout=30_000)
+            page.click("#record")
+            page.wait_for_function("() => window.jv.state.recording === null", timeout=10_000)
+            assert "recorded" in page.text_content("#message")
+            (path,) = live.actions.recordings
+            assert len(read_angles_csv(path)) >= 3
+            # the zero button records a zero
+            page.click("#zero")
+            page.wait_for_function("() => document.getElementById('message').textContent.includes('zero')")
+            page.wait_for_function("() => window.jv.state.message.startsWith('zero recorded')", timeout=60_000)
+            assert len(live.actions.zero_files) == 1 and live.actions.zero_files[0].exists()
+            assert errors == []
+        finally:
+            browser.close()
