@@ -134,6 +134,7 @@ class LiveView:
         self._jpeg: tuple[int, int, bytes] = (0, -1, b"")
         self._jpeg_cond = threading.Condition()
         self._stream_clients = 0
+        self._clients_lock = threading.Lock()
         self._pull_until = 0.0
         self.closed = False
         self._allowed = LOOPBACK_NAMES | _machine_names()
@@ -372,7 +373,8 @@ def _make_handler(view: LiveView) -> type[BaseHTTPRequestHandler]:
             sent = skipped = 0
             last = view._jpeg[0]
             why = "left"
-            view._stream_clients += 1
+            with view._clients_lock:
+                view._stream_clients += 1
             try:
                 self.connection.settimeout(WRITE_TIMEOUT_S)
                 self._head(200, "multipart/x-mixed-replace; boundary=jpegframe")
@@ -394,7 +396,8 @@ def _make_handler(view: LiveView) -> type[BaseHTTPRequestHandler]:
             except OSError:
                 why = "disconnected"
             finally:
-                view._stream_clients -= 1
+                with view._clients_lock:
+                    view._stream_clients -= 1
             if not view.closed:
                 view.say(f"live view: client {self.client} {why} after {sent} pictures ({skipped} skipped while it "
                          "was busy); tracking goes on")

@@ -1,0 +1,76 @@
+"""'jointvision track' with the live options: streams and logs from the command line, bad options in one line,
+and the pacing of --realtime."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import pytest
+
+from jointvision.cli import main
+from jointvision.io.sources import Frame, Paced
+
+pytest.importorskip("zmq")
+
+
+def free_port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_track_streams_and_logs(tmp_path, capsys):
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(5)
+    code = main(["track", "sim", "--sim-duration-s", "0.1", "--out", str(tmp_path / "a.csv"),
+                 "--udp", f"127.0.0.1:{rx.getsockname()[1]}", "--publish", f"tcp://127.0.0.1:{free_port()}",
+                 "--mcap", str(tmp_path / "run.mcap"), "--rosbag", str(tmp_path / "bag"), "--joint-name", "j1"])
+    err = capsys.readouterr().err
+    assert code == 0
+    first = json.loads(rx.recv(65536))
+    assert first["name"] == ["j1"] and first["frame"] == 0
+    rx.close()
+    for line in ("publish: 3 sent, 0 dropped", "udp: 3 sent, 0 dropped", "mcap: 3 sent, 0 dropped"):
+        assert line in err
+    assert (tmp_path / "run.mcap").stat().st_size > 0 and (tmp_path / "bag" / "metadata.yaml").exists()
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--udp", "localhost"], "--udp 'localhost': give HOST:PORT"),
+    (["--publish", "localhost:5556"], "give a ZeroMQ endpoint"),
+    (["--port", "70000", "--serve"], "--port"),
+    (["--serve", "--host", "192.0.2.1"], "--host '192.0.2.1': not an address of this computer"),
+])
+def test_bad_live_options(args, message, capsys, tmp_path):
+    code = main(["track", "sim", "--sim-duration-s", "0.1", "--record-dir", str(tmp_path / "rec"), *args])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("error: ") and message in err[0]
+
+
+def test_serve_port_in_use_tracking_goes_on(capsys, tmp_path):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        code = main(["track", "sim", "--sim-duration-s", "0.1", "--serve", "--port", str(port),
+                     "--record-dir", str(tmp_path / "rec"), "--out", str(tmp_path / "a.csv")])
+    out, err = capsys.readouterr()
+    assert code == 0 and f"--port {port} is in use" in err and "live view on http://127.0.0.1:" in err
+    assert "3 frames" in out and (tmp_path / "a.csv").read_text().count("\n") == 4  # header and 3 rows
+
+
+class TestPaced:
+    def test_frames_released_at_their_time_stamps(self):
+        clock = [100.0]
+        slept = []
+
+        def sleep(s):
+            slept.append(round(s, 9))
+            clock[0] += s
+
+        frames = [Frame(None, t, i) for i, t in enumerate([0.0, 0.1, 0.15, 0.15, 0.5])]
+        out = list(Paced(frames, lambda: clock[0], sleep))
+        assert [round(f.arrival_s - 100.0, 9) for f in out] == [0.0, 0.1, 0.15, 0.15, 0.5]
+        assert slept == [0.1, 0.05, 0.35]
