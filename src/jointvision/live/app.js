@@ -85,6 +85,7 @@ function connect() {
     const s = jv.samples;
     if (s.length && r.t_s < s[s.length - 1].t_s) s.length = 0;  // a new run
     s.push(r);
+    $("legend-filtered").hidden = !r.filtered;
     while (s.length && s[0].t_s < r.t_s - WINDOW_S) s.shift();
     jv.last = r;
     showRow(r);

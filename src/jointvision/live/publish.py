@@ -3,7 +3,7 @@
 
 Neither waits: a ZeroMQ subscriber that does not keep up fills its queue (``SNDHWM`` messages) and further
 messages are dropped and counted (the socket is an XPUB with ``XPUB_NODROP``, so that a full queue is seen
-instead of silently discarded); a datagram the system cannot take at once is dropped and counted. An address in
+instead of silently discarded; while one subscriber's queue is full, the others miss those messages too); a datagram the system cannot take at once is dropped and counted. An address in
 use is a message, and tracking goes on without that stream.
 """
 
@@ -86,8 +86,10 @@ class ZmqPublisher:
                 return
             if msg[:1] == b"\x01":
                 self.subscribers += 1
+                self.stats.note = f"{self.subscribers} subscriber(s)"
             elif msg[:1] == b"\x00":
                 self.subscribers = max(0, self.subscribers - 1)
+                self.stats.note = f"{self.subscribers} subscriber(s)"
 
     def put(self, frame: Frame | None, est: JointEstimate | None, row: TrackRow) -> None:
         if self._sock is None:
