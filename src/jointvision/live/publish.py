@@ -3,7 +3,8 @@
 
 Neither waits: a ZeroMQ subscriber that does not keep up fills its queue (``SNDHWM`` messages) and further
 messages are dropped and counted (the socket is an XPUB with ``XPUB_NODROP``, so that a full queue is seen
-instead of silently discarded; while one subscriber's queue is full, the others miss those messages too); a datagram the system cannot take at once is dropped and counted. An address in
+instead of silently discarded; while one subscriber's queue is full, the others miss those messages too); a
+datagram the system cannot take at once is dropped and counted. An address in
 use is a message, and tracking goes on without that stream.
 """
 
