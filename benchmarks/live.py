@@ -6,7 +6,8 @@
    largest time ``put`` took on the estimator's thread (target: < 1 ms median in all), and what each dropped.
 2. The web view and a slow client: the tracker run as fast as it goes on the same frames, without the web
    view, with it and a client reading at full speed, and with it and a client that reads 2 kB every 0.1 s
-   (frames per second; target: the same within the run-to-run spread).
+   (frames per second, the median time per frame and the estimator thread's CPU time per frame; target: the
+   same within the run-to-run spread).
 3. Loopback latency: ZeroMQ and UDP, from ``put`` to the subscriber's receive (``sent_time_s``) and from the
    frame's capture (``stamp``) to the receive.
 
@@ -181,7 +182,9 @@ def streaming_cost(frames: list, ests: list, rows: list, camera, model, n: int, 
               f"   capture -> received {statistics.median(cap):7.3f} / {pct(cap, 95):7.3f}   ({len(lat)} messages)")
 
 
-def estimator_fps(frames: list, camera, model, n: int, client: str | None) -> tuple[float, int]:
+def estimator_run(frames: list, camera, model, n: int, client: str | None) -> tuple[float, float, float, int]:
+    """(frames per second over the run, median per-frame time ms, the estimator thread's CPU ms per frame,
+    pictures drawn) of tracking ``n`` frames as fast as it goes, with the web view and a client or without."""
     view = LiveView(camera, lambda: model, port=0) if client is not None else None
     readers = []
     if view is not None:
@@ -191,18 +194,23 @@ def estimator_fps(frames: list, camera, model, n: int, client: str | None) -> tu
         time.sleep(0.3)
     tracker = Tracker(model, camera)
     src = [Frame(frames[i % len(frames)].image, i / 30.0, i) for i in range(n)]
-    t0 = time.perf_counter()
+    per_frame = []
+    t0, c0 = time.perf_counter(), time.thread_time()
+    last = t0
     for frame, est, row in track(src, tracker):
         if view is not None:
             view.put(frame, est, row)
-    fps = n / (time.perf_counter() - t0)
+        now = time.perf_counter()
+        per_frame.append((now - last) * 1e3)
+        last = now
+    wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
     shown = 0
     if view is not None:
         for r in readers:
             r.stop.set()
         view.close()
         shown = view.stats.sent
-    return fps, shown
+    return n / wall, statistics.median(per_frame), cpu / n * 1e3, shown
 
 
 def main() -> None:
@@ -216,18 +224,22 @@ def main() -> None:
     frames, ests, rows, camera, model = sim_frames(30)
     with tempfile.TemporaryDirectory() as tmp:
         streaming_cost(frames, ests, rows, camera, model, args.frames, Path(tmp))
-    print(f"\n2. the estimator with the web view, {args.track_frames} frames as fast as it goes "
-          f"(median of {args.repeats} runs)")
+    print(f"\n2. the estimator with the web view, {args.track_frames} frames as fast as it goes, {args.repeats} runs "
+          "per case taken in turn (medians; the per-frame median and the estimator thread's CPU time are the "
+          "figures least disturbed by other load on the machine)")
+    cases = (("no web view", None), ("web view, fast client", "fast"), ("web view, slow client", "slow"))
+    runs: dict[str, list] = {label: [] for label, _ in cases}
+    for _ in range(args.repeats):
+        for label, client in cases:
+            runs[label].append(estimator_run(frames, camera, model, args.track_frames, client))
+    print(f"{'':<24}{'fps':>7}{'per frame ms':>14}{'thread CPU ms':>15}{'pictures':>10}")
     base = None
-    for label, client in (("no web view", None), ("web view, fast client", "fast"),
-                          ("web view, slow client", "slow")):
-        runs = [estimator_fps(frames, camera, model, args.track_frames, client) for _ in range(args.repeats)]
-        fps = statistics.median(r[0] for r in runs)
-        spread = max(r[0] for r in runs) - min(r[0] for r in runs)
-        base = base or fps
-        print(f"{label:<24}{fps:7.1f} fps (spread {spread:4.1f})  {fps / base:5.2f}x   pictures drawn "
-              f"{statistics.median(r[1] for r in runs):.0f}")
-
+    for label, _ in cases:
+        r = runs[label]
+        fps, frame_ms, cpu_ms = (statistics.median(x[k] for x in r) for k in range(3))
+        base = base or frame_ms
+        print(f"{label:<24}{fps:7.1f}{frame_ms:14.1f}{cpu_ms:15.1f}{statistics.median(x[3] for x in r):10.0f}"
+              f"   per frame {frame_ms / base:4.2f}x")
 
 if __name__ == "__main__":
     main()

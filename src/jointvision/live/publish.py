@@ -103,6 +103,8 @@ class ZmqPublisher:
             self.stats.sent += 1
         except self._zmq.Again:  # a subscriber's queue is full
             self.stats.dropped += 1
+        except self._zmq.ZMQError:  # the socket is going away: nothing to publish to
+            self.stats.dropped += 1
 
     def close(self) -> None:
         if self._sock is not None:
