@@ -156,6 +156,8 @@ def streaming_cost(frames: list, ests: list, rows: list, camera, model, n: int, 
         total.append((time.perf_counter() - a) * 1e3)
     time.sleep(0.5)
     stop.set()
+    for t in threads:
+        t.join()
     for r in page:
         r.stop.set()
     for s in sinks.values():
