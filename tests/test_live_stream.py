@@ -130,10 +130,12 @@ class TestZmqPublisher:
             wait_joined(pub, sub, rows(1)[0])
             sent0 = pub.stats.sent
             row = rows(1)[0]
-            for _ in range(5000):  # never read: the queues fill, the rest is dropped, put() never waits
-                pub.put(None, None, row)
-            assert pub.stats.dropped > 0
-            assert pub.stats.sent - sent0 + pub.stats.dropped == 5000
+            n = 0
+            while pub.stats.dropped < 100 and n < 200_000:  # never read: the queues fill (the system's socket
+                pub.put(None, None, row)  # buffers too: about 5000 here), then messages are dropped
+                n += 1
+            assert pub.stats.dropped == 100  # counted, and put() never waited
+            assert pub.stats.sent - sent0 + pub.stats.dropped == n
         finally:
             sub.close()
             pub.close()
