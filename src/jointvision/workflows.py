@@ -348,8 +348,10 @@ def track_file(
     overwrite: bool = False, on_row: Callable[[TrackRow], None] | None = None, angle_filter: str = "none",
     on_warning: Callable[[str], None] | None = None, live: LiveOptions | None = None,
     on_live: Callable[[list[FrameSink]], None] | None = None, on_message: Callable[[str], None] | None = None,
+    keep_rows: bool = True,
 ) -> list[TrackRow]:
-    """'jointvision track': the angle of every frame of the input, to a CSV when ``out_path`` is given;
+    """'jointvision track': the angle of every frame of the input, to a CSV when ``out_path`` is given (and
+    returned unless ``keep_rows`` is off: a live session of hours would keep them all in memory);
     ``on_warning`` hears of a hinge axis that looks off (once). ``live``: the web view, streams and logs
     (``LiveOptions``); ``on_live`` gets the opened sinks before the first frame, ``on_message`` hears what
     they report while tracking goes on (a client that left, a port in use, the page's buttons)."""
@@ -363,7 +365,7 @@ def track_file(
     extra = ["true_angle_deg"] if inp.is_sim else []
     tracker = Tracker(model, inp.camera)
     if live is None or not live.any:
-        return run_track(inp.source, tracker, out_path, extra, on_row, angle_filter=angle_filter,
+        return run_track(inp.source, tracker, out_path, extra, on_row, keep_rows, angle_filter=angle_filter,
                          on_warning=on_warning)
     say = on_message or (lambda _m: None)
     actions = LiveActions(live.record_dir, say) if live.serve else None
@@ -374,7 +376,7 @@ def track_file(
         raise
     if on_live is not None:
         on_live(sinks)
-    return run_track(inp.source, tracker, out_path, extra, on_row, angle_filter=angle_filter,
+    return run_track(inp.source, tracker, out_path, extra, on_row, keep_rows, angle_filter=angle_filter,
                      on_warning=on_warning, sinks=sinks, actions=actions)
 
 

@@ -266,36 +266,47 @@ def track_cmd(
             if s.where:
                 err.print(s.where)
 
-    live_args = {"live": live, "on_live": on_live, "on_message": lambda m: err.print(one_line(m))}
+    live_args = {"live": live, "on_live": on_live, "on_message": lambda m: err.print(one_line(m)),
+                 "keep_rows": False}
     rate = _Rate()
+    seen = {"frames": 0, "angles": 0, "bad": 0}
+    first_bad: list[TrackRow] = []
+
+    def count(row: TrackRow) -> None:  # the summary, without keeping every row of a long session
+        seen["frames"] += 1
+        seen["angles"] += row.has_angle
+        if row.status == "bad_frame":
+            seen["bad"] += 1
+            first_bad[:] = first_bad or [row]
+
     if out_path is not None:
         with progress_bar("track", workflows._count(inp.source)) as update:
             def on_row(row: TrackRow) -> None:
+                count(row)
                 rate.add(row)
                 angle = f"{row.angle_deg:7.2f} deg" if row.has_angle else str(row.status)
                 update(row.frame + 1, f"{angle}  {rate.text} fps  latency {row.latency_ms:5.1f} ms")
 
-            rows = workflows.track_file(inp, model, out_path, joint, overwrite, on_row, angle_filter,
-                                        on_warning=lambda m: warn([m]), **live_args)
+            workflows.track_file(inp, model, out_path, joint, overwrite, on_row, angle_filter,
+                                 on_warning=lambda m: warn([m]), **live_args)
     else:
         def on_row(row: TrackRow) -> None:
+            count(row)
             rate.add(row)
             angle = f"{row.angle_deg:8.2f} deg" if row.has_angle else "       - deg"
             out.print(f"frame {row.frame:>6}  t {row.t_s:8.3f} s  {angle}  {row.status:<16} {rate.text:>6} fps  "
                       f"latency {row.latency_ms:6.1f} ms" + (f"  dropped {row.dropped_frames}"
                                                               if row.dropped_frames else ""))
 
-        rows = workflows.track_file(inp, model, None, joint, overwrite, on_row, angle_filter,
-                                    on_warning=lambda m: warn([m]), **live_args)
+        workflows.track_file(inp, model, None, joint, overwrite, on_row, angle_filter,
+                             on_warning=lambda m: warn([m]), **live_args)
     for s in opened:
         err.print(s.stats.text)
-    bad = [r for r in rows if r.status == "bad_frame"]
-    if bad:
-        err.print(f"warning: {len(bad)} of {len(rows)} frames could not be processed "
-                  f"(first: frame {bad[0].frame}: {bad[0].error})")
+    if first_bad:
+        err.print(f"warning: {seen['bad']} of {seen['frames']} frames could not be processed "
+                  f"(first: frame {first_bad[0].frame}: {first_bad[0].error})")
     if out_path is not None:
-        n_ok = sum(1 for r in rows if r.has_angle)
-        out.print(f"{len(rows)} frames, {n_ok} with an angle -> {out_path}")
+        out.print(f"{seen['frames']} frames, {seen['angles']} with an angle -> {out_path}")
 
 
 @cli_errors
