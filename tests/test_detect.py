@@ -113,3 +113,63 @@ class TestRealImages:
         # about the sheet's normal (the markers turn in their own plane) the angle is far better determined
         _, in_plane, _ = _pair_angles(img, str(data_dir / "tutorial_dict.yml"), cam, axes=((0, 0, 1),))
         assert np.median(in_plane) < 0.6 and in_plane.max() < 2.0
+
+
+@pytest.fixture(scope="module")
+def hd_pair():
+    """Two 1080p frames with large markers (about 280 px), the second shifted out of the first's search
+    region."""
+    from jointvision.sim.render import Imaging, look_at, render
+    from jointvision.sim.scenes import GEOMETRIES
+
+    rng = np.random.default_rng(0)
+    cam = sim_camera(1920, 1080)
+    views = [look_at(60.0, 15.0, 30.0, 0.0, target) for target in ((8.0, 0.0, 0.0), (8.0, 9.0, 0.0))]
+    return cam, [render(cam, GEOMETRIES["y"], T, 10.0, Imaging(supersample=2), rng) for T in views]
+
+
+class TestFastSearch:
+    def test_first_frame_searched_reduced(self, hd_pair, monkeypatch):
+        import jointvision.markers.detect as detect
+
+        cam, (a, _) = hd_pair
+        d = load_dictionary("DICT_4X4_50")
+        det = MarkerDetector(d, {30, 42}, cam)
+        found = det.detect(a.image)
+        assert det._scale == 2  # markers of about 280 px: found in the frame reduced twice
+        # the corners as good as from a search at full resolution (measured 0.007 px apart, 0.043 px off)
+        monkeypatch.setattr(detect, "COLD_SEARCH_MIN_PX", 10**9)
+        full = MarkerDetector(d, {30, 42}, cam).detect(a.image)
+        assert [x.marker_id for x in found] == [x.marker_id for x in full] == [30, 42]
+        for x, y in zip(found, full, strict=True):
+            assert np.abs(x.corners_px - y.corners_px).max() < 0.015
+            assert np.abs(x.corners_px - a.corners_px[x.marker_id]).max() < 0.09
+
+    def test_small_markers_not_searched_reduced(self, monkeypatch):
+        import jointvision.markers.detect as detect
+        from jointvision.sim.render import Imaging, look_at, render
+        from jointvision.sim.scenes import GEOMETRIES
+
+        cam = sim_camera(1920, 1080)
+        img = render(cam, GEOMETRIES["y"], look_at(200.0, 15.0, 30.0), 10.0, Imaging(supersample=1),
+                     np.random.default_rng(1))
+        d = load_dictionary("DICT_4X4_50")
+        det = MarkerDetector(d, {30, 42}, cam)
+        found = det.detect(img.image)
+        assert {x.marker_id for x in found} == {30, 42} and det._scale == 1
+        # markers of about 85 px: what a reduced search found is dropped, the frame searched at full resolution
+        monkeypatch.setattr(detect, "COLD_SEARCH_MIN_PX", 10**9)
+        full = MarkerDetector(d, {30, 42}, cam).detect(img.image)
+        for x, y in zip(found, full, strict=True):
+            assert np.array_equal(x.corners_px, y.corners_px)
+
+    def test_marker_leaving_the_region_found_in_that_frame(self, hd_pair):
+        cam, (a, b) = hd_pair
+        det = MarkerDetector(load_dictionary("DICT_4X4_50"), {30, 42}, cam)
+        det.detect(a.image)
+        x0, y0, x1, y1 = det._roi
+        assert b.corners_px[30][:, 1].max() > y1 or b.corners_px[42][:, 1].max() > y1  # out of the region
+        found = det.detect(b.image)
+        assert {x.marker_id for x in found} == {30, 42}
+        # measured 0.005 and 0.174 px (the distal marker's view is as hard at full resolution)
+        assert max(np.abs(x.corners_px - b.corners_px[x.marker_id]).max() for x in found) < 0.35
