@@ -371,7 +371,7 @@ class TestLinesPage:
     def test_foreign_host_and_origin_refused(self, server):
         srv, rec = server
         assert self._request(srv, headers={"Host": "evil.example"})[0] == 403
-        pts = json.dumps([0, 0, 10, 0, 0, 0, 10, 10]).encode()
+        pts = json.dumps([0, 0, 10, 0, 10, 0, 20, 10]).encode()
         code, _ = self._request(srv, "/angle", "POST", pts, {"Origin": "http://evil.example"})
         assert code == 403 and not rec.out_path.exists()
         code, body = self._request(srv, "/angle", "POST", pts, {"Origin": "http://127.0.0.1:8000"})
@@ -387,7 +387,7 @@ class TestLinesPage:
     def test_write_failure_reported(self, server):
         srv, rec = server
         rec.out_path.mkdir()  # the CSV cannot be opened for appending
-        code, body = self._request(srv, "/angle", "POST", json.dumps([0, 0, 10, 0, 0, 0, 10, 10]).encode())
+        code, body = self._request(srv, "/angle", "POST", json.dumps([0, 0, 10, 0, 10, 0, 20, 10]).encode())
         assert code == 200 and "cannot write" in json.loads(body)["error"]
 
     def test_client_that_disconnects(self, server):

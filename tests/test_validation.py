@@ -48,7 +48,7 @@ def test_discrete_experiment(discrete, tmp_path):
     model = load_calibrated(tmp_path / "calibrated.toml")
     assert set(model.fits) == {(1, "out"), (1, "back"), (2, "out"), (2, "back")}
     html = (tmp_path / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 2 and "calibrated model" in html
+    assert html.count("data:image/png;base64,") == 4 and "calibrated model" in html  # + the fits to EM and vision
     # the calibrated actuation map pulls more tendon than the derived one to reach the same angle (the joint as
     # built bends less than designed)
     r = runner.invoke(app, ["actuate", "20", "--tendon", str(discrete / "tendon.toml"), "--calibrated",

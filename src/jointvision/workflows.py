@@ -635,34 +635,46 @@ def _report_outputs(out_dir: Path, names: Iterable[str], inputs: Iterable[Path |
     outputs.check()
 
 
+def _fit_rows(fits_by_reference: dict[str, dict]) -> list[dict[str, object]]:
+    return [{"reference": ref, "motor": m, "direction": d, "slope_deg_per_mm": f.slope, "intercept_deg": f.intercept,
+             "slope_se_deg_per_mm": f.slope_se, "intercept_se_deg": f.intercept_se, "r2": f.r2,
+             "residual_se_deg": f.residual_se, "n": f.n}
+            for ref, fits in fits_by_reference.items() for (m, d), f in sorted(fits.items())]
+
+
 def discrete_report(
     protocol: Path, vision: Path, out_dir: Path, em: Path | None = None, em_tools: tuple[str, str] = ("1", "2"),
     em_axis: np.ndarray | None = None, tendon: Path | None = None, svg_dir: Path | None = None, gold: str = "em",
-    pdf: bool = False, overwrite: bool = False,
+    pdf: bool = False, overwrite: bool = False, readings_per_hold: int | None = None, lines: Path | None = None,
+    inputs: Sequence[Path] = (),
 ) -> Any:
-    """'jointvision analyze discrete': every method against the gold standard, per-angle precision, the
-    calibrated model, the report and its tables."""
+    """'jointvision analyze discrete': every method against the gold standard (the zero hold left out), the
+    precision of each hold and the hysteresis between visits of one angle, the calibrated model fitted to the
+    gold standard (``calibrated.toml``) and to each reference, the report and its tables."""
     from .tendon.fit import save_calibrated
     from .tendon.model import load_tendon_joint
     from .validation.experiments import analyze_discrete, calibrated_model, plot_discrete
 
-    names = ["errors.csv", "steps.csv", "precision.csv", "readings.csv", "calibrated_fits.csv", "report.html",
-             "calibrated.toml"] + (["report.pdf"] if pdf else [])
-    _report_outputs(out_dir, names, [protocol, vision, em, tendon], overwrite)
+    names = ["errors.csv", "steps.csv", "precision.csv", "hysteresis.csv", "readings.csv", "calibrated_fits.csv",
+             "report.html", "calibrated.toml"] + (["report.pdf"] if pdf else [])
+    _report_outputs(out_dir, names, [protocol, vision, em, tendon, lines, *inputs], overwrite)
     model = load_tendon_joint(tendon) if tendon is not None else None
-    res = analyze_discrete(protocol, vision, em, em_tools, em_axis, model, svg_dir, gold)
-    fits = [{"motor": m, "direction": d, "slope_deg_per_mm": f.slope, "intercept_deg": f.intercept, "r2": f.r2,
-             "residual_se_deg": f.residual_se, "n": f.n} for (m, d), f in sorted(res.fits.items())]
+    res = analyze_discrete(protocol, vision, em, em_tools, em_axis, model, svg_dir, gold, readings_per_hold, lines)
+    fits = _fit_rows({**({} if gold in res.fits_by_reference else {gold: res.fits}), **res.fits_by_reference})
+    notes = [f"<p>warning: {n}</p>" for n in res.notes]
     sections = [
-        (f"Errors against the gold standard ({gold})", [res.errors]),
+        (f"Errors against the gold standard ({gold}); the zero hold (the EM's reference) left out",
+         [*notes, res.errors]),
         ("Per step", [res.steps]),
-        ("Precision of the vision readings per angle", [res.precision]),
-        ("Calibrated model: joint angle = slope * tendon change + intercept", [fits]),
+        ("Precision: the spread of the vision readings within each hold", [res.precision]),
+        ("Hysteresis: the difference between visits of one target angle", [res.hysteresis]),
+        ("Calibrated model: joint angle = slope * dL + intercept (dL = r (servo - taut) of the pulling motor)",
+         [fits]),
         ("Plots", plot_discrete(res)),
     ]
     _write_report(out_dir, "Discretized angle measurements", sections,
-                  {"errors": res.errors, "steps": res.steps, "precision": res.precision, "readings": res.readings,
-                   "calibrated_fits": fits}, pdf)
+                  {"errors": res.errors, "steps": res.steps, "precision": res.precision,
+                   "hysteresis": res.hysteresis, "readings": res.readings, "calibrated_fits": fits}, pdf)
     if res.fits:
         save_calibrated(calibrated_model(res), out_dir / "calibrated.toml")
     return res
@@ -670,21 +682,28 @@ def discrete_report(
 
 def continuous_report(
     vision: Path, em: Path, out_dir: Path, em_tools: tuple[str, str] = ("1", "2"), em_axis: np.ndarray | None = None,
-    zero_s: float = 0.5, max_lag_s: float = 1.0, pdf: bool = False, overwrite: bool = False,
+    zero_s: float = 0.5, max_lag_s: float = 3.0, pdf: bool = False, overwrite: bool = False,
+    inputs: Sequence[Path] = (),
 ) -> Any:
-    """'jointvision analyze continuous': vision and EM on one time base, the lag, the errors, the report."""
+    """'jointvision analyze continuous': vision and EM on one time base, the lag (refused when it cannot be
+    trusted), the errors as recorded and after alignment, at rest and in motion, the report."""
     from .files import check_number
     from .validation.experiments import analyze_continuous, plot_continuous
 
     check_number(zero_s, "--zero-s", lo=0.0, lo_open=True, hi=3600.0)
     check_number(max_lag_s, "--max-lag-s", lo=0.0, lo_open=True, hi=600.0)
     names = ["lag.csv", "errors.csv", "report.html"] + (["report.pdf"] if pdf else [])
-    _report_outputs(out_dir, names, [vision, em], overwrite)
+    _report_outputs(out_dir, names, [vision, em, *inputs], overwrite)
     res = analyze_continuous(vision, em, em_tools, em_axis, zero_s, max_lag_s)
-    summary = [{"lag_s": res.lag_s, "correlation": res.correlation}]
+    summary = [{"lag_s": res.lag_s, "correlation": res.correlation, "em_sign": res.sign,
+                "second_lag_s": res.second_lag_s, "second_correlation": res.second_correlation}]
     stats = [{"alignment": "as recorded", **res.stats_raw}, {"alignment": "after the lag", **res.stats_aligned}]
+    for name, st in (("after the lag, at rest", res.stats_rest), ("after the lag, in motion", res.stats_motion)):
+        if st is not None:
+            stats.append({"alignment": name, **st})
+    notes = [f"<p>warning: {n}</p>" for n in res.notes]
     _write_report(out_dir, "Continuous tracking against the EM sensor",
-                  [("Lag of the EM signal behind vision", [summary]), ("Errors (vision - EM)", [stats]),
+                  [("Lag of the EM signal behind vision", [*notes, summary]), ("Errors (vision - EM)", [stats]),
                    ("Overlay", [plot_continuous(res)])], {"lag": summary, "errors": stats}, pdf)
     return res
 

@@ -61,14 +61,24 @@ def analyze_discrete_cmd(
     svg_dir: Annotated[
         Path | None, typer.Option("--svg-dir", help="Folder the protocol's svg column is relative to.")
     ] = None,
-    gold: Annotated[str, typer.Option("--gold", help="Gold standard: em, vision, svg or model.")] = "em",
+    gold: Annotated[str, typer.Option("--gold", help="Gold standard: em, vision, svg, lines or model.")] = "em",
+    lines: Annotated[
+        Path | None, typer.Option("--lines", help="CSV of 'measure-lines'; its images named in the protocol's svg "
+                                  "column (by file name).")
+    ] = None,
+    readings: Annotated[
+        int | None, typer.Option("--readings", help="Readings each hold should have (default: half the median).",
+                                 min=1)
+    ] = None,
     pdf: PdfOpt = False,
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Discretized angles: every method against the gold standard (max/min absolute error, mean, std, RMS),
-    per-angle precision, and the calibrated model (a line per motor and direction) fitted to the gold."""
+    """Discretized angles: every method against the gold standard (max/min absolute error, mean, std, RMS; the
+    zero hold, the EM's reference, left out), the precision of each hold, the hysteresis between visits of one
+    angle, and the calibrated model (a line per motor and direction) fitted to the gold, to EM and to vision."""
     tools, axis = _em_args(em_tools, em_axis)
-    res = workflows.discrete_report(protocol, vision, out_dir, em, tools, axis, tendon, svg_dir, gold, pdf, overwrite)
+    res = workflows.discrete_report(protocol, vision, out_dir, em, tools, axis, tendon, svg_dir, gold, pdf, overwrite,
+                                    readings, lines)
     warn(res.notes)
     for e in res.errors:
         out.print(f"{e['method']:<26} RMS {e['rms_error_deg']:7.3f}  max {e['abs_max_error_deg']:7.3f}  "
@@ -85,17 +95,24 @@ def analyze_continuous_cmd(
     em_tools: EmToolsOpt = "1,2",
     em_axis: EmAxisOpt = "auto",
     zero_s: Annotated[float, typer.Option("--zero-s", help="EM zero: the first seconds, joint at 0 deg.")] = 0.5,
-    max_lag_s: Annotated[float, typer.Option("--max-lag-s", help="Largest lag searched, s.")] = 1.0,
+    max_lag_s: Annotated[float, typer.Option("--max-lag-s", help="Largest lag searched, s.")] = 3.0,
     pdf: PdfOpt = False,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Continuous motion: vision and EM on one time base, the lag between them by cross-correlation (to a
-    fraction of a frame), and the errors after alignment."""
+    fraction of a frame; the EM axis sign chosen at the best lag; refused at the edge of the searched range, at
+    a poor correlation or when another lag fits almost as well), and the errors after alignment, at rest and
+    in motion."""
     tools, axis = _em_args(em_tools, em_axis)
     res = workflows.continuous_report(vision, em, out_dir, tools, axis, zero_s, max_lag_s, pdf, overwrite)
+    warn(res.notes)
     out.print(f"EM lags vision by {res.lag_s * 1000:+.1f} ms (correlation {res.correlation:.4f}); after alignment "
               f"RMS {res.stats_aligned['rms_error_deg']:.3f} deg, max {res.stats_aligned['abs_max_error_deg']:.3f} "
               f"deg -> {out_dir / 'report.html'}")
+    for name, st in (("at rest", res.stats_rest), ("in motion", res.stats_motion)):
+        if st is not None:
+            out.print(f"  {name:<10} RMS {st['rms_error_deg']:.3f} deg, max {st['abs_max_error_deg']:.3f} deg "
+                      f"(n {st['n']})")
 
 
 @simulate_app.command("discrete")

@@ -62,19 +62,21 @@ def _plant_angle(motor: int, direction: str, servo1: float, servo2: float) -> fl
     return AS_BUILT.angle_deg(motor, servo1 if motor == 1 else servo2, direction)
 
 
-def _em_noise(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Per-sensor rotation errors; the relative rotation of two sensors then has EM_RMS_DEG RMS."""
-    return rng.normal(0.0, math.radians(EM_RMS_DEG) / math.sqrt(6.0), (n, 3))
+def _em_noise(rng: np.random.Generator, n: int, rms_deg: float = EM_RMS_DEG) -> np.ndarray:
+    """Per-sensor rotation errors; the relative rotation of two sensors then has ``rms_deg`` RMS."""
+    return rng.normal(0.0, math.radians(rms_deg) / math.sqrt(6.0), (n, 3))
 
 
-def _em_tracks(angles_deg: np.ndarray, rng: np.random.Generator, axis: np.ndarray) -> dict[str, ToolTrack]:
-    """Two sensors glued in arbitrary orientations on the links; the distal one turns about the hinge."""
+def em_tracks(angles_deg: np.ndarray, rng: np.random.Generator, axis: np.ndarray,
+              rms_deg: float = EM_RMS_DEG) -> dict[str, ToolTrack]:
+    """Two sensors glued in arbitrary orientations on the links; the distal one turns by ``angles_deg`` about
+    the hinge ``axis``; the relative rotation has ``rms_deg`` RMS error."""
     base = rotvec_to_matrix(rng.normal(0, 1, 3))
     prox_mount = rotvec_to_matrix(rng.normal(0, 0.5, 3))  # sensor frame in the proximal marker frame
     dist_mount = rotvec_to_matrix(rng.normal(0, 0.5, 3))
     n = angles_deg.size
     tracks = {k: ToolTrack(k, np.zeros((n, 4)), np.zeros((n, 3)), np.full(n, 0.1)) for k in ("1", "2")}
-    np_, nd = _em_noise(rng, n), _em_noise(rng, n)
+    np_, nd = _em_noise(rng, n, rms_deg), _em_noise(rng, n, rms_deg)
     for k, a in enumerate(angles_deg):
         Rp = base @ prox_mount @ rotvec_to_matrix(np_[k])
         Rd = base @ axis_angle_matrix(axis, math.radians(a)) @ dist_mount @ rotvec_to_matrix(nd[k])
@@ -148,7 +150,7 @@ def simulate_discrete(out_dir: str | Path, seed: int = 0, step_deg: float = 5.0,
     t_em = np.arange(0.0, steps[-1].t_end_s, 1.0 / EM_FPS)
     idx = np.clip(np.searchsorted([s.t_start_s for s in steps], t_em, side="right") - 1, 0, len(steps) - 1)
     em_true = np.array([steps[i].true_deg for i in idx])
-    write_em_log(out / "em.csv", t_em, _em_tracks(em_true, rng, np.asarray(instrument(axis).hinge_axis)))
+    write_em_log(out / "em.csv", t_em, em_tracks(em_true, rng, np.asarray(instrument(axis).hinge_axis)))
     with (out / "truth.csv").open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(["step", "target_deg", "true_deg"])
@@ -176,7 +178,7 @@ def simulate_continuous(out_dir: str | Path, seed: int = 0, duration_s: float = 
     tv_arr = np.array(tv[:-1])
     _vision([(float(t), float(angle(t))) for t in tv_arr], axis, scene, rng, out / "vision.csv")
     t_em = np.arange(0.0, duration_s, 1.0 / EM_FPS)
-    write_em_log(out / "em.csv", t_em, _em_tracks(angle(t_em - em_delay_s), rng,
+    write_em_log(out / "em.csv", t_em, em_tracks(angle(t_em - em_delay_s), rng,
                                                    np.asarray(instrument(axis).hinge_axis)))
     return {"em_delay_s": em_delay_s, "vision_frames": float(tv_arr.size), "hold_s": hold_s}
 

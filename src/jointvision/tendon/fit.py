@@ -121,8 +121,10 @@ def fit_line(x: ArrayLike, y: ArrayLike, x_name: str = "dl_mm", y_name: str = "a
 class CalibratedModel:
     """Fitted lines per (motor, direction), e.g. ``(1, "out")``, mapping dL (mm) to the measured joint angle (deg).
 
-    The meaning of dL per regime is that of the geometric model; the sign of the angle is whatever was fitted
-    (normally the signed joint angle of the motor table).
+    dL is one signed quantity in every regime: the pulling motor's tendon change ``r (servo - taut)``
+    (``Servo.pulled_mm``, the protocol's ``dl_mm``): >= 0 for 'out' (its tendon pulled in past taut), <= 0 for
+    'back' (its tendon still paid out). It is not the magnitude the geometric model's g is written in (for
+    'back' that is ``-dL``). The angle is the signed joint angle the fit was made to.
     """
 
     fits: dict[tuple[int, str], LinearFit] = field(default_factory=dict)
@@ -151,7 +153,8 @@ class CalibratedModel:
         return float(self.fit(motor, direction).predict(dl_mm))
 
     def dl_mm(self, motor: int, angle_deg: float, direction: str) -> float:
-        """Tendon change dL (mm) that the calibration predicts for ``angle_deg`` (deg)."""
+        """Signed tendon change dL = r (servo - taut) of the pulling motor (mm) the calibration predicts for
+        ``angle_deg`` (deg); ``Servo.servo_for_pulled_deg(dL)`` is its servo command."""
         return float(self.fit(motor, direction).inverse(angle_deg))
 
 

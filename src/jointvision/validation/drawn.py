@@ -19,16 +19,63 @@ from ..errors import ConfigError
 from ..files import check_writable, shown
 
 
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    d = b - a
+    u = float(np.clip((p - a) @ d / float(d @ d), 0.0, 1.0)) if float(d @ d) > 0 else 0.0
+    return float(np.linalg.norm(p - (a + u * d)))
+
+
+def link_angle_deg(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray, y_down: bool = True) -> float:
+    """The joint angle from a line along the proximal link (a0, a1) and one along the distal link (b0, b1),
+    whichever way each was drawn: the proximal line is taken towards the joint (its end nearer the distal
+    line), the distal one away from it (its end nearer the proximal line first). 0 deg for a straight
+    instrument; counter-clockwise as seen positive (``y_down``: image coordinates, y pointing down); in
+    (-180, 180]."""
+    a0, a1, b0, b1 = (np.asarray(v, float) for v in (a0, a1, b0, b1))
+    if _segment_distance(a0, b0, b1) < _segment_distance(a1, b0, b1):
+        a0, a1 = a1, a0
+    if _segment_distance(b1, a0, a1) < _segment_distance(b0, a0, a1):
+        b0, b1 = b1, b0
+    da, db = a1 - a0, b1 - b0
+    if not (np.linalg.norm(da) > 0 and np.linalg.norm(db) > 0):
+        raise ConfigError("a line needs two different points")
+    ang = math.degrees(math.atan2(float(da[0] * db[1] - da[1] * db[0]), float(da @ db)))
+    ang = -ang if y_down else ang
+    return 180.0 if ang == -180.0 else ang
+
+
 def lines_angle_deg(points: Sequence[float]) -> float:
-    """The angle from line 1 (x1,y1 -> x2,y2) to line 2 (x3,y3 -> x4,y4) in image pixels, counter-clockwise
-    as seen on the image positive (image y points down), in (-180, 180]."""
+    """The joint angle from line 1 (x1,y1 - x2,y2, along the proximal link) to line 2 (x3,y3 - x4,y4, along
+    the distal link) in image pixels, counter-clockwise as seen on the image positive (image y points down),
+    in (-180, 180]; the order of each line's two points does not matter (``link_angle_deg``)."""
     if len(points) != 8 or not all(math.isfinite(v) for v in points):
         raise ConfigError("two lines need eight finite numbers: x1,y1,x2,y2,x3,y3,x4,y4")
     x1, y1, x2, y2, x3, y3, x4, y4 = points
-    ax, ay, bx, by = x2 - x1, y2 - y1, x4 - x3, y4 - y3
-    if math.hypot(ax, ay) == 0 or math.hypot(bx, by) == 0:
+    if math.hypot(x2 - x1, y2 - y1) == 0 or math.hypot(x4 - x3, y4 - y3) == 0:
         raise ConfigError("a line needs two different points")
-    return -math.degrees(math.atan2(ax * by - ay * bx, ax * bx + ay * by))
+    return link_angle_deg(np.array([x1, y1]), np.array([x2, y2]), np.array([x3, y3]), np.array([x4, y4]))
+
+
+def read_lines_csv(path: str | Path) -> dict[str, float]:
+    """The angles of a CSV written by 'measure-lines', by image file name (the last measurement of an image
+    counts)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"lines CSV {path} does not exist")
+    try:
+        with path.open(newline="", encoding="utf-8", errors="replace") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, csv.Error) as exc:
+        raise ConfigError(f"lines CSV {path} cannot be read ({exc})") from None
+    if not rows or not {"image", "angle_deg"} <= set(rows[0]):
+        raise ConfigError(f"{path}: not a CSV written by 'jointvision measure-lines' (needs image, angle_deg)")
+    out: dict[str, float] = {}
+    for line, r in enumerate(rows, start=2):
+        try:
+            out[Path(r["image"] or "").name] = float(r["angle_deg"])
+        except (TypeError, ValueError):
+            raise ConfigError(f"{path}: line {line}: angle_deg must be a number, got {shown(r['angle_deg'])}") from None
+    return out
 
 
 class LinesRecorder:
@@ -213,13 +260,11 @@ def svg_lines(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def svg_angle_deg(path: str | Path) -> float:
-    """The angle from the first line to the second line of an SVG (deg, counter-clockwise on the image
-    positive, in (-180, 180]); the direction of each line is from its first to its last point."""
+    """The joint angle from the first line (along the proximal link) to the second (along the distal link) of
+    an SVG (deg, counter-clockwise on the image positive, in (-180, 180]), whichever way each was drawn."""
     lines = svg_lines(path)
     if len(lines) < 2:
         raise ConfigError(f"{path}: draw one line along each link; found {len(lines)} line(s)")
     (a0, a1), (b0, b1) = lines[:2]
-    da, db = a1 - a0, b1 - b0
-    # image y points down: counter-clockwise as seen is a negative angle in (x, y) user coordinates
-    ang = math.degrees(math.atan2(da[0] * db[1] - da[1] * db[0], float(da @ db)))
-    return -ang
+    # SVG user coordinates have y pointing down, as an image's
+    return link_angle_deg(a0, a1, b0, b1)

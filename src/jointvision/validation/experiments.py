@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, MeasurementError
 from ..files import shown
 from ..tendon.fit import CalibratedModel, LinearFit, fit_line
 from ..tendon.model import TendonJoint
-from .drawn import svg_angle_deg
+from .drawn import read_lines_csv, svg_angle_deg
 from .em import EmAngles, em_joint_angles, read_em_csv
-from .stats import compare_in_time, error_stats, estimate_lag, precision_by_angle
+from .stats import LagResult, compare_in_time, error_stats, estimate_lag, precision_by_hold, resample
 
 REQUIRED_PROTOCOL = ("step", "target_deg", "motor", "direction", "servo1_deg", "servo2_deg", "dl_mm", "t_start_s",
                      "t_end_s")
@@ -79,6 +79,7 @@ def read_protocol(path: str | Path) -> list[dict[str, object]]:
         if (d["direction"] == "zero") != (d["motor"] == 0):
             raise ConfigError(f"{path}: line {line}: the zero hold has motor 0, and only it")
         d["svg"] = (r.get("svg") or "").strip()
+        d["line"] = line
         if not d["t_start_s"] < d["t_end_s"]:
             raise ConfigError(f"{path}: line {line}: t_start_s must be before t_end_s")
         out.append(d)
@@ -100,6 +101,12 @@ def read_vision(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass
 class DiscreteResult:
+    """``steps``: one row per hold; ``errors``: the error table (the zero hold left out: it is the EM's
+    reference); ``precision``: one row per hold (the spread of its readings); ``hysteresis``: one row per
+    target visited more than once (the difference between the visits); ``fits``: the calibrated model fitted
+    to the gold standard; ``fits_by_reference``: fitted to each reference (EM, vision) as the reference work
+    does."""
+
     steps: list[dict[str, object]]
     readings: list[dict[str, object]]
     errors: list[dict[str, object]]
@@ -107,6 +114,8 @@ class DiscreteResult:
     fits: dict[tuple[int, str], LinearFit] = field(default_factory=dict)
     gold: str = "em"
     notes: list[str] = field(default_factory=list)
+    hysteresis: list[dict[str, object]] = field(default_factory=list)
+    fits_by_reference: dict[str, dict[tuple[int, str], LinearFit]] = field(default_factory=dict)
 
 
 def _inside(folder: Path, relative: str) -> Path:
@@ -126,25 +135,86 @@ def _window(t: np.ndarray, v: np.ndarray, t0: float, t1: float) -> np.ndarray:
     return v[m]
 
 
+def _steps_list(steps: list[str], limit: int = 10) -> str:
+    return ", ".join(steps[:limit]) + (" ..." if len(steps) > limit else "")
+
+
+def _check_dl_sign(path: Path, protocol: list[dict[str, object]]) -> None:
+    """dl_mm is r (servo - taut) of the pulling motor in both directions: >= 0 'out' (pulled in), <= 0 'back'
+    (still paid out); the other convention (a positive 'back' dL, as g is written) is refused by name."""
+    for p in protocol:
+        dl = float(p["dl_mm"])
+        if (p["direction"] == "out" and dl < -1e-9) or (p["direction"] == "back" and dl > 1e-9):
+            raise ConfigError(
+                f"{path}: line {p['line']}: dl_mm {dl:g} of a '{p['direction']}' step: dl_mm is the pulling motor's "
+                "tendon change r (servo - taut), >= 0 for 'out' and <= 0 for 'back'")
+
+
+def fit_regimes(steps: list[dict[str, object]], values: np.ndarray) -> dict[tuple[int, str], LinearFit]:
+    """A line per (motor, direction) from the pulling motor's dl_mm to ``values`` (one per step): the holds
+    measured, nothing else (no artificial point at the origin); regimes with fewer than 3 holds are left out."""
+    fits: dict[tuple[int, str], LinearFit] = {}
+    for key in sorted({(int(s["motor"]), str(s["direction"])) for s in steps if s["direction"] in ("out", "back")}):
+        sel = [i for i, s in enumerate(steps) if (s["motor"], s["direction"]) == key and math.isfinite(values[i])]
+        x = np.array([float(steps[i]["dl_mm"]) for i in sel])
+        if len(sel) >= 3 and np.ptp(x) > 0:
+            fits[key] = fit_line(x, np.array([values[i] for i in sel]))
+    return fits
+
+
+def hysteresis_table(steps: list[dict[str, object]]) -> list[dict[str, object]]:
+    """Per target angle visited more than once: the visits (step:direction) and the spread of their means
+    (max - min, deg), for vision and EM; where one visit came 'out' and one 'back', back - out as well."""
+    rows = []
+    targets = sorted({float(s["target_deg"]) for s in steps})
+    for tgt in targets:
+        visits = [s for s in steps if float(s["target_deg"]) == tgt]
+        if len(visits) < 2:
+            continue
+        row: dict[str, object] = {"target_deg": tgt, "visits": len(visits),
+                                  "steps": " ".join(f"{s['step']}:{s['direction']}" for s in visits)}
+        for col, name in (("vision_mean_deg", "vision"), ("em_mean_deg", "em")):
+            if col not in visits[0]:
+                continue
+            v = np.array([float(s[col]) for s in visits])
+            v = v[np.isfinite(v)]
+            row[f"{name}_spread_deg"] = float(v.max() - v.min()) if v.size > 1 else math.nan
+            outs = [float(s[col]) for s in visits if s["direction"] == "out"]
+            backs = [float(s[col]) for s in visits if s["direction"] == "back"]
+            row[f"{name}_back_minus_out_deg"] = (float(np.mean(backs) - np.mean(outs)) if outs and backs
+                                                 else math.nan)
+        rows.append(row)
+    return rows
+
+
 def analyze_discrete(
     protocol_path: Path, vision_path: Path, em_path: Path | None = None, em_tools: tuple[str, str] = ("1", "2"),
     em_axis: np.ndarray | None = None, tendon: TendonJoint | None = None, svg_dir: Path | None = None,
-    gold: str = "em",
+    gold: str = "em", readings_per_hold: int | None = None, lines_path: Path | None = None,
 ) -> DiscreteResult:
     """Join every method per protocol step, fit the calibrated model to the gold standard per motor and
-    direction, and compute the error table of every method against the gold standard."""
+    direction, and compute the error table of every method against the gold standard.
+
+    The zero hold (direction 'zero') is the EM's reference and is left out of the error tables. A hold with
+    fewer readings than ``readings_per_hold`` (default: half the median hold) is reported in ``notes``;
+    recordings that do not overlap the protocol are refused. ``lines_path``: a CSV of 'measure-lines' whose
+    ``image`` names the protocol's ``svg`` column (by file name)."""
     protocol = read_protocol(protocol_path)
+    _check_dl_sign(Path(protocol_path), protocol)
     tv, av = read_vision(vision_path)
+    notes: list[str] = []
     em: EmAngles | None = None
     if em_path is not None:
         rec = read_em_csv(em_path)
-        zero = next((p for p in protocol if p["target_deg"] == 0.0), None)
+        zero = next((p for p in protocol if p["direction"] == "zero"),
+                    next((p for p in protocol if p["target_deg"] == 0.0), None))
         if zero is None:
             raise ConfigError("the protocol has no 0 deg step to take the EM zero from")
         mask = (rec.t_s >= zero["t_start_s"]) & (rec.t_s < zero["t_end_s"])
         if not mask.any():
             raise ConfigError("the EM recording has no sample in the protocol's 0 deg step: do the clocks match?")
         em = em_joint_angles(rec, *em_tools, axis=em_axis, zero_mask=mask, sign_reference=(tv, av))
+    lines = read_lines_csv(lines_path) if lines_path is not None else None
     steps: list[dict[str, object]] = []
     readings: list[dict[str, object]] = []
     for p in protocol:
@@ -154,68 +224,100 @@ def analyze_discrete(
                    vision_std_deg=float(vis.std(ddof=1)) if vis.size > 1 else math.nan)
         if em is not None:
             e = _window(em.t_s, em.angle_deg, p["t_start_s"], p["t_end_s"])
-            row.update(em_mean_deg=float(e.mean()) if e.size else math.nan,
+            row.update(em_n=int(e.size), em_mean_deg=float(e.mean()) if e.size else math.nan,
                        em_std_deg=float(e.std(ddof=1)) if e.size > 1 else math.nan)
         if tendon is not None:
             if p["direction"] in ("out", "back"):
                 servo = p["servo1_deg"] if p["motor"] == 1 else p["servo2_deg"]
-                row["model_deg"] = tendon.angle_deg(int(p["motor"]), float(servo), str(p["direction"]))
+                try:
+                    row["model_deg"] = tendon.angle_deg(int(p["motor"]), float(servo), str(p["direction"]))
+                except ConfigError as exc:
+                    raise ConfigError(f"{protocol_path}: line {p['line']} (step {p['step']}): the tendon model "
+                                      f"rejects this step: {exc}") from None
             else:
                 row["model_deg"] = 0.0
         if svg_dir is not None and p["svg"]:
             svg = _inside(svg_dir, str(p["svg"]))
             row["svg_deg"] = svg_angle_deg(svg) if svg.is_file() else math.nan
+        if lines is not None:
+            row["lines_deg"] = lines.get(Path(str(p["svg"])).name, math.nan) if p["svg"] else math.nan
         steps.append(row)
         for k, v in enumerate(vis):
-            readings.append({"step": p["step"], "target_deg": p["target_deg"], "reading": k, "vision_deg": float(v)})
+            readings.append({"step": p["step"], "target_deg": p["target_deg"], "direction": p["direction"],
+                             "reading": k, "vision_deg": float(v)})
     held = sum(1 for st in steps if st["vision_n"])
     if held < max(1, len(steps) / 2):
         raise ConfigError(f"only {held} of the protocol's {len(steps)} holds have vision readings: the protocol and "
                           "the vision CSV do not belong to the same run (or not to the same clock)")
-    notes = []
+    counts = np.array([int(st["vision_n"]) for st in steps])
+    want = readings_per_hold if readings_per_hold is not None else max(2, int(np.median(counts[counts > 0]) // 2))
     if held < len(steps):
         empty = [str(st["step"]) for st in steps if not st["vision_n"]]
-        notes.append(f"{len(empty)} of {len(steps)} holds have no vision reading (steps {', '.join(empty[:10])}"
-                     f"{' ...' if len(empty) > 10 else ''}); they are left out")
-    gold_col = {"em": "em_mean_deg", "vision": "vision_mean_deg", "svg": "svg_deg", "model": "model_deg"}.get(gold)
+        notes.append(f"{len(empty)} of {len(steps)} holds have no vision reading (steps {_steps_list(empty)}); "
+                     "they are left out")
+    short = [f"{st['step']} ({st['vision_n']})" for st in steps if 0 < int(st["vision_n"]) < want]
+    if short:
+        notes.append(f"{len(short)} hold(s) have fewer than {want} vision readings: steps {_steps_list(short)}")
+    if em is not None:
+        em_held = sum(1 for st in steps if st["em_n"])
+        if em_held < max(1, len(steps) / 2):
+            raise ConfigError(f"only {em_held} of the protocol's {len(steps)} holds have EM samples: the protocol and "
+                              "the EM recording do not belong to the same run (or not to the same clock)")
+        if em_held < len(steps):
+            empty = [str(st["step"]) for st in steps if not st["em_n"]]
+            notes.append(f"{len(empty)} of {len(steps)} holds have no EM sample (steps {_steps_list(empty)})")
+    gold_col = {"em": "em_mean_deg", "vision": "vision_mean_deg", "svg": "svg_deg", "model": "model_deg",
+                "lines": "lines_deg"}.get(gold)
     if gold_col is None or gold_col not in steps[0]:
         raise ConfigError(f"gold standard {gold!r} is not available (give its data, or choose another)")
     gold_v = np.array([s[gold_col] for s in steps], float)
-    # the calibrated model: the gold standard against the tendon change, per motor and direction
-    fits: dict[tuple[int, str], LinearFit] = {}
-    for key in sorted({(int(s["motor"]), str(s["direction"])) for s in steps if s["direction"] in ("out", "back")}):
-        sel = [i for i, s in enumerate(steps) if (s["motor"], s["direction"]) == key and math.isfinite(gold_v[i])]
-        # each regime starts at the joint's zero: include the 0 deg point at dl 0
-        x = np.array([0.0] + [float(steps[i]["dl_mm"]) for i in sel])
-        y = np.array([0.0] + [gold_v[i] for i in sel])
-        if len(sel) >= 2:
-            fits[key] = fit_line(x, y)
+    # the calibrated model: the gold standard against the tendon change, per motor and direction; and, as the
+    # reference work does, fitted to the EM sensor and to vision
+    fits = fit_regimes(steps, gold_v)
+    by_ref: dict[str, dict[tuple[int, str], LinearFit]] = {}
+    for name, col in (("em", "em_mean_deg"), ("vision", "vision_mean_deg")):
+        if col in steps[0]:
+            by_ref[name] = fit_regimes(steps, np.array([s[col] for s in steps], float))
     for s, g in zip(steps, gold_v, strict=True):
         key = (int(s["motor"]), str(s["direction"]))
-        s["calibrated_deg"] = float(fits[key].predict(float(s["dl_mm"]))) if key in fits else (
-            0.0 if s["direction"] == "zero" else math.nan)
+        s["calibrated_deg"] = float(fits[key].predict(float(s["dl_mm"]))) if key in fits else math.nan
         s["gold_deg"] = float(g)
+    # the zero hold is the EM's reference (its error is 0 by construction): out of the error tables
+    scored = np.array([s["direction"] != "zero" for s in steps])
     errors = []
     per_reading_gold = {int(s["step"]): s["gold_deg"] for s in steps}
+    kept = [r for r in readings if r["direction"] != "zero"]
+
+    def col(name: str) -> np.ndarray:
+        return np.array([s.get(name, math.nan) for s in steps], float)[scored]
+
+    g_s = gold_v[scored]
     methods = {
-        "vision (per reading)": (np.array([r["vision_deg"] for r in readings]),
-                                 np.array([per_reading_gold[int(r["step"])] for r in readings])),
-        "vision (mean per angle)": (np.array([s["vision_mean_deg"] for s in steps], float), gold_v),
+        "vision (per reading)": (np.array([r["vision_deg"] for r in kept]),
+                                 np.array([per_reading_gold[int(r["step"])] for r in kept])),
+        "vision (mean per angle)": (col("vision_mean_deg"), g_s),
     }
     if em is not None and gold != "em":
-        methods["EM sensor"] = (np.array([s["em_mean_deg"] for s in steps], float), gold_v)
-    if tendon is not None:
-        methods["tendon kinematic model"] = (np.array([s["model_deg"] for s in steps], float), gold_v)
+        methods["EM sensor"] = (col("em_mean_deg"), g_s)
+    if tendon is not None and gold != "model":
+        methods["tendon kinematic model"] = (col("model_deg"), g_s)
     if fits:
-        methods["calibrated model"] = (np.array([s["calibrated_deg"] for s in steps], float), gold_v)
-    if steps and "svg_deg" in steps[0] and gold != "svg":
-        methods["vector graphics"] = (np.array([s["svg_deg"] for s in steps], float), gold_v)
+        methods["calibrated model"] = (col("calibrated_deg"), g_s)
+    if "svg_deg" in steps[0] and gold != "svg":
+        methods["vector graphics"] = (col("svg_deg"), g_s)
+    if "lines_deg" in steps[0] and gold != "lines":
+        methods["drawn lines"] = (col("lines_deg"), g_s)
+    if gold == "vision":
+        methods.pop("vision (mean per angle)")
     for name, (m, g) in methods.items():
         if np.isfinite(m - g).any():
             errors.append({"method": name, "gold": gold, **error_stats(m, g)})
-    precision = precision_by_angle(np.array([r["target_deg"] for r in readings], float),
-                                   np.array([r["vision_deg"] for r in readings]))
-    return DiscreteResult(steps, readings, errors, precision, fits, gold, notes)
+    per_hold = precision_by_hold(np.array([r["step"] for r in readings]), np.array([r["vision_deg"] for r in readings]))
+    by_step = {int(s["step"]): s for s in steps}
+    precision = [{"step": r["hold"], "target_deg": by_step[int(r["hold"])]["target_deg"],
+                  "direction": by_step[int(r["hold"])]["direction"], "n": r["n"], "mean_deg": r["mean_deg"],
+                  "std_deg": r["std_deg"]} for r in per_hold]
+    return DiscreteResult(steps, readings, errors, precision, fits, gold, notes, hysteresis_table(steps), by_ref)
 
 
 def calibrated_model(result: DiscreteResult) -> CalibratedModel:
@@ -226,6 +328,10 @@ def calibrated_model(result: DiscreteResult) -> CalibratedModel:
 
 @dataclass
 class ContinuousResult:
+    """``lag_s``: how much later the EM shows the motion than vision; ``sign``: the EM axis sign chosen at that
+    lag; ``stats_rest``/``stats_motion``: the errors after alignment where the joint is still (the EM angle
+    changes by less than ``rest_deg_s``) and where it moves (None when there are no such frames)."""
+
     lag_s: float
     correlation: float
     stats_raw: dict[str, float]
@@ -234,21 +340,72 @@ class ContinuousResult:
     vision_deg: np.ndarray
     em_t_s: np.ndarray
     em_deg: np.ndarray
+    sign: float = 1.0
+    stats_rest: dict[str, float] | None = None
+    stats_motion: dict[str, float] | None = None
+    second_correlation: float = math.nan
+    second_lag_s: float = math.nan
+    notes: list[str] = field(default_factory=list)
+
+
+#: below this correlation at the best lag the analysis refuses; below WARN_CORRELATION it warns
+MIN_CORRELATION = 0.9
+WARN_CORRELATION = 0.95
+#: the lag is ambiguous when another lag leaves less than this many times the best lag's misfit (1 - c)
+AMBIGUITY_RATIO = 3.0
+#: the joint counts as still where the EM angle changes by less than this, deg/s
+REST_DEG_S = 5.0
+
+
+def check_lag(lag: LagResult, notes: list[str]) -> None:
+    """Refuse a lag that cannot be trusted (at the search range's edge, a poor correlation, another lag that
+    explains the signals almost as well); warn (``notes``) of a mediocre correlation."""
+    if lag.at_edge:
+        raise MeasurementError(
+            f"the best lag ({lag.lag_s:+.3f} s) lies at the edge of the searched range (+-{lag.max_lag_s:g} s): the "
+            "clocks may differ by more; give a larger --max-lag-s")
+    if lag.correlation < MIN_CORRELATION:
+        raise MeasurementError(
+            f"vision and EM correlate by {lag.correlation:.3f} only at the best lag ({lag.lag_s:+.3f} s): not the same "
+            "motion (wrong tools or axis, or recordings of different runs)")
+    if math.isfinite(lag.second_correlation) and 1 - lag.second_correlation < AMBIGUITY_RATIO * (1 - lag.correlation):
+        raise MeasurementError(
+            f"the lag is ambiguous: {lag.lag_s:+.3f} s (correlation {lag.correlation:.4f}) and {lag.second_lag_s:+.3f} "
+            f"s ({lag.second_correlation:.4f}) explain the signals almost as well (a periodic motion?); record a "
+            "motion that does not repeat, or narrow --max-lag-s")
+    if lag.correlation < WARN_CORRELATION:
+        notes.append(f"vision and EM correlate by {lag.correlation:.3f} only at the best lag: check the tools and axis")
 
 
 def analyze_continuous(vision_path: Path, em_path: Path, em_tools: tuple[str, str] = ("1", "2"),
-                       em_axis: np.ndarray | None = None, zero_s: float = 0.5, max_lag_s: float = 1.0,
-                       ) -> ContinuousResult:
-    """Vision and EM on one time base: the lag of EM behind vision, and the errors before and after it."""
+                       em_axis: np.ndarray | None = None, zero_s: float = 0.5, max_lag_s: float = 3.0,
+                       rest_deg_s: float = REST_DEG_S) -> ContinuousResult:
+    """Vision and EM on one time base: the lag of EM behind vision (an estimated EM axis gets its sign at the
+    best lag), and the errors before and after it, at rest and in motion."""
     tv, av = read_vision(vision_path)
     rec = read_em_csv(em_path)
     t0 = np.nanmin(rec.t_s)
     mask = rec.t_s < t0 + zero_s
-    em = em_joint_angles(rec, *em_tools, axis=em_axis, zero_mask=mask, sign_reference=(tv, av))
-    lag = estimate_lag(tv, av, em.t_s, em.angle_deg, max_lag_s=max_lag_s)
-    _, _, raw = compare_in_time(tv, av, em.t_s, em.angle_deg, 0.0)
-    _, _, aligned = compare_in_time(tv, av, em.t_s, em.angle_deg, lag.lag_s)
-    return ContinuousResult(lag.lag_s, lag.correlation, raw, aligned, tv, av, em.t_s, em.angle_deg)
+    em = em_joint_angles(rec, *em_tools, axis=em_axis, zero_mask=mask)
+    lag = estimate_lag(tv, av, em.t_s, em.angle_deg, max_lag_s=max_lag_s, signed=True)
+    notes: list[str] = []
+    if lag.sign < 0 and em_axis is not None:
+        raise MeasurementError("the EM angle runs against vision at the best lag: --em-axis points the other way "
+                               "(give its negative, or 'auto')")
+    check_lag(lag, notes)
+    em_deg = lag.sign * em.angle_deg
+    _, _, raw = compare_in_time(tv, av, em.t_s, em_deg, 0.0)
+    ref, err, aligned = compare_in_time(tv, av, em.t_s, em_deg, lag.lag_s)
+    ok = np.isfinite(em_deg)
+    rate = np.full(tv.shape, np.nan)
+    if ok.sum() > 2:
+        d = np.gradient(em_deg[ok], em.t_s[ok])
+        rate = resample(em.t_s[ok] - lag.lag_s, d, tv)
+    still, moving = np.abs(rate) < rest_deg_s, np.abs(rate) >= rest_deg_s
+    stats_rest = error_stats(err[still], np.zeros(int(still.sum()))) if np.isfinite(err[still]).any() else None
+    stats_motion = error_stats(err[moving], np.zeros(int(moving.sum()))) if np.isfinite(err[moving]).any() else None
+    return ContinuousResult(lag.lag_s, lag.correlation, raw, aligned, tv, av, em.t_s, em_deg, lag.sign, stats_rest,
+                            stats_motion, lag.second_correlation, lag.second_lag_s, notes)
 
 
 # -- plots ------------------------------------------------------------------------------------------
@@ -266,6 +423,50 @@ def _side(motor: object, direction: object) -> float:
     return 1.0 if (motor, direction) in ((2, "out"), (1, "back")) else -1.0
 
 
+_REGIME_NAMES = {(1, "out"): "motor 1 out", (1, "back"): "motor 1 back", (2, "out"): "motor 2 out",
+                 (2, "back"): "motor 2 back"}
+
+
+def plot_fits(result: DiscreteResult, reference: str) -> bytes | None:
+    """The calibrated model fitted to one reference (the reference work's Figs. 6.6 and 6.7): per motor and
+    direction, the holds, the line and its 95 % confidence and prediction bands; below, the residuals about
+    the line with the same bands (at the scale of the residuals, where the bands are visible)."""
+    from .report import figure_png
+
+    fits = result.fits_by_reference.get(reference, {})
+    if not fits:
+        return None
+    plt = _plt()
+    col = {"em": "em_mean_deg", "vision": "vision_mean_deg"}[reference]
+    keys = sorted(fits)
+    fig, axes = plt.subplots(2, len(keys), figsize=(3.2 * len(keys) + 1.0, 6.0), squeeze=False,
+                             gridspec_kw={"height_ratios": [3, 2]})
+    for n, key in enumerate(keys):
+        fit = fits[key]
+        pts = [(float(s["dl_mm"]), float(s[col])) for s in result.steps
+               if (s["motor"], s["direction"]) == key and math.isfinite(float(s[col]))]
+        x, y = np.array(pts).T
+        xs = np.linspace(x.min(), x.max(), 80)
+        clo, chi = fit.confidence_band(xs)
+        plo, phi = fit.prediction_band(xs)
+        top, bottom = axes[0, n], axes[1, n]
+        for ax, base in ((top, fit.predict(xs)), (bottom, np.zeros_like(xs))):
+            off = fit.predict(xs) - base
+            ax.fill_between(xs, plo - off, phi - off, color="C1", alpha=0.18, lw=0, label="95% prediction band")
+            ax.fill_between(xs, clo - off, chi - off, color="C0", alpha=0.35, lw=0, label="95% confidence band")
+            ax.plot(xs, fit.predict(xs) - off, "-", color="C0", lw=1.2, label="fit")
+        top.plot(x, y, "o", ms=4, color="k", mfc="none", label="holds")
+        bottom.plot(x, y - fit.predict(x), "o", ms=4, color="k", mfc="none")
+        top.set_title(f"{_REGIME_NAMES[key]}\n{fit.slope:.2f} deg/mm, R^2 {fit.r2:.4f}", fontsize=9)
+        bottom.set_xlabel("dL of the pulling motor, r (servo - taut) (mm)", fontsize=8)
+        if n == 0:
+            top.set_ylabel(f"{reference} angle (deg)")
+            bottom.set_ylabel("residual (deg)")
+            top.legend(fontsize=7, loc="best")
+    fig.suptitle(f"Calibrated model fitted to {'the EM sensor' if reference == 'em' else 'vision'}", fontsize=11)
+    return figure_png(fig)
+
+
 def plot_discrete(result: DiscreteResult) -> list[bytes]:
     from .report import figure_png
 
@@ -276,35 +477,38 @@ def plot_discrete(result: DiscreteResult) -> list[bytes]:
     fig, ax = plt.subplots(figsize=(9, 5))
     for col, label, style in (("vision_mean_deg", "vision", "o"), ("em_mean_deg", "EM sensor", "s"),
                               ("model_deg", "tendon kinematic model", "^"), ("svg_deg", "vector graphics", "x"),
-                              ("calibrated_deg", "calibrated model", "+")):
+                              ("lines_deg", "drawn lines", "d"), ("calibrated_deg", "calibrated model", "+")):
         if col in s[0]:
             ax.plot(x, [st[col] for st in s], style, ms=5, label=label, mfc="none")
-    for (motor, direction), fit in sorted(result.fits.items()):
-        xs = np.array(sorted({float(st["dl_mm"]) for st in s if (st["motor"], st["direction"]) == (motor, direction)}
-                             | {0.0}))
-        xs = np.linspace(xs.min(), xs.max(), 50)
-        lo, hi = fit.confidence_band(xs)
-        ax.fill_between(_side(motor, direction) * np.abs(xs), lo, hi, alpha=0.15, color="C4")
-    ax.set_xlabel("tendon change of the pulling motor (mm), signed by the side of the bend")
+    ax.set_xlabel("|dL| of the pulling motor (mm), signed by the side of the bend")
     ax.set_ylabel("joint angle (deg)")
     ax.legend(fontsize=8)
-    ax.set_title("measured angle against tendon change (95% confidence bands of the calibrated fits)")
+    ax.set_title("measured angle against tendon change")
     figs.append(figure_png(fig))
+    for ref in ("em", "vision"):
+        png = plot_fits(result, ref)
+        if png is not None:
+            figs.append(png)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    tgt = np.array([st["target_deg"] for st in s], float)
-    gold = np.array([st["gold_deg"] for st in s], float)
+    scored = [st for st in s if st["direction"] != "zero"]
+    tgt = np.array([st["target_deg"] for st in scored], float)
+    gold = np.array([st["gold_deg"] for st in scored], float)
     for col, label in (("vision_mean_deg", "vision"), ("model_deg", "tendon model"), ("calibrated_deg", "calibrated"),
-                       ("svg_deg", "vector graphics"), ("em_mean_deg", "EM sensor")):
-        if col in s[0]:
-            a1.plot(tgt, np.array([st[col] for st in s], float) - gold, "o", ms=4, label=label, mfc="none")
+                       ("svg_deg", "vector graphics"), ("lines_deg", "drawn lines"), ("em_mean_deg", "EM sensor")):
+        if col in s[0] and not (col == "em_mean_deg" and result.gold == "em"):
+            a1.plot(tgt, np.array([st[col] for st in scored], float) - gold, "o", ms=4, label=label, mfc="none")
     a1.axhline(0, color="0.5", lw=0.8)
     a1.set_xlabel("target angle (deg)")
     a1.set_ylabel(f"error against {result.gold} (deg)")
     a1.legend(fontsize=8)
     p = result.precision
-    a2.bar([r["target_deg"] for r in p], [r["std_deg"] for r in p], width=3)
+    for direction, color in (("out", "C0"), ("back", "C1"), ("zero", "0.5")):
+        sel = [r for r in p if r["direction"] == direction]
+        if sel:
+            a2.plot([r["target_deg"] for r in sel], [r["std_deg"] for r in sel], "o", color=color, label=direction)
     a2.set_xlabel("target angle (deg)")
-    a2.set_ylabel("vision: standard deviation of the readings (deg)")
+    a2.set_ylabel("vision: std of the readings in a hold (deg)")
+    a2.legend(fontsize=8)
     fig.tight_layout()
     figs.append(figure_png(fig))
     return figs
@@ -320,8 +524,6 @@ def plot_continuous(result: ContinuousResult) -> bytes:
     a1.plot(result.t_s, result.vision_deg, ".", ms=4, label="vision")
     a1.set_ylabel("joint angle (deg)")
     a1.legend(fontsize=8)
-    from .stats import resample
-
     ref = resample(result.em_t_s - result.lag_s, result.em_deg, result.t_s)
     a2.plot(result.t_s, result.vision_deg - ref, ".", ms=4, color="C1")
     a2.axhline(0, color="0.5", lw=0.8)

@@ -84,7 +84,7 @@ def figure_png(fig: object) -> bytes:
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight", pad_inches=0.15)  # no label cut off
     plt.close(fig)
     return buf.getvalue()
 
@@ -103,7 +103,7 @@ def html_table(rows: list[dict[str, object]]) -> str:
     cols = list(rows[0])
     head = "".join(f"<th>{_cell(c)}</th>" for c in cols)
     body = "".join("<tr>" + "".join(f"<td>{_cell(r.get(c))}</td>" for c in cols) + "</tr>" for r in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    return f"<div class='wide'><table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></div>"
 
 
 def write_tables_csv(rows: list[dict[str, object]], path: str | Path) -> None:
@@ -129,7 +129,8 @@ def write_html_report(path: str | Path, title: str, sections: list[tuple[str, li
         f"<title>{html.escape(title)}</title>",
         "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}"
         "table{border-collapse:collapse;margin:1em 0;font-size:13px}"
-        "td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}"
+        "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}th{background:#eee;font-size:12px}"
+        ".wide{overflow-x:auto;max-width:100%}"
         "img{max-width:100%}</style></head><body>",
         f"<h1>{html.escape(title)}</h1>",
     ]
@@ -146,8 +147,34 @@ def write_html_report(path: str | Path, title: str, sections: list[tuple[str, li
     Path(path).write_text("\n".join(out), encoding="utf-8")
 
 
+#: characters of monospace text across a landscape A4 page at the tables' font size
+_PDF_LINE_CHARS = 200
+_PDF_ROWS = 60
+
+
+def _table_pages(rows: list[dict[str, object]]) -> list[list[str]]:
+    """A table as pages of text lines: every column whole (name and values), as many columns side by side as
+    fit the page, the rest on the next page; ``_PDF_ROWS`` rows a page."""
+    cols = list(rows[0])
+    width = {c: max(len(str(c)), *(len(_cell(r.get(c))) for r in rows)) + 2 for c in cols}
+    groups: list[list[str]] = []
+    for c in cols:
+        if groups and sum(width[k] for k in groups[-1]) + width[c] <= _PDF_LINE_CHARS:
+            groups[-1].append(c)
+        else:
+            groups.append([c])
+    pages = []
+    for g in groups:
+        for start in range(0, len(rows), _PDF_ROWS):
+            lines = ["".join(f"{c:>{width[c]}}" for c in g)]
+            lines += ["".join(f"{_cell(r.get(c)):>{width[c]}}" for c in g) for r in rows[start:start + _PDF_ROWS]]
+            pages.append(lines)
+    return pages
+
+
 def write_pdf_report(path: str | Path, title: str, sections: list[tuple[str, list[object]]]) -> None:
-    """The same report as a PDF: a page per table (as text) and per figure."""
+    """The same report as a PDF, landscape A4: a page per figure, and per table as many pages as its columns
+    and rows need (no column cut short)."""
     import io
 
     import matplotlib
@@ -160,18 +187,18 @@ def write_pdf_report(path: str | Path, title: str, sections: list[tuple[str, lis
     with PdfPages(str(path)) as pdf:
         for heading, parts in sections:
             for p in parts:
-                fig = plt.figure(figsize=(8.27, 11.69))
-                fig.text(0.05, 0.96, f"{title}: {heading}", fontsize=11, weight="bold")
                 if isinstance(p, bytes):
-                    ax = fig.add_axes((0.05, 0.1, 0.9, 0.8))
+                    fig = plt.figure(figsize=(11.69, 8.27))
+                    fig.text(0.04, 0.95, f"{title}: {heading}", fontsize=11, weight="bold")
+                    ax = fig.add_axes((0.03, 0.03, 0.94, 0.88))
                     ax.imshow(mpimg.imread(io.BytesIO(p), format="png"))
                     ax.axis("off")
+                    pdf.savefig(fig)
+                    plt.close(fig)
                 elif isinstance(p, list) and p:
-                    cols = list(p[0])
-                    lines = ["  ".join(f"{c[:14]:>14}" for c in cols)]
-                    lines += ["  ".join(f"{_cell(r.get(c))[:14]:>14}" for c in cols) for r in p[:60]]
-                    fig.text(0.03, 0.92, "\n".join(lines), family="monospace", fontsize=6, va="top")
-                else:
-                    continue
-                pdf.savefig(fig)
-                plt.close(fig)
+                    for lines in _table_pages(p):
+                        fig = plt.figure(figsize=(11.69, 8.27))
+                        fig.text(0.04, 0.95, f"{title}: {heading}", fontsize=11, weight="bold")
+                        fig.text(0.02, 0.91, "\n".join(lines), family="monospace", fontsize=6, va="top")
+                        pdf.savefig(fig)
+                        plt.close(fig)
