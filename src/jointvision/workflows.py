@@ -683,7 +683,7 @@ def discrete_report(
 def continuous_report(
     vision: Path, em: Path, out_dir: Path, em_tools: tuple[str, str] = ("1", "2"), em_axis: np.ndarray | None = None,
     zero_s: float = 0.5, max_lag_s: float = 3.0, pdf: bool = False, overwrite: bool = False,
-    inputs: Sequence[Path] = (),
+    inputs: Sequence[Path] = (), zero_window_s: tuple[float, float] | None = None,
 ) -> Any:
     """'jointvision analyze continuous': vision and EM on one time base, the lag (refused when it cannot be
     trusted), the errors as recorded and after alignment, at rest and in motion, the report."""
@@ -694,7 +694,7 @@ def continuous_report(
     check_number(max_lag_s, "--max-lag-s", lo=0.0, lo_open=True, hi=600.0)
     names = ["lag.csv", "errors.csv", "report.html"] + (["report.pdf"] if pdf else [])
     _report_outputs(out_dir, names, [vision, em, *inputs], overwrite)
-    res = analyze_continuous(vision, em, em_tools, em_axis, zero_s, max_lag_s)
+    res = analyze_continuous(vision, em, em_tools, em_axis, zero_s, max_lag_s, zero_window_s=zero_window_s)
     summary = [{"lag_s": res.lag_s, "correlation": res.correlation, "em_sign": res.sign,
                 "second_lag_s": res.second_lag_s, "second_correlation": res.second_correlation}]
     stats = [{"alignment": "as recorded", **res.stats_raw}, {"alignment": "after the lag", **res.stats_aligned}]
@@ -706,6 +706,161 @@ def continuous_report(
                   [("Lag of the EM signal behind vision", [*notes, summary]), ("Errors (vision - EM)", [stats]),
                    ("Overlay", [plot_continuous(res)])], {"lag": summary, "errors": stats}, pdf)
     return res
+
+
+# ------------------------------------------------------------------------------------------------ lab runs
+@dataclass(frozen=True)
+class LabOptions:
+    """The devices of 'jointvision experiment': the simulated rig (``sim``: rendered camera of
+    ``sim_resolution``, simulated EM sensor, a plant whose geometry differs from the derived model, with
+    hysteresis; in simulated time unless ``simulated_time`` is False: the run takes what rendering and
+    tracking take, whatever the machine's load), or the lab's: a camera index (``source``) with its ``camera``
+    file and the ``joint`` file, the servos of ``servos`` (Phidget), the Aurora on ``serial_port``
+    (``em=False``: none), the derived model ``tendon`` and optionally the ``calibrated`` one."""
+
+    sim: bool = False
+    source: str = "0"
+    camera: Path | None = None
+    joint: Path | None = None
+    tendon: Path | None = None
+    calibrated: Path | None = None
+    servos: Path | None = None
+    serial_port: str | None = None
+    em: bool = True
+    sim_resolution: tuple[int, int] = (640, 480)
+    seed: int = 0
+    attach_timeout_s: float = 2.0
+    sim_faults: dict[str, Any] = field(default_factory=dict)
+    simulated_time: bool = True
+    sim_supersample: int = 4
+
+
+def _sim_rig(out_dir: Path, opts: LabOptions) -> Any:
+    from .devices.clock import HostClock, ManualClock
+    from .experiments import Rig
+    from .sim.lab import SimView, sim_lab
+    from .tendon.model import save_tendon_joint
+
+    clock = ManualClock() if opts.simulated_time else HostClock()
+    w, h = opts.sim_resolution
+    from .sim.render import Imaging
+
+    # the markers as large in the image (about 55 px) at any resolution
+    view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
+    lab = sim_lab(clock.now, clock.sleep, view, seed=opts.seed, virtual=opts.simulated_time, **opts.sim_faults)
+    zero_frames = [lab.camera.read() for _ in range(8)]
+    model = calibrate_joint(JointModel(axis=tuple(lab.camera.geometry.hinge_axis)), lab.camera.camera,
+                            zero_frames).model
+    save_joint(model, out_dir / "joint.toml")
+    save_tendon_joint(lab.derived, out_dir / "tendon.toml")
+    describe = {"camera": {"kind": "simulated", "resolution": [w, h], "fps": lab.camera.fps},
+                "servos": {"kind": "simulated", "velocity_deg_s": lab.servos.velocity_deg_s},
+                "tracker": {"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg},
+                "plant": {"l1_mm": lab.plant.built.geometry.l1_mm, "l2_mm": lab.plant.built.geometry.l2_mm,
+                          "diameter_mm": lab.plant.built.geometry.diameter_mm,
+                          "moment_arm1_mm": lab.plant.built.motor1.moment_arm_mm,
+                          "moment_arm2_mm": lab.plant.built.motor2.moment_arm_mm, "play_deg": lab.plant.play_deg}}
+    describe["clock"] = "simulated time" if opts.simulated_time else "host monotonic"
+    files = {"camera": "simulated", "joint": "joint.toml", "tendon": "tendon.toml"}
+    calibrated = None
+    if opts.calibrated is not None:
+        from .tendon.fit import load_calibrated
+
+        calibrated = load_calibrated(opts.calibrated)
+        files["calibrated"] = str(opts.calibrated)
+    return Rig(clock, lab.servos, iter(lab.camera), lab.tracker, lab.derived, model, lab.camera.camera, calibrated,
+               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s)
+
+
+def _lab_rig(opts: LabOptions) -> Any:
+    from .devices.clock import HostClock
+    from .devices.ndi import AuroraTracker
+    from .devices.servo import PhidgetServo, load_servo_channels
+    from .experiments import Rig
+    from .tendon.fit import load_calibrated
+    from .tendon.model import load_tendon_joint
+
+    missing = [n for n, v in (("--camera", opts.camera), ("--joint", opts.joint), ("--tendon", opts.tendon),
+                              ("--servos", opts.servos)) if v is None]
+    if missing:
+        raise ConfigError(f"a lab run needs {', '.join(missing)} (or --sim for the simulated rig)")
+    camera = load_camera(opts.camera)
+    joint, _ = load_model(opts.joint)
+    derived = load_tendon_joint(opts.tendon)
+    calibrated = load_calibrated(opts.calibrated) if opts.calibrated is not None else None
+    channels = load_servo_channels(opts.servos)
+    if not (opts.source.isascii() and opts.source.isdigit()):
+        raise ConfigError(f"a lab run tracks a live camera: give its index as --source, not {opts.source!r}")
+    clock = HostClock()
+    servos = PhidgetServo(channels, opts.attach_timeout_s)
+    tracker = None
+    try:
+        tracker = AuroraTracker(opts.serial_port) if opts.em else None
+        source = threaded(CameraCapture(int(opts.source), CameraSettings(), now=clock.now))
+    except Exception:
+        servos.close()
+        if tracker is not None:
+            tracker.close()
+        raise
+
+    def close() -> None:
+        source.close()
+        if tracker is not None:
+            tracker.close()
+
+    describe = {"camera": {"kind": "live", "index": int(opts.source)},
+                "servos": {"kind": "phidget22 RCServo", **{f"motor{m}": vars(c) for m, c in channels.items()}},
+                "tracker": {"kind": "NDI Aurora" if opts.em else "none", "serial_port": opts.serial_port or "auto"}}
+    files = {k: str(v) for k, v in (("camera", opts.camera), ("joint", opts.joint), ("tendon", opts.tendon),
+                                    ("calibrated", opts.calibrated), ("servos", opts.servos)) if v is not None}
+    return Rig(clock, servos, iter(source), tracker, derived, joint, camera, calibrated, describe, files, (), close)
+
+
+def experiment(kind: str, out_dir: Path, opts: LabOptions, settings: Any = None, overwrite: bool = False) -> Any:
+    """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
+    ``experiments``); its files are checked before any device is opened."""
+    from .experiments import ContinuousSettings, DiscreteSettings, run_continuous, run_discrete, session_outputs
+
+    if kind not in ("discrete", "continuous"):
+        raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")
+    inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
+    session_outputs(out_dir, inputs, overwrite, ("joint.toml", "tendon.toml") if opts.sim else ())
+    rig = _sim_rig(out_dir, opts) if opts.sim else _lab_rig(opts)
+    if kind == "discrete":
+        return run_discrete(rig, out_dir, settings or DiscreteSettings())
+    return run_continuous(rig, out_dir, settings or ContinuousSettings())
+
+
+def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: bool = False, overwrite: bool = False,
+                            **options: Any) -> Any:
+    """'jointvision analyze discrete SESSION/': the discrete report from a session folder (its protocol,
+    vision and EM recordings, the tendon model it used, the readings it asked of each hold)."""
+    from .experiments import read_session
+
+    f = read_session(session)
+    if f.kind != "discrete":
+        raise ConfigError(f"{session} holds a {f.kind} run: use 'analyze {f.kind}'")
+    options.setdefault("tendon", f.tendon)
+    options.setdefault("readings_per_hold", f.readings)
+    return discrete_report(f.protocol, f.vision, out_dir or session / "report", f.em, pdf=pdf, overwrite=overwrite,
+                           inputs=[f.session], **options)
+
+
+def session_continuous_report(session: Path, out_dir: Path | None = None, pdf: bool = False,
+                              overwrite: bool = False, **options: Any) -> Any:
+    """'jointvision analyze continuous SESSION/': the continuous report from a session folder (the EM zero from
+    its first rest hold)."""
+    from .experiments import read_session
+    from .validation.experiments import read_protocol
+
+    f = read_session(session)
+    if f.em is None:
+        raise ConfigError(f"{session} has no EM recording to compare vision with")
+    zero = next((p for p in read_protocol(f.protocol) if p["direction"] == "zero"), None) if f.protocol.is_file() \
+        else None
+    window = (float(zero["t_start_s"]), float(zero["t_end_s"])) if zero is not None else None
+    return continuous_report(f.vision, f.em, out_dir or session / "report", pdf=pdf, overwrite=overwrite,
+                             inputs=[f.session, f.protocol], zero_window_s=window, **options)
 
 
 def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **options: Any) -> Any:

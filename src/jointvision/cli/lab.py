@@ -15,12 +15,15 @@ from ..geometry import parse_axis
 from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
 
 analyze_app = typer.Typer(no_args_is_help=True, help="Validation experiments: errors against a gold standard.")
+experiment_app = typer.Typer(no_args_is_help=True, help="Lab runs: the servos driven, the camera tracked and the EM "
+                             "sensor recorded on one clock, into a session folder for 'analyze'.")
 simulate_app = typer.Typer(no_args_is_help=True, help="Simulated experiments with known truth, for 'analyze'.")
 
 
 def register(app: typer.Typer) -> None:
     app.add_typer(analyze_app, name="analyze")
     app.add_typer(simulate_app, name="simulate")
+    app.add_typer(experiment_app, name="experiment")
     app.command("record-em")(record_em_cmd)
     app.command(context_settings={"ignore_unknown_options": True})(actuate)
     app.command("measure-lines")(measure_lines)
@@ -31,7 +34,8 @@ EmToolsOpt = Annotated[str, typer.Option("--em-tools", help="EM tools: proximal,
 EmAxisOpt = Annotated[
     str, typer.Option("--em-axis", help="Hinge axis in the proximal EM sensor's frame, or 'auto' (from the motion).")
 ]
-ReportOpt = Annotated[Path, typer.Option("--out", help="Folder for report.html and the tables (CSV).")]
+ReportOpt = Annotated[Path | None, typer.Option(
+    "--out", help="Folder for report.html and the tables (CSV); default report, or SESSION/report.")]
 ExperimentDirOpt = Annotated[Path, typer.Option("--out", help="Folder for the experiment's files.")]
 PdfOpt = Annotated[bool, typer.Option("--pdf", help="Also write report.pdf.")]
 
@@ -48,12 +52,25 @@ def _em_args(em_tools: str, em_axis: str) -> tuple[tuple[str, str], np.ndarray |
         raise ConfigError(str(exc)) from None
 
 
+SessionArg = Annotated[
+    Path | None, typer.Argument(help="Session folder written by 'jointvision experiment' (instead of the files).")
+]
+
+
+def _files_or_session(session: Path | None, **files: Path | None) -> None:
+    if session is None:
+        missing = [f"--{k}" for k, v in files.items() if v is None]
+        if missing:
+            raise ConfigError(f"give a SESSION folder or {', '.join(missing)}")
+
+
 @analyze_app.command("discrete")
 @cli_errors
 def analyze_discrete_cmd(
-    protocol: Annotated[Path, typer.Option("--protocol", help="Protocol CSV: one row per held angle.")],
-    vision: Annotated[Path, typer.Option("--vision", help="CSV written by 'jointvision track'.")],
-    out_dir: ReportOpt = Path("report"),
+    session: SessionArg = None,
+    protocol: Annotated[Path | None, typer.Option("--protocol", help="Protocol CSV: one row per held angle.")] = None,
+    vision: Annotated[Path | None, typer.Option("--vision", help="CSV written by 'jointvision track'.")] = None,
+    out_dir: ReportOpt = None,
     em: EmOpt = None,
     em_tools: EmToolsOpt = "1,2",
     em_axis: EmAxisOpt = "auto",
@@ -77,8 +94,16 @@ def analyze_discrete_cmd(
     zero hold, the EM's reference, left out), the precision of each hold, the hysteresis between visits of one
     angle, and the calibrated model (a line per motor and direction) fitted to the gold, to EM and to vision."""
     tools, axis = _em_args(em_tools, em_axis)
-    res = workflows.discrete_report(protocol, vision, out_dir, em, tools, axis, tendon, svg_dir, gold, pdf, overwrite,
-                                    readings, lines)
+    _files_or_session(session, protocol=protocol, vision=vision)
+    if session is not None:
+        out_dir = out_dir or session / "report"
+        options = {k: v for k, v in (("tendon", tendon), ("readings_per_hold", readings)) if v is not None}
+        res = workflows.session_discrete_report(session, out_dir, pdf, overwrite, em_tools=tools, em_axis=axis,
+                                                svg_dir=svg_dir, gold=gold, lines=lines, **options)
+    else:
+        out_dir = out_dir or Path("report")
+        res = workflows.discrete_report(protocol, vision, out_dir, em, tools, axis, tendon, svg_dir, gold, pdf,
+                                        overwrite, readings, lines)
     warn(res.notes)
     for e in res.errors:
         out.print(f"{e['method']:<26} RMS {e['rms_error_deg']:7.3f}  max {e['abs_max_error_deg']:7.3f}  "
@@ -89,12 +114,14 @@ def analyze_discrete_cmd(
 @analyze_app.command("continuous")
 @cli_errors
 def analyze_continuous_cmd(
-    vision: Annotated[Path, typer.Option("--vision", help="CSV written by 'jointvision track'.")],
-    em: Annotated[Path, typer.Option("--em", help="EM recording (NDI export CSV or jointvision EM log).")],
-    out_dir: ReportOpt = Path("report"),
+    session: SessionArg = None,
+    vision: Annotated[Path | None, typer.Option("--vision", help="CSV written by 'jointvision track'.")] = None,
+    em: EmOpt = None,
+    out_dir: ReportOpt = None,
     em_tools: EmToolsOpt = "1,2",
     em_axis: EmAxisOpt = "auto",
-    zero_s: Annotated[float, typer.Option("--zero-s", help="EM zero: the first seconds, joint at 0 deg.")] = 0.5,
+    zero_s: Annotated[float, typer.Option("--zero-s", help="EM zero: the first seconds, joint at 0 deg (a session: "
+                                          "its rest hold).")] = 0.5,
     max_lag_s: Annotated[float, typer.Option("--max-lag-s", help="Largest lag searched, s.")] = 3.0,
     pdf: PdfOpt = False,
     overwrite: OverwriteOpt = False,
@@ -104,7 +131,14 @@ def analyze_continuous_cmd(
     a poor correlation or when another lag fits almost as well), and the errors after alignment, at rest and
     in motion."""
     tools, axis = _em_args(em_tools, em_axis)
-    res = workflows.continuous_report(vision, em, out_dir, tools, axis, zero_s, max_lag_s, pdf, overwrite)
+    _files_or_session(session, vision=vision, em=em)
+    if session is not None:
+        out_dir = out_dir or session / "report"
+        res = workflows.session_continuous_report(session, out_dir, pdf, overwrite, em_tools=tools, em_axis=axis,
+                                                  zero_s=zero_s, max_lag_s=max_lag_s)
+    else:
+        out_dir = out_dir or Path("report")
+        res = workflows.continuous_report(vision, em, out_dir, tools, axis, zero_s, max_lag_s, pdf, overwrite)
     warn(res.notes)
     out.print(f"EM lags vision by {res.lag_s * 1000:+.1f} ms (correlation {res.correlation:.4f}); after alignment "
               f"RMS {res.stats_aligned['rms_error_deg']:.3f} deg, max {res.stats_aligned['abs_max_error_deg']:.3f} "
@@ -113,6 +147,126 @@ def analyze_continuous_cmd(
         if st is not None:
             out.print(f"  {name:<10} RMS {st['rms_error_deg']:.3f} deg, max {st['abs_max_error_deg']:.3f} deg "
                       f"(n {st['n']})")
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    from ..io.sources import parse_resolution
+
+    try:
+        res = parse_resolution(text)
+    except ConfigError:
+        res = None
+    if res is None or not (64 <= res[0] <= 4096 and 48 <= res[1] <= 4096):
+        raise ConfigError(f"--sim-resolution wants WIDTHxHEIGHT between 64x48 and 4096x4096, not {text!r}")
+    return res
+
+
+SessionOutOpt = Annotated[Path, typer.Option("--out", help="Session folder: session.toml, vision.csv, em.csv, "
+                                             "commands.csv, protocol.csv.")]
+SimOpt = Annotated[bool, typer.Option("--sim", help="The simulated rig: rendered camera, simulated EM sensor, a "
+                                      "joint built unlike the derived model, with hysteresis (simulated time).")]
+SourceOpt = Annotated[str, typer.Option("--source", help="Camera index of the lab's camera.")]
+CameraFileOpt = Annotated[Path | None, typer.Option("--camera", help="Camera file of the lab's camera.")]
+JointFileOpt = Annotated[Path | None, typer.Option("--joint", help="Joint file (from 'zero', 'hinge').")]
+TendonFileOpt = Annotated[Path | None, typer.Option("--tendon", help="Derived tendon model (TOML): the servo "
+                                                    "commands and the safe position.")]
+ServosOpt = Annotated[Path | None, typer.Option("--servos", help="Servo file (TOML): the Phidget channels of motor1 "
+                                                "and motor2.")]
+SerialOpt = Annotated[str | None, typer.Option("--serial-port", help="The Aurora's serial port.")]
+NoEmOpt = Annotated[bool, typer.Option("--no-em", help="No EM sensor.")]
+SimResOpt = Annotated[str, typer.Option("--sim-resolution", help="--sim: the camera's WIDTHxHEIGHT.")]
+SimSupersampleOpt = Annotated[int, typer.Option("--sim-supersample", help="--sim: subsamples per pixel and axis of "
+                                                "the renderer (1: fastest).", min=1, max=8)]
+
+
+def _lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None, tendon: Path | None,
+                 calibrated: Path | None, servos: Path | None, serial_port: str | None, no_em: bool,
+                 sim_resolution: str, seed: int, supersample: int) -> workflows.LabOptions:
+    return workflows.LabOptions(sim, source, camera, joint, tendon, calibrated, servos, serial_port, not no_em,
+                                _resolution(sim_resolution), seed, sim_supersample=supersample)
+
+
+def _session_printed(res: object, out_dir: Path, kind: str) -> None:
+    warn(res.notes)
+    out.print(f"{res.holds} holds, {res.frames} frames, {res.em_samples} EM samples -> {out_dir}; analyse with: "
+              f"jointvision analyze {kind} {out_dir}")
+
+
+@experiment_app.command("discrete")
+@cli_errors
+def experiment_discrete_cmd(
+    out_dir: SessionOutOpt,
+    sim: SimOpt = False,
+    source: SourceOpt = "0",
+    camera: CameraFileOpt = None,
+    joint: JointFileOpt = None,
+    tendon: TendonFileOpt = None,
+    calibrated: Annotated[Path | None, typer.Option("--calibrated", help="Calibrated model (from 'analyze "
+                                                    "discrete') for the pulling motor's commands.")] = None,
+    servos: ServosOpt = None,
+    serial_port: SerialOpt = None,
+    no_em: NoEmOpt = False,
+    step_deg: Annotated[float, typer.Option("--step-deg", help="Angle step of the protocol.")] = 5.0,
+    max_deg: Annotated[float, typer.Option("--max-deg", help="Largest angle of the protocol.")] = 40.0,
+    readings: Annotated[int, typer.Option("--readings", help="Vision readings each hold is kept for.", min=1,
+                                          max=10000)] = 15,
+    settle_s: Annotated[float, typer.Option("--settle-s", help="Wait after each command before the readings.")] = 0.5,
+    max_hold_s: Annotated[float, typer.Option("--max-hold-s", help="Longest hold (a hold short of readings is "
+                                              "warned by 'analyze').")] = 10.0,
+    sim_resolution: SimResOpt = "640x480",
+    sim_supersample: SimSupersampleOpt = 4,
+    seed: SimSeedOpt = 0,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """The discretized-angle experiment: the servos driven through -max..max deg in steps (out and back,
+    through the derived or the calibrated model), each hold kept until --readings vision readings after
+    --settle-s, with the EM sensor recorded beside; the protocol is written with its hold times."""
+    from ..experiments import DiscreteSettings
+
+    check_number(step_deg, "--step-deg", lo=0.5, hi=90.0)
+    check_number(max_deg, "--max-deg", lo=step_deg, hi=90.0)
+    check_number(settle_s, "--settle-s", lo=0.0, hi=60.0)
+    check_number(max_hold_s, "--max-hold-s", lo=0.1, hi=3600.0)
+    opts = _lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
+                        seed, sim_supersample)
+    res = workflows.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
+                                                                           max_hold_s), overwrite)
+    _session_printed(res, out_dir, "discrete")
+
+
+@experiment_app.command("continuous")
+@cli_errors
+def experiment_continuous_cmd(
+    out_dir: SessionOutOpt,
+    sim: SimOpt = False,
+    source: SourceOpt = "0",
+    camera: CameraFileOpt = None,
+    joint: JointFileOpt = None,
+    tendon: TendonFileOpt = None,
+    servos: ServosOpt = None,
+    serial_port: SerialOpt = None,
+    no_em: NoEmOpt = False,
+    amplitude_deg: Annotated[float, typer.Option("--amplitude-deg", help="Largest angle of the sweep.")] = 40.0,
+    period_s: Annotated[float, typer.Option("--period-s", help="Length of one cycle of the sweep, s.")] = 8.0,
+    cycles: Annotated[int, typer.Option("--cycles", help="Cycles of the sweep.", min=1, max=100)] = 2,
+    rest_s: Annotated[float, typer.Option("--rest-s", help="Rest at 0 deg before and after (the EM's zero).")] = 1.5,
+    sim_resolution: SimResOpt = "640x480",
+    sim_supersample: SimSupersampleOpt = 4,
+    seed: SimSeedOpt = 0,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """The servo sweep: a rest at 0 deg, --cycles sine cycles through +-amplitude (both servos commanded through
+    the derived model at every frame), a rest at 0 deg; vision and EM recorded on one clock."""
+    from ..experiments import ContinuousSettings
+
+    check_number(amplitude_deg, "--amplitude-deg", lo=1.0, hi=90.0)
+    check_number(period_s, "--period-s", lo=0.5, hi=3600.0)
+    check_number(rest_s, "--rest-s", lo=0.6, hi=600.0)
+    opts = _lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
+                        sim_supersample)
+    res = workflows.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
+                                                                               rest_s), overwrite)
+    _session_printed(res, out_dir, "continuous")
 
 
 @simulate_app.command("discrete")
@@ -162,7 +316,9 @@ def record_em_cmd(
     rate_hz: Annotated[float, typer.Option("--rate-hz", help="Samples per second.")] = 40.0,
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Record an NDI Aurora (via scikit-surgerynditracker) into the EM log that 'analyze' reads."""
+    """Record an NDI Aurora (via scikit-surgerynditracker) into the EM log that 'analyze' reads: each sample
+    stamped from the device's frame number on the host's monotonic clock (s since the start)."""
+    from ..devices.clock import HostClock
     from ..devices.ndi import AuroraTracker, record_em
 
     check_number(duration_s, "--duration-s", lo=0.0, lo_open=True, hi=24 * 3600.0)
@@ -171,8 +327,9 @@ def record_em_cmd(
     outputs.add(out_path)
     outputs.check()
     tracker = AuroraTracker(serial_port)
+    clock = HostClock()  # t_s: s since the start, from the device's frame numbers
     try:
-        n = record_em(tracker, out_path, duration_s, rate_hz)
+        n = record_em(tracker, out_path, duration_s, rate_hz, now=clock.now)
     finally:
         tracker.close()
     out.print(f"{n} samples -> {out_path}")

@@ -167,3 +167,47 @@ def read_angles_csv(path: str | Path) -> list[dict[str, str]]:
     """Read a CSV written by CsvSink (rows as dicts of strings)."""
     with Path(path).open(newline="", encoding="utf-8") as fh:
         return list(csv.DictReader(fh))
+
+
+class RowLog:
+    """A CSV of named columns written as it goes: the header at once, then each row whole with one system call
+    (numbers with ``digits`` significant figures; None and NaN empty), so that a crash leaves every complete
+    row. For the session logs of an experiment (commands, protocol)."""
+
+    def __init__(self, path: str | Path, columns: list[str], digits: int = 9) -> None:
+        self.path = Path(path)
+        self.columns = list(columns)
+        self.digits = digits
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as exc:
+            raise ConfigError(f"cannot write {self.path}: {exc.strerror}") from None
+        self._emit(self.columns)
+
+    def _cell(self, v: object) -> str:
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return ""
+        if isinstance(v, float):
+            return f"{v:.{self.digits}g}"
+        return str(v)
+
+    def _emit(self, values: list[str]) -> None:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(values)
+        data = buf.getvalue().encode("utf-8")
+        try:
+            written = os.write(self._fd, data)
+            while written < len(data):
+                written += os.write(self._fd, data[written:])
+        except OSError as exc:
+            raise ConfigError(f"cannot write {self.path}: {exc.strerror}") from None
+
+    def write(self, row: dict[str, object]) -> None:
+        self._emit([self._cell(row.get(c)) for c in self.columns])
+
+    def close(self) -> None:
+        try:
+            os.close(self._fd)
+        except OSError:
+            pass

@@ -379,13 +379,20 @@ def check_lag(lag: LagResult, notes: list[str]) -> None:
 
 def analyze_continuous(vision_path: Path, em_path: Path, em_tools: tuple[str, str] = ("1", "2"),
                        em_axis: np.ndarray | None = None, zero_s: float = 0.5, max_lag_s: float = 3.0,
-                       rest_deg_s: float = REST_DEG_S) -> ContinuousResult:
+                       rest_deg_s: float = REST_DEG_S, zero_window_s: tuple[float, float] | None = None,
+                       ) -> ContinuousResult:
     """Vision and EM on one time base: the lag of EM behind vision (an estimated EM axis gets its sign at the
-    best lag), and the errors before and after it, at rest and in motion."""
+    best lag), and the errors before and after it, at rest and in motion. The EM zero: the samples of
+    ``zero_window_s`` (a rest hold at 0 deg on the EM clock), else the first ``zero_s`` seconds."""
     tv, av = read_vision(vision_path)
     rec = read_em_csv(em_path)
     t0 = np.nanmin(rec.t_s)
-    mask = rec.t_s < t0 + zero_s
+    if zero_window_s is not None:
+        mask = (rec.t_s >= zero_window_s[0]) & (rec.t_s < zero_window_s[1])
+        if not mask.any():
+            raise ConfigError("the EM recording has no sample in the rest hold at 0 deg: do the clocks match?")
+    else:
+        mask = rec.t_s < t0 + zero_s
     em = em_joint_angles(rec, *em_tools, axis=em_axis, zero_mask=mask)
     lag = estimate_lag(tv, av, em.t_s, em.angle_deg, max_lag_s=max_lag_s, signed=True)
     notes: list[str] = []

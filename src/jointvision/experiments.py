@@ -1,0 +1,457 @@
+"""Lab runs: the reference work's experiments driven end to end on one clock, into one session folder.
+
+``jointvision experiment discrete|continuous --out SESSION/`` commands the servos, tracks the camera and
+records the EM sensor, every recorder stamping with the same monotonic host clock (``devices.clock``):
+
+* ``session.toml``: devices, settings, versions, the camera, joint and tendon files used, the wall time at the
+  start, and how the run ended (written at the start, updated at the end);
+* ``vision.csv``: the track CSV of every frame (``t_s`` on the session clock), row by row;
+* ``em.csv``: the EM log, one row per tool and sample, ``t_s`` from the device's frame numbers;
+* ``commands.csv``: every servo command (``t_s, step, motor, servo_deg, target_deg``);
+* ``protocol.csv``: one row per hold as it ends (the discrete protocol, with its hold times), or the rest
+  holds of the continuous sweep.
+
+A device that fails mid-run (unplugged) stops the run: the servos are sent to their safe position (the
+tendons just taut at 0 deg), every file is closed at its last complete row, ``session.toml`` says where the
+run stopped, and a DeviceError (or SourceError) names the device.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from .camera.model import CameraModel
+from .devices.ndi import EmLog, ReferenceTracker
+from .devices.servo import ServoDriver
+from .errors import ConfigError, DeviceError, JointVisionError, SourceError
+from .files import Outputs, write_text_atomic
+from .io.sinks import CsvSink, RowLog
+from .io.sources import Frame
+from .joint.model import JointModel
+from .pipeline import Tracker, row_for
+from .tendon.actuation import actuation_sequence
+from .tendon.fit import CalibratedModel
+from .tendon.model import TendonJoint
+
+SESSION_FILES = ("session.toml", "vision.csv", "em.csv", "commands.csv", "protocol.csv")
+COMMAND_COLUMNS = ["t_s", "step", "motor", "servo_deg", "target_deg"]
+PROTOCOL_COLUMNS = ["step", "target_deg", "motor", "direction", "servo1_deg", "servo2_deg", "dl1_mm", "dl2_mm",
+                    "dl_mm", "t_start_s", "t_end_s", "svg"]
+SESSION_FORMAT = "jointvision.session"
+
+
+@dataclass(frozen=True)
+class DiscreteSettings:
+    """The discretized protocol: 0 -> +max -> 0 -> -max -> 0 in ``step_deg`` steps (out and back); each hold
+    waits ``settle_s`` after its command, then lasts until ``readings`` vision readings (at most
+    ``max_hold_s``)."""
+
+    step_deg: float = 5.0
+    max_deg: float = 40.0
+    readings: int = 15
+    settle_s: float = 0.5
+    max_hold_s: float = 10.0
+
+    def targets(self) -> list[float]:
+        from .sim.experiment import discretized_protocol
+
+        return discretized_protocol(self.step_deg, self.max_deg)
+
+
+@dataclass(frozen=True)
+class ContinuousSettings:
+    """The servo sweep: ``rest_s`` at 0 deg (the EM's zero), ``cycles`` sine cycles of ``period_s`` through
+    +-``amplitude_deg`` (both servos commanded through the model at every frame), ``rest_s`` at 0 deg."""
+
+    amplitude_deg: float = 40.0
+    period_s: float = 8.0
+    cycles: int = 2
+    rest_s: float = 1.5
+    settle_s: float = 0.5
+
+
+@dataclass
+class Rig:
+    """The devices of a run on one clock: ``now`` (s, monotonic), ``sleep`` and ``wall_start_iso`` of
+    ``clock``; ``frames``: the camera's frames (``Frame.arrival_s`` on ``now``); ``tracker`` may be None (no
+    EM sensor); ``derived``: the tendon model commands come from (``calibrated`` replaces the pulling motor's
+    command where given); ``joint`` and ``camera``: what the vision pipeline tracks with; ``describe``: the
+    devices as session.toml records them; ``files``: the input files used."""
+
+    clock: Any
+    servos: ServoDriver
+    frames: Iterator[Frame]
+    tracker: ReferenceTracker | None
+    derived: TendonJoint
+    joint: JointModel
+    camera: CameraModel
+    calibrated: CalibratedModel | None = None
+    describe: dict[str, Any] = field(default_factory=dict)
+    files: dict[str, str] = field(default_factory=dict)
+    extra_columns: Sequence[str] = ()
+    close: Callable[[], None] = lambda: None
+    next_frame_s: Callable[[], float] | None = None  # a simulated camera: when its next frame comes
+
+    @property
+    def safe_deg(self) -> tuple[float, float]:
+        """Where the servos go when a run ends or stops: the tendons just taut at 0 deg."""
+        return self.derived.servo_deg(0.0)
+
+
+@dataclass
+class SessionResult:
+    out_dir: Path
+    holds: int
+    frames: int
+    em_samples: int
+    notes: list[str] = field(default_factory=list)
+
+
+class EmRecorder:
+    """Records the tracker into ``em.csv`` on a thread of its own (the tracker's reads block for its frame
+    rate); an error of the device is kept in ``error`` for the run to see, the rows so far stay. On a
+    virtual clock (a simulated run in simulated time) there is no thread: ``pump(until_s)`` reads every frame
+    ready by then, each at its time."""
+
+    def __init__(self, tracker: ReferenceTracker, path: Path, now: Callable[[], float],
+                 sleep: Callable[[float], None] | None = None) -> None:
+        self.tracker, self.now, self.sleep = tracker, now, sleep
+        self.log = EmLog(path)
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        if self.sleep is None:
+            self._thread = threading.Thread(target=self._run, name="em-recorder", daemon=True)
+            self._thread.start()
+
+    def pump(self, until_s: float) -> None:
+        """Virtual clock: read the frames ready by ``until_s``, advancing the clock to each."""
+        if self.sleep is None:
+            return
+        ready = getattr(self.tracker, "next_ready_s", None)
+        while ready is not None and ready() <= until_s:
+            self.sleep(ready() - self.now())
+            self.log.write(self.tracker.get_frame(), self.now())
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                data = self.tracker.get_frame()
+                self.log.write(data, self.now())
+        except JointVisionError as exc:
+            self.error = exc
+        except Exception as exc:  # noqa: BLE001 - a driver's own exception: the run stops on it all the same
+            self.error = DeviceError(f"the EM tracker failed: {exc}")
+
+    def check(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.log.close()
+
+
+def session_outputs(out_dir: Path, inputs: Sequence[Path | None], overwrite: bool,
+                    extra: Sequence[str] = ()) -> None:
+    """The session's files, checked before any device is touched (never an input; existing ones only with
+    ``overwrite``)."""
+    outputs = Outputs([p for p in inputs if p is not None], overwrite)
+    for n in (*SESSION_FILES, *extra):
+        outputs.add(out_dir / n)
+    outputs.check()
+
+
+def _versions() -> dict[str, str]:
+    import cv2
+    import numpy as np
+
+    from . import __version__
+
+    return {"jointvision": __version__, "python": platform.python_version(), "numpy": np.__version__,
+            "opencv": cv2.__version__, "platform": platform.platform()}
+
+
+class _Session:
+    """The open files of a run and the steps every kind of run shares."""
+
+    def __init__(self, kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any]) -> None:
+        self.kind, self.rig, self.out_dir = kind, rig, Path(out_dir)
+        self.now = rig.clock.now
+        self.doc: dict[str, Any] = {
+            "format": SESSION_FORMAT, "version": 1, "kind": kind,
+            "clock": {"what": "host monotonic clock, s since the session started",
+                      "wall_start": rig.clock.wall_start_iso()},
+            "devices": rig.describe, "settings": settings, "files": rig.files, "versions": _versions(),
+            "result": {"status": "running"},
+        }
+        self.write_session()
+        self.vision = CsvSink(self.out_dir / "vision.csv", list(rig.extra_columns))
+        self.commands = RowLog(self.out_dir / "commands.csv", COMMAND_COLUMNS)
+        self.protocol = RowLog(self.out_dir / "protocol.csv", PROTOCOL_COLUMNS)
+        virtual = getattr(rig.clock, "virtual", False)
+        self.em = (EmRecorder(rig.tracker, self.out_dir / "em.csv", self.now, rig.clock.sleep if virtual else None)
+                   if rig.tracker is not None else None)
+        if self.em is None:
+            RowLog(self.out_dir / "em.csv", ["t_s", "frame", "port", "q0", "qx", "qy", "qz", "x_mm", "y_mm",
+                                             "z_mm", "quality"]).close()
+        self.tracker = Tracker(rig.joint, rig.camera, watch_axis=False)
+        self.frames = 0
+        self.holds = 0
+        self.step = 0
+
+    def write_session(self) -> None:
+        write_text_atomic(self.out_dir / "session.toml", tomli_w.dumps(_clean(self.doc)))
+
+    def start(self) -> None:
+        if self.em is not None:
+            self.em.start()
+
+    def command(self, s1: float, s2: float, target_deg: float) -> None:
+        for motor, deg in ((1, s1), (2, s2)):
+            self.rig.servos.set_target_deg(motor, deg)
+            self.commands.write({"t_s": self.now(), "step": self.step, "motor": motor, "servo_deg": float(deg),
+                                 "target_deg": float(target_deg)})
+
+    def frame(self) -> tuple[Frame, float | None]:
+        """The next camera frame, tracked and written; returns it with its angle (None when it has none)."""
+        if self.em is not None:
+            self.em.check()
+            if self.rig.next_frame_s is not None:
+                self.em.pump(self.rig.next_frame_s())
+        try:
+            frame = next(self.rig.frames)
+        except StopIteration:
+            raise SourceError("the camera stopped delivering frames") from None
+        if frame.image is None and "stopped delivering" in frame.error:
+            raise SourceError(frame.error)
+        frame = replace(frame, t_s=frame.arrival_s)  # the session clock
+        t0 = time.perf_counter()
+        est = self.tracker.process(frame.image, frame.t_s) if frame.image is not None else None
+        row = row_for(frame, est, (time.perf_counter() - t0) * 1e3, self.rig.joint, self.now())
+        self.vision.write(row)
+        self.frames += 1
+        return frame, row.angle_deg
+
+    def wait(self, seconds: float) -> None:
+        """Track frames for ``seconds`` (the servos settle, the joint rests)."""
+        end = self.now() + seconds
+        while self.now() < end:
+            self.frame()
+
+    def finish(self, error: BaseException | None) -> list[str]:
+        """Servos to the safe position, devices stopped, files closed, session.toml updated; returns notes."""
+        notes = []
+        s1, s2 = self.rig.safe_deg
+        safe_ok = True
+        for motor, deg in ((1, s1), (2, s2)):
+            try:
+                self.rig.servos.set_target_deg(motor, deg)
+                self.commands.write({"t_s": self.now(), "step": "safe", "motor": motor, "servo_deg": deg,
+                                     "target_deg": 0.0})
+            except (JointVisionError, OSError) as exc:
+                safe_ok = False
+                notes.append(f"motor {motor} could not be sent to its safe position {deg:.2f} deg: {exc}")
+        if self.em is not None:
+            self.em.stop()
+        for log in (self.vision, self.commands, self.protocol):
+            log.close()
+        try:
+            self.rig.servos.close()
+        except (JointVisionError, OSError):
+            pass
+        try:
+            self.rig.close()
+        except (JointVisionError, OSError):
+            pass
+        res: dict[str, Any] = {"status": "complete" if error is None else "stopped", "holds": self.holds,
+                               "frames": self.frames, "em_samples": self.em.log.samples if self.em else 0,
+                               "ended_s": self.now(), "servos_safe": safe_ok}
+        if error is not None:
+            res["stopped_at_step"] = self.step
+            res["reason"] = str(error) or type(error).__name__
+        if notes:
+            res["notes"] = notes
+        self.doc["result"] = res
+        self.write_session()
+        return notes
+
+
+def _clean(v: Any) -> Any:
+    """A TOML-able copy: None left out, tuples as lists, NaN as a string."""
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items() if x is not None}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    return v
+
+
+def _run(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
+         body: Callable[[_Session], None]) -> SessionResult:
+    session = _Session(kind, rig, out_dir, settings)
+    error: BaseException | None = None
+    try:
+        session.start()
+        body(session)
+    except (JointVisionError, KeyboardInterrupt) as exc:
+        error = exc
+    except Exception as exc:
+        error = exc
+    notes = session.finish(error)
+    em_samples = session.em.log.samples if session.em else 0
+    if error is not None:
+        if isinstance(error, KeyboardInterrupt):
+            raise error
+        safe = "the servos were sent to their safe position" if not notes else "; ".join(notes)
+        message = (f"the run stopped at step {session.step} ({error}); {safe}; the files in {out_dir} end at their "
+                   "last complete row")
+        if isinstance(error, SourceError):
+            raise SourceError(message) from None
+        if isinstance(error, ConfigError):
+            raise ConfigError(message) from None
+        if isinstance(error, JointVisionError):
+            raise DeviceError(message) from None
+        raise error
+    return SessionResult(Path(out_dir), session.holds, session.frames, em_samples, notes)
+
+
+def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteSettings()) -> SessionResult:
+    """The discretized-angle experiment: the zero hold, then each target of the protocol through the derived
+    (or calibrated) model, each hold kept until ``settings.readings`` vision readings after the settling
+    time; the protocol is written hold by hold with its times."""
+    commands = actuation_sequence(rig.derived, settings.targets(), 0.0, rig.calibrated)  # refused before any move
+
+    def body(s: _Session) -> None:
+        s1, s2 = rig.safe_deg
+        holds = [(0.0, 0, "zero", s1, s2)] + [(c.target_deg, c.motor, c.direction, c.servo1_deg, c.servo2_deg)
+                                             for c in commands]
+        for k, (target, motor, direction, c1, c2) in enumerate(holds):
+            s.step = k
+            s.command(c1, c2, target)
+            s.wait(settings.settle_s)
+            n, t_first, t_last = 0, None, None
+            deadline = s.now() + settings.max_hold_s
+            while n < settings.readings and s.now() < deadline:
+                frame, angle = s.frame()
+                t_first = frame.t_s if t_first is None else t_first
+                if angle is not None:
+                    n += 1
+                    t_last = frame.t_s
+            if t_first is None:
+                continue
+            dl1 = rig.derived.motor1.pulled_mm(c1)
+            dl2 = rig.derived.motor2.pulled_mm(c2)
+            dl = 0.0 if motor == 0 else (dl1 if motor == 1 else dl2)
+            # the hold: from its first frame to its last reading, a margin of 0.1 ms each way for the rounding
+            # of the time stamps in the CSVs (frames are tens of ms apart)
+            end = (t_last if t_last is not None else t_first) + 1e-4
+            s.protocol.write({"step": k, "target_deg": target, "motor": motor, "direction": direction,
+                              "servo1_deg": c1, "servo2_deg": c2, "dl1_mm": dl1, "dl2_mm": dl2, "dl_mm": dl,
+                              "t_start_s": t_first - 1e-4, "t_end_s": end, "svg": ""})
+            s.holds += 1
+
+    doc = {"step_deg": settings.step_deg, "max_deg": settings.max_deg, "readings": settings.readings,
+           "settle_s": settings.settle_s, "max_hold_s": settings.max_hold_s,
+           "model": "calibrated" if rig.calibrated is not None else "derived"}
+    return _run("discrete", rig, out_dir, doc, body)
+
+
+def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = ContinuousSettings()) -> SessionResult:
+    """The servo sweep: a rest at 0 deg (the protocol's zero hold: the EM's zero), the sweep through
+    +-amplitude (both servos commanded through the derived model at every frame), a rest at 0 deg."""
+    from .sim.lab import sweep_deg
+
+    rig.derived.servo_deg(settings.amplitude_deg)  # refused before any move
+    rig.derived.servo_deg(-settings.amplitude_deg)
+
+    def rest(s: _Session, step: int) -> None:
+        s.step = step
+        s1, s2 = rig.safe_deg
+        s.command(s1, s2, 0.0)
+        s.wait(settings.settle_s)
+        t0 = s.now()
+        s.wait(max(settings.rest_s - settings.settle_s, 0.1))
+        s.protocol.write({"step": step, "target_deg": 0.0, "motor": 0, "direction": "zero", "servo1_deg": s1,
+                          "servo2_deg": s2, "dl1_mm": 0.0, "dl2_mm": 0.0, "dl_mm": 0.0, "t_start_s": t0,
+                          "t_end_s": s.now(), "svg": ""})
+        s.holds += 1
+
+    def body(s: _Session) -> None:
+        rest(s, 0)
+        s.step = 1
+        t0 = s.now()
+        while (t := s.now() - t0) < settings.cycles * settings.period_s:
+            target = sweep_deg(t, settings.amplitude_deg, settings.period_s, settings.cycles)
+            s.command(*rig.derived.servo_deg(target), target)
+            s.frame()
+        rest(s, 2)
+
+    doc = {"amplitude_deg": settings.amplitude_deg, "period_s": settings.period_s, "cycles": settings.cycles,
+           "rest_s": settings.rest_s, "settle_s": settings.settle_s,
+           "servo_travel_deg": _travel(rig.derived, settings.amplitude_deg)}
+    return _run("continuous", rig, out_dir, doc, body)
+
+
+def _travel(joint: TendonJoint, amplitude_deg: float) -> list[float]:
+    hi, lo = joint.servo_deg(amplitude_deg), joint.servo_deg(-amplitude_deg)
+    return [abs(hi[0] - lo[0]), abs(hi[1] - lo[1])]
+
+
+# ------------------------------------------------------------------------------------------ session folders
+@dataclass(frozen=True)
+class SessionFiles:
+    """What ``analyze discrete|continuous SESSION/`` reads from a session folder."""
+
+    kind: str
+    protocol: Path
+    vision: Path
+    em: Path | None
+    tendon: Path | None
+    readings: int | None
+    session: Path
+
+
+def read_session(folder: str | Path) -> SessionFiles:
+    """The files of a session folder written by 'jointvision experiment' (ConfigError naming what is wrong)."""
+    from .files import Fields, read_toml
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ConfigError(f"session folder {folder} does not exist")
+    path = folder / "session.toml"
+    f = Fields(read_toml(path, "session file", hint=": not a folder written by 'jointvision experiment'"), path)
+    if f.data.get("format") != SESSION_FORMAT:
+        raise ConfigError(f"{f.name('format')} must be {SESSION_FORMAT!r}: not a session of 'jointvision experiment'")
+    kind = f.string("kind", choices=("discrete", "continuous"))
+    files = f.table("files")
+    tendon = files.string("tendon", "")
+    em = folder / "em.csv"
+    readings = f.table("settings").integer("readings", None, lo=1)
+    tendon_path = None
+    if tendon:
+        tendon_path = Path(tendon) if Path(tendon).is_absolute() else folder / tendon
+    return SessionFiles(kind, folder / "protocol.csv", folder / "vision.csv", em if _has_rows(em) else None,
+                        tendon_path, readings, path)
+
+
+def _has_rows(path: Path) -> bool:
+    try:
+        with path.open(encoding="utf-8", errors="replace") as fh:
+            return bool(fh.readline()) and bool(fh.readline())
+    except OSError:
+        return False
