@@ -119,8 +119,8 @@ class SessionResult:
 class EmRecorder:
     """Records the tracker into ``em.csv`` on a thread of its own (the tracker's reads block for its frame
     rate); an error of the device is kept in ``error`` for the run to see, the rows so far stay. On a
-    virtual clock (a simulated run in simulated time) there is no thread: ``pump(until_s)`` reads every frame
-    ready by then, each at its time."""
+    virtual clock (a simulated run in simulated time) there is no thread: the run calls ``read_one`` when
+    ``next_ready_s`` comes, in turn with its other events."""
 
     def __init__(self, tracker: ReferenceTracker, path: Path, now: Callable[[], float],
                  sleep: Callable[[float], None] | None = None) -> None:
@@ -135,14 +135,15 @@ class EmRecorder:
             self._thread = threading.Thread(target=self._run, name="em-recorder", daemon=True)
             self._thread.start()
 
-    def pump(self, until_s: float) -> None:
-        """Virtual clock: read the frames ready by ``until_s``, advancing the clock to each."""
-        if self.sleep is None:
-            return
+    def next_ready_s(self) -> float:
+        """Virtual clock: when the tracker's next frame is ready (inf without a virtual clock)."""
         ready = getattr(self.tracker, "next_ready_s", None)
-        while ready is not None and ready() <= until_s:
-            self.sleep(ready() - self.now())
-            self.log.write(self.tracker.get_frame(), self.now())
+        return ready() if self.sleep is not None and ready is not None else math.inf
+
+    def read_one(self) -> None:
+        """Virtual clock: read the next frame at its time."""
+        self.sleep(self.next_ready_s() - self.now())
+        self.log.write(self.tracker.get_frame(), self.now())
 
     def _run(self) -> None:
         try:
@@ -212,6 +213,11 @@ class _Session:
         self.frames = 0
         self.holds = 0
         self.step = 0
+        # commands sent on a clock of their own (the continuous sweep): in simulated time at tick_hz between
+        # camera frames, on a live rig at every frame
+        self.ticker: Callable[[float], None] | None = None
+        self.tick_hz = 100.0
+        self.next_tick_s = 0.0
 
     def write_session(self) -> None:
         write_text_atomic(self.out_dir / "session.toml", tomli_w.dumps(_clean(self.doc)))
@@ -230,8 +236,10 @@ class _Session:
         """The next camera frame, tracked and written; returns it with its angle (None when it has none)."""
         if self.em is not None:
             self.em.check()
-            if self.rig.next_frame_s is not None:
-                self.em.pump(self.rig.next_frame_s())
+        if self.rig.next_frame_s is not None:
+            self.advance(self.rig.next_frame_s())
+        elif self.ticker is not None:
+            self.ticker(self.now())
         try:
             frame = next(self.rig.frames)
         except StopIteration:
@@ -245,6 +253,21 @@ class _Session:
         self.vision.write(row)
         self.frames += 1
         return frame, row.angle_deg
+
+    def advance(self, until_s: float) -> None:
+        """Simulated time: the events due before ``until_s`` in their order: the EM sensor's frames and the
+        ticks of ``ticker`` (commands sent at ``tick_hz`` between camera frames)."""
+        while True:
+            t_em = self.em.next_ready_s() if self.em is not None else math.inf
+            t_tick = self.next_tick_s if self.ticker is not None else math.inf
+            if min(t_em, t_tick) > until_s:
+                return
+            if t_tick <= t_em:
+                self.rig.clock.sleep(t_tick - self.now())
+                self.ticker(self.now())
+                self.next_tick_s = t_tick + 1.0 / self.tick_hz
+            else:
+                self.em.read_one()
 
     def wait(self, seconds: float) -> None:
         """Track frames for ``seconds`` (the servos settle, the joint rests)."""
@@ -373,7 +396,8 @@ def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteS
 
 def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = ContinuousSettings()) -> SessionResult:
     """The servo sweep: a rest at 0 deg (the protocol's zero hold: the EM's zero), the sweep through
-    +-amplitude (both servos commanded through the derived model at every frame), a rest at 0 deg."""
+    +-amplitude (both servos commanded through the derived model at every frame of a live rig, at 100 Hz in
+    simulated time), a rest at 0 deg."""
     from .sim.lab import sweep_deg
 
     rig.derived.servo_deg(settings.amplitude_deg)  # refused before any move
@@ -395,10 +419,15 @@ def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = Conti
         rest(s, 0)
         s.step = 1
         t0 = s.now()
-        while (t := s.now() - t0) < settings.cycles * settings.period_s:
-            target = sweep_deg(t, settings.amplitude_deg, settings.period_s, settings.cycles)
+
+        def tick(t: float) -> None:
+            target = sweep_deg(t - t0, settings.amplitude_deg, settings.period_s, settings.cycles)
             s.command(*rig.derived.servo_deg(target), target)
+
+        s.ticker, s.next_tick_s = tick, t0
+        while s.now() - t0 < settings.cycles * settings.period_s:
             s.frame()
+        s.ticker = None
         rest(s, 2)
 
     doc = {"amplitude_deg": settings.amplitude_deg, "period_s": settings.period_s, "cycles": settings.cycles,

@@ -733,6 +733,7 @@ class LabOptions:
     sim_faults: dict[str, Any] = field(default_factory=dict)
     simulated_time: bool = True
     sim_supersample: int = 4
+    sim_fps: float = 30.0
 
 
 def _sim_rig(out_dir: Path, opts: LabOptions) -> Any:
@@ -747,7 +748,8 @@ def _sim_rig(out_dir: Path, opts: LabOptions) -> Any:
 
     # the markers as large in the image (about 55 px) at any resolution
     view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
-    lab = sim_lab(clock.now, clock.sleep, view, seed=opts.seed, virtual=opts.simulated_time, **opts.sim_faults)
+    lab = sim_lab(clock.now, clock.sleep, view, opts.sim_fps, seed=opts.seed, virtual=opts.simulated_time,
+                  **opts.sim_faults)
     zero_frames = [lab.camera.read() for _ in range(8)]
     model = calibrate_joint(JointModel(axis=tuple(lab.camera.geometry.hinge_axis)), lab.camera.camera,
                             zero_frames).model
