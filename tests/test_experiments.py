@@ -130,3 +130,23 @@ def test_continuous_run_and_its_lag(tmp_path):
     assert abs(float(lag["lag_s"])) < 0.005  # one clock: no lag
     stats = {s["alignment"]: s for s in _rows(out / "report" / "errors.csv")}
     assert float(stats["after the lag"]["rms_error_deg"]) < 1.0 and "after the lag, at rest" in stats
+
+
+def test_taut_finds_where_each_tendon_becomes_taut(tmp_path):
+    from dataclasses import replace
+
+    from jointvision.experiments import TautSettings
+    from jointvision.sim.experiment import DESIGNED
+    from jointvision.tendon.model import load_tendon_joint, save_tendon_joint
+
+    # the file's guesses are off; the simulated joint's tendons are just taut at servo 90 deg
+    path = tmp_path / "tendon.toml"
+    save_tendon_joint(replace(DESIGNED, motor1=replace(DESIGNED.motor1, taut_deg=88.0),
+                              motor2=replace(DESIGNED.motor2, taut_deg=91.0)), path)
+    res = workflows.taut(path, workflows.LabOptions(**SMALL),
+                         TautSettings(slack_deg=4.0, step_deg=1.0, readings=3, settle_s=0.1))
+    joint = load_tendon_joint(path)
+    # found to 0.01 and 0.07 deg; the plant's friction play is 0.25 deg of servo each way
+    assert joint.motor1.taut_deg == pytest.approx(90.0, abs=0.25)
+    assert joint.motor2.taut_deg == pytest.approx(90.0, abs=0.25)
+    assert [r.motor for r in res] == [1, 2] and joint.geometry == DESIGNED.geometry

@@ -27,12 +27,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import tomli_w
 
 from .camera.model import CameraModel
 from .devices.ndi import EmLog, ReferenceTracker
 from .devices.servo import ServoDriver
-from .errors import ConfigError, DeviceError, JointVisionError, SourceError
+from .errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
 from .files import Outputs, write_text_atomic
 from .io.sinks import CsvSink, RowLog
 from .io.sources import Frame
@@ -484,3 +485,121 @@ def _has_rows(path: Path) -> bool:
             return bool(fh.readline()) and bool(fh.readline())
     except OSError:
         return False
+
+
+# ------------------------------------------------------------------------------------------------------ taut
+@dataclass(frozen=True)
+class TautSettings:
+    """'jointvision taut': each motor in turn, both tendons first paid out ``slack_deg`` below their current
+    ``taut_deg``; then the motor's servo is stepped by ``step_deg`` (each step ``settle_s``, then the median of
+    ``readings`` vision angles) until the angle has moved ``threshold_deg`` from where it rested, at most
+    ``max_travel_deg`` past its current ``taut_deg``."""
+
+    slack_deg: float = 15.0
+    step_deg: float = 0.5
+    readings: int = 5
+    settle_s: float = 0.3
+    threshold_deg: float = 0.4
+    max_travel_deg: float = 30.0
+
+
+@dataclass(frozen=True)
+class TautResult:
+    """One motor: the servo angle at which its tendon became taut at 0 deg (deg), from ``steps`` steps; the
+    angle the joint rested at (deg) and where the search ended (deg)."""
+
+    motor: int
+    taut_deg: float
+    rest_deg: float
+    last_deg: float
+    steps: int
+
+
+def _median_angle(tracker: Tracker, frames: Iterator[Frame], readings: int, max_frames: int = 200) -> float:
+    vals: list[float] = []
+    for _ in range(max_frames):
+        try:
+            frame = next(frames)
+        except StopIteration:
+            raise SourceError("the camera stopped delivering frames") from None
+        if frame.image is None:
+            if "stopped delivering" in frame.error:
+                raise SourceError(frame.error)
+            continue
+        est = tracker.process(frame.image, frame.arrival_s)
+        if est.has_angle:
+            vals.append(est.angle_deg)
+            if len(vals) >= readings:
+                break
+    if not vals:
+        raise MeasurementError("the camera shows the joint's markers in no frame: no angle to watch")
+    return float(np.median(vals))
+
+
+def _taut_change_mm(joint: TendonJoint, motor: int, angle_deg: float) -> float:
+    """The tendon change r (servo - taut) of ``motor`` that makes its tendon just taut at ``angle_deg``."""
+    from .tendon.model import f_inverse_mm, g_inverse_mm
+
+    a = min(abs(float(angle_deg)), joint.geometry.max_angle_deg)
+    inside = (motor == 1 and angle_deg < 0) or (motor == 2 and angle_deg > 0)
+    return float(f_inverse_mm(joint.geometry, a)) if inside else -float(g_inverse_mm(joint.geometry, a))
+
+
+def run_taut(rig: Rig, settings: TautSettings = TautSettings()) -> list[TautResult]:
+    """Find, per motor, the servo angle at which its tendon becomes taut with the joint at 0 deg: step the servo
+    in (the other tendon slack) until the vision angle starts to move; the taut angle is where the line through
+    the first steps that moved meets the resting angle, moved to 0 deg through the model when the joint rested
+    off 0 (left there by the other motor's search). The servos end (or, on a failure, stop) paid out."""
+    tracker = Tracker(rig.joint, rig.camera, watch_axis=False)
+    taut = {1: rig.derived.motor1.taut_deg, 2: rig.derived.motor2.taut_deg}
+    slack = {m: taut[m] - settings.slack_deg for m in (1, 2)}
+    out = []
+
+    def go(motor: int, deg: float) -> None:
+        rig.servos.set_target_deg(motor, deg)
+
+    def settle() -> None:
+        end = rig.clock.now() + settings.settle_s
+        while rig.clock.now() < end:
+            next(rig.frames)
+
+    try:
+        for motor in (1, 2):
+            go(1, slack[1])
+            go(2, slack[2])
+            settle()
+            rest = _median_angle(tracker, rig.frames, settings.readings)
+            pos, moved, steps = slack[motor], [], 0
+            while pos < taut[motor] + settings.max_travel_deg and len(moved) < 2:
+                pos += settings.step_deg
+                steps += 1
+                go(motor, pos)
+                settle()
+                angle = _median_angle(tracker, rig.frames, settings.readings)
+                if abs(angle - rest) > settings.threshold_deg or moved:
+                    moved.append((pos, angle))
+            if len(moved) < 2:
+                raise MeasurementError(
+                    f"motor {motor}: the joint did not move up to servo {pos:.1f} deg ({settings.max_travel_deg:g} "
+                    "deg past its taut_deg): is the tendon attached, does the camera see the joint?")
+            (p1, a1), (p2, a2) = moved
+            slope = (a2 - a1) / (p2 - p1)
+            found = p1 - (a1 - rest) / slope if slope != 0 else p1 - settings.step_deg
+            found = min(max(found, p1 - settings.step_deg), p1)  # between the last still step and the first moved
+            # the tendon became taut at the angle the joint rested at (a slack joint stays where it was left):
+            # at 0 deg it is taut where the model says its tendon change differs by that angle's
+            found -= math.degrees(_taut_change_mm(rig.derived, motor, rest) / rig.derived.servo(motor).moment_arm_mm)
+            out.append(TautResult(motor, float(found), rest, pos, steps))
+            go(motor, slack[motor])
+    finally:
+        for motor in (1, 2):
+            try:
+                go(motor, slack[motor])
+            except (JointVisionError, OSError):
+                pass
+        for close in (rig.servos.close, rig.close):
+            try:
+                close()
+            except (JointVisionError, OSError):
+                pass
+    return out

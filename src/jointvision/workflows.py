@@ -736,7 +736,7 @@ class LabOptions:
     sim_fps: float = 30.0
 
 
-def _sim_rig(out_dir: Path, opts: LabOptions) -> Any:
+def _sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
     from .devices.clock import HostClock, ManualClock
     from .experiments import Rig
     from .sim.lab import SimView, sim_lab
@@ -753,8 +753,9 @@ def _sim_rig(out_dir: Path, opts: LabOptions) -> Any:
     zero_frames = [lab.camera.read() for _ in range(8)]
     model = calibrate_joint(JointModel(axis=tuple(lab.camera.geometry.hinge_axis)), lab.camera.camera,
                             zero_frames).model
-    save_joint(model, out_dir / "joint.toml")
-    save_tendon_joint(lab.derived, out_dir / "tendon.toml")
+    if out_dir is not None:
+        save_joint(model, out_dir / "joint.toml")
+        save_tendon_joint(lab.derived, out_dir / "tendon.toml")
     describe = {"camera": {"kind": "simulated", "resolution": [w, h], "fps": lab.camera.fps},
                 "servos": {"kind": "simulated", "velocity_deg_s": lab.servos.velocity_deg_s},
                 "tracker": {"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg},
@@ -831,6 +832,30 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions, settings: Any = None,
     if kind == "discrete":
         return run_discrete(rig, out_dir, settings or DiscreteSettings())
     return run_continuous(rig, out_dir, settings or ContinuousSettings())
+
+
+def taut(tendon: Path, opts: LabOptions, settings: Any = None) -> Any:
+    """'jointvision taut': per motor, the servo angle at which its tendon becomes taut at 0 deg (the servo
+    stepped in until the vision angle starts to move), written to the tendon file's ``taut_deg`` (in place,
+    atomically; the rest of the file kept)."""
+    from dataclasses import replace as _replace
+
+    from .experiments import TautSettings, run_taut
+    from .tendon.model import load_tendon_joint, save_tendon_joint
+
+    outputs = Outputs([opts.camera, opts.joint, opts.servos])
+    outputs.add(tendon, in_place=True)
+    outputs.check()
+    joint = load_tendon_joint(tendon)
+    opts = _replace(opts, tendon=tendon)
+    rig = _sim_rig(None, opts) if opts.sim else _lab_rig(opts)
+    rig.derived = joint
+    results = run_taut(rig, settings or TautSettings())
+    new = {r.motor: r.taut_deg for r in results}
+    joint = _replace(joint, motor1=_replace(joint.motor1, taut_deg=round(new[1], 3)),
+                     motor2=_replace(joint.motor2, taut_deg=round(new[2], 3)))
+    save_tendon_joint(joint, tendon)
+    return results
 
 
 def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: bool = False, overwrite: bool = False,

@@ -184,6 +184,22 @@ class TestContinuous:
         with pytest.raises(MeasurementError, match="edge of the searched range|correlate by|ambiguous"):
             analyze_continuous(tmp_path / "vision.csv", tmp_path / "em.csv", max_lag_s=1.0)
 
+    def test_periodic_motion_beyond_the_range_is_refused(self, tmp_path):
+        # a sine sweep of period 8 s and an EM clock 4 s off: with the sign free, a lag near 0 fits the motion
+        # where both move, but not the rests: refused, never reported
+        def sweep(t):
+            return np.where((t > 1.5) & (t < 17.5), 35 * np.sin(2 * np.pi * (t - 1.5) / 8), 0.0)
+
+        rng = np.random.default_rng(0)
+        tv = np.arange(0, 19, 1 / 30)
+        _write_vision(tmp_path / "vision.csv", tv, sweep(tv) + rng.normal(0, 0.1, tv.size))
+        te = np.arange(0, 23, 1 / 40)
+        _write_em(tmp_path / "em.csv", te, sweep(te - 4.0))
+        with pytest.raises(MeasurementError, match="does not explain|edge|ambiguous|correlate by"):
+            analyze_continuous(tmp_path / "vision.csv", tmp_path / "em.csv")
+        res = analyze_continuous(tmp_path / "vision.csv", tmp_path / "em.csv", max_lag_s=5.0)
+        assert res.lag_s == pytest.approx(4.0, abs=0.01)
+
     def test_another_motion_is_refused(self, tmp_path):
         _continuous(tmp_path, 0.0, em_motion=lambda t: 30 * np.sin(2 * np.pi * np.clip(t - 3, 0, None) / 0.9) ** 3)
         with pytest.raises(MeasurementError, match="correlate by|ambiguous"):

@@ -27,6 +27,7 @@ def register(app: typer.Typer) -> None:
     app.command("record-em")(record_em_cmd)
     app.command(context_settings={"ignore_unknown_options": True})(actuate)
     app.command("measure-lines")(measure_lines)
+    app.command("taut")(taut_cmd)
 
 
 EmOpt = Annotated[Path | None, typer.Option("--em", help="EM recording (NDI export CSV or jointvision EM log).")]
@@ -267,6 +268,44 @@ def experiment_continuous_cmd(
     res = workflows.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
                                                                                rest_s), overwrite)
     _session_printed(res, out_dir, "continuous")
+
+
+@cli_errors
+def taut_cmd(
+    tendon: Annotated[Path, typer.Option("--tendon", help="Tendon file whose taut_deg are measured (updated in "
+                                         "place).")],
+    sim: SimOpt = False,
+    source: SourceOpt = "0",
+    camera: CameraFileOpt = None,
+    joint: JointFileOpt = None,
+    servos: ServosOpt = None,
+    step_deg: Annotated[float, typer.Option("--step-deg", help="Servo step, deg.")] = 0.5,
+    slack_deg: Annotated[float, typer.Option("--slack-deg", help="Start this far paid out below taut_deg.")] = 15.0,
+    readings: Annotated[int, typer.Option("--readings", help="Vision readings per step (median).", min=1,
+                                          max=1000)] = 5,
+    settle_s: Annotated[float, typer.Option("--settle-s", help="Wait after each step.")] = 0.3,
+    threshold_deg: Annotated[float, typer.Option("--threshold-deg", help="Angle change that counts as "
+                                                 "moving.")] = 0.4,
+    sim_resolution: SimResOpt = "640x480",
+    sim_supersample: SimSupersampleOpt = 4,
+    seed: SimSeedOpt = 0,
+) -> None:
+    """Find, per motor, the servo angle at which its tendon becomes taut at 0 deg: both tendons paid out, the
+    motor's servo stepped in until the vision angle starts to move; written to the tendon file's taut_deg."""
+    from ..experiments import TautSettings
+
+    check_number(step_deg, "--step-deg", lo=0.01, hi=10.0)
+    check_number(slack_deg, "--slack-deg", lo=step_deg, hi=90.0)
+    check_number(settle_s, "--settle-s", lo=0.0, hi=60.0)
+    check_number(threshold_deg, "--threshold-deg", lo=0.01, hi=20.0)
+    opts = _lab_options(sim, source, camera, joint, tendon, None, servos, None, True, sim_resolution, seed,
+                        sim_supersample)
+    opts = workflows.LabOptions(**{**vars(opts), "em": False})
+    res = workflows.taut(tendon, opts, TautSettings(slack_deg, step_deg, readings, settle_s, threshold_deg))
+    for r in res:
+        out.print(f"motor {r.motor}: taut at servo {r.taut_deg:.2f} deg (joint resting at {r.rest_deg:+.2f} deg; "
+                  f"{r.steps} steps)")
+    out.print(f"-> {tendon}")
 
 
 @simulate_app.command("discrete")

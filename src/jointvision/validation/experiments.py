@@ -355,6 +355,12 @@ WARN_CORRELATION = 0.95
 AMBIGUITY_RATIO = 3.0
 #: the joint counts as still where the EM angle changes by less than this, deg/s
 REST_DEG_S = 5.0
+#: at the best lag, vision and EM may disagree by more than OUTLIER_SCALE robust spreads (and OUTLIER_MIN_DEG) on
+#: at most OUTLIER_FRACTION of the frames (glitches); more is a misalignment (e.g. a periodic motion whose true
+#: lag lies outside the searched range) and is refused
+OUTLIER_SCALE = 10.0
+OUTLIER_MIN_DEG = 3.0
+OUTLIER_FRACTION = 0.05
 
 
 def check_lag(lag: LagResult, notes: list[str]) -> None:
@@ -403,6 +409,15 @@ def analyze_continuous(vision_path: Path, em_path: Path, em_tools: tuple[str, st
     em_deg = lag.sign * em.angle_deg
     _, _, raw = compare_in_time(tv, av, em.t_s, em_deg, 0.0)
     ref, err, aligned = compare_in_time(tv, av, em.t_s, em_deg, lag.lag_s)
+    e = err[np.isfinite(err)]
+    spread = 1.4826 * float(np.median(np.abs(e - np.median(e))))
+    limit = max(OUTLIER_SCALE * spread, OUTLIER_MIN_DEG)
+    far = float(np.mean(np.abs(e - np.median(e)) > limit))
+    if far > OUTLIER_FRACTION:
+        raise MeasurementError(
+            f"at the best lag ({lag.lag_s:+.3f} s) vision and EM still disagree by more than {limit:.1f} deg on "
+            f"{far:.0%} of the frames: the alignment does not explain the recordings (a periodic motion whose "
+            "lag lies outside the searched range? give a larger --max-lag-s)")
     ok = np.isfinite(em_deg)
     rate = np.full(tv.shape, np.nan)
     if ok.sum() > 2:
