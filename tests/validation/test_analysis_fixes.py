@@ -199,6 +199,11 @@ class TestContinuous:
             analyze_continuous(tmp_path / "vision.csv", tmp_path / "em.csv")
         res = analyze_continuous(tmp_path / "vision.csv", tmp_path / "em.csv", max_lag_s=5.0)
         assert res.lag_s == pytest.approx(4.0, abs=0.01)
+        # the EM recorded as long as vision, its clock 4 s off either way: a lag near 0 fits half the frames
+        for off in (4.0, -4.0):
+            _write_em(tmp_path / "em.csv", np.arange(0, 19, 1 / 40) + off, sweep(np.arange(0, 19, 1 / 40)))
+            with pytest.raises(MeasurementError, match="does not explain|edge|ambiguous|correlate by"):
+                analyze_continuous(tmp_path / "vision.csv", tmp_path / "em.csv")
 
     def test_another_motion_is_refused(self, tmp_path):
         _continuous(tmp_path, 0.0, em_motion=lambda t: 30 * np.sin(2 * np.pi * np.clip(t - 3, 0, None) / 0.9) ** 3)

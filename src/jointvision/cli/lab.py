@@ -54,7 +54,8 @@ def _em_args(em_tools: str, em_axis: str) -> tuple[tuple[str, str], np.ndarray |
 
 
 SessionArg = Annotated[
-    Path | None, typer.Argument(help="Session folder written by 'jointvision experiment' (instead of the files).")
+    Path | None, typer.Argument(metavar="SESSION", help="Session folder written by 'jointvision experiment' "
+                                "(instead of the files).")
 ]
 
 
@@ -257,7 +258,8 @@ def experiment_continuous_cmd(
     overwrite: OverwriteOpt = False,
 ) -> None:
     """The servo sweep: a rest at 0 deg, --cycles sine cycles through +-amplitude (both servos commanded through
-    the derived model at every frame), a rest at 0 deg; vision and EM recorded on one clock."""
+    the derived model at every frame; at 100 Hz with --sim), a rest at 0 deg; vision and EM recorded on one
+    clock."""
     from ..experiments import ContinuousSettings
 
     check_number(amplitude_deg, "--amplitude-deg", lo=1.0, hi=90.0)

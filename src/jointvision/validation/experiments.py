@@ -348,14 +348,16 @@ class ContinuousResult:
     notes: list[str] = field(default_factory=list)
 
 
-#: below this correlation at the best lag the analysis refuses; below WARN_CORRELATION it warns
-MIN_CORRELATION = 0.9
-WARN_CORRELATION = 0.95
+#: below this correlation at the best lag the analysis refuses (vision and EM of one motion correlate by 0.9999 on
+#: the simulator, by 0.999 with 1 deg RMS between them on a 40 deg motion; a periodic motion misaligned by half a
+#: period where one signal rests correlates by 0.93); below WARN_CORRELATION it warns
+MIN_CORRELATION = 0.98
+WARN_CORRELATION = 0.995
 #: the lag is ambiguous when another lag leaves less than this many times the best lag's misfit (1 - c)
 AMBIGUITY_RATIO = 3.0
 #: the joint counts as still where the EM angle changes by less than this, deg/s
 REST_DEG_S = 5.0
-#: at the best lag, vision and EM may disagree by more than OUTLIER_SCALE robust spreads (and OUTLIER_MIN_DEG) on
+#: at the best lag, vision and EM may disagree by more than OUTLIER_SCALE spreads (and OUTLIER_MIN_DEG) on
 #: at most OUTLIER_FRACTION of the frames (glitches); more is a misalignment (e.g. a periodic motion whose true
 #: lag lies outside the searched range) and is refused
 OUTLIER_SCALE = 10.0
@@ -410,7 +412,9 @@ def analyze_continuous(vision_path: Path, em_path: Path, em_tools: tuple[str, st
     _, _, raw = compare_in_time(tv, av, em.t_s, em_deg, 0.0)
     ref, err, aligned = compare_in_time(tv, av, em.t_s, em_deg, lag.lag_s)
     e = err[np.isfinite(err)]
-    spread = 1.4826 * float(np.median(np.abs(e - np.median(e))))
+    # the residual's spread from its best quarter (a Gaussian's |x| has its 25th percentile at 0.3186 sigma): a
+    # misalignment makes most of the residual large, and the usual robust spread with it
+    spread = float(np.percentile(np.abs(e - np.median(e)), 25)) / 0.3186
     limit = max(OUTLIER_SCALE * spread, OUTLIER_MIN_DEG)
     far = float(np.mean(np.abs(e - np.median(e)) > limit))
     if far > OUTLIER_FRACTION:
