@@ -902,34 +902,46 @@ def _report_outputs(out_dir: Path, names: Iterable[str], inputs: Iterable[Path |
     outputs.check()
 
 
+def _fit_rows(fits_by_reference: dict[str, dict]) -> list[dict[str, object]]:
+    return [{"reference": ref, "motor": m, "direction": d, "slope_deg_per_mm": f.slope, "intercept_deg": f.intercept,
+             "slope_se_deg_per_mm": f.slope_se, "intercept_se_deg": f.intercept_se, "r2": f.r2,
+             "residual_se_deg": f.residual_se, "n": f.n}
+            for ref, fits in fits_by_reference.items() for (m, d), f in sorted(fits.items())]
+
+
 def discrete_report(
     protocol: Path, vision: Path, out_dir: Path, em: Path | None = None, em_tools: tuple[str, str] = ("1", "2"),
     em_axis: np.ndarray | None = None, tendon: Path | None = None, svg_dir: Path | None = None, gold: str = "em",
-    pdf: bool = False, overwrite: bool = False,
+    pdf: bool = False, overwrite: bool = False, readings_per_hold: int | None = None, lines: Path | None = None,
+    inputs: Sequence[Path] = (),
 ) -> Any:
-    """'jointvision analyze discrete': every method against the gold standard, per-angle precision, the
-    calibrated model, the report and its tables."""
+    """'jointvision analyze discrete': every method against the gold standard (the zero hold left out), the
+    precision of each hold and the hysteresis between visits of one angle, the calibrated model fitted to the
+    gold standard (``calibrated.toml``) and to each reference, the report and its tables."""
     from .tendon.fit import save_calibrated
     from .tendon.model import load_tendon_joint
     from .validation.experiments import analyze_discrete, calibrated_model, plot_discrete
 
-    names = ["errors.csv", "steps.csv", "precision.csv", "readings.csv", "calibrated_fits.csv", "report.html",
-             "calibrated.toml"] + (["report.pdf"] if pdf else [])
-    _report_outputs(out_dir, names, [protocol, vision, em, tendon], overwrite)
+    names = ["errors.csv", "steps.csv", "precision.csv", "hysteresis.csv", "readings.csv", "calibrated_fits.csv",
+             "report.html", "calibrated.toml"] + (["report.pdf"] if pdf else [])
+    _report_outputs(out_dir, names, [protocol, vision, em, tendon, lines, *inputs], overwrite)
     model = load_tendon_joint(tendon) if tendon is not None else None
-    res = analyze_discrete(protocol, vision, em, em_tools, em_axis, model, svg_dir, gold)
-    fits = [{"motor": m, "direction": d, "slope_deg_per_mm": f.slope, "intercept_deg": f.intercept, "r2": f.r2,
-             "residual_se_deg": f.residual_se, "n": f.n} for (m, d), f in sorted(res.fits.items())]
+    res = analyze_discrete(protocol, vision, em, em_tools, em_axis, model, svg_dir, gold, readings_per_hold, lines)
+    fits = _fit_rows({**({} if gold in res.fits_by_reference else {gold: res.fits}), **res.fits_by_reference})
+    notes = [f"<p>warning: {n}</p>" for n in res.notes]
     sections = [
-        (f"Errors against the gold standard ({gold})", [res.errors]),
+        (f"Errors against the gold standard ({gold}); the zero hold (the EM's reference) left out",
+         [*notes, res.errors]),
         ("Per step", [res.steps]),
-        ("Precision of the vision readings per angle", [res.precision]),
-        ("Calibrated model: joint angle = slope * tendon change + intercept", [fits]),
+        ("Precision: the spread of the vision readings within each hold", [res.precision]),
+        ("Hysteresis: the difference between visits of one target angle", [res.hysteresis]),
+        ("Calibrated model: joint angle = slope * dL + intercept (dL = r (servo - taut) of the pulling motor)",
+         [fits]),
         ("Plots", plot_discrete(res)),
     ]
     _write_report(out_dir, "Discretized angle measurements", sections,
-                  {"errors": res.errors, "steps": res.steps, "precision": res.precision, "readings": res.readings,
-                   "calibrated_fits": fits}, pdf)
+                  {"errors": res.errors, "steps": res.steps, "precision": res.precision,
+                   "hysteresis": res.hysteresis, "readings": res.readings, "calibrated_fits": fits}, pdf)
     if res.fits:
         save_calibrated(calibrated_model(res), out_dir / "calibrated.toml")
     return res
@@ -937,23 +949,212 @@ def discrete_report(
 
 def continuous_report(
     vision: Path, em: Path, out_dir: Path, em_tools: tuple[str, str] = ("1", "2"), em_axis: np.ndarray | None = None,
-    zero_s: float = 0.5, max_lag_s: float = 1.0, pdf: bool = False, overwrite: bool = False,
+    zero_s: float = 0.5, max_lag_s: float = 3.0, pdf: bool = False, overwrite: bool = False,
+    inputs: Sequence[Path] = (), zero_window_s: tuple[float, float] | None = None,
 ) -> Any:
-    """'jointvision analyze continuous': vision and EM on one time base, the lag, the errors, the report."""
+    """'jointvision analyze continuous': vision and EM on one time base, the lag (refused when it cannot be
+    trusted), the errors as recorded and after alignment, at rest and in motion, the report."""
     from .files import check_number
     from .validation.experiments import analyze_continuous, plot_continuous
 
     check_number(zero_s, "--zero-s", lo=0.0, lo_open=True, hi=3600.0)
     check_number(max_lag_s, "--max-lag-s", lo=0.0, lo_open=True, hi=600.0)
     names = ["lag.csv", "errors.csv", "report.html"] + (["report.pdf"] if pdf else [])
-    _report_outputs(out_dir, names, [vision, em], overwrite)
-    res = analyze_continuous(vision, em, em_tools, em_axis, zero_s, max_lag_s)
-    summary = [{"lag_s": res.lag_s, "correlation": res.correlation}]
+    _report_outputs(out_dir, names, [vision, em, *inputs], overwrite)
+    res = analyze_continuous(vision, em, em_tools, em_axis, zero_s, max_lag_s, zero_window_s=zero_window_s)
+    summary = [{"lag_s": res.lag_s, "correlation": res.correlation, "em_sign": res.sign,
+                "second_lag_s": res.second_lag_s, "second_correlation": res.second_correlation}]
     stats = [{"alignment": "as recorded", **res.stats_raw}, {"alignment": "after the lag", **res.stats_aligned}]
+    for name, st in (("after the lag, at rest", res.stats_rest), ("after the lag, in motion", res.stats_motion)):
+        if st is not None:
+            stats.append({"alignment": name, **st})
+    notes = [f"<p>warning: {n}</p>" for n in res.notes]
     _write_report(out_dir, "Continuous tracking against the EM sensor",
-                  [("Lag of the EM signal behind vision", [summary]), ("Errors (vision - EM)", [stats]),
+                  [("Lag of the EM signal behind vision", [*notes, summary]), ("Errors (vision - EM)", [stats]),
                    ("Overlay", [plot_continuous(res)])], {"lag": summary, "errors": stats}, pdf)
     return res
+
+
+# ------------------------------------------------------------------------------------------------ lab runs
+@dataclass(frozen=True)
+class LabOptions:
+    """The devices of 'jointvision experiment': the simulated rig (``sim``: rendered camera of
+    ``sim_resolution``, simulated EM sensor, a plant whose geometry differs from the derived model, with
+    hysteresis; in simulated time unless ``simulated_time`` is False: the run takes what rendering and
+    tracking take, whatever the machine's load), or the lab's: a camera index (``source``) with its ``camera``
+    file and the ``joint`` file, the servos of ``servos`` (Phidget), the Aurora on ``serial_port``
+    (``em=False``: none), the derived model ``tendon`` and optionally the ``calibrated`` one."""
+
+    sim: bool = False
+    source: str = "0"
+    camera: Path | None = None
+    joint: Path | None = None
+    tendon: Path | None = None
+    calibrated: Path | None = None
+    servos: Path | None = None
+    serial_port: str | None = None
+    em: bool = True
+    sim_resolution: tuple[int, int] = (640, 480)
+    seed: int = 0
+    attach_timeout_s: float = 2.0
+    sim_faults: dict[str, Any] = field(default_factory=dict)
+    simulated_time: bool = True
+    sim_supersample: int = 4
+    sim_fps: float = 30.0
+
+
+def _sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
+    from .devices.clock import HostClock, ManualClock
+    from .experiments import Rig
+    from .sim.lab import SimView, sim_lab
+    from .tendon.model import save_tendon_joint
+
+    clock = ManualClock() if opts.simulated_time else HostClock()
+    w, h = opts.sim_resolution
+    from .sim.render import Imaging
+
+    # the markers as large in the image (about 55 px) at any resolution
+    view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
+    lab = sim_lab(clock.now, clock.sleep, view, opts.sim_fps, seed=opts.seed, virtual=opts.simulated_time,
+                  **opts.sim_faults)
+    zero_frames = [lab.camera.read() for _ in range(8)]
+    model = calibrate_joint(JointModel(axis=tuple(lab.camera.geometry.hinge_axis)), lab.camera.camera,
+                            zero_frames).model
+    if out_dir is not None:
+        save_joint(model, out_dir / "joint.toml")
+        save_tendon_joint(lab.derived, out_dir / "tendon.toml")
+    describe = {"camera": {"kind": "simulated", "resolution": [w, h], "fps": lab.camera.fps},
+                "servos": {"kind": "simulated", "velocity_deg_s": lab.servos.velocity_deg_s},
+                "tracker": {"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg},
+                "plant": {"l1_mm": lab.plant.built.geometry.l1_mm, "l2_mm": lab.plant.built.geometry.l2_mm,
+                          "diameter_mm": lab.plant.built.geometry.diameter_mm,
+                          "moment_arm1_mm": lab.plant.built.motor1.moment_arm_mm,
+                          "moment_arm2_mm": lab.plant.built.motor2.moment_arm_mm, "play_deg": lab.plant.play_deg}}
+    describe["clock"] = "simulated time" if opts.simulated_time else "host monotonic"
+    files = {"camera": "simulated", "joint": "joint.toml", "tendon": "tendon.toml"}
+    calibrated = None
+    if opts.calibrated is not None:
+        from .tendon.fit import load_calibrated
+
+        calibrated = load_calibrated(opts.calibrated)
+        files["calibrated"] = str(opts.calibrated)
+    return Rig(clock, lab.servos, iter(lab.camera), lab.tracker, lab.derived, model, lab.camera.camera, calibrated,
+               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s)
+
+
+def _lab_rig(opts: LabOptions) -> Any:
+    from .devices.clock import HostClock
+    from .devices.ndi import AuroraTracker
+    from .devices.servo import PhidgetServo, load_servo_channels
+    from .experiments import Rig
+    from .tendon.fit import load_calibrated
+    from .tendon.model import load_tendon_joint
+
+    missing = [n for n, v in (("--camera", opts.camera), ("--joint", opts.joint), ("--tendon", opts.tendon),
+                              ("--servos", opts.servos)) if v is None]
+    if missing:
+        raise ConfigError(f"a lab run needs {', '.join(missing)} (or --sim for the simulated rig)")
+    camera = load_camera(opts.camera)
+    joint, _ = load_model(opts.joint)
+    derived = load_tendon_joint(opts.tendon)
+    calibrated = load_calibrated(opts.calibrated) if opts.calibrated is not None else None
+    channels = load_servo_channels(opts.servos)
+    if not (opts.source.isascii() and opts.source.isdigit()):
+        raise ConfigError(f"a lab run tracks a live camera: give its index as --source, not {opts.source!r}")
+    clock = HostClock()
+    servos = PhidgetServo(channels, opts.attach_timeout_s)
+    tracker = None
+    try:
+        tracker = AuroraTracker(opts.serial_port) if opts.em else None
+        source = threaded(CameraCapture(int(opts.source), CameraSettings(), now=clock.now))
+    except Exception:
+        servos.close()
+        if tracker is not None:
+            tracker.close()
+        raise
+
+    def close() -> None:
+        source.close()
+        if tracker is not None:
+            tracker.close()
+
+    describe = {"camera": {"kind": "live", "index": int(opts.source)},
+                "servos": {"kind": "phidget22 RCServo", **{f"motor{m}": vars(c) for m, c in channels.items()}},
+                "tracker": {"kind": "NDI Aurora" if opts.em else "none", "serial_port": opts.serial_port or "auto"}}
+    files = {k: str(v) for k, v in (("camera", opts.camera), ("joint", opts.joint), ("tendon", opts.tendon),
+                                    ("calibrated", opts.calibrated), ("servos", opts.servos)) if v is not None}
+    return Rig(clock, servos, iter(source), tracker, derived, joint, camera, calibrated, describe, files, (), close)
+
+
+def experiment(kind: str, out_dir: Path, opts: LabOptions, settings: Any = None, overwrite: bool = False) -> Any:
+    """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
+    ``experiments``); its files are checked before any device is opened."""
+    from .experiments import ContinuousSettings, DiscreteSettings, run_continuous, run_discrete, session_outputs
+
+    if kind not in ("discrete", "continuous"):
+        raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")
+    inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
+    session_outputs(out_dir, inputs, overwrite, ("joint.toml", "tendon.toml") if opts.sim else ())
+    rig = _sim_rig(out_dir, opts) if opts.sim else _lab_rig(opts)
+    if kind == "discrete":
+        return run_discrete(rig, out_dir, settings or DiscreteSettings())
+    return run_continuous(rig, out_dir, settings or ContinuousSettings())
+
+
+def taut(tendon: Path, opts: LabOptions, settings: Any = None) -> Any:
+    """'jointvision taut': per motor, the servo angle at which its tendon becomes taut at 0 deg (the servo
+    stepped in until the vision angle starts to move), written to the tendon file's ``taut_deg`` (in place,
+    atomically; the rest of the file kept)."""
+    from dataclasses import replace as _replace
+
+    from .experiments import TautSettings, run_taut
+    from .tendon.model import load_tendon_joint, save_tendon_joint
+
+    outputs = Outputs([opts.camera, opts.joint, opts.servos])
+    outputs.add(tendon, in_place=True)
+    outputs.check()
+    joint = load_tendon_joint(tendon)
+    opts = _replace(opts, tendon=tendon)
+    rig = _sim_rig(None, opts) if opts.sim else _lab_rig(opts)
+    rig.derived = joint
+    results = run_taut(rig, settings or TautSettings())
+    new = {r.motor: r.taut_deg for r in results}
+    joint = _replace(joint, motor1=_replace(joint.motor1, taut_deg=round(new[1], 3)),
+                     motor2=_replace(joint.motor2, taut_deg=round(new[2], 3)))
+    save_tendon_joint(joint, tendon)
+    return results
+
+
+def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: bool = False, overwrite: bool = False,
+                            **options: Any) -> Any:
+    """'jointvision analyze discrete SESSION/': the discrete report from a session folder (its protocol,
+    vision and EM recordings, the tendon model it used, the readings it asked of each hold)."""
+    from .experiments import read_session
+
+    f = read_session(session)
+    if f.kind != "discrete":
+        raise ConfigError(f"{session} holds a {f.kind} run: use 'analyze {f.kind}'")
+    options.setdefault("tendon", f.tendon)
+    options.setdefault("readings_per_hold", f.readings)
+    return discrete_report(f.protocol, f.vision, out_dir or session / "report", f.em, pdf=pdf, overwrite=overwrite,
+                           inputs=[f.session], **options)
+
+
+def session_continuous_report(session: Path, out_dir: Path | None = None, pdf: bool = False,
+                              overwrite: bool = False, **options: Any) -> Any:
+    """'jointvision analyze continuous SESSION/': the continuous report from a session folder (the EM zero from
+    its first rest hold)."""
+    from .experiments import read_session
+    from .validation.experiments import read_protocol
+
+    f = read_session(session)
+    if f.em is None:
+        raise ConfigError(f"{session} has no EM recording to compare vision with")
+    zero = next((p for p in read_protocol(f.protocol) if p["direction"] == "zero"), None) if f.protocol.is_file() \
+        else None
+    window = (float(zero["t_start_s"]), float(zero["t_end_s"])) if zero is not None else None
+    return continuous_report(f.vision, f.em, out_dir or session / "report", pdf=pdf, overwrite=overwrite,
+                             inputs=[f.session, f.protocol], zero_window_s=window, **options)
 
 
 def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **options: Any) -> Any:
