@@ -317,18 +317,19 @@ def run_track(
 def track_file(
     inp: Input, model: JointModel, out_path: Path | None = None, joint_path: Path | None = None,
     overwrite: bool = False, on_row: Callable[[TrackRow], None] | None = None, angle_filter: str = "none",
-    on_warning: Callable[[str], None] | None = None,
+    on_warning: Callable[[str], None] | None = None, keep_rows: bool = True,
 ) -> list[TrackRow]:
     """'jointvision track': the angle of every frame of the input, to a CSV when ``out_path`` is given;
-    ``on_warning`` hears of a hinge axis that looks off (once)."""
+    ``on_warning`` hears of a hinge axis that looks off (once). Without ``keep_rows`` the rows only go to the
+    CSV and ``on_row`` (a long recording need not fit in memory) and the list returned is empty."""
     make_filter(angle_filter)  # a wrong name stops before any work
     if out_path is not None:
         outputs = Outputs(inp.files + [joint_path], overwrite)
         outputs.add(out_path)
         outputs.check()
     extra = ["true_angle_deg"] if inp.is_sim else []
-    return run_track(inp.source, Tracker(model, inp.camera), out_path, extra, on_row, angle_filter=angle_filter,
-                     on_warning=on_warning)
+    return run_track(inp.source, Tracker(model, inp.camera), out_path, extra, on_row, keep_rows, angle_filter,
+                     on_warning)
 
 
 def smooth_file(csv_path: Path, out_path: Path, method: str = "rts", width_s: float = 0.1,

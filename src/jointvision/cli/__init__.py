@@ -7,7 +7,7 @@ import sys
 
 import typer
 
-from . import bench, camera, joint, lab
+from . import batch, bench, camera, joint, lab
 from .common import err, one_line, out
 
 app = typer.Typer(
@@ -20,6 +20,7 @@ joint.register(app)
 camera.register(app)
 lab.register(app)
 bench.register(app)
+batch.register(app)
 
 
 def main(argv: list[str] | None = None) -> int:

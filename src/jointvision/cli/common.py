@@ -82,20 +82,20 @@ def show_granted(granted: dict[str, object]) -> None:
 
 
 @contextmanager
-def progress_bar(name: str, total: int | None) -> Iterator[Callable[[int, str], None]]:
+def progress_bar(name: str, total: int | None) -> Iterator[Callable[..., None]]:
     """A progress bar on stderr, shown from the first update (an error before any work prints its line
-    alone); yields ``update(done, info)``."""
+    alone); yields ``update(done, info)`` (``update(done, info, total)`` when the total is known late)."""
     prog: Progress | None = None
     task = None
 
-    def update(done: int, info: str) -> None:
+    def update(done: int, info: str, new_total: int | None = None) -> None:
         nonlocal prog, task
         if prog is None:
             prog = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                             TextColumn("{task.fields[info]}"), TimeRemainingColumn(), console=err, transient=False)
             prog.start()
-            task = prog.add_task(name, total=total, info="")
-        prog.update(task, completed=done, info=info)
+            task = prog.add_task(name, total=total if new_total is None else new_total, info="")
+        prog.update(task, completed=done, info=info, **({} if new_total is None else {"total": new_total}))
 
     try:
         yield update
