@@ -144,7 +144,10 @@ def _path_from(base: Path, text: str) -> Path:
 
 
 def _source_from(base: Path, text: str) -> str:
-    return str(_path_from(base, text.strip()))
+    text = text.strip()
+    if text.lower() == "sim" or (text.isascii() and text.isdigit()):  # no file: refused by check_recording
+        return text
+    return str(_path_from(base, text))
 
 
 def _dictionary_from(base: Path, text: str) -> str:
@@ -597,19 +600,23 @@ def run_task(task: Task) -> Result:
 
 
 # ---------------------------------------------------------------------------------------------- runners
-def _worker_init() -> None:
-    """A pool worker: it dies with the batch (Linux), and leaves the cores to the other workers."""
+def _worker_init(batch_pid: int) -> None:
+    """A pool worker: it ends when the batch process ends (killed, it cannot say so), and leaves the cores to
+    the other workers (one OpenCV thread)."""
     import signal
+    import threading
 
-    try:
-        import ctypes
+    def watch() -> None:
+        while True:
+            try:
+                os.kill(batch_pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except OSError:
+                pass
+            time.sleep(0.2)
 
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() == 1:  # the batch ended before the line above
-        os._exit(1)
+    threading.Thread(target=watch, name="batch-watch", daemon=True).start()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the batch's to handle
     try:
         import cv2
@@ -639,7 +646,8 @@ def _run_pool(tasks: Sequence[Task], jobs: int, on_result: Callable[[Result], No
 
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["jointvision.batch", "jointvision.workflows"])
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                               initargs=(os.getpid(),))
     try:
         pending = {pool.submit(run_task, t): t for t in tasks}
         while pending:
