@@ -309,3 +309,20 @@ def test_resume_after_a_kill(lab, tmp_path, sig):
         assert jb.read_results(out / f"rec{i}.csv") == jb.read_results(ref_out / f"trial{i % 3}.csv")
     assert not list(out.glob(".*.part"))
     assert len(_summary(out)) == n
+
+
+def test_one_progress_bar_counts_recordings_and_frames(lab, tmp_path, monkeypatch):
+    monkeypatch.setattr(jb, "FRAMES_EVERY_S", 0.0)  # every frame reported
+    m = _manifest(lab / "p.csv", _rows(lab, ["trial0", "trial1"]))
+    tasks = jb.check_batch(jb.read_manifest(m), tmp_path / "out")
+    clock = iter(range(1000))
+    seen = []
+    jb.run_batch(tasks, tmp_path / "out", jobs=1, progress=lambda *a: seen.append(a), now=lambda: float(next(clock)))
+    assert seen[-1][:2] == (2, 2) and seen[-1][2].startswith("2 done, 0 failed, 0 unchanged")
+    assert len(seen) >= 2 * FRAMES  # frame by frame while a recording runs
+    rates = [float(s[2].split(", ")[-1].split()[0]) for s in seen]
+    assert all(r > 0 for r in rates)
+    # frames per second overall: the frames so far over the clock's seconds since the start
+    assert rates[-1] == pytest.approx(2 * FRAMES / (len(seen)), rel=0.2)
+    jb.run_batch(tasks, tmp_path / "out", jobs=1, progress=lambda *a: seen.append(a))
+    assert seen[-1][:2] == (2, 2) and seen[-1][2].startswith("0 done, 0 failed, 2 unchanged")

@@ -24,6 +24,7 @@ import json
 import math
 import os
 import tempfile
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -340,7 +341,19 @@ class Task:
         return self.out_dir / f"{self.recording.name}{KEY_SUFFIX}"
 
 
+_DIGESTS: dict[tuple[str, int, int], str] = {}
+
+
 def _file_digest(path: Path) -> str:
+    """SHA-256 of a file's content (remembered while its size and modification time stay: a batch's rows share
+    their camera and joint files)."""
+    try:
+        st = path.stat()
+        memo = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError as exc:
+        raise ConfigError(f"{path} cannot be read: {exc.strerror}") from None
+    if memo in _DIGESTS:
+        return _DIGESTS[memo]
     h = hashlib.sha256()
     try:
         with path.open("rb") as fh:
@@ -348,7 +361,8 @@ def _file_digest(path: Path) -> str:
                 h.update(block)
     except OSError as exc:
         raise ConfigError(f"{path} cannot be read: {exc.strerror}") from None
-    return h.hexdigest()
+    _DIGESTS[memo] = h.hexdigest()
+    return _DIGESTS[memo]
 
 
 def _source_stamp(path: Path, content_hash: bool) -> list[Any]:
@@ -530,10 +544,15 @@ def stored_result(task: Task) -> Result | None:
     return replace(res, state="unchanged", time_s=0.0)
 
 
-def run_task(task: Task) -> Result:
+#: seconds between two reports of a recording's frames to the progress bar
+FRAMES_EVERY_S = 0.5
+
+
+def run_task(task: Task, on_frames: Callable[[int], None] | None = None) -> Result:
     """Track one recording with the track workflow: its CSV written under a temporary name and renamed when
-    complete, then its key file. Never raises: a failure is a ``failed`` result with the one-line error (and the
-    recording's earlier results, made from other inputs, are removed)."""
+    complete, then its key file. ``on_frames`` hears of the frames tracked so far, every ``FRAMES_EVERY_S``.
+    Never raises: a failure is a ``failed`` result with the one-line error (and the recording's earlier results,
+    made from other inputs, are removed)."""
     from .workflows import load_model, open_input, track_file
 
     rec, opts = task.recording, task.recording.options
@@ -541,9 +560,14 @@ def run_task(task: Task) -> Result:
     counts: Counter[str] = Counter()
     state = {"frames": 0, "measured": 0, "lo": math.inf, "hi": -math.inf}
     notes: list[str] = []
+    next_report = t0 + FRAMES_EVERY_S
 
     def on_row(row: Any) -> None:
+        nonlocal next_report
         state["frames"] += 1
+        if on_frames is not None and time.perf_counter() >= next_report:
+            on_frames(state["frames"])
+            next_report = time.perf_counter() + FRAMES_EVERY_S
         counts[str(row.status)] += 1
         if row.has_angle:
             state["measured"] += 1
@@ -581,7 +605,7 @@ def run_task(task: Task) -> Result:
         payload = {"key": task.key, "inputs": task.fingerprint, "result": res.to_json()}
         atomic_write(task.key_path, lambda p: p.write_text(json.dumps(payload, indent=1) + "\n", encoding="utf-8"))
         return res
-    except Exception as exc:  # noqa: BLE001 - every failure of one recording is a row of the summary
+    except Exception as exc:  # every failure of one recording is a row of the summary
         if isinstance(exc, JointVisionError):
             why = str(exc)
         elif isinstance(exc, OSError):
@@ -600,11 +624,16 @@ def run_task(task: Task) -> Result:
 
 
 # ---------------------------------------------------------------------------------------------- runners
-def _worker_init(batch_pid: int) -> None:
-    """A pool worker: it ends when the batch process ends (killed, it cannot say so), and leaves the cores to
-    the other workers (one OpenCV thread)."""
+_FRAMES_QUEUE: Any = None
+
+
+def _worker_init(batch_pid: int, frames_queue: Any) -> None:
+    """A pool worker: it ends when the batch process ends (killed, it cannot say so), reports frames to
+    ``frames_queue``, and leaves the cores to the other workers (one OpenCV thread)."""
     import signal
-    import threading
+
+    global _FRAMES_QUEUE
+    _FRAMES_QUEUE = frames_queue
 
     def watch() -> None:
         while True:
@@ -634,22 +663,44 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _run_sequential(tasks: Sequence[Task], on_result: Callable[[Result], None]) -> None:
+def _pool_task(task: Task) -> Result:
+    """``run_task`` in a pool worker, its frames reported to the batch."""
+    queue, name = _FRAMES_QUEUE, task.recording.name
+    return run_task(task, None if queue is None else lambda n: queue.put((name, n)))
+
+
+FramesCallback = Callable[[str, int], None]
+
+
+def _run_sequential(tasks: Sequence[Task], on_result: Callable[[Result], None],
+                    on_frames: FramesCallback | None = None) -> None:
     for t in tasks:
-        on_result(run_task(t))
+        name = t.recording.name
+        on_result(run_task(t, None if on_frames is None else lambda n, name=name: on_frames(name, n)))
 
 
-def _run_pool(tasks: Sequence[Task], jobs: int, on_result: Callable[[Result], None]) -> None:
+def _run_pool(tasks: Sequence[Task], jobs: int, on_result: Callable[[Result], None],
+              on_frames: FramesCallback | None = None) -> None:
     import multiprocessing
+    import threading
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["jointvision.batch", "jointvision.workflows"])
+    queue = ctx.SimpleQueue()
+
+    def relay() -> None:  # the workers' frame counts, to the progress bar
+        while (item := queue.get()) is not None:
+            if on_frames is not None:
+                on_frames(*item)
+
+    relay_thread = threading.Thread(target=relay, name="batch-frames", daemon=True)
+    relay_thread.start()
     pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
-                               initargs=(os.getpid(),))
+                               initargs=(os.getpid(), queue))
     try:
-        pending = {pool.submit(run_task, t): t for t in tasks}
+        pending = {pool.submit(_pool_task, t): t for t in tasks}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
@@ -667,7 +718,10 @@ def _run_pool(tasks: Sequence[Task], jobs: int, on_result: Callable[[Result], No
             for p in _stale_parts(t):
                 _remove(p)
         raise
+    finally:
+        queue.put(None)
     pool.shutdown(wait=True)
+    relay_thread.join(5)
 
 
 def _run_dask(tasks: Sequence[Task], address: str, jobs: int, on_result: Callable[[Result], None]) -> None:
@@ -689,13 +743,17 @@ def _run_dask(tasks: Sequence[Task], address: str, jobs: int, on_result: Callabl
     try:
         futures = {client.submit(run_task, t, key=f"jointvision-batch-{t.recording.name}-{t.key[:12]}", pure=False):
                    t for t in tasks}
-        for fut in as_completed(futures):
-            t = futures[fut]
-            try:
-                on_result(fut.result())
-            except Exception as exc:  # noqa: BLE001 - a worker lost: that recording failed, the others go on
-                on_result(Result(t.recording.name, "failed", error=_one_line(f"Dask: {type(exc).__name__}: {exc}"),
-                                 source=t.recording.source))
+        try:
+            for fut in as_completed(futures):
+                t = futures[fut]
+                try:
+                    on_result(fut.result())
+                except Exception as exc:  # a worker lost: that recording failed, the others go on
+                    on_result(Result(t.recording.name, "failed", source=t.recording.source,
+                                     error=_one_line(f"Dask: {type(exc).__name__}: {exc}")))
+        except BaseException:  # interrupted: the cluster drops the recordings not finished
+            client.cancel(list(futures))
+            raise
     finally:
         client.close()
         if cluster is not None:
@@ -779,8 +837,9 @@ def run_batch(
     """Run the checked ``tasks`` (``check_batch``): recordings whose results are current are skipped, the rest
     tracked sequentially (``jobs`` 1), in a local process pool of ``jobs`` processes (default one per core), or
     on the Dask cluster at ``dask`` ('local': a LocalCluster of ``jobs`` workers). ``progress`` hears of each
-    recording finished: (finished, in all, 'N done, N failed, N unchanged, F fps'). summary.csv is written as
-    recordings finish and, at the end, in the tasks' order."""
+    recording finished, and (local runs) of the frames tracked every ``FRAMES_EVERY_S``: (finished, in all,
+    'N done, N failed, N unchanged, F fps', the frame rate over all recordings since the start). summary.csv is
+    written as recordings finish and, at the end, in the tasks' order."""
     out_dir = Path(out_dir)
     if jobs is not None:
         check_integer(jobs, "--jobs", lo=1, hi=1024)
@@ -789,22 +848,36 @@ def run_batch(
     results: dict[str, Result] = {}
     counts: Counter[str] = Counter()
     frames = 0
+    in_flight: dict[str, int] = {}  # frames tracked so far of the recordings running
+    lock = threading.Lock()
+
+    def report() -> None:
+        if progress is not None:
+            elapsed = now() - t0
+            n = frames + sum(in_flight.values())
+            rate = f"{n / elapsed:.1f}" if elapsed > 0 else "-"
+            progress(len(results), len(tasks), f"{counts['done']} done, {counts['failed']} failed, "
+                                               f"{counts['unchanged']} unchanged, {rate} fps")
+
+    def on_frames(name: str, n: int) -> None:
+        with lock:
+            if name not in results:
+                in_flight[name] = n
+                report()
 
     with _lock(out_dir):
         log = _SummaryLog(out_dir / SUMMARY)
 
         def on_result(res: Result) -> None:
             nonlocal frames
-            results[res.name] = res
-            counts[res.state] += 1
-            if res.state == "done":
-                frames += res.frames
-            log.write(res)
-            if progress is not None:
-                elapsed = now() - t0
-                rate = f"{frames / elapsed:.1f}" if elapsed > 0 else "-"
-                progress(len(results), len(tasks), f"{counts['done']} done, {counts['failed']} failed, "
-                                                   f"{counts['unchanged']} unchanged, {rate} fps")
+            with lock:
+                results[res.name] = res
+                in_flight.pop(res.name, None)
+                counts[res.state] += 1
+                if res.state == "done":
+                    frames += res.frames
+                log.write(res)
+                report()
 
         try:
             todo = []
@@ -822,10 +895,10 @@ def run_batch(
                 _run_dask(todo, dask, n, on_result)
             elif n <= 1:
                 backend = "sequential"
-                _run_sequential(todo, on_result)
+                _run_sequential(todo, on_result, on_frames)
             else:
                 backend = f"{n} processes"
-                _run_pool(todo, n, on_result)
+                _run_pool(todo, n, on_result, on_frames)
         finally:
             log.close()
         ordered = [results[t.recording.name] for t in tasks if t.recording.name in results]

@@ -10,13 +10,9 @@ import typer
 from .. import batch as batch_workflow
 from .common import (
     AxisOpt,
-    CameraOpt,
     DictOpt,
     DistOpt,
     FpsOpt,
-    FramesOpt,
-    JointOpt,
-    OverwriteOpt,
     PlatformOpt,
     ProxOpt,
     SizeOpt,
@@ -39,8 +35,11 @@ def batch_cmd(
         help="Manifest (CSV or TOML: source, camera, joint, optional name and track options per row), or a folder "
              "whose every video and image folder is a recording.")],
     out_dir: Annotated[Path, typer.Option("--out", help="Results' folder: NAME.csv per recording and summary.csv.")],
-    camera: CameraOpt = None,
-    joint: JointOpt = None,
+    camera: Annotated[Path | None, typer.Option(
+        "--camera", help="Camera file for every recording (a manifest's empty camera cells; required with a "
+                         "folder).")] = None,
+    joint: Annotated[Path | None, typer.Option(
+        "--joint", help="Joint file for every recording (a manifest's empty joint cells).")] = None,
     dictionary: DictOpt = None,
     proximal_id: ProxOpt = None,
     distal_id: DistOpt = None,
@@ -48,7 +47,8 @@ def batch_cmd(
     platform_mm: PlatformOpt = None,
     axis: AxisOpt = None,
     fps: FpsOpt = None,
-    frames: FramesOpt = None,
+    frames: Annotated[int | None, typer.Option("--frames", help="Track only the first N frames of each recording.",
+                                               min=1)] = None,
     angle_filter: Annotated[str | None, typer.Option(
         "--filter", help="Filter the angle over time: kalman, one-euro or none (default none).")] = None,
     jobs: Annotated[int | None, typer.Option(
@@ -56,11 +56,12 @@ def batch_cmd(
         min=1)] = None,
     dask: Annotated[str | None, typer.Option(
         "--dask", help="Run on the Dask cluster at ADDRESS (tcp://host:8786), or 'local' for a LocalCluster of "
-                       "--jobs workers (pip install 'jointvision[cluster]').")] = None,
+                       "--jobs workers (needs the extra: pip install 'jointvision\\[cluster]').")] = None,
     content_hash: Annotated[bool, typer.Option(
         "--content-hash", help="Tell changed sources by their content's hash (default: size and modification "
                                "time).")] = False,
-    overwrite: OverwriteOpt = False,
+    overwrite: Annotated[bool, typer.Option(
+        "--overwrite", help="Write into a folder that holds files named as the results which no batch wrote.")] = False,
 ) -> None:
     """Track every recording of a manifest or a folder: RESULTS/NAME.csv as 'track' writes it and a row per
     recording in RESULTS/summary.csv. Options given here apply to every row that does not set them (with a
