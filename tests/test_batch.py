@@ -229,6 +229,11 @@ def test_rerun_skips_unchanged_and_redoes_changed(lab, tmp_path):
     assert "angle_raw_deg" in jb.read_results(out / "trial0.csv")[0]
     save_joint(JointModel(marker_mm=9.5), work / "joint.toml")
     assert [r.state for r in jb.batch(m, out, jobs=1).results] == ["done"] * 3
+    # a result edited or removed since is tracked again
+    with (out / "trial1.csv").open("a") as fh:
+        fh.write("edited\n")
+    (out / "trial2.csv").unlink()
+    assert [r.state for r in jb.batch(m, out, jobs=1).results] == ["unchanged", "done", "done"]
 
 
 def test_a_failing_recording_does_not_stop_the_others(lab, tmp_path):

@@ -535,7 +535,13 @@ def stored_result(task: Task) -> Result | None:
         data = json.loads(task.key_path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    if not isinstance(data, dict) or data.get("key") != task.key or not task.csv_path.is_file():
+    if not isinstance(data, dict) or data.get("key") != task.key:
+        return None
+    try:
+        st = task.csv_path.stat()
+    except OSError:
+        return None
+    if data.get("csv") != [st.st_size, st.st_mtime_ns]:  # the CSV was changed or replaced since
         return None
     try:
         res = Result.from_json(data["result"])
@@ -602,7 +608,9 @@ def run_task(task: Task, on_frames: Callable[[int], None] | None = None) -> Resu
                      state["lo"] if state["measured"] else math.nan, state["hi"] if state["measured"] else math.nan,
                      dict(counts), state["frames"] / elapsed if elapsed > 0 else math.nan,
                      warnings=[_one_line(n) for n in notes], source=rec.source, time_s=elapsed)
-        payload = {"key": task.key, "inputs": task.fingerprint, "result": res.to_json()}
+        st = task.csv_path.stat()
+        payload = {"key": task.key, "inputs": task.fingerprint, "csv": [st.st_size, st.st_mtime_ns],
+                   "result": res.to_json()}
         atomic_write(task.key_path, lambda p: p.write_text(json.dumps(payload, indent=1) + "\n", encoding="utf-8"))
         return res
     except Exception as exc:  # every failure of one recording is a row of the summary
