@@ -2,6 +2,7 @@
 failures as summary rows. Recordings are tiny simulated videos (320x240, a few frames)."""
 
 import csv
+import os
 import shutil
 import signal
 import subprocess
@@ -331,3 +332,23 @@ def test_one_progress_bar_counts_recordings_and_frames(lab, tmp_path, monkeypatc
     assert rates[-1] == pytest.approx(2 * FRAMES / (len(seen)), rel=0.2)
     jb.run_batch(tasks, tmp_path / "out", jobs=1, progress=lambda *a: seen.append(a))
     assert seen[-1][:2] == (2, 2) and seen[-1][2].startswith("0 done, 0 failed, 2 unchanged")
+
+
+def test_content_hash_ignores_a_touched_file(lab, tmp_path):
+    work = tmp_path / "data"
+    work.mkdir()
+    shutil.copy(lab / "trial0.avi", work / "trial0.avi")
+    m = _manifest(work / "m.csv", [{"source": "trial0.avi", "camera": str(lab / "camera.yaml"), "joint": ""}])
+    jb.batch(m, tmp_path / "out", jobs=1, content_hash=True)
+    st = (work / "trial0.avi").stat()
+    os.utime(work / "trial0.avi", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # touched, same content
+    assert jb.batch(m, tmp_path / "out", jobs=1, content_hash=True).results[0].state == "unchanged"
+    assert jb.batch(m, tmp_path / "out", jobs=1).results[0].state == "done"  # by size and time: a change
+    with (work / "trial0.avi").open("r+b") as fh:  # same size and time, other content
+        fh.seek(st.st_size // 2)
+        byte = fh.read(1)
+        fh.seek(st.st_size // 2)
+        fh.write(bytes([byte[0] ^ 1]))
+    os.utime(work / "trial0.avi", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    assert jb.batch(m, tmp_path / "out", jobs=1).results[0].state == "unchanged"
+    assert jb.batch(m, tmp_path / "out", jobs=1, content_hash=True).results[0].state != "unchanged"

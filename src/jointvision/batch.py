@@ -389,6 +389,13 @@ def _source_files(spec: str) -> list[Path]:
     raise SourceError(f"{what} {p} does not exist")
 
 
+def _source_fingerprint(media: Sequence[Path], content_hash: bool) -> dict[str, Any]:
+    """The source's files in one digest (a folder may hold many thousands of images)."""
+    stamps = json.dumps([_source_stamp(p, content_hash) for p in media])
+    return {"files": len(media), "first": str(Path(media[0]).resolve()), "by": "content" if content_hash else
+            "size+mtime", "sha256": hashlib.sha256(stamps.encode()).hexdigest()}
+
+
 def check_recording(rec: Recording, out_dir: Path, content_hash: bool = False) -> Task:
     """The recording checked as 'jointvision track' would check it before reading a frame (the source opens,
     the camera and joint files load, the options are valid), with the key of its inputs. Errors name the row."""
@@ -413,7 +420,7 @@ def check_recording(rec: Recording, out_dir: Path, content_hash: bool = False) -
     dictionary = Path(model.dictionary) if Path(model.dictionary).is_file() else None
     fingerprint = {
         "version": __version__,
-        "source": [_source_stamp(p, content_hash) for p in media],
+        "source": _source_fingerprint(media, content_hash),
         "camera": _file_digest(rec.camera),
         "joint": _file_digest(rec.joint) if rec.joint is not None else None,
         "dictionary": _file_digest(dictionary) if dictionary is not None else None,
@@ -440,13 +447,37 @@ def check_batch(recordings: Sequence[Recording], out_dir: Path, extra_inputs: It
     if out_dir.exists() and not out_dir.is_dir():
         raise ConfigError(f"--out {out_dir} is not a folder")
     tasks = [check_recording(rec, out_dir, content_hash) for rec in recordings]
-    outputs = Outputs([*extra_inputs, *(p for t in tasks for p in t.input_files)], overwrite=True)
-    for t in tasks:
-        outputs.add(t.csv_path)
-    outputs.add(out_dir / SUMMARY)
+    results = [t.csv_path for t in tasks] + [out_dir / SUMMARY]
+    outputs = Outputs([*extra_inputs, *_inputs_among(results, (p for t in tasks for p in t.input_files))],
+                      overwrite=True)
+    for p in results:
+        outputs.add(p)
     outputs.check()
     _claim(out_dir, [t.csv_path.name for t in tasks] + [SUMMARY], overwrite)
-    return tasks
+    return [replace(t, input_files=()) for t in tasks]  # the tasks travel to the workers without the list
+
+
+def _inputs_among(outputs: Sequence[Path], inputs: Iterable[str]) -> list[str]:
+    """Those of ``inputs`` that are one of the ``outputs`` (a file that exists: one stat per input, not a
+    comparison of every pair; a batch may read many thousands of images)."""
+    ids = set()
+    for p in outputs:
+        try:
+            st = p.stat()
+        except (OSError, ValueError):
+            continue
+        ids.add((st.st_dev, st.st_ino))
+    if not ids:
+        return []
+    found = []
+    for q in inputs:
+        try:
+            st = os.stat(q)
+        except (OSError, ValueError):
+            continue
+        if (st.st_dev, st.st_ino) in ids:
+            found.append(q)
+    return found
 
 
 def _claim(out_dir: Path, names: Sequence[str], overwrite: bool) -> None:
