@@ -2,10 +2,12 @@
 
 Eight short simulated recordings (MJPEG, 640x480, 2 s at 30 fps, a different view each) are tracked (a) by
 'jointvision track' once per recording, one after the other, and (b) by one 'jointvision batch' (one process
-per core), each as the command a user types (start-up included); the median of --repeats runs. Then the same
-batch on a Dask LocalCluster, and a batch killed half way (SIGTERM once a third of the recordings are
-complete) and run again. Printed: the times and their ratio (target <= 0.65 on 2 cores), whether every CSV
-equals track's (apart from the timing columns), and what the re-run after the kill recomputed.
+per core), each as the command a user types (start-up included): --repeats pairs of runs, their order
+alternating, and the median of the pairs' ratios (the machine's load average is printed: on a shared machine
+it varies). Then the same batch on a Dask LocalCluster, and a batch killed half way (SIGTERM once a third of
+the recordings are complete) and run again. Printed: the times and their ratio (target <= 0.65 on 2 cores),
+whether every CSV equals track's (apart from the timing columns), and what the re-run after the kill
+recomputed.
 
     python benchmarks/batch.py [--recordings 8] [--seconds 2] [--repeats 3] [--jobs N]
 """
@@ -29,6 +31,13 @@ from jointvision.joint.model import JointModel, save_joint
 from jointvision.sim.recordings import render_motion, small_scene, write_camera, write_video
 
 CLI = [sys.executable, "-c", "from jointvision.cli import main; main()"]
+
+
+def load() -> str:
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "-"
 
 
 def run(args: list[str]) -> float:
@@ -104,11 +113,17 @@ def main() -> None:
     extra = ["--jobs", str(args.jobs)] if args.jobs else []
     print(machine())
     print(f"{len(names)} recordings of {frames} frames (640x480 MJPEG), median of {args.repeats} runs")
+    print(f"load average before: {load()}")
     seq_t, bat_t = [], []
-    for _ in range(args.repeats):
-        seq_t.append(sequential(root, names, root / "track"))
-        bat_t.append(batch(manifest, root / "batch", *extra))
+    for i in range(args.repeats):  # in pairs, the order alternating: the machine's other load hits both alike
+        if i % 2:
+            bat_t.append(batch(manifest, root / "batch", *extra))
+            seq_t.append(sequential(root, names, root / "track"))
+        else:
+            seq_t.append(sequential(root, names, root / "track"))
+            bat_t.append(batch(manifest, root / "batch", *extra))
     seq, bat = statistics.median(seq_t), statistics.median(bat_t)
+    ratios = [b / s for s, b in zip(seq_t, bat_t, strict=True)]
     identical = same(root / "track", root / "batch", names)
     dask_t = batch(manifest, root / "dask", "--dask", "local", *extra)
     dask_identical = same(root / "track", root / "dask", names)
@@ -119,12 +134,14 @@ def main() -> None:
     total = frames * len(names)
     for label, t in (("track, one after the other", seq), ("batch (local pool)", bat), ("batch --dask local", dask_t)):
         print(f"| {label} | {t:.1f} | {t / len(names):.2f} | {total / t:.1f} |")
-    print(f"\nruns (s): track {', '.join(f'{t:.1f}' for t in seq_t)}; batch {', '.join(f'{t:.1f}' for t in bat_t)}")
+    print(f"\nruns (s): track {', '.join(f'{t:.1f}' for t in seq_t)}; batch {', '.join(f'{t:.1f}' for t in bat_t)}; "
+          f"ratio per pair {', '.join(f'{r:.2f}' for r in ratios)}; load average after: {load()}")
     print()
     print("| target | measured | met |")
     print("|---|---|---|")
-    ratio = bat / seq
-    print(f"| batch / sequential track <= 0.65 | {ratio:.2f} | {'yes' if ratio <= 0.65 else 'no'} |")
+    ratio = statistics.median(ratios)
+    met = "yes" if ratio <= 0.65 else "no"
+    print(f"| batch / sequential track <= 0.65 (median of the pairs) | {ratio:.2f} | {met} |")
     print(f"| identical CSVs (apart from timing columns) | {identical} | {'yes' if identical else 'no'} |")
     print(f"| Dask LocalCluster: identical CSVs | {dask_identical} | {'yes' if dask_identical else 'no'} |")
     ok = resume["completed ones untouched"] and resume["equal to uninterrupted"] and (
