@@ -7,7 +7,7 @@ import sys
 
 import typer
 
-from . import batch, bench, camera, joint, lab
+from . import batch, bench, camera, joint, lab, plan
 from .common import err, one_line, out
 
 app = typer.Typer(
@@ -21,6 +21,7 @@ camera.register(app)
 lab.register(app)
 bench.register(app)
 batch.register(app)
+plan.register(app)
 
 
 def main(argv: list[str] | None = None) -> int:

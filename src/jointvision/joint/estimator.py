@@ -176,6 +176,21 @@ class JointEstimator:
         _, swing = self._relative_twist(closest(poses[m.proximal_id], Rp), closest(poses[m.distal_id], Rd))
         return math.degrees(swing)
 
+    def angle_sigma_unit(
+        self, cam_T_prox: np.ndarray, cam_T_dist: np.ndarray, prox_ideal_px: np.ndarray | None,
+        dist_ideal_px: np.ndarray,
+    ) -> float:
+        """The angle's 1-sigma in rad per px of corner noise (independent, the same for every coordinate) for
+        corners ``prox_ideal_px``, ``dist_ideal_px`` (each (4, 2), ideal image) seen from the poses given: the
+        hinge fit started there (it stays there for exact corners) and its sqrt((J^T J)^-1) at the angle, the
+        factor behind ``sigma_deg``. ``prox_ideal_px`` None: the proximal pose held, as for
+        ``held_proximal``."""
+        Rp, Rd = cam_T_prox[:3, :3], cam_T_dist[:3, :3]
+        theta = self._relative_twist(Rp, Rd)[0]
+        *_, var = self._fitter.fit(Rp[None], cam_T_prox[None, :3, 3], np.array([theta]), cam_T_dist[None, :3, 3],
+                                   prox_ideal_px, dist_ideal_px, drop_floor=self.settings.corner_sigma_floor_px**2)
+        return math.sqrt(float(var[0])) if math.isfinite(float(var[0])) and var[0] >= 0 else math.inf
+
     # -- main entry ----------------------------------------------------------------------------------
     def estimate(self, detections: list[MarkerDetection], t_s: float | None = None) -> JointEstimate:
         """The joint angle of one frame from its detections (others than the joint's ids are ignored)."""
