@@ -11,7 +11,6 @@ import pytest
 
 from jointvision.camera.io import write_opencv_yaml
 from jointvision.camera.model import CameraModel
-from jointvision.cli import main
 from jointvision.geometry import rotvec_to_matrix
 from jointvision.joint.model import JointModel, save_joint
 from jointvision.joint.plan import COLUMNS, marker_view, plan_angles
@@ -20,20 +19,7 @@ from jointvision.sim.render import Imaging, InstrumentGeometry, look_at, prox_T_
 from jointvision.sim.scenes import sim_camera
 from jointvision.workflows import PlanView, plan_setup
 
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
-
-
-def assert_one_line(code, err, message):
-    assert code == 2, err
-    assert "internal error" not in err and "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("error: ") and message in lines[0], err
-
+from .test_bad_input import assert_one_line, run
 
 #: a view from the +x side, 30 deg off the proximal marker's normal: a y bend turns the distal marker face-on
 #: near +25 deg (it looks at the markers' centre)
@@ -133,6 +119,8 @@ class TestPlanSetup:
         assert worst.distal.view_tilt_deg < 5.0
         assert 20.0 <= worst.angle_deg <= 30.0
         assert "face-on" in worst.warning
+        face = [g for g in plan.warning_groups() if "face-on" in g[2]]  # one run of angles, around the worst
+        assert len(face) == 1 and face[0][0] < worst.angle_deg < face[0][1]
         assert worst.sigma_deg > 2 * plan.warn_deg  # twice the median by default
         assert worst.sigma_pinned_deg < worst.sigma_rotation_only_deg / 3
         # angles away from face-on are not warned of unless a marker is hidden

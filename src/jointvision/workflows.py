@@ -751,6 +751,8 @@ def plan_setup(
         spacing_mm = (float(np.linalg.norm(model.rest_offset_mm)) if model.rest_offset_mm is not None
                       else default.spacing_mm)
     check_number(spacing_mm, "--spacing-mm", lo=0.0, lo_open=True, hi=10_000.0)
+    for v in hinge_mm or ():
+        check_number(v, "--hinge-mm", lo=-10_000.0, hi=10_000.0)
     if model.has_hinge:
         if hinge_mm is not None:
             notes.append(f"{joint_path} has the calibrated hinge point: --hinge-mm is not used")

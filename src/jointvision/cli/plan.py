@@ -98,7 +98,8 @@ def plan_cmd(
         if pin:
             summary += f" (with the hinge point located by 'hinge': worst {max(pin):.3f} deg)"
     out.print(summary)
-    warn([f"{r.angle_deg:g} deg: {r.warning}" for r in plan.warnings])
+    warn([f"{lo:g} deg: {text}" if lo == hi else f"{lo:g}..{hi:g} deg: {text}"
+          for lo, hi, text in plan.warning_groups()])
     for p in (res.csv_path, res.plot_path):
         if p is not None:
             out.print(f"-> {p}")

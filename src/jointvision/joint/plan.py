@@ -12,6 +12,7 @@ the angle gets no sigma.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -140,6 +141,25 @@ class Plan:
     @property
     def warnings(self) -> list[PlanRow]:
         return [r for r in self.rows if r.warning]
+
+    def warning_groups(self) -> list[tuple[float, float, str]]:
+        """The warnings as (first angle, last angle, text) over runs of neighbouring angles warned of for the
+        same reason; the text is that of the run's worst angle (the largest sigma, or the middle one)."""
+        groups: list[list[PlanRow]] = []
+        last_key = None
+        for r in self.rows:
+            key = re.sub(r"[-+]?\d[\d.]*", "#", r.warning) if r.warning else None
+            if key is not None and key == last_key:
+                groups[-1].append(r)
+            elif key is not None:
+                groups.append([r])
+            last_key = key
+        out = []
+        for g in groups:
+            seen = [r for r in g if math.isfinite(r.sigma_deg)]
+            worst = max(seen, key=lambda r: r.sigma_deg) if seen else g[len(g) // 2]
+            out.append((g[0].angle_deg, g[-1].angle_deg, worst.warning))
+        return out
 
 
 def geometry_model(model: JointModel, geometry: InstrumentGeometry, pinned: bool) -> JointModel:
