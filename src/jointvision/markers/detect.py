@@ -181,9 +181,9 @@ class MarkerDetector:
         h, w = gray.shape
         found: dict[int, np.ndarray] = {}
         if self._scale is None:  # nothing seen yet: large markers are found much faster in a reduced frame
-            tries = [(s, False) for s in (4, 2) if min(h, w) >= COLD_SEARCH_MIN_PX * s]
+            reduced = [s for s in (4, 2) if min(h, w) >= COLD_SEARCH_MIN_PX * s]
         else:
-            tries = [(self._scale, False)] if self._scale > 1 else []
+            reduced = [self._scale] if self._scale > 1 else []
         scale = 1
         if self.settings.roi_tracking and self._roi is not None and self._scale is not None:
             x0, y0, x1, y1 = self._roi
@@ -193,8 +193,8 @@ class MarkerDetector:
                 if found and (self.ids is None or set(found) == self.ids):
                     break
                 found = {}
-        for scale, fast in tries if not found else []:  # lost the region: the whole frame, still reduced
-            found = self._raw_detect(gray, 0, 0, scale, fast)
+        for scale in reduced if not found else []:  # lost the region: the whole frame, still reduced
+            found = self._raw_detect(gray, 0, 0, scale)
             if self.ids is not None and set(found) != self.ids:
                 found = {}
             if found and _reduction(found) >= scale:  # markers as large as tracking would reduce them
