@@ -38,7 +38,7 @@ from .files import Outputs, write_text_atomic
 from .io.sinks import CsvSink, RowLog
 from .io.sources import Frame
 from .joint.model import JointModel
-from .pipeline import Tracker, row_for
+from .pipeline import Tracker, apply_filter, row_for
 from .tendon.actuation import actuation_sequence
 from .tendon.fit import CalibratedModel
 from .tendon.model import TendonJoint
@@ -211,6 +211,8 @@ class _Session:
             RowLog(self.out_dir / "em.csv", ["t_s", "frame", "port", "q0", "qx", "qy", "qz", "x_mm", "y_mm",
                                              "z_mm", "quality"]).close()
         self.tracker = Tracker(rig.joint, rig.camera, watch_axis=False)
+        self.angle_filter: Any = None  # filters.AngleKalman or OneEuro: vision.csv gets the filtered angle
+        self.last_row: Any = None  # the row of the last frame
         self.frames = 0
         self.holds = 0
         self.step = 0
@@ -251,6 +253,9 @@ class _Session:
         t0 = time.perf_counter()
         est = self.tracker.process(frame.image, frame.t_s) if frame.image is not None else None
         row = row_for(frame, est, (time.perf_counter() - t0) * 1e3, self.rig.joint, self.now())
+        if self.angle_filter is not None:
+            row = apply_filter(row, self.angle_filter)
+        self.last_row = row
         self.vision.write(row)
         self.frames += 1
         return frame, row.angle_deg

@@ -1001,6 +1001,7 @@ class LabOptions:
     simulated_time: bool = True
     sim_supersample: int = 4
     sim_fps: float = 30.0
+    sim_plant: dict[str, Any] = field(default_factory=dict)  # sim.lab.sim_lab's plant and camera options
 
 
 def _sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
@@ -1016,7 +1017,7 @@ def _sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
     # the markers as large in the image (about 55 px) at any resolution
     view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
     lab = sim_lab(clock.now, clock.sleep, view, opts.sim_fps, seed=opts.seed, virtual=opts.simulated_time,
-                  **opts.sim_faults)
+                  **opts.sim_faults, **opts.sim_plant)
     zero_frames = [lab.camera.read() for _ in range(8)]
     model = calibrate_joint(JointModel(axis=tuple(lab.camera.geometry.hinge_axis)), lab.camera.camera,
                             zero_frames).model
@@ -1030,6 +1031,7 @@ def _sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
                           "diameter_mm": lab.plant.built.geometry.diameter_mm,
                           "moment_arm1_mm": lab.plant.built.motor1.moment_arm_mm,
                           "moment_arm2_mm": lab.plant.built.motor2.moment_arm_mm, "play_deg": lab.plant.play_deg}}
+    describe["plant"].update({k: v for k, v in opts.sim_plant.items() if k != "dropouts_s"})
     describe["clock"] = "simulated time" if opts.simulated_time else "host monotonic"
     files = {"camera": "simulated", "joint": "joint.toml", "tendon": "tendon.toml"}
     calibrated = None
@@ -1099,6 +1101,68 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions, settings: Any = None,
     if kind == "discrete":
         return run_discrete(rig, out_dir, settings or DiscreteSettings())
     return run_continuous(rig, out_dir, settings or ContinuousSettings())
+
+
+#: the simulated plant of 'jointvision control --sim': servos of 300 deg/s with a 0.1 deg dead band, tendons that
+#: stretch 3 % under the bend's load and settle in 40 ms, 0.5 deg of backlash at each servo horn, the pin's
+#: 0.6 deg friction play (the lab runs' plant), a camera delivering its frames 30 ms after capture
+CONTROL_SIM_PLANT: dict[str, Any] = {"servo_velocity_deg_s": 300.0, "dead_band_deg": 0.1, "compliance": 0.03,
+                                     "tau_s": 0.04, "backlash_deg": 0.5, "latency_s": 0.03}
+
+
+def control(out_dir: Path, plan: Any, opts: LabOptions, settings: Any = None, overwrite: bool = False,
+            report: bool = True) -> Any:
+    """'jointvision control': the joint driven along ``plan`` (``control.Plan``) in closed loop (or open loop)
+    into the session folder ``out_dir`` (the lab runs' files and ``control.csv``), then the report in
+    ``out_dir/report``: step-response metrics and plots. ``--sim`` uses ``CONTROL_SIM_PLANT`` unless
+    ``opts.sim_plant`` says otherwise."""
+    from dataclasses import replace as _replace
+
+    from .control import ControlSettings, run_control
+    from .experiments import session_outputs
+
+    settings = settings or ControlSettings()
+    inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
+    extra = ("control.csv", "joint.toml", "tendon.toml") if opts.sim else ("control.csv",)
+    report_names = ("report/report.html", "report/steps.csv") if report else ()
+    session_outputs(out_dir, inputs, overwrite, (*extra, *report_names))
+    if opts.sim:
+        opts = _replace(opts, sim_plant={**CONTROL_SIM_PLANT, **opts.sim_plant})
+    rig = _sim_rig(out_dir, opts) if opts.sim else _lab_rig(opts)
+    lo, hi = rig.joint.limits_deg
+    lim = rig.derived.limit_deg
+    settings = _replace(settings, joint_limits_deg=(max(lo, -lim, settings.joint_limits_deg[0]),
+                                                    min(hi, lim, settings.joint_limits_deg[1])))
+    res = run_control(rig, out_dir, plan, settings)
+    if report:
+        res.metrics = control_report(out_dir, plan)
+    return res
+
+
+def control_report(session: Path, plan: Any) -> Any:
+    """The report of a control session: the step-response metrics of each held step (against the true angle on
+    the simulator, the filtered vision angle otherwise) in ``report/steps.csv`` and ``report/report.html`` with
+    the plots."""
+    from .control import plot_control, read_control_csv, step_metrics
+    from .validation.report import figure_png
+
+    cols = read_control_csv(session / "control.csv")
+    truth = np.isfinite(cols["true_angle_deg"]).any()
+    angle = cols["true_angle_deg"] if truth else cols["angle_deg"]
+    t0 = cols["t_s"][0] if len(cols["t_s"]) else 0.0
+    steps = [(a + t0, b + t0, target) for a, b, target in plan.steps]
+    metrics = step_metrics(cols["t_s"], angle, steps)
+    rows = [m.as_row() for m in metrics]
+    vision_err = cols["angle_deg"] - cols["true_angle_deg"]
+    summary = [{"ticks": len(cols["t_s"]), "held_ticks": int(np.char.startswith(cols["status"].astype(str),
+                                                                                 "hold").sum()),
+                "measured_against": "true angle (simulator)" if truth else "filtered vision angle",
+                "vision_rms_vs_truth_deg": float(np.sqrt(np.nanmean(vision_err ** 2))) if truth else None}]
+    fig = plot_control(cols, f"jointvision control: {plan.mode}")
+    _write_report(session / "report", "Closed-loop control of the joint",
+                  [("Run", [summary]), ("Step response (settling band 0.5 deg)", [rows]),
+                   ("Plots", [figure_png(fig)])], {"steps": rows}, False)
+    return metrics
 
 
 def taut(tendon: Path, opts: LabOptions, settings: Any = None) -> Any:

@@ -84,12 +84,16 @@ def load_servo_channels(path: str | Path) -> dict[int, ServoChannel]:
 class FakeServo:
     """Two servos that move towards their targets at ``velocity_deg_s`` on the clock ``now``; every command is
     kept in ``commands`` (time, motor, deg). ``fail_after`` commands, or from ``fail_at_s`` on, it raises
-    DeviceError as an unplugged controller does (the commands before stay). ``start_deg``: where each is."""
+    DeviceError as an unplugged controller does (the commands before stay). ``start_deg``: where each is.
+    ``dead_band_deg``: a command closer than that to the servo's present target does not move it (as an RC
+    servo's pulse-width dead band)."""
 
     def __init__(self, start_deg: tuple[float, float] = (90.0, 90.0), velocity_deg_s: float = 300.0,
                  now: Callable[[], float] = time.monotonic, fail_after: int | None = None,
-                 fail_at_s: float | None = None, channels: dict[int, ServoChannel] | None = None) -> None:
+                 fail_at_s: float | None = None, channels: dict[int, ServoChannel] | None = None,
+                 dead_band_deg: float = 0.0) -> None:
         self.now, self.velocity_deg_s = now, float(velocity_deg_s)
+        self.dead_band_deg = float(dead_band_deg)
         self.fail_after, self.fail_at_s = fail_after, fail_at_s
         self.channels = channels
         t = now()
@@ -111,10 +115,12 @@ class FakeServo:
         if self.channels is not None:
             position_deg = self.channels[motor].check(position_deg, motor)
         t = self.now()
+        self.commands.append((t, motor, float(position_deg)))
+        if abs(float(position_deg) - self._target[motor]) < self.dead_band_deg:
+            return
         self._from[motor] = self.position_deg(motor, t)
         self._since[motor] = t
         self._target[motor] = float(position_deg)
-        self.commands.append((t, motor, float(position_deg)))
 
     def position_deg(self, motor: int, t: float | None = None) -> float:
         t = self.now() if t is None else t

@@ -37,13 +37,25 @@ EM_NOISE_DEG = 0.3
 
 class TendonPlant:
     """The joint as built (``built``) under the servo positions of ``servos`` (see the module doc); thread
-    safe. ``angle_deg(t)``: the true joint angle at time t of the servos' clock."""
+    safe. ``angle_deg(t)``: the true joint angle at time t of the servos' clock.
 
-    def __init__(self, servos: FakeServo, built: TendonJoint = AS_BUILT, play_deg: float = PLAY_DEG) -> None:
+    For closed-loop control the plant may also have: ``compliance`` (the pulling tendon stretches under the
+    load of the bend: the joint falls short of the angle its tendon length allows by that fraction of it),
+    ``tau_s`` (that stretch settles with this time constant: the joint follows its tendons with a first-order
+    lag), and ``backlash_deg`` (servo deg of backlash between each servo horn and its tendon: reversing, the
+    tendon does not move until the servo has turned through it). Times must then come in order (a time
+    before the last one answers the last angle)."""
+
+    def __init__(self, servos: FakeServo, built: TendonJoint = AS_BUILT, play_deg: float = PLAY_DEG,
+                 compliance: float = 0.0, tau_s: float = 0.0, backlash_deg: float = 0.0) -> None:
         self.servos, self.built, self.play_deg = servos, built, float(play_deg)
+        self.compliance, self.tau_s, self.backlash_deg = float(compliance), float(tau_s), float(backlash_deg)
         self._lock = threading.Lock()
         self._tendon_deg = 0.0  # where the tendons hold the joint
         self._angle_deg = 0.0  # where it is (after the play)
+        self._dynamic = self.tau_s > 0 or self.backlash_deg > 0
+        self._t: float | None = None
+        self._horn = {1: servos.position_deg(1), 2: servos.position_deg(2)}  # the tendon side of the backlash
 
     def _limits(self, s1: float, s2: float) -> tuple[float, float]:
         g = self.built.geometry
@@ -51,18 +63,40 @@ class TendonPlant:
         dl2 = self.built.motor2.pulled_mm(s2)
         hi = -float(f_deg(g, min(dl1, g.f_max_dl_mm))) if dl1 >= 0 else float(g_deg(g, min(-dl1, g.g_max_dl_mm)))
         lo = float(f_deg(g, min(dl2, g.f_max_dl_mm))) if dl2 >= 0 else -float(g_deg(g, min(-dl2, g.g_max_dl_mm)))
+        if self.compliance > 0:  # the pulling tendon stretches: the joint falls short of its length's angle
+            lo = lo * (1.0 - self.compliance) if lo > 0 else lo
+            hi = hi * (1.0 - self.compliance) if hi < 0 else hi
         return lo, hi
+
+    def _settle(self, s1: float, s2: float, dt_s: float | None) -> float:
+        half_b = 0.5 * self.backlash_deg
+        for motor, s in ((1, s1), (2, s2)):
+            self._horn[motor] = min(max(self._horn[motor], s - half_b), s + half_b)
+        lo, hi = self._limits(self._horn[1], self._horn[2])
+        goal = 0.5 * (lo + hi) if lo > hi else min(max(self._tendon_deg, lo), hi)
+        if dt_s is None or self.tau_s <= 0:
+            self._tendon_deg = goal
+        else:
+            self._tendon_deg += (goal - self._tendon_deg) * (1.0 - math.exp(-dt_s / self.tau_s))
+        half = 0.5 * self.play_deg
+        self._angle_deg = min(max(self._angle_deg, self._tendon_deg - half), self._tendon_deg + half)
+        return self._angle_deg
 
     def angle_deg(self, t: float | None = None) -> float:
         with self._lock:
-            lo, hi = self._limits(self.servos.position_deg(1, t), self.servos.position_deg(2, t))
-            if lo > hi:
-                tendon = 0.5 * (lo + hi)
-            else:
-                tendon = min(max(self._tendon_deg, lo), hi)
-            self._tendon_deg = tendon
-            half = 0.5 * self.play_deg
-            self._angle_deg = min(max(self._angle_deg, tendon - half), tendon + half)
+            if not self._dynamic:
+                return self._settle(self.servos.position_deg(1, t), self.servos.position_deg(2, t), None)
+            t = self.servos.now() if t is None else float(t)
+            if self._t is None:
+                self._t = t
+            if t <= self._t:
+                return self._angle_deg
+            n = max(1, math.ceil((t - self._t) / 0.002))  # the servos' motion in steps of 2 ms at most
+            dt = (t - self._t) / n
+            for k in range(1, n + 1):
+                tk = self._t + k * dt
+                self._settle(self.servos.position_deg(1, tk), self.servos.position_deg(2, tk), dt)
+            self._t = t
             return self._angle_deg
 
 
@@ -80,11 +114,15 @@ class RenderedCamera:
     """A live camera looking at the simulated instrument: each read waits for the next frame time (``fps`` on
     ``now``; a frame that is late is taken at once) and renders the instrument at the plant's angle at that
     moment; ``Frame.t_s`` and ``arrival_s`` are the capture time on ``now``, ``truth_deg`` the true angle.
-    From ``fail_at_s`` on it fails as an unplugged camera does (SourceError)."""
+    From ``fail_at_s`` on it fails as an unplugged camera does (SourceError). ``latency_s``: a frame is
+    delivered that long after its capture (``arrival_s``; the read returns then); ``dropouts_s``: (start, end)
+    spans of capture time in which the markers are hidden (a blank image: the vision has no angle)."""
 
     def __init__(self, angle_deg: Callable[[float], float], axis: str = "y", view: SimView = SimView(),
                  fps: float = 30.0, now: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep, seed: int = 0, fail_at_s: float | None = None) -> None:
+                 sleep: Callable[[float], None] = time.sleep, seed: int = 0, fail_at_s: float | None = None,
+                 latency_s: float = 0.0, dropouts_s: tuple[tuple[float, float], ...] = ()) -> None:
+        self.latency_s, self.dropouts_s = float(latency_s), tuple(dropouts_s)
         self.angle_deg, self.fps, self.now, self.sleep = angle_deg, float(fps), now, sleep
         self.geometry = instrument(axis)
         self.camera: CameraModel = sim_camera(view.width, view.height)
@@ -111,7 +149,11 @@ class RenderedCamera:
         self._next = max(self._next + 1.0 / self.fps, t)
         truth = float(self.angle_deg(t))
         img = render(self.camera, self.geometry, self.cam_T_prox, truth, self.view.imaging, self.rng).image
-        frame = Frame(img, t, self.index, "", truth_deg=truth, arrival_s=t)
+        if any(a <= t < b for a, b in self.dropouts_s):
+            img = np.full_like(img, int(np.median(img)))
+        if self.latency_s > 0:
+            self.sleep(self.latency_s)
+        frame = Frame(img, t, self.index, "", truth_deg=truth, arrival_s=t + self.latency_s)
         self.index += 1
         return frame
 
@@ -137,13 +179,20 @@ class SimLab:
 def sim_lab(now: Callable[[], float], sleep: Callable[[float], None] = time.sleep, view: SimView = SimView(),
             fps: float = 30.0, seed: int = 0, servo_fail_after: int | None = None,
             tracker_fail_at_s: float | None = None, camera_fail_at_s: float | None = None,
-            em_noise_deg: float = EM_NOISE_DEG, play_deg: float = PLAY_DEG, virtual: bool = False) -> SimLab:
+            em_noise_deg: float = EM_NOISE_DEG, play_deg: float = PLAY_DEG, virtual: bool = False,
+            servo_velocity_deg_s: float = 300.0, dead_band_deg: float = 0.0, compliance: float = 0.0,
+            tau_s: float = 0.0, backlash_deg: float = 0.0, latency_s: float = 0.0,
+            dropouts_s: tuple[tuple[float, float], ...] = ()) -> SimLab:
     """The simulated rig on the clock ``now``; the ``*_fail*`` options unplug a device mid-run; ``virtual``: the
-    clock is simulated time (the EM sensor is polled in turn and delivers every frame)."""
+    clock is simulated time (the EM sensor is polled in turn and delivers every frame). The servos' speed and
+    dead band, the plant's tendon elasticity (``compliance``, ``tau_s``), backlash and friction play
+    (``TendonPlant``) and the camera's latency and dropouts (``RenderedCamera``) are for closed-loop control."""
     s1, s2 = DESIGNED.servo_deg(0.0)
-    servos = FakeServo((s1, s2), now=now, fail_after=servo_fail_after)
-    plant = TendonPlant(servos, play_deg=play_deg)
-    camera = RenderedCamera(plant.angle_deg, "y", view, fps, now, sleep, seed, camera_fail_at_s)
+    servos = FakeServo((s1, s2), servo_velocity_deg_s, now=now, fail_after=servo_fail_after,
+                       dead_band_deg=dead_band_deg)
+    plant = TendonPlant(servos, play_deg=play_deg, compliance=compliance, tau_s=tau_s, backlash_deg=backlash_deg)
+    camera = RenderedCamera(plant.angle_deg, "y", view, fps, now, sleep, seed, camera_fail_at_s, latency_s,
+                            dropouts_s)
     axis = np.asarray(camera.geometry.hinge_axis, float)
     tracker = SimulatedTracker(plant.angle_deg, axis, now, sleep, noise_deg=em_noise_deg, seed=seed + 1,
                                latency_s=lambda k: 0.002 + 0.004 * ((k * 7919) % 10) / 10,

@@ -1,0 +1,282 @@
+"""The controller (feedforward + PI, anti-windup, limits, safety) on fake devices with an injected clock, the
+step-response metrics, the plans, and the closed loop on the simulated rig (small images, short runs)."""
+
+import csv
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from jointvision import workflows
+from jointvision.control import (
+    CONTROL_COLUMNS,
+    ActuationMap,
+    Controller,
+    ControlSettings,
+    Measurement,
+    step_metrics,
+    targets_plan,
+    trajectory_plan,
+)
+from jointvision.devices.clock import ManualClock
+from jointvision.devices.servo import FakeServo
+from jointvision.errors import ConfigError, DeviceError, MeasurementError, SourceError
+from jointvision.sim.experiment import DESIGNED
+from jointvision.sim.lab import TendonPlant
+
+DT = 1 / 30
+
+
+class FakeLoop:
+    """The controller driving FakeServo -> TendonPlant (the as-built joint, unlike the derived model), the
+    "vision" the plant's true angle plus seeded noise, on a ManualClock."""
+
+    def __init__(self, settings=ControlSettings(), noise_deg=0.03, **plant):
+        self.clock = ManualClock()
+        self.servos = FakeServo(DESIGNED.servo_deg(0.0), now=self.clock.now)
+        self.plant = TendonPlant(self.servos, **plant)
+        self.ctrl = Controller(ActuationMap(DESIGNED), settings)
+        self.ctrl.reset(DESIGNED.servo_deg(0.0), 0.0, 0.0)
+        self.rng = np.random.default_rng(0)
+        self.noise_deg = noise_deg
+
+    def tick(self, target, vision=None):
+        self.clock.sleep(DT)
+        t = self.clock.now()
+        if vision is None:
+            vision = Measurement(self.plant.angle_deg(t) + self.rng.normal(0, self.noise_deg), True)
+        out = self.ctrl.step(t, target, vision)
+        self.servos.set_target_deg(1, out.servo1_deg)
+        self.servos.set_target_deg(2, out.servo2_deg)
+        return out
+
+    def run(self, target, seconds):
+        return [self.tick(target) for _ in range(round(seconds / DT))]
+
+
+class TestController:
+    @pytest.mark.parametrize("target", [10.0, 25.0, -30.0])
+    def test_closed_loop_removes_the_feedforward_bias(self, target):
+        closed = FakeLoop()
+        closed.run(target, 3.0)
+        opened = FakeLoop(ControlSettings(open_loop=True))
+        opened.run(target, 3.0)
+        assert abs(closed.plant.angle_deg(closed.clock.now()) - target) < 0.2
+        # the derived model alone misses the as-built plant by degrees (independent: the plant's truth)
+        assert abs(opened.plant.angle_deg(opened.clock.now()) - target) > 1.0
+
+    def test_stale_vision_holds_the_last_command(self):
+        loop = FakeLoop()
+        loop.run(20.0, 2.0)
+        last = loop.tick(20.0)
+        held = [loop.tick(30.0, Measurement(None, False)) for _ in range(10)]
+        assert all(h.status == "hold_vision" for h in held)
+        assert all((h.servo1_deg, h.servo2_deg) == (last.servo1_deg, last.servo2_deg) for h in held)
+        assert loop.tick(30.0).status == "ok"  # vision back: driving again
+
+    def test_ambiguous_vision_holds_and_is_flagged(self):
+        loop = FakeLoop()
+        loop.run(-15.0, 1.0)
+        last = loop.tick(-15.0)
+        out = loop.tick(-15.0, Measurement(12.0, False, ambiguous=True))
+        assert out.status == "hold_ambiguous" and out.servo1_deg == last.servo1_deg
+
+    def test_coasting_filter_holds_too(self):
+        loop = FakeLoop()
+        loop.run(5.0, 1.0)
+        last = loop.tick(5.0)
+        out = loop.tick(5.0, Measurement(9.0, False))  # a predicted angle, no measurement this frame
+        assert out.status == "hold_vision" and out.servo2_deg == last.servo2_deg
+
+    def test_no_vision_for_stall_s_stops(self):
+        loop = FakeLoop(ControlSettings(stall_s=0.5))
+        loop.run(5.0, 0.5)
+        with pytest.raises(MeasurementError, match="no usable angle"):
+            for _ in range(30):
+                loop.tick(5.0, Measurement(None, False))
+
+    def test_outside_the_joint_limits_it_drives_no_further(self):
+        loop = FakeLoop(ControlSettings(joint_limits_deg=(-30.0, 30.0)))
+        loop.run(30.0, 2.0)
+        before = loop.ctrl._u
+        outs = [loop.tick(30.0, Measurement(31.0 + k, True)) for k in range(5)]
+        # the vision says the joint is past its limit and below the target is impossible: no further command
+        assert all(o.status == "limit" or o.command_deg <= before + 1e-9 for o in outs)
+        assert max(o.command_deg for o in outs) <= before + 1e-9
+        # pulling back is allowed
+        assert loop.tick(0.0, Measurement(31.0, True)).command_deg < before
+
+    def test_servo_rate_and_range_limits(self):
+        settings = ControlSettings(servo_rate_deg_s=30.0, servo_limits_deg=(75.0, 105.0))
+        loop = FakeLoop(settings)
+        outs = loop.run(40.0, 2.0)
+        s2 = np.array([o.servo2_deg for o in outs])
+        assert np.max(np.abs(np.diff(s2))) <= 30.0 * DT + 1e-9
+        assert s2.max() == pytest.approx(105.0) and min(o.servo1_deg for o in outs) >= 75.0
+
+    def test_anti_windup_freezes_the_integral_while_saturated(self):
+        loop = FakeLoop(ControlSettings(servo_rate_deg_s=5.0, integral_limit_deg=10.0))
+        loop.run(30.0, 1.0)  # the servos crawl: the error stays large, the command saturated at the rate
+        assert abs(loop.ctrl.integral_deg) < 2.0  # integrated freely it would sit at its bound, 10
+        wound = FakeLoop(ControlSettings(servo_rate_deg_s=1e4, integral_limit_deg=3.0, max_correction_deg=1e4))
+        for _ in range(60):  # the joint stuck at 0 deg: unsaturated, the integral stops at its bound
+            wound.tick(30.0, Measurement(0.0, True))
+        assert wound.ctrl.integral_deg == pytest.approx(3.0)
+
+    def test_bad_settings(self):
+        with pytest.raises(ConfigError, match="servo_rate_deg_s"):
+            ControlSettings(servo_rate_deg_s=0.0)
+        with pytest.raises(ConfigError, match="joint_limits_deg"):
+            ControlSettings(joint_limits_deg=(10.0, -10.0))
+
+
+class TestActuationMap:
+    def test_derived_is_the_models_inverse(self):
+        assert ActuationMap(DESIGNED).servo_deg(25.0) == DESIGNED.servo_deg(25.0)
+
+    def test_beyond_the_model_range_is_clamped(self):
+        assert ActuationMap(DESIGNED).servo_deg(500.0) == DESIGNED.servo_deg(DESIGNED.limit_deg)
+
+
+class TestStepMetrics:
+    def test_first_order_response(self):
+        t = np.arange(0, 3, 0.001)
+        tau = 0.2
+        y = 20 * (1 - np.exp(-t / tau)) + 0.1  # steady error 0.1
+        (m,) = step_metrics(t, y, [(0.0, 3.0, 20.0)])
+        # 10 -> 90 % of the step (2 and 18 deg) of a first-order lag offset by 0.1 deg
+        t10, t90 = -tau * math.log(1 - 1.9 / 20), -tau * math.log(1 - 17.9 / 20)
+        assert m.rise_s == pytest.approx(t90 - t10, abs=2e-3)
+        assert m.settling_s == pytest.approx(tau * math.log(20 / 0.6), abs=2e-3)  # |20.1 - 20 e - 20| < 0.5
+        assert m.overshoot_deg == pytest.approx(0.1, abs=1e-4)
+        assert m.steady_error_deg == pytest.approx(0.1, abs=1e-4)
+
+    def test_never_settling_is_nan(self):
+        t = np.linspace(0, 1, 50)
+        (m,) = step_metrics(t, np.full(50, 5.0), [(0.0, 1.0, 10.0)])
+        assert math.isnan(m.settling_s) and m.steady_error_deg == pytest.approx(-5.0)
+
+
+class TestPlans:
+    def test_targets(self):
+        p = targets_plan([10, 25], 3.0)
+        assert p.target_deg(0.1) == 10 and p.target_deg(3.1) == 25 and p.end_s == 6.0
+        assert p.steps == [(0.0, 3.0, 10.0), (3.0, 6.0, 25.0)]
+
+    def test_trajectory(self, tmp_path):
+        path = tmp_path / "traj.csv"
+        path.write_text("t_s,angle_deg\n0,0\n1,10\n2,-10\n")
+        p = trajectory_plan(path)
+        assert p.target_deg(0.5) == pytest.approx(5.0) and p.target_deg(1.5) == pytest.approx(0.0)
+        assert p.end_s == 2.0 and p.steps == []
+
+    @pytest.mark.parametrize("text,match", [("t,a\n0,1\n", "columns"), ("t_s,angle_deg\n1,0\n0,1\n", "increasing"),
+                                            ("t_s,angle_deg\n0,x\n", "numbers")])
+    def test_bad_trajectory(self, tmp_path, text, match):
+        path = tmp_path / "traj.csv"
+        path.write_text(text)
+        with pytest.raises(ConfigError, match=match):
+            trajectory_plan(path)
+
+
+# ---------------------------------------------------------------------------------------------- simulated loop
+SMALL = {"sim": True, "sim_resolution": (320, 240), "sim_supersample": 3, "em": False}
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _complete(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return len(rows) >= 2 and all(len(r) == len(rows[0]) for r in rows)
+
+
+@pytest.fixture(scope="module")
+def step_session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("control") / "s"
+    opts = workflows.LabOptions(**SMALL, sim_plant={"dropouts_s": ((2.2, 2.7),)})
+    res = workflows.control(out, targets_plan([15.0], 2.5), opts)
+    return out, res
+
+
+class TestSimulatedLoop:
+    def test_session_folder_and_control_csv(self, step_session):
+        out, res = step_session
+        with open(out / "control.csv", newline="") as fh:
+            assert next(csv.reader(fh)) == CONTROL_COLUMNS
+        assert _complete(out / "control.csv") and len(_rows(out / "control.csv")) == res.ticks > 60
+        doc = tomllib.loads((out / "session.toml").read_text())
+        assert doc["kind"] == "control" and doc["result"]["status"] == "complete"
+        assert doc["devices"]["plant"]["backlash_deg"] == 0.5
+        assert (out / "report" / "report.html").stat().st_size > 10000
+        assert _rows(out / "report" / "steps.csv")[0]["target_deg"] == "15.0"
+
+    def test_reaches_the_target_on_the_true_angle(self, step_session):
+        out, res = step_session
+        (m,) = res.metrics
+        # against the plant's truth; at 320x240 the vision itself is biased by up to ~0.3 deg
+        assert abs(m.steady_error_deg) < 0.6 and m.settling_s < 1.5
+
+    def test_dropout_holds_the_tip(self, step_session):
+        out, _ = step_session
+        rows = _rows(out / "control.csv")
+        t0 = float(rows[0]["t_s"])
+        held = [r for r in rows if r["status"] == "hold_vision"]
+        assert len(held) >= 12  # 0.5 s at 30 fps (less the filter's frame at each end)
+        truth = [float(r["true_angle_deg"]) for r in rows if 2.0 <= float(r["t_s"]) <= 2.9]
+        assert max(truth) - min(truth) < 0.5
+        assert all(r["angle_raw_deg"] == "" for r in held) and float(held[0]["t_s"]) - t0 > 1.0
+
+    def test_open_loop_shows_the_models_bias(self, tmp_path):
+        res = workflows.control(tmp_path / "s", targets_plan([30.0], 1.0), workflows.LabOptions(**SMALL),
+                                ControlSettings(open_loop=True))
+        assert abs(res.metrics[0].steady_error_deg) > 2.0
+        assert {r["mode"] for r in _rows(tmp_path / "s" / "control.csv")} == {"open_loop"}
+
+
+@pytest.mark.parametrize("fault,error,safe", [
+    ({"camera_fail_at_s": 1.0}, SourceError, True),
+    ({"servo_fail_after": 30}, DeviceError, False),
+])
+def test_device_failure_mid_run(tmp_path, fault, error, safe):
+    out = tmp_path / "s"
+    with pytest.raises(error, match="the run stopped"):
+        workflows.control(out, targets_plan([10.0], 3.0), workflows.LabOptions(**SMALL, sim_faults=fault))
+    doc = tomllib.loads((out / "session.toml").read_text())
+    assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] is safe
+    assert _complete(out / "control.csv") and _complete(out / "commands.csv")
+    if safe:
+        assert [(c["step"], float(c["servo_deg"])) for c in _rows(out / "commands.csv")[-2:]] == [
+            ("safe", 90.0), ("safe", 90.0)]
+
+
+def test_ctrl_c_sends_the_servos_safe(tmp_path, monkeypatch):
+    from jointvision.control import Controller as C
+
+    calls = {"n": 0}
+    real = C.step
+
+    def interrupted(self, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 20:
+            raise KeyboardInterrupt
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(C, "step", interrupted)
+    out = tmp_path / "s"
+    with pytest.raises(KeyboardInterrupt):
+        workflows.control(out, targets_plan([10.0], 3.0), workflows.LabOptions(**SMALL))
+    doc = tomllib.loads((out / "session.toml").read_text())
+    assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] is True
+    assert len(_rows(out / "control.csv")) == 19 and _complete(out / "control.csv")
+    assert [c["step"] for c in _rows(out / "commands.csv")[-2:]] == ["safe", "safe"]
+
+
+def test_outputs_checked_before_any_device(step_session):
+    out, _ = step_session
+    with pytest.raises(ConfigError, match="exists"):
+        workflows.control(out, targets_plan([5.0], 1.0), workflows.LabOptions(**SMALL))
