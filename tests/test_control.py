@@ -280,3 +280,33 @@ def test_outputs_checked_before_any_device(step_session):
     out, _ = step_session
     with pytest.raises(ConfigError, match="exists"):
         workflows.control(out, targets_plan([5.0], 1.0), workflows.LabOptions(**SMALL))
+
+
+class TestCli:
+    def test_targets_on_the_simulator(self, tmp_path):
+        from typer.testing import CliRunner
+
+        from jointvision.cli import app
+
+        out = tmp_path / "s"
+        r = CliRunner().invoke(app, ["control", "--out", str(out), "--targets", "-5,5", "--hold-s", "0.8", "--sim",
+                                     "--sim-resolution", "320x240", "--sim-supersample", "3", "--no-em"])
+        assert r.exit_code == 0, r.output
+        assert "-5.0 deg: rise" in r.output and "5.0 deg: rise" in r.output
+        steps = _rows(out / "report" / "steps.csv")
+        assert [float(s["target_deg"]) for s in steps] == [-5.0, 5.0]
+
+    @pytest.mark.parametrize("args,match", [
+        (["--to", "5", "--targets", "1,2"], "give one of"),
+        ([], "give one of"),
+        (["--trajectory", "missing.csv"], "cannot read the trajectory"),
+        (["--to", "5"], "a lab run needs --camera"),
+        (["--protocol", "zigzag"], "discrete or continuous"),
+        (["--to", "5", "--sim", "--hold-s", "0"], "--hold-s"),
+    ])
+    def test_bad_input_is_one_line(self, tmp_path, capsys, args, match):
+        from jointvision.cli import main
+
+        code = main(["control", "--out", str(tmp_path / "s"), *args])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and err.startswith("error: ") and match in err and "\n" not in err

@@ -311,6 +311,38 @@ def sweep_plan(amplitude_deg: float, period_s: float, cycles: int, rest_s: float
                 sweep=(float(amplitude_deg), float(period_s), int(cycles), float(rest_s)))
 
 
+PLAN_MODES = ("--to", "--targets", "--trajectory", "--protocol")
+
+
+def make_plan(to_deg: float | None = None, targets: str | None = None, trajectory: str | Path | None = None,
+              protocol: str | None = None, hold_s: float = 3.0) -> Plan:
+    """The plan of one of ``--to ANGLE``, ``--targets 10,25,40``, ``--trajectory FILE``, ``--protocol discrete``
+    (the lab runs' discretized protocol, each target held ``hold_s``) or ``--protocol continuous`` (their sweep:
+    a 1.5 s rest, two 8 s cycles through +-40 deg, a rest)."""
+    from .tendon.actuation import parse_targets
+
+    given = [n for n, v in zip(PLAN_MODES, (to_deg, targets, trajectory, protocol), strict=True) if v is not None]
+    if len(given) != 1:
+        raise ConfigError(f"give one of {', '.join(PLAN_MODES)}" + (f", not {' and '.join(given)}" if given else ""))
+    if to_deg is not None:
+        check_number(to_deg, "--to", lo=-180.0, hi=180.0)
+        return targets_plan([to_deg], hold_s, "to")
+    if targets is not None:
+        return targets_plan(parse_targets(targets), hold_s)
+    if trajectory is not None:
+        return trajectory_plan(trajectory)
+    if protocol == "discrete":
+        from .experiments import DiscreteSettings
+
+        return targets_plan(DiscreteSettings().targets(), hold_s, "discrete")
+    if protocol == "continuous":
+        from .experiments import ContinuousSettings
+
+        c = ContinuousSettings()
+        return sweep_plan(c.amplitude_deg, c.period_s, c.cycles, c.rest_s)
+    raise ConfigError(f"--protocol is discrete or continuous, not {protocol!r}")
+
+
 # --------------------------------------------------------------------------------------------- the loop
 @dataclass
 class ControlResult:

@@ -1157,6 +1157,7 @@ def control_report(session: Path, plan: Any) -> Any:
     summary = [{"ticks": len(cols["t_s"]), "held_ticks": int(np.char.startswith(cols["status"].astype(str),
                                                                                  "hold").sum()),
                 "measured_against": "true angle (simulator)" if truth else "filtered vision angle",
+                "tracking_rms_deg": float(np.sqrt(np.nanmean((angle - cols["target_deg"]) ** 2))),
                 "vision_rms_vs_truth_deg": float(np.sqrt(np.nanmean(vision_err ** 2))) if truth else None}]
     fig = plot_control(cols, f"jointvision control: {plan.mode}")
     _write_report(session / "report", "Closed-loop control of the joint",

@@ -7,7 +7,7 @@ import sys
 
 import typer
 
-from . import batch, bench, camera, joint, lab
+from . import batch, bench, camera, control, joint, lab
 from .common import err, one_line, out
 
 app = typer.Typer(
@@ -19,6 +19,7 @@ app = typer.Typer(
 joint.register(app)
 camera.register(app)
 lab.register(app)
+control.register(app)
 bench.register(app)
 batch.register(app)
 

@@ -1,0 +1,86 @@
+"""'jointvision control': the joint driven to desired angles in closed loop through the camera."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .. import workflows
+from ..files import check_number
+from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from .lab import (
+    CameraFileOpt,
+    JointFileOpt,
+    NoEmOpt,
+    SerialOpt,
+    ServosOpt,
+    SimResOpt,
+    SimSupersampleOpt,
+    SourceOpt,
+    TendonFileOpt,
+    _lab_options,
+)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("control")(control_cmd)
+
+
+@cli_errors
+def control_cmd(
+    out_dir: Annotated[Path, typer.Option("--out", help="Session folder: control.csv (a row per tick), the lab "
+                                          "runs' files, report/ (step-response metrics and plots).")],
+    to: Annotated[float | None, typer.Option("--to", help="Drive to this angle (deg) and hold it --hold-s.")] = None,
+    targets: Annotated[str | None, typer.Option("--targets", help="Angles (deg) held --hold-s each, e.g. "
+                                                "10,25,40,-20,0.")] = None,
+    trajectory: Annotated[Path | None, typer.Option("--trajectory", help="CSV with t_s, angle_deg: followed, "
+                                                    "linearly interpolated.")] = None,
+    protocol: Annotated[str | None, typer.Option("--protocol", help="The lab runs' 'discrete' protocol (each "
+                                                 "target held --hold-s) or 'continuous' sweep.")] = None,
+    hold_s: Annotated[float, typer.Option("--hold-s", help="How long each target is held, s.")] = 3.0,
+    open_loop: Annotated[bool, typer.Option("--open-loop", help="Feedforward only (no vision correction), for "
+                                            "comparison.")] = False,
+    kp: Annotated[float, typer.Option("--kp", help="Proportional gain, deg of command per deg of error.")] = 0.4,
+    ki: Annotated[float, typer.Option("--ki", help="Integral gain, 1/s.")] = 4.0,
+    kd: Annotated[float, typer.Option("--kd", help="Derivative gain, s.")] = 0.0,
+    servo_rate_deg_s: Annotated[float, typer.Option("--servo-rate-deg-s", help="Fastest change of a servo "
+                                                    "command, deg/s.")] = 250.0,
+    sim: Annotated[bool, typer.Option("--sim", help="The simulated rig in simulated time: servos with a rate "
+                                      "limit and dead band, elastic tendons with backlash and friction, a joint "
+                                      "built unlike the derived model, a rendered camera with latency.")] = False,
+    source: SourceOpt = "0",
+    camera: CameraFileOpt = None,
+    joint: JointFileOpt = None,
+    tendon: TendonFileOpt = None,
+    calibrated: Annotated[Path | None, typer.Option("--calibrated", help="Calibrated model (from 'analyze "
+                                                    "discrete') for the feedforward.")] = None,
+    servos: ServosOpt = None,
+    serial_port: SerialOpt = None,
+    no_em: NoEmOpt = False,
+    sim_resolution: SimResOpt = "640x480",
+    sim_supersample: SimSupersampleOpt = 4,
+    seed: SimSeedOpt = 0,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Drive the joint to desired angles: each camera frame the target is fed forward through the calibrated
+    (or derived) tendon model and corrected by a PI controller on the filtered vision angle, within the servos'
+    range and rate; frames without a usable angle hold the last command, an angle outside the joint's limits
+    is driven no further, and any stop (Ctrl-C, a device failing, no usable vision for 2 s) sends the servos
+    to their safe position."""
+    from ..control import ControlSettings, make_plan
+
+    check_number(hold_s, "--hold-s", lo=0.1, hi=3600.0)
+    plan = make_plan(to, targets, trajectory, protocol, hold_s)
+    settings = ControlSettings(kp=kp, ki_per_s=ki, kd_s=kd, servo_rate_deg_s=servo_rate_deg_s, open_loop=open_loop)
+    opts = _lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
+                        seed, sim_supersample)
+    res = workflows.control(out_dir, plan, opts, settings, overwrite)
+    warn(res.notes)
+    out.print(f"{res.ticks} control ticks ({res.held_ticks} held without usable vision), "
+              f"{'open' if open_loop else 'closed'} loop -> {out_dir}/control.csv, report in {out_dir}/report")
+    for m in res.metrics:
+        out.print(f"  {m.from_deg:6.1f} -> {m.target_deg:6.1f} deg: rise {m.rise_s:.2f} s, overshoot "
+                  f"{m.overshoot_deg:.2f} deg, settling {m.settling_s:.2f} s, steady-state error "
+                  f"{m.steady_error_deg:+.2f} deg")
