@@ -25,6 +25,8 @@ from jointvision.errors import ConfigError, DeviceError, MeasurementError, Sourc
 from jointvision.sim.experiment import DESIGNED
 from jointvision.sim.lab import TendonPlant
 
+from .test_experiments import _complete, _rows
+
 DT = 1 / 30
 
 
@@ -182,17 +184,6 @@ class TestPlans:
 
 # ---------------------------------------------------------------------------------------------- simulated loop
 SMALL = {"sim": True, "sim_resolution": (320, 240), "sim_supersample": 3, "em": False}
-
-
-def _rows(path):
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
-
-
-def _complete(path):
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
-    return len(rows) >= 2 and all(len(r) == len(rows[0]) for r in rows)
 
 
 @pytest.fixture(scope="module")

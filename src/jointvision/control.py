@@ -278,20 +278,26 @@ def targets_plan(targets_deg: Sequence[float], hold_s: float, mode: str = "targe
     return Plan(mode, tuple(times), tuple(float(t) for t in targets), times[-1] + hold_s)
 
 
-def trajectory_plan(path: str | Path) -> Plan:
-    """A trajectory file: CSV with columns ``t_s, angle_deg`` (increasing times), linearly interpolated."""
+def _csv_rows(path: Path, what: str, columns: Sequence[str]) -> list[dict[str, str]]:
+    """The rows of a CSV file that must have ``columns`` (ConfigError naming ``what`` otherwise)."""
     import csv
 
-    path = Path(path)
     try:
         with path.open(newline="", encoding="utf-8") as fh:
             rows = list(csv.DictReader(fh))
     except OSError as exc:
-        raise ConfigError(f"cannot read the trajectory {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"the trajectory {path} is not a text CSV file") from None
-    if not rows or not {"t_s", "angle_deg"} <= set(rows[0]):
-        raise ConfigError(f"the trajectory {path} needs the columns t_s, angle_deg")
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror}") from None
+    except (UnicodeDecodeError, csv.Error):
+        raise ConfigError(f"{what} {path} is not a text CSV file") from None
+    if not rows or not set(columns) <= set(rows[0]):
+        raise ConfigError(f"{what} {path} needs the columns {', '.join(columns)} and at least one row")
+    return rows
+
+
+def trajectory_plan(path: str | Path) -> Plan:
+    """A trajectory file: CSV with columns ``t_s, angle_deg`` (increasing times), linearly interpolated."""
+    path = Path(path)
+    rows = _csv_rows(path, "the trajectory", ["t_s", "angle_deg"])
     times, angles = [], []
     for n, row in enumerate(rows, start=2):
         try:
@@ -465,17 +471,7 @@ def step_metrics(t_s: np.ndarray, angle_deg: np.ndarray, steps: Sequence[tuple[f
 
 def read_control_csv(path: str | Path) -> dict[str, np.ndarray]:
     """The numeric columns of a ``control.csv`` (empty cells NaN) and ``status``."""
-    import csv
-
-    path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-    except OSError as exc:
-        raise ConfigError(f"cannot read {path}: {exc.strerror}") from None
-    if not rows or not set(CONTROL_COLUMNS) <= set(rows[0]):
-        raise ConfigError(f"{path} is not a control.csv of 'jointvision control' "
-                          f"(columns {', '.join(CONTROL_COLUMNS)})")
+    rows = _csv_rows(Path(path), "the control log", CONTROL_COLUMNS)
 
     def num(v: str) -> float:
         try:
