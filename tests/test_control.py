@@ -301,3 +301,66 @@ class TestCli:
         code = main(["control", "--out", str(tmp_path / "s"), *args])
         err = capsys.readouterr().err.strip()
         assert code == 2 and err.startswith("error: ") and match in err and "\n" not in err
+
+
+class TestSimulatedPlant:
+    """The plant's parts for control, each against the plant without it."""
+
+    def _plant(self, **kw):
+        clock = ManualClock()
+        servos = FakeServo(DESIGNED.servo_deg(0.0), velocity_deg_s=1e6, now=clock.now)
+        return clock, servos, TendonPlant(servos, play_deg=0.0, **kw)
+
+    def _drive(self, clock, servos, plant, angle, seconds=1.0):
+        s1, s2 = DESIGNED.servo_deg(angle)
+        servos.set_target_deg(1, s1)
+        servos.set_target_deg(2, s2)
+        clock.sleep(seconds)
+        return plant.angle_deg(clock.now())
+
+    def test_servo_dead_band(self):
+        clock = ManualClock()
+        s = FakeServo((90.0, 90.0), now=clock.now, dead_band_deg=0.2)
+        s.set_target_deg(1, 90.15)
+        clock.sleep(1.0)
+        assert s.position_deg(1) == 90.0 and len(s.commands) == 1
+        s.set_target_deg(1, 90.3)
+        clock.sleep(1.0)
+        assert s.position_deg(1) == pytest.approx(90.3)
+
+    def test_compliance_falls_short_by_its_fraction(self):
+        rigid = self._drive(*self._plant(tau_s=1e-3), 30.0)
+        elastic = self._drive(*self._plant(tau_s=1e-3, compliance=0.05), 30.0)
+        # where the pulling tendon alone holds the joint it falls short by the whole fraction; where both tendons
+        # are too short (the as-built plant at 30 deg) it settles midway, short by half of it
+        assert 0.95 * rigid - 1e-6 <= elastic <= 0.975 * rigid + 1e-6 and rigid > 20.0
+
+    def test_elastic_lag_is_first_order(self):
+        clock, servos, plant = self._plant(tau_s=0.1)
+        final = self._drive(*self._plant(tau_s=1e-3), 20.0)
+        at_tau = self._drive(clock, servos, plant, 20.0, 0.1)
+        assert at_tau == pytest.approx(final * (1 - math.exp(-1)), rel=0.03)
+
+    def test_backlash_swallows_a_small_reversal(self):
+        clock, servos, plant = self._plant(backlash_deg=1.0)
+        a = self._drive(clock, servos, plant, 20.0)
+        s1, s2 = servos.target_deg(1), servos.target_deg(2)
+        servos.set_target_deg(2, s2 - 0.8)  # motor 2 pays out less than the backlash: its tendon stays
+        servos.set_target_deg(1, s1 + 0.8)
+        clock.sleep(0.5)
+        assert plant.angle_deg(clock.now()) == pytest.approx(a, abs=1e-9)
+        servos.set_target_deg(2, s2 - 3.0)
+        servos.set_target_deg(1, s1 + 3.0)
+        clock.sleep(0.5)
+        assert plant.angle_deg(clock.now()) < a - 1.0
+
+    def test_camera_latency_and_dropout(self):
+        from jointvision.sim.lab import RenderedCamera, SimView
+
+        clock = ManualClock()
+        cam = RenderedCamera(lambda t: 0.0, view=SimView(160, 120, 30.0), now=clock.now, sleep=clock.sleep,
+                             latency_s=0.03, dropouts_s=((0.05, 0.1),))
+        f0, f1, f2 = cam.read(), cam.read(), cam.read()
+        assert f0.arrival_s - f0.t_s == pytest.approx(0.03) and clock.now() == pytest.approx(f2.t_s + 0.03)
+        assert f1.t_s == pytest.approx(1 / 30) and np.ptp(f1.image) > 50
+        assert np.ptp(f2.image) == 0  # captured at 0.067 s, in the dropout: no markers

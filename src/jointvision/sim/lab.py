@@ -54,7 +54,7 @@ class TendonPlant:
         self._tendon_deg = 0.0  # where the tendons hold the joint
         self._angle_deg = 0.0  # where it is (after the play)
         self._dynamic = self.tau_s > 0 or self.backlash_deg > 0
-        self._t: float | None = None
+        self._t = float(servos.now())  # the plant's state is at this time of the servos' clock
         self._horn = {1: servos.position_deg(1), 2: servos.position_deg(2)}  # the tendon side of the backlash
 
     def _limits(self, s1: float, s2: float) -> tuple[float, float]:
@@ -87,8 +87,6 @@ class TendonPlant:
             if not self._dynamic:
                 return self._settle(self.servos.position_deg(1, t), self.servos.position_deg(2, t), None)
             t = self.servos.now() if t is None else float(t)
-            if self._t is None:
-                self._t = t
             if t <= self._t:
                 return self._angle_deg
             n = max(1, math.ceil((t - self._t) / 0.002))  # the servos' motion in steps of 2 ms at most
