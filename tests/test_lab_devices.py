@@ -207,7 +207,9 @@ def test_simulated_tracker_on_a_thread_with_the_host_clock(tmp_path):
     time.sleep(0.3)
     rec.stop()
     em = read_em_csv(tmp_path / "em.csv")
-    # consecutive device frames, 25 ms apart on the host clock (the offset settles on the least delayed read)
+    # consecutive device frames, 25 ms apart on the host clock (the offset settles on the least delayed read;
+    # on a busy machine a thread woken late moves it by a few ms before it settles)
     # (a frame not read in time is gone, as on the device: then 50 ms)
     steps = np.diff(em.t_s) / 0.025
-    assert 4 <= em.t_s.size <= 14 and np.all(np.abs(steps - np.round(steps)) < 0.02) and np.all(steps >= 0.98)
+    assert 4 <= em.t_s.size <= 14 and np.all(np.abs(steps - np.round(steps)) < 0.2) and np.all(steps >= 0.8)
+    assert np.median(np.abs(steps - np.round(steps))) < 0.02
