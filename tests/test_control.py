@@ -287,6 +287,41 @@ class TestCli:
         steps = _rows(out / "report" / "steps.csv")
         assert [float(s["target_deg"]) for s in steps] == [-5.0, 5.0]
 
+    def test_streams_every_frame(self, tmp_path):
+        """--udp (as --publish and --serve): each tracked frame of the run goes to the live outputs."""
+        import json
+        import socket
+
+        from typer.testing import CliRunner
+
+        from jointvision.cli import app
+
+        rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        rx.bind(("127.0.0.1", 0))
+        rx.settimeout(2.0)
+        out = tmp_path / "s"
+        r = CliRunner().invoke(app, ["control", "--out", str(out), "--to", "5", "--hold-s", "0.5", "--sim",
+                                     "--sim-resolution", "320x240", "--sim-supersample", "3", "--no-em",
+                                     "--udp", f"127.0.0.1:{rx.getsockname()[1]}"])
+        assert r.exit_code == 0, r.output
+        got = {}
+        try:
+            while True:
+                m = json.loads(rx.recv(65536))
+                got[m["frame"]] = m
+        except TimeoutError:
+            pass
+        rx.close()
+        vision = _rows(out / "vision.csv")
+        assert len(vision) > 10 and len(got) == len(vision)
+        for row in vision:
+            m = got[int(row["frame"])]
+            if row["angle_deg"]:  # the CSV keeps 6 significant digits
+                assert m["position"][0] == pytest.approx(math.radians(float(row["angle_deg"])), rel=1e-5)
+            else:
+                assert m["valid"] is False
+
     @pytest.mark.parametrize("args,match", [
         (["--to", "5", "--targets", "1,2"], "give one of"),
         ([], "give one of"),

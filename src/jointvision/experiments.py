@@ -101,6 +101,7 @@ class Rig:
     extra_columns: Sequence[str] = ()
     close: Callable[[], None] = lambda: None
     next_frame_s: Callable[[], float] | None = None  # a simulated camera: when its next frame comes
+    sinks: list[Any] = field(default_factory=list)  # live outputs (io.sinks.FrameSink): each frame handed on
 
     @property
     def safe_deg(self) -> tuple[float, float]:
@@ -257,6 +258,8 @@ class _Session:
             row = apply_filter(row, self.angle_filter)
         self.last_row = row
         self.vision.write(row)
+        for s in self.rig.sinks:
+            s.put(frame, est, row)
         self.frames += 1
         return frame, row.angle_deg
 
@@ -298,6 +301,11 @@ class _Session:
             self.em.stop()
         for log in (self.vision, self.commands, self.protocol):
             log.close()
+        for s in self.rig.sinks:
+            try:
+                s.close()
+            except (JointVisionError, OSError) as exc:
+                notes.append(f"a live output could not finish: {exc}")
         try:
             self.rig.servos.close()
         except (JointVisionError, OSError):

@@ -1245,11 +1245,14 @@ CONTROL_SIM_PLANT: dict[str, Any] = {"servo_velocity_deg_s": 300.0, "dead_band_d
 
 
 def control(out_dir: Path, plan: Any, opts: LabOptions, settings: Any = None, overwrite: bool = False,
-            report: bool = True) -> Any:
+            report: bool = True, live: LiveOptions | None = None,
+            on_live: Callable[[list[FrameSink]], None] | None = None,
+            on_message: Callable[[str], None] | None = None) -> Any:
     """'jointvision control': the joint driven along ``plan`` (``control.Plan``) in closed loop (or open loop)
     into the session folder ``out_dir`` (the lab runs' files and ``control.csv``), then the report in
     ``out_dir/report``: step-response metrics and plots. ``--sim`` uses ``CONTROL_SIM_PLANT`` unless
-    ``opts.sim_plant`` says otherwise."""
+    ``opts.sim_plant`` says otherwise. ``live``: the web view and the streams, as for 'track' (the page's
+    zero and record buttons are not offered: the session folder records the run)."""
     from dataclasses import replace as _replace
 
     from .control import ControlSettings, run_control
@@ -1260,9 +1263,22 @@ def control(out_dir: Path, plan: Any, opts: LabOptions, settings: Any = None, ov
     extra = ("control.csv", "joint.toml", "tendon.toml") if opts.sim else ("control.csv",)
     report_names = ("report/report.html", "report/steps.csv") if report else ()
     session_outputs(out_dir, inputs, overwrite, (*extra, *report_names))
+    if live is not None and live.any:
+        live_outputs = Outputs([p for p in inputs if p is not None], overwrite)
+        live.check_outputs(live_outputs)
+        live_outputs.check()
     if opts.sim:
         opts = _replace(opts, sim_plant={**CONTROL_SIM_PLANT, **opts.sim_plant})
     rig = _sim_rig(out_dir, opts) if opts.sim else _lab_rig(opts)
+    if live is not None and live.any:
+        try:
+            rig.sinks = open_live_sinks(live, rig.camera, lambda: rig.joint, None, on_message or (lambda _m: None))
+        except BaseException:
+            for close in (rig.servos.close, rig.close):
+                close()
+            raise
+        if on_live is not None:
+            on_live(rig.sinks)
     lo, hi = rig.joint.limits_deg
     lim = rig.derived.limit_deg
     settings = _replace(settings, joint_limits_deg=(max(lo, -lim, settings.joint_limits_deg[0]),

@@ -9,7 +9,7 @@ import typer
 
 from .. import workflows
 from ..files import check_number
-from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from .common import OverwriteOpt, SimSeedOpt, cli_errors, err, one_line, out, warn
 from .lab import (
     CameraFileOpt,
     JointFileOpt,
@@ -62,6 +62,18 @@ def control_cmd(
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
     seed: SimSeedOpt = 0,
+    serve: Annotated[bool, typer.Option(
+        "--serve", help="Serve the live web view of the run (picture with overlay, angle plot, status).")] = False,
+    host: Annotated[str, typer.Option(
+        "--host", help="--serve: address to serve on (default 127.0.0.1, this computer only; 0.0.0.0 for the "
+                       "lab's network).")] = "127.0.0.1",
+    port: Annotated[int, typer.Option("--port", help="--serve: port (another one is taken if it is in use).",
+                                      min=0, max=65535)] = 8080,
+    publish: Annotated[str | None, typer.Option(
+        "--publish", help="Publish every estimate with ZeroMQ PUB as JointState-shaped JSON, e.g. "
+                          "tcp://127.0.0.1:5556 (jointvision[live]).")] = None,
+    udp: Annotated[str | None, typer.Option(
+        "--udp", help="Send every estimate as a JSON datagram to HOST:PORT (MATLAB/Simulink, LabVIEW).")] = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Drive the joint to desired angles: each camera frame the target is fed forward through the calibrated
@@ -76,7 +88,19 @@ def control_cmd(
     settings = ControlSettings(kp=kp, ki_per_s=ki, kd_s=kd, servo_rate_deg_s=servo_rate_deg_s, open_loop=open_loop)
     opts = _lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
                         seed, sim_supersample)
-    res = workflows.control(out_dir, plan, opts, settings, overwrite)
+    live = workflows.LiveOptions(serve, host, port, publish, udp)
+    opened: list = []
+
+    def on_live(sinks: list) -> None:
+        opened.extend(sinks)
+        for s in sinks:
+            if s.where:
+                err.print(s.where)
+
+    res = workflows.control(out_dir, plan, opts, settings, overwrite, live=live, on_live=on_live,
+                            on_message=lambda m: err.print(one_line(m)))
+    for s in opened:
+        err.print(s.stats.text)
     warn(res.notes)
     out.print(f"{res.ticks} control ticks ({res.held_ticks} held without usable vision), "
               f"{'open' if open_loop else 'closed'} loop -> {out_dir}/control.csv, report in {out_dir}/report")
