@@ -310,9 +310,10 @@ class SimSource:
     def __init__(self, motion: object | None = None, axis: str = "y", scene: object = "near", seed: int = 0,
                  occlude: dict[int, tuple[float, float]] | None = None,
                  mount_error_deg: tuple[float, float, float] | None = None, axis_tilt_deg: float = 0.0,
-                 axis_tilt_direction_deg: float = 0.0) -> None:
+                 axis_tilt_direction_deg: float = 0.0, pan_mm_s: tuple[float, float] = (0.0, 0.0)) -> None:
         """``scene``: a name of ``jointvision.sim.scenes.SCENES`` or a ``SceneSpec``; ``axis_tilt_deg``: the
-        proximal marker's placement error (the hinge axis tilted in its frame, see ``sim.scenes.instrument``)."""
+        proximal marker's placement error (the hinge axis tilted in its frame, see ``sim.scenes.instrument``);
+        ``pan_mm_s``: the camera's drift (``sim.scenes.sequence``), which takes the markers out of the view."""
         from ..sim.scenes import SCENES, Motion, instrument, sim_camera
 
         if isinstance(scene, str):
@@ -323,6 +324,7 @@ class SimSource:
             raise SourceError(f"the simulated instrument bends about y or z, not {axis!r}")
         self.motion = motion if motion is not None else Motion()
         self.axis, self.scene, self.seed, self.occlude = axis, scene, seed, occlude
+        self.pan_mm_s = (float(pan_mm_s[0]), float(pan_mm_s[1]))
         self.geometry = instrument(axis, mount_error_deg, axis_tilt_deg, axis_tilt_direction_deg)
         self.camera = sim_camera(scene.width, scene.height)
         self._n = len(self.motion.angles()[0])
@@ -334,7 +336,8 @@ class SimSource:
         from ..sim.scenes import sequence
 
         frames = sequence(
-            self.motion, self.axis, self.scene, self.seed, occlude=self.occlude, geometry=self.geometry
+            self.motion, self.axis, self.scene, self.seed, occlude=self.occlude, geometry=self.geometry,
+            pan_mm_s=self.pan_mm_s,
         )
         for i, (t, f) in enumerate(frames):
             yield Frame(f.image, t, i, "", truth_deg=f.angle_deg)

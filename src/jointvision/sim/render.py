@@ -108,6 +108,37 @@ class Imaging:
     highlight_fwhm_mm: float = 6.5
     highlight_dome_mm: float = 12.0
     light_mm: tuple[float, float, float] = (6.0, 0.0, 0.0)
+    # Hard scenes (all off by default). A smear across the marker smear_marker (an id; None = none): a band
+    # smear_width_mm wide through the marker's centre (offset smear_offset_mm along its normal), at
+    # smear_angle_deg from the marker's x axis, of grey level smear_level blended with opacity smear_opacity
+    # (0 = off) and soft edges (Gaussian smear_blur_px).
+    smear_marker: int | None = None
+    smear_width_mm: float = 3.0
+    smear_opacity: float = 0.0
+    smear_angle_deg: float = 60.0
+    smear_offset_mm: float = 0.0
+    smear_blur_px: float = 1.5
+    smear_level: float = 120.0
+    # The plasma plume: a bright glow (Gaussian, 1-sigma plume_radius_mm at its distance) centred
+    # plume_offset_mm from the distal link's tip (distal marker frame), plume_level grey levels at its centre
+    # (0 = off; added light, it saturates), its brightness flickering frame to frame by the relative 1-sigma
+    # plume_flicker (drawn from the frame's rng).
+    plume_level: float = 0.0
+    plume_radius_mm: float = 4.0
+    plume_offset_mm: tuple[float, float, float] = (4.0, 0.0, 0.0)
+    plume_flicker: float = 0.3
+    # Specular glare: a disc glare_radius_mm in radius on the marker glare_marker, centred glare_offset_mm
+    # (x, y) from its centre in its plane, adding glare_level grey levels (0 = off; 255 saturates it), its
+    # rim soft (Gaussian glare_blur_px).
+    glare_marker: int | None = None
+    glare_radius_mm: float = 2.5
+    glare_offset_mm: tuple[float, float] = (1.5, 1.5)
+    glare_level: float = 0.0
+    glare_blur_px: float = 1.0
+    # Motion blur: the frame is the average of motion_samples renders at the angles the joint passes through
+    # during the exposure (exposure_s, 0 = off), at the joint's rate given to render().
+    exposure_s: float = 0.0
+    motion_samples: int = 7
 
 
 @dataclass(frozen=True)
@@ -338,22 +369,13 @@ def _corner_occluded(pts_cam: np.ndarray, cam_T_other: np.ndarray, half: float) 
 
 
 # ------------------------------------------------------------------------------------------------ render
-def render(
-    camera: CameraModel,
-    geom: InstrumentGeometry,
-    cam_T_prox: np.ndarray,
-    angle_deg: float,
-    imaging: Imaging,
-    rng: np.random.Generator,
-    occlude: Sequence[int] = (),
-) -> SimFrame:
-    """Render one frame. occlude: marker ids to hide under an opaque grey blob (e.g. a smear)."""
+def _radiance(
+    camera: CameraModel, geom: InstrumentGeometry, poses: dict[str, np.ndarray], imaging: Imaging
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The diffuse light of the scene per pixel (float32, before the light's fall-off) and the specular light
+    on the platforms (None without highlights)."""
     W, H, ss = camera.width, camera.height, int(imaging.supersample)
-    cam_T_prox = np.asarray(cam_T_prox, dtype=np.float64)
-    cam_T_dist = cam_T_prox @ prox_T_dist(geom, angle_deg)
-    poses = {"prox": cam_T_prox, "dist": cam_T_dist}
     ids = {"prox": geom.proximal_id, "dist": geom.distal_id}
-
     img = _background(
         W, H, imaging.background_level, imaging.background_texture, imaging.background_seed
     ).copy()
@@ -386,6 +408,110 @@ def render(
         if spec_ss is not None:
             spec = np.zeros_like(img)
             spec[py0 : py0 + h, px0 : px0 + w] = spec_ss.reshape(h, ss, w, ss).mean(axis=(1, 3))
+    return img, spec
+
+
+def _motion_radiance(
+    camera: CameraModel, geom: InstrumentGeometry, cam_T_prox: np.ndarray, angle_deg: float, imaging: Imaging,
+    rate_deg_s: float,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The scene's light integrated over the exposure: the mean of ``motion_samples`` renders at the angles the
+    joint passes through at ``rate_deg_s`` (the exposure centred on the frame's time); one render without
+    motion blur."""
+    n = int(imaging.motion_samples)
+    if imaging.exposure_s <= 0 or rate_deg_s == 0 or n <= 1:
+        return _radiance(camera, geom, {"prox": cam_T_prox, "dist": cam_T_prox @ prox_T_dist(geom, angle_deg)},
+                         imaging)
+    img = spec = None
+    for k in range(n):
+        a = angle_deg + rate_deg_s * imaging.exposure_s * ((k + 0.5) / n - 0.5)
+        poses = {"prox": cam_T_prox, "dist": cam_T_prox @ prox_T_dist(geom, a)}
+        im_k, spec_k = _radiance(camera, geom, poses, imaging)
+        img = im_k if img is None else img + im_k
+        if spec_k is not None:
+            spec = spec_k if spec is None else spec + spec_k
+    assert img is not None
+    return img / n, None if spec is None else spec / n
+
+
+def _marker_mask(
+    camera: CameraModel, cam_T_m: np.ndarray, polygon_mm: np.ndarray, blur_px: float
+) -> np.ndarray | None:
+    """Anti-aliased coverage (0..1, float32) of a convex polygon given in a marker's plane (x, y, mm), softened
+    by a Gaussian of ``blur_px``; None when it is behind the camera or the marker faces away."""
+    pts = apply_transform(cam_T_m, np.column_stack([polygon_mm, np.zeros(len(polygon_mm))]))
+    if (pts[:, 2] <= 1.0).any() or cam_T_m[:3, 3] @ cam_T_m[:3, 2] >= 0:
+        return None
+    uv = camera.project(pts)
+    if not np.isfinite(uv).all() or np.abs(uv).max() > 1e5:
+        return None
+    mask = np.zeros((camera.height, camera.width), np.float32)
+    cv2.fillConvexPoly(mask, np.round(uv * 16).astype(np.int32), 1.0, cv2.LINE_AA, shift=4)
+    return cv2.GaussianBlur(mask, (0, 0), blur_px) if blur_px > 0 else mask
+
+
+def _smear(img: np.ndarray, camera: CameraModel, geom: InstrumentGeometry, cam_T_m: np.ndarray,
+           im: Imaging) -> None:
+    """Blend the smear's band (clipped to the marker's platform) into ``img`` in place."""
+    a = math.radians(im.smear_angle_deg)
+    d, n = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
+    half_len, half_w = geom.platform_mm, im.smear_width_mm / 2.0
+    c = n * im.smear_offset_mm
+    band = np.array([c - d * half_len - n * half_w, c + d * half_len - n * half_w,
+                     c + d * half_len + n * half_w, c - d * half_len + n * half_w])
+    mask = _marker_mask(camera, cam_T_m, band, 0.0)
+    platform = _marker_mask(camera, cam_T_m, marker_object_points(geom.platform_mm)[:, :2], 0.0)
+    if mask is None or platform is None:
+        return
+    mask *= platform
+    if im.smear_blur_px > 0:
+        mask = cv2.GaussianBlur(mask, (0, 0), im.smear_blur_px)
+    img += np.float32(im.smear_opacity) * mask * (np.float32(im.smear_level) - img)
+
+
+def _glare(camera: CameraModel, cam_T_m: np.ndarray, im: Imaging) -> np.ndarray | None:
+    """The glare's light per pixel (float32) or None."""
+    phi = np.linspace(0.0, 2.0 * math.pi, 32, endpoint=False)
+    disc = np.asarray(im.glare_offset_mm, np.float64) + im.glare_radius_mm * np.column_stack(
+        [np.cos(phi), np.sin(phi)])
+    mask = _marker_mask(camera, cam_T_m, disc, im.glare_blur_px)
+    return None if mask is None else np.float32(im.glare_level) * mask
+
+
+def _plume(camera: CameraModel, geom: InstrumentGeometry, cam_T_dist: np.ndarray, im: Imaging,
+           rng: np.random.Generator) -> np.ndarray | None:
+    """The plume's glow per pixel (float32), its brightness drawn for this frame, or None."""
+    level = im.plume_level * max(0.0, 1.0 + im.plume_flicker * float(rng.normal()))
+    tip = np.array([geom.platform_mm / 2.0 + 14.0, 0.0, -1.5]) + np.asarray(im.plume_offset_mm, np.float64)
+    pc = apply_transform(cam_T_dist, tip[None, :])
+    if pc[0, 2] <= 1.0 or level <= 0:
+        return None
+    (u, v), = camera.project(pc)
+    sigma_px = camera.K[0, 0] * im.plume_radius_mm / pc[0, 2]
+    du = (np.arange(camera.width, dtype=np.float32) - np.float32(u)) ** 2
+    dv = (np.arange(camera.height, dtype=np.float32) - np.float32(v)) ** 2
+    return np.float32(level) * np.exp(-(du[None, :] + dv[:, None]) / np.float32(2.0 * sigma_px**2))
+
+
+def render(
+    camera: CameraModel,
+    geom: InstrumentGeometry,
+    cam_T_prox: np.ndarray,
+    angle_deg: float,
+    imaging: Imaging,
+    rng: np.random.Generator,
+    occlude: Sequence[int] = (),
+    rate_deg_s: float = 0.0,
+) -> SimFrame:
+    """Render one frame. occlude: marker ids to hide under an opaque grey blob (e.g. a smear); rate_deg_s: the
+    joint's angular rate, which blurs the distal marker over ``imaging.exposure_s`` (``angle_deg`` is the angle
+    at the middle of the exposure)."""
+    W, H = camera.width, camera.height
+    cam_T_prox = np.asarray(cam_T_prox, dtype=np.float64)
+    cam_T_dist = cam_T_prox @ prox_T_dist(geom, angle_deg)
+    poses = {"prox": cam_T_prox, "dist": cam_T_dist}
+    ids = {"prox": geom.proximal_id, "dist": geom.distal_id}
+    img, spec = _motion_radiance(camera, geom, cam_T_prox, angle_deg, imaging, rate_deg_s)
 
     # Ground truth corners and visibility.
     corners: dict[int, np.ndarray] = {}
@@ -407,15 +533,27 @@ def render(
             if (blob[:, 2] > 0).all():
                 poly = np.round(camera.project(blob) * 16).astype(np.int32)
                 cv2.fillConvexPoly(img, poly, imaging.occluder_level, cv2.LINE_AA, shift=4)
+    by_id = {ids[k]: T for k, T in poses.items()}
+    if imaging.smear_opacity > 0 and imaging.smear_marker in by_id:
+        _smear(img, camera, geom, by_id[imaging.smear_marker], imaging)
 
-    # Imaging chain: illumination (diffuse light times the light's fall-off, plus specular highlights) ->
-    # optics blur -> sensor noise -> saturation and quantization -> JPEG. The sensor saturates at the top
-    # of the ADC range, so light beyond it (a highlight on the white margin) reads 255, noise or not.
+    # Imaging chain: illumination (diffuse light times the light's fall-off, plus specular highlights, glare
+    # and the plume's glow) -> optics blur -> sensor noise -> saturation and quantization -> JPEG. The sensor
+    # saturates at the top of the ADC range, so light beyond it (a highlight on the white margin) reads 255,
+    # noise or not.
     gain = _light_gain(W, H, imaging)
     if gain is not None:
         img *= gain
     if spec is not None:
         img += spec
+    if imaging.glare_level > 0 and imaging.glare_marker in by_id:
+        glare = _glare(camera, by_id[imaging.glare_marker], imaging)
+        if glare is not None:
+            img += glare
+    if imaging.plume_level > 0:
+        glow = _plume(camera, geom, cam_T_dist, imaging, rng)
+        if glow is not None:
+            img += glow
     if imaging.blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), imaging.blur_px)
     if imaging.noise_sigma > 0:

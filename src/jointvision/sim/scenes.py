@@ -10,6 +10,7 @@ import numpy as np
 from ..camera.model import CameraModel, reference_camera
 from ..errors import ConfigError
 from ..files import check_integer, check_number
+from ..geometry import make_transform
 from .render import (
     Imaging,
     InstrumentGeometry,
@@ -133,13 +134,24 @@ class Motion:
             return np.arange(a.size) / self.fps, a
         return smooth_trajectory(self.duration_s, self.fps, self.amplitude_deg, self.period_s)
 
+    def rates_deg_s(self) -> np.ndarray:
+        """The joint's angular rate at every frame, deg/s (a sweep holds its angles: 0)."""
+        t_s, _ = self.angles()
+        if self.kind == "sweep":
+            return np.zeros_like(t_s)
+        w = 2.0 * np.pi / self.period_s
+        return self.amplitude_deg * w * np.cos(w * t_s)
+
 
 def sequence(
     motion: Motion, axis: str = "y", scene: str | SceneSpec = "near", seed: int = 0,
     distance_mm: float | None = None, oblique_deg: float = 22.0, azimuth_deg: float = 30.0,
     occlude: dict[int, tuple[float, float]] | None = None, geometry: InstrumentGeometry | None = None,
+    pan_mm_s: tuple[float, float] = (0.0, 0.0),
 ) -> Iterator[tuple[float, SimFrame]]:
-    """Frames of a motion seen by a fixed camera. ``occlude``: marker id -> (start_s, end_s) hidden."""
+    """Frames of a motion seen by a camera, fixed unless ``pan_mm_s``: it then moves along its own image x and
+    y at that speed (mm/s), so that the markers drift the other way and leave the view. ``occlude``: marker id
+    -> (start_s, end_s) hidden. The joint's rate blurs the frames when the scene's ``exposure_s`` is set."""
     spec = SCENES[scene] if isinstance(scene, str) else scene
     rng = np.random.default_rng(seed)
     cam = sim_camera(spec.width, spec.height)
@@ -147,9 +159,13 @@ def sequence(
     dist = distance_mm if distance_mm is not None else float(np.mean(spec.distance_mm))
     cam_T_prox = look_at(dist, oblique_deg, azimuth_deg, 0.0, (geom.spacing_mm / 2, 0.0, 0.0))
     t_s, angles = motion.angles()
-    for t, a in zip(t_s, angles, strict=True):
+    rates = motion.rates_deg_s() if spec.imaging.exposure_s > 0 else np.zeros_like(t_s)
+    for t, a, r in zip(t_s, angles, rates, strict=True):
         hidden = [i for i, (t0, t1) in (occlude or {}).items() if t0 <= t < t1]
-        yield float(t), render(cam, geom, cam_T_prox, float(a), spec.imaging, rng, occlude=hidden)
+        view = cam_T_prox
+        if pan_mm_s != (0.0, 0.0):
+            view = make_transform(t=(-pan_mm_s[0] * t, -pan_mm_s[1] * t, 0.0)) @ cam_T_prox
+        yield float(t), render(cam, geom, view, float(a), spec.imaging, rng, occlude=hidden, rate_deg_s=float(r))
 
 
 def with_imaging(spec: SceneSpec, **changes: object) -> SceneSpec:
