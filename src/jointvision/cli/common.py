@@ -173,3 +173,24 @@ AutofocusOpt = Annotated[
 ]
 OverwriteOpt = Annotated[bool, typer.Option("--overwrite", help="Replace output files that exist.")]
 PageOpt = Annotated[str, typer.Option("--page", help="Paper: A4 or Letter.")]
+
+
+class LiveReport:
+    """What a command prints of its live outputs: where each one is as it opens, what it says while the run
+    goes on (a client that left, a port in use), what each sent and dropped at the end."""
+
+    def __init__(self) -> None:
+        self.opened: list = []
+
+    def on_live(self, sinks: list) -> None:
+        self.opened.extend(sinks)
+        for s in sinks:
+            if s.where:
+                err.print(s.where)
+
+    def on_message(self, message: str) -> None:
+        err.print(one_line(message))
+
+    def summary(self) -> None:
+        for s in self.opened:
+            err.print(s.stats.text)

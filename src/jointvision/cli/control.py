@@ -9,7 +9,7 @@ import typer
 
 from .. import workflows
 from ..files import check_number
-from .common import OverwriteOpt, SimSeedOpt, cli_errors, err, one_line, out, warn
+from .common import LiveReport, OverwriteOpt, SimSeedOpt, cli_errors, out, warn
 from .lab import (
     CameraFileOpt,
     JointFileOpt,
@@ -89,18 +89,10 @@ def control_cmd(
     opts = _lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
                         seed, sim_supersample)
     live = workflows.LiveOptions(serve, host, port, publish, udp)
-    opened: list = []
-
-    def on_live(sinks: list) -> None:
-        opened.extend(sinks)
-        for s in sinks:
-            if s.where:
-                err.print(s.where)
-
-    res = workflows.control(out_dir, plan, opts, settings, overwrite, live=live, on_live=on_live,
-                            on_message=lambda m: err.print(one_line(m)))
-    for s in opened:
-        err.print(s.stats.text)
+    report = LiveReport()
+    res = workflows.control(out_dir, plan, opts, settings, overwrite, live=live, on_live=report.on_live,
+                            on_message=report.on_message)
+    report.summary()
     warn(res.notes)
     out.print(f"{res.ticks} control ticks ({res.held_ticks} held without usable vision), "
               f"{'open' if open_loop else 'closed'} loop -> {out_dir}/control.csv, report in {out_dir}/report")

@@ -24,6 +24,7 @@ from .common import (
     FpsOpt,
     FramesOpt,
     JointOpt,
+    LiveReport,
     OverwriteOpt,
     PlatformOpt,
     ProxOpt,
@@ -38,7 +39,6 @@ from .common import (
     cli_errors,
     err,
     frame_counter,
-    one_line,
     out,
     progress_bar,
     show_granted,
@@ -258,16 +258,8 @@ def track_cmd(
     if joint is None and not inp.is_sim:
         warn(["no joint file: the zero offset is taken as 0 (markers glued square); measure it with "
               "'jointvision zero'"])
-    opened: list = []
-
-    def on_live(sinks: list) -> None:
-        opened.extend(sinks)
-        for s in sinks:
-            if s.where:
-                err.print(s.where)
-
-    live_args = {"live": live, "on_live": on_live, "on_message": lambda m: err.print(one_line(m)),
-                 "keep_rows": False}
+    report = LiveReport()
+    live_args = {"live": live, "on_live": report.on_live, "on_message": report.on_message, "keep_rows": False}
     rate = _Rate()
     seen = {"frames": 0, "angles": 0, "bad": 0}
     first_bad: list[TrackRow] = []
@@ -300,8 +292,7 @@ def track_cmd(
 
         workflows.track_file(inp, model, None, joint, overwrite, on_row, angle_filter,
                              on_warning=lambda m: warn([m]), **live_args)
-    for s in opened:
-        err.print(s.stats.text)
+    report.summary()
     if first_bad:
         err.print(f"warning: {seen['bad']} of {seen['frames']} frames could not be processed "
                   f"(first: frame {first_bad[0].frame}: {first_bad[0].error})")
