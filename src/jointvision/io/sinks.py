@@ -129,18 +129,12 @@ def format_value(value: object, column: str = "") -> str:
     return str(value)
 
 
-class CsvSink:
-    """One row per frame, appended and flushed as it goes.
+class _RowFile:
+    """A CSV written as it goes: the header at once, then each row whole with one system call; if the disk
+    refuses one (full, removed), the file is cut back to the last complete row and a ConfigError says why."""
 
-    Each row is written whole with one system call; if the disk refuses it (full, removed), the file is cut
-    back to the last complete row and a ConfigError says why."""
-
-    def __init__(self, path: str | Path, extra_columns: list[str] | None = None) -> None:
+    def __init__(self, path: str | Path, header: list[str]) -> None:
         self.path = Path(path)
-        self.columns = CSV_COLUMNS + [c for c in (extra_columns or []) if c not in CSV_COLUMNS]
-        unknown = [c for c in self.columns if c not in ROW_FIELDS]
-        if unknown:
-            raise ValueError(f"unknown CSV column(s) {unknown}")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
@@ -149,7 +143,7 @@ class CsvSink:
         self._size = 0
         self._buf = io.StringIO()
         self._writer = csv.writer(self._buf, lineterminator="\n")
-        self._emit(self.columns)
+        self._emit(header)
 
     def _emit(self, values: list[str]) -> None:
         self._buf.seek(0)
@@ -169,13 +163,24 @@ class CsvSink:
             raise ConfigError(f"cannot write {self.path}: {exc.strerror}; it ends with the last complete row") from None
         self._size += len(data)
 
-    def write(self, row: TrackRow) -> None:
-        self._emit([format_value(getattr(row, c), c) for c in self.columns])
-
     def close(self) -> None:
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
+
+
+class CsvSink(_RowFile):
+    """One row per frame, appended and flushed as it goes (each row whole, see ``_RowFile``)."""
+
+    def __init__(self, path: str | Path, extra_columns: list[str] | None = None) -> None:
+        self.columns = CSV_COLUMNS + [c for c in (extra_columns or []) if c not in CSV_COLUMNS]
+        unknown = [c for c in self.columns if c not in ROW_FIELDS]
+        if unknown:
+            raise ValueError(f"unknown CSV column(s) {unknown}")
+        super().__init__(path, self.columns)
+
+    def write(self, row: TrackRow) -> None:
+        self._emit([format_value(getattr(row, c), c) for c in self.columns])
 
 
 def read_angles_csv(path: str | Path) -> list[dict[str, str]]:
@@ -184,21 +189,14 @@ def read_angles_csv(path: str | Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-class RowLog:
-    """A CSV of named columns written as it goes: the header at once, then each row whole with one system call
-    (numbers with ``digits`` significant figures; None and NaN empty), so that a crash leaves every complete
-    row. For the session logs of an experiment (commands, protocol)."""
+class RowLog(_RowFile):
+    """A CSV of named columns written as it goes, each row whole (see ``_RowFile``): numbers with ``digits``
+    significant figures, None and NaN empty. For the session logs of an experiment (commands, protocol)."""
 
     def __init__(self, path: str | Path, columns: list[str], digits: int = 9) -> None:
-        self.path = Path(path)
         self.columns = list(columns)
         self.digits = digits
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        except OSError as exc:
-            raise ConfigError(f"cannot write {self.path}: {exc.strerror}") from None
-        self._emit(self.columns)
+        super().__init__(path, self.columns)
 
     def _cell(self, v: object) -> str:
         if v is None or (isinstance(v, float) and not math.isfinite(v)):
@@ -207,22 +205,5 @@ class RowLog:
             return f"{v:.{self.digits}g}"
         return str(v)
 
-    def _emit(self, values: list[str]) -> None:
-        buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerow(values)
-        data = buf.getvalue().encode("utf-8")
-        try:
-            written = os.write(self._fd, data)
-            while written < len(data):
-                written += os.write(self._fd, data[written:])
-        except OSError as exc:
-            raise ConfigError(f"cannot write {self.path}: {exc.strerror}") from None
-
     def write(self, row: dict[str, object]) -> None:
         self._emit([self._cell(row.get(c)) for c in self.columns])
-
-    def close(self) -> None:
-        try:
-            os.close(self._fd)
-        except OSError:
-            pass
