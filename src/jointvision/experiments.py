@@ -31,7 +31,7 @@ import numpy as np
 import tomli_w
 
 from .camera.model import CameraModel
-from .devices.ndi import EmLog, ReferenceTracker
+from .devices.ndi import EM_COLUMNS, EmLog, ReferenceTracker
 from .devices.servo import ServoDriver
 from .errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
 from .files import Outputs, write_text_atomic
@@ -209,8 +209,7 @@ class _Session:
         self.em = (EmRecorder(rig.tracker, self.out_dir / "em.csv", self.now, rig.clock.sleep if virtual else None)
                    if rig.tracker is not None else None)
         if self.em is None:
-            RowLog(self.out_dir / "em.csv", ["t_s", "frame", "port", "q0", "qx", "qy", "qz", "x_mm", "y_mm",
-                                             "z_mm", "quality"]).close()
+            RowLog(self.out_dir / "em.csv", EM_COLUMNS).close()  # no EM sensor: the EM log's header only
         self.tracker = Tracker(rig.joint, rig.camera, watch_axis=False)
         self.angle_filter: Any = None  # filters.AngleKalman or OneEuro: vision.csv gets the filtered angle
         self.last_row: Any = None  # the row of the last frame
