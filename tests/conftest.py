@@ -64,3 +64,30 @@ def synthetic_cam_t_dist(angle_deg: float, hinge=(8.0, 0.0, -3.0), axis=(0.0, 1.
     A = axis_angle_matrix(np.asarray(axis, float), math.radians(angle_deg))
     hp = np.asarray(hinge, float)
     return R @ (hp + A @ (np.array([16.0, 0.0, 0.0]) - hp)) + t
+
+
+def synthetic_markers(
+    angle_deg: float, link_T_markers: dict[int, tuple[str, np.ndarray]], distance_mm: float = 130.0,
+    oblique_deg: float = 22.0, azimuth_deg: float = 30.0, noise_px: float = 0.0, rng=None, marker_mm: float = 9.0,
+    hide=(),
+) -> list[MarkerDetection]:
+    """Detections of exactly projected corners (plus noise) of markers on the two links of ``synthetic_pair``'s
+    joint (y axis, hinge (8, 0, -3), spacing 16 mm): ``link_T_markers`` maps each id to its link ('proximal' or
+    'distal') and its pose in that link's frame; markers in ``hide`` or facing away are left out."""
+    rng = rng or np.random.default_rng(0)
+    R, t = look(distance_mm, oblique_deg, azimuth_deg, (8.0, 0.0, 0.0))
+    A = axis_angle_matrix(np.array([0.0, 1.0, 0.0]), math.radians(angle_deg))
+    hp = np.array([8.0, 0.0, -3.0])
+    cam_T = {"proximal": np.eye(4), "distal": np.eye(4)}
+    cam_T["proximal"][:3, :3], cam_T["proximal"][:3, 3] = R, t
+    p_T_d = np.eye(4)
+    p_T_d[:3, :3], p_T_d[:3, 3] = A, hp + A @ (np.array([16.0, 0.0, 0.0]) - hp)
+    cam_T["distal"] = cam_T["proximal"] @ p_T_d
+    out = []
+    for i, (link, link_T_m) in sorted(link_T_markers.items()):
+        T = cam_T[link] @ link_T_m
+        if i in hide or T[:3, 3] @ T[:3, 2] >= 0:
+            continue
+        c = project(marker_object_points(marker_mm) @ T[:3, :3].T + T[:3, 3]) + rng.normal(0, noise_px, (4, 2))
+        out.append(MarkerDetection(i, c, c.copy()))
+    return out

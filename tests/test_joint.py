@@ -85,9 +85,10 @@ class TestJointEstimator:
         assert small < plain  # the floor (0.05 px) no longer dominates
         assert 5.0 < large / small < 10.0
         s = est.settings
-        r2 = s.residual_scale**2 * (est.estimate(dets).reproj_px**2 * 8 / est._dof_pair)
+        dof = 16 - 10  # 16 corner coordinates, 10 parameters of the rotation-only hinge model
+        r2 = s.residual_scale**2 * (est.estimate(dets).reproj_px**2 * 8 / dof)
         c2 = s.edge_scale**2 * 0.1**2
-        pooled = (est._dof_pair * r2 + s.edge_dof * c2) / (est._dof_pair + s.edge_dof)
+        pooled = (dof * r2 + s.edge_dof * c2) / (dof + s.edge_dof)
         assert large / plain == pytest.approx(math.sqrt(pooled) / s.corner_sigma_floor_px, rel=1e-6)
 
     def test_no_flips_where_naive_flips(self):

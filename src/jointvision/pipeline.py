@@ -44,8 +44,8 @@ class Tracker:
 
     def __post_init__(self) -> None:
         self.dictionary = load_dictionary(self.model.dictionary)
-        self.dictionary.check_id(self.model.proximal_id, "proximal")
-        self.dictionary.check_id(self.model.distal_id, "distal")
+        for marker_id in self.model.marker_ids:
+            self.dictionary.check_id(marker_id, self.model.role(marker_id))
         self._size: tuple[int, int] | None = None
         self.last_timing: dict[str, float] = {}
         self.warnings: list[str] = []
@@ -55,7 +55,7 @@ class Tracker:
         cam = self.camera.for_image(width, height)
         # the edge model needs the markers' platforms: from the joint model unless the settings say
         settings = self.detector_settings or DetectorSettings(platform_margin=self.model.platform_margin)
-        self.detector = MarkerDetector(self.dictionary, (self.model.proximal_id, self.model.distal_id), cam, settings)
+        self.detector = MarkerDetector(self.dictionary, self.model.marker_ids, cam, settings)
         self.estimator = JointEstimator(self.model, cam.K, self.estimator_settings)
         self._size = (width, height)
         m = self.model
@@ -102,8 +102,7 @@ def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: Join
         return row
     sides = {d.marker_id: d.side_px for d in est.detections}
     blur = [d.blur_px for d in est.detections if np.isfinite(d.blur_px)]
-    roles = {model.proximal_id: "proximal", model.distal_id: "distal"}
-    flags = [f"{roles.get(d.marker_id, d.marker_id)}:{d.quality}" for d in est.detections if d.quality != QUALITY_OK]
+    flags = [f"{model.role(d.marker_id)}:{d.quality}" for d in est.detections if d.quality != QUALITY_OK]
     row.blur_px = float(np.mean(blur)) if blur else None
     row.edge_quality = " ".join(flags) if flags else (QUALITY_OK if est.detections else "")
     row.status = est.status
@@ -115,6 +114,7 @@ def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: Join
     row.alt_angle_deg = est.alt_angle_deg
     row.proximal_side_px = sides.get(model.proximal_id)
     row.distal_side_px = sides.get(model.distal_id)
+    row.markers_used = " ".join(str(p.marker_id) for p in est.poses)
     return row
 
 

@@ -26,7 +26,7 @@ from .camera.model import CameraModel
 from .errors import ConfigError, MeasurementError
 from .files import Outputs, atomic_write, check_writable, write_text_atomic
 from .filters import make_filter
-from .io.sinks import FILTER_COLUMNS, CsvSink, FrameSink, TrackRow
+from .io.sinks import FILTER_COLUMNS, MARKER_SET_COLUMNS, CsvSink, FrameSink, TrackRow
 from .io.sources import (
     CameraCapture,
     CameraSettings,
@@ -41,6 +41,7 @@ from .io.sources import (
     threaded,
 )
 from .joint.model import JointModel, load_joint, save_joint
+from .joint.markerset import MarkerSetCalibration, learn_link_markers
 from .joint.setup import PIN_MAX_RMS_MM, HingeCalibration, ZeroResult, measure_hinge, measure_zero_offset
 from .markers.detect import DetectorSettings
 from .pipeline import Tracker, track
@@ -286,6 +287,43 @@ def hinge(
     return model, res, target
 
 
+def learn_markers_model(
+    model: JointModel, camera: CameraModel, source: Iterable[Frame], relearn: bool = False,
+    on_frame: Callable[[Frame, bool], None] | None = None, detector_settings: DetectorSettings | None = None,
+) -> tuple[JointModel, MarkerSetCalibration]:
+    """The poses of the further markers of each link learned from ``source`` (the instrument shown from several
+    directions, each further marker together with a marker of known pose on its link), and the model that
+    uses them (``joint.markerset``)."""
+    tracker = Tracker(model, camera, detector_settings, watch_axis=False)
+    frames = []
+    for frame in _first_frame_checked(source, camera):
+        dets = tracker.detect(frame.image) if frame.image is not None else []
+        if len(dets) > 1:
+            frames.append(dets)
+        if on_frame is not None:
+            on_frame(frame, len(dets) > 1)
+    res = learn_link_markers(model, tracker.estimator.K if frames else camera.K, frames, relearn)
+    return res.apply(model), res
+
+
+def learn_markers(
+    inp: Input, model: JointModel, joint_path: Path, out_path: Path | None = None, relearn: bool = False,
+    overwrite: bool = False, on_frame: Callable[[Frame, bool], None] | None = None,
+) -> tuple[JointModel, MarkerSetCalibration, Path]:
+    """'jointvision learn-markers': learn the links' further markers' poses and update the joint file (or write
+    ``out_path``)."""
+    target = Path(out_path or joint_path)
+    outputs = Outputs(inp.files + [joint_path], overwrite)
+    outputs.add(target, in_place=target == Path(joint_path))
+    outputs.check()
+    try:
+        model, res = learn_markers_model(model, inp.camera, inp.source, relearn, on_frame)
+    finally:
+        inp.source.close()
+    save_joint(model, target)
+    return model, res, target
+
+
 # --------------------------------------------------------------------------------------------- tracking
 def run_track(
     source: FrameSource, tracker: Tracker, out_path: Path | None = None, extra_columns: Sequence[str] = (),
@@ -300,6 +338,8 @@ def run_track(
     filt = make_filter(angle_filter)
     if filt is not None:
         extra_columns = [*FILTER_COLUMNS, *extra_columns]
+    if tracker.model.has_marker_sets:
+        extra_columns = [*extra_columns, *MARKER_SET_COLUMNS]
     if actions is not None:
         actions.columns = list(extra_columns)
     sink: CsvSink | None = None

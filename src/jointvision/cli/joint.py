@@ -11,6 +11,7 @@ import typer
 from .. import workflows
 from ..geometry import angle_between_deg, axis_to_text
 from ..io.sinks import TrackRow
+from ..joint.markerset import describe as describe_marker_set
 from ..joint.model import JointModel
 from ..sim.scenes import Motion
 from .common import (
@@ -49,6 +50,7 @@ from .common import (
 def register(app: typer.Typer) -> None:
     app.command()(zero)
     app.command()(hinge)
+    app.command("learn-markers")(learn_markers)
     app.command("track")(track_cmd)
     app.command()(smooth)
     app.command()(demo)
@@ -157,6 +159,47 @@ def hinge(
                   f"{pin.frames_used} frames spanning {pin.angle_span_deg:.0f} deg")
     else:
         warn([workflows.pin_refused_note(res)])
+    out.print(f"-> {target}")
+
+
+@cli_errors
+def learn_markers(
+    source: SourceArg,
+    joint: Annotated[Path, typer.Option("--joint", help="Joint file listing the links' further markers "
+                                                          "([[proximal.markers]], [[distal.markers]]).")],
+    out_path: Annotated[
+        Path | None, typer.Option("--out", help="Joint file to write (default: the --joint file, updated).")
+    ] = None,
+    relearn: Annotated[bool, typer.Option("--relearn", help="Learn every further marker again, also those whose "
+                                                            "pose the file gives.")] = False,
+    camera: CameraOpt = None,
+    fps: FpsOpt = None,
+    frames: FramesOpt = None,
+    sim_seed: SimSeedOpt = 0,
+    overwrite: OverwriteOpt = False,
+    resolution: ResolutionOpt = None,
+    fourcc: FourccOpt = None,
+    exposure: ExposureOpt = None,
+    autofocus: AutofocusOpt = None,
+) -> None:
+    """Learn where the further markers of each link sit on it (their poses in the frame of the link's first
+    marker) from SOURCE showing the instrument from several directions; all frames are fitted together.
+
+    Each further marker must be seen in 5 frames or more together with a marker of known pose on its link. The
+    joint angle then uses every visible marker of each link, so it survives any one marker hidden."""
+    model, _ = workflows.load_model(joint)
+    sim = workflows.SimOptions(Motion(kind="smooth", duration_s=4.0, amplitude_deg=30.0), "near", sim_seed,
+                               tour=True)
+    inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES,
+                               camera_settings(resolution, fourcc, exposure, autofocus))
+    warn(inp.notes)
+    show_granted(inp.granted)
+    with frame_counter("learn-markers", workflows._count(inp.source), "frames used:") as on_frame:
+        model, res, target = workflows.learn_markers(inp, model, joint, out_path, relearn, overwrite, on_frame)
+    for line in describe_marker_set(res):
+        out.print(line)
+    if res.frames_dropped:
+        warn([f"{res.frames_dropped} frame(s) did not fit the others and were left out"])
     out.print(f"-> {target}")
 
 

@@ -50,6 +50,8 @@ FILTER_COLUMNS = ["angle_raw_deg", "status_raw", "rate_deg_s", "filter"]
 TIME_COLUMNS = {"t_s", "capture_time_s", "ready_time_s"}
 #: columns written only when the source knows them
 OPTIONAL_COLUMNS = ["true_angle_deg"]
+#: columns of a joint with several markers on a link
+MARKER_SET_COLUMNS = ["markers_used"]
 
 _NAN = float("nan")
 
@@ -82,6 +84,7 @@ class TrackRow:
     status_raw: str = ""  # filtered tracks: the per-frame status
     rate_deg_s: float = _NAN  # filtered tracks: the angle's rate of change
     filter: str = ""  # filtered tracks: accepted, outlier, coasting or stale
+    markers_used: str = ""  # joints with marker sets: the ids of the markers the frame's estimate saw
     true_angle_deg: float | None = None
 
     @property

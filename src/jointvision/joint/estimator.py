@@ -5,6 +5,11 @@ of the two planar (IPPE) solutions of each marker. Wrong pairings cannot satisfy
 much larger reprojection error; the remaining choice is scored by a likelihood ratio (with the previous
 frame's angle as a prior in a sequence) and a frame whose evidence is not decisive is flagged ``ambiguous``
 instead of guessed.
+
+A link may carry several markers (``JointModel.proximal_markers``, ``distal_markers``): the link's pose is then
+fitted to the corners of every visible marker of it at once (their corners placed in the link's frame), and
+each visible marker's planar solutions give the link's starting poses. The angle survives any one marker
+hidden as long as each link shows one.
 """
 
 from __future__ import annotations
@@ -14,12 +19,22 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..geometry import make_transform, matrix_to_rotvec, swing_twist
+from ..geometry import (
+    apply_transform,
+    invert_transform,
+    make_transform,
+    matrix_to_rotvec,
+    rotation_angle_deg,
+    swing_twist,
+)
 from ..markers.detect import MarkerDetection
 from ..markers.pose import MarkerPose, PoseSolution, estimate_marker_pose, marker_object_points
 from .fit import HingeFit
-from .model import JointModel
+from .model import LINKS, JointModel
 from .status import Status
+
+#: starting poses of a link closer than this in rotation are one start, deg
+_SAME_START_DEG = 2.0
 
 
 @dataclass(frozen=True)
@@ -71,6 +86,20 @@ class EstimatorSettings:
 
 
 @dataclass
+class _LinkView:
+    """What a frame shows of one link: its visible markers (ids), their corners in the ideal image (img,
+    (4n, 2) px) and in the link's frame (obj, (4n, 3) mm; None for the link's first marker alone), and the
+    link poses cam_T_link that the markers' planar solutions give (the fit's starts)."""
+
+    ids: tuple[int, ...]
+    img: np.ndarray
+    obj: np.ndarray | None
+    starts: list[PoseSolution]
+    dets: list[MarkerDetection]
+    error_ratio: float  # of the first visible marker's planar solutions (1 = fully ambiguous)
+
+
+@dataclass
 class _Candidate:
     cost: float
     theta: float
@@ -94,8 +123,15 @@ class JointEstimator:
             None if model.hinge_point_mm is None else np.asarray(model.hinge_point_mm),
             None if model.rest_offset_mm is None else np.asarray(model.rest_offset_mm),
         )
-        self._dof_pair = 16 - self._fitter._columns(True)[0]
-        self._dof_held = 8 - self._fitter._columns(False)[0]
+        self._cols_pair = self._fitter._columns(True)[0]
+        self._cols_held = self._fitter._columns(False)[0]
+        # every marker with a known pose on its link: link, side (mm), corners in the link frame, marker_T_link
+        self._links = {link: [i for i, _, _ in model.link_markers(link)] for link in LINKS}
+        self._first = {"proximal": model.proximal_id, "distal": model.distal_id}
+        self._marker: dict[int, tuple[float, np.ndarray, np.ndarray]] = {
+            i: (side, apply_transform(T, marker_object_points(side)), invert_transform(T))
+            for link in LINKS for i, side, T in model.link_markers(link)
+        }
         self._prev_angle: float | None = None
         self._prev_t: float | None = None
         self._last: dict[str, tuple[PoseSolution, float]] = {}
@@ -120,7 +156,7 @@ class JointEstimator:
         return self._prev_angle, s.prior_sigma_deg + s.max_rate_deg_s * dt
 
     def _fit(self, starts: list[tuple[PoseSolution, PoseSolution]], mp: np.ndarray | None,
-             md: np.ndarray) -> list[_Candidate]:
+             md: np.ndarray, obj_p: np.ndarray | None = None, obj_d: np.ndarray | None = None) -> list[_Candidate]:
         """Fit the hinge model from each (proximal, distal) starting pose pair, all in one batch."""
         Rp = np.array([sp.R for sp, _ in starts])
         Rd = np.array([sd.R for _, sd in starts])
@@ -128,7 +164,8 @@ class JointEstimator:
         tp = np.array([sp.tvec for sp, _ in starts])
         td = np.array([sd.tvec for _, sd in starts])
         floor = self.settings.corner_sigma_floor_px**2
-        Rp, tp, theta, td, cost, var = self._fitter.fit(Rp, tp, theta0, td, mp, md, drop_floor=floor)
+        Rp, tp, theta, td, cost, var = self._fitter.fit(Rp, tp, theta0, td, mp, md, drop_floor=floor, obj_p=obj_p,
+                                                        obj_d=obj_d)
         return [
             _Candidate(float(cost[k]), float(theta[k]), (Rp[k], tp[k], td[k]), math.sqrt(max(float(var[k]), 0.0)))
             for k in range(len(starts))
@@ -168,12 +205,11 @@ class JointEstimator:
         resid = s.residual_scale**2 * cost / max(dof, 1)
         return (dof * resid + s.edge_dof * s.edge_scale**2 * float(np.mean(edge))) / (dof + s.edge_dof)
 
-    def _swing_deg(self, poses: dict[int, MarkerPose], Rp: np.ndarray, Rd: np.ndarray) -> float:
-        """Swing of the per-marker solutions closest to the fitted poses (the hinge model's misfit)."""
-        def closest(mp: MarkerPose, R: np.ndarray) -> np.ndarray:
-            return min((sol.R for sol in mp.solutions), key=lambda Rs: np.linalg.norm(Rs - R))
-        m = self.model
-        _, swing = self._relative_twist(closest(poses[m.proximal_id], Rp), closest(poses[m.distal_id], Rd))
+    def _swing_deg(self, vp: _LinkView, vd: _LinkView, Rp: np.ndarray, Rd: np.ndarray) -> float:
+        """Swing of the planar solutions closest to the fitted poses (the hinge model's misfit)."""
+        def closest(view: _LinkView, R: np.ndarray) -> np.ndarray:
+            return min((sol.R for sol in view.starts), key=lambda Rs: np.linalg.norm(Rs - R))
+        _, swing = self._relative_twist(closest(vp, Rp), closest(vd, Rd))
         return math.degrees(swing)
 
     def angle_sigma_unit(
@@ -191,21 +227,41 @@ class JointEstimator:
                                    prox_ideal_px, dist_ideal_px, drop_floor=self.settings.corner_sigma_floor_px**2)
         return math.sqrt(float(var[0])) if math.isfinite(float(var[0])) and var[0] >= 0 else math.inf
 
+    def _view(self, link: str, poses: dict[int, MarkerPose], dets: dict[int, MarkerDetection]) -> _LinkView | None:
+        """The link as this frame shows it (None when none of its markers is visible)."""
+        ids = tuple(i for i in self._links[link] if i in poses)
+        if not ids:
+            return None
+        img = np.concatenate([np.asarray(dets[i].corners_ideal_px, dtype=np.float64).reshape(4, 2) for i in ids])
+        if ids == (self._first[link],):
+            return _LinkView(ids, img, None, list(poses[ids[0]].solutions), [dets[ids[0]]], poses[ids[0]].error_ratio)
+        obj = np.concatenate([self._marker[i][1] for i in ids])
+        starts: list[PoseSolution] = []
+        for i in ids:
+            m_T_link = self._marker[i][2]
+            for sol in poses[i].solutions:
+                T = make_transform(sol.R, sol.tvec) @ m_T_link
+                if all(rotation_angle_deg(T[:3, :3].T @ s.R) > _SAME_START_DEG for s in starts):
+                    starts.append(_solution_from_T(T))
+        return _LinkView(ids, img, obj, starts, [dets[i] for i in ids], poses[ids[0]].error_ratio)
+
     # -- main entry ----------------------------------------------------------------------------------
     def estimate(self, detections: list[MarkerDetection], t_s: float | None = None) -> JointEstimate:
         """The joint angle of one frame from its detections (others than the joint's ids are ignored)."""
         m = self.model
-        dets = {d.marker_id: d for d in detections if d.marker_id in (m.proximal_id, m.distal_id)}
+        dets = {d.marker_id: d for d in detections if d.marker_id in self._marker}
         poses = {
-            i: estimate_marker_pose(i, d.corners_ideal_px, m.marker_mm, self.K) for i, d in dets.items()
+            i: estimate_marker_pose(i, d.corners_ideal_px, self._marker[i][0], self.K) for i, d in dets.items()
         }
         poses = {i: p for i, p in poses.items() if p.solutions}
-        has_p, has_d = m.proximal_id in poses, m.distal_id in poses
+        vp, vd = self._view("proximal", poses, dets), self._view("distal", poses, dets)
         dets_t = tuple(dets.values())
-        if has_p and has_d:
-            est = self._estimate_pair(poses, dets, t_s)
-        elif has_p or has_d:
-            est = self._estimate_held(poses, dets, t_s, has_p)
+        if vp is not None and vd is not None:
+            est = self._estimate_pair(vp, vd, t_s)
+        elif vd is not None:
+            est = self._estimate_held(vd, t_s)
+        elif vp is not None:
+            est = JointEstimate(float("nan"), Status.MISSING_DISTAL)
         else:
             est = JointEstimate(float("nan"), Status.MISSING_BOTH)
         est = replace(est, detections=dets_t, poses=tuple(poses.values()))
@@ -218,71 +274,64 @@ class JointEstimator:
                 self._last["prox"] = (_solution_from_T(est.cam_T_prox), t_s)
         return est
 
-    def _estimate_pair(
-        self, poses: dict[int, MarkerPose], dets: dict[int, MarkerDetection], t_s: float | None
-    ) -> JointEstimate:
-        m, s = self.model, self.settings
-        pp, pd = poses[m.proximal_id], poses[m.distal_id]
-        ip, idist = dets[m.proximal_id].corners_ideal_px, dets[m.distal_id].corners_ideal_px
+    def _estimate_pair(self, vp: _LinkView, vd: _LinkView, t_s: float | None) -> JointEstimate:
+        s = self.settings
         if not s.constrained:
-            return self._estimate_unconstrained(pp, pd)
-        cands = self._fit([(sp, sd) for sp in pp.solutions for sd in pd.solutions], ip, idist)
-        best, p_alt, alt_deg = self._decide(cands, self._dof_pair, t_s)
+            return self._estimate_unconstrained(vp, vd)
+        cands = self._fit([(sp, sd) for sp in vp.starts for sd in vd.starts], vp.img, vd.img, vp.obj, vd.obj)
+        n_points = len(vp.img) + len(vd.img)
+        dof = 2 * n_points - self._cols_pair
+        best, p_alt, alt_deg = self._decide(cands, dof, t_s)
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
-        reproj = math.sqrt(best.cost / 8)
-        sigma2 = self._corner_var(best.cost, self._dof_pair, [dets[m.proximal_id], dets[m.distal_id]])
+        sigma2 = self._corner_var(best.cost, dof, vp.dets + vd.dets)
         status = Status.AMBIGUOUS if p_alt > s.ambiguity_threshold else Status.OK
         angle = math.degrees(best.theta) if status == Status.OK else float("nan")
         return JointEstimate(
             angle_deg=angle,
             status=status,
             sigma_deg=math.degrees(best.sigma_theta * math.sqrt(sigma2)),
-            reproj_px=reproj,
-            swing_deg=self._swing_deg(poses, Rp, Rd),
+            reproj_px=math.sqrt(best.cost / n_points),
+            swing_deg=self._swing_deg(vp, vd, Rp, Rd),
             ambiguity=p_alt,
             alt_angle_deg=alt_deg if status == Status.OK else math.degrees(best.theta),
             cam_T_prox=make_transform(Rp, tp),
             cam_T_dist=make_transform(Rd, td),
         )
 
-    def _estimate_unconstrained(self, pp: MarkerPose, pd: MarkerPose) -> JointEstimate:
-        """Each marker's best solution on its own (the algorithm of the reference work, for comparison)."""
-        sp, sd = pp.best, pd.best
+    def _estimate_unconstrained(self, vp: _LinkView, vd: _LinkView) -> JointEstimate:
+        """Each link's best planar solution on its own (the algorithm of the reference work, for comparison)."""
+        sp, sd = vp.starts[0], vd.starts[0]
         twist, swing = self._relative_twist(sp.R, sd.R)
         return JointEstimate(
             angle_deg=math.degrees(twist),
             status=Status.OK,
             reproj_px=math.sqrt((sp.reproj_px**2 + sd.reproj_px**2) / 2),
             swing_deg=math.degrees(swing),
-            ambiguity=max(pp.error_ratio, pd.error_ratio),
+            ambiguity=max(vp.error_ratio, vd.error_ratio),
             cam_T_prox=make_transform(sp.R, sp.tvec),
             cam_T_dist=make_transform(sd.R, sd.tvec),
         )
 
-    def _estimate_held(
-        self, poses: dict[int, MarkerPose], dets: dict[int, MarkerDetection], t_s: float | None, has_p: bool
-    ) -> JointEstimate:
-        """One marker visible. A hidden proximal marker is replaced by its last pose for ``hold_s`` (the
-        proximal link is the one that stays put); a hidden distal marker leaves the angle unknown."""
-        m, s = self.model, self.settings
-        if has_p:
-            return JointEstimate(float("nan"), Status.MISSING_DISTAL)
+    def _estimate_held(self, vd: _LinkView, t_s: float | None) -> JointEstimate:
+        """The distal link alone. The hidden proximal link is replaced by its last pose for ``hold_s`` (the
+        proximal link is the one that stays put); a hidden distal link leaves the angle unknown."""
+        s = self.settings
         held = self._last.get("prox")
         if held is None or t_s is None or s.hold_s <= 0 or t_s - held[1] > s.hold_s or not s.constrained:
             return JointEstimate(float("nan"), Status.MISSING_PROXIMAL)
-        ideal = dets[m.distal_id].corners_ideal_px
-        cands = self._fit([(held[0], sol) for sol in poses[m.distal_id].solutions], None, ideal)
-        best, p_alt, alt_deg = self._decide(cands, self._dof_held, t_s)
+        cands = self._fit([(held[0], sol) for sol in vd.starts], None, vd.img, None, vd.obj)
+        dof = 2 * len(vd.img) - self._cols_held
+        best, p_alt, alt_deg = self._decide(cands, dof, t_s)
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
         ambiguous = p_alt > s.ambiguity_threshold
-        sigma2 = self._corner_var(best.cost, self._dof_held, [dets[m.distal_id]])
+        sigma2 = self._corner_var(best.cost, dof, vd.dets)
         return JointEstimate(
             angle_deg=float("nan") if ambiguous else math.degrees(best.theta),
             status=Status.AMBIGUOUS if ambiguous else Status.HELD_PROXIMAL,
             sigma_deg=math.degrees(best.sigma_theta * math.sqrt(sigma2)),
-            reproj_px=math.sqrt(best.cost / 4),
+            reproj_px=math.sqrt(best.cost / len(vd.img)),
             ambiguity=p_alt,
             alt_angle_deg=alt_deg,
             cam_T_prox=make_transform(Rp, tp),

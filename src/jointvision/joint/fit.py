@@ -4,7 +4,8 @@
 
 (10 parameters: proximal rotation and translation, theta, distal translation; 7 when the hinge point is
 known and the distal position follows from theta) fitted to the 16 corner coordinates by a batched
-Levenberg-Marquardt, from several starting points at once.
+Levenberg-Marquardt, from several starting points at once. With several markers on a link, the link's pose
+is fitted to the corners of all of them (their points given in the link's frame).
 """
 
 from __future__ import annotations
@@ -47,6 +48,9 @@ class HingeFit:
     axis and ``rest``, the distal marker origin at 0 deg, both in the proximal frame), the distal position
     follows from theta too: p + Rot(axis, theta) (rest - p). Without proximal corners the proximal pose is
     held fixed and only theta (and the distal translation, if free) is fitted.
+
+    ``obj`` (4, 3) is a single marker's corners; a fit can be given other points instead (``obj_p``, ``obj_d``:
+    (N, 3) in the proximal and distal link frames, the corners of every visible marker of the link).
     """
 
     K: np.ndarray
@@ -64,6 +68,14 @@ class HingeFit:
             self._q = self._q + (np.asarray(self.rest) - np.asarray(self.hinge_point))
         self._a_x_q = np.cross(self.axis, self._q)  # d(Rot(a, theta) q)/d theta, before rotation
 
+    def _distal_points(self, obj_d: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(q, axis x q) of the distal link's points (the single marker's unless given)."""
+        if obj_d is None:
+            return self._q, self._a_x_q
+        q = np.asarray(obj_d, dtype=np.float64) @ self.zero_R.T
+        if self.pinned:
+            q = q + (np.asarray(self.rest) - np.asarray(self.hinge_point))
+        return q, np.cross(self.axis, q)
     def _axis_rotations(self, theta: np.ndarray) -> np.ndarray:
         """Rot(axis, theta) for a batch of angles (B,) -> (B, 3, 3)."""
         return axis_rotations(self.axis, theta)
@@ -78,26 +90,29 @@ class HingeFit:
 
     def residuals(
         self, Rp: np.ndarray, tp: np.ndarray, theta: np.ndarray, td: np.ndarray, mp: np.ndarray | None,
-        md: np.ndarray,
+        md: np.ndarray, obj_p: np.ndarray | None = None, obj_d: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Residuals (B, m) in px and Jacobians (B, m, n); columns [delta(3), tp(3) if mp][theta][td(3)]."""
         free_prox = mp is not None
         ncols, th = self._columns(free_prox)
         B = theta.shape[0]
-        nres = 16 if free_prox else 8
+        P = self.obj if obj_p is None else obj_p
+        q, a_x_q = self._distal_points(obj_d)
+        npr = 2 * len(P) if free_prox else 0
+        nres = npr + 2 * len(q)
         r = np.empty((B, nres))
         J = np.zeros((B, nres, ncols))
         row = 0
         if free_prox:
-            V = np.einsum("ij,bkj->bik", self.obj, Rp)  # Rp obj, (B, 4, 3)
+            V = np.einsum("ij,bkj->bik", P, Rp)  # Rp obj, (B, N, 3)
             uv, D = _project_jac(V + tp[:, None, :], self.K)
-            Jb = J[:, 0:8].reshape(B, 4, 2, ncols)
+            Jb = J[:, 0:npr].reshape(B, len(P), 2, ncols)
             Jb[..., 0:3] = _cross_jac(D, V)
             Jb[..., 3:6] = D
-            r[:, 0:8] = (uv - mp).reshape(B, 8)
-            row = 8
+            r[:, 0:npr] = (uv - mp).reshape(B, npr)
+            row = npr
         RA = Rp @ self._axis_rotations(theta)
-        V = np.einsum("ij,bkj->bik", self._q, RA)  # (B, 4, 3)
+        V = np.einsum("ij,bkj->bik", q, RA)  # (B, N, 3)
         if self.pinned:
             hp = np.einsum("j,bkj->bk", np.asarray(self.hinge_point), Rp)
             V = V + hp[:, None, :]
@@ -105,30 +120,32 @@ class HingeFit:
         else:
             origin = td
         uv, D = _project_jac(V + origin[:, None, :], self.K)
-        Jb = J[:, row:row + 8].reshape(B, 4, 2, ncols)
+        Jb = J[:, row:].reshape(B, len(q), 2, ncols)
         if free_prox:
             Jb[..., 0:3] = _cross_jac(D, V)
             if self.pinned:
                 Jb[..., 3:6] = D
-        dX = np.einsum("ij,bkj->bik", self._a_x_q, RA)
+        dX = np.einsum("ij,bkj->bik", a_x_q, RA)
         Jb[..., th] = np.einsum("bnij,bnj->bni", D, dX)
         if not self.pinned:
             Jb[..., th + 1:th + 4] = D
-        r[:, row:row + 8] = (uv - md).reshape(B, 8)
+        r[:, row:] = (uv - md).reshape(B, 2 * len(q))
         return r, J
 
     def fit(
         self, Rp: np.ndarray, tp: np.ndarray, theta: np.ndarray, td: np.ndarray, mp: np.ndarray | None,
-        md: np.ndarray, iters: int = 20, drop_floor: float = 0.05**2,
+        md: np.ndarray, iters: int = 20, drop_floor: float = 0.05**2, obj_p: np.ndarray | None = None,
+        obj_d: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Fit every start of the batch (Rp (B, 3, 3), tp (B, 3), theta (B,), td (B, 3)).
+        """Fit every start of the batch (Rp (B, 3, 3), tp (B, 3), theta (B,), td (B, 3)) to the corners ``mp``
+        (None: the proximal pose held) and ``md`` ((N, 2) ideal image, px; the points of ``obj_p``, ``obj_d``).
 
         Returns (Rp, tp, theta, td, cost (B,), var_theta_unit (B,)); var_theta_unit is (J^T J)^-1 at theta.
         ``drop_floor``: squared corner noise (px^2) below which cost differences are not worth pursuing."""
         free_prox = mp is not None
         n, th_col = self._columns(free_prox)
         state = [Rp.copy(), tp.copy(), theta.astype(float).copy(), td.copy()]
-        r, J = self.residuals(*state, mp, md)
+        r, J = self.residuals(*state, mp, md, obj_p, obj_d)
         cost = np.einsum("bi,bi->b", r, r)
         lam = np.full(cost.shape, 1e-6)
         active = np.ones(cost.shape, bool)
@@ -146,12 +163,12 @@ class HingeFit:
             # stop starts whose cost is far above the best one (they can neither win nor cause ambiguity)
             active &= -np.einsum("bi,bi->b", g, dx) > 1e-8 * cost + 1e-12
             if it >= 3:
-                active &= cost <= 25.0 * (cost.min() + 16 * drop_floor)
+                active &= cost <= 25.0 * (cost.min() + max(16, r.shape[1]) * drop_floor)
             if not active.any():
                 break
             dx[~active] = 0.0
             new = self._step(state, dx, free_prox)
-            rn, Jn = self.residuals(*new, mp, md)
+            rn, Jn = self.residuals(*new, mp, md, obj_p, obj_d)
             cn = np.einsum("bi,bi->b", rn, rn)
             better = (cn <= cost) & active
             # converged: the cost no longer falls, or the step no longer moves theta (1e-6 deg)

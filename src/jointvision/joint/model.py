@@ -12,13 +12,85 @@ import tomli_w
 
 from ..errors import ConfigError
 from ..files import Fields, read_toml, write_text_atomic
-from ..geometry import axis_to_text, check_axis, matrix_to_rotvec, parse_axis, rotvec_to_matrix
+from ..geometry import axis_to_text, check_axis, make_transform, matrix_to_rotvec, parse_axis, rotvec_to_matrix
 from ..markers.dictionary import DEFAULT_DICTIONARY
 
 #: largest marker side accepted, mm
 MAX_MARKER_MM = 1000.0
 #: largest length of a position in the joint file (distal offset, hinge point), mm
 MAX_OFFSET_MM = 10_000.0
+
+
+@dataclass(frozen=True)
+class LinkMarker:
+    """A further marker on a link, beside the link's first marker (``proximal_id`` or ``distal_id``).
+
+    rotvec_deg, position_mm : its pose link_T_marker in the link's frame, which is the frame of the link's first
+        marker (rotation vector in deg, origin in mm); None while not known (``jointvision learn-markers``
+        measures it from a calibration sequence)
+    fit_frames, fit_rms_px : what it was learned from: the frames fitted together and their corners' RMS
+        reprojection error (px)
+    """
+
+    marker_id: int
+    marker_mm: float = 9.0
+    rotvec_deg: tuple[float, float, float] | None = None
+    position_mm: tuple[float, float, float] | None = None
+    fit_frames: int | None = None
+    fit_rms_px: float | None = None
+
+    def __post_init__(self) -> None:
+        v = self.marker_id
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 0:
+            raise ConfigError(f"a link marker's id must be a whole number >= 0, got {v!r}")
+        object.__setattr__(self, "marker_id", int(v))
+        if not (isinstance(self.marker_mm, int | float) and math.isfinite(self.marker_mm)
+                and 0 < self.marker_mm <= MAX_MARKER_MM):
+            raise ConfigError(f"marker {v}: size must be a length in (0, {MAX_MARKER_MM:g}] mm, got {self.marker_mm}")
+        if (self.rotvec_deg is None) != (self.position_mm is None):
+            raise ConfigError(f"marker {v}: give both rotvec_deg and position_mm, or neither (to learn them)")
+        for name, bound in (("rotvec_deg", 180.0 + 1e-6), ("position_mm", MAX_OFFSET_MM)):
+            a = getattr(self, name)
+            if a is None:
+                continue
+            a = np.asarray(a, dtype=float)
+            if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) > bound:
+                raise ConfigError(f"marker {v}: {name} must be three finite numbers of length <= {bound:g}, "
+                                  f"got {getattr(self, name)}")
+            object.__setattr__(self, name, tuple(float(x) for x in a))
+
+    @property
+    def known(self) -> bool:
+        """Whether its pose on the link is known."""
+        return self.rotvec_deg is not None
+
+    @property
+    def link_T_marker(self) -> np.ndarray:
+        """Its pose in the link's frame, shape (4, 4), mm (raises ConfigError while not known)."""
+        if self.rotvec_deg is None or self.position_mm is None:
+            raise ConfigError(f"the pose of marker {self.marker_id} on its link is not known: measure it with "
+                              "'jointvision learn-markers'")
+        return make_transform(rotvec_to_matrix(np.radians(self.rotvec_deg)), np.asarray(self.position_mm))
+
+    def learned(self, link_T_marker: np.ndarray, frames: int, rms_px: float) -> LinkMarker:
+        """This marker with its pose measured."""
+        return replace(self, rotvec_deg=tuple(float(v) for v in np.degrees(matrix_to_rotvec(link_T_marker[:3, :3]))),
+                       position_mm=tuple(float(v) for v in link_T_marker[:3, 3]), fit_frames=int(frames),
+                       fit_rms_px=float(rms_px))
+
+    def to_toml(self) -> dict:
+        d: dict = {"id": self.marker_id, "marker_mm": self.marker_mm}
+        for key in ("rotvec_deg", "position_mm"):
+            if getattr(self, key) is not None:
+                d[key] = list(getattr(self, key))
+        for key in ("fit_frames", "fit_rms_px"):
+            if getattr(self, key) is not None:
+                d[key] = getattr(self, key)
+        return d
+
+
+#: the links of a joint, in the order of ``JointModel.links``
+LINKS = ("proximal", "distal")
 
 
 @dataclass(frozen=True)
@@ -35,6 +107,9 @@ class JointModel:
         about it (``angle_axis``)
     rest_offset_mm : the distal marker origin in the proximal marker frame at 0 deg
     hinge_point_mm : a point of the hinge axis in the proximal marker frame
+    proximal_markers, distal_markers : further markers on each link (any number, ``LinkMarker``); the angle uses
+        every visible marker of a link whose pose on the link is known, so it survives any one marker hidden.
+        Frames and calibrations stay those of the first markers (``proximal_id``, ``distal_id``).
     """
 
     dictionary: str = DEFAULT_DICTIONARY
@@ -53,6 +128,8 @@ class JointModel:
     calibrated_axis: tuple[float, float, float] | None = None
     calibrated_axis_sigma_deg: float | None = None
     calibrated_axis_frames: int | None = None
+    proximal_markers: tuple[LinkMarker, ...] = ()
+    distal_markers: tuple[LinkMarker, ...] = ()
 
     def __post_init__(self) -> None:
         for role in ("proximal_id", "distal_id"):
@@ -62,6 +139,16 @@ class JointModel:
             object.__setattr__(self, role, int(v))
         if self.proximal_id == self.distal_id:
             raise ConfigError(f"proximal and distal ids must differ (both are {self.proximal_id})")
+        for link in LINKS:
+            extra = getattr(self, f"{link}_markers")
+            if not all(isinstance(e, LinkMarker) for e in extra):
+                raise ConfigError(f"{link} markers must be LinkMarker values")
+            object.__setattr__(self, f"{link}_markers", tuple(extra))
+        ids = self.marker_ids
+        if len(set(ids)) != len(ids):
+            dup = sorted({i for i in ids if ids.count(i) > 1})
+            raise ConfigError(f"marker id(s) {', '.join(map(str, dup))} used more than once: every marker of the "
+                              "joint needs its own id")
         if not (isinstance(self.marker_mm, int | float) and math.isfinite(self.marker_mm)
                 and 0 < self.marker_mm <= MAX_MARKER_MM):
             raise ConfigError(f"marker size must be a length in (0, {MAX_MARKER_MM:g}] mm, got {self.marker_mm}")
@@ -99,6 +186,40 @@ class JointModel:
             if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) > bound:
                 raise ConfigError(f"{name} must be three finite numbers of length <= {bound:g}, got {v}")
             object.__setattr__(self, name, tuple(float(x) for x in a))
+
+    @property
+    def marker_ids(self) -> tuple[int, ...]:
+        """Every marker id of the joint: the proximal link's (first marker first), then the distal link's."""
+        return (self.proximal_id, *(e.marker_id for e in self.proximal_markers),
+                self.distal_id, *(e.marker_id for e in self.distal_markers))
+
+    def link_markers(self, link: str) -> list[tuple[int, float, np.ndarray]]:
+        """(id, side in mm, link_T_marker (4, 4)) of the link's markers whose pose on it is known, the first
+        marker (the link's frame) first."""
+        first = (self.proximal_id if link == "proximal" else self.distal_id, self.marker_mm, np.eye(4))
+        return [first] + [(e.marker_id, e.marker_mm, e.link_T_marker) for e in getattr(self, f"{link}_markers")
+                          if e.known]
+
+    @property
+    def has_marker_sets(self) -> bool:
+        """Whether a link carries more than one marker."""
+        return bool(self.proximal_markers or self.distal_markers)
+
+    def role(self, marker_id: int) -> str:
+        """How a marker is named in flags and messages: 'proximal', 'distal' for the first markers,
+        'proximal 31' for a further one, the bare id for one not of the joint."""
+        if marker_id == self.proximal_id:
+            return "proximal"
+        if marker_id == self.distal_id:
+            return "distal"
+        for link in LINKS:
+            if any(e.marker_id == marker_id for e in getattr(self, f"{link}_markers")):
+                return f"{link} {marker_id}"
+        return str(marker_id)
+
+    def with_link_markers(self, link: str, markers: tuple[LinkMarker, ...]) -> JointModel:
+        """This model with the link's further markers replaced."""
+        return replace(self, **{f"{link}_markers": tuple(markers)})
 
     @property
     def angle_axis(self) -> tuple[float, float, float]:
@@ -240,6 +361,10 @@ class JointModel:
                 hinge["fit_rms_mm"] = self.hinge_rms_mm
         if hinge:
             d["hinge"] = hinge
+        for link in LINKS:
+            extra = getattr(self, f"{link}_markers")
+            if extra:
+                d[link] = {"markers": [e.to_toml() for e in extra]}
         return d
 
 
@@ -251,11 +376,15 @@ JOINT_FILE_HEADER = (
     "# hinge.axis: the hinge axis's direction measured from a sweep (from 'jointvision hinge'), unit vector;\n"
     "#   hinge.axis_sigma_deg: its 1-sigma uncertainty (deg), hinge.axis_frames: frames it was measured from\n"
     "# hinge.point_mm: a point of the hinge axis in the proximal marker frame (from 'jointvision hinge')\n"
+    "# [[proximal.markers]], [[distal.markers]]: further markers on a link: id, marker_mm, and their pose in the\n"
+    "#   frame of the link's first marker (rotvec_deg, position_mm; from 'jointvision learn-markers' or given)\n"
 )
 _TOP_KEYS = {"dictionary", "proximal_id", "distal_id", "marker_mm", "platform_mm", "axis", "limits_deg", "zero",
-             "hinge"}
+             "hinge", "proximal", "distal"}
 _ZERO_KEYS = {"rotvec_deg", "spread_deg", "frames", "distal_offset_mm"}
 _HINGE_KEYS = {"point_mm", "fit_rms_mm", "axis", "axis_sigma_deg", "axis_frames"}
+_LINK_KEYS = {"markers"}
+_MARKER_KEYS = {"id", "marker_mm", "rotvec_deg", "position_mm", "fit_frames", "fit_rms_px"}
 
 
 def save_joint(model: JointModel, path: str | Path) -> None:
@@ -322,6 +451,22 @@ def load_joint(path: str | Path) -> JointModel:
         "calibrated_axis_sigma_deg": hinge.optional_number("axis_sigma_deg", lo=0.0, hi=180.0),
         "calibrated_axis_frames": hinge.integer("axis_frames", None, lo=0),
     }
+    for link in LINKS:
+        table = f.table(link)
+        _unknown(table, _LINK_KEYS)
+        extra = []
+        for e in table.tables("markers"):
+            _unknown(e, _MARKER_KEYS)
+            fields = (e.integer("id", lo=0),
+                      e.number("marker_mm", values["marker_mm"], lo=0.0, lo_open=True, hi=MAX_MARKER_MM),
+                      e.optional_numbers("rotvec_deg", 3, lo=-180.0, hi=180.0),
+                      e.optional_numbers("position_mm", 3, lo=-MAX_OFFSET_MM, hi=MAX_OFFSET_MM),
+                      e.integer("fit_frames", None, lo=0), e.optional_number("fit_rms_px", lo=0.0))
+            try:
+                extra.append(LinkMarker(*fields))
+            except ConfigError as exc:
+                raise ConfigError(f"{path}: {e.prefix.rstrip('.')}: {exc}") from None
+        values[f"{link}_markers"] = tuple(extra)
     if values["hinge_point_mm"] is not None and values["rest_offset_mm"] is None:
         raise ConfigError(f"{path}: [hinge] point_mm needs [zero] distal_offset_mm: measure 'zero' again")
     try:
