@@ -3,24 +3,30 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from jointvision.camera import CameraModel, reference_camera
 from jointvision.markers.pose import marker_object_points as marker_corners
 from jointvision.sim.render import (
+    ChainFrame,
     Imaging,
     InstrumentGeometry,
     SimFrame,
+    SimMarker,
     held_angles,
     look_at,
+    marker_poses,
     prox_T_dist,
     render,
+    render_chain,
     smooth_trajectory,
 )
-from jointvision.sim.scenes import sim_camera
+from jointvision.sim.scenes import SIM_DISTORTION, sim_camera
 
 CAM = sim_camera()
 GEOM = InstrumentGeometry()
@@ -223,3 +229,186 @@ def test_strong_defocus_is_gaussian() -> None:
     ref = cv2.sepFilter2D(crisp, -1, k / k.sum(), k / k.sum(), borderType=cv2.BORDER_REFLECT_101)
     inner = (slice(60, -60), slice(60, -60))
     assert np.abs(blurred - ref)[inner].max() < 1.0
+
+
+# ----------------------------------------------------------------------------- extra markers and chains
+# A 320x240 camera with the focal length of the 640x480 one (half its field of view): the markers are about 50 px
+# wide at 130 mm, where OpenCV's detector finds their corners to well within 0.5 px (at 30 px it does not, nor
+# with supersample 2, whose 2x2 box filter moves edges by up to a quarter pixel).
+SMALL = CameraModel(np.array([[748.0, 0.0, 161.0], [0.0, 749.0, 122.0], [0.0, 0.0, 1.0]]),
+                    np.asarray(SIM_DISTORTION, dtype=np.float64), 320, 240)
+SMALL_IM = Imaging(blur_px=0.0, noise_sigma=0.0, supersample=4)
+SMALL_POSE = look_at(130.0, 10.0, azimuth_deg=30.0, roll_deg=5.0, target_mm=(15.0, -4.0, 0.0))
+EXTRAS = InstrumentGeometry(extra_markers=(
+    SimMarker("proximal", 7, rotvec_deg=(0.0, 0.0, 10.0), position_mm=(0.0, -14.0, 0.0)),
+    SimMarker("distal", 11, rotvec_deg=(8.0, -5.0, 0.0), position_mm=(14.0, 0.0, 0.5)),
+))
+
+
+def _project_marker(cam: CameraModel, cam_T_m: np.ndarray, marker_mm: float) -> np.ndarray:
+    """Corners of a marker at pose cam_T_m by cv2.projectPoints (independent of the renderer's projection)."""
+    rvec = cv2.Rodrigues(cam_T_m[:3, :3])[0]
+    uv, _ = cv2.projectPoints(marker_corners(marker_mm), rvec, cam_T_m[:3, 3], cam.K, cam.dist)
+    return uv.reshape(4, 2)
+
+
+def _detect_small(image: np.ndarray) -> dict[int, np.ndarray]:
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    dictionary = cv2.aruco.getPredefinedDictionary(EXTRAS.dictionary)
+    corners, ids, _ = cv2.aruco.ArucoDetector(dictionary, params).detectMarkers(image)
+    if ids is None:
+        return {}
+    return {int(i): c.reshape(4, 2).astype(np.float64) for c, i in zip(corners, ids.ravel(), strict=True)}
+
+
+@pytest.fixture(scope="module")
+def extras_frame() -> SimFrame:
+    return render(SMALL, EXTRAS, SMALL_POSE, 25.0, SMALL_IM, np.random.default_rng(1))
+
+
+def test_extra_marker_poses_and_true_corners(extras_frame: SimFrame) -> None:
+    f = extras_frame
+    assert set(f.cam_T_markers) == set(f.corners_px) == set(f.visible) == {30, 42, 7, 11}
+    np.testing.assert_allclose(f.cam_T_markers[30], f.cam_T_prox)
+    np.testing.assert_allclose(f.cam_T_markers[42], f.cam_T_dist)
+    # the poses are the link's primary marker pose times link_T_marker
+    r7 = cv2.Rodrigues(np.radians([0.0, 0.0, 10.0]))[0]
+    expect7 = f.cam_T_prox.copy()
+    expect7[:3, :3] = f.cam_T_prox[:3, :3] @ r7
+    expect7[:3, 3] = f.cam_T_prox[:3, :3] @ [0.0, -14.0, 0.0] + f.cam_T_prox[:3, 3]
+    np.testing.assert_allclose(f.cam_T_markers[7], expect7, atol=1e-12)
+    r11 = cv2.Rodrigues(np.radians([8.0, -5.0, 0.0]))[0]
+    np.testing.assert_allclose(f.cam_T_markers[11][:3, :3], f.cam_T_dist[:3, :3] @ r11, atol=1e-12)
+    np.testing.assert_allclose(f.cam_T_markers[11][:3, 3], f.cam_T_dist[:3, :3] @ [14.0, 0.0, 0.5]
+                               + f.cam_T_dist[:3, 3], atol=1e-12)
+    for marker_id in (7, 11):
+        np.testing.assert_allclose(f.corners_px[marker_id],
+                                   _project_marker(SMALL, f.cam_T_markers[marker_id], EXTRAS.marker_mm), atol=1e-9)
+    poses = marker_poses(EXTRAS, SMALL_POSE, 25.0)
+    assert list(poses) == [30, 42, 7, 11]
+    for marker_id, T in poses.items():
+        np.testing.assert_allclose(T, f.cam_T_markers[marker_id])
+
+
+def test_extra_marker_is_detected_where_rendered(extras_frame: SimFrame) -> None:
+    f = extras_frame
+    assert all(f.visible.values())
+    found = _detect_small(f.image)
+    assert {7, 11} <= set(found)
+    for marker_id in (7, 11):
+        err = np.linalg.norm(found[marker_id] - f.corners_px[marker_id], axis=1)
+        assert err.max() < 0.5, (marker_id, err)
+
+
+def test_occluded_extra_marker() -> None:
+    f = render(SMALL, EXTRAS, SMALL_POSE, 25.0, SMALL_IM, np.random.default_rng(1), occlude=(11,))
+    assert f.visible == {30: True, 42: True, 7: True, 11: False}
+    found = _detect_small(f.image)
+    assert 11 not in found and {30, 42, 7} <= set(found)
+
+
+def test_extra_marker_hidden_by_another_platform() -> None:
+    # an extra marker 2 mm in front of the proximal marker, offset by half a platform: it hides part of it
+    geom = InstrumentGeometry(extra_markers=(SimMarker("proximal", 7, position_mm=(5.0, 5.0, 2.0)),))
+    f = render(SMALL, geom, SMALL_POSE, 25.0, SMALL_IM, np.random.default_rng(1))
+    assert f.visible[7] and not f.visible[30] and f.visible[42]
+
+
+def test_far_extra_marker_leaves_the_image_unchanged() -> None:
+    im = Imaging(blur_px=0.6, noise_sigma=2.0, supersample=2, highlight_level=40.0, plume_level=60.0)
+    plain = render(SMALL, InstrumentGeometry(), SMALL_POSE, 25.0, im, np.random.default_rng(3))
+    for where in ((400.0, 0.0, 0.0), (0.0, 0.0, 500.0)):  # beside the view; behind the camera
+        far = InstrumentGeometry(extra_markers=(SimMarker("distal", 5, position_mm=where),))
+        f = render(SMALL, far, SMALL_POSE, 25.0, im, np.random.default_rng(3))
+        assert np.array_equal(f.image, plain.image)
+        assert not f.visible[5] and f.visible[30] and f.visible[42]
+
+
+def test_extra_marker_validation() -> None:
+    with pytest.raises(ValueError):
+        InstrumentGeometry(extra_markers=(SimMarker("proximal", 7), SimMarker("distal", 7)))
+    with pytest.raises(ValueError):
+        InstrumentGeometry(extra_markers=(SimMarker("distal", 42),))
+    with pytest.raises(ValueError):
+        InstrumentGeometry(extra_markers=(SimMarker("proximal", 30),))
+    with pytest.raises(ValueError):
+        SimMarker("middle", 7)
+
+
+CHAIN = (
+    InstrumentGeometry(proximal_id=3, distal_id=4),
+    InstrumentGeometry(proximal_id=4, distal_id=5, hinge_axis=(0.0, 0.0, 1.0), hinge_point_mm=(8.0, 0.0, 0.0)),
+)
+CHAIN_POSE = look_at(170.0, 10.0, azimuth_deg=20.0, target_mm=(16.0, 0.0, 0.0))
+
+
+def test_chain_poses_corners_and_detection() -> None:
+    angles = (20.0, -25.0)
+    f = render_chain(SMALL, CHAIN, CHAIN_POSE, angles, SMALL_IM, np.random.default_rng(1))
+    assert isinstance(f, ChainFrame) and f.angles_deg == angles and len(f.cam_T_links) == 3
+    assert set(f.cam_T_markers) == set(f.corners_px) == {3, 4, 5}
+    assert f.visible == {3: True, 4: True, 5: True}
+    for k, marker_id in enumerate((3, 4, 5)):
+        np.testing.assert_allclose(f.cam_T_markers[marker_id], f.cam_T_links[k])
+        np.testing.assert_allclose(f.corners_px[marker_id],
+                                   _project_marker(SMALL, f.cam_T_links[k], CHAIN[0].marker_mm), atol=1e-9)
+    # consecutive link markers turn by the joint's angle about its hinge axis (no mount errors)
+    for k, (g, a) in enumerate(zip(CHAIN, angles, strict=True)):
+        rel = f.cam_T_links[k][:3, :3].T @ f.cam_T_links[k + 1][:3, :3]
+        expect = Rotation.from_rotvec(np.radians(a) * np.asarray(g.hinge_axis))
+        assert (Rotation.from_matrix(rel) * expect.inv()).magnitude() < 1e-9
+        np.testing.assert_allclose(np.linalg.inv(f.cam_T_links[k]) @ f.cam_T_links[k + 1], prox_T_dist(g, a),
+                                   atol=1e-9)
+    found = _detect_small(f.image)
+    assert set(found) == {3, 4, 5}
+    for marker_id, det in found.items():
+        assert np.linalg.norm(det - f.corners_px[marker_id], axis=1).max() < 0.5
+
+
+def test_chain_of_one_joint_is_render() -> None:
+    im = Imaging(blur_px=0.6, noise_sigma=2.0, supersample=2)
+    one = render_chain(SMALL, (EXTRAS,), SMALL_POSE, (25.0,), im, np.random.default_rng(4), occlude=(7,))
+    ref = render(SMALL, EXTRAS, SMALL_POSE, 25.0, im, np.random.default_rng(4), occlude=(7,))
+    assert np.array_equal(one.image, ref.image)
+    assert one.visible == ref.visible and set(one.corners_px) == set(ref.corners_px)
+
+
+def test_chain_occlusion_and_validation() -> None:
+    f = render_chain(SMALL, CHAIN, CHAIN_POSE, (20.0, -25.0), SMALL_IM, np.random.default_rng(1), occlude=(4,))
+    assert f.visible == {3: True, 4: False, 5: True}
+    assert 4 not in _detect_small(f.image)
+    broken = (CHAIN[0], InstrumentGeometry(proximal_id=6, distal_id=5))
+    with pytest.raises(ValueError):
+        render_chain(SMALL, broken, CHAIN_POSE, (0.0, 0.0), SMALL_IM, np.random.default_rng(1))
+    with pytest.raises(ValueError):
+        render_chain(SMALL, (CHAIN[0], InstrumentGeometry(proximal_id=4, distal_id=5, marker_mm=8.0)),
+                     CHAIN_POSE, (0.0, 0.0), SMALL_IM, np.random.default_rng(1))
+    with pytest.raises(ValueError):
+        render_chain(SMALL, CHAIN, CHAIN_POSE, (0.0,), SMALL_IM, np.random.default_rng(1))
+
+
+def _box(corners_px: np.ndarray, pad_px: int) -> tuple[slice, slice]:
+    lo = np.floor(corners_px.min(axis=0)).astype(int) - pad_px
+    hi = np.ceil(corners_px.max(axis=0)).astype(int) + pad_px
+    return slice(max(lo[1], 0), hi[1] + 1), slice(max(lo[0], 0), hi[0] + 1)
+
+
+def test_effects_on_extra_markers(extras_frame: SimFrame) -> None:
+    f = extras_frame
+    base = f.image.astype(float)
+    glared = Imaging(blur_px=0.0, noise_sigma=0.0, supersample=4, glare_marker=11, glare_level=120.0)
+    smeared = Imaging(blur_px=0.0, noise_sigma=0.0, supersample=4, smear_marker=7, smear_opacity=0.8)
+    for im, marker_id in ((glared, 11), (smeared, 7)):
+        d = np.abs(render(SMALL, EXTRAS, SMALL_POSE, 25.0, im, np.random.default_rng(1)).image - base)
+        assert d.max() > 30, marker_id
+        d[_box(f.corners_px[marker_id], 12)] = 0.0  # the platform reaches 6 px beyond the marker, then blur
+        assert d.max() == 0.0, marker_id  # on that marker only
+    # motion blur moves the distal link's extra marker with the joint, not the proximal one's
+    moving = Imaging(blur_px=0.0, noise_sigma=0.0, supersample=4, exposure_s=0.02, links=False)
+    still = replace(moving, exposure_s=0.0)
+    a = render(SMALL, EXTRAS, SMALL_POSE, 25.0, moving, np.random.default_rng(1), rate_deg_s=300.0).image
+    b = render(SMALL, EXTRAS, SMALL_POSE, 25.0, still, np.random.default_rng(1)).image
+    d = np.abs(a.astype(float) - b)
+    assert d[_box(f.corners_px[11], 0)].max() > 30
+    assert d[_box(f.corners_px[7], 0)].max() <= 1

@@ -1,4 +1,5 @@
-"""Ray-cast renderer of the two-marker instrument, with exact ground truth.
+"""Ray-cast renderer of the two-marker instrument (optionally with extra markers on its links, or a chain of
+joints in series), with exact ground truth.
 
 Conventions: millimetres, degrees in public parameters, 4x4 float64 transforms ``a_T_b`` (frame b -> a).
 The world frame is the proximal marker frame (OpenCV IPPE_SQUARE marker frame: x right, y up, z out of
@@ -11,7 +12,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import cv2
@@ -22,13 +23,17 @@ from ..geometry import apply_transform, check_axis, make_transform, rotvec_to_ma
 from ..markers.pose import marker_object_points
 
 __all__ = [
+    "SimMarker",
     "InstrumentGeometry",
     "Imaging",
     "SimFrame",
+    "ChainFrame",
     "look_at",
     "prox_T_dist",
+    "marker_poses",
     "tilt_direction",
     "render",
+    "render_chain",
     "held_angles",
     "smooth_trajectory",
 ]
@@ -39,6 +44,31 @@ _CACHE_BYTES = 256 * 2**20
 
 
 # --------------------------------------------------------------------------------------------- data types
+_LINKS = ("proximal", "distal")
+
+
+@dataclass(frozen=True)
+class SimMarker:
+    """An extra marker glued rigidly on a link: ``link`` "proximal" or "distal", its pose ``link_T_marker`` in
+    the frame of that link's primary marker (the proximal or the distal marker) given as a rotation vector
+    ``rotvec_deg`` and a translation ``position_mm``. It has the primary markers' size and platform."""
+
+    link: str
+    marker_id: int
+    rotvec_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if self.link not in _LINKS:
+            raise ValueError(f"SimMarker {self.marker_id}: link must be one of {_LINKS}, got {self.link!r}")
+
+    @property
+    def link_T_marker(self) -> np.ndarray:
+        """The marker's pose in the frame of its link's primary marker (4x4)."""
+        R = rotvec_to_matrix(np.radians(np.asarray(self.rotvec_deg, dtype=np.float64)))
+        return make_transform(R, np.asarray(self.position_mm, dtype=np.float64))
+
+
 @dataclass(frozen=True)
 class InstrumentGeometry:
     """The two links and their markers.
@@ -49,7 +79,9 @@ class InstrumentGeometry:
     tilted by that angle from ``hinge_axis``, towards the direction ``axis_tilt_direction_deg`` in the plane
     perpendicular to the axis (see ``tilt_direction``: for the y axis 0 deg tilts it towards the marker's
     +z, 90 deg towards its +x, i.e. the marker glued turned in its own plane). ``mount_error_deg`` is the
-    distal marker's placement error (rotation vector, distal frame).
+    distal marker's placement error (rotation vector, distal frame). ``extra_markers`` are further markers
+    rigid on the links (see ``SimMarker``), with ids unique and different from ``proximal_id`` and
+    ``distal_id``.
     """
 
     marker_mm: float = 9.0
@@ -63,6 +95,21 @@ class InstrumentGeometry:
     dictionary: int = cv2.aruco.DICT_4X4_50
     proximal_id: int = 30
     distal_id: int = 42
+    extra_markers: tuple[SimMarker, ...] = ()
+
+    def __post_init__(self) -> None:
+        seen = {self.proximal_id, self.distal_id}
+        if len(seen) != 2:
+            raise ValueError(f"proximal_id and distal_id must differ, both are {self.proximal_id}")
+        for m in self.extra_markers:
+            if not isinstance(m, SimMarker):
+                raise ValueError(f"extra_markers must be SimMarker, got {m!r}")
+            if m.link not in _LINKS:
+                raise ValueError(f"extra marker {m.marker_id}: link must be one of {_LINKS}, got {m.link!r}")
+            if m.marker_id in seen:
+                raise ValueError(f"extra marker id {m.marker_id} is used twice (primary ids {self.proximal_id}, "
+                                 f"{self.distal_id})")
+            seen.add(m.marker_id)
 
     @property
     def prox_R_link(self) -> np.ndarray:
@@ -149,6 +196,20 @@ class SimFrame:
     cam_T_dist: np.ndarray  # (4, 4)
     corners_px: dict[int, np.ndarray]  # marker id -> (4, 2) true corners (distorted image), IPPE order
     visible: dict[int, bool]  # marker id -> all corners inside the image, facing, not occluded
+    cam_T_markers: dict[int, np.ndarray] = field(default_factory=dict)  # marker id -> (4, 4) marker pose
+
+
+@dataclass(frozen=True)
+class ChainFrame:
+    """A frame of a chain of joints in series (see ``render_chain``): link k's primary marker pose is
+    ``cam_T_links[k]``; joint k connects links k and k + 1 at the true angle ``angles_deg[k]``."""
+
+    image: np.ndarray  # uint8 (H, W) or (H, W, 3)
+    angles_deg: tuple[float, ...]  # true joint angles, one per joint
+    cam_T_links: tuple[np.ndarray, ...]  # (4, 4) primary marker pose of each link, len(angles_deg) + 1
+    corners_px: dict[int, np.ndarray]  # marker id -> (4, 2) true corners (distorted image), IPPE order
+    visible: dict[int, bool]  # marker id -> all corners inside the image, facing, not occluded
+    cam_T_markers: dict[int, np.ndarray]  # marker id -> (4, 4) marker pose
 
 
 # ----------------------------------------------------------------------------------------------- geometry
@@ -195,6 +256,23 @@ def prox_T_dist(geom: InstrumentGeometry, angle_deg: float) -> np.ndarray:
     mount = make_transform(rotvec_to_matrix(np.radians(np.asarray(geom.mount_error_deg, dtype=np.float64))))
     link = make_transform(geom.prox_R_link) if geom.axis_tilt_deg else np.eye(4)
     return link @ hinge @ rest @ mount
+
+
+def marker_poses(geom: InstrumentGeometry, cam_T_prox: np.ndarray, angle_deg: float) -> dict[int, np.ndarray]:
+    """Camera pose (4x4) of every marker of the instrument by id, at joint angle ``angle_deg``: the proximal
+    marker, the distal marker, then the extra markers in their order."""
+    cam_T_prox = np.asarray(cam_T_prox, dtype=np.float64)
+    cam_T_dist = cam_T_prox @ prox_T_dist(geom, angle_deg)
+    return _with_extras(geom, {geom.proximal_id: cam_T_prox, geom.distal_id: cam_T_dist}, cam_T_prox, cam_T_dist)
+
+
+def _with_extras(
+    geom: InstrumentGeometry, poses: dict[int, np.ndarray], cam_T_prox: np.ndarray, cam_T_dist: np.ndarray
+) -> dict[int, np.ndarray]:
+    """``poses`` with the camera poses of ``geom``'s extra markers added (in place; returned)."""
+    for m in geom.extra_markers:
+        poses[m.marker_id] = (cam_T_prox if m.link == "proximal" else cam_T_dist) @ m.link_T_marker
+    return poses
 
 
 # ------------------------------------------------------------------------------------------ cached pieces
@@ -345,16 +423,19 @@ def _outline(geom: InstrumentGeometry, per_edge: int = 8) -> np.ndarray:
 
 
 def _draw_links(
-    img: np.ndarray, camera: CameraModel, geom: InstrumentGeometry, cam_T: dict[str, np.ndarray]
+    img: np.ndarray, camera: CameraModel, geom: InstrumentGeometry, bodies: Sequence[tuple[str, np.ndarray]]
 ) -> None:
+    """Draw the links as grey bodies, in order: each (style, cam_T_marker) is a "prox" body (a long shaft
+    behind the marker, towards -x) or a "dist" body (a short tip, towards +x) under its primary marker."""
     hp = geom.platform_mm / 2.0
-    bodies = {
+    shapes = {
         "prox": (np.array([[-hp - 60, -0.35], [hp, -0.35], [hp, 0.35], [-hp - 60, 0.35]]), 75.0),
         "dist": (np.array([[-hp, -0.3], [hp + 8, -0.2], [hp + 14, 0.0], [hp + 8, 0.2], [-hp, 0.3]]), 120.0),
     }
-    for name, (poly, level) in bodies.items():
+    for name, cam_T_m in bodies:
+        poly, level = shapes[name]
         pts = np.column_stack([poly[:, 0], poly[:, 1] * geom.platform_mm, np.full(len(poly), -1.5)])
-        pc = apply_transform(cam_T[name], pts)
+        pc = apply_transform(cam_T_m, pts)
         if (pc[:, 2] <= 1.0).any():
             continue
         uv = camera.project(pc)
@@ -369,35 +450,58 @@ def _corner_occluded(pts_cam: np.ndarray, cam_T_other: np.ndarray, half: float) 
 
 
 # ------------------------------------------------------------------------------------------------ render
+def _bodies(geom: InstrumentGeometry, poses: dict[int, np.ndarray]) -> list[tuple[str, np.ndarray]]:
+    """The two links' bodies (see ``_draw_links``) under the proximal and distal markers."""
+    return [("prox", poses[geom.proximal_id]), ("dist", poses[geom.distal_id])]
+
+
+def _raycast_box(
+    camera: CameraModel, geom: InstrumentGeometry, poses: dict[int, np.ndarray]
+) -> tuple[int, int, int, int]:
+    """Pixel box (x0, y0, x1, y1, inclusive) holding the projections of all platforms (empty when x1 < x0):
+    the whole image when a platform crosses the camera plane; a platform wholly behind the camera adds
+    nothing."""
+    W, H = camera.width, camera.height
+    outline = _outline(geom)
+    front = []
+    for T in poses.values():
+        pc = apply_transform(T, outline)
+        if (pc[:, 2] > 1e-6).all():
+            front.append(pc)
+        elif (pc[:, 2] > 0).any():
+            return 0, 0, W - 1, H - 1
+    if not front:
+        return 0, 0, -1, -1
+    uv = camera.project(np.concatenate(front))
+    lo = np.floor(uv.min(axis=0)) - 3
+    hi = np.ceil(uv.max(axis=0)) + 3
+    return int(max(lo[0], 0)), int(max(lo[1], 0)), int(min(hi[0], W - 1)), int(min(hi[1], H - 1))
+
+
 def _radiance(
-    camera: CameraModel, geom: InstrumentGeometry, poses: dict[str, np.ndarray], imaging: Imaging
+    camera: CameraModel,
+    geom: InstrumentGeometry,
+    poses: dict[int, np.ndarray],
+    bodies: Sequence[tuple[str, np.ndarray]],
+    imaging: Imaging,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """The diffuse light of the scene per pixel (float32, before the light's fall-off) and the specular light
-    on the platforms (None without highlights)."""
+    on the platforms (None without highlights). ``poses``: marker id -> cam_T_marker of every marker drawn
+    (``geom`` gives their size, platform and dictionary); ``bodies``: the link bodies (see ``_draw_links``)."""
     W, H, ss = camera.width, camera.height, int(imaging.supersample)
-    ids = {"prox": geom.proximal_id, "dist": geom.distal_id}
     img = _background(
         W, H, imaging.background_level, imaging.background_texture, imaging.background_seed
     ).copy()
     spec = None  # specular light, added after the diffuse light's fall-off
     if imaging.links:
-        _draw_links(img, camera, geom, poses)
+        _draw_links(img, camera, geom, bodies)
 
     # Ray-cast the platforms inside the (tile-aligned) bounding box of their projections.
-    outline = _outline(geom)
-    pc = np.concatenate([apply_transform(T, outline) for T in poses.values()])
-    if (pc[:, 2] > 1e-6).all():
-        uv = camera.project(pc)
-        lo = np.floor(uv.min(axis=0)) - 3
-        hi = np.ceil(uv.max(axis=0)) + 3
-        x0, y0 = int(max(lo[0], 0)), int(max(lo[1], 0))
-        x1, y1 = int(min(hi[0], W - 1)), int(min(hi[1], H - 1))
-    else:
-        x0, y0, x1, y1 = 0, 0, W - 1, H - 1
+    x0, y0, x1, y1 = _raycast_box(camera, geom, poses)
     if x1 >= x0 and y1 >= y0:
         ty, tx = range(y0 // _TILE, y1 // _TILE + 1), range(x0 // _TILE, x1 // _TILE + 1)
         rays = _RAYS.region(camera, ss, ty, tx)
-        planes = [(poses[k], _texture(geom.dictionary, ids[k])) for k in poses]
+        planes = [(T, _texture(geom.dictionary, marker_id)) for marker_id, T in poses.items()]
         val, spec_ss = _cast(rays, planes, geom, imaging)
         py0, px0 = ty.start * _TILE, tx.start * _TILE
         h, w = val.shape[0] // ss, val.shape[1] // ss
@@ -420,13 +524,13 @@ def _motion_radiance(
     motion blur."""
     n = int(imaging.motion_samples)
     if imaging.exposure_s <= 0 or rate_deg_s == 0 or n <= 1:
-        return _radiance(camera, geom, {"prox": cam_T_prox, "dist": cam_T_prox @ prox_T_dist(geom, angle_deg)},
-                         imaging)
+        poses = marker_poses(geom, cam_T_prox, angle_deg)
+        return _radiance(camera, geom, poses, _bodies(geom, poses), imaging)
     img = spec = None
     for k in range(n):
         a = angle_deg + rate_deg_s * imaging.exposure_s * ((k + 0.5) / n - 0.5)
-        poses = {"prox": cam_T_prox, "dist": cam_T_prox @ prox_T_dist(geom, a)}
-        im_k, spec_k = _radiance(camera, geom, poses, imaging)
+        poses = marker_poses(geom, cam_T_prox, a)  # the distal marker and its extras move with the joint
+        im_k, spec_k = _radiance(camera, geom, poses, _bodies(geom, poses), imaging)
         img = im_k if img is None else img + im_k
         if spec_k is not None:
             spec = spec_k if spec is None else spec + spec_k
@@ -493,49 +597,60 @@ def _plume(camera: CameraModel, geom: InstrumentGeometry, cam_T_dist: np.ndarray
     return np.float32(level) * np.exp(-(du[None, :] + dv[:, None]) / np.float32(2.0 * sigma_px**2))
 
 
-def render(
+def _ground_truth(
     camera: CameraModel,
     geom: InstrumentGeometry,
-    cam_T_prox: np.ndarray,
-    angle_deg: float,
+    poses: dict[int, np.ndarray],
+    img: np.ndarray,
     imaging: Imaging,
-    rng: np.random.Generator,
-    occlude: Sequence[int] = (),
-    rate_deg_s: float = 0.0,
-) -> SimFrame:
-    """Render one frame. occlude: marker ids to hide under an opaque grey blob (e.g. a smear); rate_deg_s: the
-    joint's angular rate, which blurs the distal marker over ``imaging.exposure_s`` (``angle_deg`` is the angle
-    at the middle of the exposure)."""
+    occlude: Sequence[int],
+) -> tuple[dict[int, np.ndarray], dict[int, bool]]:
+    """True corners and visibility of every marker in ``poses`` (marker id -> cam_T_marker); draws the
+    occluding blobs of the ids in ``occlude`` into ``img`` in place. Visible: all corners in front of the
+    camera and inside the image, the face towards the camera, no corner behind any other platform, and not
+    occluded."""
     W, H = camera.width, camera.height
-    cam_T_prox = np.asarray(cam_T_prox, dtype=np.float64)
-    cam_T_dist = cam_T_prox @ prox_T_dist(geom, angle_deg)
-    poses = {"prox": cam_T_prox, "dist": cam_T_dist}
-    ids = {"prox": geom.proximal_id, "dist": geom.distal_id}
-    img, spec = _motion_radiance(camera, geom, cam_T_prox, angle_deg, imaging, rate_deg_s)
-
-    # Ground truth corners and visibility.
     corners: dict[int, np.ndarray] = {}
     visible: dict[int, bool] = {}
     mc = marker_object_points(geom.marker_mm)
-    for name, T in poses.items():
-        other = poses["dist" if name == "prox" else "prox"]
+    for marker_id, T in poses.items():
         pts = apply_transform(T, mc)
         uvc = camera.project(pts)
-        corners[ids[name]] = uvc
+        corners[marker_id] = uvc
         inside = (uvc[:, 0] >= 0) & (uvc[:, 0] <= W - 1) & (uvc[:, 1] >= 0) & (uvc[:, 1] <= H - 1)
         facing = T[:3, 3] @ T[:3, 2] < 0
-        hidden = _corner_occluded(pts, other, geom.platform_mm / 2.0).any()
-        visible[ids[name]] = bool(
-            (pts[:, 2] > 0).all() and inside.all() and facing and not hidden and ids[name] not in occlude
+        hidden = any(
+            _corner_occluded(pts, other, geom.platform_mm / 2.0).any()
+            for other_id, other in poses.items()
+            if other_id != marker_id
         )
-        if ids[name] in occlude:
+        visible[marker_id] = bool(
+            (pts[:, 2] > 0).all() and inside.all() and facing and not hidden and marker_id not in occlude
+        )
+        if marker_id in occlude:
             blob = apply_transform(T, marker_object_points(geom.platform_mm) * 1.15)
             if (blob[:, 2] > 0).all():
                 poly = np.round(camera.project(blob) * 16).astype(np.int32)
                 cv2.fillConvexPoly(img, poly, imaging.occluder_level, cv2.LINE_AA, shift=4)
-    by_id = {ids[k]: T for k, T in poses.items()}
-    if imaging.smear_opacity > 0 and imaging.smear_marker in by_id:
-        _smear(img, camera, geom, by_id[imaging.smear_marker], imaging)
+    return corners, visible
+
+
+def _expose(
+    img: np.ndarray,
+    spec: np.ndarray | None,
+    camera: CameraModel,
+    geom: InstrumentGeometry,
+    poses: dict[int, np.ndarray],
+    cam_T_tip: np.ndarray,
+    imaging: Imaging,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """The image the camera delivers (uint8) from the scene's diffuse light ``img`` (float32, modified) and
+    specular light ``spec``: the smear and glare on the markers of ``poses`` (by id), the plume at the tip of
+    the link whose primary marker pose is ``cam_T_tip``, then the imaging chain."""
+    W, H = camera.width, camera.height
+    if imaging.smear_opacity > 0 and imaging.smear_marker in poses:
+        _smear(img, camera, geom, poses[imaging.smear_marker], imaging)
 
     # Imaging chain: illumination (diffuse light times the light's fall-off, plus specular highlights, glare
     # and the plume's glow) -> optics blur -> sensor noise -> saturation and quantization -> JPEG. The sensor
@@ -546,12 +661,12 @@ def render(
         img *= gain
     if spec is not None:
         img += spec
-    if imaging.glare_level > 0 and imaging.glare_marker in by_id:
-        glare = _glare(camera, by_id[imaging.glare_marker], imaging)
+    if imaging.glare_level > 0 and imaging.glare_marker in poses:
+        glare = _glare(camera, poses[imaging.glare_marker], imaging)
         if glare is not None:
             img += glare
     if imaging.plume_level > 0:
-        glow = _plume(camera, geom, cam_T_dist, imaging, rng)
+        glow = _plume(camera, geom, cam_T_tip, imaging, rng)
         if glow is not None:
             img += glow
     if imaging.blur_px > 0:
@@ -566,7 +681,81 @@ def render(
         out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
     if imaging.color:
         out = cv2.cvtColor(out, cv2.COLOR_GRAY2BGR)
-    return SimFrame(out, float(angle_deg), cam_T_prox, cam_T_dist, corners, visible)
+    return out
+
+
+def render(
+    camera: CameraModel,
+    geom: InstrumentGeometry,
+    cam_T_prox: np.ndarray,
+    angle_deg: float,
+    imaging: Imaging,
+    rng: np.random.Generator,
+    occlude: Sequence[int] = (),
+    rate_deg_s: float = 0.0,
+) -> SimFrame:
+    """Render one frame. occlude: marker ids to hide under an opaque grey blob (e.g. a smear); rate_deg_s: the
+    joint's angular rate, which blurs the distal marker (and the distal link's extra markers) over
+    ``imaging.exposure_s`` (``angle_deg`` is the angle at the middle of the exposure). The frame's corners,
+    visibility and poses cover the extra markers too."""
+    cam_T_prox = np.asarray(cam_T_prox, dtype=np.float64)
+    poses = marker_poses(geom, cam_T_prox, angle_deg)
+    cam_T_dist = poses[geom.distal_id]
+    img, spec = _motion_radiance(camera, geom, cam_T_prox, angle_deg, imaging, rate_deg_s)
+    corners, visible = _ground_truth(camera, geom, poses, img, imaging, occlude)
+    out = _expose(img, spec, camera, geom, poses, cam_T_dist, imaging, rng)
+    return SimFrame(out, float(angle_deg), cam_T_prox, cam_T_dist, corners, visible, poses)
+
+
+def render_chain(
+    camera: CameraModel,
+    joints: Sequence[InstrumentGeometry],
+    cam_T_base: np.ndarray,
+    angles_deg: Sequence[float],
+    imaging: Imaging,
+    rng: np.random.Generator,
+    occlude: Sequence[int] = (),
+) -> ChainFrame:
+    """Render one frame of an instrument with ``len(joints)`` joints in series. Joint k connects link k (its
+    primary marker ``joints[k].proximal_id``) and link k + 1 (``joints[k].distal_id``), so
+    ``joints[k].distal_id`` must be ``joints[k + 1].proximal_id``; all joints share marker_mm, platform_mm and
+    dictionary. Link 0's primary marker pose is ``cam_T_base``; link k + 1's is
+    ``cam_T_link_k @ prox_T_dist(joints[k], angles_deg[k])``. Each joint's extra markers ride on its proximal
+    or distal link. Link 0 is drawn with the proximal body, the other links with the distal one; the plume
+    sits at the last link's tip. occlude: marker ids to hide under an opaque grey blob. No motion blur."""
+    joints = tuple(joints)
+    angles = tuple(float(a) for a in angles_deg)
+    if not joints:
+        raise ValueError("render_chain needs at least one joint")
+    if len(angles) != len(joints):
+        raise ValueError(f"{len(joints)} joints need as many angles, got {len(angles)}")
+    first = joints[0]
+    for k, g in enumerate(joints):
+        if (g.marker_mm, g.platform_mm, g.dictionary) != (first.marker_mm, first.platform_mm, first.dictionary):
+            raise ValueError(f"joint {k}: marker_mm, platform_mm and dictionary must be those of joint 0")
+        if k + 1 < len(joints) and g.distal_id != joints[k + 1].proximal_id:
+            raise ValueError(f"joint {k}'s distal_id {g.distal_id} is not joint {k + 1}'s proximal_id "
+                             f"{joints[k + 1].proximal_id}: the chain is broken")
+    links = [np.asarray(cam_T_base, dtype=np.float64)]
+    for g, a in zip(joints, angles, strict=True):
+        links.append(links[-1] @ prox_T_dist(g, a))
+    poses: dict[int, np.ndarray] = {}
+    for k, g in enumerate(joints):
+        poses.setdefault(g.proximal_id, links[k])
+    poses.setdefault(joints[-1].distal_id, links[-1])
+    if len(poses) != len(links):
+        raise ValueError(f"the links' marker ids {[g.proximal_id for g in joints] + [joints[-1].distal_id]} "
+                         "must be unique")
+    for k, g in enumerate(joints):
+        for m in g.extra_markers:
+            if m.marker_id in poses:
+                raise ValueError(f"joint {k}: extra marker id {m.marker_id} is used twice in the chain")
+        _with_extras(g, poses, links[k], links[k + 1])
+    bodies = [("prox" if k == 0 else "dist", T) for k, T in enumerate(links)]
+    img, spec = _radiance(camera, first, poses, bodies, imaging)
+    corners, visible = _ground_truth(camera, first, poses, img, imaging, occlude)
+    out = _expose(img, spec, camera, first, poses, links[-1], imaging, rng)
+    return ChainFrame(out, angles, tuple(links), corners, visible, poses)
 
 
 # -------------------------------------------------------------------------------------------- sequences
