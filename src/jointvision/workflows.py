@@ -40,8 +40,8 @@ from .io.sources import (
     open_source,
     threaded,
 )
-from .joint.model import JointModel, load_joint, save_joint
 from .joint.markerset import MarkerSetCalibration, learn_link_markers
+from .joint.model import JointModel, load_joint, save_joint
 from .joint.setup import PIN_MAX_RMS_MM, HingeCalibration, ZeroResult, measure_hinge, measure_zero_offset
 from .markers.detect import DetectorSettings
 from .pipeline import Tracker, track
@@ -72,6 +72,7 @@ class SimOptions:
     scene: str = "near"
     seed: int = 0
     occlude: dict[int, tuple[float, float]] | None = None
+    tour: bool = False  # the camera goes around the instrument (a sequence to learn marker sets from)
 
 
 @dataclass
@@ -99,6 +100,27 @@ def sim_axis(model: JointModel) -> str:
     raise ConfigError("the simulated instrument bends about y or z: use --axis y or --axis z with 'sim'")
 
 
+def parse_hidden(specs: Sequence[str]) -> dict[int, tuple[float, float]] | None:
+    """``--sim-hide`` values 'ID:START-END' (s) -> {id: (start_s, end_s)}; ConfigError for a malformed one."""
+    hidden: dict[int, tuple[float, float]] = {}
+    for spec in specs:
+        try:
+            marker, span = spec.split(":")
+            start, end = span.split("-")
+            i, t0, t1 = int(marker), float(start), float(end)
+        except ValueError:
+            raise ConfigError(f"--sim-hide takes ID:START-END (s), e.g. 30:2-4; got {spec!r}") from None
+        if i < 0 or not (math.isfinite(t0) and math.isfinite(t1) and 0 <= t0 < t1):
+            raise ConfigError(f"--sim-hide {spec!r}: the id must be >= 0 and 0 <= START < END")
+        hidden[i] = (t0, t1)
+    return hidden or None
+
+
+def sim_link_markers(model: JointModel) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The ids of the further markers the simulated instrument carries for ``model`` (its marker sets)."""
+    return (tuple(e.marker_id for e in model.proximal_markers), tuple(e.marker_id for e in model.distal_markers))
+
+
 def load_model(joint_path: Path | None, **overrides: Any) -> tuple[JointModel, list[str]]:
     """The joint file (or the defaults) with the command line's options applied, its ids checked against its
     dictionary; returns (model, notes)."""
@@ -107,8 +129,8 @@ def load_model(joint_path: Path | None, **overrides: Any) -> tuple[JointModel, l
     base = load_joint(joint_path) if joint_path is not None else JointModel()
     model, notes = base.with_overrides(**overrides)
     d = load_dictionary(model.dictionary)
-    d.check_id(model.proximal_id, "proximal")
-    d.check_id(model.distal_id, "distal")
+    for marker_id in model.marker_ids:
+        d.check_id(marker_id, model.role(marker_id))
     return model, notes
 
 
@@ -126,7 +148,8 @@ def open_input(
     check_fps(fps)
     if spec.strip().lower() == "sim":
         sim = sim or SimOptions()
-        src: FrameSource = SimSource(sim.motion, sim_axis(model), sim.scene, sim.seed, sim.occlude)
+        src: FrameSource = SimSource(sim.motion, sim_axis(model), sim.scene, sim.seed, sim.occlude,
+                                     link_markers=sim_link_markers(model), tour=sim.tour)
         cam = load_camera(camera_path) if camera_path is not None else src.camera  # type: ignore[attr-defined]
     else:
         if camera_path is None:
@@ -181,10 +204,10 @@ def zero_model(
     model: JointModel, camera: CameraModel, source: Iterable[Frame],
     on_frame: Callable[[Frame, bool], None] | None = None, detector_settings: DetectorSettings | None = None,
 ) -> tuple[JointModel, ZeroResult]:
-    """The model with its zero offset measured on ``source`` (the joint locked at 0 deg). A new zero drops
-    the hinge (it was measured against the old one)."""
-    res = measure_zero_offset(_first_frame_checked(source, camera), Tracker(model, camera, detector_settings),
-                              on_frame)
+    """The model with its zero offset measured on ``source`` (the joint locked at 0 deg), on the links' first
+    markers. A new zero drops the hinge (it was measured against the old one)."""
+    res = measure_zero_offset(_first_frame_checked(source, camera),
+                              Tracker(model.first_markers_only(), camera, detector_settings), on_frame)
     return model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used, res.rest_offset_mm), res
 
 

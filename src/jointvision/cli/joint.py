@@ -248,6 +248,9 @@ def track_cmd(
     sim_scene: SimSceneOpt = "near",
     sim_duration_s: SimDurOpt = 8.0,
     sim_seed: SimSeedOpt = 0,
+    sim_hide: Annotated[list[str] | None, typer.Option(
+        "--sim-hide", help="sim source: hide a marker for a while, ID:START-END in s (e.g. 30:2-4; repeatable).")
+    ] = None,
     overwrite: OverwriteOpt = False,
     resolution: ResolutionOpt = None,
     fourcc: FourccOpt = None,
@@ -291,7 +294,8 @@ def track_cmd(
     model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
                                         marker_mm=marker_mm, axis=axis, platform_mm=platform_mm)
     warn(notes)
-    sim = workflows.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed)
+    sim = workflows.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed,
+                               workflows.parse_hidden(sim_hide or []))
     live = workflows.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite)
     inp = workflows.open_input(source, model, camera, fps, sim, frames,
                                camera_settings=camera_settings(resolution, fourcc, exposure, autofocus),

@@ -310,11 +310,14 @@ class SimSource:
     def __init__(self, motion: object | None = None, axis: str = "y", scene: object = "near", seed: int = 0,
                  occlude: dict[int, tuple[float, float]] | None = None,
                  mount_error_deg: tuple[float, float, float] | None = None, axis_tilt_deg: float = 0.0,
-                 axis_tilt_direction_deg: float = 0.0, pan_mm_s: tuple[float, float] = (0.0, 0.0)) -> None:
+                 axis_tilt_direction_deg: float = 0.0, pan_mm_s: tuple[float, float] = (0.0, 0.0),
+                 link_markers: tuple[tuple[int, ...], tuple[int, ...]] = ((), ()), tour: bool = False) -> None:
         """``scene``: a name of ``jointvision.sim.scenes.SCENES`` or a ``SceneSpec``; ``axis_tilt_deg``: the
         proximal marker's placement error (the hinge axis tilted in its frame, see ``sim.scenes.instrument``);
-        ``pan_mm_s``: the camera's drift (``sim.scenes.sequence``), which takes the markers out of the view."""
-        from ..sim.scenes import SCENES, Motion, instrument, sim_camera
+        ``pan_mm_s``: the camera's drift (``sim.scenes.sequence``), which takes the markers out of the view;
+        ``link_markers``: the ids of further markers on the proximal and the distal link (at
+        ``sim.scenes.link_marker_place``); ``tour``: the camera goes around the instrument."""
+        from ..sim.scenes import SCENES, Motion, instrument, sim_camera, with_link_markers
 
         if isinstance(scene, str):
             if scene not in SCENES:
@@ -325,7 +328,9 @@ class SimSource:
         self.motion = motion if motion is not None else Motion()
         self.axis, self.scene, self.seed, self.occlude = axis, scene, seed, occlude
         self.pan_mm_s = (float(pan_mm_s[0]), float(pan_mm_s[1]))
-        self.geometry = instrument(axis, mount_error_deg, axis_tilt_deg, axis_tilt_direction_deg)
+        self.geometry = with_link_markers(instrument(axis, mount_error_deg, axis_tilt_deg, axis_tilt_direction_deg),
+                                          *link_markers)
+        self.tour = tour
         self.camera = sim_camera(scene.width, scene.height)
         self._n = len(self.motion.angles()[0])
 
@@ -337,7 +342,7 @@ class SimSource:
 
         frames = sequence(
             self.motion, self.axis, self.scene, self.seed, occlude=self.occlude, geometry=self.geometry,
-            pan_mm_s=self.pan_mm_s,
+            pan_mm_s=self.pan_mm_s, tour=self.tour,
         )
         for i, (t, f) in enumerate(frames):
             yield Frame(f.image, t, i, "", truth_deg=f.angle_deg)

@@ -27,7 +27,7 @@ from ..geometry import (
     rotation_angle_deg,
     swing_twist,
 )
-from ..markers.detect import MarkerDetection
+from ..markers.detect import QUALITY_OK, MarkerDetection
 from ..markers.pose import MarkerPose, PoseSolution, estimate_marker_pose, marker_object_points
 from .fit import HingeFit
 from .model import LINKS, JointModel
@@ -232,6 +232,9 @@ class JointEstimator:
         ids = tuple(i for i in self._links[link] if i in poses)
         if not ids:
             return None
+        good = tuple(i for i in ids if dets[i].quality == QUALITY_OK)
+        if good and len(good) < len(ids):  # corners the edge model did not refine only where nothing better is
+            ids = good
         img = np.concatenate([np.asarray(dets[i].corners_ideal_px, dtype=np.float64).reshape(4, 2) for i in ids])
         if ids == (self._first[link],):
             return _LinkView(ids, img, None, list(poses[ids[0]].solutions), [dets[ids[0]]], poses[ids[0]].error_ratio)

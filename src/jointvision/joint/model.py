@@ -217,6 +217,11 @@ class JointModel:
                 return f"{link} {marker_id}"
         return str(marker_id)
 
+    def first_markers_only(self) -> JointModel:
+        """This model without the links' further markers (the zero and the hinge are measured on the first
+        markers, whose frames are the links')."""
+        return replace(self, proximal_markers=(), distal_markers=())
+
     def with_link_markers(self, link: str, markers: tuple[LinkMarker, ...]) -> JointModel:
         """This model with the link's further markers replaced."""
         return replace(self, **{f"{link}_markers": tuple(markers)})

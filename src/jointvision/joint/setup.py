@@ -187,12 +187,14 @@ def measure_hinge(
     frames whose angle is well determined (``sigma_deg`` <= ``max_sigma_deg``) give the distal marker's
     position in the proximal frame, and the pin-joint geometry is fitted to those positions about the axis
     (``fit_hinge``). Without ``estimate_axis`` the model's own axis (``angle_axis``) is kept and only the pin
-    is located.
+    is located. Only the links' first markers are used (as by the zero).
     """
     m = tracker.model
     nominal = np.asarray(m.axis)
     base = m.without_calibration() if estimate_axis else replace(m, hinge_point_mm=None, hinge_rms_mm=None)
-    base = replace(base, rest_offset_mm=None, limits_deg=(-180.0, 180.0))
+    # the hinge belongs to the links' first markers (their frames are the links'): further markers, whose learned
+    # poses carry their own small errors, are left out of its measurement
+    base = replace(base.first_markers_only(), rest_offset_mm=None, limits_deg=(-180.0, 180.0))
     plain = Tracker(base, tracker.camera, tracker.detector_settings, EstimatorSettings(hold_s=0.0),
                     watch_axis=False)
     frames: list[tuple[list[MarkerDetection], float | None]] = []

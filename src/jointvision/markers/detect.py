@@ -280,7 +280,12 @@ class MarkerDetector:
                     batches.append([i])
             fits: list[EdgeRefinement | None] = []
             for batch in batches:
-                fits += self._model_fits(gray, [todo[i] for i in batch], reach, layout)
+                got = self._model_fits(gray, [todo[i] for i in batch], reach, layout)
+                if len(batch) > 1:  # one marker the model cannot fit can spoil the others': those alone again
+                    for k, fit in enumerate(got):
+                        if fit is None or len(fit.weak_sides) > MODEL_MAX_WEAK_SIDES:
+                            got[k] = self._model_fits(gray, [todo[batch[k]]], reach, layout)[0]
+                fits += got
             for i, fit in zip([i for b in batches for i in b], fits, strict=True):
                 if fit is None or not np.isfinite(fit.corners_px).all() or not np.isfinite(fit.corners_ideal_px).all():
                     continue

@@ -15,6 +15,7 @@ from .render import (
     Imaging,
     InstrumentGeometry,
     SimFrame,
+    SimMarker,
     held_angles,
     look_at,
     render,
@@ -82,6 +83,25 @@ def instrument(
                    axis_tilt_direction_deg=float(axis_tilt_direction_deg))
 
 
+def link_marker_place(link: str, k: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Where the simulated instrument carries the k-th further marker of ``link`` (a joint file listing them):
+    16 mm (as far as the joint's two markers are apart) farther along the link than the one before (towards
+    the base on the proximal link, the tip on the distal one), 1 mm deeper, tilted alternately about y and x so
+    that no two are coplanar. Returns (rotation vector in deg, position in mm) in the link's first marker's
+    frame."""
+    sign = -1.0 if link == "proximal" else 1.0
+    rot = (0.0, -20.0 * sign, 0.0) if k % 2 == 0 else (15.0 * sign, 0.0, 0.0)
+    return rot, (sign * 16.0 * (k + 1), 0.0, -1.0 * (k + 1))
+
+
+def with_link_markers(geom: InstrumentGeometry, proximal_ids: tuple[int, ...] = (),
+                      distal_ids: tuple[int, ...] = ()) -> InstrumentGeometry:
+    """``geom`` with further markers of the given ids on each link, at ``link_marker_place``."""
+    extra = tuple(SimMarker(link, i, *link_marker_place(link, k))
+                  for link, ids in (("proximal", proximal_ids), ("distal", distal_ids)) for k, i in enumerate(ids))
+    return replace(geom, extra_markers=extra)
+
+
 def random_views(
     spec: SceneSpec, axis: str, n: int, seed: int = 0, angle_range_deg: tuple[float, float] = (-40.0, 40.0),
     geometry: InstrumentGeometry | None = None,
@@ -147,11 +167,13 @@ def sequence(
     motion: Motion, axis: str = "y", scene: str | SceneSpec = "near", seed: int = 0,
     distance_mm: float | None = None, oblique_deg: float = 22.0, azimuth_deg: float = 30.0,
     occlude: dict[int, tuple[float, float]] | None = None, geometry: InstrumentGeometry | None = None,
-    pan_mm_s: tuple[float, float] = (0.0, 0.0),
+    pan_mm_s: tuple[float, float] = (0.0, 0.0), tour: bool = False,
 ) -> Iterator[tuple[float, SimFrame]]:
     """Frames of a motion seen by a camera, fixed unless ``pan_mm_s``: it then moves along its own image x and
     y at that speed (mm/s), so that the markers drift the other way and leave the view. ``occlude``: marker id
-    -> (start_s, end_s) hidden. The joint's rate blurs the frames when the scene's ``exposure_s`` is set."""
+    -> (start_s, end_s) hidden. The joint's rate blurs the frames when the scene's ``exposure_s`` is set.
+    ``tour``: the camera goes once around the instrument over the sequence (azimuth), its obliqueness swinging
+    between 10 and 35 deg, as an instrument turned in front of the camera for 'learn-markers'."""
     spec = SCENES[scene] if isinstance(scene, str) else scene
     rng = np.random.default_rng(seed)
     cam = sim_camera(spec.width, spec.height)
@@ -160,9 +182,13 @@ def sequence(
     cam_T_prox = look_at(dist, oblique_deg, azimuth_deg, 0.0, (geom.spacing_mm / 2, 0.0, 0.0))
     t_s, angles = motion.angles()
     rates = motion.rates_deg_s() if spec.imaging.exposure_s > 0 else np.zeros_like(t_s)
+    span_s = float(t_s[-1] + t_s[1] - t_s[0]) if len(t_s) > 1 else 1.0
     for t, a, r in zip(t_s, angles, rates, strict=True):
         hidden = [i for i, (t0, t1) in (occlude or {}).items() if t0 <= t < t1]
         view = cam_T_prox
+        if tour:
+            view = look_at(dist, 22.5 - 12.5 * np.cos(6 * np.pi * t / span_s), azimuth_deg + 360.0 * t / span_s, 0.0,
+                           (geom.spacing_mm / 2, 0.0, 0.0))
         if pan_mm_s != (0.0, 0.0):
             view = make_transform(t=(-pan_mm_s[0] * t, -pan_mm_s[1] * t, 0.0)) @ cam_T_prox
         yield float(t), render(cam, geom, view, float(a), spec.imaging, rng, occlude=hidden, rate_deg_s=float(r))
