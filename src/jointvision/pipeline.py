@@ -15,6 +15,7 @@ from .filters import FilterOutput
 from .io.sinks import TrackRow
 from .io.sources import Frame
 from .joint.axis import AxisMonitor
+from .joint.chain import ChainEstimator, ChainModel
 from .joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
 from .joint.model import JointModel
 from .joint.status import Status
@@ -169,3 +170,66 @@ def track(
     if on_warning is not None:
         while tracker.warnings:
             on_warning(tracker.warnings.pop(0))
+
+
+@dataclass
+class ChainTracker:
+    """Detector and estimators of a chain of joints (``joint.chain``) for one camera; adapts to the frame size
+    of the first image. Every marker of the chain is searched for once per frame."""
+
+    chain: ChainModel
+    camera: CameraModel
+    detector_settings: DetectorSettings | None = None
+    estimator_settings: EstimatorSettings | None = None
+
+    def __post_init__(self) -> None:
+        first = self.chain.joints[0]
+        self.dictionary = load_dictionary(first.dictionary)
+        for name, joint in zip(self.chain.names, self.chain.joints, strict=True):
+            for marker_id in joint.marker_ids:
+                self.dictionary.check_id(marker_id, f"{name} {joint.role(marker_id)}")
+        self._size: tuple[int, int] | None = None
+        self.last_timing: dict[str, float] = {}
+
+    def process(self, image: np.ndarray, t_s: float | None) -> list[JointEstimate]:
+        """Every joint's estimate of one frame, from the base to the tip."""
+        h, w = image.shape[:2]
+        if self._size != (w, h):
+            cam = self.camera.for_image(w, h)
+            settings = self.detector_settings or DetectorSettings(platform_margin=self.chain.joints[0].platform_margin)
+            self.detector = MarkerDetector(self.dictionary, self.chain.marker_ids, cam, settings)
+            self.estimator = ChainEstimator(self.chain, cam.K, self.estimator_settings)
+            self._size = (w, h)
+        detections = self.detector.detect(image)
+        t0 = time.perf_counter()
+        ests = self.estimator.estimate(detections, t_s)
+        self.last_timing = {**self.detector.last_timing, "estimate_ms": (time.perf_counter() - t0) * 1e3}
+        return ests
+
+
+def track_chain(
+    source: Iterable[Frame], tracker: ChainTracker, now: Callable[[], float] = time.monotonic,
+    angle_filters: list[AngleFilter] | None = None,
+) -> Iterator[tuple[Frame, list[JointEstimate] | None, list[TrackRow]]]:
+    """``track`` for a chain: yields (frame, every joint's estimate or None, every joint's row); each joint's
+    angle through its own filter when ``angle_filters`` are given (one per joint)."""
+    chain = tracker.chain
+    for frame in source:
+        t0 = now()
+        ests = None
+        if frame.image is not None:
+            try:
+                ests = tracker.process(frame.image, frame.t_s)
+            except ConfigError as exc:  # an image of another size than the camera's
+                frame.error = str(exc)
+        rows = []
+        for k, joint in enumerate(chain.joints):
+            row = row_for(frame, None if ests is None else ests[k], 0.0, joint)
+            row.true_angle_deg = None if frame.truth_chain_deg is None else frame.truth_chain_deg[k]
+            if angle_filters is not None:
+                row = apply_filter(row, angle_filters[k])
+            rows.append(row)
+        t1 = now()
+        for row in rows:
+            row.proc_ms, row.ready_time_s, row.latency_ms = (t1 - t0) * 1e3, t1, (t1 - frame.arrival_s) * 1e3
+        yield frame, ests, rows

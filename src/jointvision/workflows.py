@@ -26,7 +26,7 @@ from .camera.model import CameraModel
 from .errors import ConfigError, MeasurementError
 from .files import Outputs, atomic_write, check_writable, write_text_atomic
 from .filters import make_filter
-from .io.sinks import FILTER_COLUMNS, MARKER_SET_COLUMNS, CsvSink, FrameSink, TrackRow
+from .io.sinks import FILTER_COLUMNS, MARKER_SET_COLUMNS, ChainCsvSink, CsvSink, FrameSink, TrackRow
 from .io.sources import (
     CameraCapture,
     CameraSettings,
@@ -35,16 +35,18 @@ from .io.sources import (
     FrameSource,
     ImageFiles,
     Paced,
+    SimChainSource,
     SimSource,
     check_fps,
     open_source,
     threaded,
 )
+from .joint.chain import ChainModel, load_chain
 from .joint.markerset import MarkerSetCalibration, learn_link_markers
 from .joint.model import JointModel, load_joint, save_joint
 from .joint.setup import PIN_MAX_RMS_MM, HingeCalibration, ZeroResult, measure_hinge, measure_zero_offset
 from .markers.detect import DetectorSettings
-from .pipeline import Tracker, track
+from .pipeline import ChainTracker, Tracker, track, track_chain
 from .sim.scenes import Motion
 
 #: progress callback: (frames done, frames in all or None, a short text)
@@ -137,19 +139,26 @@ def load_model(joint_path: Path | None, **overrides: Any) -> tuple[JointModel, l
 def open_input(
     spec: str, model: JointModel, camera_path: Path | None = None, fps: float | None = None,
     sim: SimOptions | None = None, frames: int | None = None, live_frames: int | None = None,
-    camera_settings: CameraSettings | None = None, realtime: bool = False,
+    camera_settings: CameraSettings | None = None, realtime: bool = False, chain: ChainModel | None = None,
 ) -> Input:
     """Open SOURCE and its camera. ``frames`` keeps the first N frames (``live_frames`` for a live camera when
     ``frames`` is not given). The camera file is checked (its warnings are in ``notes``). The source is read on
     a thread of its own: every frame in order from files, the newest frame from a live camera. ``realtime``
-    releases the frames of files and the simulator at the pace of their time stamps, as a camera would."""
+    releases the frames of files and the simulator at the pace of their time stamps, as a camera would. With
+    ``chain`` the simulator shows that chain of joints (``model`` is then its first joint)."""
     files: list[Path] = []
     notes: list[str] = []
     check_fps(fps)
-    if spec.strip().lower() == "sim":
+    if spec.strip().lower() == "sim" and chain is not None:
         sim = sim or SimOptions()
-        src: FrameSource = SimSource(sim.motion, sim_axis(model), sim.scene, sim.seed, sim.occlude,
-                                     link_markers=sim_link_markers(model), tour=sim.tour)
+        ids = (chain.joints[0].proximal_id, *(j.distal_id for j in chain.joints))
+        src: FrameSource = SimChainSource(ids, sim.motion, sim.scene, sim.seed, sim.occlude)
+        cam = load_camera(camera_path) if camera_path is not None else src.camera  # type: ignore[attr-defined]
+    elif spec.strip().lower() == "sim":
+        sim = sim or SimOptions()
+        src = SimSource(sim.motion, sim_axis(model), sim.scene, sim.seed, sim.occlude,
+                        link_markers=sim_link_markers(model), tour=sim.tour,
+                        ids=(model.proximal_id, model.distal_id))
         cam = load_camera(camera_path) if camera_path is not None else src.camera  # type: ignore[attr-defined]
     else:
         if camera_path is None:
@@ -160,7 +169,8 @@ def open_input(
     if camera_path is not None:
         files.append(Path(camera_path))
     files += _existing_files([model.dictionary])
-    kind = {SimSource: "sim", CameraCapture: "camera", ImageFiles: "files"}.get(type(src), "video")
+    kinds = {SimSource: "sim", SimChainSource: "sim", CameraCapture: "camera", ImageFiles: "files"}
+    kind = kinds.get(type(src), "video")
     granted = src.granted() if isinstance(src, CameraCapture) else {}
     if isinstance(src, ImageFiles):
         files += src.paths
@@ -441,6 +451,50 @@ def track_file(
         on_live(sinks)
     return run_track(inp.source, tracker, out_path, extra, on_row, keep_rows, angle_filter=angle_filter,
                      on_warning=on_warning, sinks=sinks, actions=actions)
+
+
+def load_chain_file(path: Path) -> ChainModel:
+    """The chain file and its joints' files, every joint's ids checked against the dictionary."""
+    from .markers.dictionary import load_dictionary
+
+    chain = load_chain(path)
+    d = load_dictionary(chain.joints[0].dictionary)
+    for name, joint in zip(chain.names, chain.joints, strict=True):
+        for marker_id in joint.marker_ids:
+            d.check_id(marker_id, f"{name} {joint.role(marker_id)}")
+    return chain
+
+
+def track_chain_file(
+    inp: Input, chain: ChainModel, out_path: Path | None = None, chain_path: Path | None = None,
+    overwrite: bool = False, on_rows: Callable[[list[TrackRow]], None] | None = None, angle_filter: str = "none",
+) -> int:
+    """'jointvision track --chain': every joint's angle in every frame, to a CSV with a column group per joint
+    (``ChainCsvSink``) written as it goes; ``on_rows`` gets each frame's rows. Returns the number of frames."""
+    make_filter(angle_filter)
+    outputs = Outputs(inp.files + [chain_path], overwrite)
+    if out_path is not None:
+        outputs.add(out_path)
+    outputs.check()
+    filters = None
+    if angle_filter != "none":
+        filters = [make_filter(angle_filter) for _ in chain.joints]
+    extra = ([*FILTER_COLUMNS] if filters else []) + (["true_angle_deg"] if inp.is_sim else [])
+    sink = None if out_path is None else ChainCsvSink(out_path, list(chain.names), extra)
+    n = 0
+    try:
+        for _, _, rows in track_chain(_first_frame_checked(inp.source, inp.camera), ChainTracker(chain, inp.camera),
+                                      angle_filters=filters):  # type: ignore[arg-type]
+            if sink is not None:
+                sink.write(rows)
+            if on_rows is not None:
+                on_rows(rows)
+            n += 1
+    finally:
+        inp.source.close()
+        if sink is not None:
+            sink.close()
+    return n
 
 
 # ----------------------------------------------------------------------------------------- live outputs

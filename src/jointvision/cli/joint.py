@@ -9,6 +9,7 @@ import numpy as np
 import typer
 
 from .. import workflows
+from ..errors import ConfigError
 from ..geometry import angle_between_deg, axis_to_text
 from ..io.sinks import TrackRow
 from ..joint.markerset import describe as describe_marker_set
@@ -285,17 +286,31 @@ def track_cmd(
     realtime: Annotated[bool, typer.Option(
         "--realtime", help="Play a video, image folder or 'sim' at the pace of its time stamps, as a camera "
                            "would deliver it (for --serve and the streams).")] = False,
+    chain: Annotated[Path | None, typer.Option(
+        "--chain", help="Chain file (TOML) of an instrument with joints in series: every joint's angle, the CSV "
+                        "with a column group per joint (<joint>_angle_deg, <joint>_status, ...).")] = None,
 ) -> None:
     """Track the joint angle in SOURCE; write a CSV with --out, else print a line per frame (angle, status,
     frame rate and latency). With --filter, angle_deg and sigma_deg are the filtered ones and the per-frame
     angle is in angle_raw_deg. --serve, --publish, --udp, --mcap and --rosbag send the estimates to a live web
     view, controllers and standard logs as they are made; none of them slows the estimator (what cannot keep up
     is dropped and counted)."""
+    sim = workflows.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed,
+                               workflows.parse_hidden(sim_hide or []))
+    if chain is not None:
+        used = [name for name, value in (("--joint", joint), ("--dictionary", dictionary), ("--proximal-id",
+                proximal_id), ("--distal-id", distal_id), ("--marker-mm", marker_mm), ("--axis", axis),
+                ("--platform-mm", platform_mm), ("--serve", serve or None), ("--publish", publish), ("--udp", udp),
+                ("--mcap", mcap), ("--rosbag", rosbag)) if value is not None]
+        if used:
+            raise ConfigError(f"--chain takes its joints from the chain file and writes --out: not with "
+                              f"{', '.join(used)}")
+        _track_chain(source, chain, camera, fps, sim, frames, out_path, overwrite, angle_filter, realtime,
+                     camera_settings(resolution, fourcc, exposure, autofocus))
+        return
     model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
                                         marker_mm=marker_mm, axis=axis, platform_mm=platform_mm)
     warn(notes)
-    sim = workflows.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed,
-                               workflows.parse_hidden(sim_hide or []))
     live = workflows.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite)
     inp = workflows.open_input(source, model, camera, fps, sim, frames,
                                camera_settings=camera_settings(resolution, fourcc, exposure, autofocus),
@@ -345,6 +360,45 @@ def track_cmd(
                   f"(first: frame {first_bad[0].frame}: {first_bad[0].error})")
     if out_path is not None:
         out.print(f"{seen['frames']} frames, {seen['angles']} with an angle -> {out_path}")
+
+
+def _track_chain(source: str, chain_path: Path, camera: Path | None, fps: float | None, sim: workflows.SimOptions,
+                 frames: int | None, out_path: Path | None, overwrite: bool, angle_filter: str, realtime: bool,
+                 settings: object) -> None:
+    """'track --chain': every joint's angle per frame, to the CSV or one line per frame."""
+    chain = workflows.load_chain_file(chain_path)
+    inp = workflows.open_input(source, chain.joints[0], camera, fps, sim, frames, camera_settings=settings,
+                               realtime=realtime, chain=chain)  # type: ignore[arg-type]
+    warn(inp.notes)
+    show_granted(inp.granted)
+    seen = {"frames": 0}
+    angles = dict.fromkeys(chain.names, 0)
+
+    def text(rows: list[TrackRow]) -> str:
+        return "  ".join(f"{n} " + (f"{r.angle_deg:7.2f} deg" if r.has_angle else f"{r.status}")
+                         for n, r in zip(chain.names, rows, strict=True))
+
+    def count(rows: list[TrackRow]) -> None:
+        seen["frames"] += 1
+        for n, r in zip(chain.names, rows, strict=True):
+            angles[n] += r.has_angle
+
+    if out_path is not None:
+        with progress_bar("track", workflows._count(inp.source)) as update:
+            def on_rows(rows: list[TrackRow]) -> None:
+                count(rows)
+                update(rows[0].frame + 1, text(rows))
+
+            workflows.track_chain_file(inp, chain, out_path, chain_path, overwrite, on_rows, angle_filter)
+    else:
+        def on_rows(rows: list[TrackRow]) -> None:
+            count(rows)
+            out.print(f"frame {rows[0].frame:>6}  t {rows[0].t_s:8.3f} s  {text(rows)}  "
+                      f"latency {rows[0].latency_ms:6.1f} ms")
+
+        workflows.track_chain_file(inp, chain, None, chain_path, overwrite, on_rows, angle_filter)
+    got = ", ".join(f"{n} {k}" for n, k in angles.items())
+    out.print(f"{seen['frames']} frames; with an angle: {got}" + (f" -> {out_path}" if out_path is not None else ""))
 
 
 @cli_errors

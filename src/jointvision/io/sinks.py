@@ -186,6 +186,44 @@ class CsvSink(_RowFile):
         self._emit([format_value(getattr(row, c), c) for c in self.columns])
 
 
+#: a chain's CSV (``jointvision track --chain``): these columns of each joint, named ``<joint>_<column>``
+CHAIN_JOINT_COLUMNS = ["angle_deg", "status", "sigma_deg", "reproj_error_px", "swing_deg", "ambiguity",
+                       "alt_angle_deg", "edge_quality", "markers_used"]
+#: and these of the frame, before and after the joints' groups
+CHAIN_FRAME_COLUMNS = (["frame", "file", "t_s"], ["proc_ms", "error", "capture_time_s", "ready_time_s", "latency_ms",
+                                                  "dropped_frames"])
+
+
+def chain_columns(names: list[str], joint_columns: list[str]) -> list[str]:
+    """The header of a chain's CSV: the frame's columns, then one group of ``joint_columns`` per joint."""
+    first, last = CHAIN_FRAME_COLUMNS
+    return first + [f"{n}_{c}" for n in names for c in joint_columns] + last
+
+
+class ChainCsvSink(_RowFile):
+    """The CSV of a chain: one row per frame with a column group per joint (``chain_columns``), each row whole
+    and flushed as it goes (see ``_RowFile``). ``extra_columns`` join every joint's group (the filter's, the
+    true angle's)."""
+
+    def __init__(self, path: str | Path, names: list[str], extra_columns: list[str] | None = None) -> None:
+        self.names = list(names)
+        self.joint_columns = CHAIN_JOINT_COLUMNS + [c for c in (extra_columns or []) if c not in CHAIN_JOINT_COLUMNS]
+        unknown = [c for c in self.joint_columns if c not in ROW_FIELDS]
+        if unknown:
+            raise ValueError(f"unknown CSV column(s) {unknown}")
+        self.columns = chain_columns(self.names, self.joint_columns)
+        super().__init__(path, self.columns)
+
+    def write(self, rows: list[TrackRow]) -> None:
+        """The frame's row from its joints' rows (in the chain's order; the frame's columns from the first)."""
+        first, last = CHAIN_FRAME_COLUMNS
+        values = [format_value(getattr(rows[0], c), c) for c in first]
+        for row in rows:
+            values += [format_value(getattr(row, c), c) for c in self.joint_columns]
+        values += [format_value(getattr(rows[0], c), c) for c in last]
+        self._emit(values)
+
+
 def read_angles_csv(path: str | Path) -> list[dict[str, str]]:
     """Read a CSV written by CsvSink (rows as dicts of strings)."""
     with Path(path).open(newline="", encoding="utf-8") as fh:

@@ -12,7 +12,7 @@ import math
 import re
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -40,6 +40,7 @@ class Frame:
     file: str = ""
     error: str = ""
     truth_deg: float | None = None  # known true angle (simulated sources)
+    truth_chain_deg: tuple[float, ...] | None = None  # a simulated chain: every joint's true angle
     arrival_s: float = field(default_factory=time.monotonic)
     read_ms: float = float("nan")
     decode_ms: float = float("nan")
@@ -311,12 +312,14 @@ class SimSource:
                  occlude: dict[int, tuple[float, float]] | None = None,
                  mount_error_deg: tuple[float, float, float] | None = None, axis_tilt_deg: float = 0.0,
                  axis_tilt_direction_deg: float = 0.0, pan_mm_s: tuple[float, float] = (0.0, 0.0),
-                 link_markers: tuple[tuple[int, ...], tuple[int, ...]] = ((), ()), tour: bool = False) -> None:
+                 link_markers: tuple[tuple[int, ...], tuple[int, ...]] = ((), ()), tour: bool = False,
+                 ids: tuple[int, int] = (30, 42)) -> None:
         """``scene``: a name of ``jointvision.sim.scenes.SCENES`` or a ``SceneSpec``; ``axis_tilt_deg``: the
         proximal marker's placement error (the hinge axis tilted in its frame, see ``sim.scenes.instrument``);
         ``pan_mm_s``: the camera's drift (``sim.scenes.sequence``), which takes the markers out of the view;
         ``link_markers``: the ids of further markers on the proximal and the distal link (at
-        ``sim.scenes.link_marker_place``); ``tour``: the camera goes around the instrument."""
+        ``sim.scenes.link_marker_place``); ``tour``: the camera goes around the instrument; ``ids``: the
+        proximal and distal markers' ids."""
         from ..sim.scenes import SCENES, Motion, instrument, sim_camera, with_link_markers
 
         if isinstance(scene, str):
@@ -328,7 +331,8 @@ class SimSource:
         self.motion = motion if motion is not None else Motion()
         self.axis, self.scene, self.seed, self.occlude = axis, scene, seed, occlude
         self.pan_mm_s = (float(pan_mm_s[0]), float(pan_mm_s[1]))
-        self.geometry = with_link_markers(instrument(axis, mount_error_deg, axis_tilt_deg, axis_tilt_direction_deg),
+        geom = instrument(axis, mount_error_deg, axis_tilt_deg, axis_tilt_direction_deg)
+        self.geometry = with_link_markers(replace(geom, proximal_id=int(ids[0]), distal_id=int(ids[1])),
                                           *link_markers)
         self.tour = tour
         self.camera = sim_camera(scene.width, scene.height)
@@ -346,6 +350,41 @@ class SimSource:
         )
         for i, (t, f) in enumerate(frames):
             yield Frame(f.image, t, i, "", truth_deg=f.angle_deg)
+
+    def close(self) -> None:
+        pass
+
+
+class SimChainSource:
+    """The built-in simulated instrument with joints in series (``SOURCE`` = ``sim`` with ``--chain``): joint k
+    bends about y between the markers ``ids[k]`` and ``ids[k + 1]``, each joint the simulated single joint
+    (its distal marker glued off as for 'zero'); frames carry every joint's true angle (``sim.scenes.
+    chain_angles``)."""
+
+    def __init__(self, ids: tuple[int, ...], motion: object | None = None, scene: object = "near", seed: int = 0,
+                 occlude: dict[int, tuple[float, float]] | None = None) -> None:
+        from ..sim.scenes import SCENES, Motion, instrument, sim_camera
+
+        if isinstance(scene, str):
+            if scene not in SCENES:
+                raise SourceError(f"unknown simulated scene {scene!r}: use one of {', '.join(SCENES)}")
+            scene = SCENES[scene]
+        self.motion = motion if motion is not None else Motion()
+        self.scene, self.seed, self.occlude = scene, seed, occlude
+        base = instrument("y")
+        self.joints = [replace(base, proximal_id=int(a), distal_id=int(b)) for a, b in zip(ids, ids[1:], strict=False)]
+        self.camera = sim_camera(scene.width, scene.height)  # type: ignore[attr-defined]
+        self._n = len(self.motion.angles()[0])  # type: ignore[attr-defined]
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __iter__(self) -> Iterator[Frame]:
+        from ..sim.scenes import chain_sequence
+
+        for i, (t, f) in enumerate(chain_sequence(self.motion, self.joints, self.scene, self.seed,  # type: ignore[arg-type]
+                                                  self.occlude)):
+            yield Frame(f.image, t, i, "", truth_chain_deg=f.angles_deg)
 
     def close(self) -> None:
         pass

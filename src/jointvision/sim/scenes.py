@@ -12,6 +12,7 @@ from ..errors import ConfigError
 from ..files import check_integer, check_number
 from ..geometry import make_transform
 from .render import (
+    ChainFrame,
     Imaging,
     InstrumentGeometry,
     SimFrame,
@@ -19,6 +20,7 @@ from .render import (
     held_angles,
     look_at,
     render,
+    render_chain,
     smooth_trajectory,
 )
 
@@ -196,3 +198,32 @@ def sequence(
 
 def with_imaging(spec: SceneSpec, **changes: object) -> SceneSpec:
     return replace(spec, imaging=replace(spec.imaging, **changes))
+
+
+def chain_angles(motion: Motion, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
+    """(t_s, angles_deg (frames, n_joints)) of a chain's joints: joint k moves as ``motion`` scaled by 0.75^k, a
+    smooth motion a quarter period later per joint (so that the joints do not move in step)."""
+    t_s, a = motion.angles()
+    scale = 0.75 ** np.arange(n_joints)
+    if motion.kind == "sweep":
+        return t_s, a[:, None] * scale
+    phase = 2.0 * np.pi * t_s[:, None] / motion.period_s + np.arange(n_joints) * np.pi / 2
+    return t_s, motion.amplitude_deg * scale * np.sin(phase)
+
+
+def chain_sequence(
+    motion: Motion, joints: list[InstrumentGeometry], scene: str | SceneSpec = "near", seed: int = 0,
+    occlude: dict[int, tuple[float, float]] | None = None, oblique_deg: float = 22.0, azimuth_deg: float = 30.0,
+) -> Iterator[tuple[float, ChainFrame]]:
+    """Frames of a chain of joints (``render_chain``) moving as ``chain_angles``, seen by a fixed camera aimed at
+    the chain's middle (from farther away: the scene's distance times (joints + 1) / 2)."""
+    spec = SCENES[scene] if isinstance(scene, str) else scene
+    rng = np.random.default_rng(seed)
+    cam = sim_camera(spec.width, spec.height)
+    n = len(joints)
+    dist = float(np.mean(spec.distance_mm)) * (n + 1) / 2
+    cam_T_base = look_at(dist, oblique_deg, azimuth_deg, 0.0, (n * joints[0].spacing_mm / 2, 0.0, 0.0))
+    t_s, angles = chain_angles(motion, n)
+    for t, a in zip(t_s, angles, strict=True):
+        hidden = [i for i, (t0, t1) in (occlude or {}).items() if t0 <= t < t1]
+        yield float(t), render_chain(cam, joints, cam_T_base, a, spec.imaging, rng, occlude=hidden)
