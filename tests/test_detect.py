@@ -163,6 +163,28 @@ class TestFastSearch:
         for x, y in zip(found, full, strict=True):
             assert np.array_equal(x.corners_px, y.corners_px)
 
+    def test_hidden_marker_searched_at_full_resolution_now_and_then(self, hd_pair, monkeypatch):
+        # marker 43 missing (hidden): the first frame is searched at full resolution (it might be small there);
+        # then for missing_search_frames frames the reduced search that finds the others is enough, then full
+        # resolution again
+        cam, (a, _) = hd_pair
+        det = MarkerDetector(load_dictionary("DICT_4X4_50"), {30, 42, 43}, cam)  # 43 is not in the frame
+        scales = []
+        raw = det._raw_detect
+
+        def counting(gray, x0=0, y0=0, scale=1, fast=False):
+            found = raw(gray, x0, y0, scale, fast)
+            scales.append((scale, gray.shape == a.image.shape[:2]))
+            return found
+
+        monkeypatch.setattr(det, "_raw_detect", counting)
+        n = det.settings.missing_search_frames
+        for _ in range(n + 2):
+            assert {x.marker_id for x in det.detect(a.image)} == {30, 42}
+        full = [k for k, (scale, whole) in enumerate(scales) if whole and scale == 1]
+        assert len(full) == 2  # the first frame and once after missing_search_frames frames
+        assert sum(1 for scale, whole in scales if whole and scale == 2) >= n
+
     def test_marker_leaving_the_region_found_in_that_frame(self, hd_pair):
         cam, (a, b) = hd_pair
         det = MarkerDetector(load_dictionary("DICT_4X4_50"), {30, 42}, cam)

@@ -75,6 +75,9 @@ class DetectorSettings:
     refine: str = "model"
     roi_tracking: bool = True
     roi_margin: float = 1.5  # ROI half-size in multiples of the markers' bounding box half-size
+    # with some markers missing (hidden), a reduced search of the whole frame that finds all the others is
+    # taken for this many frames before the full-resolution search looks for the missing ones again
+    missing_search_frames: int = 10
     edge_search_px: float = 3.0
     platform_margin: float | None = 1.0 / 9.0
     platform_tolerance: float = 0.0
@@ -142,6 +145,8 @@ class MarkerDetector:
             self._fast = cv2.aruco.ArucoDetector(dictionary.dictionary, fast)
         self._roi: tuple[int, int, int, int] | None = None
         self._scale: int | None = None  # the reduction the markers were last found at (None: never found)
+        self._seen_full: set[int] | None = None  # what the last full-resolution search with some missing found
+        self._partial = 0  # frames since then
         self.last_timing: dict[str, float] = {}
 
     def reset(self) -> None:
@@ -195,14 +200,19 @@ class MarkerDetector:
                 found = {}
         for scale in reduced if not found else []:  # lost the region: the whole frame, still reduced
             found = self._raw_detect(gray, 0, 0, scale)
-            if self.ids is not None and set(found) != self.ids:
-                found = {}
-            if found and _reduction(found) >= scale:  # markers as large as tracking would reduce them
+            complete = self.ids is None or set(found) == self.ids
+            # markers hidden for a while: what the last full-resolution search found is enough, for a few frames
+            known = (self._seen_full is not None and self._partial < self.settings.missing_search_frames
+                     and set(found) >= self._seen_full)
+            if found and (complete or known) and _reduction(found) >= scale:  # as large as tracking reduces them
+                self._partial += 1
                 break
             found = {}
         if not found:
             scale = 1
             found = self._raw_detect(gray)
+            complete = self.ids is None or set(found) == self.ids
+            self._seen_full, self._partial = (None if complete or not found else set(found)), 0
         if self.settings.roi_tracking:
             self._update_roi(found, w, h)
         t1 = time.perf_counter()
