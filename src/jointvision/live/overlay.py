@@ -39,7 +39,7 @@ def draw_overlay(image: np.ndarray, est: JointEstimate | None, row: TrackRow, mo
     if est is not None:
         cam = camera.for_image(w, h)
         for det in est.detections:
-            color = PROXIMAL_BGR if det.marker_id == model.proximal_id else DISTAL_BGR
+            color = PROXIMAL_BGR if model.role(det.marker_id).startswith("proximal") else DISTAL_BGR
             cv2.polylines(pic, [px(det.corners_px)], True, color, thick, cv2.LINE_AA, shift=4)
         s = model.marker_mm
         for T in (est.cam_T_prox, est.cam_T_dist):
