@@ -75,6 +75,7 @@ class SimOptions:
     seed: int = 0
     occlude: dict[int, tuple[float, float]] | None = None
     tour: bool = False  # the camera goes around the instrument (a sequence to learn marker sets from)
+    condition: str | None = None  # a hard scene of ``sim.hard.CONDITIONS`` (smear, plume, glare, motion blur)
 
 
 @dataclass
@@ -100,6 +101,21 @@ def sim_axis(model: JointModel) -> str:
         if all(math.isclose(a, b, abs_tol=1e-9) for a, b in zip(model.axis, vec, strict=True)):
             return name
     raise ConfigError("the simulated instrument bends about y or z: use --axis y or --axis z with 'sim'")
+
+
+def _sim_scene(sim: SimOptions) -> tuple[object, tuple[float, float]]:
+    """The simulated scene (a name, or its spec changed by the hard condition) and the camera's drift, mm/s."""
+    if sim.condition is None:
+        return sim.scene, (0.0, 0.0)
+    from .sim.hard import CONDITIONS
+    from .sim.scenes import SCENES, with_imaging
+
+    c = CONDITIONS.get(sim.condition)
+    if c is None:
+        raise ConfigError(f"--sim-condition must be one of {', '.join(CONDITIONS)}, got {sim.condition!r}")
+    if sim.scene not in SCENES:
+        raise ConfigError(f"unknown simulated scene {sim.scene!r}: use one of {', '.join(SCENES)}")
+    return with_imaging(SCENES[sim.scene], **c.imaging), c.pan_mm_s
 
 
 def parse_hidden(specs: Sequence[str]) -> dict[int, tuple[float, float]] | None:
@@ -156,7 +172,8 @@ def open_input(
         cam = load_camera(camera_path) if camera_path is not None else src.camera  # type: ignore[attr-defined]
     elif spec.strip().lower() == "sim":
         sim = sim or SimOptions()
-        src = SimSource(sim.motion, sim_axis(model), sim.scene, sim.seed, sim.occlude,
+        scene, pan = _sim_scene(sim)
+        src = SimSource(sim.motion, sim_axis(model), scene, sim.seed, sim.occlude, pan_mm_s=pan,
                         link_markers=sim_link_markers(model), tour=sim.tour,
                         ids=(model.proximal_id, model.distal_id))
         cam = load_camera(camera_path) if camera_path is not None else src.camera  # type: ignore[attr-defined]

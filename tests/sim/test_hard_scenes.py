@@ -144,3 +144,21 @@ class TestTrackerUnderHardScenes:
         shares = [_run(n).measured_share for n in ("plume", "plume close", "plume on marker")]
         assert shares[0] > shares[1] > shares[2]
         assert _run("plume on marker").flagged_share > 0.5
+
+
+def test_track_sim_condition(tmp_path):
+    import csv
+
+    from typer.testing import CliRunner
+
+    from jointvision.cli import app
+
+    runner = CliRunner()
+    out = tmp_path / "a.csv"
+    res = runner.invoke(app, ["track", "sim", "--sim-condition", "smear opaque", "--frames", "4", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    with open(out, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 4 and all(r["status"] == "missing_distal" and not r["angle_deg"] for r in rows)
+    res = runner.invoke(app, ["track", "sim", "--sim-condition", "fog", "--frames", "1"])
+    assert res.exit_code == 2 and "--sim-condition must be one of" in res.output

@@ -252,6 +252,9 @@ def track_cmd(
     sim_hide: Annotated[list[str] | None, typer.Option(
         "--sim-hide", help="sim source: hide a marker for a while, ID:START-END in s (e.g. 30:2-4; repeatable).")
     ] = None,
+    sim_condition: Annotated[str | None, typer.Option(
+        "--sim-condition", help="sim source: a hard scene, e.g. 'smear', 'plume close', 'glare small', 'motion 30 ms', "
+                                "'leaving view' (the README's Hard scenes lists them).")] = None,
     overwrite: OverwriteOpt = False,
     resolution: ResolutionOpt = None,
     fourcc: FourccOpt = None,
@@ -296,7 +299,7 @@ def track_cmd(
     view, controllers and standard logs as they are made; none of them slows the estimator (what cannot keep up
     is dropped and counted)."""
     sim = workflows.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed,
-                               workflows.parse_hidden(sim_hide or []))
+                               workflows.parse_hidden(sim_hide or []), condition=sim_condition)
     if chain is not None:
         used = [name for name, value in (("--joint", joint), ("--dictionary", dictionary), ("--proximal-id",
                 proximal_id), ("--distal-id", distal_id), ("--marker-mm", marker_mm), ("--axis", axis),
