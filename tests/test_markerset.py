@@ -81,6 +81,22 @@ class TestEstimatorWithMarkerSets:
         assert est.angle_deg == pytest.approx(angle, abs=1e-4)
         assert est.reproj_px < 1e-4
         assert sorted(p.marker_id for p in est.poses) == sorted(set(MARKERS) - set(hide))
+        assert est.markers_used == tuple(i for i in (30, 31, 42, 43) if i not in hide)
+
+    def test_unrefined_marker_left_out_while_its_link_shows_a_refined_one(self):
+        from dataclasses import replace
+
+        rng = np.random.default_rng(2)
+        dets = synthetic_markers(15.0, MARKERS)
+        # marker 31's corners, not refined by the edge model, are off by a pixel
+        dets = [replace(d, corners_ideal_px=d.corners_ideal_px + rng.normal(0, 1.0, (4, 2)), quality="fallback")
+                if d.marker_id == 31 else d for d in dets]
+        est = JointEstimator(SETS, K_REF).estimate(dets)
+        assert est.markers_used == (30, 42, 43)
+        assert est.angle_deg == pytest.approx(15.0, abs=1e-4)
+        # with the link's other marker hidden, the unrefined one is all there is, and is used
+        alone = JointEstimator(SETS, K_REF).estimate([d for d in dets if d.marker_id != 30])
+        assert alone.markers_used == (31, 42, 43) and alone.has_angle
 
     def test_link_wholly_hidden_is_flagged(self):
         est = JointEstimator(SETS, K_REF)

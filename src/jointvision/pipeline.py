@@ -115,7 +115,7 @@ def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: Join
     row.alt_angle_deg = est.alt_angle_deg
     row.proximal_side_px = sides.get(model.proximal_id)
     row.distal_side_px = sides.get(model.distal_id)
-    row.markers_used = " ".join(str(p.marker_id) for p in est.poses)
+    row.markers_used = " ".join(str(i) for i in est.markers_used)
     return row
 
 

@@ -84,7 +84,7 @@ class TrackRow:
     status_raw: str = ""  # filtered tracks: the per-frame status
     rate_deg_s: float = _NAN  # filtered tracks: the angle's rate of change
     filter: str = ""  # filtered tracks: accepted, outlier, coasting or stale
-    markers_used: str = ""  # joints with marker sets: the ids of the markers the frame's estimate saw
+    markers_used: str = ""  # joints with marker sets: the ids of the markers the angle was fitted to
     true_angle_deg: float | None = None
 
     @property

@@ -52,6 +52,7 @@ class JointEstimate:
     cam_T_dist: np.ndarray | None = None
     detections: tuple[MarkerDetection, ...] = ()
     poses: tuple[MarkerPose, ...] = ()  # each marker's own planar pose solutions (IPPE)
+    markers_used: tuple[int, ...] = ()  # the ids of the markers the angle was fitted to, proximal link first
 
     @property
     def has_angle(self) -> bool:
@@ -267,7 +268,8 @@ class JointEstimator:
             est = JointEstimate(float("nan"), Status.MISSING_DISTAL)
         else:
             est = JointEstimate(float("nan"), Status.MISSING_BOTH)
-        est = replace(est, detections=dets_t, poses=tuple(poses.values()))
+        used = (vp.ids if vp is not None else ()) + (vd.ids if vd is not None else ())
+        est = replace(est, detections=dets_t, poses=tuple(poses.values()), markers_used=used)
         if est.has_angle:
             lo, hi = m.limits_deg
             if not lo <= est.angle_deg <= hi:
