@@ -137,6 +137,18 @@ def apply_filter(row: TrackRow, angle_filter: AngleFilter) -> TrackRow:
     return row
 
 
+def _process(tracker: Tracker | ChainTracker, frame: Frame):  # noqa: ANN202
+    """The tracker's result for a frame: None without an image, or for an image of another size than the
+    camera's (the frame's ``error`` then says why)."""
+    if frame.image is None:
+        return None
+    try:
+        return tracker.process(frame.image, frame.t_s)
+    except ConfigError as exc:
+        frame.error = str(exc)
+        return None
+
+
 def track(
     source: Iterable[Frame], tracker: Tracker, now: Callable[[], float] = time.monotonic,
     angle_filter: AngleFilter | None = None, on_warning: Callable[[str], None] | None = None,
@@ -148,12 +160,7 @@ def track(
     A frame whose size does not fit the camera (a resolution change mid-stream) is flagged ``bad_frame``."""
     for frame in source:
         t0 = now()
-        est = None
-        if frame.image is not None:
-            try:
-                est = tracker.process(frame.image, frame.t_s)
-            except ConfigError as exc:  # an image of another size than the camera's
-                frame.error = str(exc)
+        est = _process(tracker, frame)
         if on_warning is not None:
             while tracker.warnings:
                 on_warning(tracker.warnings.pop(0))
@@ -216,12 +223,7 @@ def track_chain(
     chain = tracker.chain
     for frame in source:
         t0 = now()
-        ests = None
-        if frame.image is not None:
-            try:
-                ests = tracker.process(frame.image, frame.t_s)
-            except ConfigError as exc:  # an image of another size than the camera's
-                frame.error = str(exc)
+        ests = _process(tracker, frame)
         rows = []
         for k, joint in enumerate(chain.joints):
             row = row_for(frame, None if ests is None else ests[k], 0.0, joint)

@@ -325,16 +325,8 @@ def hinge(
 ) -> tuple[JointModel, HingeCalibration, Path]:
     """'jointvision hinge': measure the hinge axis and locate the hinge, and update the joint file (or write
     ``out_path``)."""
-    target = Path(out_path or joint_path)
-    outputs = Outputs(inp.files + [joint_path], overwrite)
-    outputs.add(target, in_place=target == Path(joint_path))
-    outputs.check()
-    try:
-        model, res = hinge_model(model, inp.camera, inp.source, on_frame)
-    finally:
-        inp.source.close()
-    save_joint(model, target)
-    return model, res, target
+    return _update_joint_file(inp, joint_path, out_path, overwrite,
+                              lambda: hinge_model(model, inp.camera, inp.source, on_frame))
 
 
 def learn_markers_model(
@@ -362,12 +354,19 @@ def learn_markers(
 ) -> tuple[JointModel, MarkerSetCalibration, Path]:
     """'jointvision learn-markers': learn the links' further markers' poses and update the joint file (or write
     ``out_path``)."""
+    return _update_joint_file(inp, joint_path, out_path, overwrite,
+                              lambda: learn_markers_model(model, inp.camera, inp.source, relearn, on_frame))
+
+
+def _update_joint_file(inp: Input, joint_path: Path, out_path: Path | None, overwrite: bool,
+                       measure: Callable[[], tuple[JointModel, Any]]) -> tuple[JointModel, Any, Path]:
+    """Measure on the input and write the joint file ``out_path`` (default: update ``joint_path``)."""
     target = Path(out_path or joint_path)
     outputs = Outputs(inp.files + [joint_path], overwrite)
     outputs.add(target, in_place=target == Path(joint_path))
     outputs.check()
     try:
-        model, res = learn_markers_model(model, inp.camera, inp.source, relearn, on_frame)
+        model, res = measure()
     finally:
         inp.source.close()
     save_joint(model, target)

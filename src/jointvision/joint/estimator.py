@@ -126,7 +126,7 @@ class JointEstimator:
         )
         self._cols_pair = self._fitter._columns(True)[0]
         self._cols_held = self._fitter._columns(False)[0]
-        # every marker with a known pose on its link: link, side (mm), corners in the link frame, marker_T_link
+        # every marker with a known pose on its link -> (side in mm, corners in the link frame, marker_T_link)
         self._links = {link: [i for i, _, _ in model.link_markers(link)] for link in LINKS}
         self._first = {"proximal": model.proximal_id, "distal": model.distal_id}
         self._marker: dict[int, tuple[float, np.ndarray, np.ndarray]] = {
