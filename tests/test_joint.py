@@ -91,6 +91,22 @@ class TestJointEstimator:
         pooled = (dof * r2 + s.edge_dof * c2) / (dof + s.edge_dof)
         assert large / plain == pytest.approx(math.sqrt(pooled) / s.corner_sigma_floor_px, rel=1e-6)
 
+    def test_blur_bias_in_sigma(self):
+        # a blurred marker's corners carry a systematic error of blur_bias_px * blur^2 px, in quadrature
+        from dataclasses import replace
+
+        dets = synthetic_pair(12.0, noise_px=0.01, rng=np.random.default_rng(3))
+        est = JointEstimator(JointModel(), K_REF)
+        s = est.settings
+        sharp = est.estimate([replace(d, corner_sigma_px=0.02, blur_px=0.0) for d in dets])
+        blurred = est.estimate([replace(d, corner_sigma_px=0.02, blur_px=5.0) for d in dets])
+        dof = 16 - 10
+        var0 = (dof * s.residual_scale**2 * sharp.reproj_px**2 * 8 / dof + s.edge_dof * s.edge_scale**2 * 0.02**2) / (
+            dof + s.edge_dof)
+        expected = math.sqrt(var0 + (s.blur_bias_px * 25.0) ** 2) / math.sqrt(var0)
+        assert blurred.sigma_deg / sharp.sigma_deg == pytest.approx(expected, rel=1e-6)
+        assert blurred.angle_deg == sharp.angle_deg  # the weights of the fit do not change
+
     def test_no_flips_where_naive_flips(self):
         """Small, noisy, nearly frontal markers: per-marker choice flips; the joint estimate does not."""
         rng = np.random.default_rng(11)

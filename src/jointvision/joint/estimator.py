@@ -71,6 +71,9 @@ class EstimatorSettings:
     from whole edge lines) and the edge fits' (they miss errors shared by a marker's edges, such as its blur
     estimate's), each scaled up, pooled as if the edge fits' were worth ``edge_dof`` residual degrees of
     freedom. The scales were fitted to the simulator's errors over blur 0.6-2.5 px and uneven light.
+    ``blur_bias_px``: a systematic corner error that grows with the square of the markers' blur (the edge
+    model's residual pull of the neighbouring edges), ``blur_bias_px * blur_px**2`` px, added in quadrature;
+    fitted to the 1920x1080 scene at blur 3-6 px, where it dominates (at 640x480 it adds a few per cent).
     ``prior_sigma_deg`` and ``max_rate_deg_s``: the previous frame's angle as a prior.
     ``hold_s``: how long the last pose of a hidden marker is used in its place (0 to switch off)."""
 
@@ -80,6 +83,7 @@ class EstimatorSettings:
     residual_scale: float = 1.6
     edge_scale: float = 2.4
     edge_dof: float = 12.0
+    blur_bias_px: float = 0.003
     prior_sigma_deg: float = 3.0
     max_rate_deg_s: float = 300.0
     hold_s: float = 1.0
@@ -204,7 +208,11 @@ class JointEstimator:
         if len(edge) < len(dets):
             return max(cost / max(dof, 1), s.corner_sigma_floor_px**2)
         resid = s.residual_scale**2 * cost / max(dof, 1)
-        return (dof * resid + s.edge_dof * s.edge_scale**2 * float(np.mean(edge))) / (dof + s.edge_dof)
+        var = (dof * resid + s.edge_dof * s.edge_scale**2 * float(np.mean(edge))) / (dof + s.edge_dof)
+        blur = [d.blur_px for d in dets if math.isfinite(d.blur_px)]
+        if blur:
+            var += (s.blur_bias_px * float(np.mean(blur)) ** 2) ** 2
+        return var
 
     def _swing_deg(self, vp: _LinkView, vd: _LinkView, Rp: np.ndarray, Rd: np.ndarray) -> float:
         """Swing of the planar solutions closest to the fitted poses (the hinge model's misfit)."""
