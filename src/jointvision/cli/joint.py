@@ -166,8 +166,8 @@ def hinge(
 @cli_errors
 def learn_markers(
     source: SourceArg,
-    joint: Annotated[Path, typer.Option("--joint", help="Joint file listing the links' further markers "
-                                                          "([[proximal.markers]], [[distal.markers]]).")],
+    joint: Annotated[Path, typer.Option("--joint", help="Joint file listing the links' further markers (its "
+                                                          "proximal.markers and distal.markers tables).")],
     out_path: Annotated[
         Path | None, typer.Option("--out", help="Joint file to write (default: the --joint file, updated).")
     ] = None,
