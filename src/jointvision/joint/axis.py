@@ -60,14 +60,16 @@ def rotation_covariance(R: np.ndarray, t: np.ndarray, marker_mm: float, K: np.nd
     X = marker_object_points(marker_mm) @ np.asarray(R).T  # corners relative to the marker origin, camera axes
     P = X + np.asarray(t).reshape(3)
     fx, fy = K[0, 0], K[1, 1]
-    J = np.zeros((8, 6))
-    for k in range(4):
-        x, y, z = P[k]
-        D = np.array([[fx / z, 0.0, -fx * x / z**2], [0.0, fy / z, -fy * y / z**2]])
-        V = X[k]
-        minus_skew = np.array([[0.0, V[2], -V[1]], [-V[2], 0.0, V[0]], [V[1], -V[0], 0.0]])
-        J[2 * k:2 * k + 2, 0:3] = D @ minus_skew
-        J[2 * k:2 * k + 2, 3:6] = D
+    x, y, z = P[:, 0], P[:, 1], P[:, 2]
+    # per corner (rows 2k, 2k + 1): D = d uv / d P and D @ -[X_k]x, in one (4, 2, 6) array
+    J = np.zeros((4, 2, 6))
+    J[:, 0, 3], J[:, 0, 5] = fx / z, -fx * x / z**2
+    J[:, 1, 4], J[:, 1, 5] = fy / z, -fy * y / z**2
+    minus_skew = np.zeros((4, 3, 3))
+    minus_skew[:, 0, 1], minus_skew[:, 0, 2], minus_skew[:, 1, 2] = X[:, 2], -X[:, 1], X[:, 0]
+    minus_skew[:, 1, 0], minus_skew[:, 2, 0], minus_skew[:, 2, 1] = -X[:, 2], X[:, 1], -X[:, 0]
+    J[:, :, 0:3] = J[:, :, 3:6] @ minus_skew
+    J = J.reshape(8, 6)
     return np.linalg.pinv(J.T @ J)[:3, :3]
 
 

@@ -14,29 +14,54 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import axis_angle_matrix, axis_rotations, rotvecs_to_matrices
+from ..geometry import axis_angle_matrix
+
+# [k]x = k @ _CROSS (3, 9) reshaped to (3, 3): the cross-product matrix of k
+_CROSS = np.array([[0, 0, 0, 0, 0, -1, 0, 1, 0], [0, 0, 1, 0, 0, 0, -1, 0, 0], [0, -1, 0, 1, 0, 0, 0, 0, 0]], float)
 
 
-def _project_jac(X: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pinhole projection of camera-frame points X (..., 3) -> (uv (..., 2), d uv / d X (..., 2, 3))."""
+def _rodrigues(k: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Rotations by ``theta`` (B,) about unit axes ``k`` ((B, 3), or (3,) shared) -> (B, 3, 3):
+    cos I + sin [k]x + (1 - cos) k k^T."""
+    c, s = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
+    k = np.broadcast_to(k, (theta.size, 3))
+    return c * np.eye(3) + s * (k @ _CROSS).reshape(-1, 3, 3) + (1.0 - c) * (k[:, :, None] * k[:, None, :])
+
+
+def _rotvecs_to_matrices(r: np.ndarray) -> np.ndarray:
+    """Rodrigues for a batch of rotation vectors (B, 3), rad -> (B, 3, 3)."""
+    theta = np.sqrt((r * r).sum(1))
+    return _rodrigues(r / np.where(theta < 1e-12, 1.0, theta)[:, None], theta)
+
+
+def _project_jac(X: np.ndarray, K: np.ndarray, rot: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Pinhole projection of camera-frame points X (..., 3) -> (uv (..., 2), d uv / d X (..., 2, 3), and with
+    ``rot`` (..., 3) d uv / d delta (..., 2, 3) of a left rotation increment delta of the points ``rot``:
+    (d uv / d X) @ -[rot]x)."""
     fx, fy = K[0, 0], K[1, 1]
     iz = 1.0 / X[..., 2]
     x, y = X[..., 0] * iz, X[..., 1] * iz
-    uv = np.stack([fx * x + K[0, 2], fy * y + K[1, 2]], axis=-1)
+    uv = np.empty(X.shape[:-1] + (2,))
+    uv[..., 0] = fx * x + K[0, 2]
+    uv[..., 1] = fy * y + K[1, 2]
     D = np.zeros(X.shape[:-1] + (2, 3))
-    D[..., 0, 0] = fx * iz
-    D[..., 0, 2] = -fx * x * iz
-    D[..., 1, 1] = fy * iz
-    D[..., 1, 2] = -fy * y * iz
-    return uv, D
-
-
-def _cross_jac(D: np.ndarray, V: np.ndarray) -> np.ndarray:
-    """D @ (-[V]x) for D (..., 2, 3) and V (..., 3): the Jacobian of a left rotation increment."""
-    # -[V]x = [[0, V2, -V1], [-V2, 0, V0], [V1, -V0, 0]]
-    v0, v1, v2 = V[..., None, 0], V[..., None, 1], V[..., None, 2]
-    d0, d1, d2 = D[..., 0], D[..., 1], D[..., 2]
-    return np.stack([-d1 * v2 + d2 * v1, d0 * v2 - d2 * v0, -d0 * v1 + d1 * v0], axis=-1)
+    a = D[..., 0, 0] = fx * iz
+    b = D[..., 0, 2] = -fx * x * iz
+    c = D[..., 1, 1] = fy * iz
+    d = D[..., 1, 2] = -fy * y * iz
+    if rot is None:
+        return uv, D, None
+    # D @ (-[V]x), -[V]x = [[0, V2, -V1], [-V2, 0, V0], [V1, -V0, 0]], with D's zeros left out
+    v0, v1, v2 = rot[..., 0], rot[..., 1], rot[..., 2]
+    C = np.empty(X.shape[:-1] + (2, 3))
+    C[..., 0, 0] = b * v1
+    C[..., 0, 1] = a * v2 - b * v0
+    C[..., 0, 2] = -a * v1
+    C[..., 1, 0] = d * v1 - c * v2
+    C[..., 1, 1] = -d * v0
+    C[..., 1, 2] = c * v0
+    return uv, D, C
 
 
 @dataclass
@@ -67,6 +92,7 @@ class HingeFit:
         if self.pinned:
             self._q = self._q + (np.asarray(self.rest) - np.asarray(self.hinge_point))
         self._a_x_q = np.cross(self.axis, self._q)  # d(Rot(a, theta) q)/d theta, before rotation
+        self._axis = np.asarray(self.axis, dtype=np.float64)
 
     def _distal_points(self, obj_d: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(q, axis x q) of the distal link's points (the single marker's unless given)."""
@@ -78,7 +104,7 @@ class HingeFit:
         return q, np.cross(self.axis, q)
     def _axis_rotations(self, theta: np.ndarray) -> np.ndarray:
         """Rot(axis, theta) for a batch of angles (B,) -> (B, 3, 3)."""
-        return axis_rotations(self.axis, theta)
+        return _rodrigues(self._axis, theta)
 
     def rotations(self, Rp: np.ndarray, theta: float) -> np.ndarray:
         return Rp @ axis_angle_matrix(self.axis, theta) @ self.zero_R
@@ -92,45 +118,46 @@ class HingeFit:
         self, Rp: np.ndarray, tp: np.ndarray, theta: np.ndarray, td: np.ndarray, mp: np.ndarray | None,
         md: np.ndarray, obj_p: np.ndarray | None = None, obj_d: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals (B, m) in px and Jacobians (B, m, n); columns [delta(3), tp(3) if mp][theta][td(3)]."""
+        """Residuals (B, m) in px and Jacobians (B, m, n); columns [delta(3), tp(3) if mp][theta][td(3)].
+
+        Both links' points are projected together (numpy's cost is mostly per call at these sizes)."""
         free_prox = mp is not None
         ncols, th = self._columns(free_prox)
         B = theta.shape[0]
         P = self.obj if obj_p is None else obj_p
         q, a_x_q = self._distal_points(obj_d)
-        npr = 2 * len(P) if free_prox else 0
-        nres = npr + 2 * len(q)
-        r = np.empty((B, nres))
-        J = np.zeros((B, nres, ncols))
-        row = 0
-        if free_prox:
-            V = np.einsum("ij,bkj->bik", P, Rp)  # Rp obj, (B, N, 3)
-            uv, D = _project_jac(V + tp[:, None, :], self.K)
-            Jb = J[:, 0:npr].reshape(B, len(P), 2, ncols)
-            Jb[..., 0:3] = _cross_jac(D, V)
-            Jb[..., 3:6] = D
-            r[:, 0:npr] = (uv - mp).reshape(B, npr)
-            row = npr
+        n_p = len(P) if free_prox else 0
+        n_all = n_p + len(q)
         RA = Rp @ self._axis_rotations(theta)
-        V = np.einsum("ij,bkj->bik", q, RA)  # (B, N, 3)
-        if self.pinned:
-            hp = np.einsum("j,bkj->bk", np.asarray(self.hinge_point), Rp)
-            V = V + hp[:, None, :]
-            origin = tp
-        else:
-            origin = td
-        uv, D = _project_jac(V + origin[:, None, :], self.K)
-        Jb = J[:, row:].reshape(B, len(q), 2, ncols)
+        V = np.empty((B, n_all, 3))  # the points relative to their link's origin, camera axes
+        origin = np.empty((B, n_all, 3))
         if free_prox:
-            Jb[..., 0:3] = _cross_jac(D, V)
+            V[:, :n_p] = P @ Rp.transpose(0, 2, 1)  # Rp obj, (B, N, 3)
+            origin[:, :n_p] = tp[:, None, :]
+        RAt = RA.transpose(0, 2, 1)
+        V[:, n_p:] = q @ RAt
+        if self.pinned:
+            V[:, n_p:] += (Rp @ np.asarray(self.hinge_point))[:, None, :]
+            origin[:, n_p:] = tp[:, None, :]
+        else:
+            origin[:, n_p:] = td[:, None, :]
+        uv, D, C = _project_jac(V + origin, self.K, V if free_prox else None)
+        J = np.zeros((B, n_all, 2, ncols))
+        if free_prox:
+            J[..., 0:3] = C
             if self.pinned:
-                Jb[..., 3:6] = D
-        dX = np.einsum("ij,bkj->bik", a_x_q, RA)
-        Jb[..., th] = np.einsum("bnij,bnj->bni", D, dX)
+                J[..., 3:6] = D
+            else:
+                J[:, :n_p, :, 3:6] = D[:, :n_p]
+        Dd = D[:, n_p:]
+        J[:, n_p:, :, th] = (Dd @ (a_x_q @ RAt)[..., None])[..., 0]
         if not self.pinned:
-            Jb[..., th + 1:th + 4] = D
-        r[:, row:] = (uv - md).reshape(B, 2 * len(q))
-        return r, J
+            J[:, n_p:, :, th + 1:th + 4] = Dd
+        r = np.empty((B, n_all, 2))
+        if free_prox:
+            r[:, :n_p] = uv[:, :n_p] - mp
+        r[:, n_p:] = uv[:, n_p:] - md
+        return r.reshape(B, 2 * n_all), J.reshape(B, 2 * n_all, ncols)
 
     def fit(
         self, Rp: np.ndarray, tp: np.ndarray, theta: np.ndarray, td: np.ndarray, mp: np.ndarray | None,
@@ -150,10 +177,12 @@ class HingeFit:
         lam = np.full(cost.shape, 1e-6)
         active = np.ones(cost.shape, bool)
         eye = np.eye(n)
+        idx = np.arange(n)
         for it in range(iters):
-            JtJ = np.einsum("bij,bik->bjk", J, J)
-            g = np.einsum("bij,bi->bj", J, r)
-            diag = np.einsum("bii->bi", JtJ) + 1e-12
+            Jt = J.transpose(0, 2, 1)
+            JtJ = Jt @ J
+            g = (Jt @ r[:, :, None])[:, :, 0]
+            diag = JtJ[:, idx, idx] + 1e-12
             A = JtJ + lam[:, None, None] * diag[:, :, None] * eye
             try:
                 dx = -np.linalg.solve(A, g[..., None])[..., 0]
@@ -180,7 +209,7 @@ class HingeFit:
             cost = np.where(better, cn, cost)
             lam = np.where(better, np.maximum(lam * 0.1, 1e-10), lam * 10)
             active &= ~done
-        JtJ = np.einsum("bij,bik->bjk", J, J)
+        JtJ = J.transpose(0, 2, 1) @ J
         try:
             var = np.linalg.inv(JtJ)[:, th_col, th_col]
         except np.linalg.LinAlgError:
@@ -196,7 +225,7 @@ class HingeFit:
         Rp, tp, theta, td = state
         i = 0
         if free_prox:
-            Rp = rotvecs_to_matrices(dx[:, 0:3]) @ Rp
+            Rp = _rotvecs_to_matrices(dx[:, 0:3]) @ Rp
             tp = tp + dx[:, 3:6]
             i = 6
         theta = theta + dx[:, i]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -24,8 +25,9 @@ class PoseSolution:
     tvec: np.ndarray
     reproj_px: float
 
-    @property
+    @cached_property
     def R(self) -> np.ndarray:
+        """The rotation matrix (3, 3) of ``rvec`` (computed once: the estimator asks for it often)."""
         return rotvec_to_matrix(self.rvec)
 
 
