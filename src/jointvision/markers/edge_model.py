@@ -373,25 +373,26 @@ def fit_profiles(
         F[:, nb + 1 : nb + 1 + ne] = phi
         if free_sigma:
             F[:, nb + 1 + ne :] = z * phi
-        Gam = (F * W) @ F.transpose(0, 2, 1)  # (P, nF, nF)
-        Gam[:, dg, dg] += ridge
+        # the Gram matrices laid out (nF, nF, P): the elimination below then runs along the profiles
+        Gam = ((F * W) @ F.transpose(0, 2, 1)).transpose(1, 2, 0).copy()
+        Gam[dg, dg] += ridge.T
         if tight.any():  # the step height's prior: one more observation, sqrt(lam) (a0 - expect) = 0
             lam = tight * noise2
-            Gam[:, nl, nl] += lam
-            Gam[:, nl, nb] += lam * expect
-            Gam[:, nb, nl] += lam * expect
-            Gam[:, nb, nb] += lam * expect**2
+            Gam[nl, nl] += lam
+            Gam[nl, nb] += lam * expect
+            Gam[nb, nl] += lam * expect
+            Gam[nb, nb] += lam * expect**2
         # Gaussian elimination of the levels: leaves the Gram matrix of [data, derivative columns] projected
         # off their span, and (by back substitution) the levels of the edges
         for k in range(nb):
-            Gam[:, k, k + 1 :] /= Gam[:, k, k : k + 1]
-            Gam[:, k + 1 :, k + 1 :] -= Gam[:, k + 1 :, k : k + 1] * Gam[:, k : k + 1, k + 1 :]
-        a_l = np.empty((P, ne))
+            Gam[k, k + 1 :] /= Gam[k, k]
+            Gam[k + 1 :, k + 1 :] -= Gam[k + 1 :, k : k + 1] * Gam[k : k + 1, k + 1 :]
+        a_t = np.empty((ne, P))
         for k in range(nb - 1, nl - 1, -1):
-            a_l[:, k - nl] = Gam[:, k, nb] - (Gam[:, k, k + 1 : nb] * a_l[:, k + 1 - nl :]).sum(1)
-        a_l *= on
+            a_t[k - nl] = Gam[k, nb] - (Gam[k, k + 1 : nb] * a_t[k + 1 - nl :]).sum(0)
+        a_l = a_t.T * on
         amp = a_l[:, 0]
-        ss = np.maximum(Gam[:, nb, nb], 0.0) * usable
+        ss = np.maximum(Gam[nb, nb], 0.0) * usable
         rms = np.sqrt(ss / np.maximum(n_valid - n_par, 1.0))
         noise2 = max(float(ss.sum()) / max(float(((n_valid - n_par) * usable).sum()) - n_mk, 1.0), 1e-6)
         if it == 1 and usable.any():
@@ -443,8 +444,9 @@ def fit_profiles(
             L[:, plat_k, 2] = a_l[:, plat_k] * M
         L *= (-1.0 / sig_p)[:, None, None]
         Lt = L.transpose(0, 2, 1)
-        A = Lt @ Gam[:, nb + 1 :, nb + 1 :] @ L  # (P, 3, 3)
-        g = (Lt @ Gam[:, nb + 1 :, nb : nb + 1])[:, :, 0]
+        Gd = np.ascontiguousarray(Gam[nb + 1 :, nb:].transpose(2, 0, 1))  # (P, derivatives, data + derivatives)
+        A = Lt @ Gd[:, :, 1:] @ L  # (P, 3, 3)
+        g = (Lt @ Gd[:, :, :1])[:, :, 0]
         u = usable & (A[:, 0, 0] > 1e-12)
         A_ee = np.where(u, A[:, 0, 0], 0.0)
         inv_ee = u / np.where(u, A[:, 0, 0], 1.0)
@@ -492,35 +494,47 @@ def fit_profiles(
     return ProfileFit(e, sigma, mu, amp, rms, np.where(usable, A_ee, 0.0), usable, clipped, math.sqrt(noise2))
 
 
-def _intersections(lines: list[np.ndarray]) -> np.ndarray | None:
-    """Corner k at the intersection of side k - 1 and side k (lines as (a, b, c), a x + b y = c)."""
-    out = np.empty((4, 2))
-    for k in range(4):
-        (a1, b1, c1), (a2, b2, c2) = lines[(k - 1) % 4], lines[k]
-        det = a1 * b2 - a2 * b1
-        if abs(det) < 1e-9:
-            return None
-        out[k] = ((c1 * b2 - c2 * b1) / det, (a1 * c2 - a2 * c1) / det)
-    return out
+def _intersections(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Corner k of each quad at the intersection of its side k - 1 and side k: lines (n, 4, 3) as (a, b, c),
+    a x + b y = c -> (corners (n, 4, 2), ok (n,): no two adjacent sides parallel). (On Python floats: numpy
+    costs more per call than these few products.)"""
+    out = np.zeros((lines.shape[0], 4, 2))
+    ok = np.ones(lines.shape[0], bool)
+    for m, quad in enumerate(lines.tolist()):
+        corners = []
+        for k in range(4):
+            (a1, b1, c1), (a2, b2, c2) = quad[k - 1], quad[k]
+            det = a1 * b2 - a2 * b1
+            if abs(det) < 1e-9:
+                ok[m] = False
+                break
+            corners.append(((c1 * b2 - c2 * b1) / det, (a1 * c2 - a2 * c1) / det))
+        else:
+            out[m] = corners
+    return out, ok
 
 
-def _corner_sigma(lines: list[np.ndarray], stats: list[tuple[np.ndarray, float, float]],
+def _corner_sigma(lines: np.ndarray, stats: list[tuple[np.ndarray, float, float]],
                   corners: np.ndarray) -> float:
-    """RMS 1-sigma corner-coordinate uncertainty propagated from the four lines' offset and angle errors."""
+    """RMS 1-sigma corner-coordinate uncertainty propagated from the four lines' (4, 3) offset and angle errors
+    (stats: per line, its points' mean (2,) and its offset and angle variances) to the corners (4, 2) (on
+    Python floats: numpy costs more per call than these few products)."""
+    ln = lines.tolist()
+    st = [(float(mean[0]), float(mean[1]), float(var_d), float(var_a)) for mean, var_d, var_a in stats]
     total = 0.0
-    for k in range(4):
+    for k, (cx, cy) in enumerate(corners.tolist()):
         a, b = (k - 1) % 4, k
-        N = np.array([lines[a][:2], lines[b][:2]])
-        det = N[0, 0] * N[1, 1] - N[0, 1] * N[1, 0]
+        (n00, n01, _), (n10, n11, _) = ln[a], ln[b]
+        det = n00 * n11 - n01 * n10
         if abs(det) < 1e-9:
             return float("inf")
         v = []
         for j in (a, b):
-            mean, var_d, var_a = stats[j]
-            along = (corners[k] - mean) @ np.array([-lines[j][1], lines[j][0]])
+            mx, my, var_d, var_a = st[j]
+            along = (cx - mx) * -ln[j][1] + (cy - my) * ln[j][0]
             v.append(var_d + along**2 * var_a)
         # corner shift = N^-1 (line shifts): its covariance trace, with N^-1 = adj(N) / det
-        total += 0.5 * ((N[1, 1] ** 2 + N[1, 0] ** 2) * v[0] + (N[0, 1] ** 2 + N[0, 0] ** 2) * v[1]) / det**2
+        total += 0.5 * ((n11**2 + n10**2) * v[0] + (n01**2 + n00**2) * v[1]) / det**2
     return math.sqrt(total / 4)
 
 
@@ -760,11 +774,13 @@ def refine_markers_model(
         than ``tol``)."""
         lines = _lines_of_sides(centres + edge[:, None] * normals, side_of, ok, 4 * len(pr))
         moved = False
-        for m in range(len(pr)):
-            quad = None if lines is None else _intersections(list(lines[4 * m : 4 * m + 4]))
-            if quad is not None and np.all(np.isfinite(quad)) and np.abs(quad - pr[m].corners).max() < 3 * search_px:
-                moved |= bool(np.abs(quad - located[m]).max() > tol)
-                located[m] = quad
+        if lines is not None:
+            quads_now, found = _intersections(lines.reshape(-1, 4, 3))
+            for m in np.flatnonzero(found):
+                quad = quads_now[m]
+                if np.all(np.isfinite(quad)) and np.abs(quad - pr[m].corners).max() < 3 * search_px:
+                    moved |= bool(np.abs(quad - located[m]).max() > tol)
+                    located[m] = quad
         if not moved and placed_now:
             return None
         placed_now[:] = [neighbours(located)]
@@ -834,22 +850,20 @@ def refine_markers_model(
     var_d = np.where(weak_sd, np.maximum(var_d, 0.25), var_d)  # no better than the detector's line
     var_a = np.where(weak_sd, np.maximum(var_a, 0.25 / lengths**2), var_a)
     out: list[EdgeRefinement | None] = [None] * len(quads)
-    ideals = []
-    for m in range(len(pr)):
-        ideal = _intersections(list(lines[4 * m : 4 * m + 4]))
-        ideals.append(ideal if ideal is not None and np.all(np.isfinite(ideal)) else None)
-    good = [m for m in range(len(pr)) if ideals[m] is not None]
-    if not good:
+    ideals, found = _intersections(lines.reshape(-1, 4, 3))
+    good = np.flatnonzero(found & np.isfinite(ideals).all((1, 2)))
+    if not good.size:
         return out
-    allideal = np.concatenate([ideals[m] for m in good])
+    allideal = ideals[good].reshape(-1, 2)
     refined = camera.distort_points(allideal) if camera is not None and np.any(camera.dist) else allideal.copy()
+    edge_rms = np.sqrt((rms.reshape(len(pr), 4) ** 2).mean(1))
     for j, m in enumerate(good):
         sl = slice(4 * m, 4 * m + 4)
-        stats = [(mean[4 * m + k], float(var_d[4 * m + k]), float(var_a[4 * m + k])) for k in range(4)]
+        stats = [(mean[4 * m + k], var_d[4 * m + k], var_a[4 * m + k]) for k in range(4)]
         blur = math.sqrt(max(float(fit.sigma[m]) ** 2 - SAMPLING_VAR_PX2, 0.0))
-        out[live[m]] = EdgeRefinement(refined[4 * j : 4 * j + 4], ideals[m], math.sqrt(float((rms[sl] ** 2).mean())),
-                                      blur, _corner_sigma(list(lines[sl]), stats, ideals[m]),
-                                      tuple(int(k) for k in np.flatnonzero(weak_sd[sl])))
+        out[live[m]] = EdgeRefinement(refined[4 * j : 4 * j + 4], ideals[m], float(edge_rms[m]), blur,
+                                      _corner_sigma(lines[sl], stats, ideals[m]),
+                                      tuple(int(k) for k in np.flatnonzero(weak_sd[4 * m : 4 * m + 4])))
     return out
 
 
