@@ -259,19 +259,42 @@ def swing_twist(R: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
     The twist is signed (right-hand rule about ``axis``) in (-pi, pi]; the swing is the magnitude of the
     remaining rotation about an axis perpendicular to ``axis``, in [0, pi].
     """
-    a = check_axis(axis)
-    q = matrix_to_quaternion(R)
-    w, v = q[0], q[1:]
-    p = float(np.dot(v, a))
-    twist = 2.0 * np.arctan2(p, w)
-    if twist > np.pi:
-        twist -= 2 * np.pi
-    elif twist <= -np.pi:
-        twist += 2 * np.pi
+    return swing_twist_unit(R, check_axis(axis))
+
+
+def swing_twist_unit(R: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
+    """``swing_twist`` about an ``axis`` that is a unit (3,) vector already (as ``check_axis`` returns it): no
+    checks, and on Python floats (numpy costs more per call than these few products), for callers that split
+    many rotations about one axis."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(R, dtype=np.float64).tolist()
+    # the quaternion (w, x, y, z), w >= 0, as matrix_to_quaternion finds it
+    tr = m00 + m11 + m22
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+    elif m00 > m11 and m00 > m22:
+        s = math.sqrt(1.0 + m00 - m11 - m22) * 2
+        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+    elif m11 > m22:
+        s = math.sqrt(1.0 + m11 - m00 - m22) * 2
+        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+    else:
+        s = math.sqrt(1.0 + m22 - m00 - m11) * 2
+        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[0] < 0:
+        n = -n
+    w, x, y, z = (c / n for c in q)
+    a0, a1, a2 = axis.tolist()
+    p = x * a0 + y * a1 + z * a2
+    twist = 2.0 * math.atan2(p, w)
+    if twist > math.pi:
+        twist -= 2 * math.pi
+    elif twist <= -math.pi:
+        twist += 2 * math.pi
     # swing quaternion = q * conj(q_twist); its scalar part is sqrt(w^2 + p^2)
-    cos_half_swing = min(1.0, float(np.hypot(w, p)))
-    swing = 2.0 * np.arccos(cos_half_swing)
-    return float(twist), float(swing)
+    swing = 2.0 * math.acos(min(1.0, math.hypot(w, p)))
+    return twist, swing
 
 
 def make_transform(R: np.ndarray | None = None, t: np.ndarray | Sequence[float] | None = None) -> np.ndarray:

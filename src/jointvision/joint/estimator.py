@@ -21,11 +21,12 @@ import numpy as np
 
 from ..geometry import (
     apply_transform,
+    check_axis,
     invert_transform,
     make_transform,
     matrix_to_rotvec,
     rotation_angle_deg,
-    swing_twist,
+    swing_twist_unit,
 )
 from ..markers.detect import QUALITY_OK, MarkerDetection
 from ..markers.pose import MarkerPose, PoseSolution, estimate_marker_pose, marker_object_points
@@ -116,6 +117,7 @@ class JointEstimator:
         self.K = np.asarray(K, dtype=np.float64)
         self.settings = settings or EstimatorSettings()
         self.axis = np.asarray(model.angle_axis)
+        self._unit_axis = check_axis(self.axis)
         self.zero_R = model.zero_R
         self.obj = marker_object_points(model.marker_mm)
         self._fitter = HingeFit(
@@ -144,7 +146,7 @@ class JointEstimator:
     # -- helpers -------------------------------------------------------------------------------------
     def _relative_twist(self, Rp: np.ndarray, Rd: np.ndarray) -> tuple[float, float]:
         """(twist, swing) in radians of the zero-corrected relative rotation."""
-        return swing_twist(Rp.T @ Rd @ self.zero_R.T, self.axis)
+        return swing_twist_unit(Rp.T @ Rd @ self.zero_R.T, self._unit_axis)
 
     def _prior(self, t_s: float | None) -> tuple[float, float] | None:
         if self._prev_angle is None:
