@@ -39,29 +39,18 @@ def _project_jac(X: np.ndarray, K: np.ndarray, rot: np.ndarray | None = None
     """Pinhole projection of camera-frame points X (..., 3) -> (uv (..., 2), d uv / d X (..., 2, 3), and with
     ``rot`` (..., 3) d uv / d delta (..., 2, 3) of a left rotation increment delta of the points ``rot``:
     (d uv / d X) @ -[rot]x)."""
-    fx, fy = K[0, 0], K[1, 1]
-    iz = 1.0 / X[..., 2]
-    x, y = X[..., 0] * iz, X[..., 1] * iz
-    uv = np.empty(X.shape[:-1] + (2,))
-    uv[..., 0] = fx * x + K[0, 2]
-    uv[..., 1] = fy * y + K[1, 2]
+    f, c = K[[0, 1], [0, 1]], K[[0, 1], [2, 2]]
+    iz = (1.0 / X[..., 2])[..., None]
+    xy = X[..., :2] * iz
+    uv = f * xy + c
     D = np.zeros(X.shape[:-1] + (2, 3))
-    a = D[..., 0, 0] = fx * iz
-    b = D[..., 0, 2] = -fx * x * iz
-    c = D[..., 1, 1] = fy * iz
-    d = D[..., 1, 2] = -fy * y * iz
+    D[..., 0, 0], D[..., 1, 1] = (fiz := f * iz).transpose(-1, *range(X.ndim - 1))
+    D[..., 2] = dz = -f * xy * iz
     if rot is None:
         return uv, D, None
-    # D @ (-[V]x), -[V]x = [[0, V2, -V1], [-V2, 0, V0], [V1, -V0, 0]], with D's zeros left out
-    v0, v1, v2 = rot[..., 0], rot[..., 1], rot[..., 2]
-    C = np.empty(X.shape[:-1] + (2, 3))
-    C[..., 0, 0] = b * v1
-    C[..., 0, 1] = a * v2 - b * v0
-    C[..., 0, 2] = -a * v1
-    C[..., 1, 0] = d * v1 - c * v2
-    C[..., 1, 1] = -d * v0
-    C[..., 1, 2] = c * v0
-    return uv, D, C
+    # row i of D is f_i / z e_i + dz_i e_z: its product with -[V]x = [[0, V2, -V1], [-V2, 0, V0], [V1, -V0, 0]]
+    M = (rot @ _CROSS).reshape(rot.shape[:-1] + (3, 3))  # [V]x
+    return uv, D, dz[..., None] * -M[..., 2:3, :] - fiz[..., None] * M[..., :2, :]
 
 
 @dataclass
