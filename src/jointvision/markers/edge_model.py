@@ -85,7 +85,8 @@ class MarkerLayout:
     margin_tolerance: float = 0.0
 
 
-#: reads profiles at offsets (P, N) along them -> (grey levels, usable samples, saturated samples), (P, N) each
+#: reads profiles at offsets (P, N) along them, ascending along each -> (grey levels, usable samples, saturated
+#: samples), (P, N) each
 Sampler = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 #: given the first estimates of (edge (P,), usable (P,), sigma per marker): new neighbour distances
 #: (inner_px, platform_px), or None to keep them
@@ -315,7 +316,7 @@ def fit_profiles(
     stale = True
     free_sigma = True  # the blur is fitted until it settles, then held (its derivative columns dropped)
     for it in range(iterations):
-        if relocate is not None and it == (1 if np.all(sigma < relocate_early) else 2):
+        if relocate is not None and it in (1, 2) and it == (1 if np.all(sigma < relocate_early) else 2):
             moved = relocate(e, usable, sigma)
             if moved is not None:
                 inner = None if moved[0] is None else np.asarray(moved[0], dtype=np.float64).reshape(P, -1)
@@ -323,7 +324,9 @@ def fit_profiles(
                 stale = True
         sig_p = sigma[mk] / kappa  # the blur along each profile
         wins = None
-        if np.any(np.abs(np.log(sigma / np.maximum(sampled, 1e-9))) > 0.3):  # (re)sample for this blur
+        # (re)sample for this blur (on Python floats: a value per marker)
+        ratios = zip(sigma.tolist(), sampled.tolist(), strict=True)
+        if any(abs(math.log(sg / max(sp, 1e-9))) > 0.3 for sg, sp in ratios):
             wins = _windows(sig_p, inner, None if M is None else M * mu[side])
             offsets = _offsets(sig_p, wins[0], wins[1])
             S = e[:, None] + offsets[None, :]
@@ -473,14 +476,15 @@ def fit_profiles(
                 dth = np.linalg.solve(H, np.concatenate([rs, rm]))
             except np.linalg.LinAlgError:
                 break
-            dsig, dmu = dth[:n_mk], np.clip(dth[n_mk:], -0.2, 0.2)
+            dsig, dmu = dth[:n_mk], np.minimum(np.maximum(dth[n_mk:], -0.2), 0.2)
         else:
             dsig = rs / hss
-        dsig = np.clip(dsig, -0.3 * sigma, 0.3 * sigma) * free_sigma
-        de = np.clip((g[:, 0] - A[:, 0, 1] * dsig[mk] - A[:, 0, 2] * dmu[side]) * inv_ee, -sig_p, sig_p)
+        # (np.minimum and np.maximum: np.clip costs more per call)
+        dsig = np.minimum(np.maximum(dsig, -0.3 * sigma), 0.3 * sigma) * free_sigma
+        de = np.minimum(np.maximum((g[:, 0] - A[:, 0, 1] * dsig[mk] - A[:, 0, 2] * dmu[side]) * inv_ee, -sig_p), sig_p)
         e += de * u
-        sigma = np.clip(sigma + dsig, 0.3, 50.0)
-        mu = np.clip(mu + dmu, 0.3, 3.0)
+        sigma = np.minimum(np.maximum(sigma + dsig, 0.3), 50.0)
+        mu = np.minimum(np.maximum(mu + dmu, 0.3), 3.0)
         # converged: the step (taken with the neighbours and profiles as they now are) is small, after the
         # screening (and, with clipped profiles, once their step height is held)
         if it >= (3 if tight.any() else 1) and np.abs(de * u).max() < TOL_PX and np.all(np.abs(dsig) < TOL_PX * sigma):
@@ -705,9 +709,11 @@ def refine_markers_model(
             my = (sy + off * ny).reshape(P * group, -1)
             shape = (P, group, offsets.shape[1])
             prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            prof = prof.reshape(shape).mean(1)
+            prof = prof.reshape(shape).sum(1) / group  # the mean over the sub-profiles
             ok = np.ones(offsets.shape, bool)
-            if mx.min() < 0 or my.min() < 0 or mx.max() > w_img - 1 or my.max() > h_img - 1:
+            # the offsets ascend along each profile: its ends are its samples' extremes
+            ex, ey = mx[:, [0, -1]], my[:, [0, -1]]
+            if ex.min() < 0 or ey.min() < 0 or ex.max() > w_img - 1 or ey.max() > h_img - 1:
                 ok = ((mx >= 0) & (mx <= w_img - 1) & (my >= 0) & (my <= h_img - 1)).reshape(shape).all(1)
             sat = np.zeros(offsets.shape, bool)
             if sat_img is not None:
