@@ -44,7 +44,8 @@ def _project_jac(X: np.ndarray, K: np.ndarray, rot: np.ndarray | None = None
     xy = X[..., :2] * iz
     uv = f * xy + c
     D = np.zeros(X.shape[:-1] + (2, 3))
-    D[..., 0, 0], D[..., 1, 1] = (fiz := f * iz).transpose(-1, *range(X.ndim - 1))
+    fiz = f * iz  # (..., 2): fx / z, fy / z
+    D[..., 0, 0], D[..., 1, 1] = fiz[..., 0], fiz[..., 1]
     D[..., 2] = dz = -f * xy * iz
     if rot is None:
         return uv, D, None
@@ -191,11 +192,14 @@ class HingeFit:
             better = (cn <= cost) & active
             # converged: the cost no longer falls, or the step no longer moves theta (1e-6 deg)
             done = better & ((cost - cn <= 1e-7 * cost + 1e-12) | (np.abs(dx[:, th_col]) < 2e-8))
-            for k, (old, nw) in enumerate(zip(state, new, strict=True)):
-                state[k] = np.where(better.reshape((-1,) + (1,) * (old.ndim - 1)), nw, old)
-            r = np.where(better[:, None], rn, r)
-            J = np.where(better[:, None, None], Jn, J)
-            cost = np.where(better, cn, cost)
+            if better.all():  # (the common cases without a copy per array)
+                state, r, J, cost = new, rn, Jn, cn
+            elif better.any():
+                for k, (old, nw) in enumerate(zip(state, new, strict=True)):
+                    state[k] = np.where(better.reshape((-1,) + (1,) * (old.ndim - 1)), nw, old)
+                r = np.where(better[:, None], rn, r)
+                J = np.where(better[:, None, None], Jn, J)
+                cost = np.where(better, cn, cost)
             lam = np.where(better, np.maximum(lam * 0.1, 1e-10), lam * 10)
             active &= ~done
         JtJ = J.transpose(0, 2, 1) @ J
