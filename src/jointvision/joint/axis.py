@@ -57,6 +57,11 @@ class RelativeRotation:
 def rotation_covariance(R: np.ndarray, t: np.ndarray, marker_mm: float, K: np.ndarray) -> np.ndarray:
     """Covariance (3, 3) of a marker's orientation (left perturbation, camera frame, rad^2) estimated from
     its four corners with 1 px independent noise: the rotation block of (J^T J)^-1 of the 6-dof pose."""
+    return np.linalg.pinv(_pose_information(R, t, marker_mm, K))[:3, :3]
+
+
+def _pose_information(R: np.ndarray, t: np.ndarray, marker_mm: float, K: np.ndarray) -> np.ndarray:
+    """J^T J (6, 6) of a marker's 6-dof pose (left rotation increment, translation) from its four corners."""
     X = marker_object_points(marker_mm) @ np.asarray(R).T  # corners relative to the marker origin, camera axes
     P = X + np.asarray(t).reshape(3)
     fx, fy = K[0, 0], K[1, 1]
@@ -70,7 +75,7 @@ def rotation_covariance(R: np.ndarray, t: np.ndarray, marker_mm: float, K: np.nd
     minus_skew[:, 1, 0], minus_skew[:, 2, 0], minus_skew[:, 2, 1] = -X[:, 2], X[:, 1], -X[:, 0]
     J[:, :, 0:3] = J[:, :, 3:6] @ minus_skew
     J = J.reshape(8, 6)
-    return np.linalg.pinv(J.T @ J)[:3, :3]
+    return J.T @ J
 
 
 def observe(est: JointEstimate, marker_mm: float, K: np.ndarray, proximal_id: int,
@@ -91,7 +96,10 @@ def observe(est: JointEstimate, marker_mm: float, K: np.ndarray, proximal_id: in
         sol = min(pose.solutions, key=lambda s: float(np.linalg.norm(s.R - T[:3, :3])))
         chosen.append((sol.R, sol.tvec))
     (Rp, tp), (Rd, td) = chosen
-    cov = Rp.T @ (rotation_covariance(Rp, tp, marker_mm, K) + rotation_covariance(Rd, td, marker_mm, K)) @ Rp
+    # both markers' rotation_covariance in one call
+    cov_p, cov_d = np.linalg.pinv(np.stack([_pose_information(Rp, tp, marker_mm, K),
+                                            _pose_information(Rd, td, marker_mm, K)]))[:, :3, :3]
+    cov = Rp.T @ (cov_p + cov_d) @ Rp
     return RelativeRotation(Rp.T @ Rd, cov)
 
 

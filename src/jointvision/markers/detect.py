@@ -9,7 +9,6 @@ reaching the platform's edge and by brightness gradients); lines fitted to them 
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -20,7 +19,7 @@ import numpy as np
 from ..camera.model import CameraModel
 from ..errors import ConfigError
 from .dictionary import MarkerDictionary
-from .edge_model import EdgeRefinement, MarkerLayout, refine_markers_model
+from .edge_model import EdgeRefinement, MarkerLayout, mean_side_px, refine_markers_model, side_lengths_px
 from .edges import refine_corners_lines
 
 REFINE_METHODS = ("model", "lines", "subpix", "none")
@@ -59,7 +58,7 @@ class MarkerDetection:
     @property
     def side_px(self) -> float:
         """Mean side length in pixels."""
-        return _mean_side_px(self.corners_px)
+        return mean_side_px(self.corners_px)
 
 
 @dataclass
@@ -92,22 +91,6 @@ MODEL_MAX_WEAK_SIDES = 2
 MODEL_MIN_BLUR_PX = 0.25
 
 
-def _sides_px(c: np.ndarray) -> list[float]:
-    """Lengths (px) of the sides of a quad (4, 2), side k from corner k to corner k + 1 (on Python floats:
-    numpy costs more per call than these few products)."""
-    pts = np.asarray(c, dtype=np.float64).reshape(4, 2).tolist()
-    out = []
-    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
-        dx, dy = x1 - x0, y1 - y0
-        out.append(math.sqrt(dx * dx + dy * dy))
-    return out
-
-
-def _mean_side_px(c: np.ndarray) -> float:
-    s = _sides_px(c)
-    return (s[0] + s[1] + s[2] + s[3]) / 4
-
-
 def _model_misfit(det: MarkerDetection) -> bool:
     return len(det.weak_sides) > MODEL_MAX_WEAK_SIDES or not det.blur_px >= MODEL_MIN_BLUR_PX
 
@@ -115,7 +98,7 @@ def _model_misfit(det: MarkerDetection) -> bool:
 def _reduction(found: dict[int, np.ndarray]) -> int:
     """How many times a frame can be reduced for these markers' search: large markers are found as well, and
     much faster, in a reduced image (the edge fit restores precision)."""
-    side = min(min(_sides_px(c)) for c in found.values())
+    side = min(min(side_lengths_px(c)) for c in found.values())
     return 4 if side >= 256 else 2 if side >= 128 else 1
 
 
@@ -281,13 +264,13 @@ class MarkerDetector:
         done: dict[int, MarkerDetection] = {}
         todo = dict(found)
         # the detector's corners are off by up to about the blur, which a large marker tolerates more of
-        sides = [_mean_side_px(c) for c in found.values()]
+        sides = [mean_side_px(c) for c in found.values()]
         search = max(search, max(sides, default=0.0) / 32.0)
         for reach in (search, 2.0 * search):
             if not todo:
                 break
             # markers of about one size are fitted together (they share the profiles' layout)
-            size = {i: _mean_side_px(c) for i, c in todo.items()}
+            size = {i: mean_side_px(c) for i, c in todo.items()}
             batches: list[list[int]] = []
             for i in sorted(todo, key=size.__getitem__):
                 if batches and size[i] <= 2.0 * size[batches[-1][0]]:
@@ -319,7 +302,7 @@ class MarkerDetector:
         h, w = gray.shape
         lo, hi = np.array([w, h]), np.array([0, 0])
         for c in corners:
-            side = max(_sides_px(c))
+            side = max(side_lengths_px(c))
             pad = int(np.ceil(search + 0.35 * side)) + 3
             lo = np.minimum(lo, np.floor(c.min(0)).astype(int) - pad)
             hi = np.maximum(hi, np.ceil(c.max(0)).astype(int) + pad + 1)

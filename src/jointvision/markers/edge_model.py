@@ -157,6 +157,23 @@ _TRUNC_TRUE = np.linspace(0.02, 1.2, 60)
 _TRUNC_SEEN = _TRUNC_TRUE * (2.0 * _normal(1.0 / _TRUNC_TRUE)[1] - 1.0)
 
 
+def side_lengths_px(quad: np.ndarray) -> list[float]:
+    """Lengths (px) of the sides of a quad (4, 2), side k from corner k to corner k + 1 (on Python floats:
+    numpy costs more per call than these few products)."""
+    pts = np.asarray(quad, dtype=np.float64).reshape(4, 2).tolist()
+    out = []
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
+        dx, dy = x1 - x0, y1 - y0
+        out.append(math.sqrt(dx * dx + dy * dy))
+    return out
+
+
+def mean_side_px(quad: np.ndarray) -> float:
+    """Mean side length (px) of a quad (4, 2)."""
+    s = side_lengths_px(quad)
+    return (s[0] + s[1] + s[2] + s[3]) / 4
+
+
 def _median(x: np.ndarray) -> float:
     """Median of a non-empty 1-D array (np.median costs more than a partition on short arrays)."""
     lo, hi = (x.size - 1) // 2, x.size // 2
@@ -688,7 +705,7 @@ def refine_markers_model(
     """
     layout = layout or MarkerLayout()
     quads = [np.asarray(c, dtype=np.float64).reshape(4, 2) - origin for c in corners_px]
-    sides = [float(np.sqrt(((np.roll(q, -1, 0) - q) ** 2).sum(1)).mean()) for q in quads]
+    sides = [mean_side_px(q) for q in quads]
     # profiles of ``group`` sub-profiles about 1 px apart, averaged: at least 8 of them on each side
     h_img, w_img = gray.shape
     sat_img = (gray >= SATURATED).astype(np.float32) if gray.max() >= SATURATED else None
