@@ -223,12 +223,16 @@ def _windows(sigma: np.ndarray, inner_px: np.ndarray | None, platform_px: np.nda
     edges = np.zeros((P, 1 + K))
     lo = -core
     if K:
-        # model the first k rows, k the smallest count whose next row is clear of the core window
-        clear = inner_px - (CLEAR + 3.0) * sigma[:, None] >= 1.0
-        k = np.where(clear.any(1), np.argmax(clear, axis=1), K)
+        # model the first k rows, k the smallest count whose next row is clear of the core window (K when
+        # none is: the clear column appended)
+        clear = np.ones((P, K + 1), bool)
+        clear[:, :K] = inner_px - (CLEAR + 3.0) * sigma[:, None] >= 1.0
+        k = np.argmax(clear, axis=1)
+        # the rows' distances between 0 (the edge) and inf (no next row): the last modelled and the next
+        rows_px = np.empty((P, K + 2))
+        rows_px[:, 0], rows_px[:, 1:-1], rows_px[:, -1] = 0.0, inner_px, np.inf
         rows = np.arange(P)
-        nx = np.where(k < K, inner_px[rows, np.minimum(k, K - 1)], np.inf)
-        ls = np.where(k > 0, inner_px[rows, np.maximum(k - 1, 0)], 0.0)
+        ls, nx = rows_px[rows, k], rows_px[rows, k + 1]
         reach = np.minimum(np.where(k == 0, core, ls + CLEAR * sigma), nx - CLEAR * sigma)
         lo = -np.maximum(reach, ls)
         edges[:, 1:] = np.arange(K)[None, :] < k[:, None]
@@ -237,7 +241,7 @@ def _windows(sigma: np.ndarray, inner_px: np.ndarray | None, platform_px: np.nda
         near = 0.6 * platform_px - CLEAR * sigma < core  # a platform cut 40 % narrow would reach the window
         hi = np.where(near, platform_px + PLATFORM_REACH * sigma, np.minimum(core, 0.6 * platform_px - CLEAR * sigma))
         edges[:, 0] = near
-    return np.broadcast_to(lo, (P,)), np.broadcast_to(hi, (P,)), edges
+    return lo, hi, edges
 
 
 def _offsets(sigma: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
