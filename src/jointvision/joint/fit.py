@@ -20,12 +20,15 @@ from ..geometry import axis_angle_matrix
 _CROSS = np.array([[0, 0, 0, 0, 0, -1, 0, 1, 0], [0, 0, 1, 0, 0, 0, -1, 0, 0], [0, -1, 0, 1, 0, 0, 0, 0, 0]], float)
 
 
+_EYE3 = np.eye(3)
+
+
 def _rodrigues(k: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """Rotations by ``theta`` (B,) about unit axes ``k`` ((B, 3), or (3,) shared) -> (B, 3, 3):
     cos I + sin [k]x + (1 - cos) k k^T."""
     c, s = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
-    k = np.broadcast_to(k, (theta.size, 3))
-    return c * np.eye(3) + s * (k @ _CROSS).reshape(-1, 3, 3) + (1.0 - c) * (k[:, :, None] * k[:, None, :])
+    cross = (k @ _CROSS).reshape(k.shape[:-1] + (3, 3))
+    return c * _EYE3 + s * cross + (1.0 - c) * (k[..., :, None] * k[..., None, :])
 
 
 def _rotvecs_to_matrices(r: np.ndarray) -> np.ndarray:
