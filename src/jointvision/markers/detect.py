@@ -19,7 +19,7 @@ import numpy as np
 from ..camera.model import CameraModel
 from ..errors import ConfigError
 from .dictionary import MarkerDictionary
-from .edge_model import EdgeRefinement, MarkerLayout, refine_markers_model
+from .edge_model import EdgeRefinement, MarkerLayout, mean_side_px, refine_markers_model, side_lengths_px
 from .edges import refine_corners_lines
 
 REFINE_METHODS = ("model", "lines", "subpix", "none")
@@ -58,8 +58,7 @@ class MarkerDetection:
     @property
     def side_px(self) -> float:
         """Mean side length in pixels."""
-        c = self.corners_px
-        return float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
+        return mean_side_px(self.corners_px)
 
 
 @dataclass
@@ -102,7 +101,7 @@ def _model_misfit(det: MarkerDetection) -> bool:
 def _reduction(found: dict[int, np.ndarray]) -> int:
     """How many times a frame can be reduced for these markers' search: large markers are found as well, and
     much faster, in a reduced image (the edge fit restores precision)."""
-    side = min(float(np.linalg.norm(c - np.roll(c, -1, 0), axis=1).min()) for c in found.values())
+    side = min(min(side_lengths_px(c)) for c in found.values())
     return 4 if side >= 256 else 2 if side >= 128 else 1
 
 
@@ -275,13 +274,13 @@ class MarkerDetector:
         done: dict[int, MarkerDetection] = {}
         todo = dict(found)
         # the detector's corners are off by up to about the blur, which a large marker tolerates more of
-        sides = [float(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).mean()) for c in found.values()]
+        sides = [mean_side_px(c) for c in found.values()]
         search = max(search, max(sides, default=0.0) / 32.0)
         for reach in (search, 2.0 * search):
             if not todo:
                 break
             # markers of about one size are fitted together (they share the profiles' layout)
-            size = {i: float(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).mean()) for i, c in todo.items()}
+            size = {i: mean_side_px(c) for i, c in todo.items()}
             batches: list[list[int]] = []
             for i in sorted(todo, key=size.__getitem__):
                 if batches and size[i] <= 2.0 * size[batches[-1][0]]:
@@ -313,7 +312,7 @@ class MarkerDetector:
         h, w = gray.shape
         lo, hi = np.array([w, h]), np.array([0, 0])
         for c in corners:
-            side = float(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).max())
+            side = max(side_lengths_px(c))
             pad = int(np.ceil(search + 0.35 * side)) + 3
             lo = np.minimum(lo, np.floor(c.min(0)).astype(int) - pad)
             hi = np.maximum(hi, np.ceil(c.max(0)).astype(int) + pad + 1)

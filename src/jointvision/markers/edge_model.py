@@ -85,7 +85,8 @@ class MarkerLayout:
     margin_tolerance: float = 0.0
 
 
-#: reads profiles at offsets (P, N) along them -> (grey levels, usable samples, saturated samples), (P, N) each
+#: reads profiles at offsets (P, N) along them, ascending along each -> (grey levels, usable samples, saturated
+#: samples), (P, N) each
 Sampler = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 #: given the first estimates of (edge (P,), usable (P,), sigma per marker): new neighbour distances
 #: (inner_px, platform_px), or None to keep them
@@ -156,6 +157,23 @@ _TRUNC_TRUE = np.linspace(0.02, 1.2, 60)
 _TRUNC_SEEN = _TRUNC_TRUE * (2.0 * _normal(1.0 / _TRUNC_TRUE)[1] - 1.0)
 
 
+def side_lengths_px(quad: np.ndarray) -> list[float]:
+    """Lengths (px) of the sides of a quad (4, 2), side k from corner k to corner k + 1 (on Python floats:
+    numpy costs more per call than these few products)."""
+    pts = np.asarray(quad, dtype=np.float64).reshape(4, 2).tolist()
+    out = []
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
+        dx, dy = x1 - x0, y1 - y0
+        out.append(math.sqrt(dx * dx + dy * dy))
+    return out
+
+
+def mean_side_px(quad: np.ndarray) -> float:
+    """Mean side length (px) of a quad (4, 2)."""
+    s = side_lengths_px(quad)
+    return (s[0] + s[1] + s[2] + s[3]) / 4
+
+
 def _median(x: np.ndarray) -> float:
     """Median of a non-empty 1-D array (np.median costs more than a partition on short arrays)."""
     lo, hi = (x.size - 1) // 2, x.size // 2
@@ -205,12 +223,16 @@ def _windows(sigma: np.ndarray, inner_px: np.ndarray | None, platform_px: np.nda
     edges = np.zeros((P, 1 + K))
     lo = -core
     if K:
-        # model the first k rows, k the smallest count whose next row is clear of the core window
-        clear = inner_px - (CLEAR + 3.0) * sigma[:, None] >= 1.0
-        k = np.where(clear.any(1), np.argmax(clear, axis=1), K)
+        # model the first k rows, k the smallest count whose next row is clear of the core window (K when
+        # none is: the clear column appended)
+        clear = np.ones((P, K + 1), bool)
+        clear[:, :K] = inner_px - (CLEAR + 3.0) * sigma[:, None] >= 1.0
+        k = np.argmax(clear, axis=1)
+        # the rows' distances between 0 (the edge) and inf (no next row): the last modelled and the next
+        rows_px = np.empty((P, K + 2))
+        rows_px[:, 0], rows_px[:, 1:-1], rows_px[:, -1] = 0.0, inner_px, np.inf
         rows = np.arange(P)
-        nx = np.where(k < K, inner_px[rows, np.minimum(k, K - 1)], np.inf)
-        ls = np.where(k > 0, inner_px[rows, np.maximum(k - 1, 0)], 0.0)
+        ls, nx = rows_px[rows, k], rows_px[rows, k + 1]
         reach = np.minimum(np.where(k == 0, core, ls + CLEAR * sigma), nx - CLEAR * sigma)
         lo = -np.maximum(reach, ls)
         edges[:, 1:] = np.arange(K)[None, :] < k[:, None]
@@ -219,7 +241,7 @@ def _windows(sigma: np.ndarray, inner_px: np.ndarray | None, platform_px: np.nda
         near = 0.6 * platform_px - CLEAR * sigma < core  # a platform cut 40 % narrow would reach the window
         hi = np.where(near, platform_px + PLATFORM_REACH * sigma, np.minimum(core, 0.6 * platform_px - CLEAR * sigma))
         edges[:, 0] = near
-    return np.broadcast_to(lo, (P,)), np.broadcast_to(hi, (P,)), edges
+    return lo, hi, edges
 
 
 def _offsets(sigma: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -315,7 +337,7 @@ def fit_profiles(
     stale = True
     free_sigma = True  # the blur is fitted until it settles, then held (its derivative columns dropped)
     for it in range(iterations):
-        if relocate is not None and it == (1 if np.all(sigma < relocate_early) else 2):
+        if relocate is not None and it in (1, 2) and it == (1 if np.all(sigma < relocate_early) else 2):
             moved = relocate(e, usable, sigma)
             if moved is not None:
                 inner = None if moved[0] is None else np.asarray(moved[0], dtype=np.float64).reshape(P, -1)
@@ -323,7 +345,9 @@ def fit_profiles(
                 stale = True
         sig_p = sigma[mk] / kappa  # the blur along each profile
         wins = None
-        if np.any(np.abs(np.log(sigma / np.maximum(sampled, 1e-9))) > 0.3):  # (re)sample for this blur
+        # (re)sample for this blur (on Python floats: a value per marker)
+        ratios = zip(sigma.tolist(), sampled.tolist(), strict=True)
+        if any(abs(math.log(sg / max(sp, 1e-9))) > 0.3 for sg, sp in ratios):
             wins = _windows(sig_p, inner, None if M is None else M * mu[side])
             offsets = _offsets(sig_p, wins[0], wins[1])
             S = e[:, None] + offsets[None, :]
@@ -373,25 +397,26 @@ def fit_profiles(
         F[:, nb + 1 : nb + 1 + ne] = phi
         if free_sigma:
             F[:, nb + 1 + ne :] = z * phi
-        Gam = (F * W) @ F.transpose(0, 2, 1)  # (P, nF, nF)
-        Gam[:, dg, dg] += ridge
+        # the Gram matrices laid out (nF, nF, P): the elimination below then runs along the profiles
+        Gam = ((F * W) @ F.transpose(0, 2, 1)).transpose(1, 2, 0).copy()
+        Gam[dg, dg] += ridge.T
         if tight.any():  # the step height's prior: one more observation, sqrt(lam) (a0 - expect) = 0
             lam = tight * noise2
-            Gam[:, nl, nl] += lam
-            Gam[:, nl, nb] += lam * expect
-            Gam[:, nb, nl] += lam * expect
-            Gam[:, nb, nb] += lam * expect**2
+            Gam[nl, nl] += lam
+            Gam[nl, nb] += lam * expect
+            Gam[nb, nl] += lam * expect
+            Gam[nb, nb] += lam * expect**2
         # Gaussian elimination of the levels: leaves the Gram matrix of [data, derivative columns] projected
         # off their span, and (by back substitution) the levels of the edges
         for k in range(nb):
-            Gam[:, k, k + 1 :] /= Gam[:, k, k : k + 1]
-            Gam[:, k + 1 :, k + 1 :] -= Gam[:, k + 1 :, k : k + 1] * Gam[:, k : k + 1, k + 1 :]
-        a_l = np.empty((P, ne))
+            Gam[k, k + 1 :] /= Gam[k, k]
+            Gam[k + 1 :, k + 1 :] -= Gam[k + 1 :, k : k + 1] * Gam[k : k + 1, k + 1 :]
+        a_t = np.empty((ne, P))
         for k in range(nb - 1, nl - 1, -1):
-            a_l[:, k - nl] = Gam[:, k, nb] - (Gam[:, k, k + 1 : nb] * a_l[:, k + 1 - nl :]).sum(1)
-        a_l *= on
+            a_t[k - nl] = Gam[k, nb] - (Gam[k, k + 1 : nb] * a_t[k + 1 - nl :]).sum(0)
+        a_l = a_t.T * on
         amp = a_l[:, 0]
-        ss = np.maximum(Gam[:, nb, nb], 0.0) * usable
+        ss = np.maximum(Gam[nb, nb], 0.0) * usable
         rms = np.sqrt(ss / np.maximum(n_valid - n_par, 1.0))
         noise2 = max(float(ss.sum()) / max(float(((n_valid - n_par) * usable).sum()) - n_mk, 1.0), 1e-6)
         if it == 1 and usable.any():
@@ -443,8 +468,9 @@ def fit_profiles(
             L[:, plat_k, 2] = a_l[:, plat_k] * M
         L *= (-1.0 / sig_p)[:, None, None]
         Lt = L.transpose(0, 2, 1)
-        A = Lt @ Gam[:, nb + 1 :, nb + 1 :] @ L  # (P, 3, 3)
-        g = (Lt @ Gam[:, nb + 1 :, nb : nb + 1])[:, :, 0]
+        Gd = np.ascontiguousarray(Gam[nb + 1 :, nb:].transpose(2, 0, 1))  # (P, derivatives, data + derivatives)
+        A = Lt @ Gd[:, :, 1:] @ L  # (P, 3, 3)
+        g = (Lt @ Gd[:, :, :1])[:, :, 0]
         u = usable & (A[:, 0, 0] > 1e-12)
         A_ee = np.where(u, A[:, 0, 0], 0.0)
         inv_ee = u / np.where(u, A[:, 0, 0], 1.0)
@@ -471,14 +497,15 @@ def fit_profiles(
                 dth = np.linalg.solve(H, np.concatenate([rs, rm]))
             except np.linalg.LinAlgError:
                 break
-            dsig, dmu = dth[:n_mk], np.clip(dth[n_mk:], -0.2, 0.2)
+            dsig, dmu = dth[:n_mk], np.minimum(np.maximum(dth[n_mk:], -0.2), 0.2)
         else:
             dsig = rs / hss
-        dsig = np.clip(dsig, -0.3 * sigma, 0.3 * sigma) * free_sigma
-        de = np.clip((g[:, 0] - A[:, 0, 1] * dsig[mk] - A[:, 0, 2] * dmu[side]) * inv_ee, -sig_p, sig_p)
+        # (np.minimum and np.maximum: np.clip costs more per call)
+        dsig = np.minimum(np.maximum(dsig, -0.3 * sigma), 0.3 * sigma) * free_sigma
+        de = np.minimum(np.maximum((g[:, 0] - A[:, 0, 1] * dsig[mk] - A[:, 0, 2] * dmu[side]) * inv_ee, -sig_p), sig_p)
         e += de * u
-        sigma = np.clip(sigma + dsig, 0.3, 50.0)
-        mu = np.clip(mu + dmu, 0.3, 3.0)
+        sigma = np.minimum(np.maximum(sigma + dsig, 0.3), 50.0)
+        mu = np.minimum(np.maximum(mu + dmu, 0.3), 3.0)
         # converged: the step (taken with the neighbours and profiles as they now are) is small, after the
         # screening (and, with clipped profiles, once their step height is held)
         if it >= (3 if tight.any() else 1) and np.abs(de * u).max() < TOL_PX and np.all(np.abs(dsig) < TOL_PX * sigma):
@@ -492,35 +519,47 @@ def fit_profiles(
     return ProfileFit(e, sigma, mu, amp, rms, np.where(usable, A_ee, 0.0), usable, clipped, math.sqrt(noise2))
 
 
-def _intersections(lines: list[np.ndarray]) -> np.ndarray | None:
-    """Corner k at the intersection of side k - 1 and side k (lines as (a, b, c), a x + b y = c)."""
-    out = np.empty((4, 2))
-    for k in range(4):
-        (a1, b1, c1), (a2, b2, c2) = lines[(k - 1) % 4], lines[k]
-        det = a1 * b2 - a2 * b1
-        if abs(det) < 1e-9:
-            return None
-        out[k] = ((c1 * b2 - c2 * b1) / det, (a1 * c2 - a2 * c1) / det)
-    return out
+def _intersections(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Corner k of each quad at the intersection of its side k - 1 and side k: lines (n, 4, 3) as (a, b, c),
+    a x + b y = c -> (corners (n, 4, 2), ok (n,): no two adjacent sides parallel). (On Python floats: numpy
+    costs more per call than these few products.)"""
+    out = np.zeros((lines.shape[0], 4, 2))
+    ok = np.ones(lines.shape[0], bool)
+    for m, quad in enumerate(lines.tolist()):
+        corners = []
+        for k in range(4):
+            (a1, b1, c1), (a2, b2, c2) = quad[k - 1], quad[k]
+            det = a1 * b2 - a2 * b1
+            if abs(det) < 1e-9:
+                ok[m] = False
+                break
+            corners.append(((c1 * b2 - c2 * b1) / det, (a1 * c2 - a2 * c1) / det))
+        else:
+            out[m] = corners
+    return out, ok
 
 
-def _corner_sigma(lines: list[np.ndarray], stats: list[tuple[np.ndarray, float, float]],
+def _corner_sigma(lines: np.ndarray, stats: list[tuple[np.ndarray, float, float]],
                   corners: np.ndarray) -> float:
-    """RMS 1-sigma corner-coordinate uncertainty propagated from the four lines' offset and angle errors."""
+    """RMS 1-sigma corner-coordinate uncertainty propagated from the four lines' (4, 3) offset and angle errors
+    (stats: per line, its points' mean (2,) and its offset and angle variances) to the corners (4, 2) (on
+    Python floats: numpy costs more per call than these few products)."""
+    ln = lines.tolist()
+    st = [(float(mean[0]), float(mean[1]), float(var_d), float(var_a)) for mean, var_d, var_a in stats]
     total = 0.0
-    for k in range(4):
+    for k, (cx, cy) in enumerate(corners.tolist()):
         a, b = (k - 1) % 4, k
-        N = np.array([lines[a][:2], lines[b][:2]])
-        det = N[0, 0] * N[1, 1] - N[0, 1] * N[1, 0]
+        (n00, n01, _), (n10, n11, _) = ln[a], ln[b]
+        det = n00 * n11 - n01 * n10
         if abs(det) < 1e-9:
             return float("inf")
         v = []
         for j in (a, b):
-            mean, var_d, var_a = stats[j]
-            along = (corners[k] - mean) @ np.array([-lines[j][1], lines[j][0]])
+            mx, my, var_d, var_a = st[j]
+            along = (cx - mx) * -ln[j][1] + (cy - my) * ln[j][0]
             v.append(var_d + along**2 * var_a)
         # corner shift = N^-1 (line shifts): its covariance trace, with N^-1 = adj(N) / det
-        total += 0.5 * ((N[1, 1] ** 2 + N[1, 0] ** 2) * v[0] + (N[0, 1] ** 2 + N[0, 0] ** 2) * v[1]) / det**2
+        total += 0.5 * ((n11**2 + n10**2) * v[0] + (n01**2 + n00**2) * v[1]) / det**2
     return math.sqrt(total / 4)
 
 
@@ -670,7 +709,7 @@ def refine_markers_model(
     """
     layout = layout or MarkerLayout()
     quads = [np.asarray(c, dtype=np.float64).reshape(4, 2) - origin for c in corners_px]
-    sides = [float(np.sqrt(((np.roll(q, -1, 0) - q) ** 2).sum(1)).mean()) for q in quads]
+    sides = [mean_side_px(q) for q in quads]
     # profiles of ``group`` sub-profiles about 1 px apart, averaged: at least 8 of them on each side
     h_img, w_img = gray.shape
     sat_img = (gray >= SATURATED).astype(np.float32) if gray.max() >= SATURATED else None
@@ -691,9 +730,11 @@ def refine_markers_model(
             my = (sy + off * ny).reshape(P * group, -1)
             shape = (P, group, offsets.shape[1])
             prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            prof = prof.reshape(shape).mean(1)
+            prof = prof.reshape(shape).sum(1) / group  # the mean over the sub-profiles
             ok = np.ones(offsets.shape, bool)
-            if mx.min() < 0 or my.min() < 0 or mx.max() > w_img - 1 or my.max() > h_img - 1:
+            # the offsets ascend along each profile: its ends are its samples' extremes
+            ex, ey = mx[:, [0, -1]], my[:, [0, -1]]
+            if ex.min() < 0 or ey.min() < 0 or ex.max() > w_img - 1 or ey.max() > h_img - 1:
                 ok = ((mx >= 0) & (mx <= w_img - 1) & (my >= 0) & (my <= h_img - 1)).reshape(shape).all(1)
             sat = np.zeros(offsets.shape, bool)
             if sat_img is not None:
@@ -760,11 +801,13 @@ def refine_markers_model(
         than ``tol``)."""
         lines = _lines_of_sides(centres + edge[:, None] * normals, side_of, ok, 4 * len(pr))
         moved = False
-        for m in range(len(pr)):
-            quad = None if lines is None else _intersections(list(lines[4 * m : 4 * m + 4]))
-            if quad is not None and np.all(np.isfinite(quad)) and np.abs(quad - pr[m].corners).max() < 3 * search_px:
-                moved |= bool(np.abs(quad - located[m]).max() > tol)
-                located[m] = quad
+        if lines is not None:
+            quads_now, found = _intersections(lines.reshape(-1, 4, 3))
+            for m in np.flatnonzero(found):
+                quad = quads_now[m]
+                if np.all(np.isfinite(quad)) and np.abs(quad - pr[m].corners).max() < 3 * search_px:
+                    moved |= bool(np.abs(quad - located[m]).max() > tol)
+                    located[m] = quad
         if not moved and placed_now:
             return None
         placed_now[:] = [neighbours(located)]
@@ -834,22 +877,20 @@ def refine_markers_model(
     var_d = np.where(weak_sd, np.maximum(var_d, 0.25), var_d)  # no better than the detector's line
     var_a = np.where(weak_sd, np.maximum(var_a, 0.25 / lengths**2), var_a)
     out: list[EdgeRefinement | None] = [None] * len(quads)
-    ideals = []
-    for m in range(len(pr)):
-        ideal = _intersections(list(lines[4 * m : 4 * m + 4]))
-        ideals.append(ideal if ideal is not None and np.all(np.isfinite(ideal)) else None)
-    good = [m for m in range(len(pr)) if ideals[m] is not None]
-    if not good:
+    ideals, found = _intersections(lines.reshape(-1, 4, 3))
+    good = np.flatnonzero(found & np.isfinite(ideals).all((1, 2)))
+    if not good.size:
         return out
-    allideal = np.concatenate([ideals[m] for m in good])
+    allideal = ideals[good].reshape(-1, 2)
     refined = camera.distort_points(allideal) if camera is not None and np.any(camera.dist) else allideal.copy()
+    edge_rms = np.sqrt((rms.reshape(len(pr), 4) ** 2).mean(1))
     for j, m in enumerate(good):
         sl = slice(4 * m, 4 * m + 4)
-        stats = [(mean[4 * m + k], float(var_d[4 * m + k]), float(var_a[4 * m + k])) for k in range(4)]
+        stats = [(mean[4 * m + k], var_d[4 * m + k], var_a[4 * m + k]) for k in range(4)]
         blur = math.sqrt(max(float(fit.sigma[m]) ** 2 - SAMPLING_VAR_PX2, 0.0))
-        out[live[m]] = EdgeRefinement(refined[4 * j : 4 * j + 4], ideals[m], math.sqrt(float((rms[sl] ** 2).mean())),
-                                      blur, _corner_sigma(list(lines[sl]), stats, ideals[m]),
-                                      tuple(int(k) for k in np.flatnonzero(weak_sd[sl])))
+        out[live[m]] = EdgeRefinement(refined[4 * j : 4 * j + 4], ideals[m], float(edge_rms[m]), blur,
+                                      _corner_sigma(lines[sl], stats, ideals[m]),
+                                      tuple(int(k) for k in np.flatnonzero(weak_sd[4 * m : 4 * m + 4])))
     return out
 
 
