@@ -45,8 +45,7 @@ class Tracker:
 
     def __post_init__(self) -> None:
         self.dictionary = load_dictionary(self.model.dictionary)
-        for marker_id in self.model.marker_ids:
-            self.dictionary.check_id(marker_id, self.model.role(marker_id))
+        self.model.check_ids(self.dictionary)
         self._size: tuple[int, int] | None = None
         self.last_timing: dict[str, float] = {}
         self.warnings: list[str] = []
@@ -193,8 +192,7 @@ class ChainTracker:
         first = self.chain.joints[0]
         self.dictionary = load_dictionary(first.dictionary)
         for name, joint in zip(self.chain.names, self.chain.joints, strict=True):
-            for marker_id in joint.marker_ids:
-                self.dictionary.check_id(marker_id, f"{name} {joint.role(marker_id)}")
+            joint.check_ids(self.dictionary, name)
         self._size: tuple[int, int] | None = None
         self.last_timing: dict[str, float] = {}
 

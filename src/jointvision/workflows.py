@@ -146,9 +146,7 @@ def load_model(joint_path: Path | None, **overrides: Any) -> tuple[JointModel, l
 
     base = load_joint(joint_path) if joint_path is not None else JointModel()
     model, notes = base.with_overrides(**overrides)
-    d = load_dictionary(model.dictionary)
-    for marker_id in model.marker_ids:
-        d.check_id(marker_id, model.role(marker_id))
+    model.check_ids(load_dictionary(model.dictionary))
     return model, notes
 
 
@@ -476,8 +474,7 @@ def load_chain_file(path: Path) -> ChainModel:
     chain = load_chain(path)
     d = load_dictionary(chain.joints[0].dictionary)
     for name, joint in zip(chain.names, chain.joints, strict=True):
-        for marker_id in joint.marker_ids:
-            d.check_id(marker_id, f"{name} {joint.role(marker_id)}")
+        joint.check_ids(d, name)
     return chain
 
 

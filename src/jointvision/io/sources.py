@@ -305,6 +305,17 @@ class CameraCapture:
         self._cap.release()
 
 
+def _scene_spec(scene: object) -> object:
+    """A simulated scene given by name (``sim.scenes.SCENES``) or as a ``SceneSpec``: the spec."""
+    from ..sim.scenes import SCENES
+
+    if not isinstance(scene, str):
+        return scene
+    if scene not in SCENES:
+        raise SourceError(f"unknown simulated scene {scene!r}: use one of {', '.join(SCENES)}")
+    return SCENES[scene]
+
+
 class SimSource:
     """The built-in simulated instrument (``SOURCE`` = ``sim``): frames carry the true angle."""
 
@@ -320,12 +331,9 @@ class SimSource:
         ``link_markers``: the ids of further markers on the proximal and the distal link (at
         ``sim.scenes.link_marker_place``); ``tour``: the camera goes around the instrument; ``ids``: the
         proximal and distal markers' ids."""
-        from ..sim.scenes import SCENES, Motion, instrument, sim_camera, with_link_markers
+        from ..sim.scenes import Motion, instrument, sim_camera, with_link_markers
 
-        if isinstance(scene, str):
-            if scene not in SCENES:
-                raise SourceError(f"unknown simulated scene {scene!r}: use one of {', '.join(SCENES)}")
-            scene = SCENES[scene]
+        scene = _scene_spec(scene)
         if axis not in ("y", "z"):
             raise SourceError(f"the simulated instrument bends about y or z, not {axis!r}")
         self.motion = motion if motion is not None else Motion()
@@ -363,12 +371,9 @@ class SimChainSource:
 
     def __init__(self, ids: tuple[int, ...], motion: object | None = None, scene: object = "near", seed: int = 0,
                  occlude: dict[int, tuple[float, float]] | None = None) -> None:
-        from ..sim.scenes import SCENES, Motion, instrument, sim_camera
+        from ..sim.scenes import Motion, instrument, sim_camera
 
-        if isinstance(scene, str):
-            if scene not in SCENES:
-                raise SourceError(f"unknown simulated scene {scene!r}: use one of {', '.join(SCENES)}")
-            scene = SCENES[scene]
+        scene = _scene_spec(scene)
         self.motion = motion if motion is not None else Motion()
         self.scene, self.seed, self.occlude = scene, seed, occlude
         base = instrument("y")

@@ -100,6 +100,16 @@ def _consensus(hyps: list[list[np.ndarray]], scale_mm: float) -> np.ndarray:
     return flat[int(np.argmax(support))]
 
 
+def _pose(sextet: np.ndarray) -> np.ndarray:
+    """The transform (4, 4) of a (rotation vector, translation) sextet, as the bundle's parameters hold it."""
+    return make_transform(rotvecs_to_matrices(np.asarray(sextet)[None, :3])[0], sextet[3:])
+
+
+def _sextet(T: np.ndarray) -> np.ndarray:
+    """The (rotation vector, translation) sextet of a transform (4, 4)."""
+    return np.concatenate([matrices_to_rotvecs(T[None, :3, :3])[0], T[:3, 3]])
+
+
 def _pose_distance(a: np.ndarray, b: np.ndarray, scale_mm: float) -> float:
     return rotation_angle_deg(a[:3, :3].T @ b[:3, :3]) + float(np.linalg.norm(a[:3, 3] - b[:3, 3])) / scale_mm * 10
 
@@ -145,7 +155,8 @@ def _learn_link(
     keep = np.ones(len(used), bool)
     for attempt in range(3):  # fit, drop the frames that do not fit, fit again
         idx = np.flatnonzero(keep)
-        x, res, rms_kept = _bundle([used[k] for k in idx], [starts[k] for k in idx], rel, known, sizes, unknown, K)
+        x, res, rms_kept, obs_ids = _bundle([used[k] for k in idx], [starts[k] for k in idx], rel, known, sizes,
+                                            unknown, K)
         frame_rms = np.full(len(used), np.inf)
         frame_rms[idx] = rms_kept
         med = float(np.median(frame_rms[keep]))
@@ -155,48 +166,35 @@ def _learn_link(
         keep &= ~bad
         frames_x = x[6 * len(unknown):].reshape(-1, 6)
         for n, k in enumerate(idx):
-            starts[k] = make_transform(rotvecs_to_matrices(frames_x[n:n + 1, :3])[0], frames_x[n, 3:])
-        rel = {u: make_transform(rotvecs_to_matrices(x[6 * j:6 * j + 3][None])[0], x[6 * j + 3:6 * j + 6])
-               for j, u in enumerate(unknown)}
+            starts[k] = _pose(frames_x[n])
+        rel = {u: _pose(x[6 * j:6 * j + 6]) for j, u in enumerate(unknown)}
     cov = _covariance(res)
     out = []
     for j, u in enumerate(unknown):
-        T = make_transform(rotvecs_to_matrices(x[6 * j:6 * j + 3][None])[0], x[6 * j + 3:6 * j + 6])
-        rows = res.fun.reshape(-1, 2)[_rows_of(used, keep, u)]
-        n = int(sum(u in c for (_, _, c), k in zip(used, keep, strict=True) if k))
+        T = _pose(x[6 * j:6 * j + 6])
+        mine = obs_ids == u  # its observations, one per kept frame that shows it
+        rows = res.fun.reshape(-1, 4, 2)[mine].reshape(-1, 2)
+        n = int(mine.sum())
         sig = np.sqrt(np.maximum(np.diag(cov)[6 * j:6 * j + 6], 0.0)) if cov is not None else np.full(6, np.nan)
         out.append(LearnedMarker(link, u, T, n, float(np.sqrt(np.mean(np.sum(rows**2, axis=1)))),
                                  float(np.degrees(np.linalg.norm(sig[:3]))), float(np.linalg.norm(sig[3:]))))
     return out, int((~keep).sum())
 
 
-def _rows_of(used: list, keep: np.ndarray, marker_id: int) -> np.ndarray:
-    """Indices of the corner rows (pairs of residuals) of ``marker_id`` in the bundle's residual vector."""
-    rows, k = [], 0
-    for (dets, _, _), use in zip(used, keep, strict=True):
-        if not use:
-            continue
-        for i in sorted(dets):
-            if i == marker_id:
-                rows += list(range(k, k + 4))
-            k += 4
-    return np.array(rows, dtype=int)
-
-
 def _bundle(
     used: list, starts: list[np.ndarray], rel: dict[int, np.ndarray], known: dict[int, np.ndarray],
     sizes: dict[int, float], unknown: list[int], K: np.ndarray,
-) -> tuple[np.ndarray, OptimizeResult, np.ndarray]:
+) -> tuple[np.ndarray, OptimizeResult, np.ndarray, np.ndarray]:
     """The frames fitted together: x = [each unknown marker's link_T_marker, each frame's cam_T_link] as
-    (rotation vector, translation) sextets; returns x, the solver's result and every frame's RMS error (px)."""
+    (rotation vector, translation) sextets; returns x, the solver's result, every frame's RMS error (px) and the
+    marker id of each observation (a marker in a frame; 8 residuals each, in order)."""
     nu, nf = len(unknown), len(used)
-    x0 = np.concatenate([np.concatenate([matrices_to_rotvecs(rel[u][None, :3, :3])[0], rel[u][:3, 3]])
-                         for u in unknown] + [np.concatenate([matrices_to_rotvecs(T[None, :3, :3])[0], T[:3, 3]])
-                                              for T in starts])
+    x0 = np.concatenate([_sextet(rel[u]) for u in unknown] + [_sextet(T) for T in starts])
     col = {u: j for j, u in enumerate(unknown)}
-    frame_of, marker_of, points, corners = [], [], [], []  # per observation (a marker in a frame)
+    frame_of, marker_of, points, corners, obs_ids = [], [], [], [], []  # per observation (a marker in a frame)
     for k, (dets, _, _) in enumerate(used):
         for i in sorted(dets):
+            obs_ids.append(i)
             frame_of.append(k)
             marker_of.append(col.get(i, -1))
             obj = marker_object_points(sizes[i])
@@ -205,7 +203,6 @@ def _bundle(
     fk, mk = np.array(frame_of), np.array(marker_of)
     P0, uv = np.array(points), np.array(corners)  # (n, 4, 3) marker or link frame, (n, 4, 2) px
     is_u = mk >= 0
-    obs = list(zip(frame_of, marker_of, strict=True))
 
     def residuals(x: np.ndarray) -> np.ndarray:
         P = P0.copy()
@@ -219,8 +216,8 @@ def _bundle(
         proj = np.stack([K[0, 0] * X[..., 0] / X[..., 2] + K[0, 2], K[1, 1] * X[..., 1] / X[..., 2] + K[1, 2]], -1)
         return (proj - uv).reshape(-1)
 
-    sparsity = lil_matrix((8 * len(obs), 6 * (nu + nf)), dtype=int)
-    for r, (k, j) in enumerate(obs):
+    sparsity = lil_matrix((8 * len(fk), 6 * (nu + nf)), dtype=int)
+    for r, (k, j) in enumerate(zip(frame_of, marker_of, strict=True)):
         sparsity[8 * r:8 * r + 8, 6 * (nu + k):6 * (nu + k) + 6] = 1
         if j >= 0:
             sparsity[8 * r:8 * r + 8, 6 * j:6 * j + 6] = 1
@@ -232,7 +229,7 @@ def _bundle(
         sel = fk == k
         if sel.any():
             frame_rms[k] = float(np.sqrt(np.mean(per_obs[sel] ** 2)))
-    return res.x, res, frame_rms
+    return res.x, res, frame_rms, np.array(obs_ids)
 
 
 def _covariance(res: OptimizeResult) -> np.ndarray | None:

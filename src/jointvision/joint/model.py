@@ -13,7 +13,7 @@ import tomli_w
 from ..errors import ConfigError
 from ..files import Fields, read_toml, write_text_atomic
 from ..geometry import axis_to_text, check_axis, make_transform, matrix_to_rotvec, parse_axis, rotvec_to_matrix
-from ..markers.dictionary import DEFAULT_DICTIONARY
+from ..markers.dictionary import DEFAULT_DICTIONARY, MarkerDictionary
 
 #: largest marker side accepted, mm
 MAX_MARKER_MM = 1000.0
@@ -216,6 +216,12 @@ class JointModel:
             if any(e.marker_id == marker_id for e in getattr(self, f"{link}_markers")):
                 return f"{link} {marker_id}"
         return str(marker_id)
+
+    def check_ids(self, dictionary: MarkerDictionary, joint_name: str = "") -> None:
+        """Raise ConfigError naming the first of the joint's markers whose id ``dictionary`` does not have
+        (``joint_name``: the joint's name in a chain, put before the marker's role)."""
+        for marker_id in self.marker_ids:
+            dictionary.check_id(marker_id, f"{joint_name} {self.role(marker_id)}".strip())
 
     def first_markers_only(self) -> JointModel:
         """This model without the links' further markers (the zero and the hinge are measured on the first
