@@ -72,9 +72,11 @@ class TestFitProfiles:
         assert abs(np.mean(f.edge - truth)) < 0.025
 
     def test_brightness_gradient_does_not_move_the_edge(self):
-        # 100 grey levels per 10 px across the edge (a steep fall-off or the flank of a highlight)
-        sample, truth = synthetic(1.5, slope=100.0)
+        # 60 grey levels per 10 px across the edge (a steep fall-off or the flank of a highlight, just short of
+        # saturating the white margin); measured: mean 0.0005 px, RMS 0.012 px
+        sample, truth = synthetic(1.5, slope=60.0)
         f, _, _ = fit(sample)
+        assert f.usable.all() and not f.clipped.any()
         err = f.edge - truth
         assert abs(err.mean()) < 0.01 and np.sqrt(np.mean(err**2)) < 0.02
 

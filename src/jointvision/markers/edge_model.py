@@ -8,13 +8,14 @@ sub-profiles about a pixel apart along the side averaged into one. Blurred by th
 varying smoothly over the marker, each profile is modelled as
 
     y(s) = c0 + c1 s + a0 Phi((s - e) / sigma) + ap Phi((s - e - mu m) / sigma)
-           + sum_k ak Phi((s - e + k b) / sigma)
+           + r sigma R((s - e - mu m) / sigma) + sum_k ak Phi((s - e + k b) / sigma)
 
-(Phi the normal distribution function): a linear background (a smooth fall-off or a specular highlight
-across the edge), the marker's outer edge at e, the platform edge at its printed distance m from it (mu = 1;
-with a tolerance, mu is fitted per side, for platforms cut off their outline), and the edges between the
-border and the pattern's cell rows at k b (b the border width), all blurred by one Gaussian of sigma px
-estimated per marker. The distances come from the marker's image homography, first from the detector's
+(Phi the normal distribution function, R(z) = z Phi(z) + phi(z) a ramp blurred): a linear background (a
+smooth fall-off or a specular highlight across the edge), the marker's outer edge at e, the platform edge at
+its printed distance m from it (mu = 1; with a tolerance, mu is fitted per side, for platforms cut off their
+outline) with a slope of its own behind it (a highlight on the platform ends at its edge, and whatever lies
+behind is lit in its own way), and the edges between the border and the pattern's cell rows at k b (b the
+border width), all blurred by one Gaussian of sigma px estimated per marker. The distances come from the marker's image homography, first from the detector's
 corners, then from the edges found. A neighbouring edge is modelled only where the blur reaches it; each
 profile is fitted only as far as the model holds (short of an unmodelled edge, and only just past the
 platform edge). The levels c and a are free per profile (pattern, background and links differ along a
@@ -43,8 +44,8 @@ _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 SAMPLING_VAR_PX2 = 0.25
 #: grey level from which a pixel counts as saturated
 SATURATED = 254.0
-#: how far past the platform edge the window runs, in blur sigmas: far enough to see the level behind the
-#: platform, not so far that clutter behind it (a link's end, another platform) comes in
+#: how far past the platform edge the window runs, in blur sigmas: far enough to see the level and slope
+#: behind the platform, not so far that clutter behind it (a link's end, another platform) comes in
 PLATFORM_REACH = 2.5
 #: an unmodelled edge stays this many blur sigmas outside the window
 CLEAR = 2.5
@@ -61,7 +62,7 @@ GROUP_PX = 14.0
 GROUP_MAX = 12
 #: model error of the edge in a clipped profile (px): the background's misfit under a highlight, seen only
 #: at the foot of the edge
-CLIPPED_EDGE_PX = 0.1
+CLIPPED_EDGE_PX = 0.03
 #: relative width of the prior on a clipped profile's step height at the edge (from the other profiles)
 AMP_TOL_CLIPPED = 0.01
 # unit-square corners and outward normals of its sides (side k from corner k to corner k + 1)
@@ -367,7 +368,10 @@ def fit_profiles(
             on = np.ones((P, ne))
             on[:, 1:] = edges[:, cols]
             nl = 2  # the background: constant and slope
-            nb = nl + ne
+            # behind the platform edge the light has a slope of its own (a highlight on the platform ends
+            # at its edge; the link behind is lit differently): a ramp from the platform edge
+            nr = int(bool(plat_k))
+            nb = nl + ne + nr
             dg = np.arange(nb)
             if F.shape[1] != nb + 1 + (1 + free_sigma) * ne:
                 F = np.empty((P, nb + 1 + (1 + free_sigma) * ne, offsets.size))
@@ -375,7 +379,7 @@ def fit_profiles(
             F[:, 1] = offsets / (offsets[-1] - offsets[0])
             F[:, nb] = Y
             n_valid = V.sum(1)
-            n_par = 1.0 + nl + on.sum(1)  # background, levels and edge position
+            n_par = 1.0 + nl + on.sum(1) + (on[:, plat_k] if nr else 0.0)  # background, levels, edge position
             dist = np.zeros((ne, P))
             for k, j in enumerate(cols, start=1):
                 if j:
@@ -385,7 +389,9 @@ def fit_profiles(
         if W is None:
             W = (V * usable[:, None])[:, None, :]
             ridge = np.zeros((P, nb))
-            ridge[:, nl:] = 1.0 - on  # a level a profile does not model is held at 0
+            ridge[:, nl : nl + ne] = 1.0 - on  # a level a profile does not model is held at 0
+            if nr:
+                ridge[:, nl + ne] = 1.0 - on[:, plat_k]
             ridge += 1e-9 + (~usable)[:, None]
         if plat_k:
             dist[plat_k] = M * mu[side]
@@ -393,7 +399,10 @@ def fit_profiles(
         inv = (1.0 / sig_p).astype(np.float32)[:, None]
         z = ((S - e[:, None]).astype(np.float32) * inv)[:, None, :] - (dist.T.astype(np.float32) * inv)[:, :, None]
         phi, Phi = _normal(z)  # (P, ne, N)
-        F[:, nl:nb] = Phi * on[:, :, None]
+        F[:, nl : nl + ne] = Phi * on[:, :, None]
+        if nr:  # the blurred ramp sigma (z Phi + phi) from the platform edge, scaled as the slope
+            F[:, nl + ne] = (z[:, plat_k] * Phi[:, plat_k] + phi[:, plat_k]) * (
+                sig_p * on[:, plat_k] / (offsets[-1] - offsets[0]))[:, None]
         F[:, nb + 1 : nb + 1 + ne] = phi
         if free_sigma:
             F[:, nb + 1 + ne :] = z * phi
@@ -411,10 +420,10 @@ def fit_profiles(
         for k in range(nb):
             Gam[k, k + 1 :] /= Gam[k, k]
             Gam[k + 1 :, k + 1 :] -= Gam[k + 1 :, k : k + 1] * Gam[k : k + 1, k + 1 :]
-        a_t = np.empty((ne, P))
+        a_t = np.empty((ne + nr, P))
         for k in range(nb - 1, nl - 1, -1):
             a_t[k - nl] = Gam[k, nb] - (Gam[k, k + 1 : nb] * a_t[k + 1 - nl :]).sum(0)
-        a_l = a_t.T * on
+        a_l = a_t[:ne].T * on
         amp = a_l[:, 0]
         ss = np.maximum(Gam[nb, nb], 0.0) * usable
         rms = np.sqrt(ss / np.maximum(n_valid - n_par, 1.0))
@@ -466,6 +475,8 @@ def fit_profiles(
             L[:, ne:, 1] = a_l / kappa[:, None]  # d z / d sigma = -z / sigma
         if plat_k:
             L[:, plat_k, 2] = a_l[:, plat_k] * M
+            if nr and free_sigma:  # d ramp / d sigma = its slope times phi (in the span: its d / d edge)
+                L[:, plat_k, 1] = -a_t[ne] * on[:, plat_k] * sig_p / (kappa * (offsets[-1] - offsets[0]))
         L *= (-1.0 / sig_p)[:, None, None]
         Lt = L.transpose(0, 2, 1)
         Gd = np.ascontiguousarray(Gam[nb + 1 :, nb:].transpose(2, 0, 1))  # (P, derivatives, data + derivatives)
