@@ -238,6 +238,35 @@ class TestPinnedModel:
         rms_rot, rms_pin = np.sqrt(np.mean(np.square(e_rot))), np.sqrt(np.mean(np.square(e_pin)))
         assert rms_pin < 0.5 * rms_rot
 
+    def test_fallback_corners_weighted_down(self):
+        """A marker whose corners carry no uncertainty of their own (the edge model did not fit it) beside one
+        whose do: its corners count as fallback_sigma_px in the fit and in sigma_deg, not as the other's."""
+        from dataclasses import replace
+
+        from jointvision.markers.detect import QUALITY_FALLBACK
+
+        def fallback(d, corners):
+            return replace(d, corners_px=corners, corners_ideal_px=corners, quality=QUALITY_FALLBACK)
+
+        same = EstimatorSettings(fallback_sigma_px=1e-9)  # weighted as the refined corners
+        rng = np.random.default_rng(5)
+        e_same, e_w = [], []
+        for _ in range(30):
+            prox, dist = synthetic_pair(22.0, noise_px=0.02, rng=rng)
+            bad = dist.corners_ideal_px + rng.normal(0, 0.3, (4, 2))
+            pair = [replace(prox, corner_sigma_px=0.02), fallback(dist, bad)]
+            e_same.append(JointEstimator(self.PINNED, K_REF, same).estimate(pair).angle_deg - 22.0)
+            e_w.append(JointEstimator(self.PINNED, K_REF).estimate(pair).angle_deg - 22.0)
+        assert np.sqrt(np.mean(np.square(e_w))) < 0.9 * np.sqrt(np.mean(np.square(e_same)))
+        # corners off consistently (those of the distal marker at 22.5 deg): no residual shows it, sigma_deg
+        # counts the fallback's noise all the same
+        off = synthetic_pair(22.5)[1]
+        pair = [replace(synthetic_pair(22.0)[0], corner_sigma_px=0.02), fallback(off, off.corners_ideal_px)]
+        plain = JointEstimator(JointModel(), K_REF, same).estimate(pair)
+        est = JointEstimator(JointModel(), K_REF).estimate(pair)
+        assert est.angle_deg == pytest.approx(22.5, abs=0.05)
+        assert est.sigma_deg > 3.0 * plain.sigma_deg and est.sigma_deg > 0.25
+
     def test_held_proximal(self):
         est = JointEstimator(self.PINNED, K_REF)
         est.estimate(synthetic_pair(0.0), t_s=0.0)

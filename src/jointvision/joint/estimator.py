@@ -75,6 +75,11 @@ class EstimatorSettings:
     ``blur_bias_px``: a systematic corner error that grows with the square of the markers' blur (the edge
     model's residual pull of the neighbouring edges), ``blur_bias_px * blur_px**2`` px, added in quadrature;
     fitted to the 1920x1080 scene at blur 3-6 px, where it dominates (at 640x480 it adds a few per cent).
+    ``fallback_sigma_px``: the corner noise assumed for a marker whose corners carry no uncertainty of their own
+    (the edge model did not fit it: ``QUALITY_FALLBACK`` or ``QUALITY_UNREFINED``) beside markers whose corners
+    do: its corners are weighted down accordingly in the fit and counted so in ``sigma_deg``. On the far scene
+    (the distal marker seen 60 deg oblique) such corners were off by 0.27 px RMS, 6 times the refined ones,
+    whose noise ``edge_scale`` times their own 1-sigma (about 0.05 px) counts.
     ``prior_sigma_deg`` and ``max_rate_deg_s``: the previous frame's angle as a prior.
     ``hold_s``: how long the last pose of a hidden marker is used in its place (0 to switch off)."""
 
@@ -85,6 +90,7 @@ class EstimatorSettings:
     edge_scale: float = 2.4
     edge_dof: float = 12.0
     blur_bias_px: float = 0.003
+    fallback_sigma_px: float = 0.3
     prior_sigma_deg: float = 3.0
     max_rate_deg_s: float = 300.0
     hold_s: float = 1.0
@@ -163,7 +169,8 @@ class JointEstimator:
         return self._prev_angle, s.prior_sigma_deg + s.max_rate_deg_s * dt
 
     def _fit(self, starts: list[tuple[PoseSolution, PoseSolution]], mp: np.ndarray | None,
-             md: np.ndarray, obj_p: np.ndarray | None = None, obj_d: np.ndarray | None = None) -> list[_Candidate]:
+             md: np.ndarray, obj_p: np.ndarray | None = None, obj_d: np.ndarray | None = None,
+             weights: np.ndarray | None = None) -> list[_Candidate]:
         """Fit the hinge model from each (proximal, distal) starting pose pair, all in one batch."""
         Rp = np.array([sp.R for sp, _ in starts])
         Rd = np.array([sd.R for _, sd in starts])
@@ -172,7 +179,7 @@ class JointEstimator:
         td = np.array([sd.tvec for _, sd in starts])
         floor = self.settings.corner_sigma_floor_px**2
         Rp, tp, theta, td, cost, var = self._fitter.fit(Rp, tp, theta0, td, mp, md, drop_floor=floor, obj_p=obj_p,
-                                                        obj_d=obj_d)
+                                                        obj_d=obj_d, weights=weights)
         return [
             _Candidate(float(cost[k]), float(theta[k]), (Rp[k], tp[k], td[k]), math.sqrt(max(float(var[k]), 0.0)))
             for k in range(len(starts))
@@ -201,6 +208,19 @@ class JointEstimator:
         p_alt = 1.0 / (1.0 + math.exp(min(delta / 2.0, 700.0)))
         p_alt = 0.0 if p_alt < 1e-12 else p_alt
         return best, p_alt, math.degrees(alt.theta)
+
+    def _corner_weights(self, dets: list[MarkerDetection]) -> tuple[np.ndarray | None, list[MarkerDetection]]:
+        """Per-point weights of the fit where some markers' corners carry their own uncertainty and others do not
+        (those assumed ``fallback_sigma_px``, weighted relative to the refined ones' noise as ``_corner_var``
+        counts it), and the markers behind the fit's noise scale. (None, dets) where all or none carry it."""
+        known = [d for d in dets if math.isfinite(d.corner_sigma_px)]
+        if not known or len(known) == len(dets):
+            return None, dets
+        s = self.settings
+        ref = s.edge_scale * math.sqrt(float(np.mean([d.corner_sigma_px**2 for d in known])))
+        w_unknown = min(1.0, ref / max(s.fallback_sigma_px, 1e-9))
+        w = np.repeat([1.0 if math.isfinite(d.corner_sigma_px) else w_unknown for d in dets], 4)
+        return w, known
 
     def _corner_var(self, cost: float, dof: int, dets: list[MarkerDetection]) -> float:
         """Corner noise variance (px^2) behind sigma_deg: from the fit's residual and, where the detector
@@ -293,20 +313,27 @@ class JointEstimator:
         s = self.settings
         if not s.constrained:
             return self._estimate_unconstrained(vp, vd)
-        cands = self._fit([(sp, sd) for sp in vp.starts for sd in vd.starts], vp.img, vd.img, vp.obj, vd.obj)
+        weights, scale_dets = self._corner_weights(vp.dets + vd.dets)
+        cands = self._fit([(sp, sd) for sp in vp.starts for sd in vd.starts], vp.img, vd.img, vp.obj, vd.obj,
+                          weights)
         n_points = len(vp.img) + len(vd.img)
         dof = 2 * n_points - self._cols_pair
         best, p_alt, alt_deg = self._decide(cands, dof, t_s)
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
-        sigma2 = self._corner_var(best.cost, dof, vp.dets + vd.dets)
+        sigma2 = self._corner_var(best.cost, dof, scale_dets)
         status = Status.AMBIGUOUS if p_alt > s.ambiguity_threshold else Status.OK
         angle = math.degrees(best.theta) if status == Status.OK else float("nan")
+        cost = best.cost
+        if weights is not None:  # the reprojection error in px, not in the weighted units
+            r, _ = self._fitter.residuals(Rp[None], tp[None], np.array([best.theta]), td[None], vp.img, vd.img,
+                                          vp.obj, vd.obj)
+            cost = float(np.sum(r**2))
         return JointEstimate(
             angle_deg=angle,
             status=status,
             sigma_deg=math.degrees(best.sigma_theta * math.sqrt(sigma2)),
-            reproj_px=math.sqrt(best.cost / n_points),
+            reproj_px=math.sqrt(cost / n_points),
             swing_deg=self._swing_deg(vp, vd, Rp, Rd),
             ambiguity=p_alt,
             alt_angle_deg=alt_deg if status == Status.OK else math.degrees(best.theta),

@@ -155,17 +155,25 @@ class HingeFit:
     def fit(
         self, Rp: np.ndarray, tp: np.ndarray, theta: np.ndarray, td: np.ndarray, mp: np.ndarray | None,
         md: np.ndarray, iters: int = 20, drop_floor: float = 0.05**2, obj_p: np.ndarray | None = None,
-        obj_d: np.ndarray | None = None,
+        obj_d: np.ndarray | None = None, weights: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Fit every start of the batch (Rp (B, 3, 3), tp (B, 3), theta (B,), td (B, 3)) to the corners ``mp``
         (None: the proximal pose held) and ``md`` ((N, 2) ideal image, px; the points of ``obj_p``, ``obj_d``).
 
         Returns (Rp, tp, theta, td, cost (B,), var_theta_unit (B,)); var_theta_unit is (J^T J)^-1 at theta.
-        ``drop_floor``: squared corner noise (px^2) below which cost differences are not worth pursuing."""
+        ``drop_floor``: squared corner noise (px^2) below which cost differences are not worth pursuing.
+        ``weights``: one per point (proximal points first, as the residuals), each point's residual multiplied
+        by it (the cost and var_theta_unit are then in the units of a point of weight 1)."""
         free_prox = mp is not None
         n, th_col = self._columns(free_prox)
         state = [Rp.copy(), tp.copy(), theta.astype(float).copy(), td.copy()]
-        r, J = self.residuals(*state, mp, md, obj_p, obj_d)
+        w = None if weights is None else np.repeat(np.asarray(weights, dtype=np.float64), 2)
+
+        def residuals(*x):
+            r, J = self.residuals(*x, mp, md, obj_p, obj_d)
+            return (r, J) if w is None else (r * w, J * w[:, None])
+
+        r, J = residuals(*state)
         cost = np.einsum("bi,bi->b", r, r)
         lam = np.full(cost.shape, 1e-6)
         active = np.ones(cost.shape, bool)
@@ -190,7 +198,7 @@ class HingeFit:
                 break
             dx[~active] = 0.0
             new = self._step(state, dx, free_prox)
-            rn, Jn = self.residuals(*new, mp, md, obj_p, obj_d)
+            rn, Jn = residuals(*new)
             cn = np.einsum("bi,bi->b", rn, rn)
             better = (cn <= cost) & active
             # converged: the cost no longer falls, or the step no longer moves theta (1e-6 deg)
