@@ -71,10 +71,12 @@ class EstimatorSettings:
     reprojection residual's estimate (it misses the part of the corner errors the poses absorb; they come
     from whole edge lines) and the edge fits' (they miss errors shared by a marker's edges, such as its blur
     estimate's), each scaled up, pooled as if the edge fits' were worth ``edge_dof`` residual degrees of
-    freedom. The scales were fitted to the simulator's errors over blur 0.6-2.5 px and uneven light.
+    freedom.
     ``blur_bias_px``: a systematic corner error that grows with the square of the markers' blur (the edge
-    model's residual pull of the neighbouring edges), ``blur_bias_px * blur_px**2`` px, added in quadrature;
-    fitted to the 1920x1080 scene at blur 3-6 px, where it dominates (at 640x480 it adds a few per cent).
+    model's residual pull of the neighbouring edges), ``blur_bias_px * blur_px**2`` px, added in quadrature.
+    The scales and the blur term were fitted together to the simulator's errors (``benchmarks/
+    lighting_defocus.py``: 640x480 at blur 0.6-2.5 px, 1920x1080 at 1-6 px, even and uneven light, two
+    seeds): RMS error over the median sigma_deg then lies within 0.72-1.32 in every condition.
     ``fallback_sigma_px``: the corner noise assumed for a marker whose corners carry no uncertainty of their own
     (the edge model did not fit it: ``QUALITY_FALLBACK`` or ``QUALITY_UNREFINED``) beside markers whose corners
     do: its corners are weighted down accordingly in the fit and counted so in ``sigma_deg``. On the far scene
@@ -86,10 +88,10 @@ class EstimatorSettings:
     ambiguity_threshold: float = 0.01
     ambiguity_tolerance_deg: float = 1.0
     corner_sigma_floor_px: float = 0.05
-    residual_scale: float = 1.6
-    edge_scale: float = 2.4
-    edge_dof: float = 12.0
-    blur_bias_px: float = 0.003
+    residual_scale: float = 1.4
+    edge_scale: float = 1.2
+    edge_dof: float = 6.0
+    blur_bias_px: float = 0.0015
     fallback_sigma_px: float = 0.3
     prior_sigma_deg: float = 3.0
     max_rate_deg_s: float = 300.0
