@@ -76,7 +76,9 @@ class EstimatorSettings:
     model's residual pull of the neighbouring edges), ``blur_bias_px * blur_px**2`` px, added in quadrature.
     The scales and the blur term were fitted together to the simulator's errors (``benchmarks/
     lighting_defocus.py``: 640x480 at blur 0.6-2.5 px, 1920x1080 at 1-6 px, even and uneven light, two
-    seeds): RMS error over the median sigma_deg then lies within 0.72-1.32 in every condition.
+    seeds pooled): RMS error over the median sigma_deg then lies within 0.74-1.34 in every condition but one (a
+    frame with a weak side, 0.38 deg off at a sigma_deg of 0.5, makes 1920x1080 under fall-off and highlight
+    3.5).
     ``fallback_sigma_px``: the corner noise assumed for a marker whose corners carry no uncertainty of their own
     (the edge model did not fit it: ``QUALITY_FALLBACK`` or ``QUALITY_UNREFINED``) beside markers whose corners
     do: its corners are weighted down accordingly in the fit and counted so in ``sigma_deg``. On the far scene
@@ -88,10 +90,10 @@ class EstimatorSettings:
     ambiguity_threshold: float = 0.01
     ambiguity_tolerance_deg: float = 1.0
     corner_sigma_floor_px: float = 0.05
-    residual_scale: float = 1.4
+    residual_scale: float = 1.8
     edge_scale: float = 1.2
     edge_dof: float = 6.0
-    blur_bias_px: float = 0.0015
+    blur_bias_px: float = 0.001
     fallback_sigma_px: float = 0.3
     prior_sigma_deg: float = 3.0
     max_rate_deg_s: float = 300.0

@@ -13,15 +13,15 @@ varying smoothly over the marker, each profile is modelled as
 (Phi the normal distribution function, R(z) = z Phi(z) + phi(z) a ramp blurred): a linear background (a smooth
 fall-off or a specular highlight across the edge), the marker's outer edge at e, the platform edge at its
 printed distance m from it (mu = 1; with a tolerance, mu is fitted per side, for platforms cut off their
-outline) with a slope of its own behind it (a highlight on the platform ends at its edge, and whatever lies
-behind is lit in its own way), and the edges between the border and the pattern's cell rows at k b (b the
-border width), all blurred by one Gaussian of sigma px estimated per marker. The distances come from the
-marker's image homography, first from the detector's corners, then from the edges found. A neighbouring edge
-is modelled only where the blur reaches it; each profile is fitted only as far as the model holds (short of an
-unmodelled edge, and only just past the platform edge). The levels c and a are free per profile (pattern,
-background and links differ along a side); e per profile, sigma per marker (and mu per side) are found by
-Gauss-Newton with the levels projected out (variable projection) and the profiles' edge positions eliminated
-by their Schur complement.
+outline) with, for blurred markers and those a highlight clips, a slope of its own behind it (a highlight on
+the platform ends at its edge, and whatever lies behind is lit in its own way), and the edges between the
+border and the pattern's cell rows at k b (b the border width), all blurred by one Gaussian of sigma px
+estimated per marker. The distances come from the marker's image homography, first from the detector's
+corners, then from the edges found. A neighbouring edge is modelled only where the blur reaches it; each
+profile is fitted only as far as the model holds (short of an unmodelled edge, and only just past the platform
+edge). The levels c and a are free per profile (pattern, background and links differ along a side); e per
+profile, sigma per marker (and mu per side) are found by Gauss-Newton with the levels projected out (variable
+projection) and the profiles' edge positions eliminated by their Schur complement.
 
 Saturated pixels are left out. Where they clip a profile near its edge, the step height at the edge is
 taken from the unclipped profiles (a plane over the marker: a highlight adds light to black and white
@@ -52,6 +52,10 @@ PLATFORM_REACH = 2.5
 CLEAR = 2.5
 #: Gauss-Newton iterations at most, and the edge step (px) below which the fit has converged
 ITERS = 7
+#: the light's own slope behind the platform edge is fitted for markers blurred at least this much (px, the
+#: first estimate of the blur with the sampling's) or clipped by a highlight: it takes out the pull of the light
+#: behind the platform under defocus and highlights, but it costs precision on sharp and on small markers
+RAMP_SIGMA_PX = 1.3
 TOL_PX = 1e-2
 #: the neighbours are placed anew when a corner of the quad through the edges moved more than this (px)
 RELOCATE_PX = 0.1
@@ -325,6 +329,7 @@ def fit_profiles(
     inner = None if inner_px is None else np.asarray(inner_px, dtype=np.float64).reshape(P, -1)
     M = None if platform_px is None else np.asarray(platform_px, dtype=np.float64)
     sigma = np.maximum(np.broadcast_to(np.asarray(sigma0, dtype=np.float64), (n_mk,)), 0.4)
+    ramp_mk = None  # the markers whose slope behind the platform edge is fitted (decided on the first samples)
     kappa = np.ones(P) if scale is None else np.asarray(scale, dtype=np.float64)
     mu = np.ones(n_sides)
     fit_mu = M is not None and margin_tolerance > 0
@@ -371,7 +376,9 @@ def fit_profiles(
             nl = 2  # the background: constant and slope
             # behind the platform edge the light has a slope of its own (a highlight on the platform ends
             # at its edge; the link behind is lit differently): a ramp from the platform edge
-            nr = int(bool(plat_k))
+            if ramp_mk is None:  # blurred markers, and those a highlight clips
+                ramp_mk = (sigma >= RAMP_SIGMA_PX) | (np.bincount(mk, clipped, n_mk) > 0)
+            nr = int(bool(plat_k) and bool(ramp_mk.any()))
             nb = nl + ne + nr
             dg = np.arange(nb)
             if F.shape[1] != nb + 1 + (1 + free_sigma) * ne:
@@ -380,7 +387,8 @@ def fit_profiles(
             F[:, 1] = offsets / (offsets[-1] - offsets[0])
             F[:, nb] = Y
             n_valid = V.sum(1)
-            n_par = 1.0 + nl + on.sum(1) + (on[:, plat_k] if nr else 0.0)  # background, levels, edge position
+            ramp_on = on[:, plat_k] * ramp_mk[mk] if nr else np.zeros(P)
+            n_par = 1.0 + nl + on.sum(1) + ramp_on  # background, levels and edge position
             dist = np.zeros((ne, P))
             for k, j in enumerate(cols, start=1):
                 if j:
@@ -392,7 +400,7 @@ def fit_profiles(
             ridge = np.zeros((P, nb))
             ridge[:, nl : nl + ne] = 1.0 - on  # a level a profile does not model is held at 0
             if nr:
-                ridge[:, nl + ne] = 1.0 - on[:, plat_k]
+                ridge[:, nl + ne] = 1.0 - ramp_on
             ridge += 1e-9 + (~usable)[:, None]
         if plat_k:
             dist[plat_k] = M * mu[side]
@@ -403,7 +411,7 @@ def fit_profiles(
         F[:, nl : nl + ne] = Phi * on[:, :, None]
         if nr:  # the blurred ramp sigma (z Phi + phi) from the platform edge, scaled as the slope
             F[:, nl + ne] = (z[:, plat_k] * Phi[:, plat_k] + phi[:, plat_k]) * (
-                sig_p * on[:, plat_k] / (offsets[-1] - offsets[0]))[:, None]
+                sig_p * ramp_on / (offsets[-1] - offsets[0]))[:, None]
         F[:, nb + 1 : nb + 1 + ne] = phi
         if free_sigma:
             F[:, nb + 1 + ne :] = z * phi
@@ -477,7 +485,7 @@ def fit_profiles(
         if plat_k:
             L[:, plat_k, 2] = a_l[:, plat_k] * M
             if nr and free_sigma:  # d ramp / d sigma = its slope times phi (in the span: its d / d edge)
-                L[:, plat_k, 1] = -a_t[ne] * on[:, plat_k] * sig_p / (kappa * (offsets[-1] - offsets[0]))
+                L[:, plat_k, 1] = -a_t[ne] * ramp_on * sig_p / (kappa * (offsets[-1] - offsets[0]))
         L *= (-1.0 / sig_p)[:, None, None]
         Lt = L.transpose(0, 2, 1)
         Gd = np.ascontiguousarray(Gam[nb + 1 :, nb:].transpose(2, 0, 1))  # (P, derivatives, data + derivatives)
