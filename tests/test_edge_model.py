@@ -14,11 +14,12 @@ P = 32
 BORDER, MARGIN = 9.0, 6.0  # px: the cell rows inside the edge, the platform edge outside it
 
 
-def synthetic(sigma, margin_true=MARGIN, slope=3.0, highlight=0.0, lit=None, noise=1.0, seed=0):
+def synthetic(sigma, margin_true=MARGIN, slope=3.0, highlight=0.0, lit=None, noise=1.0, seed=0, behind=0.0):
     """Sampler of P profiles across a blurred marker edge at a random offset per profile (the truth), with
     a linear background, the border's inner edge (a white or black cell row) at -BORDER and the platform
     edge (to a grey background) at +margin_true, Gaussian blur ``sigma``, noise and saturation at 255.
-    ``highlight`` grey levels are added (smoothly) to the profiles ``lit``."""
+    ``highlight`` grey levels are added (smoothly) to the profiles ``lit``; behind the platform edge the slope
+    changes by ``behind`` grey levels per 10 px (blurred as the rest)."""
     rng = np.random.default_rng(seed)
     truth = rng.uniform(-1.0, 1.0, P)
     bg = rng.choice([75.0, 90.0, 120.0], P)
@@ -34,6 +35,9 @@ def synthetic(sigma, margin_true=MARGIN, slope=3.0, highlight=0.0, lit=None, noi
         y = 20.0 + slope * x / 10.0 + highlight * lit[:, None] * np.exp(-0.5 * ((x - 2.0) / 15.0) ** 2)
         y += (inner[:, None] - 20.0) * (1.0 - step(-BORDER)) + 210.0 * step(0.0)
         y += (bg[:, None] - 230.0) * step(margin_true)
+        if behind:
+            z = (x - margin_true) / sigma
+            y += behind / 10.0 * sigma * (z * ndtr(z) + np.exp(-0.5 * z**2) / np.sqrt(2.0 * np.pi))
         y += rng.normal(0.0, noise, S.shape)
         sat = y >= 254.0
         return np.minimum(np.rint(y), 255.0), ~sat, sat
@@ -70,6 +74,21 @@ class TestFitProfiles:
         f, e0, ok = fit(sample)
         assert np.mean(e0[ok] - truth[ok]) < -0.2
         assert abs(np.mean(f.edge - truth)) < 0.025
+
+    # measured: mean |0.0005-0.0009| / |0.006-0.0064| px, RMS 0.012 / 0.034 px; the model without a slope of
+    # its own behind the platform edge was off by 0.037-0.044 / 0.034-0.070 px on the same profiles
+    @pytest.mark.parametrize("sigma, mean_px, rms_px", [(1.5, 0.004, 0.024), (2.5, 0.013, 0.07)])
+    @pytest.mark.parametrize("behind", [-60.0, 60.0])
+    def test_light_behind_the_platform_does_not_move_the_edge(self, sigma, mean_px, rms_px, behind):
+        # a highlight on the platform ends at its edge: behind it the slope changes by 6 grey levels per px
+        errs = []
+        for seed in range(3):
+            sample, truth = synthetic(sigma, behind=behind, seed=seed)
+            f, _, _ = fit(sample)
+            assert f.usable.all()
+            errs.append(f.edge - truth)
+        err = np.concatenate(errs)
+        assert abs(err.mean()) < mean_px and np.sqrt(np.mean(err**2)) < rms_px
 
     def test_brightness_gradient_does_not_move_the_edge(self):
         # 60 grey levels per 10 px across the edge (a steep fall-off or the flank of a highlight, just short of
