@@ -56,6 +56,9 @@ ITERS = 7
 #: first estimate of the blur with the sampling's) or clipped by a highlight: it takes out the pull of the light
 #: behind the platform under defocus and highlights, but it costs precision on sharp and on small markers
 RAMP_SIGMA_PX = 1.3
+#: width of the prior on that slope's change for a marker no highlight clips (grey levels per px, in units of
+#: one sample's noise)
+RAMP_TOL = 1.0
 TOL_PX = 1e-2
 #: the neighbours are placed anew when a corner of the quad through the edges moved more than this (px)
 RELOCATE_PX = 0.1
@@ -377,7 +380,11 @@ def fit_profiles(
             # behind the platform edge the light has a slope of its own (a highlight on the platform ends
             # at its edge; the link behind is lit differently): a ramp from the platform edge
             if ramp_mk is None:  # blurred markers, and those a highlight clips
-                ramp_mk = (sigma >= RAMP_SIGMA_PX) | (np.bincount(mk, clipped, n_mk) > 0)
+                lit_mk = np.bincount(mk, clipped, n_mk) > 0
+                ramp_mk = (sigma >= RAMP_SIGMA_PX) | lit_mk
+                # a prior on the change of slope for the blurred ones (a highlight's is steep): it keeps the
+                # ramp from fitting clutter where little of the profile lies behind the platform
+                ramp_w = np.where(lit_mk, 0.0, 1.0 / RAMP_TOL**2)
             nr = int(bool(plat_k) and bool(ramp_mk.any()))
             nb = nl + ne + nr
             dg = np.arange(nb)
@@ -400,7 +407,7 @@ def fit_profiles(
             ridge = np.zeros((P, nb))
             ridge[:, nl : nl + ne] = 1.0 - on  # a level a profile does not model is held at 0
             if nr:
-                ridge[:, nl + ne] = 1.0 - ramp_on
+                ridge[:, nl + ne] = 1.0 - ramp_on + ramp_on * ramp_w[mk] * noise2 / (offsets[-1] - offsets[0]) ** 2
             ridge += 1e-9 + (~usable)[:, None]
         if plat_k:
             dist[plat_k] = M * mu[side]
