@@ -14,7 +14,8 @@ varying smoothly over the marker, each profile is modelled as
 fall-off or a specular highlight across the edge), the marker's outer edge at e, the platform edge at its
 printed distance m from it (mu = 1; with a tolerance, mu is fitted per side, for platforms cut off their
 outline) with, for blurred markers and those a highlight clips, a slope of its own behind it (a highlight on
-the platform ends at its edge, and whatever lies behind is lit in its own way), and the edges between the
+the platform ends at its edge, and whatever lies behind is lit in its own way; for a marker no highlight clips,
+held near the platform's slope by a prior), and the edges between the
 border and the pattern's cell rows at k b (b the border width), all blurred by one Gaussian of sigma px
 estimated per marker. The distances come from the marker's image homography, first from the detector's
 corners, then from the edges found. A neighbouring edge is modelled only where the blur reaches it; each
