@@ -82,8 +82,7 @@ class EstimatorSettings:
     ``fallback_sigma_px``: the corner noise assumed for a marker whose corners carry no uncertainty of their own
     (the edge model did not fit it: ``QUALITY_FALLBACK`` or ``QUALITY_UNREFINED``) beside markers whose corners
     do: its corners are weighted down accordingly in the fit and counted so in ``sigma_deg``. On the far scene
-    (the distal marker seen 60 deg oblique) such corners were off by 0.27 px RMS, 6 times the refined ones,
-    whose noise ``edge_scale`` times their own 1-sigma (about 0.05 px) counts.
+    (the distal marker seen 60 deg oblique) such corners were off by 0.27 px RMS, 6 times the refined ones.
     ``prior_sigma_deg`` and ``max_rate_deg_s``: the previous frame's angle as a prior.
     ``hold_s``: how long the last pose of a hidden marker is used in its place (0 to switch off)."""
 

@@ -14,15 +14,15 @@ varying smoothly over the marker, each profile is modelled as
 fall-off or a specular highlight across the edge), the marker's outer edge at e, the platform edge at its
 printed distance m from it (mu = 1; with a tolerance, mu is fitted per side, for platforms cut off their
 outline) with, for blurred markers and those a highlight clips, a slope of its own behind it (a highlight on
-the platform ends at its edge, and whatever lies behind is lit in its own way; for a marker no highlight clips,
-held near the platform's slope by a prior), and the edges between the
-border and the pattern's cell rows at k b (b the border width), all blurred by one Gaussian of sigma px
-estimated per marker. The distances come from the marker's image homography, first from the detector's
-corners, then from the edges found. A neighbouring edge is modelled only where the blur reaches it; each
-profile is fitted only as far as the model holds (short of an unmodelled edge, and only just past the platform
-edge). The levels c and a are free per profile (pattern, background and links differ along a side); e per
-profile, sigma per marker (and mu per side) are found by Gauss-Newton with the levels projected out (variable
-projection) and the profiles' edge positions eliminated by their Schur complement.
+the platform ends at its edge, and whatever lies behind is lit in its own way; for a marker no highlight
+clips, held near the platform's slope by a prior), and the edges between the border and the pattern's cell
+rows at k b (b the border width), all blurred by one Gaussian of sigma px estimated per marker. The distances
+come from the marker's image homography, first from the detector's corners, then from the edges found. A
+neighbouring edge is modelled only where the blur reaches it; each profile is fitted only as far as the model
+holds (short of an unmodelled edge, and only just past the platform edge). The levels c and a are free per
+profile (pattern, background and links differ along a side); e per profile, sigma per marker (and mu per side)
+are found by Gauss-Newton with the levels projected out (variable projection) and the profiles' edge positions
+eliminated by their Schur complement.
 
 Saturated pixels are left out. Where they clip a profile near its edge, the step height at the edge is
 taken from the unclipped profiles (a plane over the marker: a highlight adds light to black and white
