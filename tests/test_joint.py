@@ -83,13 +83,16 @@ class TestJointEstimator:
         small = est.estimate([replace(d, corner_sigma_px=0.01) for d in dets]).sigma_deg
         large = est.estimate([replace(d, corner_sigma_px=0.1) for d in dets]).sigma_deg
         assert small < plain  # the floor (0.05 px) no longer dominates
-        assert 5.0 < large / small < 10.0
+        assert large / small > 3.0  # the edge fits' uncertainty carries through
         s = est.settings
         dof = 16 - 10  # 16 corner coordinates, 10 parameters of the rotation-only hinge model
         r2 = s.residual_scale**2 * (est.estimate(dets).reproj_px**2 * 8 / dof)
-        c2 = s.edge_scale**2 * 0.1**2
-        pooled = (dof * r2 + s.edge_dof * c2) / (dof + s.edge_dof)
-        assert large / plain == pytest.approx(math.sqrt(pooled) / s.corner_sigma_floor_px, rel=1e-6)
+
+        def pooled(corner_px):
+            return (dof * r2 + s.edge_dof * s.edge_scale**2 * corner_px**2) / (dof + s.edge_dof)
+
+        assert large / plain == pytest.approx(math.sqrt(pooled(0.1)) / s.corner_sigma_floor_px, rel=1e-6)
+        assert large / small == pytest.approx(math.sqrt(pooled(0.1) / pooled(0.01)), rel=1e-6)
 
     def test_blur_bias_in_sigma(self):
         # a blurred marker's corners carry a systematic error of blur_bias_px * blur^2 px, in quadrature
