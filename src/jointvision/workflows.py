@@ -39,6 +39,7 @@ from .io.sources import (
     SimSource,
     check_fps,
     open_source,
+    scene_spec,
     threaded,
 )
 from .joint.chain import ChainModel, load_chain
@@ -108,14 +109,12 @@ def _sim_scene(sim: SimOptions) -> tuple[object, tuple[float, float]]:
     if sim.condition is None:
         return sim.scene, (0.0, 0.0)
     from .sim.hard import CONDITIONS
-    from .sim.scenes import SCENES, with_imaging
+    from .sim.scenes import with_imaging
 
     c = CONDITIONS.get(sim.condition)
     if c is None:
         raise ConfigError(f"--sim-condition must be one of {', '.join(CONDITIONS)}, got {sim.condition!r}")
-    if sim.scene not in SCENES:
-        raise ConfigError(f"unknown simulated scene {sim.scene!r}: use one of {', '.join(SCENES)}")
-    return with_imaging(SCENES[sim.scene], **c.imaging), c.pan_mm_s
+    return with_imaging(scene_spec(sim.scene), **c.imaging), c.pan_mm_s
 
 
 def parse_hidden(specs: Sequence[str]) -> dict[int, tuple[float, float]] | None:

@@ -305,7 +305,7 @@ class CameraCapture:
         self._cap.release()
 
 
-def _scene_spec(scene: object) -> object:
+def scene_spec(scene: object) -> object:
     """A simulated scene given by name (``sim.scenes.SCENES``) or as a ``SceneSpec``: the spec."""
     from ..sim.scenes import SCENES
 
@@ -333,7 +333,7 @@ class SimSource:
         proximal and distal markers' ids."""
         from ..sim.scenes import Motion, instrument, sim_camera, with_link_markers
 
-        scene = _scene_spec(scene)
+        scene = scene_spec(scene)
         if axis not in ("y", "z"):
             raise SourceError(f"the simulated instrument bends about y or z, not {axis!r}")
         self.motion = motion if motion is not None else Motion()
@@ -373,7 +373,7 @@ class SimChainSource:
                  occlude: dict[int, tuple[float, float]] | None = None) -> None:
         from ..sim.scenes import Motion, instrument, sim_camera
 
-        scene = _scene_spec(scene)
+        scene = scene_spec(scene)
         self.motion = motion if motion is not None else Motion()
         self.scene, self.seed, self.occlude = scene, seed, occlude
         base = instrument("y")

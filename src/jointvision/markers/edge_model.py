@@ -392,7 +392,8 @@ def fit_profiles(
             if F.shape[1] != nb + 1 + (1 + free_sigma) * ne:
                 F = np.empty((P, nb + 1 + (1 + free_sigma) * ne, offsets.size))
             F[:, 0] = 1.0
-            F[:, 1] = offsets / (offsets[-1] - offsets[0])
+            span = offsets[-1] - offsets[0]  # the slopes' scale
+            F[:, 1] = offsets / span
             F[:, nb] = Y
             n_valid = V.sum(1)
             ramp_on = on[:, plat_k] * ramp_mk[mk] if nr else np.zeros(P)
@@ -408,7 +409,7 @@ def fit_profiles(
             ridge = np.zeros((P, nb))
             ridge[:, nl : nl + ne] = 1.0 - on  # a level a profile does not model is held at 0
             if nr:
-                ridge[:, nl + ne] = 1.0 - ramp_on + ramp_on * ramp_w[mk] * noise2 / (offsets[-1] - offsets[0]) ** 2
+                ridge[:, nl + ne] = 1.0 - ramp_on + ramp_on * ramp_w[mk] * noise2 / span**2
             ridge += 1e-9 + (~usable)[:, None]
         if plat_k:
             dist[plat_k] = M * mu[side]
@@ -418,8 +419,7 @@ def fit_profiles(
         phi, Phi = _normal(z)  # (P, ne, N)
         F[:, nl : nl + ne] = Phi * on[:, :, None]
         if nr:  # the blurred ramp sigma (z Phi + phi) from the platform edge, scaled as the slope
-            F[:, nl + ne] = (z[:, plat_k] * Phi[:, plat_k] + phi[:, plat_k]) * (
-                sig_p * ramp_on / (offsets[-1] - offsets[0]))[:, None]
+            F[:, nl + ne] = (z[:, plat_k] * Phi[:, plat_k] + phi[:, plat_k]) * (sig_p * ramp_on / span)[:, None]
         F[:, nb + 1 : nb + 1 + ne] = phi
         if free_sigma:
             F[:, nb + 1 + ne :] = z * phi
@@ -493,7 +493,7 @@ def fit_profiles(
         if plat_k:
             L[:, plat_k, 2] = a_l[:, plat_k] * M
             if nr and free_sigma:  # d ramp / d sigma = its slope times phi (in the span: its d / d edge)
-                L[:, plat_k, 1] = -a_t[ne] * ramp_on * sig_p / (kappa * (offsets[-1] - offsets[0]))
+                L[:, plat_k, 1] = -a_t[ne] * ramp_on * sig_p / (kappa * span)
         L *= (-1.0 / sig_p)[:, None, None]
         Lt = L.transpose(0, 2, 1)
         Gd = np.ascontiguousarray(Gam[nb + 1 :, nb:].transpose(2, 0, 1))  # (P, derivatives, data + derivatives)
