@@ -60,7 +60,7 @@ RAMP_SIGMA_PX = 1.3
 #: width of the prior on that slope's change for a marker no highlight clips (grey levels per px, in units of
 #: one sample's noise)
 RAMP_TOL = 1.0
-TOL_PX = 1e-2
+TOL_PX = 2e-2
 #: the neighbours are placed anew when a corner of the quad through the edges moved more than this (px)
 RELOCATE_PX = 0.1
 #: sample spacing along the profiles: half the blur sigma, within these bounds (px)
@@ -77,6 +77,7 @@ AMP_TOL_CLIPPED = 0.01
 # unit-square corners and outward normals of its sides (side k from corner k to corner k + 1)
 _SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 _SQUARE_OUT = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+_NEXT = [1, 2, 3, 0]  # the next corner of each (np.roll costs more)
 
 
 @dataclass(frozen=True)
@@ -266,17 +267,17 @@ def _amplitude_plane(pos: np.ndarray, amp: np.ndarray, ok: np.ndarray) -> np.nda
     light over a marker changes smoothly; a highlight adds to black and white alike)."""
     if ok.sum() < 6:
         return np.full(amp.shape, _median(amp[ok]) if ok.any() else 0.0)
-    X = np.column_stack([np.ones(len(pos)), pos - pos[ok].mean(0)])
-    keep = ok.copy()
-    coef = np.zeros(3)
+    X = np.empty((len(pos), 3))
+    X[:, 0], X[:, 1:] = 1.0, pos - pos[ok].mean(0)
+    keep = ok
     for _ in range(2):
-        Xk = X[keep]
-        coef = np.linalg.solve(Xk.T @ Xk + 1e-9 * np.eye(3), Xk.T @ amp[keep])
-        dev = np.abs(amp - X @ coef)
+        Xw = X * keep[:, None]
+        plane = X @ np.linalg.solve(Xw.T @ X + 1e-9 * np.eye(3), Xw.T @ amp)
+        dev = np.abs(amp - plane)
         keep = ok & (dev <= 3.0 * 1.4826 * _median(dev[keep]) + 1e-6)
         if keep.sum() < 6:
             break
-    return X @ coef
+    return plane
 
 
 def fit_profiles(
@@ -365,7 +366,7 @@ def fit_profiles(
             Y, valid, sat = sample(S)
             sampled = sigma.copy()
             stale = True
-            F = np.empty((P, 1, offsets.size))
+            F = np.empty((P, 1, offsets.size), np.float32)
         if stale:  # which samples and neighbouring edges each profile's model takes in
             lo, hi, edges = wins or _windows(sig_p, inner, None if M is None else M * mu[side])
             rel0 = offsets[None, :]
@@ -389,12 +390,14 @@ def fit_profiles(
             nr = int(bool(plat_k) and bool(ramp_mk.any()))
             nb = nl + ne + nr
             dg = np.arange(nb)
-            if F.shape[1] != nb + 1 + (1 + free_sigma) * ne:
-                F = np.empty((P, nb + 1 + (1 + free_sigma) * ne, offsets.size))
+            if F.shape[1] != nb + 4:  # the levels' basis, the data and the model's derivatives by (e, sigma, mu)
+                F = np.empty((P, nb + 4, offsets.size), np.float32)
             F[:, 0] = 1.0
             span = offsets[-1] - offsets[0]  # the slopes' scale
             F[:, 1] = offsets / span
-            F[:, nb] = Y
+            # the data about its mean (the constant absorbs it): its Gram terms then keep their precision in
+            # single precision
+            F[:, nb] = Y - (Y * V).sum(1, keepdims=True) / np.maximum(V.sum(1, keepdims=True), 1.0)
             n_valid = V.sum(1)
             ramp_on = on[:, plat_k] * ramp_mk[mk] if nr else np.zeros(P)
             n_par = 1.0 + nl + on.sum(1) + ramp_on  # background, levels and edge position
@@ -405,7 +408,7 @@ def fit_profiles(
             stale = False
             W = None
         if W is None:
-            W = (V * usable[:, None])[:, None, :]
+            W = (V * usable[:, None]).astype(np.float32)[:, None, :]
             ridge = np.zeros((P, nb))
             ridge[:, nl : nl + ne] = 1.0 - on  # a level a profile does not model is held at 0
             if nr:
@@ -420,11 +423,11 @@ def fit_profiles(
         F[:, nl : nl + ne] = Phi * on[:, :, None]
         if nr:  # the blurred ramp sigma (z Phi + phi) from the platform edge, scaled as the slope
             F[:, nl + ne] = (z[:, plat_k] * Phi[:, plat_k] + phi[:, plat_k]) * (sig_p * ramp_on / span)[:, None]
-        F[:, nb + 1 : nb + 1 + ne] = phi
-        if free_sigma:
-            F[:, nb + 1 + ne :] = z * phi
-        # the Gram matrices laid out (nF, nF, P): the elimination below then runs along the profiles
-        Gam = ((F * W) @ F.transpose(0, 2, 1)).transpose(1, 2, 0).copy()
+        # the Gram matrices of [levels' basis | data] laid out (nb + 1, nb + 1, P): the elimination below then
+        # runs along the profiles
+        Wg = W
+        F1 = F[:, : nb + 1]
+        Gam = ((F1 * Wg) @ F1.transpose(0, 2, 1)).transpose(1, 2, 0).astype(np.float64)
         Gam[dg, dg] += ridge.T
         if tight.any():  # the step height's prior: one more observation, sqrt(lam) (a0 - expect) = 0
             lam = tight * noise2
@@ -432,8 +435,8 @@ def fit_profiles(
             Gam[nl, nb] += lam * expect
             Gam[nb, nl] += lam * expect
             Gam[nb, nb] += lam * expect**2
-        # Gaussian elimination of the levels: leaves the Gram matrix of [data, derivative columns] projected
-        # off their span, and (by back substitution) the levels of the edges
+        # Gaussian elimination of the levels: leaves the data's residual, and (by back substitution) the levels
+        # of the edges
         for k in range(nb):
             Gam[k, k + 1 :] /= Gam[k, k]
             Gam[k + 1 :, k + 1 :] -= Gam[k + 1 :, k : k + 1] * Gam[k : k + 1, k + 1 :]
@@ -495,10 +498,21 @@ def fit_profiles(
             if nr and free_sigma:  # d ramp / d sigma = its slope times phi (in the span: its d / d edge)
                 L[:, plat_k, 1] = -a_t[ne] * ramp_on * sig_p / (kappa * span)
         L *= (-1.0 / sig_p)[:, None, None]
-        Lt = L.transpose(0, 2, 1)
-        Gd = np.ascontiguousarray(Gam[nb + 1 :, nb:].transpose(2, 0, 1))  # (P, derivatives, data + derivatives)
-        A = Lt @ Gd[:, :, 1:] @ L  # (P, 3, 3)
-        g = (Lt @ Gd[:, :, :1])[:, :, 0]
+        Lt = L.transpose(0, 2, 1).astype(np.float32)
+        # the derivative columns (P, 3, N), their Gram terms with [levels | data | themselves], and (the
+        # elimination's steps applied to them) their Gram matrix and their products with the data projected
+        # off the levels' span: the Gauss-Newton system
+        D = Lt[:, :, :ne] @ phi
+        if free_sigma:
+            D += Lt[:, :, ne:] @ (z * phi)
+        F[:, nb + 1 :] = D
+        C = ((F[:, nb + 1 :] * Wg) @ F.transpose(0, 2, 1)).astype(np.float64)  # (P, 3, nb + 4)
+        Ct = C[:, :, :nb].transpose(2, 1, 0).copy()  # (nb, 3, P)
+        for k in range(nb - 1):
+            Ct[k + 1 :] -= Gam[k, k + 1 : nb, None, :] * Ct[k]
+        Ct_t = Ct.transpose(2, 1, 0)  # (P, 3, nb)
+        A = C[:, :, nb + 1 :] - (Ct_t / Gam[dg, dg].T[:, None, :]) @ Ct_t.transpose(0, 2, 1)  # (P, 3, 3)
+        g = C[:, :, nb] - (Ct_t * Gam[:nb, nb].T[:, None, :]).sum(2)
         u = usable & (A[:, 0, 0] > 1e-12)
         A_ee = np.where(u, A[:, 0, 0], 0.0)
         inv_ee = u / np.where(u, A[:, 0, 0], 1.0)
@@ -536,11 +550,10 @@ def fit_profiles(
         mu = np.minimum(np.maximum(mu + dmu, 0.3), 3.0)
         # converged: the step (taken with the neighbours and profiles as they now are) is small, after the
         # screening (and, with clipped profiles, once their step height is held)
-        if it >= (3 if tight.any() else 1) and np.abs(de * u).max() < TOL_PX and np.all(np.abs(dsig) < TOL_PX * sigma):
+        if it >= (3 if tight.any() else 1) and np.abs(de * u).max() < TOL_PX and np.all(np.abs(dsig) < 1e-2 * sigma):
             break
         if free_sigma and it >= 2 and np.all(np.abs(dsig) < 1e-3 * sigma) and not fit_mu:
             free_sigma = False
-            F = F[:, : nb + 1 + ne]
     judged = usable & clipped
     if judged.any() and (usable & ~clipped).any():
         usable &= ~judged | (rms <= 3.0 * _median(rms[usable & ~clipped]) + 1.0)
@@ -607,7 +620,9 @@ def _lines_of_sides(points: np.ndarray, side: np.ndarray, ok: np.ndarray, n: int
     sxy = np.bincount(side, w * dx * dy, n)
     theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # the lines' directions
     a, b = -np.sin(theta), np.cos(theta)
-    return np.stack([a, b, a * mx + b * my], axis=1)
+    out = np.empty((n, 3))
+    out[:, 0], out[:, 1], out[:, 2] = a, b, a * mx + b * my
+    return out
 
 
 def _homography(quad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -639,7 +654,7 @@ def _clear_of_corners(quads: np.ndarray, mk: np.ndarray, side: np.ndarray, centr
     crosses (their outer edge, platform edge or first cell rows). quads (n, 4, 2); mk, side (P,): each
     profile's marker and side (0..3)."""
     n_mk = quads.shape[0]
-    nxt = np.roll(quads, -1, axis=1)
+    nxt = quads[:, _NEXT]
     nu = np.stack([nxt[..., 1] - quads[..., 1], quads[..., 0] - nxt[..., 0]], axis=-1)  # (n, 4, 2)
     nu /= np.sqrt((nu**2).sum(-1))[..., None]
     nu *= np.where(((quads - quads.mean(1, keepdims=True)) * nu).sum(-1) < 0, -1.0, 1.0)[..., None]  # outward
@@ -684,7 +699,7 @@ class _Profiles:
 def _place_profiles(quads: list[np.ndarray], search_px: float, group: int) -> list[_Profiles | None]:
     """Profiles across the sides of each marker (quads (4, 2) each), as many on each (at least 3) for all."""
     Q = np.stack(quads)  # (n, 4, 2)
-    side = np.roll(Q, -1, axis=1) - Q
+    side = Q[:, _NEXT] - Q
     length = np.sqrt((side**2).sum(-1))  # (n, 4)
     ok = length.min(1) >= 8
     if not ok.any():
