@@ -56,11 +56,14 @@ ITERS = 7
 #: the light's own slope behind the platform edge is fitted for markers blurred at least this much (px, the
 #: first estimate of the blur with the sampling's) or clipped by a highlight: it takes out the pull of the light
 #: behind the platform under defocus and highlights, but it costs precision on sharp and on small markers
-RAMP_SIGMA_PX = 1.3
+RAMP_SIGMA_PX = 1.0
 #: width of the prior on that slope's change for a marker no highlight clips (grey levels per px, in units of
 #: one sample's noise)
 RAMP_TOL = 1.0
+#: convergence: the largest edge step (px), and that of a clipped profile (Gauss-Newton leaves about a tenth
+#: of it, below its model error CLIPPED_EDGE_PX)
 TOL_PX = 2e-2
+TOL_CLIPPED_PX = 0.1
 #: the neighbours are placed anew when a corner of the quad through the edges moved more than this (px)
 RELOCATE_PX = 0.1
 #: sample spacing along the profiles: half the blur sigma, within these bounds (px)
@@ -319,10 +322,11 @@ def fit_profiles(
     relocate_early : per marker, the blur below which the edges are good enough to relocate from after one
         iteration (else after two)
 
-    Per iteration, one Gram matrix per profile of [levels' basis | data | the edges' derivative terms]
-    gives, by Gaussian elimination of the levels, the residual and the Gauss-Newton system of the edge
-    position, the blur and the platform scale with the levels projected out. Several markers are fitted
-    together (numpy's cost is mostly per call, not per profile).
+    Per iteration and profile, the Gram matrix of [levels' basis | data] gives, by Gaussian elimination of
+    the levels, the residual and the levels; with them, the model's derivatives by the edge position, the
+    blur and the platform scale are three columns, whose Gram terms, taken through the same elimination,
+    are the Gauss-Newton system with the levels projected out (variable projection). Several markers are
+    fitted together (numpy's cost is mostly per call, not per profile).
     """
     side = np.asarray(side, dtype=np.intp)
     e = np.asarray(edge0, dtype=np.float64).copy()
@@ -550,7 +554,8 @@ def fit_profiles(
         mu = np.minimum(np.maximum(mu + dmu, 0.3), 3.0)
         # converged: the step (taken with the neighbours and profiles as they now are) is small, after the
         # screening (and, with clipped profiles, once their step height is held)
-        if it >= (3 if tight.any() else 1) and np.abs(de * u).max() < TOL_PX and np.all(np.abs(dsig) < 1e-2 * sigma):
+        tol = np.where(clipped, TOL_CLIPPED_PX, TOL_PX)
+        if it >= (3 if tight.any() else 1) and np.all(np.abs(de * u) < tol) and np.all(np.abs(dsig) < 1e-2 * sigma):
             break
         if free_sigma and it >= 2 and np.all(np.abs(dsig) < 1e-3 * sigma) and not fit_mu:
             free_sigma = False
