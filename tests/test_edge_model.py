@@ -75,19 +75,21 @@ class TestFitProfiles:
         assert np.mean(e0[ok] - truth[ok]) < -0.2
         assert abs(np.mean(f.edge - truth)) < 0.025
 
-    # measured: mean |0.0077-0.0092| px, RMS 0.013-0.014 px; the model without a slope of its own behind the
-    # platform edge was off by 0.019-0.021 px on the same profiles (RMS 0.022-0.024 px)
+    # measured at blur 1.5 px: mean |0.0077-0.0092| px, RMS 0.013-0.014 px; the model without a slope of its
+    # own behind the platform edge was off by 0.019-0.021 px on the same profiles (RMS 0.022-0.024 px). At
+    # 1.1 px: mean |0.0060-0.0078| px, RMS 0.009-0.011 px; without that slope |0.012-0.014| px
     @pytest.mark.parametrize("behind", [-30.0, 30.0])
-    def test_light_behind_the_platform_does_not_move_the_edge(self, behind):
+    @pytest.mark.parametrize("sigma, mean_px, rms_px", [(1.1, 0.011, 0.016), (1.5, 0.013, 0.02)])
+    def test_light_behind_the_platform_does_not_move_the_edge(self, behind, sigma, mean_px, rms_px):
         # a highlight on the platform ends at its edge: behind it the slope changes by 3 grey levels per px
         errs = []
         for seed in range(3):
-            sample, truth = synthetic(1.5, behind=behind, seed=seed)
+            sample, truth = synthetic(sigma, behind=behind, seed=seed)
             f, _, _ = fit(sample)
             assert f.usable.all()
             errs.append(f.edge - truth)
         err = np.concatenate(errs)
-        assert abs(err.mean()) < 0.013 and np.sqrt(np.mean(err**2)) < 0.02
+        assert abs(err.mean()) < mean_px and np.sqrt(np.mean(err**2)) < rms_px
 
     def test_brightness_gradient_does_not_move_the_edge(self):
         # 60 grey levels per 10 px across the edge (a steep fall-off or the flank of a highlight, just short of
