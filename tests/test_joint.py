@@ -147,6 +147,18 @@ class TestJointEstimator:
         assert seq_wrong == 0
         assert seq_amb <= single_amb
 
+    def test_views_without_time_stamps_are_independent(self):
+        # an estimator reused for single views (no t_s) judges each as a fresh one would: no prior from the last
+        rng = np.random.default_rng(5)
+        reused = JointEstimator(JointModel(), K_REF)
+        differ = 0
+        for _ in range(40):
+            dets = synthetic_pair(rng.uniform(-30, 30), noise_px=0.3, rng=rng, distance_mm=190, oblique_deg=8,
+                                  azimuth_deg=70)
+            fresh, again = JointEstimator(JointModel(), K_REF).estimate(dets), reused.estimate(dets)
+            differ += (fresh.status, fresh.ambiguity) != (again.status, again.ambiguity)
+        assert differ == 0
+
     def test_missing_markers(self):
         dets = synthetic_pair(10.0)
         est = JointEstimator(JointModel(), K_REF)

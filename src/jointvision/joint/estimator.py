@@ -76,14 +76,14 @@ class EstimatorSettings:
     model's residual pull of the neighbouring edges), ``blur_bias_px * blur_px**2`` px, added in quadrature.
     The scales and the blur term were fitted together to the simulator's errors (``benchmarks/
     lighting_defocus.py``: 640x480 at blur 0.6-2.5 px, 1920x1080 at 1-6 px, even and uneven light, two
-    seeds pooled): RMS error over the median sigma_deg then lies within 0.74-1.34 in every condition but one (a
-    frame with a weak side, 0.38 deg off at a sigma_deg of 0.5, makes 1920x1080 under fall-off and highlight
-    3.5).
+    seeds pooled): RMS error over the median sigma_deg then lies within 0.71-1.35 in every condition (two
+    seeds, the edge model as it is now).
     ``fallback_sigma_px``: the corner noise assumed for a marker whose corners carry no uncertainty of their own
     (the edge model did not fit it: ``QUALITY_FALLBACK`` or ``QUALITY_UNREFINED``) beside markers whose corners
     do: its corners are weighted down accordingly in the fit and counted so in ``sigma_deg``. On the far scene
     (the distal marker seen 60 deg oblique) such corners were off by 0.27 px RMS, 6 times the refined ones.
-    ``prior_sigma_deg`` and ``max_rate_deg_s``: the previous frame's angle as a prior.
+    ``prior_sigma_deg`` and ``max_rate_deg_s``: the previous frame's angle as a prior (frames given a time
+    stamp only: frames without one are taken as independent views).
     ``hold_s``: how long the last pose of a hidden marker is used in its place (0 to switch off)."""
 
     ambiguity_threshold: float = 0.01
@@ -124,7 +124,8 @@ class _Candidate:
 
 
 class JointEstimator:
-    """Turns the detections of one frame into a JointEstimate; keeps the previous frame as a prior."""
+    """Turns the detections of one frame into a JointEstimate; in a sequence (frames with time stamps) the
+    previous frame's angle is a prior."""
 
     def __init__(self, model: JointModel, K: np.ndarray, settings: EstimatorSettings | None = None) -> None:
         self.model = model
@@ -163,9 +164,9 @@ class JointEstimator:
         return swing_twist_unit(Rp.T @ Rd @ self.zero_R.T, self._unit_axis)
 
     def _prior(self, t_s: float | None) -> tuple[float, float] | None:
-        if self._prev_angle is None:
+        if self._prev_angle is None or t_s is None or self._prev_t is None:
             return None
-        dt = 0.0 if (t_s is None or self._prev_t is None) else max(0.0, t_s - self._prev_t)
+        dt = max(0.0, t_s - self._prev_t)
         if dt > 2.0:
             return None
         s = self.settings
@@ -284,7 +285,10 @@ class JointEstimator:
 
     # -- main entry ----------------------------------------------------------------------------------
     def estimate(self, detections: list[MarkerDetection], t_s: float | None = None) -> JointEstimate:
-        """The joint angle of one frame from its detections (others than the joint's ids are ignored)."""
+        """The joint angle of one frame from its detections (others than the joint's ids are ignored).
+
+        t_s : the frame's time (s) in a sequence: the previous frame's angle is then a prior, and a hidden
+            proximal marker's last pose can stand in for it; None for an independent view."""
         m = self.model
         dets = {d.marker_id: d for d in detections if d.marker_id in self._marker}
         poses = {
