@@ -101,7 +101,8 @@ async function post(path, body) {
                                   body: JSON.stringify(body || {}) });
     const j = await r.json();
     $("message").textContent = j.message || j.error || "";
-    if (j.state) { jv.state = j.state; showState(j.state); }
+    // the buttons follow the state events only: the reply's state is from before the tracker acted, and it
+    // may arrive after a newer event
   } catch (err) {
     $("message").textContent = "the tracker does not answer: " + err;
   }
