@@ -77,7 +77,7 @@ class EstimatorSettings:
     The scales and the blur term were fitted together to the simulator's errors (``benchmarks/
     lighting_defocus.py``: 640x480 at blur 0.6-2.5 px, 1920x1080 at 1-6 px, even and uneven light, two
     seeds pooled): RMS error over the median sigma_deg then lies within 0.71-1.35 in every condition (two
-    seeds, the edge model as it is now).
+    seeds, measured with the present edge model).
     ``fallback_sigma_px``: the corner noise assumed for a marker whose corners carry no uncertainty of their own
     (the edge model did not fit it: ``QUALITY_FALLBACK`` or ``QUALITY_UNREFINED``) beside markers whose corners
     do: its corners are weighted down accordingly in the fit and counted so in ``sigma_deg``. On the far scene

@@ -429,7 +429,7 @@ def fit_profiles(
             F[:, nl + ne] = (z[:, plat_k] * Phi[:, plat_k] + phi[:, plat_k]) * (sig_p * ramp_on / span)[:, None]
         # the Gram matrices of [levels' basis | data] laid out (nb + 1, nb + 1, P): the elimination below then
         # runs along the profiles
-        Wg = W
+        Wg = W  # this iteration's weights (the screening below sets W anew for the next one)
         F1 = F[:, : nb + 1]
         Gam = ((F1 * Wg) @ F1.transpose(0, 2, 1)).transpose(1, 2, 0).astype(np.float64)
         Gam[dg, dg] += ridge.T
