@@ -145,25 +145,25 @@ def _detect(imaging, refine="model", seed=1, spoil=None):
 
 class TestRenderedMarkers:
     def test_defocus(self):
-        # blur 2.5 px on 55 px markers: measured corner error 0.04 RMS / 0.08 max (the centroid: 0.5 / 0.7)
+        # blur 2.5 px on 55 px markers: measured corner error 0.037 RMS / 0.059 max (the centroid: 0.5 / 0.7)
         dets, err = _detect(Imaging(blur_px=2.5, supersample=4))
-        assert np.sqrt(np.mean(err**2)) < 0.08 and err.max() < 0.16
+        assert np.sqrt(np.mean(err**2)) < 0.07 and err.max() < 0.12
         assert all(d.quality == QUALITY_OK and d.blur_px == pytest.approx(2.5, abs=0.1) for d in dets)
         assert all(0 < d.corner_sigma_px < 0.1 for d in dets)
         _, old = _detect(Imaging(blur_px=2.5, supersample=4), refine="lines")
         assert np.sqrt(np.mean(old**2)) > 4 * np.sqrt(np.mean(err**2))
 
     def test_highlight(self):
-        # +90 grey levels over the markers, the white margin clipped at 255: measured 0.04 RMS / 0.09 max
+        # +90 grey levels over the markers, the white margin clipped at 255: measured 0.017 RMS / 0.032 max
         # (the centroid: 0.15 / 0.39)
         dets, err = _detect(Imaging(highlight_level=90.0, supersample=4))
-        assert np.sqrt(np.mean(err**2)) < 0.08 and err.max() < 0.18
+        assert np.sqrt(np.mean(err**2)) < 0.035 and err.max() < 0.065
         _, old = _detect(Imaging(highlight_level=90.0, supersample=4), refine="lines")
-        assert np.sqrt(np.mean(old**2)) > 2 * np.sqrt(np.mean(err**2))
+        assert np.sqrt(np.mean(old**2)) > 4 * np.sqrt(np.mean(err**2))
 
     def test_even_light(self):
         dets, err = _detect(Imaging(supersample=4))
-        assert np.sqrt(np.mean(err**2)) < 0.03 and err.max() < 0.06  # measured 0.014 / 0.028
+        assert np.sqrt(np.mean(err**2)) < 0.027 and err.max() < 0.05  # measured 0.013 / 0.024
         assert all(d.blur_px == pytest.approx(0.6, abs=0.1) for d in dets)
 
     def test_saturated_side_is_weak(self):

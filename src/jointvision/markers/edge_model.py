@@ -61,7 +61,7 @@ RAMP_SIGMA_PX = 1.0
 #: one sample's noise)
 RAMP_TOL = 1.0
 #: convergence: the largest edge step (px), and that of a clipped profile (Gauss-Newton leaves about a tenth
-#: of it, below its model error CLIPPED_EDGE_PX)
+#: of it, below a clipped profile's own noise)
 TOL_PX = 2e-2
 TOL_CLIPPED_PX = 0.1
 #: the neighbours are placed anew when a corner of the quad through the edges moved more than this (px)
@@ -72,11 +72,8 @@ H_MAX = 2.0
 #: sub-profiles per profile: one per GROUP_PX of the marker's side, at most GROUP_MAX
 GROUP_PX = 14.0
 GROUP_MAX = 12
-#: model error of the edge in a clipped profile (px): the background's misfit under a highlight, seen only
-#: at the foot of the edge
-CLIPPED_EDGE_PX = 0.03
 #: relative width of the prior on a clipped profile's step height at the edge (from the other profiles)
-AMP_TOL_CLIPPED = 0.01
+AMP_TOL_CLIPPED = 0.005
 # unit-square corners and outward normals of its sides (side k from corner k to corner k + 1)
 _SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 _SQUARE_OUT = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
@@ -894,9 +891,9 @@ def refine_markers_model(
     points[bare] = centres[bare]
     pts = points + origin
     und = camera.undistort_points(pts) if camera is not None else pts
-    # line weights: the inverse variance of each edge point, noise and (a clipped profile, seen only at the
-    # foot of its edge) the background's misfit under the highlight; a weak side's points count alike
-    var = fit.noise**2 / np.maximum(fit.info, 1e-12) + np.where(fit.clipped, CLIPPED_EDGE_PX**2, 0.0)
+    # line weights: the inverse variance of each edge point (a clipped profile, seen only at the foot of its
+    # edge, has less information); a weak side's points count alike
+    var = fit.noise**2 / np.maximum(fit.info, 1e-12)
     w = np.where(weak_sd[side_of], 1.0, 1.0 / var)
     lines = _lines_of_sides(und, side_of, ok_all, n_sd, w)
     if lines is None:
