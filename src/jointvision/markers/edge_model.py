@@ -64,6 +64,8 @@ RAMP_TOL = 1.0
 #: of it, below a clipped profile's own noise)
 TOL_PX = 2e-2
 TOL_CLIPPED_PX = 0.1
+#: and the blur's relative step
+TOL_SIGMA = 1e-2
 #: the neighbours are placed anew when a corner of the quad through the edges moved more than this (px)
 RELOCATE_PX = 0.1
 #: sample spacing along the profiles: half the blur sigma, within these bounds (px)
@@ -507,7 +509,7 @@ def fit_profiles(
         if free_sigma:
             D += Lt[:, :, ne:] @ (z * phi)
         F[:, nb + 1 :] = D
-        C = ((F[:, nb + 1 :] * Wg) @ F.transpose(0, 2, 1)).astype(np.float64)  # (P, 3, nb + 4)
+        C = ((D * Wg) @ F.transpose(0, 2, 1)).astype(np.float64)  # (P, 3, nb + 4)
         Ct = C[:, :, :nb].transpose(2, 1, 0).copy()  # (nb, 3, P)
         for k in range(nb - 1):
             Ct[k + 1 :] -= Gam[k, k + 1 : nb, None, :] * Ct[k]
@@ -552,7 +554,8 @@ def fit_profiles(
         # converged: the step (taken with the neighbours and profiles as they now are) is small, after the
         # screening (and, with clipped profiles, once their step height is held)
         tol = np.where(clipped, TOL_CLIPPED_PX, TOL_PX)
-        if it >= (3 if tight.any() else 1) and np.all(np.abs(de * u) < tol) and np.all(np.abs(dsig) < 1e-2 * sigma):
+        settled = np.all(np.abs(de * u) < tol) and np.all(np.abs(dsig) < TOL_SIGMA * sigma)
+        if it >= (3 if tight.any() else 1) and settled:
             break
         if free_sigma and it >= 2 and np.all(np.abs(dsig) < 1e-3 * sigma) and not fit_mu:
             free_sigma = False
