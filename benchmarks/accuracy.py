@@ -109,7 +109,7 @@ def run(scene: str, axis: str, frames: int, seed: int, supersample: int, imaging
     out = {k: _stats(err[k], flagged[k], frames) for k in models}
     out["naive"] = _stats(nerr, 0, frames)
     out["saved"]["ms"] = float(np.median(ms))
-    out["pinned"]["hinge_rms_mm"] = pinned.hinge_rms_mm
+    out["pinned"]["hinge"] = cal.hinge.pin.misfit_text() if cal.hinge is not None and cal.hinge.pin else None
     return out
 
 
@@ -137,14 +137,14 @@ def main() -> None:
                 x = r[name]
                 print(f"{scene:<6}{axis:<5}{name:<10}{x['rms']:9.3f}{x['max']:9.3f}{x['measured']:10.1%}"
                       f"{x['flagged']:8.1%}", flush=True)
-            misfit = r["pinned"]["hinge_rms_mm"]
-            print(f"{'':<11}estimation {r['saved']['ms']:.1f} ms/frame (median), hinge fit misfit "
-                  + (f"{misfit:.3f} mm" if misfit is not None else "- (not measured)"), flush=True)
+            misfit = r["pinned"]["hinge"]
+            print(f"{'':<11}estimation {r['saved']['ms']:.1f} ms/frame (median), hinge fit "
+                  + (misfit if misfit is not None else "- (not measured)"), flush=True)
     print("targets: near RMS <= 0.12, max <= 0.4; far RMS <= 1.5, max <= 5, >= 98% measured; "
           "hd RMS <= 0.04, max <= 0.1 (deg)")
-    print("models: saved = what 'zero' and 'hinge' write (the hinge only where its misfit is <= "
-          f"{PIN_MAX_RMS_MM} mm); pinned = with the hinge regardless; rotation = the same zero, no hinge; "
-          "naive = the reference work's algorithm with the same zero")
+    print("models: saved = what 'zero' and 'hinge' write (the hinge only where the misfit its frames' noise "
+          f"leaves unexplained is <= {PIN_MAX_RMS_MM} mm); pinned = with the hinge regardless; rotation = the same "
+          "zero, no hinge; naive = the reference work's algorithm with the same zero")
 
 
 if __name__ == "__main__":

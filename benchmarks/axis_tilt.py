@@ -5,7 +5,7 @@ marker's y axis (0 = aligned, then 1, 3, 5 deg, towards the directions given, se
 ``InstrumentGeometry.axis_tilt_direction_deg``), the zero and the hinge are measured as in
 ``benchmarks/accuracy.py`` (30 frames at 0 deg, 40 frames over -40..40 deg, random views), then other random
 views are estimated one by one. Models, each as 'zero' and 'hinge' save it (the hinge point only where the
-pin model fits to 0.1 mm):
+pin model's misfit that its frames' noise leaves unexplained is within 0.1 mm):
 
   nominal     'hinge' locating the pin about the nominal axis (y), the axis not calibrated (before issue 14)
   calibrated  'hinge' measuring the axis direction from the sweep, then the pin about it
@@ -128,7 +128,7 @@ def main() -> None:
                           f"{x['p99']:8.3f}{x['measured']:9.1%}{ratio}{extra}", flush=True)
     print("RMS/al., max/al.: relative to the aligned scene's calibrated model (targets <= 1.2 and <= 1.5 for the "
           "calibrated model); axis err: angle between the calibrated and the true axis (RMS over seeds), sigma: "
-          "its reported 1-sigma (mean); pin: calibrations whose hinge point was kept (misfit <= 0.1 mm)")
+          "its reported 1-sigma (mean); pin: calibrations whose hinge point was kept")
 
 
 if __name__ == "__main__":

@@ -87,7 +87,9 @@ def test_track_warns_then_hinge_calibrates(tilted, tmp_path):
 
 
 def test_hinge_with_small_markers_saves_the_axis_alone(tilted, tmp_path):
-    """Far scene (32 px): the pin model is refused, the axis direction is still measured and saved."""
+    """Far scene (32 px), 18 frames from one view: only 4 of them give the angle well enough to locate the pin,
+    too few to tell their noise from a misfit (0.13 mm RMS, unexplained <= 0.12 mm); the pin model is
+    refused, the axis direction is still measured and saved."""
     root, _ = tilted
     far = with_imaging(SCENES["far"], supersample=2)
     sweep = tmp_path / "sweep"

@@ -223,7 +223,26 @@ class TestFitHinge:
     def test_not_a_pin(self):
         angles = np.linspace(-40, 40, 20)
         pos = np.array([[16.0 + 0.02 * t, 0.0, 0.01 * t * t] for t in angles])  # sliding, not turning
-        assert fit_hinge(angles, pos, np.array([0.0, 1.0, 0.0])).rms_mm > 0.25
+        res = fit_hinge(angles, pos, np.array([0.0, 1.0, 0.0]))
+        assert res.rms_mm > 0.25 and res.unexplained_mm > 0.25 and not res.accepted
+
+    @pytest.mark.parametrize("seed", range(8))
+    def test_noise_told_from_misfit(self, seed):
+        """Depth-dominated noise (0.14 mm along z) alone: the frame-to-frame noise is the misfit and the pin is
+        kept although the misfit exceeds 0.1 mm; a slide along the axis (0.005 mm/deg, 0.115 mm RMS over the
+        angles) under the same noise, or three times the noise (too much to tell), is refused."""
+        rng = np.random.default_rng(seed)
+        p, r, a = np.array([8.0, 0.0, -3.0]), np.array([16.0, 0.2, 0.1]), np.array([0.0, 1.0, 0.0])
+        angles = rng.uniform(-40, 40, 40)
+        pos = np.array([p + axis_angle_matrix(a, math.radians(t)) @ (r - p) for t in angles])
+        noise = rng.normal(0, 1, pos.shape) * np.array([0.03, 0.03, 0.14])
+        res = fit_hinge(angles, pos + noise, a)
+        true_mm = math.sqrt(np.mean(np.sum(noise**2, axis=1)))
+        assert abs(res.noise_mm / true_mm - 1) < 0.3  # measured -25 % to +8 % over these seeds
+        assert res.accepted and res.unexplained_mm < 0.09  # measured 0.044-0.085 mm
+        slid = fit_hinge(angles, pos + noise + np.outer(0.005 * angles, a), a)
+        assert not slid.accepted and abs(slid.noise_mm / true_mm - 1) < 0.3
+        assert not fit_hinge(angles, pos + 3 * noise, a).accepted  # unexplained bound 0.13-0.26 mm
 
     def test_needs_motion(self):
         with pytest.raises(MeasurementError, match="moved over only"):

@@ -3,17 +3,18 @@
 from __future__ import annotations
 
 import tomllib
+from dataclasses import replace
 
 from jointvision import workflows
 from jointvision.io.sources import SimSource
 from jointvision.joint import JointModel, setup
-from jointvision.markers.detect import DetectorSettings
 from jointvision.sim.scenes import Motion
 
 
-def _sources(scene: str):
+def _sources(scene: str, frames_per_angle: int = 2):
     zero = SimSource(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=8), "y", scene, 0)
-    sweep = SimSource(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2), "y", scene, 2)
+    sweep = SimSource(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=frames_per_angle),
+                      "y", scene, 2)
     return zero, sweep
 
 
@@ -24,12 +25,25 @@ def test_hinge_kept_where_the_pin_model_fits():
     assert cal.model.has_hinge and not cal.hinge_note
 
 
-def test_hinge_refused_on_small_markers_everywhere():
-    """32 px markers with the edge-centroid corners locate the hinge to ~0.2 mm only: the set-up keeps the
-    rotation-only model, as 'hinge' does."""
-    zero, sweep = _sources("far")
-    cal = workflows.calibrate_joint(JointModel(), zero.camera, zero, sweep, DetectorSettings(refine="lines"))
-    assert cal.hinge is not None and cal.hinge.pin.rms_mm > workflows.PIN_MAX_RMS_MM
+def test_noise_of_small_markers_is_no_misfit():
+    """32 px markers: the distal positions scatter by 0.1 mm, which is noise and says nothing against the pin;
+    the hinge is kept (pinned, the far scene's angle is more precise: benchmarks/accuracy.py)."""
+    zero, sweep = _sources("far", frames_per_angle=4)
+    cal = workflows.calibrate_joint(JointModel(), zero.camera, zero, sweep)
+    pin = cal.hinge.pin
+    assert pin.rms_mm > workflows.PIN_MAX_RMS_MM  # measured 0.126 mm
+    assert abs(pin.noise_mm - pin.rms_mm) < 0.03 and pin.unexplained_mm < 0.09  # 0.116, 0.082 mm
+    assert cal.model.has_hinge and not cal.hinge_note
+
+
+def test_hinge_refused_where_the_joint_is_no_pin():
+    """A joint whose distal link also slides along the axis (0.1 mm per 10 deg) is no pin: the misfit changes
+    with the angle and is not the frames' noise; the set-up keeps the rotation-only model, as 'hinge' does."""
+    zero, sweep = _sources("near")
+    sweep.geometry = replace(sweep.geometry, axial_slide_mm_per_deg=0.01)
+    cal = workflows.calibrate_joint(JointModel(), zero.camera, zero, sweep)
+    pin = cal.hinge.pin
+    assert pin.unexplained_mm > 0.2 and pin.noise_mm < 0.07  # measured 0.254, 0.050 mm
     assert not cal.model.has_hinge and "hinge point not used" in cal.hinge_note
     assert cal.with_hinge_regardless().has_hinge
 

@@ -250,8 +250,8 @@ def pin_refused_note(res: HingeCalibration) -> str:
     """Why the hinge point was not saved (empty when it was)."""
     if res.pin_ok:
         return ""
-    why = (f"the pin model does not fit (misfit {res.pin.rms_mm:.2f} mm RMS > {PIN_MAX_RMS_MM} mm: markers too "
-           "small to locate the hinge, or the joint is no pin joint)" if res.pin is not None else
+    why = (f"the pin model does not fit ({res.pin.misfit_text()} > {PIN_MAX_RMS_MM} mm: the joint is no pin joint, "
+           "or its markers are too small to tell)" if res.pin is not None else
            f"the hinge point cannot be located ({res.pin_note})")
     return (why + ": no hinge point is saved, the angle uses the rotation-only model"
             + ("; the axis direction was estimated from the rotations alone" if res.axis is not None else ""))
@@ -294,8 +294,8 @@ def calibrate_joint(
     cal.hinge = res
     cal.model = res.apply(zeroed)
     if not res.pin_ok:
-        cal.hinge_note = (f"hinge point not used: misfit {res.pin.rms_mm:.3f} mm RMS > {PIN_MAX_RMS_MM} mm "
-                          "(markers too small to locate it)" if res.pin is not None else
+        cal.hinge_note = (f"hinge point not used: {res.pin.misfit_text()} > {PIN_MAX_RMS_MM} mm"
+                          if res.pin is not None else
                           f"hinge point not located: {res.pin_note}")
     return cal
 

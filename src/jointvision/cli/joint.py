@@ -156,7 +156,7 @@ def hinge(
                   f"axis, {fit.swing_deg:.2f} deg about this one")
     if res.pin_ok:
         p = ", ".join(f"{v:.2f}" for v in pin.hinge_point_mm)
-        out.print(f"hinge point [{p}] mm (proximal marker frame), misfit {pin.rms_mm:.3f} mm RMS over "
+        out.print(f"hinge point [{p}] mm (proximal marker frame), {pin.misfit_text()}, over "
                   f"{pin.frames_used} frames spanning {pin.angle_span_deg:.0f} deg")
     else:
         warn([workflows.pin_refused_note(res)])
@@ -421,7 +421,7 @@ def demo(
     out.print(f"zero: {cal.zero.frames_used} frames, spread {cal.zero.spread_deg:.3f} deg")
     if cal.hinge is not None:
         pin = cal.hinge.pin
-        point = (f"point [{', '.join(f'{v:.2f}' for v in pin.hinge_point_mm)}] mm, misfit {pin.rms_mm:.3f} mm RMS"
+        point = (f"point [{', '.join(f'{v:.2f}' for v in pin.hinge_point_mm)}] mm, {pin.misfit_text()}"
                  if pin is not None else "no point")
         out.print(f"hinge: axis {axis_summary(cal.model)}; {point}" + (f"; {cal.hinge_note}" if cal.hinge_note else "")
                   + f" -> {res.joint_path}")

@@ -32,25 +32,48 @@ class ZeroResult:
     rest_offset_mm: np.ndarray | None = None  # distal marker origin in the proximal frame at 0 deg
 
 
-#: largest RMS misfit (mm) of the pin-joint model for the hinge to be used: above it the distal positions are
-#: too noisy (small markers) or the joint is no pin, and the rotation-only model is the better one
+#: largest misfit (mm RMS) of the pin-joint model that the frames' own noise leaves unexplained, for the hinge to be
+#: used: above it the joint is no pin (its distal positions drift from the model smoothly with the angle), or the
+#: positions are too noisy (small markers) to tell, and the rotation-only model is the better one
 PIN_MAX_RMS_MM = 0.1
+
+#: the one-sided 97.5 % point of sqrt(n) (misfit^2 - noise^2) / noise^2 for a true pin seen through noise alone
+#: (simulated with depth-dominated noise varying by view, 12-80 frames: 1.6-1.9)
+_NOISE_Z = 1.8
 
 
 @dataclass(frozen=True)
 class HingeResult:
-    """A point of the hinge axis and the distal marker origin at 0 deg, both in the proximal frame (mm)."""
+    """A point of the hinge axis and the distal marker origin at 0 deg, both in the proximal frame (mm).
+
+    ``rms_mm`` is the RMS distance of the frames' distal positions to the fitted pin model; ``noise_mm`` the
+    part of it that varies from frame to frame (from the differences between frames next in angle, where a
+    joint that is no pin leaves a misfit that changes smoothly with the angle)."""
 
     hinge_point_mm: np.ndarray
     rest_offset_mm: np.ndarray
     rms_mm: float
     frames_used: int
     angle_span_deg: float
+    noise_mm: float = 0.0
+
+    @property
+    def unexplained_mm(self) -> float:
+        """The misfit the frame-to-frame noise does not explain: an upper bound (97.5 %), so that noise too
+        large to tell a pin from no pin counts against the pin."""
+        n = max(self.frames_used, 1)
+        excess = self.rms_mm**2 - self.noise_mm**2 * (1.0 - _NOISE_Z / np.sqrt(n))
+        return float(np.sqrt(max(excess, 0.0)))
 
     @property
     def accepted(self) -> bool:
-        """Whether the pin-joint model fits well enough to be used (misfit <= PIN_MAX_RMS_MM)."""
-        return self.rms_mm <= PIN_MAX_RMS_MM
+        """Whether the pin-joint model fits well enough to be used (unexplained misfit <= PIN_MAX_RMS_MM)."""
+        return self.unexplained_mm <= PIN_MAX_RMS_MM
+
+    def misfit_text(self) -> str:
+        """The misfit in words: its RMS, the frames' noise, and what the noise leaves unexplained (mm)."""
+        return (f"misfit {self.rms_mm:.3f} mm RMS, frame-to-frame noise {self.noise_mm:.3f} mm, unexplained "
+                f"<= {self.unexplained_mm:.3f} mm")
 
 
 def fit_hinge(
@@ -60,6 +83,7 @@ def fit_hinge(
 
     Model: prox_t_dist(theta) = p + Rot(axis, theta) (rest - p), linear in (rest, p). The component of p
     along the axis is not observable; p is returned in the plane through ``rest`` perpendicular to the axis.
+    The misfit is split into the frames' noise and what it leaves unexplained (``HingeResult``).
     """
     a = check_axis(axis)
     th = np.radians(np.asarray(angles_deg, dtype=float))
@@ -81,7 +105,10 @@ def fit_hinge(
     rest, p = x[:3], x[3:]
     p = p - (p @ a - rest @ a) * a
     rms = float(np.sqrt(np.mean(dist[keep] ** 2)))
-    return HingeResult(p, rest, rms, int(keep.sum()), span)
+    # frame-to-frame noise: half the mean square difference of the residuals of frames next in angle
+    r = (np.einsum("nij,j->ni", M, x) - t)[keep][np.argsort(th[keep])]
+    noise = float(np.sqrt(np.mean(np.sum(np.diff(r, axis=0) ** 2, axis=1)) / 2))
+    return HingeResult(p, rest, rms, int(keep.sum()), span, noise)
 
 
 def measure_zero(relative_rotations: list[np.ndarray], frames_total: int) -> ZeroResult:
@@ -153,7 +180,7 @@ class HingeCalibration:
 
     @property
     def pin_ok(self) -> bool:
-        """Whether the pin model fits well enough to be used (misfit <= PIN_MAX_RMS_MM)."""
+        """Whether the pin model fits well enough to be used (``HingeResult.accepted``)."""
         return self.pin is not None and self.pin.accepted
 
     def apply(self, model: JointModel) -> JointModel:

@@ -81,7 +81,8 @@ class InstrumentGeometry:
     +z, 90 deg towards its +x, i.e. the marker glued turned in its own plane). ``mount_error_deg`` is the
     distal marker's placement error (rotation vector, distal frame). ``extra_markers`` are further markers
     rigid on the links (see ``SimMarker``), with ids unique and different from ``proximal_id`` and
-    ``distal_id``.
+    ``distal_id``. ``axial_slide_mm_per_deg`` makes the joint no pin: the distal link also slides along the
+    hinge axis, by that much per degree of bend (as a joint with play or a flexure might).
     """
 
     marker_mm: float = 9.0
@@ -96,6 +97,7 @@ class InstrumentGeometry:
     proximal_id: int = 30
     distal_id: int = 42
     extra_markers: tuple[SimMarker, ...] = ()
+    axial_slide_mm_per_deg: float = 0.0
 
     def __post_init__(self) -> None:
         seen = {self.proximal_id, self.distal_id}
@@ -250,7 +252,8 @@ def prox_T_dist(geom: InstrumentGeometry, angle_deg: float) -> np.ndarray:
     true hinge axis)."""
     axis = check_axis(geom.hinge_axis)
     p = np.asarray(geom.hinge_point_mm, dtype=np.float64)
-    turn = make_transform(rotvec_to_matrix(axis * math.radians(angle_deg)))
+    turn = make_transform(rotvec_to_matrix(axis * math.radians(angle_deg)),
+                          axis * (geom.axial_slide_mm_per_deg * angle_deg))
     hinge = make_transform(t=p) @ turn @ make_transform(t=-p)
     rest = make_transform(t=(geom.spacing_mm, 0.0, 0.0))
     mount = make_transform(rotvec_to_matrix(np.radians(np.asarray(geom.mount_error_deg, dtype=np.float64))))
