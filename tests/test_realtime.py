@@ -86,6 +86,34 @@ def test_corrupt_frames_and_a_size_change_are_flagged(frames, tmp_path):
     assert rows[3].status == Status.BAD_FRAME and "corrupt" in rows[3].error
 
 
+def test_mjpeg_decoded_on_several_threads_comes_in_order(tmp_path):
+    """Frames decoded on a pool of threads come out in file order, a damaged one flagged in its place; the
+    same frames as one thread gives."""
+    rng = np.random.default_rng(0)
+    levels = [20 * k + 30 for k in range(9)]
+    jpeg = [cv2.imencode(".jpg", np.clip(v + rng.normal(0, 3, (48, 64)), 0, 255).astype(np.uint8))[1].tobytes()
+            for v in levels]
+    damaged = bytearray(jpeg[4])
+    damaged[-40:-36] = b"\xff\xc9\x00\x01"  # a stray frame header inside the compressed data
+    jpeg[4] = bytes(damaged)
+    path = tmp_path / "levels.mjpeg"
+    path.write_bytes(b"".join(jpeg))
+    runs = {}
+    for workers in (1, 3):
+        src = open_video(path)
+        assert isinstance(src, MjpegVideo)
+        src.workers = workers
+        runs[workers] = list(src)
+        src.close()
+    for a, b in zip(runs[1], runs[3], strict=True):
+        assert a.index == b.index and a.error == b.error
+        assert (a.image is None and b.image is None) or np.array_equal(a.image, b.image)
+    frames = runs[3]
+    assert [f.index for f in frames] == list(range(9)) and "corrupt" in frames[4].error
+    means = [float(f.image.mean()) for f in frames if f.image is not None]
+    assert np.allclose(means, levels[:4] + levels[5:], atol=1.5)  # each frame its own level (noise 3)
+
+
 def _numbered(n, fail_at=None):
     for i in range(n):
         if i == fail_at:

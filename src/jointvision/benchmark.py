@@ -54,12 +54,14 @@ def render_sequence(width: int, height: int, frames: int, seed: int = 0) -> tupl
     return [render(cam, GEOMETRIES["y"], pose, float(a), imaging, rng).image for a in angles], cam
 
 
-def write_video(path: Path, frames: list[np.ndarray], codec: str, fps: float = 30.0) -> Path:
-    """MJPEG (OpenCV's writer, quality 95) or H.264 (PyAV's libx264, yuv420p)."""
+def write_video(path: Path, frames: list[np.ndarray], codec: str, fps: float = 30.0, quality: int = 95) -> Path:
+    """MJPEG (OpenCV's own MJPEG writer, JPEG ``quality``: the FFmpeg backend would ignore it and write about
+    quality 45) or H.264 (PyAV's libx264, yuv420p, crf 18)."""
     h, w = frames[0].shape[:2]
     if codec == "mjpeg":
-        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h))
-        writer.set(cv2.VIDEOWRITER_PROP_QUALITY, 95)
+        writer = cv2.VideoWriter(str(path), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h))
+        if not writer.isOpened() or not writer.set(cv2.VIDEOWRITER_PROP_QUALITY, int(quality)):
+            raise RuntimeError(f"OpenCV's MJPEG writer cannot write {path} at quality {quality}")
         for f in frames:
             writer.write(f)
         writer.release()

@@ -13,9 +13,12 @@ do not fit the camera).
 
 from __future__ import annotations
 
+import os
 import re
 import time
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from fractions import Fraction
 from pathlib import Path
 
@@ -78,31 +81,59 @@ class _AvSource:
             pass
 
 
+def _decode_timed(data: bytes) -> tuple[np.ndarray | None, str, float]:
+    """(grey image or None, error, decode time in ms) of one JPEG."""
+    t0 = time.perf_counter()
+    try:
+        img, error = decode_gray(data), ""
+    except ValueError as exc:
+        img, error = None, f"corrupt frame ({exc})"
+    return img, error, (time.perf_counter() - t0) * 1e3
+
+
 class MjpegVideo(_AvSource):
-    """An MJPEG file: each packet is one JPEG, decoded to grey with libjpeg-turbo."""
+    """An MJPEG file: each packet is one JPEG, decoded to grey with libjpeg-turbo, on ``workers`` threads
+    (libjpeg-turbo runs without the interpreter lock: a 4K frame at quality 95 takes 35-45 ms on one core);
+    the frames come in order."""
+
+    def __init__(self, path: Path, container: object, workers: int | None = None) -> None:
+        super().__init__(path, container)
+        self.workers = max(1, min(os.cpu_count() or 1, 4) if workers is None else int(workers))
 
     def __iter__(self) -> Iterator[Frame]:
+        pool = ThreadPoolExecutor(self.workers, thread_name_prefix="jointvision-jpeg") if self.workers > 1 else None
+        pending: deque = deque()  # (index, pts, read ms, decode future or result), in order
+
+        def ready() -> Frame:
+            i, pts, read_ms, job = pending.popleft()
+            img, error, decode_ms = job.result() if pool is not None else job
+            return Frame(img, self._t(i, pts), i, "", error=error, read_ms=read_ms, decode_ms=decode_ms,
+                         arrival_s=time.monotonic())
+
         i = 0
         try:
-            packets = self._container.demux(self._stream)  # type: ignore[attr-defined]
-            for packet in packets:
-                if packet.size == 0:
-                    continue
-                t0 = time.perf_counter()
-                data = bytes(packet)
-                t1 = time.perf_counter()
-                try:
-                    img = decode_gray(data)
-                    error = ""
-                except ValueError as exc:
-                    img, error = None, f"corrupt frame ({exc})"
-                t2 = time.perf_counter()
-                yield Frame(img, self._t(i, packet.pts), i, "", error=error, read_ms=(t1 - t0) * 1e3,
-                            decode_ms=(t2 - t1) * 1e3, arrival_s=time.monotonic())
-                i += 1
-        except Exception as exc:  # noqa: BLE001 - a broken container mid-file: flag the rest
-            yield Frame(None, self._t(i, None), i, "", error=f"the video cannot be read past frame {i} ({exc})")
-            return
+            try:
+                for packet in self._container.demux(self._stream):  # type: ignore[attr-defined]
+                    if packet.size == 0:
+                        continue
+                    t0 = time.perf_counter()
+                    data = bytes(packet)
+                    read_ms = (time.perf_counter() - t0) * 1e3
+                    job = pool.submit(_decode_timed, data) if pool is not None else _decode_timed(data)
+                    pending.append((i, packet.pts, read_ms, job))
+                    i += 1
+                    if len(pending) > 2 * self.workers - 1:
+                        yield ready()
+            except Exception as exc:  # noqa: BLE001 - a broken container mid-file: flag the rest
+                while pending:
+                    yield ready()
+                yield Frame(None, self._t(i, None), i, "", error=f"the video cannot be read past frame {i} ({exc})")
+                return
+            while pending:
+                yield ready()
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
         yield from self._ended_early(i)
 
 
