@@ -251,7 +251,7 @@ def pin_refused_note(res: HingeCalibration) -> str:
     if res.pin_ok:
         return ""
     why = (f"the pin model does not fit ({res.pin.misfit_text()} > {PIN_MAX_RMS_MM} mm: the joint is no pin joint, "
-           "or its markers are too small to tell)" if res.pin is not None else
+           "or too few frames, or frames too noisy, to tell)" if res.pin is not None else
            f"the hinge point cannot be located ({res.pin_note})")
     return (why + ": no hinge point is saved, the angle uses the rotation-only model"
             + ("; the axis direction was estimated from the rotations alone" if res.axis is not None else ""))
