@@ -256,3 +256,28 @@ def test_threads_end_with_the_run(videos, tmp_path):
     src.close()
     time.sleep(0.2)
     assert threading.active_count() <= before
+
+
+def test_bench_writes_mjpeg_at_the_quality_asked(tmp_path):
+    """`bench` on a short 640x480 sequence: the rows printed, and the MJPEG file at the JPEG quality asked (not
+    the FFmpeg backend's fixed one: at quality 95 its frames about as large as libjpeg's)."""
+    import av
+    from typer.testing import CliRunner
+
+    from jointvision.benchmark import render_sequence
+    from jointvision.cli import app
+
+    sizes = {}
+    for q in (50, 95):
+        out = tmp_path / f"q{q}"
+        r = CliRunner().invoke(app, ["bench", "--frames", "10", "--repeats", "1", "--resolutions", "480p",
+                                     "--codecs", "mjpeg", "--no-naive", "--no-live", "--jpeg-quality", str(q),
+                                     "--out-dir", str(out)])
+        assert r.exit_code == 0, r.output
+        assert f"JPEG quality {q}" in r.output and "480p mjpeg" in r.output and "10/10" in r.output
+        with av.open(str(out / "480p_mjpeg.avi")) as c:
+            sizes[q] = np.mean([p.size for p in c.demux(c.streams.video[0]) if p.size])
+    frame = render_sequence(640, 480, 1)[0][0]  # the sequence's first frame
+    assert sizes[95] > 1.5 * sizes[50]  # measured 1.8x (OpenCV's MJPEG encoder has a quality scale of its own)
+    ref = len(cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 95])[1])
+    assert abs(sizes[95] / ref - 1) < 0.25  # as large as libjpeg's JPEG at quality 95: measured +11 %

@@ -183,8 +183,10 @@ class BenchRow:
 def run_bench(
     out_dir: Path, resolutions: list[str], codecs: list[str], frames: int = 90, repeats: int = 3,
     naive: bool = True, on_result: Callable[[BenchRow], None] | None = None, overwrite: bool = False,
+    jpeg_quality: int = 95,
 ) -> list[BenchRow]:
-    """Render, write and time every resolution and codec (median of ``repeats`` runs of each reader)."""
+    """Render, write and time every resolution and codec (median of ``repeats`` runs of each reader); MJPEG
+    at ``jpeg_quality``."""
     from .workflows import _claim_folder
 
     _claim_folder(out_dir, ".jointvision-bench",
@@ -195,7 +197,8 @@ def run_bench(
         w, h = RESOLUTIONS[res]
         images, cam = render_sequence(w, h, frames)
         for codec in codecs:
-            path = write_video(out_dir / f"{res}_{codec}.{'avi' if codec == 'mjpeg' else 'mp4'}", images, codec)
+            path = write_video(out_dir / f"{res}_{codec}.{'avi' if codec == 'mjpeg' else 'mp4'}", images, codec,
+                               quality=jpeg_quality)
             read = statistics.median(opencv_read_fps(path) for _ in range(repeats))
             nai = statistics.median(naive_fps(path, cam, model) for _ in range(repeats)) if naive else math.nan
             runs = [jointvision_run(path, cam, model, out_dir / f"{res}_{codec}.csv") for _ in range(repeats)]
@@ -217,15 +220,17 @@ class LiveResult:
     latency_p95_ms: float
 
 
-def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg: bool = True) -> LiveResult:
-    """A simulated camera delivering ``fps`` (MJPG: JPEG bytes decoded on the reader thread) tracked live:
-    the latency from capture to angle ready, and the frames dropped because processing was busy."""
+def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg: bool = True,
+                 jpeg_quality: int = 95) -> LiveResult:
+    """A simulated camera delivering ``fps`` (MJPG at ``jpeg_quality``: JPEG bytes decoded on the reader thread)
+    tracked live: the latency from capture to angle ready, and the frames dropped because processing was
+    busy."""
     from .io.sources import CameraCapture, Latest
     from .sim.camera import SimulatedCapture
 
     w, h = RESOLUTIONS[resolution]
     images, cam = render_sequence(w, h, 8)
-    cap = SimulatedCapture(images, fps=fps, stop_after=int(seconds * fps), jpeg=jpeg)
+    cap = SimulatedCapture(images, fps=fps, stop_after=int(seconds * fps), jpeg=jpeg, jpeg_quality=jpeg_quality)
     source = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1))
     latencies, n = [], 0
     try:

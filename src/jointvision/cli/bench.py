@@ -25,6 +25,10 @@ def bench(
     codecs: Annotated[str, typer.Option("--codecs", help="Comma separated: mjpeg, h264.")] = "mjpeg,h264",
     naive: Annotated[bool, typer.Option("--naive/--no-naive", help="Also time the reference work's pipeline.")] = True,
     live: Annotated[bool, typer.Option("--live/--no-live", help="Also the latency of a simulated camera.")] = True,
+    jpeg_quality: Annotated[int, typer.Option("--jpeg-quality", help="JPEG quality of the MJPEG files (OpenCV's "
+                                              "MJPEG writer: at 95 as large as libjpeg's) and of the simulated "
+                                              "camera's frames, as a camera's MJPG setting.", min=10,
+                                              max=100)] = 95,
     out_dir: Annotated[Path | None, typer.Option("--out-dir", help="Keep the videos and CSVs here.")] = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
@@ -42,6 +46,7 @@ def bench(
         raise ConfigError(f"unknown resolution or codec {', '.join(bad) or '(none given)'}: use "
                           f"{', '.join(RESOLUTIONS)} and {', '.join(CODECS)}")
     out.print(f"machine: {machine()}")
+    out.print(f"MJPEG frames at JPEG quality {jpeg_quality}; H.264 by libx264 at crf 18")
     out.print(f"{'video':<13}{'read-only':>10}{'naive':>8}{'jointvision':>12}{'x read':>8}{'x naive':>8}"
               f"{'measured':>10}   stages ms/frame: read decode | detect refine estimate write")
 
@@ -53,7 +58,7 @@ def bench(
                   f"{s['refine']:6.1f} {s['estimate']:8.1f} {s['write']:5.2f}")
 
     with tempfile.TemporaryDirectory() as tmp:
-        run_bench(out_dir or Path(tmp), res, cod, frames, repeats, naive, show, overwrite)
+        run_bench(out_dir or Path(tmp), res, cod, frames, repeats, naive, show, overwrite, jpeg_quality)
     out.print("fps: frames per second (median of the runs); x read: jointvision / OpenCV read-only, "
               "x naive: jointvision / naive pipeline; read and decode run on the reader thread beside the rest")
     out.print("targets: 4k mjpeg >= 1.5x read and >= 3x naive; 1080p mjpeg >= 1.5x read; 4k h264 >= 1.0x read")
@@ -61,7 +66,7 @@ def bench(
         out.print("live: a simulated MJPG camera at 30 fps (frame period 33.3 ms), tracked as it delivers")
         out.print(f"{'camera':<10}{'frames':>8}{'dropped':>9}{'latency p50 ms':>16}{'p95 ms':>9}")
         for r in res:
-            lv = live_latency(r)
+            lv = live_latency(r, jpeg_quality=jpeg_quality)
             out.print(f"{r:<10}{lv.frames:8d}{lv.dropped:9d}{lv.latency_p50_ms:16.1f}{lv.latency_p95_ms:9.1f}")
         out.print("target: latency p95 below one frame period (33.3 ms); frames that come while one is processed "
                   "are dropped, never queued")

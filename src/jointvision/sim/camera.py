@@ -13,15 +13,17 @@ class SimulatedCapture:
     """``read()`` waits for the next frame time (``fps`` on ``now``) and returns the next frame, cycling
     through ``frames``; a frame whose time has passed while nobody read is skipped, as a camera drops it.
     After ``stop_after`` frames it fails, as an unplugged camera does. ``jpeg``: deliver JPEG bytes (MJPG
-    with conversion off) instead of images."""
+    with conversion off, at ``jpeg_quality``) instead of images."""
 
     def __init__(
         self, frames: Sequence[np.ndarray], fps: float = 30.0, now: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep, stop_after: int | None = None, jpeg: bool = False,
+        jpeg_quality: int = 95,
     ) -> None:
         import cv2
 
-        self.frames = [cv2.imencode(".jpg", f)[1].reshape(-1) if jpeg else f for f in frames]
+        params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
+        self.frames = [cv2.imencode(".jpg", f, params)[1].reshape(-1) if jpeg else f for f in frames]
         self.fps, self.now, self.sleep, self.stop_after = fps, now, sleep, stop_after
         self.t0: float | None = None
         self.delivered = 0
