@@ -139,7 +139,9 @@ def hinge(
     The axis's direction in the proximal marker frame is fitted to the frames' relative rotations (the file's
     nominal axis is the starting guess); the angle is then measured about it. With the hinge point known, the
     distal marker's position constrains the angle as well as its orientation, which makes the angle several
-    times more precise where a marker is seen nearly face-on."""
+    times more precise where a marker is seen nearly face-on. The point is saved only where the pin model
+    fits: the misfit that the frames' own noise leaves unexplained is at most 0.1 mm RMS (its 97.5 % bound);
+    else the axis alone is saved."""
     model, _ = workflows.load_model(joint)
     sim = workflows.SimOptions(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2), "near",
                                sim_seed)
