@@ -259,3 +259,10 @@ def test_camera_files_round_trip(tmp_path, data_dir):
     # no image size in the file: taken from the first image
     nosize = load_camera(data_dir / "tutorial_camera_params.yml")
     assert nosize.width == 0 and nosize.for_image(640, 480).width == 640
+
+
+def test_help_paragraphs_are_reflowed():
+    """A docstring's later paragraphs are joined into running text (Typer would keep their line breaks)."""
+    r = runner.invoke(app, ["hinge", "--help"], env={"COLUMNS": "400"}, terminal_width=400)
+    assert r.exit_code == 0
+    assert "relative rotations (the file's nominal axis is the starting guess); the angle is then measured" in r.output

@@ -3,6 +3,7 @@ become one line and exit code 2 (usage errors included), never a traceback."""
 
 from __future__ import annotations
 
+import inspect
 import sys
 
 import typer
@@ -23,6 +24,20 @@ control.register(app)
 bench.register(app)
 batch.register(app)
 plan.register(app)
+
+
+def _reflow_help(t: typer.Typer) -> None:
+    """Every command's help with its paragraphs' lines joined: Typer's rich help keeps the docstrings' line
+    breaks after the first paragraph, which then wrap raggedly at the terminal's width."""
+    for c in t.registered_commands:
+        doc = inspect.cleandoc(c.help or (c.callback.__doc__ if c.callback else "") or "")
+        c.help = "\n\n".join(" ".join(p.split()) for p in doc.split("\n\n"))
+    for g in t.registered_groups:
+        if g.typer_instance is not None:
+            _reflow_help(g.typer_instance)
+
+
+_reflow_help(app)
 
 
 def main(argv: list[str] | None = None) -> int:
