@@ -208,14 +208,22 @@ class TestJointModel:
             load_joint(tmp_path / "none.toml")
 
 
+#: a pin joint: hinge point, distal position at 0 deg and axis (mm, proximal frame)
+PIN_P, PIN_REST, PIN_AXIS = np.array([8.0, 0.0, -3.0]), np.array([16.0, 0.2, 0.1]), np.array([0.0, 1.0, 0.0])
+
+
+def _pin_positions(angles_deg: np.ndarray) -> np.ndarray:
+    """The distal positions of that pin joint at ``angles_deg``."""
+    return np.array([PIN_P + axis_angle_matrix(PIN_AXIS, math.radians(t)) @ (PIN_REST - PIN_P) for t in angles_deg])
+
+
 class TestFitHinge:
     def test_recovers_pin(self):
         rng = np.random.default_rng(0)
-        p, r, a = np.array([8.0, 0.0, -3.0]), np.array([16.0, 0.2, 0.1]), np.array([0.0, 1.0, 0.0])
         angles = rng.uniform(-40, 40, 30)
-        pos = np.array([p + axis_angle_matrix(a, math.radians(t)) @ (r - p) for t in angles])
-        res = fit_hinge(angles, pos + rng.normal(0, 0.005, pos.shape), a)
-        assert np.allclose(res.rest_offset_mm, r, atol=0.01)
+        pos = _pin_positions(angles)
+        res = fit_hinge(angles, pos + rng.normal(0, 0.005, pos.shape), PIN_AXIS)
+        assert np.allclose(res.rest_offset_mm, PIN_REST, atol=0.01)
         # p is returned in the plane through r perpendicular to the axis
         assert np.allclose(res.hinge_point_mm, [8.0, 0.2, -3.0], atol=0.02)
         assert res.rms_mm < 0.02
@@ -232,9 +240,9 @@ class TestFitHinge:
         kept although the misfit exceeds 0.1 mm; a slide along the axis (0.005 mm/deg, 0.115 mm RMS over the
         angles) under the same noise, or three times the noise (too much to tell), is refused."""
         rng = np.random.default_rng(seed)
-        p, r, a = np.array([8.0, 0.0, -3.0]), np.array([16.0, 0.2, 0.1]), np.array([0.0, 1.0, 0.0])
+        a = PIN_AXIS
         angles = rng.uniform(-40, 40, 40)
-        pos = np.array([p + axis_angle_matrix(a, math.radians(t)) @ (r - p) for t in angles])
+        pos = _pin_positions(angles)
         noise = rng.normal(0, 1, pos.shape) * np.array([0.03, 0.03, 0.14])
         res = fit_hinge(angles, pos + noise, a)
         true_mm = math.sqrt(np.mean(np.sum(noise**2, axis=1)))

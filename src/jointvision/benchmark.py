@@ -54,14 +54,15 @@ def render_sequence(width: int, height: int, frames: int, seed: int = 0) -> tupl
     return [render(cam, GEOMETRIES["y"], pose, float(a), imaging, rng).image for a in angles], cam
 
 
-def write_video(path: Path, frames: list[np.ndarray], codec: str, fps: float = 30.0, quality: int = 95) -> Path:
-    """MJPEG (OpenCV's own MJPEG writer, JPEG ``quality``: the FFmpeg backend would ignore it and write about
+def write_video(path: Path, frames: list[np.ndarray], codec: str, fps: float = 30.0, jpeg_quality: int = 95
+                ) -> Path:
+    """MJPEG (OpenCV's own MJPEG writer at ``jpeg_quality``: the FFmpeg backend would ignore it and write about
     quality 45) or H.264 (PyAV's libx264, yuv420p, crf 18)."""
     h, w = frames[0].shape[:2]
     if codec == "mjpeg":
         writer = cv2.VideoWriter(str(path), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h))
-        if not writer.isOpened() or not writer.set(cv2.VIDEOWRITER_PROP_QUALITY, int(quality)):
-            raise RuntimeError(f"OpenCV's MJPEG writer cannot write {path} at quality {quality}")
+        if not writer.isOpened() or not writer.set(cv2.VIDEOWRITER_PROP_QUALITY, int(jpeg_quality)):
+            raise RuntimeError(f"OpenCV's MJPEG writer cannot write {path} at quality {jpeg_quality}")
         for f in frames:
             writer.write(f)
         writer.release()
@@ -198,7 +199,7 @@ def run_bench(
         images, cam = render_sequence(w, h, frames)
         for codec in codecs:
             path = write_video(out_dir / f"{res}_{codec}.{'avi' if codec == 'mjpeg' else 'mp4'}", images, codec,
-                               quality=jpeg_quality)
+                               jpeg_quality=jpeg_quality)
             read = statistics.median(opencv_read_fps(path) for _ in range(repeats))
             nai = statistics.median(naive_fps(path, cam, model) for _ in range(repeats)) if naive else math.nan
             runs = [jointvision_run(path, cam, model, out_dir / f"{res}_{codec}.csv") for _ in range(repeats)]

@@ -55,7 +55,7 @@ class HingeResult:
     rms_mm: float
     frames_used: int
     angle_span_deg: float
-    noise_mm: float = 0.0
+    noise_mm: float
 
     @property
     def unexplained_mm(self) -> float:
