@@ -282,6 +282,28 @@ def _amplitude_plane(pos: np.ndarray, amp: np.ndarray, ok: np.ndarray) -> np.nda
     return plane
 
 
+def _eliminate_levels(gram: np.ndarray, nl: int, n_lev: int, lam: np.ndarray, expect: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian elimination of the levels from the Gram matrices of [levels' basis | data] (nb + 1, nb + 1, P)
+    (a copy; the background's nl columns first, then the n_lev levels), with the step height's prior (one
+    more observation, sqrt(lam) (a0 - expect) = 0, where lam > 0): leaves the data's residual in [nb, nb],
+    and by back substitution the levels (n_lev, P)."""
+    G = gram.copy()
+    nb = nl + n_lev
+    if lam.any():
+        G[nl, nl] += lam
+        G[nl, nb] += lam * expect
+        G[nb, nl] += lam * expect
+        G[nb, nb] += lam * expect**2
+    for k in range(nb):
+        G[k, k + 1 :] /= G[k, k]
+        G[k + 1 :, k + 1 :] -= G[k + 1 :, k : k + 1] * G[k : k + 1, k + 1 :]
+    a_t = np.empty((n_lev, G.shape[2]))
+    for k in range(nb - 1, nl - 1, -1):
+        a_t[k - nl] = G[k, nb] - (G[k, k + 1 : nb] * a_t[k + 1 - nl :]).sum(0)
+    return G, a_t
+
+
 def fit_profiles(
     sample: Sampler,
     side: np.ndarray,
@@ -430,22 +452,9 @@ def fit_profiles(
         # runs along the profiles
         Wg = W  # this iteration's weights (the screening below sets W anew for the next one)
         F1 = F[:, : nb + 1]
-        Gam = ((F1 * Wg) @ F1.transpose(0, 2, 1)).transpose(1, 2, 0).astype(np.float64)
-        Gam[dg, dg] += ridge.T
-        if tight.any():  # the step height's prior: one more observation, sqrt(lam) (a0 - expect) = 0
-            lam = tight * noise2
-            Gam[nl, nl] += lam
-            Gam[nl, nb] += lam * expect
-            Gam[nb, nl] += lam * expect
-            Gam[nb, nb] += lam * expect**2
-        # Gaussian elimination of the levels: leaves the data's residual, and (by back substitution) the levels
-        # of the edges
-        for k in range(nb):
-            Gam[k, k + 1 :] /= Gam[k, k]
-            Gam[k + 1 :, k + 1 :] -= Gam[k + 1 :, k : k + 1] * Gam[k : k + 1, k + 1 :]
-        a_t = np.empty((ne + nr, P))
-        for k in range(nb - 1, nl - 1, -1):
-            a_t[k - nl] = Gam[k, nb] - (Gam[k, k + 1 : nb] * a_t[k + 1 - nl :]).sum(0)
+        Gam0 = ((F1 * Wg) @ F1.transpose(0, 2, 1)).transpose(1, 2, 0).astype(np.float64)
+        Gam0[dg, dg] += ridge.T
+        Gam, a_t = _eliminate_levels(Gam0, nl, ne + nr, tight * noise2, expect)
         a_l = a_t[:ne].T * on
         amp = a_l[:, 0]
         ss = np.maximum(Gam[nb, nb], 0.0) * usable
@@ -491,6 +500,11 @@ def fit_profiles(
             expect *= clipped & usable
             tight = (expect != 0) / (AMP_TOL_CLIPPED * np.maximum(np.abs(expect), 1.0)) ** 2
             W = None
+            if tight.any():  # held from this iteration's step on: the levels again, with the prior
+                Gam, a_t = _eliminate_levels(Gam0, nl, ne + nr, tight * noise2, expect)
+                a_l = a_t[:ne].T * on
+                amp = a_l[:, 0]
+                rms = np.sqrt(np.maximum(Gam[nb, nb], 0.0) * usable / np.maximum(n_valid - n_par, 1.0))
         # the model's derivatives by (e, sigma, mu) in terms of the phi and z phi columns
         L = np.zeros((P, (1 + free_sigma) * ne, 3))
         L[:, :ne, 0] = a_l
@@ -555,7 +569,7 @@ def fit_profiles(
         # screening (and, with clipped profiles, once their step height is held)
         tol = np.where(clipped, TOL_CLIPPED_PX, TOL_PX)
         settled = np.all(np.abs(de * u) < tol) and np.all(np.abs(dsig) < TOL_SIGMA * sigma)
-        if it >= (3 if tight.any() else 1) and settled:
+        if it >= (2 if tight.any() else 1) and settled:
             break
         if free_sigma and it >= 2 and np.all(np.abs(dsig) < 1e-3 * sigma) and not fit_mu:
             free_sigma = False
