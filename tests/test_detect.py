@@ -49,8 +49,11 @@ class TestMarkerDetector:
         assert tracked._roi is not None
         a = tracked.detect(f.image)
         b = MarkerDetector(d, {30, 42}, cam, DetectorSettings(roi_tracking=False)).detect(f.image)
+        # the detector's corners in the region can be a pixel off those of the whole image, and the edge
+        # profiles are placed from them: the refined corners then agree within their noise (measured 0.015 px,
+        # corner_sigma_px 0.024)
         for x, y in zip(a, b, strict=True):
-            assert np.allclose(x.corners_px, y.corners_px, atol=1e-6)
+            assert np.allclose(x.corners_px, y.corners_px, atol=0.03)
 
     def test_no_markers(self):
         det = MarkerDetector(load_dictionary("DICT_4X4_50"), {30, 42})

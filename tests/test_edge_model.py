@@ -40,14 +40,48 @@ def synthetic(sigma, margin_true=MARGIN, slope=3.0, highlight=0.0, lit=None, noi
             y += behind / 10.0 * sigma * (z * ndtr(z) + np.exp(-0.5 * z**2) / np.sqrt(2.0 * np.pi))
         y += rng.normal(0.0, noise, S.shape)
         sat = y >= 254.0
-        return np.minimum(np.rint(y), 255.0), ~sat, sat
+        return np.minimum(np.rint(y), 255.0), ~sat, sat, None
+
+    return sample, truth
+
+
+def pixelated(optics, highlight=0.0, lit=None, noise=1.0, seed=0, interpolation_blur=True):
+    """Sampler of P profiles along image rows across a marker edge blurred by the lens (``optics`` px) and
+    integrated over the pixels, read between the pixel centres by linear interpolation (as cv2.remap does),
+    the pixel centres at a random phase per profile; ``highlight`` grey levels added to the profiles ``lit``,
+    pixels saturated at 255 (a sample is saturated when one of its pixels is)."""
+    rng = np.random.default_rng(seed)
+    truth = rng.uniform(-1.0, 1.0, P)
+    phase = rng.uniform(0.0, 1.0, P)
+    bg = rng.choice([75.0, 90.0, 120.0], P)
+    lit = np.zeros(P, bool) if lit is None else lit
+
+    def share(x):  # of the pixel centred at x, the part beyond the edge at 0
+        def ramp(z):
+            return z * ndtr(z) + np.exp(-0.5 * z * z) / np.sqrt(2.0 * np.pi)
+        return optics * (ramp((x + 0.5) / optics) - ramp((x - 0.5) / optics))
+
+    def sample(S):
+        x = S - phase[:, None]
+        k0 = np.floor(x)
+        t = x - k0
+
+        k = np.arange(k0.min(), k0.max() + 2)  # the pixels the samples are read from
+        rel = k[None, :] + phase[:, None] - truth[:, None]
+        y = 20.0 + 210.0 * share(rel) + (bg[:, None] - 230.0) * share(rel - MARGIN)
+        y += highlight * lit[:, None] * np.exp(-0.5 * ((rel - 2.0) / 15.0) ** 2)
+        pixels = np.minimum(np.rint(y + rng.normal(0.0, noise, y.shape)), 255.0)
+        i = (k0 - k[0]).astype(int)
+        a, b = np.take_along_axis(pixels, i, 1), np.take_along_axis(pixels, i + 1, 1)
+        sat = (a >= 254.0) | (b >= 254.0)
+        return (1 - t) * a + t * b, ~sat, sat, t * (1 - t) - 1.0 / 6.0 if interpolation_blur else None
 
     return sample, truth
 
 
 def fit(sample, tolerance=0.0):
     s0 = np.arange(-5.0, 5.01, 0.5)
-    y0, v0, _ = sample(np.broadcast_to(s0, (P, s0.size)))
+    y0, v0, _, _ = sample(np.broadcast_to(s0, (P, s0.size)))
     e0, w0, ok = centroid_edges(s0, y0, v0, 3.0)
     side = np.repeat(np.arange(4), P // 4)
     inner = np.tile([BORDER, 2 * BORDER, 3 * BORDER], (P, 1))
@@ -120,6 +154,25 @@ class TestFitProfiles:
         err = (f.edge - truth)[f.usable]
         assert np.sqrt(np.mean(err**2)) < 0.06  # measured 0.03
         assert f.sigma[0] == pytest.approx(1.5, rel=0.03)
+
+    def test_clipped_edges_read_between_pixel_centres(self):
+        # a highlight clips the white margin of a quarter of the profiles; a sharp lens (0.4 px): the blur of
+        # each sample's interpolation (none at a pixel centre) decides the step the clipped profiles are held
+        # to. Measured over 6 seeds: the clipped profiles' edges 0.039 px RMS, 0.063 with the interpolation's
+        # blur taken as alike for all samples
+        lit = np.zeros(P, bool)
+        lit[8:16] = True
+        rms = {}
+        for alike in (False, True):
+            err = []
+            for seed in range(6):
+                sample, truth = pixelated(0.4, 90.0, lit, seed=seed, interpolation_blur=not alike)
+                f, _, _ = fit(sample)
+                assert f.clipped[lit].all() and not f.clipped[~lit].any()
+                err.append((f.edge - truth)[lit & f.usable])
+            rms[alike] = np.sqrt(np.mean(np.concatenate(err) ** 2))
+        assert rms[False] < 0.06
+        assert rms[False] < 0.75 * rms[True]
 
     def test_all_profiles_saturated_are_not_fitted(self):
         sample, _ = synthetic(1.5, highlight=60.0)

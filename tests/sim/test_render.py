@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from scipy.special import ndtr
 
 from jointvision.camera import CameraModel, reference_camera
 from jointvision.markers.pose import marker_object_points as marker_corners
@@ -144,6 +145,32 @@ def test_edges_match_projection_exactly() -> None:
     assert abs(errs.mean()) < 0.005
     assert np.sqrt(np.mean(errs**2)) < 0.02
     assert np.abs(errs).max() < 0.05
+
+
+def test_lens_blurs_before_the_pixels_integrate() -> None:
+    # an upright marker's left edge, moved across the pixel grid: each pixel is the edge blurred by the lens
+    # and then integrated over the pixel (measured: within 2.9 grey levels of that at 8 x 8 subsamples;
+    # blurring the pixels' values instead is up to 14.5 off where the edge falls near a pixel centre)
+    cam = reference_camera(dist=(0.0, 0.0, 0.0, 0.0, 0.0))
+    im = Imaging(blur_px=0.6, noise_sigma=0.0, supersample=8, links=False)
+    worst = 0.0
+    for shift_px in (0.0, 0.13, 0.25, 0.37, 0.5):
+        pose = look_at(112.0, 0.0)
+        pose[0, 3] += shift_px * pose[2, 3] / cam.K[0, 0]
+        frame = render(cam, GEOM, pose, 0.0, im, np.random.default_rng(0))
+        c = frame.corners_px[30]
+        edge = 0.5 * (c[0, 0] + c[3, 0])
+        xs = np.arange(int(edge) - 3, int(edge) + 4)
+        rows = np.arange(int(c[0, 1]) + 8, int(c[3, 1]) - 8)
+
+        def ramp(z: np.ndarray) -> np.ndarray:  # the integral of the normal distribution function
+            return z * ndtr(z) + np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)
+
+        s = im.blur_px
+        dark = s * (ramp((xs + 0.5 - edge) / s) - ramp((xs - 0.5 - edge) / s))  # share of each pixel in the border
+        want = im.white_level - (im.white_level - im.black_level) * dark
+        worst = max(worst, float(np.abs(frame.image[rows][:, xs].mean(0) - want).max()))
+    assert worst < 4.5
 
 
 def test_occlusion() -> None:

@@ -16,7 +16,9 @@ printed distance m from it (mu = 1; with a tolerance, mu is fitted per side, for
 outline) with, for blurred markers and those a highlight clips, a slope of its own behind it (a highlight on
 the platform ends at its edge, and whatever lies behind is lit in its own way; for a marker no highlight
 clips, held near the platform's slope by a prior), and the edges between the border and the pattern's cell
-rows at k b (b the border width), all blurred by one Gaussian of sigma px estimated per marker. The distances
+rows at k b (b the border width), all blurred by one Gaussian of sigma px estimated per marker (reading
+included: a sample read between pixel centres by linear interpolation is blurred more than one at a centre, by
+t (1 - t) px^2 along each axis, t its fraction of a pixel; each sample's own share is added). The distances
 come from the marker's image homography, first from the detector's corners, then from the edges found. A
 neighbouring edge is modelled only where the blur reaches it; each profile is fitted only as far as the model
 holds (short of an unmodelled edge, and only just past the platform edge). The levels c and a are free per
@@ -99,8 +101,9 @@ class MarkerLayout:
 
 
 #: reads profiles at offsets (P, N) along them, ascending along each -> (grey levels, usable samples, saturated
-#: samples), (P, N) each
-Sampler = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+#: samples, and the blur each sample's interpolation adds across the edge less its mean, SAMPLING_VAR_PX2's 1/6,
+#: in px^2, or None: all alike), (P, N) each
+Sampler = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]]
 #: given the first estimates of (edge (P,), usable (P,), sigma per marker): new neighbour distances
 #: (inner_px, platform_px), or None to keep them
 Relocate = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray | None] | None]
@@ -388,7 +391,7 @@ def fit_profiles(
             wins = _windows(sig_p, inner, None if M is None else M * mu[side])
             offsets = _offsets(sig_p, wins[0], wins[1])
             S = e[:, None] + offsets[None, :]
-            Y, valid, sat = sample(S)
+            Y, valid, sat, dvar = sample(S)
             sampled = sigma.copy()
             stale = True
             F = np.empty((P, 1, offsets.size), np.float32)
@@ -442,12 +445,18 @@ def fit_profiles(
         if plat_k:
             dist[plat_k] = M * mu[side]
         # single precision is plenty for the model's shape, and twice as fast
-        inv = (1.0 / sig_p).astype(np.float32)[:, None]
-        z = ((S - e[:, None]).astype(np.float32) * inv)[:, None, :] - (dist.T.astype(np.float32) * inv)[:, :, None]
+        if dvar is None:
+            inv = (1.0 / sig_p).astype(np.float32)[:, None]
+            root = None
+        else:  # each sample's own blur: the interpolation's share differs from sample to sample
+            s2 = (sigma * sigma)[mk][:, None]
+            root = np.sqrt(s2 / np.maximum(s2 + dvar, 0.05)).astype(np.float32)  # sig_p over the sample's
+            inv = root / sig_p.astype(np.float32)[:, None]
+        z = ((S - e[:, None]).astype(np.float32)[:, None, :] - dist.T.astype(np.float32)[:, :, None]) * inv[:, None, :]
         phi, Phi = _normal(z)  # (P, ne, N)
         F[:, nl : nl + ne] = Phi * on[:, :, None]
         if nr:  # the blurred ramp sigma (z Phi + phi) from the platform edge, scaled as the slope
-            F[:, nl + ne] = (z[:, plat_k] * Phi[:, plat_k] + phi[:, plat_k]) * (sig_p * ramp_on / span)[:, None]
+            F[:, nl + ne] = (z[:, plat_k] * Phi[:, plat_k] + phi[:, plat_k]) / inv * (ramp_on / span)[:, None]
         # the Gram matrices of [levels' basis | data] laid out (nb + 1, nb + 1, P): the elimination below then
         # runs along the profiles
         Wg = W  # this iteration's weights (the screening below sets W anew for the next one)
@@ -519,9 +528,11 @@ def fit_profiles(
         # the derivative columns (P, 3, N), their Gram terms with [levels | data | themselves], and (the
         # elimination's steps applied to them) their Gram matrix and their products with the data projected
         # off the levels' span: the Gauss-Newton system
+        if root is not None:  # d z / d (e, sigma, mu) per sample, relative to the profile's
+            phi = phi * root[:, None, :]
         D = Lt[:, :, :ne] @ phi
         if free_sigma:
-            D += Lt[:, :, ne:] @ (z * phi)
+            D += Lt[:, :, ne:] @ (z * phi if root is None else z * phi * root[:, None, :])
         F[:, nb + 1 :] = D
         C = ((D * Wg) @ F.transpose(0, 2, 1)).astype(np.float64)  # (P, 3, nb + 4)
         Ct = C[:, :, :nb].transpose(2, 1, 0).copy()  # (nb, 3, P)
@@ -786,7 +797,7 @@ def refine_markers_model(
         sx, sy = sub[..., 0:1].astype(np.float32), sub[..., 1:2].astype(np.float32)
         nx, ny = nrm[:, 0:1, None].astype(np.float32), nrm[:, 1:2, None].astype(np.float32)
 
-        def sample(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        def sample(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
             off = offsets.astype(np.float32)[:, None, :]
             mx = (sx + off * nx).reshape(P * group, -1)
             my = (sy + off * ny).reshape(P * group, -1)
@@ -802,7 +813,11 @@ def refine_markers_model(
             if sat_img is not None:
                 sat = cv2.remap(sat_img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) > 0
                 sat = sat.reshape(shape).any(1)
-            return prof.astype(np.float64), ok & ~sat, sat
+            # bilinear interpolation blurs a sample by t (1 - t) along each axis (t its fraction of a pixel):
+            # none at a pixel centre, 1/4 px^2 halfway between, 1/6 on average
+            tx, ty = mx - np.floor(mx), my - np.floor(my)
+            dvar = ((tx * (1 - tx)).reshape(shape) * nx**2 + (ty * (1 - ty)).reshape(shape) * ny**2).mean(1)
+            return prof.astype(np.float64), ok & ~sat, sat, dvar - 1.0 / 6.0
 
         return sample
 
@@ -811,7 +826,7 @@ def refine_markers_model(
     live = [i for i, p in enumerate(placed) if p is not None]
     if live:
         pr = [placed[i] for i in live]
-        y0, v0, sat0 = sampler(pr)(np.broadcast_to(s0, (sum(p.centres.shape[0] for p in pr), s0.size)))
+        y0, v0, sat0, _ = sampler(pr)(np.broadcast_to(s0, (sum(p.centres.shape[0] for p in pr), s0.size)))
         c_edge, c_width, c_ok = centroid_edges(s0, y0, v0, search_px)
         c_clear = ~sat0.any(1)  # a clipped profile's centroid is pulled off the edge
         splits = np.cumsum([p.centres.shape[0] for p in pr])[:-1]

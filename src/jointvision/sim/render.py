@@ -4,7 +4,9 @@ joints in series), with exact ground truth.
 Conventions: millimetres, degrees in public parameters, 4x4 float64 transforms ``a_T_b`` (frame b -> a).
 The world frame is the proximal marker frame (OpenCV IPPE_SQUARE marker frame: x right, y up, z out of
 the marker face towards the camera). Image geometry follows ``cv2.projectPoints`` exactly: every
-subsample ray is the ``cv2.undistortPoints`` inverse of its distorted pixel position.
+subsample ray is the ``cv2.undistortPoints`` inverse of its distorted pixel position. The lens blurs the
+platforms' light before the pixels integrate it (on the subsamples), as a camera's optics do; blurring the
+pixels' values instead would make a sharp edge's profile depend on where the edge falls within its pixels.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -481,17 +484,29 @@ def _raycast_box(
     return int(max(lo[0], 0)), int(max(lo[1], 0)), int(min(hi[0], W - 1)), int(min(hi[1], H - 1))
 
 
+class _Light(NamedTuple):
+    """The scene's light per pixel (float32): the diffuse light ``img`` (before the light's fall-off), the
+    specular light on the platforms ``spec`` (None without highlights), and what the lens's blur of the
+    platforms' light adds beyond blurring the pixels (``_optics``) to each (None without blur)."""
+
+    img: np.ndarray
+    spec: np.ndarray | None
+    optics: np.ndarray | None
+    optics_spec: np.ndarray | None
+
+
 def _radiance(
     camera: CameraModel,
     geom: InstrumentGeometry,
     poses: dict[int, np.ndarray],
     bodies: Sequence[tuple[str, np.ndarray]],
     imaging: Imaging,
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """The diffuse light of the scene per pixel (float32, before the light's fall-off) and the specular light
-    on the platforms (None without highlights). ``poses``: marker id -> cam_T_marker of every marker drawn
-    (``geom`` gives their size, platform and dictionary); ``bodies``: the link bodies (see ``_draw_links``)."""
+) -> _Light:
+    """The diffuse and specular light of the scene per pixel (see ``_Light``). ``poses``: marker id ->
+    cam_T_marker of every marker drawn (``geom`` gives their size, platform and dictionary); ``bodies``: the
+    link bodies (see ``_draw_links``)."""
     W, H, ss = camera.width, camera.height, int(imaging.supersample)
+    optics = optics_spec = None
     img = _background(
         W, H, imaging.background_level, imaging.background_texture, imaging.background_seed
     ).copy()
@@ -515,13 +530,47 @@ def _radiance(
         if spec_ss is not None:
             spec = np.zeros_like(img)
             spec[py0 : py0 + h, px0 : px0 + w] = spec_ss.reshape(h, ss, w, ss).mean(axis=(1, 3))
-    return img, spec
+        if imaging.blur_px > 0 and ss > 1:
+            optics = _optics((val - bg[:, None, :, None]).reshape(h * ss, w * ss), ss, imaging.blur_px,
+                             (px0, py0), (W, H))
+            if spec_ss is not None:
+                optics_spec = _optics(spec_ss.reshape(h * ss, w * ss), ss, imaging.blur_px, (px0, py0), (W, H))
+    return _Light(img, spec, optics, optics_spec)
+
+
+def _optics(light_ss: np.ndarray, ss: int, blur_px: float, origin: tuple[int, int], size: tuple[int, int]
+            ) -> np.ndarray:
+    """What the lens's blur does to the light of a supersampled region (``ss`` samples a pixel, top-left
+    pixel ``origin`` of an image of ``size`` (W, H); zero at its border) beyond blurring its pixels'
+    values: the lens blurs the light before the pixels integrate it, so a sharp edge's pixels depend on
+    where the edge falls within them otherwise than after the integration. The blur is applied up to 1 px
+    on the subsamples, the rest on the pixels (the light is then smooth enough for that), and the result
+    less the pixels' blurred values is returned: a full image (float32) to add to the blurred image."""
+    h, w = light_ss.shape[0] // ss, light_ss.shape[1] // ss
+    fine = min(blur_px, 1.0)
+    rest = math.sqrt(max(blur_px**2 - fine**2, 0.0))
+    src = light_ss.astype(np.float32)
+    lens = cv2.GaussianBlur(src, (0, 0), fine * ss, borderType=cv2.BORDER_CONSTANT)
+    pad = int(math.ceil(4.0 * blur_px)) + 2
+    both = np.zeros((2, h + 2 * pad, w + 2 * pad), np.float32)
+    both[0, pad : pad + h, pad : pad + w] = cv2.resize(lens, (w, h), interpolation=cv2.INTER_AREA)
+    both[1, pad : pad + h, pad : pad + w] = cv2.resize(src, (w, h), interpolation=cv2.INTER_AREA)
+    if rest > 0:
+        both[0] = cv2.GaussianBlur(both[0], (0, 0), rest, borderType=cv2.BORDER_CONSTANT)
+    both[1] = cv2.GaussianBlur(both[1], (0, 0), blur_px, borderType=cv2.BORDER_CONSTANT)
+    W, H = size
+    out = np.zeros((H, W), np.float32)
+    x0, y0 = origin[0] - pad, origin[1] - pad
+    cx0, cy0 = max(x0, 0), max(y0, 0)
+    cx1, cy1 = min(x0 + w + 2 * pad, W), min(y0 + h + 2 * pad, H)
+    out[cy0:cy1, cx0:cx1] = (both[0] - both[1])[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
+    return out
 
 
 def _motion_radiance(
     camera: CameraModel, geom: InstrumentGeometry, cam_T_prox: np.ndarray, angle_deg: float, imaging: Imaging,
     rate_deg_s: float,
-) -> tuple[np.ndarray, np.ndarray | None]:
+) -> _Light:
     """The scene's light integrated over the exposure: the mean of ``motion_samples`` renders at the angles the
     joint passes through at ``rate_deg_s`` (the exposure centred on the frame's time); one render without
     motion blur."""
@@ -529,16 +578,18 @@ def _motion_radiance(
     if imaging.exposure_s <= 0 or rate_deg_s == 0 or n <= 1:
         poses = marker_poses(geom, cam_T_prox, angle_deg)
         return _radiance(camera, geom, poses, _bodies(geom, poses), imaging)
-    img = spec = None
+    total: list[np.ndarray | None] = [None] * 4
     for k in range(n):
         a = angle_deg + rate_deg_s * imaging.exposure_s * ((k + 0.5) / n - 0.5)
         poses = marker_poses(geom, cam_T_prox, a)  # the distal marker and its extras move with the joint
-        im_k, spec_k = _radiance(camera, geom, poses, _bodies(geom, poses), imaging)
-        img = im_k if img is None else img + im_k
-        if spec_k is not None:
-            spec = spec_k if spec is None else spec + spec_k
+        light = _radiance(camera, geom, poses, _bodies(geom, poses), imaging)
+        for j, part in enumerate(light):
+            if part is not None:
+                prev = total[j]
+                total[j] = part if prev is None else prev + part
+    img, spec, optics, optics_spec = (None if t is None else t / n for t in total)
     assert img is not None
-    return img / n, None if spec is None else spec / n
+    return _Light(img, spec, optics, optics_spec)
 
 
 def _marker_mask(
@@ -558,8 +609,9 @@ def _marker_mask(
 
 
 def _smear(img: np.ndarray, camera: CameraModel, geom: InstrumentGeometry, cam_T_m: np.ndarray,
-           im: Imaging) -> None:
-    """Blend the smear's band (clipped to the marker's platform) into ``img`` in place."""
+           im: Imaging) -> np.ndarray | None:
+    """Blend the smear's band (clipped to the marker's platform) into ``img`` in place; returns how much of
+    the light behind it the smear hides per pixel (None: nothing)."""
     a = math.radians(im.smear_angle_deg)
     d, n = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
     half_len, half_w = geom.platform_mm, im.smear_width_mm / 2.0
@@ -569,11 +621,13 @@ def _smear(img: np.ndarray, camera: CameraModel, geom: InstrumentGeometry, cam_T
     mask = _marker_mask(camera, cam_T_m, band, 0.0)
     platform = _marker_mask(camera, cam_T_m, marker_object_points(geom.platform_mm)[:, :2], 0.0)
     if mask is None or platform is None:
-        return
+        return None
     mask *= platform
     if im.smear_blur_px > 0:
         mask = cv2.GaussianBlur(mask, (0, 0), im.smear_blur_px)
-    img += np.float32(im.smear_opacity) * mask * (np.float32(im.smear_level) - img)
+    cover = np.float32(im.smear_opacity) * mask
+    img += cover * (np.float32(im.smear_level) - img)
+    return cover
 
 
 def _glare(camera: CameraModel, cam_T_m: np.ndarray, im: Imaging) -> np.ndarray | None:
@@ -607,9 +661,11 @@ def _ground_truth(
     img: np.ndarray,
     imaging: Imaging,
     occlude: Sequence[int],
+    seen: np.ndarray | None = None,
 ) -> tuple[dict[int, np.ndarray], dict[int, bool]]:
     """True corners and visibility of every marker in ``poses`` (marker id -> cam_T_marker); draws the
-    occluding blobs of the ids in ``occlude`` into ``img`` in place. Visible: all corners in front of the
+    occluding blobs of the ids in ``occlude`` into ``img`` in place (and 0, where they hide the scene, into
+    ``seen``). Visible: all corners in front of the
     camera and inside the image, the face towards the camera, no corner behind any other platform, and not
     occluded."""
     W, H = camera.width, camera.height
@@ -635,12 +691,14 @@ def _ground_truth(
             if (blob[:, 2] > 0).all():
                 poly = np.round(camera.project(blob) * 16).astype(np.int32)
                 cv2.fillConvexPoly(img, poly, imaging.occluder_level, cv2.LINE_AA, shift=4)
+                if seen is not None:
+                    cv2.fillConvexPoly(seen, poly, 0.0, cv2.LINE_AA, shift=4)
     return corners, visible
 
 
 def _expose(
-    img: np.ndarray,
-    spec: np.ndarray | None,
+    light: _Light,
+    seen: np.ndarray | None,
     camera: CameraModel,
     geom: InstrumentGeometry,
     poses: dict[int, np.ndarray],
@@ -648,12 +706,16 @@ def _expose(
     imaging: Imaging,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """The image the camera delivers (uint8) from the scene's diffuse light ``img`` (float32, modified) and
-    specular light ``spec``: the smear and glare on the markers of ``poses`` (by id), the plume at the tip of
-    the link whose primary marker pose is ``cam_T_tip``, then the imaging chain."""
+    """The image the camera delivers (uint8) from the scene's light (``light.img`` modified): the smear and
+    glare on the markers of ``poses`` (by id), the plume at the tip of the link whose primary marker pose is
+    ``cam_T_tip``, then the imaging chain. ``seen``: where the light of the scene is not hidden by an
+    occluder (1) or hidden (0), None when all is seen."""
     W, H = camera.width, camera.height
+    img, spec = light.img, light.spec
     if imaging.smear_opacity > 0 and imaging.smear_marker in poses:
-        _smear(img, camera, geom, poses[imaging.smear_marker], imaging)
+        cover = _smear(img, camera, geom, poses[imaging.smear_marker], imaging)
+        if cover is not None and light.optics is not None:
+            seen = (1.0 - cover) if seen is None else seen * (1.0 - cover)
 
     # Imaging chain: illumination (diffuse light times the light's fall-off, plus specular highlights, glare
     # and the plume's glow) -> optics blur -> sensor noise -> saturation and quantization -> JPEG. The sensor
@@ -674,6 +736,14 @@ def _expose(
             img += glow
     if imaging.blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), imaging.blur_px)
+        # the lens blurs the platforms' light before the pixels integrate it (the sharp edges' pixels differ)
+        lens = light.optics_spec
+        if light.optics is not None:
+            lens = light.optics * gain if gain is not None else light.optics
+            if light.optics_spec is not None:
+                lens = lens + light.optics_spec
+        if lens is not None:
+            img += lens if seen is None else lens * cv2.GaussianBlur(seen, (0, 0), imaging.blur_px)
     if imaging.noise_sigma > 0:
         img += rng.normal(0.0, imaging.noise_sigma, img.shape).astype(np.float32)
     out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
@@ -704,9 +774,10 @@ def render(
     cam_T_prox = np.asarray(cam_T_prox, dtype=np.float64)
     poses = marker_poses(geom, cam_T_prox, angle_deg)
     cam_T_dist = poses[geom.distal_id]
-    img, spec = _motion_radiance(camera, geom, cam_T_prox, angle_deg, imaging, rate_deg_s)
-    corners, visible = _ground_truth(camera, geom, poses, img, imaging, occlude)
-    out = _expose(img, spec, camera, geom, poses, cam_T_dist, imaging, rng)
+    light = _motion_radiance(camera, geom, cam_T_prox, angle_deg, imaging, rate_deg_s)
+    seen = np.ones_like(light.img) if occlude and light.optics is not None else None
+    corners, visible = _ground_truth(camera, geom, poses, light.img, imaging, occlude, seen)
+    out = _expose(light, seen, camera, geom, poses, cam_T_dist, imaging, rng)
     return SimFrame(out, float(angle_deg), cam_T_prox, cam_T_dist, corners, visible, poses)
 
 
@@ -755,9 +826,10 @@ def render_chain(
                 raise ValueError(f"joint {k}: extra marker id {m.marker_id} is used twice in the chain")
         _with_extras(g, poses, links[k], links[k + 1])
     bodies = [("prox" if k == 0 else "dist", T) for k, T in enumerate(links)]
-    img, spec = _radiance(camera, first, poses, bodies, imaging)
-    corners, visible = _ground_truth(camera, first, poses, img, imaging, occlude)
-    out = _expose(img, spec, camera, first, poses, links[-1], imaging, rng)
+    light = _radiance(camera, first, poses, bodies, imaging)
+    seen = np.ones_like(light.img) if occlude and light.optics is not None else None
+    corners, visible = _ground_truth(camera, first, poses, light.img, imaging, occlude, seen)
+    out = _expose(light, seen, camera, first, poses, links[-1], imaging, rng)
     return ChainFrame(out, angles, tuple(links), corners, visible, poses)
 
 
