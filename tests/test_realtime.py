@@ -196,6 +196,37 @@ def test_live_latency_of_a_fast_consumer(frames):
     assert np.median(lat) < 0.25 / 30.0 and np.percentile(lat, 90) < 1 / 30.0
 
 
+def test_live_camera_decodes_only_the_frames_it_hands_on(frames, monkeypatch):
+    """An MJPG camera and a slow consumer: the frames dropped are never decoded; a corrupt JPEG is flagged."""
+    import jointvision.io.jpeg as jpeg
+
+    decoded = []
+    real = jpeg.decode_gray
+
+    def counted(data):
+        decoded.append(threading.current_thread().name)
+        return real(data)
+
+    monkeypatch.setattr(jpeg, "decode_gray", counted)
+    cap = SimulatedCapture(frames, fps=30.0, stop_after=30, jpeg=True)
+    camera = CameraCapture(0, capture_factory=lambda i: cap, max_failures=1)
+    cut = camera.decode(Frame(None, 0.0, 0, compressed=cap.frames[1][: len(cap.frames[1]) // 3]))
+    assert cut.image is None and "corrupt frame from camera 0" in cut.error
+    decoded.clear()
+    src = Latest(camera)
+    got = []
+    for f in src:
+        if f.image is None and "stopped delivering" in f.error:
+            break
+        got.append(f)
+        time.sleep(0.08)
+    src.close()
+    assert sum(f.dropped for f in got) + len(got) == 30 and sum(f.dropped for f in got) > 10
+    assert len(decoded) == len(got)  # only the frames handed on
+    assert "jointvision-camera" not in decoded  # on the consumer's thread, not the camera's
+    assert all(f.compressed is None and f.image is not None and f.decode_ms > 0 for f in got)
+
+
 class _Recorder(SimulatedCapture):
     pass
 

@@ -32,7 +32,8 @@ class Frame:
 
     ``arrival_s``: when the frame was captured or read, on the host's monotonic clock (``time.monotonic``);
     ``read_ms``/``decode_ms``: the time its reading and decoding took; ``dropped``: frames of a live camera
-    skipped before this one because processing was busy."""
+    skipped before this one because processing was busy; ``compressed``: a live camera's JPEG not decoded
+    yet (``image`` None until ``CameraCapture.decode``)."""
 
     image: np.ndarray | None
     t_s: float
@@ -45,6 +46,7 @@ class Frame:
     read_ms: float = float("nan")
     decode_ms: float = float("nan")
     dropped: int = 0
+    compressed: np.ndarray | None = None
 
 
 class FrameSource(Protocol):
@@ -220,7 +222,9 @@ class CameraCapture:
     """A live camera through OpenCV VideoCapture. Stops with a flagged frame when frames stop coming.
 
     With MJPG the frames are taken as the camera sends them (``CAP_PROP_CONVERT_RGB`` off) and decoded straight
-    to grey with libjpeg-turbo. ``now`` is the clock frames are stamped with (host monotonic by default)."""
+    to grey with libjpeg-turbo; with ``decode_later`` they come undecoded (``Frame.compressed``), for
+    ``decode`` once they are wanted (``Latest`` decodes only the frames it hands on). ``now`` is the clock
+    frames are stamped with (host monotonic by default)."""
 
     def __init__(
         self, index: int, settings: CameraSettings | None = None, now: Callable[[], float] = time.monotonic,
@@ -232,6 +236,7 @@ class CameraCapture:
         self.now = now
         self.max_failures = max_failures
         self.max_frames = max_frames
+        self.decode_later = False
         factory = capture_factory or cv2.VideoCapture
         self._cap = factory(index)
         if not self._cap.isOpened():
@@ -267,9 +272,22 @@ class CameraCapture:
             "autofocus": float(cap.get(cv2.CAP_PROP_AUTOFOCUS)),
         }
 
-    def __iter__(self) -> Iterator[Frame]:
+    def decode(self, frame: Frame) -> Frame:
+        """``frame`` with its JPEG (``Frame.compressed``) decoded to grey, or flagged when it is corrupt."""
         from .jpeg import decode_gray
 
+        if frame.compressed is None:
+            return frame
+        d0 = time.perf_counter()
+        try:
+            frame.image = decode_gray(frame.compressed)
+        except ValueError as exc:
+            frame.error = f"corrupt frame from camera {self.index} ({exc})"
+        frame.compressed = None
+        frame.decode_ms = (time.perf_counter() - d0) * 1e3
+        return frame
+
+    def __iter__(self) -> Iterator[Frame]:
         t0 = self.now()
         i = 0
         failures = 0
@@ -289,16 +307,13 @@ class CameraCapture:
                     return
                 continue
             failures = 0
-            error = ""
             if img.ndim == 1 or (img.ndim == 2 and min(img.shape) == 1):  # a compressed frame (MJPG)
-                try:
-                    img = decode_gray(img.reshape(-1))
-                except ValueError as exc:
-                    img, error = None, f"corrupt frame from camera {self.index} ({exc})"
+                frame = Frame(None, arrival - t0, i, "", arrival_s=arrival, read_ms=(r1 - r0) * 1e3,
+                              compressed=img.reshape(-1))
+                yield frame if self.decode_later else self.decode(frame)
             else:
-                img = _to_gray8(img)
-            yield Frame(img, arrival - t0, i, "", error=error, arrival_s=arrival, read_ms=(r1 - r0) * 1e3,
-                        decode_ms=(time.perf_counter() - r1) * 1e3)
+                yield Frame(_to_gray8(img), arrival - t0, i, "", arrival_s=arrival, read_ms=(r1 - r0) * 1e3,
+                            decode_ms=(time.perf_counter() - r1) * 1e3)
             i += 1
 
     def close(self) -> None:
@@ -467,12 +482,15 @@ class Prefetch:
 class Latest:
     """A live source read on a thread of its own; the consumer always gets the newest frame, the frames it
     had no time for are dropped and counted (``Frame.dropped``), so that no queue can grow. Flagged frames
-    (a camera that stopped) are never dropped."""
+    (a camera that stopped) are never dropped. A camera's JPEG frames are decoded only once taken, on the
+    consumer's thread: the dropped ones cost no decoding, and the camera's thread only reads."""
 
     def __init__(self, source: FrameSource) -> None:
         import threading
 
         self.source = source
+        if isinstance(source, CameraCapture):
+            source.decode_later = True
         self._cond = threading.Condition()
         self._newest: Frame | None = None
         self._pending: list[object] = []  # flagged frames, the end, an error: delivered in order
@@ -487,7 +505,7 @@ class Latest:
                 with self._cond:
                     if self._stop:
                         return
-                    if frame.image is None:
+                    if frame.image is None and frame.compressed is None:
                         self._pending.append(frame)
                     else:
                         if self._newest is not None:
@@ -524,6 +542,8 @@ class Latest:
                     return
                 if isinstance(item, BaseException):
                     raise item
+                if isinstance(self.source, CameraCapture):
+                    item = self.source.decode(item)  # type: ignore[arg-type]
                 yield item  # type: ignore[misc]
         finally:
             with self._cond:
