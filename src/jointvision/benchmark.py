@@ -223,9 +223,9 @@ class LiveResult:
 
 def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg: bool = True,
                  jpeg_quality: int = 95) -> LiveResult:
-    """A simulated camera delivering ``fps`` (MJPG at ``jpeg_quality``: JPEG bytes decoded on the reader thread)
-    tracked live: the latency from capture to angle ready, and the frames dropped because processing was
-    busy."""
+    """A simulated camera delivering ``fps`` (MJPG at ``jpeg_quality``: JPEG bytes, decoded once taken for
+    processing) tracked live: the latency from capture to angle ready, and the frames dropped because
+    processing was busy."""
     from .io.sources import CameraCapture, Latest
     from .sim.camera import SimulatedCapture
 

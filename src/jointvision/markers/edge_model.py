@@ -797,7 +797,8 @@ def refine_markers_model(
         sx, sy = sub[..., 0:1].astype(np.float32), sub[..., 1:2].astype(np.float32)
         nx, ny = nrm[:, 0:1, None].astype(np.float32), nrm[:, 1:2, None].astype(np.float32)
 
-        def sample(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        def sample(offsets: np.ndarray, interpolation: bool = True
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
             off = offsets.astype(np.float32)[:, None, :]
             mx = (sx + off * nx).reshape(P * group, -1)
             my = (sy + off * ny).reshape(P * group, -1)
@@ -813,11 +814,14 @@ def refine_markers_model(
             if sat_img is not None:
                 sat = cv2.remap(sat_img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) > 0
                 sat = sat.reshape(shape).any(1)
-            # bilinear interpolation blurs a sample by t (1 - t) along each axis (t its fraction of a pixel):
-            # none at a pixel centre, 1/4 px^2 halfway between, 1/6 on average
-            tx, ty = mx - np.floor(mx), my - np.floor(my)
-            dvar = ((tx * (1 - tx)).reshape(shape) * nx**2 + (ty * (1 - ty)).reshape(shape) * ny**2).mean(1)
-            return prof.astype(np.float64), ok & ~sat, sat, dvar - 1.0 / 6.0
+            dvar = None
+            if interpolation:
+                # bilinear interpolation blurs a sample by t (1 - t) along each axis (t its fraction of a
+                # pixel): none at a pixel centre, 1/4 px^2 halfway between, 1/6 on average
+                tx, ty = mx - np.floor(mx), my - np.floor(my)
+                dvar = ((tx * (1 - tx)).reshape(shape) * nx**2 + (ty * (1 - ty)).reshape(shape) * ny**2).mean(1)
+                dvar -= 1.0 / 6.0
+            return prof.astype(np.float64), ok & ~sat, sat, dvar
 
         return sample
 
@@ -826,7 +830,8 @@ def refine_markers_model(
     live = [i for i, p in enumerate(placed) if p is not None]
     if live:
         pr = [placed[i] for i in live]
-        y0, v0, sat0, _ = sampler(pr)(np.broadcast_to(s0, (sum(p.centres.shape[0] for p in pr), s0.size)))
+        y0, v0, sat0, _ = sampler(pr)(np.broadcast_to(s0, (sum(p.centres.shape[0] for p in pr), s0.size)),
+                                      interpolation=False)
         c_edge, c_width, c_ok = centroid_edges(s0, y0, v0, search_px)
         c_clear = ~sat0.any(1)  # a clipped profile's centroid is pulled off the edge
         splits = np.cumsum([p.centres.shape[0] for p in pr])[:-1]
