@@ -24,7 +24,7 @@ neighbouring edge is modelled only where the blur reaches it; each profile is fi
 holds (short of an unmodelled edge, and only just past the platform edge). The levels c and a are free per
 profile (pattern, background and links differ along a side); e per profile, sigma per marker (and mu per side)
 are found by Gauss-Newton with the levels projected out (variable projection) and the profiles' edge positions
-eliminated by their Schur complement.
+eliminated by their Schur complement. The levels' elimination, a few unknowns per profile, is compiled (numba).
 
 Saturated pixels are left out. Where they clip a profile near its edge, the step height at the edge is
 taken from the unclipped profiles (a plane over the marker: a highlight adds light to black and white
@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 from ..camera.model import CameraModel
 
@@ -285,26 +286,81 @@ def _amplitude_plane(pos: np.ndarray, amp: np.ndarray, ok: np.ndarray) -> np.nda
     return plane
 
 
+@njit(cache=True)
 def _eliminate_levels(gram: np.ndarray, nl: int, n_lev: int, lam: np.ndarray, expect: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
+                      ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Gaussian elimination of the levels from the Gram matrices of [levels' basis | data] (nb + 1, nb + 1, P)
     (a copy; the background's nl columns first, then the n_lev levels), with the step height's prior (one
     more observation, sqrt(lam) (a0 - expect) = 0, where lam > 0): leaves the data's residual in [nb, nb],
-    and by back substitution the levels (n_lev, P)."""
+    and by back substitution the levels (n_lev, P). Compiled: a profile's few levels are loops, not calls."""
     G = gram.copy()
     nb = nl + n_lev
-    if lam.any():
-        G[nl, nl] += lam
-        G[nl, nb] += lam * expect
-        G[nb, nl] += lam * expect
-        G[nb, nb] += lam * expect**2
+    P = G.shape[2]
+    a_t = np.empty((n_lev, P))
+    for p in range(P):
+        if lam[p] > 0:
+            G[nl, nl, p] += lam[p]
+            G[nl, nb, p] += lam[p] * expect[p]
+            G[nb, nl, p] += lam[p] * expect[p]
+            G[nb, nb, p] += lam[p] * expect[p] ** 2
     for k in range(nb):
-        G[k, k + 1 :] /= G[k, k]
-        G[k + 1 :, k + 1 :] -= G[k + 1 :, k : k + 1] * G[k : k + 1, k + 1 :]
-    a_t = np.empty((n_lev, G.shape[2]))
+        for j in range(k + 1, nb + 1):
+            for p in range(P):
+                G[k, j, p] /= G[k, k, p]
+        for i in range(k + 1, nb + 1):
+            for j in range(k + 1, nb + 1):
+                for p in range(P):
+                    G[i, j, p] -= G[i, k, p] * G[k, j, p]
     for k in range(nb - 1, nl - 1, -1):
-        a_t[k - nl] = G[k, nb] - (G[k, k + 1 : nb] * a_t[k + 1 - nl :]).sum(0)
+        for p in range(P):
+            v = G[k, nb, p]
+            for j in range(k + 1, nb):
+                v -= G[k, j, p] * a_t[j - nl, p]
+            a_t[k - nl, p] = v
     return G, a_t
+
+
+@njit(cache=True)
+def _project_off_levels(G: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """The Gauss-Newton system of the model's derivatives with the levels projected out: from the eliminated
+    Gram matrices ``G`` (nb + 1, nb + 1, P, see ``_eliminate_levels``) and the derivatives' Gram terms with
+    [levels | data | themselves] ``C`` (P, 3, nb + 4), the elimination's steps applied to them -> their Gram
+    matrix (P, 3, 3) and their products with the data (P, 3)."""
+    nb = G.shape[0] - 1
+    P = G.shape[2]
+    A = np.empty((P, 3, 3))
+    g = np.empty((P, 3))
+    ct = np.empty((3, nb))
+    for p in range(P):
+        for r in range(3):
+            for k in range(nb):
+                ct[r, k] = C[p, r, k]
+        for k in range(nb - 1):
+            for i in range(k + 1, nb):
+                f = G[k, i, p]
+                for r in range(3):
+                    ct[r, i] -= f * ct[r, k]
+        for r in range(3):
+            v = C[p, r, nb]
+            for k in range(nb):
+                v -= ct[r, k] * G[k, nb, p]
+            g[p, r] = v
+            for q in range(3):
+                v = C[p, r, nb + 1 + q]
+                for k in range(nb):
+                    v -= ct[r, k] * ct[q, k] / G[k, k, p]
+                A[p, r, q] = v
+    return A, g
+
+
+def _compile() -> None:
+    """Compile the kernels (or load them from numba's cache) at import, not at the first frame."""
+    gram = np.ascontiguousarray(np.eye(4)[:, :, None])
+    G, _ = _eliminate_levels(gram, 1, 2, np.zeros(1), np.zeros(1))
+    _project_off_levels(G, np.zeros((1, 3, 7)))
+
+
+_compile()
 
 
 def fit_profiles(
@@ -461,7 +517,7 @@ def fit_profiles(
         # runs along the profiles
         Wg = W  # this iteration's weights (the screening below sets W anew for the next one)
         F1 = F[:, : nb + 1]
-        Gam0 = ((F1 * Wg) @ F1.transpose(0, 2, 1)).transpose(1, 2, 0).astype(np.float64)
+        Gam0 = ((F1 * Wg) @ F1.transpose(0, 2, 1)).transpose(1, 2, 0).astype(np.float64, order="C")
         Gam0[dg, dg] += ridge.T
         Gam, a_t = _eliminate_levels(Gam0, nl, ne + nr, tight * noise2, expect)
         a_l = a_t[:ne].T * on
@@ -535,12 +591,7 @@ def fit_profiles(
             D += Lt[:, :, ne:] @ (z * phi if root is None else z * phi * root[:, None, :])
         F[:, nb + 1 :] = D
         C = ((D * Wg) @ F.transpose(0, 2, 1)).astype(np.float64)  # (P, 3, nb + 4)
-        Ct = C[:, :, :nb].transpose(2, 1, 0).copy()  # (nb, 3, P)
-        for k in range(nb - 1):
-            Ct[k + 1 :] -= Gam[k, k + 1 : nb, None, :] * Ct[k]
-        Ct_t = Ct.transpose(2, 1, 0)  # (P, 3, nb)
-        A = C[:, :, nb + 1 :] - (Ct_t / Gam[dg, dg].T[:, None, :]) @ Ct_t.transpose(0, 2, 1)  # (P, 3, 3)
-        g = C[:, :, nb] - (Ct_t * Gam[:nb, nb].T[:, None, :]).sum(2)
+        A, g = _project_off_levels(Gam, C)  # (P, 3, 3), (P, 3)
         u = usable & (A[:, 0, 0] > 1e-12)
         A_ee = np.where(u, A[:, 0, 0], 0.0)
         inv_ee = u / np.where(u, A[:, 0, 0], 1.0)
