@@ -65,7 +65,6 @@ def pixelated(optics, highlight=0.0, lit=None, noise=1.0, seed=0, interpolation_
         x = S - phase[:, None]
         k0 = np.floor(x)
         t = x - k0
-
         k = np.arange(k0.min(), k0.max() + 2)  # the pixels the samples are read from
         rel = k[None, :] + phase[:, None] - truth[:, None]
         y = 20.0 + 210.0 * share(rel) + (bg[:, None] - 230.0) * share(rel - MARGIN)

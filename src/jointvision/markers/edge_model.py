@@ -288,7 +288,7 @@ def _amplitude_plane(pos: np.ndarray, amp: np.ndarray, ok: np.ndarray) -> np.nda
 
 @njit(cache=True)
 def _eliminate_levels(gram: np.ndarray, nl: int, n_lev: int, lam: np.ndarray, expect: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Gaussian elimination of the levels from the Gram matrices of [levels' basis | data] (nb + 1, nb + 1, P)
     (a copy; the background's nl columns first, then the n_lev levels), with the step height's prior (one
     more observation, sqrt(lam) (a0 - expect) = 0, where lam > 0): leaves the data's residual in [nb, nb],
@@ -321,7 +321,7 @@ def _eliminate_levels(gram: np.ndarray, nl: int, n_lev: int, lam: np.ndarray, ex
 
 
 @njit(cache=True)
-def _project_off_levels(G: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+def _project_off_levels(G: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The Gauss-Newton system of the model's derivatives with the levels projected out: from the eliminated
     Gram matrices ``G`` (nb + 1, nb + 1, P, see ``_eliminate_levels``) and the derivatives' Gram terms with
     [levels | data | themselves] ``C`` (P, 3, nb + 4), the elimination's steps applied to them -> their Gram

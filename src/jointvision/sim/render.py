@@ -540,12 +540,12 @@ def _radiance(
 
 def _optics(light_ss: np.ndarray, ss: int, blur_px: float, origin: tuple[int, int], size: tuple[int, int]
             ) -> np.ndarray:
-    """What the lens's blur does to the light of a supersampled region (``ss`` samples a pixel, top-left
-    pixel ``origin`` of an image of ``size`` (W, H); zero at its border) beyond blurring its pixels'
-    values: the lens blurs the light before the pixels integrate it, so a sharp edge's pixels depend on
-    where the edge falls within them otherwise than after the integration. The blur is applied up to 1 px
-    on the subsamples, the rest on the pixels (the light is then smooth enough for that), and the result
-    less the pixels' blurred values is returned: a full image (float32) to add to the blurred image."""
+    """The lens's blur of the light of a supersampled region (``ss`` samples a pixel, its top-left pixel
+    ``origin`` in an image of ``size`` (W, H); zero at its border), less the blur of its pixels' values: a
+    full image (float32) to add to the blurred image. The lens blurs the light before the pixels integrate
+    it, and a sharp edge's pixels differ from those blurred after the integration by up to 15 grey levels,
+    depending on where the edge falls within them. Up to 1 px of the blur is applied on the subsamples, the
+    rest on the pixels (the light is smooth enough by then)."""
     h, w = light_ss.shape[0] // ss, light_ss.shape[1] // ss
     fine = min(blur_px, 1.0)
     rest = math.sqrt(max(blur_px**2 - fine**2, 0.0))
