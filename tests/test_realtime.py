@@ -289,6 +289,24 @@ def test_threads_end_with_the_run(videos, tmp_path):
     assert threading.active_count() <= before
 
 
+def test_bench_whose_mjpeg_writer_fails_stops_with_one_line(tmp_path, monkeypatch, capsys):
+    import jointvision.benchmark as bm
+    from jointvision.cli import main
+
+    class Closed:
+        def __init__(self, *a):
+            pass
+
+        def isOpened(self):  # noqa: N802 - the VideoWriter interface
+            return False
+
+    monkeypatch.setattr(bm.cv2, "VideoWriter", Closed)
+    code = main(["bench", "--frames", "10", "--repeats", "1", "--resolutions", "480p", "--codecs", "mjpeg",
+                 "--no-naive", "--no-live", "--out-dir", str(tmp_path / "b")])
+    errs = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert code == 2 and len(errs) == 1 and errs[0].startswith("error: OpenCV's MJPEG writer cannot write")
+
+
 def test_bench_writes_mjpeg_at_the_quality_asked(tmp_path):
     """`bench` on a short 640x480 sequence: the rows printed, and the MJPEG file at the JPEG quality asked (not
     the FFmpeg backend's fixed one: at quality 95 its frames about as large as libjpeg's)."""

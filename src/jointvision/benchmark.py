@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from .camera.model import CameraModel
+from .errors import SourceError
 from .io.sinks import CsvSink
 from .io.sources import threaded
 from .joint.model import JointModel
@@ -62,7 +63,7 @@ def write_video(path: Path, frames: list[np.ndarray], codec: str, fps: float = 3
     if codec == "mjpeg":
         writer = cv2.VideoWriter(str(path), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h))
         if not writer.isOpened() or not writer.set(cv2.VIDEOWRITER_PROP_QUALITY, int(jpeg_quality)):
-            raise RuntimeError(f"OpenCV's MJPEG writer cannot write {path} at quality {jpeg_quality}")
+            raise SourceError(f"OpenCV's MJPEG writer cannot write {path} at quality {jpeg_quality}")
         for f in frames:
             writer.write(f)
         writer.release()
