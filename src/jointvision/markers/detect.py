@@ -19,7 +19,14 @@ import numpy as np
 from ..camera.model import CameraModel
 from ..errors import ConfigError
 from .dictionary import MarkerDictionary
-from .edge_model import EdgeRefinement, MarkerLayout, mean_side_px, refine_markers_model, side_lengths_px
+from .edge_model import (
+    EdgeRefinement,
+    MarkerLayout,
+    compile_kernels,
+    mean_side_px,
+    refine_markers_model,
+    side_lengths_px,
+)
 from .edges import refine_corners_lines
 
 REFINE_METHODS = ("model", "lines", "subpix", "none")
@@ -125,6 +132,8 @@ class MarkerDetector:
         self.settings = settings or DetectorSettings()
         if self.settings.refine not in REFINE_METHODS:
             raise ConfigError(f"refine must be one of {REFINE_METHODS}, got {self.settings.refine!r}")
+        if self.settings.refine == "model":
+            compile_kernels()
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = (
             cv2.aruco.CORNER_REFINE_SUBPIX if self.settings.refine == "subpix" else cv2.aruco.CORNER_REFINE_NONE

@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 
 import cv2
 import numpy as np
@@ -353,14 +354,13 @@ def _project_off_levels(G: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.nd
     return A, g
 
 
-def _compile() -> None:
-    """Compile the kernels (or load them from numba's cache) at import, not at the first frame."""
+@cache
+def compile_kernels() -> None:
+    """Compile the model's kernels, or load them from numba's cache (about 0.4 s, once per process): called
+    where a detector that refines with the model is made, so that its first frame is not the slow one."""
     gram = np.ascontiguousarray(np.eye(4)[:, :, None])
     G, _ = _eliminate_levels(gram, 1, 2, np.zeros(1), np.zeros(1))
     _project_off_levels(G, np.zeros((1, 3, 7)))
-
-
-_compile()
 
 
 def fit_profiles(
