@@ -58,6 +58,26 @@ def test_fast_readers_give_what_opencv_gives(videos, codec, kind):
         assert np.isfinite(a.decode_ms)
 
 
+@pytest.mark.parametrize("codec", ["mjpeg", "h264"])
+def test_a_video_is_opened_and_decoded_once(videos, codec, monkeypatch):
+    """The check that PyAV decodes the file reads its first frame, and tracking starts with that frame: the
+    file is opened once and no frame is decoded twice."""
+    from jointvision.io import decode
+
+    opened, decoded = [], []
+    open_container, decode_timed = decode._open_container, decode._decode_timed
+    monkeypatch.setattr(decode, "_open_container", lambda p: opened.append(p) or open_container(p))
+    monkeypatch.setattr(decode, "_decode_timed", lambda data: decoded.append(1) or decode_timed(data))
+    luma = decode.luma
+    monkeypatch.setattr(decode, "luma", lambda frame: decoded.append(1) or luma(frame))
+    src = open_video(videos[codec])
+    frames = list(src)
+    src.close()
+    assert len(opened) == 1
+    assert [f.index for f in frames] == list(range(12)) and all(f.image is not None for f in frames)
+    assert len(decoded) == 12
+
+
 def test_opencv_fallback_for_files_pyav_cannot_read(tmp_path):
     path = tmp_path / "x.avi"
     path.write_bytes(b"RIFF\x00\x00\x00\x00AVI " + b"\x00" * 400)

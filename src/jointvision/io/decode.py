@@ -18,7 +18,7 @@ import re
 import time
 from collections import deque
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from fractions import Fraction
 from pathlib import Path
 
@@ -58,6 +58,12 @@ class _AvSource:
         self._count = int(self._stream.frames or 0)
         self._time_base = self._stream.time_base or Fraction(1, 1)
         self._pts0: int | None = None
+        self._peeked: tuple | None = None  # what ``peek`` read: the first iterator, with its first item
+
+    def peek(self) -> Frame | None:
+        """The first frame (None: the file has none), read once: iterating then starts with it, from the same
+        container (``open_video`` checks that PyAV decodes the file without opening or decoding it twice)."""
+        raise NotImplementedError
 
     def __len__(self) -> int:
         return max(self._count, 0)
@@ -100,20 +106,41 @@ class MjpegVideo(_AvSource):
         super().__init__(path, container)
         self.workers = max(1, min(os.cpu_count() or 1, 4) if workers is None else int(workers))
 
+    def peek(self) -> Frame | None:
+        packets = self._container.demux(self._stream)  # type: ignore[attr-defined]
+        for packet in packets:
+            if packet.size == 0:
+                continue
+            t0 = time.perf_counter()
+            data = bytes(packet)
+            read_ms = (time.perf_counter() - t0) * 1e3
+            result = _decode_timed(data)
+            self._peeked = (packets, packet.pts, read_ms, result)
+            return Frame(result[0], self._t(0, packet.pts), 0, "", error=result[1], read_ms=read_ms,
+                         decode_ms=result[2])
+        return None
+
     def __iter__(self) -> Iterator[Frame]:
         pool = ThreadPoolExecutor(self.workers, thread_name_prefix="jointvision-jpeg") if self.workers > 1 else None
         pending: deque = deque()  # (index, pts, read ms, decode future or result), in order
 
         def ready() -> Frame:
             i, pts, read_ms, job = pending.popleft()
-            img, error, decode_ms = job.result() if pool is not None else job
+            img, error, decode_ms = job.result() if isinstance(job, Future) else job
             return Frame(img, self._t(i, pts), i, "", error=error, read_ms=read_ms, decode_ms=decode_ms,
                          arrival_s=time.monotonic())
 
         i = 0
+        if self._peeked is not None:  # the first frame, decoded by ``peek``
+            packets, pts, read_ms, result = self._peeked
+            self._peeked = None
+            pending.append((0, pts, read_ms, result))
+            i = 1
+        else:
+            packets = self._container.demux(self._stream)  # type: ignore[attr-defined]
         try:
             try:
-                for packet in self._container.demux(self._stream):  # type: ignore[attr-defined]
+                for packet in packets:
                     if packet.size == 0:
                         continue
                     t0 = time.perf_counter()
@@ -144,11 +171,30 @@ class AvVideo(_AvSource):
         super().__init__(path, container)
         self._stream.thread_type = "AUTO"
 
+    def peek(self) -> Frame | None:
+        frames = self._container.decode(self._stream)  # type: ignore[attr-defined]
+        t0 = time.perf_counter()
+        try:
+            frame = next(frames)
+        except Exception:  # noqa: BLE001 - nothing PyAV can decode (StopIteration: no frames at all)
+            return None
+        t1 = time.perf_counter()
+        img = luma(frame)
+        self._peeked = (frames, frame, img, (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3)
+        return Frame(img, self._t(0, frame.pts), 0, "", read_ms=self._peeked[3], decode_ms=self._peeked[4])
+
     def __iter__(self) -> Iterator[Frame]:
         import av
 
         i = 0
-        it = self._container.decode(self._stream)  # type: ignore[attr-defined]
+        if self._peeked is not None:  # the first frame, decoded by ``peek``
+            it, frame, img, read_ms, decode_ms = self._peeked
+            self._peeked = None
+            yield Frame(img, self._t(0, frame.pts), 0, "", read_ms=read_ms, decode_ms=decode_ms,
+                        arrival_s=time.monotonic())
+            i = 1
+        else:
+            it = self._container.decode(self._stream)  # type: ignore[attr-defined]
         while True:
             t0 = time.perf_counter()
             try:
@@ -204,9 +250,8 @@ def open_video(path: str | Path) -> object:
         return VideoFile(p)
     codec = container.streams.video[0].codec_context.name  # type: ignore[attr-defined]
     source: _AvSource = MjpegVideo(p, container) if codec == "mjpeg" else AvVideo(p, container)
-    first = next(iter(source), None)
-    source.close()
+    first = source.peek()
     if first is None or first.image is None:  # PyAV opens it but cannot decode it: let OpenCV try
+        source.close()
         return VideoFile(p)
-    container = _open_container(p)
-    return MjpegVideo(p, container) if codec == "mjpeg" else AvVideo(p, container)
+    return source

@@ -96,9 +96,13 @@ def observe(est: JointEstimate, marker_mm: float, K: np.ndarray, proximal_id: in
         sol = min(pose.solutions, key=lambda s: float(np.linalg.norm(s.R - T[:3, :3])))
         chosen.append((sol.R, sol.tvec))
     (Rp, tp), (Rd, td) = chosen
-    # both markers' rotation_covariance in one call
-    cov_p, cov_d = np.linalg.pinv(np.stack([_pose_information(Rp, tp, marker_mm, K),
-                                            _pose_information(Rd, td, marker_mm, K)]))[:, :3, :3]
+    # both markers' rotation_covariance in one call (four corners fix a pose: the inverse exists, and costs a
+    # sixth of the pseudo-inverse)
+    info = np.stack([_pose_information(Rp, tp, marker_mm, K), _pose_information(Rd, td, marker_mm, K)])
+    try:
+        cov_p, cov_d = np.linalg.inv(info)[:, :3, :3]
+    except np.linalg.LinAlgError:
+        cov_p, cov_d = np.linalg.pinv(info)[:, :3, :3]
     cov = Rp.T @ (cov_p + cov_d) @ Rp
     return RelativeRotation(Rp.T @ Rd, cov)
 
