@@ -99,7 +99,7 @@ def _decode_timed(data: bytes) -> tuple[np.ndarray | None, str, float]:
 
 class MjpegVideo(_AvSource):
     """An MJPEG file: each packet is one JPEG, decoded to grey with libjpeg-turbo, on ``workers`` threads
-    (libjpeg-turbo runs without the interpreter lock: a 4K frame at quality 95 takes 35-45 ms on one core);
+    (libjpeg-turbo runs without the interpreter lock: a 4K frame at quality 95 takes 21-25 ms on one core);
     the frames come in order."""
 
     def __init__(self, path: Path, container: object, workers: int | None = None) -> None:
