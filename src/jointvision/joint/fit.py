@@ -287,18 +287,20 @@ class HingeFit:
         self._hinge = np.zeros(3) if self.hinge_point is None else np.asarray(self.hinge_point, dtype=np.float64)
         self._K = np.ascontiguousarray(self.K, dtype=np.float64)
         self._obj = np.ascontiguousarray(self.obj, dtype=np.float64)
-        self._q, self._a_x_q = self._distal_points(None)
+        self._q, self._a_x_q = self._link_points(self.obj)
         compile_kernels()
 
-    def _distal_points(self, obj_d: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """(q, axis x q) of the distal link's points (the single marker's unless given): the points before
-        Rot(axis, theta), zero_R obj (+ rest - p when the hinge geometry is known), and d(Rot q)/d theta there."""
-        if obj_d is None and hasattr(self, "_q"):
-            return self._q, self._a_x_q
-        q = np.asarray(self.obj if obj_d is None else obj_d, dtype=np.float64) @ np.asarray(self.zero_R).T
+    def _link_points(self, obj_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, axis x q) of distal link points: the points before Rot(axis, theta), zero_R obj (+ rest - p when
+        the hinge geometry is known), and d(Rot q)/d theta there."""
+        q = np.asarray(obj_d, dtype=np.float64) @ np.asarray(self.zero_R).T
         if self.pinned:
             q = q + (np.asarray(self.rest) - self._hinge)
         return np.ascontiguousarray(q), np.ascontiguousarray(np.cross(self._axis, q))
+
+    def _distal_points(self, obj_d: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(q, axis x q) of the distal link's points (the single marker's unless given)."""
+        return (self._q, self._a_x_q) if obj_d is None else self._link_points(obj_d)
 
     def _problem(self, mp: np.ndarray | None, md: np.ndarray, obj_p: np.ndarray | None, obj_d: np.ndarray | None,
                  weights: np.ndarray | None = None) -> tuple:
