@@ -187,8 +187,8 @@ def run_bench(
     naive: bool = True, on_result: Callable[[BenchRow], None] | None = None, overwrite: bool = False,
     jpeg_quality: int = 95,
 ) -> list[BenchRow]:
-    """Render, write and time every resolution and codec (median of ``repeats`` runs of each reader); MJPEG
-    at ``jpeg_quality``."""
+    """Render, write and time every resolution and codec (median of ``repeats`` runs of each reader, the readers
+    taking turns); MJPEG at ``jpeg_quality``."""
     from .workflows import _claim_folder
 
     _claim_folder(out_dir, ".jointvision-bench",
@@ -201,9 +201,15 @@ def run_bench(
         for codec in codecs:
             path = write_video(out_dir / f"{res}_{codec}.{'avi' if codec == 'mjpeg' else 'mp4'}", images, codec,
                                jpeg_quality=jpeg_quality)
-            read = statistics.median(opencv_read_fps(path) for _ in range(repeats))
-            nai = statistics.median(naive_fps(path, cam, model) for _ in range(repeats)) if naive else math.nan
-            runs = [jointvision_run(path, cam, model, out_dir / f"{res}_{codec}.csv") for _ in range(repeats)]
+            # the readers take turns, repeat by repeat: a machine whose speed drifts slows them alike
+            reads, naives, runs = [], [], []
+            for _ in range(repeats):
+                reads.append(opencv_read_fps(path))
+                if naive:
+                    naives.append(naive_fps(path, cam, model))
+                runs.append(jointvision_run(path, cam, model, out_dir / f"{res}_{codec}.csv"))
+            read = statistics.median(reads)
+            nai = statistics.median(naives) if naive else math.nan
             best = sorted(runs, key=lambda r: r.fps)[len(runs) // 2]
             row = BenchRow(res, codec, read, nai, best.fps, best.frames, best.measured, best.stages_ms)
             rows.append(row)
