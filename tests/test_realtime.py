@@ -58,6 +58,19 @@ def test_fast_readers_give_what_opencv_gives(videos, codec, kind):
         assert np.isfinite(a.decode_ms)
 
 
+def test_limited_range_luma_is_expanded_as_the_formula_says():
+    """Every 8-bit value, in a strided view as PyAV's planes are: round((y - 16) 255 / 219), clipped to 0-255."""
+    from jointvision.io.decode import expand_limited_range
+
+    plane = np.zeros((3, 300), np.uint8)
+    plane[:, :256] = np.arange(256, dtype=np.uint8)
+    y = plane[:, :256]  # rows 300 bytes apart
+    want = np.clip(np.floor((np.arange(256) - 16) * 255 / 219 + 0.5), 0, 255)
+    got = expand_limited_range(y)
+    assert got.dtype == np.uint8 and got.shape == (3, 256)
+    np.testing.assert_array_equal(got, np.broadcast_to(want, (3, 256)))
+
+
 @pytest.mark.parametrize("codec", ["mjpeg", "h264"])
 def test_a_video_is_opened_and_decoded_once(videos, codec, monkeypatch):
     """The check that PyAV decodes the file reads its first frame, and tracking starts with that frame: the
