@@ -250,3 +250,32 @@ class TestRenderedMarkers:
         # no camera: the ideal corners are the distorted ones (the truth is in distorted pixels)
         assert np.linalg.norm(res.corners_px - c, axis=1).max() < 0.1
         assert res.blur_px == pytest.approx(1.5, abs=0.08)
+
+
+def test_side_lines_are_the_weighted_total_least_squares_lines():
+    """Each side's line through its points against numpy's eigen-decomposition of the weighted scatter matrix;
+    a side with fewer than 3 usable points gives no lines at all."""
+    from jointvision.markers.edge_model import _lines_of_sides
+
+    rng = np.random.default_rng(4)
+    n_sides, per_side = 8, 30
+    side = np.repeat(np.arange(n_sides), per_side)
+    angle = rng.uniform(0, np.pi, n_sides)[side]
+    t = rng.uniform(-40, 40, side.size)
+    origin = rng.uniform(0, 500, (n_sides, 2))[side]
+    points = origin + t[:, None] * np.stack([np.cos(angle), np.sin(angle)], 1) + rng.normal(0, 0.3, (side.size, 2))
+    ok = rng.random(side.size) > 0.2
+    w = rng.uniform(0.2, 3.0, side.size)
+    lines = _lines_of_sides(points, side, ok, n_sides, w)
+    for k in range(n_sides):
+        sel = (side == k) & ok
+        m = np.average(points[sel], axis=0, weights=w[sel])
+        d = points[sel] - m
+        scatter = (d * w[sel, None]).T @ d
+        normal = np.linalg.eigh(scatter)[1][:, 0]  # the direction of least spread
+        want = np.array([*normal, normal @ m])
+        got = lines[k] * np.sign(lines[k][:2] @ normal)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * max(1.0, abs(want[2])))
+    ok[side == 3] = False
+    ok[np.flatnonzero(side == 3)[:2]] = True
+    assert _lines_of_sides(points, side, ok, n_sides, w) is None

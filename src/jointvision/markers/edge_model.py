@@ -206,23 +206,49 @@ def centroid_edges(
     positive derivative around its peak within ``|s| <= reach``.
 
     Returns (edge (P,), blur estimate (P,) from the derivative's height and area, found (P,))."""
+    return _centroid_kernel(np.asarray(s, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64),
+                            np.ascontiguousarray(valid, dtype=np.bool_), float(reach), _TRUNC_SEEN, _TRUNC_TRUE)
+
+
+@njit(cache=True, error_model="numpy")
+def _centroid_kernel(s: np.ndarray, y: np.ndarray, valid: np.ndarray, reach: float, seen: np.ndarray,
+                     true: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``centroid_edges`` in compiled loops (``seen``, ``true``: the truncated peak's width curve)."""
+    P, N = y.shape
     h = s[1] - s[0]
-    d = np.clip(y[:, 2:] - y[:, :-2], 0.0, None) * (valid[:, 2:] & valid[:, :-2]) / (2 * h)
+    M = N - 2
     sm = s[1:-1]
-    central = np.abs(sm) <= reach
-    peak_i = np.argmax(d * central - (~central), axis=1)
-    peak = d[np.arange(d.shape[0]), peak_i]
-    centre = sm[peak_i]
-    # the area under the derivative's peak is the step height, its ratio to the peak height the width (the
-    # window cuts off the tails of a wide peak: undone through the ratio's known curve)
-    ratio = d.sum(1) * h / np.maximum(peak, 1e-9) * _INV_SQRT_2PI / (0.5 * (sm[-1] - sm[0]))
-    width = np.maximum(np.interp(ratio, _TRUNC_SEEN, _TRUNC_TRUE) * 0.5 * (sm[-1] - sm[0]), 0.3)
-    half = min(max(_median(width), 0.7), 6.0) * 1.5
-    for _ in range(3):
-        wgt = d * (np.abs(sm[None, :] - centre[:, None]) <= half)
-        tot = wgt.sum(1)
-        centre = np.where(tot > 0, (wgt @ sm) / np.maximum(tot, 1e-12), centre)
-    ok = (peak > 0) & (np.abs(centre) <= reach)
+    span = 0.5 * (sm[-1] - sm[0])
+    d = np.empty((P, M))
+    centre = np.empty(P)
+    peak = np.empty(P)
+    ratio = np.empty(P)
+    for p in range(P):
+        best, at, total = -np.inf, 0, 0.0
+        for j in range(M):
+            v = max(y[p, j + 2] - y[p, j], 0.0) * (1.0 if valid[p, j + 2] and valid[p, j] else 0.0) / (2 * h)
+            d[p, j] = v
+            total += v
+            score = v if abs(sm[j]) <= reach else -1.0  # the highest derivative within reach
+            if score > best:
+                best, at = score, j
+        peak[p], centre[p] = d[p, at], sm[at]
+        # the area under the derivative's peak is the step height, its ratio to the peak height the width (the
+        # window cuts off the tails of a wide peak: undone through the ratio's known curve)
+        ratio[p] = total * h / max(peak[p], 1e-9) * _INV_SQRT_2PI / span
+    width = np.maximum(np.interp(ratio, seen, true) * 0.5 * (sm[-1] - sm[0]), 0.3)
+    half = min(max(np.median(width), 0.7), 6.0) * 1.5
+    ok = np.empty(P, np.bool_)
+    for p in range(P):
+        for _ in range(3):
+            tot, num = 0.0, 0.0
+            for j in range(M):
+                if abs(sm[j] - centre[p]) <= half:
+                    tot += d[p, j]
+                    num += d[p, j] * sm[j]
+            if tot > 0:
+                centre[p] = num / max(tot, 1e-12)
+        ok[p] = peak[p] > 0 and abs(centre[p]) <= reach
     return centre, width, ok
 
 
@@ -361,6 +387,12 @@ def compile_kernels() -> None:
     gram = np.ascontiguousarray(np.eye(4)[:, :, None])
     G, _ = _eliminate_levels(gram, 1, 2, np.zeros(1), np.zeros(1))
     _project_off_levels(G, np.zeros((1, 3, 7)))
+    _side_lines(np.zeros((3, 2)), np.zeros(3, np.intp), np.ones(3, np.bool_), np.ones(3), 1)
+    centroid_edges(np.arange(5.0), np.arange(10.0).reshape(2, 5), np.ones((2, 5), bool), 2.0)
+    square = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
+    one = np.zeros(1, np.intp)
+    _clear_kernel(square, one, one, np.zeros((1, 2)), np.ones((1, 2)), np.zeros(1), np.ones(1), np.ones((1, 1)),
+                  np.zeros(1))
 
 
 def fit_profiles(
@@ -689,20 +721,38 @@ def _lines_of_sides(points: np.ndarray, side: np.ndarray, ok: np.ndarray, n: int
                     weights: np.ndarray | None = None) -> np.ndarray | None:
     """Total least squares line (a, b, c) per side (a x + b y = c, a^2 + b^2 = 1) through the ``ok`` points
     of each (weighted by ``weights``), all ``n`` at once; None when a side has fewer than 3 points."""
-    w = ok.astype(np.float64) if weights is None else ok * weights
-    if np.bincount(side, ok, n).min() < 3:
+    w = ok.astype(np.float64) if weights is None else ok * np.asarray(weights, dtype=np.float64)
+    return _side_lines(np.ascontiguousarray(points, dtype=np.float64), np.asarray(side, dtype=np.intp),
+                       np.asarray(ok, dtype=np.bool_), w, n)
+
+
+@njit(cache=True, error_model="numpy")
+def _side_lines(points: np.ndarray, side: np.ndarray, ok: np.ndarray, w: np.ndarray, n: int) -> np.ndarray | None:
+    """``_lines_of_sides`` in compiled loops (the sums run in the points' order, as numpy's bincount does)."""
+    count = np.zeros(n, np.intp)
+    tot, mx, my = np.zeros(n), np.zeros(n), np.zeros(n)
+    for i in range(side.size):
+        k = side[i]
+        count[k] += ok[i]
+        tot[k] += w[i]
+        mx[k] += w[i] * points[i, 0]
+        my[k] += w[i] * points[i, 1]
+    if count.min() < 3:
         return None
-    tot = np.bincount(side, w, n)
-    mx = np.bincount(side, w * points[:, 0], n) / tot
-    my = np.bincount(side, w * points[:, 1], n) / tot
-    dx, dy = points[:, 0] - mx[side], points[:, 1] - my[side]
-    sxx = np.bincount(side, w * dx * dx, n)
-    syy = np.bincount(side, w * dy * dy, n)
-    sxy = np.bincount(side, w * dx * dy, n)
-    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # the lines' directions
-    a, b = -np.sin(theta), np.cos(theta)
+    mx /= tot
+    my /= tot
+    sxx, syy, sxy = np.zeros(n), np.zeros(n), np.zeros(n)
+    for i in range(side.size):
+        k = side[i]
+        dx, dy = points[i, 0] - mx[k], points[i, 1] - my[k]
+        sxx[k] += w[i] * dx * dx
+        syy[k] += w[i] * dy * dy
+        sxy[k] += w[i] * dx * dy
     out = np.empty((n, 3))
-    out[:, 0], out[:, 1], out[:, 2] = a, b, a * mx + b * my
+    for k in range(n):
+        theta = 0.5 * math.atan2(2.0 * sxy[k], sxx[k] - syy[k])  # the line's direction
+        a, b = -math.sin(theta), math.cos(theta)
+        out[k, 0], out[k, 1], out[k, 2] = a, b, a * mx[k] + b * my[k]
     return out
 
 
@@ -734,32 +784,68 @@ def _clear_of_corners(quads: np.ndarray, mk: np.ndarray, side: np.ndarray, centr
     """Profiles whose window, with 2 sigma to spare, no edge of the two adjacent sides of their marker
     crosses (their outer edge, platform edge or first cell rows). quads (n, 4, 2); mk, side (P,): each
     profile's marker and side (0..3)."""
+    f64 = np.float64
+    inner = np.ascontiguousarray(inner_px, dtype=f64)
+    plat = np.zeros(side.size) if platform_px is None else np.asarray(platform_px, dtype=f64)
+    return _clear_kernel(np.ascontiguousarray(quads, dtype=f64), np.asarray(mk, np.intp), np.asarray(side, np.intp),
+                         np.ascontiguousarray(centres, dtype=f64), np.ascontiguousarray(normals, dtype=f64),
+                         np.asarray(edge, dtype=f64), np.asarray(sigma, dtype=f64), inner, plat)
+
+
+@njit(cache=True, error_model="numpy")
+def _clear_kernel(quads: np.ndarray, mk: np.ndarray, side: np.ndarray, centres: np.ndarray, normals: np.ndarray,
+                  edge: np.ndarray, sigma: np.ndarray, inner_px: np.ndarray, platform_px: np.ndarray) -> np.ndarray:
+    """``_clear_of_corners`` in compiled loops (``platform_px`` zero where there is no platform edge)."""
     n_mk = quads.shape[0]
-    nxt = quads[:, _NEXT]
-    nu = np.stack([nxt[..., 1] - quads[..., 1], quads[..., 0] - nxt[..., 0]], axis=-1)  # (n, 4, 2)
-    nu /= np.sqrt((nu**2).sum(-1))[..., None]
-    nu *= np.where(((quads - quads.mean(1, keepdims=True)) * nu).sum(-1) < 0, -1.0, 1.0)[..., None]  # outward
-    off = (nu * quads).sum(-1)  # (n, 4)
-    g = 4 * mk + side
-    cnt = np.maximum(np.bincount(g, None, 4 * n_mk), 1)
-    inner = np.bincount(g, inner_px[:, min(2, inner_px.shape[1] - 1)], 4 * n_mk) / cnt
-    plat = np.zeros(4 * n_mk) if platform_px is None else np.bincount(g, platform_px, 4 * n_mk) / cnt
-    w_lo = edge - inner_px[:, 0] - 4.0 * sigma
-    w_hi = edge + (platform_px if platform_px is not None else 0.0) + 4.5 * sigma
-    ok = np.ones(side.size, bool)
-    for step in (-1, 1):
-        q = (side + step) % 4
-        nq = nu[mk, q]
-        cos = (nq * normals).sum(1)
-        cos = np.where(np.abs(cos) < 1e-6, 1e-6, cos)
-        base = off[mk, q] - (nq * centres).sum(1)
-        qi, qp = inner[4 * mk + q], plat[4 * mk + q]
-        # crossings of the innermost and the outermost of those edges; the others cross between them, or,
-        # where the profile starts between them, everywhere but between them
-        s1, s2 = (base - qi) / cos, (base + qp) / cos
-        lo, hi = np.minimum(s1, s2), np.maximum(s1, s2)
-        between = (base - qi < 0) & (base + qp > 0)
-        ok &= np.where(between, (lo < w_lo) & (hi > w_hi), (hi < w_lo) | (lo > w_hi))
+    P = side.size
+    nu = np.empty((n_mk, 4, 2))  # each side's outward unit normal
+    off = np.empty((n_mk, 4))
+    for m in range(n_mk):
+        cx = (quads[m, 0, 0] + quads[m, 1, 0] + quads[m, 2, 0] + quads[m, 3, 0]) / 4.0
+        cy = (quads[m, 0, 1] + quads[m, 1, 1] + quads[m, 2, 1] + quads[m, 3, 1]) / 4.0
+        for k in range(4):
+            j = (k + 1) % 4
+            ux, uy = quads[m, j, 1] - quads[m, k, 1], quads[m, k, 0] - quads[m, j, 0]
+            norm = math.sqrt(ux * ux + uy * uy)
+            ux, uy = ux / norm, uy / norm
+            if (quads[m, k, 0] - cx) * ux + (quads[m, k, 1] - cy) * uy < 0:
+                ux, uy = -ux, -uy
+            nu[m, k, 0], nu[m, k, 1] = ux, uy
+            off[m, k] = ux * quads[m, k, 0] + uy * quads[m, k, 1]
+    # per side, the mean distance inside of its third edge (or last) and outside of its platform edge
+    g_n = np.zeros(4 * n_mk)
+    inner = np.zeros(4 * n_mk)
+    plat = np.zeros(4 * n_mk)
+    col = min(2, inner_px.shape[1] - 1)
+    for i in range(P):
+        g = 4 * mk[i] + side[i]
+        g_n[g] += 1.0
+        inner[g] += inner_px[i, col]
+        plat[g] += platform_px[i]
+    for g in range(4 * n_mk):
+        c = max(g_n[g], 1.0)
+        inner[g] /= c
+        plat[g] /= c
+    ok = np.ones(P, np.bool_)
+    for i in range(P):
+        m = mk[i]
+        w_lo = edge[i] - inner_px[i, 0] - 4.0 * sigma[i]
+        w_hi = edge[i] + platform_px[i] + 4.5 * sigma[i]
+        for step in (-1, 1):
+            q = (side[i] + step) % 4
+            cos = nu[m, q, 0] * normals[i, 0] + nu[m, q, 1] * normals[i, 1]
+            if abs(cos) < 1e-6:
+                cos = 1e-6
+            base = off[m, q] - (nu[m, q, 0] * centres[i, 0] + nu[m, q, 1] * centres[i, 1])
+            qi, qp = inner[4 * m + q], plat[4 * m + q]
+            # crossings of the innermost and the outermost of those edges; the others cross between them, or,
+            # where the profile starts between them, everywhere but between them
+            s1, s2 = (base - qi) / cos, (base + qp) / cos
+            lo, hi = min(s1, s2), max(s1, s2)
+            if base - qi < 0 and base + qp > 0:
+                ok[i] = ok[i] and lo < w_lo and hi > w_hi
+            else:
+                ok[i] = ok[i] and (hi < w_lo or lo > w_hi)
     return ok
 
 
