@@ -389,6 +389,7 @@ def compile_kernels() -> None:
     _project_off_levels(G, np.zeros((1, 3, 7)))
     _side_lines(np.zeros((3, 2)), np.zeros(3, np.intp), np.ones(3, np.bool_), np.ones(3), 1)
     centroid_edges(np.arange(5.0), np.arange(10.0).reshape(2, 5), np.ones((2, 5), bool), 2.0)
+    _place_profiles([np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]])], 3.0, 2)
     square = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
     one = np.zeros(1, np.intp)
     _clear_kernel(square, one, one, np.zeros((1, 2)), np.ones((1, 2)), np.zeros(1), np.ones(1), np.ones((1, 1)),
@@ -756,26 +757,22 @@ def _side_lines(points: np.ndarray, side: np.ndarray, ok: np.ndarray, w: np.ndar
     return out
 
 
+@njit(cache=True, error_model="numpy")
 def _homography(quad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The homography from the unit square (corners (0,0), (1,0), (1,1), (0,1)) to ``quad`` (4, 2), in
     closed form, and its inverse."""
-    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = quad.tolist()
+    x0, y0, x1, y1 = quad[0, 0], quad[0, 1], quad[1, 0], quad[1, 1]
+    x2, y2, x3, y3 = quad[2, 0], quad[2, 1], quad[3, 0], quad[3, 1]
     dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
     dy1, dy2, dy3 = y1 - y2, y3 - y2, y0 - y1 + y2 - y3
     den = dx1 * dy2 - dx2 * dy1
     g = (dx3 * dy2 - dx2 * dy3) / den
     h = (dx1 * dy3 - dx3 * dy1) / den
     H = np.array([[x1 - x0 + g * x1, x3 - x0 + h * x3, x0], [y1 - y0 + g * y1, y3 - y0 + h * y3, y0], [g, h, 1.0]])
-    a, b, c, d, e, f, p, q, r = H.ravel().tolist()
+    a, b, c, d, e, f, p, q, r = H[0, 0], H[0, 1], H[0, 2], H[1, 0], H[1, 1], H[1, 2], H[2, 0], H[2, 1], H[2, 2]
     adj = np.array([[e * r - f * q, c * q - b * r, b * f - c * e], [f * p - d * r, a * r - c * p, c * d - a * f],
                     [d * q - e * p, b * p - a * q, a * e - b * d]])
     return H, adj / (a * adj[0, 0] + b * adj[1, 0] + c * adj[2, 0])
-
-
-def _apply_h(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Points (..., 2) mapped by the homography H."""
-    p = pts @ H[:, :2].T + H[:, 2]
-    return p[..., :2] / p[..., 2:]
 
 
 def _clear_of_corners(quads: np.ndarray, mk: np.ndarray, side: np.ndarray, centres: np.ndarray,
@@ -865,37 +862,81 @@ class _Profiles:
 
 def _place_profiles(quads: list[np.ndarray], search_px: float, group: int) -> list[_Profiles | None]:
     """Profiles across the sides of each marker (quads (4, 2) each), as many on each (at least 3) for all."""
-    Q = np.stack(quads)  # (n, 4, 2)
-    side = Q[:, _NEXT] - Q
-    length = np.sqrt((side**2).sum(-1))  # (n, 4)
-    ok = length.min(1) >= 8
-    if not ok.any():
-        return [None] * len(quads)
-    u = side / np.maximum(length, 1e-9)[..., None]
-    n = np.stack([-u[..., 1], u[..., 0]], axis=-1)
-    n *= np.where(((Q + side / 2 - Q.mean(1, keepdims=True)) * n).sum(-1) < 0, -1.0, 1.0)[..., None]  # outward
-    tm = np.minimum(0.3, (search_px + 1.5) / np.maximum(length, 1e-9))
-    n_groups = int(min(max(np.floor(length[ok] * (1 - 2 * tm[ok]) / group).min(), 3), 40))
-    m = n_groups * group
-    t = tm[..., None] + (np.arange(m) + 0.5) / m * (1 - 2 * tm[..., None])  # (n, 4, m)
-    P = 4 * n_groups
-    sub = (Q[:, :, None, :] + t[..., None] * side[:, :, None, :]).reshape(len(quads), P, group, 2)
+    ok, length, sub, centres, normals, kappa, n_groups = _profile_layout(
+        np.ascontiguousarray(np.stack(quads), dtype=np.float64), float(search_px), int(group))
     side_of = np.repeat(np.arange(4), n_groups)
-    centres = sub.mean(2)  # (n, P, 2)
-    out = []
-    for k, q in enumerate(quads):
-        if not ok[k]:
-            out.append(None)
-            continue
-        # the profiles run along the image of the marker plane's normal to the side, not along the image
-        # normal: then the pattern's cell boundaries and the other sides' edges run beside them, as under no
-        # perspective
-        H, Hi = _homography(q)
-        normals = _apply_h(H, _apply_h(Hi, centres[k]) + 0.01 * _SQUARE_OUT[side_of]) - centres[k]
-        normals /= np.sqrt((normals**2).sum(1))[:, None]
-        kappa = np.abs((normals * n[k, side_of]).sum(1))
-        out.append(_Profiles(q, length[k], sub[k], centres[k], normals, kappa, side_of, n_groups))
-    return out
+    return [_Profiles(q, length[k], sub[k], centres[k], normals[k], kappa[k], side_of, n_groups) if ok[k] else None
+            for k, q in enumerate(quads)]
+
+
+@njit(cache=True, error_model="numpy")
+def _apply_h1(H: np.ndarray, x: float, y: float) -> tuple[float, float]:
+    """A point mapped by the homography H."""
+    w = H[2, 0] * x + H[2, 1] * y + H[2, 2]
+    return (H[0, 0] * x + H[0, 1] * y + H[0, 2]) / w, (H[1, 0] * x + H[1, 1] * y + H[1, 2]) / w
+
+
+@njit(cache=True, error_model="numpy")
+def _profile_layout(Q: np.ndarray, search_px: float, group: int) -> tuple:
+    """``_place_profiles`` in compiled loops, for markers Q (n, 4, 2) -> (usable (n,), side lengths (n, 4),
+    sub-profile starts (n, P, group, 2), profile centres and directions (n, P, 2), their cosines with the
+    sides' image normals (n, P), profiles a side)."""
+    n = Q.shape[0]
+    side = np.empty((n, 4, 2))
+    length = np.empty((n, 4))
+    nrm = np.empty((n, 4, 2))  # the sides' outward image normals
+    tm = np.empty((n, 4))
+    ok = np.empty(n, np.bool_)
+    fewest = np.inf
+    for k in range(n):
+        mx = (Q[k, 0, 0] + Q[k, 1, 0] + Q[k, 2, 0] + Q[k, 3, 0]) / 4.0
+        my = (Q[k, 0, 1] + Q[k, 1, 1] + Q[k, 2, 1] + Q[k, 3, 1]) / 4.0
+        for c in range(4):
+            sx, sy = Q[k, (c + 1) % 4, 0] - Q[k, c, 0], Q[k, (c + 1) % 4, 1] - Q[k, c, 1]
+            side[k, c, 0], side[k, c, 1] = sx, sy
+            length[k, c] = math.sqrt(sx * sx + sy * sy)
+            L = max(length[k, c], 1e-9)
+            ux, uy = -(sy / L), sx / L
+            if (Q[k, c, 0] + sx / 2 - mx) * ux + (Q[k, c, 1] + sy / 2 - my) * uy < 0:
+                ux, uy = -ux, -uy
+            nrm[k, c, 0], nrm[k, c, 1] = ux, uy
+            tm[k, c] = min(0.3, (search_px + 1.5) / L)
+        ok[k] = length[k].min() >= 8
+        if ok[k]:
+            for c in range(4):
+                fewest = min(fewest, math.floor(length[k, c] * (1 - 2 * tm[k, c]) / group))
+    n_groups = int(min(max(fewest, 3), 40)) if ok.any() else 3
+    m = n_groups * group
+    P = 4 * n_groups
+    sub = np.empty((n, P, group, 2))
+    centres = np.empty((n, P, 2))
+    normals = np.empty((n, P, 2))
+    kappa = np.empty((n, P))
+    for k in range(n):
+        H, Hi = _homography(Q[k])
+        for c in range(4):
+            ox, oy = _SQUARE_OUT[c, 0], _SQUARE_OUT[c, 1]
+            for gi in range(n_groups):
+                p = c * n_groups + gi
+                cx, cy = 0.0, 0.0
+                for g in range(group):
+                    t = tm[k, c] + (gi * group + g + 0.5) / m * (1 - 2 * tm[k, c])
+                    sub[k, p, g, 0] = Q[k, c, 0] + t * side[k, c, 0]
+                    sub[k, p, g, 1] = Q[k, c, 1] + t * side[k, c, 1]
+                    cx += sub[k, p, g, 0]
+                    cy += sub[k, p, g, 1]
+                cx, cy = cx / group, cy / group
+                centres[k, p, 0], centres[k, p, 1] = cx, cy
+                # the profiles run along the image of the marker plane's normal to the side, not along the image
+                # normal: then the pattern's cell boundaries and the other sides' edges run beside them, as under
+                # no perspective
+                u, v = _apply_h1(Hi, cx, cy)
+                x, y = _apply_h1(H, u + 0.01 * ox, v + 0.01 * oy)
+                dx, dy = x - cx, y - cy
+                norm = math.sqrt(dx * dx + dy * dy)
+                normals[k, p, 0], normals[k, p, 1] = dx / norm, dy / norm
+                kappa[k, p] = abs(normals[k, p, 0] * nrm[k, c, 0] + normals[k, p, 1] * nrm[k, c, 1])
+    return ok, length, sub, centres, normals, kappa, n_groups
 
 
 def refine_markers_model(
