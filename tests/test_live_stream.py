@@ -104,6 +104,11 @@ class TestZmqPublisher:
         sub = subscriber(endpoint)
         try:
             wait_joined(pub, sub, rows(1)[0])
+            # the publisher reads the subscription notices as it publishes: the message that first reached the
+            # subscriber may have gone out before its notice was read, the next one comes after it
+            pub.put(None, None, rows(1)[0])
+            assert sub.poll(1000)
+            sub.recv()
             assert pub.subscribers == 1
             lat_ms = []
             for row in rows(50):
