@@ -106,19 +106,27 @@ class MjpegVideo(_AvSource):
         super().__init__(path, container)
         self.workers = max(1, min(os.cpu_count() or 1, 4) if workers is None else int(workers))
 
-    def peek(self) -> Frame | None:
-        packets = self._container.demux(self._stream)  # type: ignore[attr-defined]
-        for packet in packets:
+    def _payloads(self) -> Iterator[tuple[int | None, float, bytes]]:
+        """(pts, read ms, JPEG bytes) of every non-empty packet, in file order."""
+        for packet in self._container.demux(self._stream):  # type: ignore[attr-defined]
             if packet.size == 0:
                 continue
             t0 = time.perf_counter()
             data = bytes(packet)
-            read_ms = (time.perf_counter() - t0) * 1e3
-            result = _decode_timed(data)
-            self._peeked = (packets, packet.pts, read_ms, result)
-            return Frame(result[0], self._t(0, packet.pts), 0, "", error=result[1], read_ms=read_ms,
-                         decode_ms=result[2])
-        return None
+            yield packet.pts, (time.perf_counter() - t0) * 1e3, data
+
+    def peek(self) -> Frame | None:
+        payloads = self._payloads()
+        try:
+            first = next(payloads, None)
+        except Exception:  # noqa: BLE001 - a container PyAV cannot demux: let OpenCV try
+            return None
+        if first is None:
+            return None
+        pts, read_ms, data = first
+        result = _decode_timed(data)
+        self._peeked = (payloads, pts, read_ms, result)
+        return Frame(result[0], self._t(0, pts), 0, "", error=result[1], read_ms=read_ms, decode_ms=result[2])
 
     def __iter__(self) -> Iterator[Frame]:
         pool = ThreadPoolExecutor(self.workers, thread_name_prefix="jointvision-jpeg") if self.workers > 1 else None
@@ -132,22 +140,17 @@ class MjpegVideo(_AvSource):
 
         i = 0
         if self._peeked is not None:  # the first frame, decoded by ``peek``
-            packets, pts, read_ms, result = self._peeked
+            payloads, pts, read_ms, result = self._peeked
             self._peeked = None
             pending.append((0, pts, read_ms, result))
             i = 1
         else:
-            packets = self._container.demux(self._stream)  # type: ignore[attr-defined]
+            payloads = self._payloads()
         try:
             try:
-                for packet in packets:
-                    if packet.size == 0:
-                        continue
-                    t0 = time.perf_counter()
-                    data = bytes(packet)
-                    read_ms = (time.perf_counter() - t0) * 1e3
+                for pts, read_ms, data in payloads:
                     job = pool.submit(_decode_timed, data) if pool is not None else _decode_timed(data)
-                    pending.append((i, packet.pts, read_ms, job))
+                    pending.append((i, pts, read_ms, job))
                     i += 1
                     if len(pending) > 2 * self.workers - 1:
                         yield ready()
