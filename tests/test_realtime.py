@@ -80,7 +80,7 @@ def test_a_video_is_opened_and_decoded_once(videos, codec, monkeypatch):
     opened, decoded = [], []
     open_container, decode_timed = decode._open_container, decode._decode_timed
     monkeypatch.setattr(decode, "_open_container", lambda p: opened.append(p) or open_container(p))
-    monkeypatch.setattr(decode, "_decode_timed", lambda data: decoded.append(1) or decode_timed(data))
+    monkeypatch.setattr(decode, "_decode_timed", lambda *a: decoded.append(1) or decode_timed(*a))
     luma = decode.luma
     monkeypatch.setattr(decode, "luma", lambda frame: decoded.append(1) or luma(frame))
     src = open_video(videos[codec])
@@ -363,3 +363,99 @@ def test_bench_writes_mjpeg_at_the_quality_asked(tmp_path):
     assert sizes[95] > 1.5 * sizes[50]  # measured 1.8x (OpenCV's MJPEG encoder has a quality scale of its own)
     ref = len(cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 95])[1])
     assert abs(sizes[95] / ref - 1) < 0.25  # as large as libjpeg's JPEG at quality 95: measured +11 %
+
+
+@pytest.mark.parametrize("kind,mcu", [("colour", 16), ("grey", 8), ("444", 8), ("progressive", None)])
+def test_the_top_rows_of_a_jpeg_decode_as_the_whole_does(frames, kind, mcu):
+    """Only the rows asked for (rounded up to whole MCU rows) are decoded, to the pixels OpenCV's whole decode
+    gives; the rest is zero. A progressive JPEG is decoded whole. A truncated JPEG is refused as a whole
+    decode refuses it."""
+    from jointvision.io.jpeg import decode_gray_top
+
+    img = cv2.cvtColor(frames[1], cv2.COLOR_BGR2GRAY) if kind == "grey" else frames[1]
+    params = {"444": [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444],
+              "progressive": [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]}.get(kind, [])
+    data = cv2.imencode(".jpg", img, params)[1].tobytes()
+    whole = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    for rows in (1, 100, 237, 479, 480, 10_000):
+        got, done = decode_gray_top(data, rows)
+        assert got.shape == (480, 640) and got.dtype == np.uint8
+        if mcu is None or rows >= 480 - mcu + 1:
+            assert done is None and np.array_equal(got, whole)
+            continue
+        assert done == -(-rows // mcu) * mcu
+        assert np.array_equal(got[:done], whole[:done]) and not got[done:].any()
+    with pytest.raises(ValueError):
+        decode_gray_top(data[: len(data) // 3], 40)
+
+
+def _mjpeg_file(path, images):
+    with path.open("wb") as f:
+        for im in images:
+            f.write(cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes())
+    return path
+
+
+def test_tracking_decodes_only_the_rows_the_markers_need(tmp_path):
+    """With ``partial_decode`` an MJPEG file's frames are decoded only down to the tracked markers (with
+    room for their motion) and give the same angles to the last digit as whole frames."""
+    rng = np.random.default_rng(3)
+    cam = sim_camera()
+    pose = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
+    images = [render(cam, GEOMETRIES["y"], pose, float(a), Imaging(), rng).image for a in np.linspace(0, 20, 24)]
+    path = _mjpeg_file(tmp_path / "sweep.mjpeg", images)
+    runs = {}
+    for partial in (False, True):
+        src = Prefetch(open_video(path))
+        runs[partial] = [(f.rows, f.image.shape, row.angle_deg, row.sigma_deg)
+                         for f, _, row in track(src, Tracker(JointModel(), cam), partial_decode=partial)]
+        src.close()
+    assert all(r[0] is None for r in runs[False])
+    cut = [r[0] for r in runs[True] if r[0] is not None]
+    # the markers end about row 280: with the refinement's reach and room for motion, well short of 480
+    assert len(cut) >= 10 and max(cut) < 480 and all(r[1] == (480, 640) for r in runs[True])
+    assert [r[2:] for r in runs[True]] == [r[2:] for r in runs[False]]
+    assert all(r[2] is not None for r in runs[True])
+
+
+def test_a_marker_below_the_decoded_rows_is_found_in_the_same_frame():
+    """The instrument drops 150 px between two frames, below the rows the tracker asked for: the frame is
+    decoded whole then, and the markers are found in it as in the whole image."""
+    from jointvision.io.jpeg import decode_gray_top
+
+    rng = np.random.default_rng(4)
+    cam = sim_camera()
+    pose = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
+    a = render(cam, GEOMETRIES["y"], pose, 0.0, Imaging(), rng).image
+    b = np.zeros_like(a)
+    b[150:] = a[:-150]
+    data = cv2.imencode(".jpg", b, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
+    whole = decode_gray_top(data, 10_000)[0]
+    ref = Tracker(JointModel(), cam)
+    ref.process(a, 0.0)
+    want = {d.marker_id: d.corners_px for d in ref.process(whole, 1 / 30).detections}
+    tracker = Tracker(JointModel(), cam)
+    tracker.process(a, 0.0)
+    rows_needed = tracker.rows_needed(1)
+    assert rows_needed is not None and rows_needed <= 360  # the markers end about row 280, 430 in b
+    img, rows = decode_gray_top(data, rows_needed)
+    frame = Frame(img, 1 / 30, 1, rows=rows, jpeg=data)
+    est = tracker.process(frame.image, frame.t_s, frame.rows, frame.complete)
+    assert frame.rows is None and np.array_equal(frame.image, whole)  # decoded whole, once it was needed
+    got = {d.marker_id: d.corners_px for d in est.detections}
+    assert set(got) == set(want) == {30, 42}
+    for i in want:
+        assert np.array_equal(got[i], want[i])
+
+
+def test_a_live_camera_decodes_the_rows_asked_for(frames):
+    """A camera's JPEG decoded only down to the rows the tracker asked for; ``complete`` gives the rest."""
+    cap = SimulatedCapture(frames, fps=30.0, stop_after=2, jpeg=True)
+    camera = CameraCapture(0, capture_factory=lambda i: cap, max_failures=1)
+    camera.decode_rows = 200
+    frame = next(iter(camera))
+    assert frame.rows == 208 and frame.image.shape == (480, 640) and not frame.image[208:].any()
+    whole = cv2.imdecode(np.frombuffer(cap.frames[0], np.uint8), cv2.IMREAD_GRAYSCALE)
+    assert np.array_equal(frame.image[:208], whole[:208])
+    assert np.array_equal(frame.complete(), whole) and frame.rows is None
+    camera.close()

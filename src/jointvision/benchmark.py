@@ -144,7 +144,7 @@ def jointvision_run(path: Path, camera: CameraModel, model: JointModel, csv_path
     stages: dict[str, list[float]] = {k: [] for k in ("read", "decode", "detect", "refine", "estimate", "write")}
     n = measured = 0
     try:
-        for frame, _est, row in track(source, tracker):
+        for frame, _est, row in track(source, tracker, partial_decode=True):
             w0 = time.perf_counter()
             sink.write(row)
             stages["write"].append((time.perf_counter() - w0) * 1e3)
@@ -242,7 +242,7 @@ def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg:
     source = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1))
     latencies, n = [], 0
     try:
-        for frame, _, row in track(source, Tracker(JointModel(), cam)):
+        for frame, _, row in track(source, Tracker(JointModel(), cam), partial_decode=True):
             if frame.image is None:
                 break
             n += 1

@@ -212,15 +212,20 @@ def _existing_files(names: Iterable[str]) -> list[Path]:
     return found
 
 
-def _first_frame_checked(source: Iterable[Frame], camera: CameraModel) -> Iterator[Frame]:
+class FirstFrameChecked:
     """The frames of ``source``; the first readable one must fit the camera (ConfigError before any output)."""
-    checked = False
-    for frame in source:
-        if not checked and frame.image is not None:
-            h, w = frame.image.shape[:2]
-            camera.check_image(w, h)
-            checked = True
-        yield frame
+
+    def __init__(self, source: Iterable[Frame], camera: CameraModel) -> None:
+        self.source, self.camera = source, camera
+
+    def __iter__(self) -> Iterator[Frame]:
+        checked = False
+        for frame in self.source:
+            if not checked and frame.image is not None:
+                h, w = frame.image.shape[:2]
+                self.camera.check_image(w, h)
+                checked = True
+            yield frame
 
 
 # ----------------------------------------------------------------------------------------- joint set-up
@@ -230,7 +235,7 @@ def zero_model(
 ) -> tuple[JointModel, ZeroResult]:
     """The model with its zero offset measured on ``source`` (the joint locked at 0 deg), on the links' first
     markers. A new zero drops the hinge (it was measured against the old one)."""
-    res = measure_zero_offset(_first_frame_checked(source, camera),
+    res = measure_zero_offset(FirstFrameChecked(source, camera),
                               Tracker(model.first_markers_only(), camera, detector_settings), on_frame)
     return model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used, res.rest_offset_mm), res
 
@@ -242,7 +247,7 @@ def hinge_model(
     """The hinge axis's direction and the hinge point measured from ``source`` (the joint moved over its
     range), and the model that uses them: the direction always, the point only where the pin model fits
     (``HingeCalibration.apply``)."""
-    res = measure_hinge(_first_frame_checked(source, camera), Tracker(model, camera, detector_settings), on_frame)
+    res = measure_hinge(FirstFrameChecked(source, camera), Tracker(model, camera, detector_settings), on_frame)
     return res.apply(model), res
 
 
@@ -335,7 +340,7 @@ def learn_markers_model(
     uses them (``joint.markerset``)."""
     tracker = Tracker(model, camera, detector_settings, watch_axis=False)
     frames = []
-    for frame in _first_frame_checked(source, camera):
+    for frame in FirstFrameChecked(source, camera):
         dets = tracker.detect(frame.image) if frame.image is not None else []
         if len(dets) > 1:
             frames.append(dets)
@@ -391,8 +396,10 @@ def run_track(
     sink: CsvSink | None = None
     rows: list[TrackRow] = []
     try:
-        for frame, est, row in track(_first_frame_checked(source, tracker.camera), tracker, angle_filter=filt,
-                                     on_warning=on_warning):
+        # without sinks or the live view's buttons nothing but the tracker looks at the images: MJPEG frames
+        # are then decoded only as far down as the markers need
+        for frame, est, row in track(FirstFrameChecked(source, tracker.camera), tracker, angle_filter=filt,
+                                     on_warning=on_warning, partial_decode=not sinks and actions is None):
             if sink is None and out_path is not None:
                 sink = CsvSink(out_path, list(extra_columns))
             if sink is not None:
@@ -495,7 +502,7 @@ def track_chain_file(
     sink = None if out_path is None else ChainCsvSink(out_path, list(chain.names), extra)
     n = 0
     try:
-        for _, _, rows in track_chain(_first_frame_checked(inp.source, inp.camera), ChainTracker(chain, inp.camera),
+        for _, _, rows in track_chain(FirstFrameChecked(inp.source, inp.camera), ChainTracker(chain, inp.camera),
                                       angle_filters=filters):  # type: ignore[arg-type]
             if sink is not None:
                 sink.write(rows)

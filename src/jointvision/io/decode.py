@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from ..errors import SourceError
-from .jpeg import decode_gray
+from .jpeg import decode_gray, decode_gray_top
 from .sources import Frame
 
 
@@ -87,24 +87,37 @@ class _AvSource:
             pass
 
 
-def _decode_timed(data: bytes) -> tuple[np.ndarray | None, str, float]:
-    """(grey image or None, error, decode time in ms) of one JPEG."""
+def _decode_timed(data: bytes, rows: int | None = None) -> tuple[np.ndarray | None, str, float, int | None]:
+    """(grey image or None, error, decode time in ms, rows decoded or None when all were) of one JPEG; only
+    its top ``rows`` rows when ``rows`` is given."""
     t0 = time.perf_counter()
+    done = None
     try:
-        img, error = decode_gray(data), ""
+        if rows is None:
+            img, error = decode_gray(data), ""
+        else:
+            (img, done), error = decode_gray_top(data, rows), ""
     except ValueError as exc:
         img, error = None, f"corrupt frame ({exc})"
-    return img, error, (time.perf_counter() - t0) * 1e3
+    return img, error, (time.perf_counter() - t0) * 1e3, done
+
+
+def _frame(result: tuple, t_s: float, index: int, read_ms: float, data: bytes, **kw: object) -> Frame:
+    img, error, decode_ms, rows = result
+    return Frame(img, t_s, index, "", error=error, read_ms=read_ms, decode_ms=decode_ms, rows=rows,
+                 jpeg=data if rows is not None else None, **kw)
 
 
 class MjpegVideo(_AvSource):
     """An MJPEG file: each packet is one JPEG, decoded to grey with libjpeg-turbo, on ``workers`` threads
     (libjpeg-turbo runs without the interpreter lock: a 4K frame at quality 95 takes 21-25 ms on one core);
-    the frames come in order."""
+    the frames come in order. ``decode_rows`` (set by a tracker that needs no more of the frames to come):
+    only that many rows from the top are decoded (``Frame.rows``; None: all of them)."""
 
     def __init__(self, path: Path, container: object, workers: int | None = None) -> None:
         super().__init__(path, container)
         self.workers = max(1, min(os.cpu_count() or 1, 4) if workers is None else int(workers))
+        self.decode_rows: int | None = None
 
     def _payloads(self) -> Iterator[tuple[int | None, float, bytes]]:
         """(pts, read ms, JPEG bytes) of every non-empty packet, in file order."""
@@ -125,32 +138,33 @@ class MjpegVideo(_AvSource):
             return None
         pts, read_ms, data = first
         result = _decode_timed(data)
-        self._peeked = (payloads, pts, read_ms, result)
-        return Frame(result[0], self._t(0, pts), 0, "", error=result[1], read_ms=read_ms, decode_ms=result[2])
+        self._peeked = (payloads, pts, read_ms, data, result)
+        return _frame(result, self._t(0, pts), 0, read_ms, data)
 
     def __iter__(self) -> Iterator[Frame]:
         pool = ThreadPoolExecutor(self.workers, thread_name_prefix="jointvision-jpeg") if self.workers > 1 else None
-        pending: deque = deque()  # (index, pts, read ms, decode future or result), in order
+        pending: deque = deque()  # (index, pts, read ms, JPEG, decode future or result), in order
 
         def ready() -> Frame:
-            i, pts, read_ms, job = pending.popleft()
-            img, error, decode_ms = job.result() if isinstance(job, Future) else job
-            return Frame(img, self._t(i, pts), i, "", error=error, read_ms=read_ms, decode_ms=decode_ms,
-                         arrival_s=time.monotonic())
+            i, pts, read_ms, data, job = pending.popleft()
+            return _frame(job.result() if isinstance(job, Future) else job, self._t(i, pts), i, read_ms, data,
+                          arrival_s=time.monotonic())
 
         i = 0
         if self._peeked is not None:  # the first frame, decoded by ``peek``
-            payloads, pts, read_ms, result = self._peeked
+            payloads, pts, read_ms, data, result = self._peeked
             self._peeked = None
-            pending.append((0, pts, read_ms, result))
+            pending.append((0, pts, read_ms, data, result))
             i = 1
         else:
             payloads = self._payloads()
         try:
             try:
                 for pts, read_ms, data in payloads:
-                    job = pool.submit(_decode_timed, data) if pool is not None else _decode_timed(data)
-                    pending.append((i, pts, read_ms, job))
+                    rows = self.decode_rows
+                    job = (pool.submit(_decode_timed, data, rows) if pool is not None
+                           else _decode_timed(data, rows))
+                    pending.append((i, pts, read_ms, data, job))
                     i += 1
                     if len(pending) > 2 * self.workers - 1:
                         yield ready()

@@ -1,9 +1,11 @@
-"""Images to grey: JPEG with libjpeg-turbo (simplejpeg), at full or reduced scale; other formats with Pillow.
-Nothing here prints: a damaged or oversized image raises ValueError saying why."""
+"""Images to grey: JPEG with libjpeg-turbo (simplejpeg), at full or reduced scale, or only its top rows; other
+formats with Pillow. Nothing here prints: a damaged or oversized image raises ValueError saying why."""
 
 from __future__ import annotations
 
 import io
+import re
+import struct
 from pathlib import Path
 
 import cv2
@@ -40,6 +42,65 @@ def decode_gray(data: bytes | np.ndarray) -> np.ndarray:
             raise
         img = simplejpeg.decode_jpeg(buf, colorspace="GRAY", strict=False)
     return img.reshape(img.shape[0], img.shape[1])
+
+
+#: the warning libjpeg gives when a JPEG's header says it is shorter than its data (``decode_gray_top``)
+_TRUNCATED = re.compile(r"extraneous bytes before marker 0x(d9|d[0-7])")
+
+
+def _baseline_frame(buf: bytes) -> tuple[int, int, int, int] | None:
+    """(offset of the height field, height, width, MCU height) of a single-scan (baseline or extended
+    sequential, Huffman-coded) JPEG, or None for any other kind (progressive, arithmetic, lossless ...)."""
+    i, n = 2, len(buf)
+    while i + 4 <= n:
+        if buf[i] != 0xFF:
+            return None
+        marker = buf[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        (length,) = struct.unpack_from(">H", buf, i + 2)
+        if marker in (0xC0, 0xC1):
+            if i + 10 > n:
+                return None
+            height, width, ncomp = struct.unpack_from(">HHB", buf, i + 5)
+            comps = buf[i + 10:i + 10 + 3 * ncomp]
+            if len(comps) < 3 * ncomp or ncomp == 0:
+                return None
+            vmax = max(comps[3 * k + 1] & 0x0F for k in range(ncomp))
+            return i + 5, height, width, 8 * (vmax if ncomp > 1 else 1)
+        if 0xC2 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC) or marker == 0xDA:
+            return None  # another kind of frame, or a scan before any frame header
+        i += 2 + length
+    return None
+
+
+def decode_gray_top(data: bytes | np.ndarray, rows: int) -> tuple[np.ndarray, int | None]:
+    """A JPEG's luminance with only its top ``rows`` rows decoded (rounded up to whole MCU rows), as an image of
+    the JPEG's full size whose other rows are zero; returns (image, rows decoded, None when all were).
+
+    Entropy decoding, most of the work at high quality, stops after those rows: the frame header is told that
+    the image ends there, and libjpeg ignores the rest of the data. The rows decoded are the same as a whole
+    decode gives them. A JPEG of another kind than baseline (progressive ...) is decoded whole."""
+    buf = data.tobytes() if isinstance(data, np.ndarray) else data
+    frame = _baseline_frame(buf) if simplejpeg is not None else None
+    if frame is None:
+        return decode_gray(buf), None
+    at, height, width, mcu = frame
+    _check_size(width, height)
+    rows = min(height, -(-max(int(rows), 1) // mcu) * mcu)
+    if rows >= height:
+        return decode_gray(buf), None
+    out = np.zeros((height, width), np.uint8)
+    patched = bytearray(buf)
+    patched[at:at + 2] = struct.pack(">H", rows)
+    try:
+        simplejpeg.decode_jpeg(patched, colorspace="GRAY", buffer=out)
+    except ValueError as exc:
+        # the data beyond the rows is skipped with this warning, after every row asked for is out
+        if not _TRUNCATED.search(str(exc)):
+            raise
+    return out, rows
 
 
 def decode_gray_reduced(data: bytes | np.ndarray, factor: int) -> np.ndarray:

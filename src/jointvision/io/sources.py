@@ -33,7 +33,10 @@ class Frame:
     ``arrival_s``: when the frame was captured or read, on the host's monotonic clock (``time.monotonic``);
     ``read_ms``/``decode_ms``: the time its reading and decoding took; ``dropped``: frames of a live camera
     skipped before this one because processing was busy; ``compressed``: a live camera's JPEG not decoded
-    yet (``image`` None until ``CameraCapture.decode``)."""
+    yet (``image`` None until ``CameraCapture.decode``).
+
+    ``rows``: only the top ``rows`` rows of ``image`` are decoded, the others are zero (a tracker that asked
+    for no more, ``decode_rows``); ``complete()`` decodes the rest. None: the whole image is there."""
 
     image: np.ndarray | None
     t_s: float
@@ -47,6 +50,36 @@ class Frame:
     decode_ms: float = float("nan")
     dropped: int = 0
     compressed: np.ndarray | None = None
+    rows: int | None = None
+    jpeg: bytes | None = field(default=None, repr=False)  # what ``complete`` decodes
+
+    def complete(self) -> np.ndarray | None:
+        """The whole image: the frame's JPEG decoded again in full when only its top rows were (``rows``); None,
+        with ``error`` saying why, when the rest of it does not decode."""
+        if self.rows is None or self.jpeg is None:
+            return self.image
+        from .jpeg import decode_gray
+
+        t0 = time.perf_counter()
+        try:
+            self.image = decode_gray(self.jpeg)
+        except ValueError as exc:
+            self.error = f"corrupt frame below row {self.rows} ({exc})"
+            return None
+        finally:
+            self.decode_ms += (time.perf_counter() - t0) * 1e3
+        self.rows, self.jpeg = None, None
+        return self.image
+
+
+def decode_rows_target(source: object) -> object | None:
+    """The source under ``source``'s wrappers (``Prefetch``, ``Latest``, ``Paced``, ``FirstFrames``) that can
+    decode only the top rows of its frames (it has ``decode_rows``), or None."""
+    for _ in range(8):
+        if source is None or hasattr(source, "decode_rows"):
+            return source
+        source = getattr(source, "source", None)
+    return None
 
 
 class FrameSource(Protocol):
@@ -237,6 +270,7 @@ class CameraCapture:
         self.max_failures = max_failures
         self.max_frames = max_frames
         self.decode_later = False
+        self.decode_rows: int | None = None  # set by the tracker: the JPEG's rows it needs (None: all)
         factory = capture_factory or cv2.VideoCapture
         self._cap = factory(index)
         if not self._cap.isOpened():
@@ -274,15 +308,22 @@ class CameraCapture:
 
     def decode(self, frame: Frame) -> Frame:
         """``frame`` with its JPEG (``Frame.compressed``) decoded to grey, or flagged when it is corrupt."""
-        from .jpeg import decode_gray
+        from .jpeg import decode_gray, decode_gray_top
 
         if frame.compressed is None:
             return frame
         d0 = time.perf_counter()
         try:
-            frame.image = decode_gray(frame.compressed)
+            if self.decode_rows is None:
+                frame.image = decode_gray(frame.compressed)
+            else:
+                frame.jpeg = frame.compressed.tobytes()
+                frame.image, frame.rows = decode_gray_top(frame.jpeg, self.decode_rows)
+                if frame.rows is None:
+                    frame.jpeg = None
         except ValueError as exc:
             frame.error = f"corrupt frame from camera {self.index} ({exc})"
+            frame.jpeg = None
         frame.compressed = None
         frame.decode_ms = (time.perf_counter() - d0) * 1e3
         return frame

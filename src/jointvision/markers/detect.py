@@ -10,7 +10,8 @@ reaching the platform's edge and by brightness gradients); lines fitted to them 
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from collections import deque
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import cv2
@@ -92,6 +93,8 @@ class DetectorSettings:
 
 #: the adaptive threshold's window (px) of the quick search in the tracked region
 FAST_THRESHOLD_WINDOW_PX = 7
+#: rows decoded beyond those the tracked markers are expected to need (``MarkerDetector.rows_needed``)
+ROWS_SPARE_PX = 32
 #: a frame searched before any marker was seen is first reduced 4 or 2 times where that leaves this many rows
 COLD_SEARCH_MIN_PX = 480
 
@@ -155,11 +158,33 @@ class MarkerDetector:
         self._scale: int | None = None  # the reduction the markers were last found at (None: never found)
         self._seen_full: set[int] | None = None  # what the last full-resolution search with some missing found
         self._partial = 0  # frames since then
+        self._bottom: float | None = None  # the lowest row the last frame's search and refinement needed
+        self._descent: deque[float] = deque(maxlen=4)  # how far that row moved down from frame to frame (px)
         self.last_timing: dict[str, float] = {}
 
     def reset(self) -> None:
         """Forget the tracked region (e.g. after a jump in the video)."""
         self._roi = None
+        self._bottom = None
+
+    def rows_needed(self, lead_frames: int = 1) -> int | None:
+        """How many rows from the top of a frame ``lead_frames`` ahead the tracked markers' search and
+        refinement will need (their recent downward motion included, with room to spare), or None when the
+        whole frame will be searched. A frame decoded only that far (``detect``'s ``rows``) is decoded in full
+        where the markers are not all in it."""
+        if self._roi is None or self._bottom is None:
+            return None
+        descent = max(self._descent, default=0.0)
+        return int(np.ceil(self._bottom + (max(lead_frames, 1) + 1) * descent)) + ROWS_SPARE_PX
+
+    def _reach_px(self, found: dict[int, np.ndarray], scale: int) -> float:
+        """The lowest row the refinement of ``found`` reads (``_refine_model``'s crop, at twice the search)."""
+        search = max(self.settings.edge_search_px, 1.5 * scale + 1.0)
+        bottom = 0.0
+        for c in found.values():
+            side = max(side_lengths_px(c))
+            bottom = max(bottom, float(c[:, 1].max()) + 2.0 * max(search, side / 32.0) + 0.35 * side + 12.0)
+        return bottom
 
     def _raw_detect(self, gray: np.ndarray, x0: int = 0, y0: int = 0, scale: int = 1,
                     fast: bool = False) -> dict[int, np.ndarray]:
@@ -185,13 +210,25 @@ class MarkerDetector:
             found[i] = c
         return found
 
-    def detect(self, image: np.ndarray) -> list[MarkerDetection]:
+    def detect(self, image: np.ndarray, rows: int | None = None,
+               complete: Callable[[], np.ndarray | None] | None = None) -> list[MarkerDetection]:
         """Detect, decode and refine the markers of interest in ``image`` (grey or BGR uint8).
 
+        ``rows``: only the top ``rows`` rows of ``image`` are decoded (``io.sources.Frame.rows``); where the
+        tracked markers are not all found within them, ``complete()`` gives the whole image (None: it cannot),
+        searched as any other frame.
         ``last_timing`` then holds the time the search (``detect_ms``) and the refinement (``refine_ms``) took."""
         t0 = time.perf_counter()
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         h, w = gray.shape
+        partial = rows is not None and complete is not None and rows < h
+
+        def whole(gray: np.ndarray) -> np.ndarray:
+            full = complete() if complete is not None else None
+            if full is None or full.shape[:2] != gray.shape:
+                return gray  # the rest does not decode: what was decoded is searched
+            return full if full.ndim == 2 else cv2.cvtColor(full, cv2.COLOR_BGR2GRAY)
+
         found: dict[int, np.ndarray] = {}
         if self._scale is None:  # nothing seen yet: large markers are found much faster in a reduced frame
             reduced = [s for s in (4, 2) if min(h, w) >= COLD_SEARCH_MIN_PX * s]
@@ -201,11 +238,23 @@ class MarkerDetector:
         if self.settings.roi_tracking and self._roi is not None and self._scale is not None:
             x0, y0, x1, y1 = self._roi
             scale = self._scale
+            if partial and y1 > rows:  # type: ignore[operator]
+                gray, partial = whole(gray), False
             for fast in (True, False):
                 found = self._raw_detect(gray[y0:y1, x0:x1], x0, y0, scale, fast)
                 if found and (self.ids is None or set(found) == self.ids):
                     break
                 found = {}
+            if partial and (not found or self._reach_px(found, scale) > rows):  # type: ignore[operator]
+                gray, partial = whole(gray), False
+                if not found:  # the region failed: search it again in the whole image
+                    for fast in (True, False):
+                        found = self._raw_detect(gray[y0:y1, x0:x1], x0, y0, scale, fast)
+                        if found and (self.ids is None or set(found) == self.ids):
+                            break
+                        found = {}
+        elif partial:
+            gray, partial = whole(gray), False
         for scale in reduced if not found else []:  # lost the region: the whole frame, still reduced
             found = self._raw_detect(gray, 0, 0, scale)
             complete = self.ids is None or set(found) == self.ids
@@ -223,6 +272,7 @@ class MarkerDetector:
             self._seen_full, self._partial = (None if complete or not found else set(found)), 0
         if self.settings.roi_tracking:
             self._update_roi(found, w, h)
+            self._track_bottom(found, scale)
         t1 = time.perf_counter()
         out = self._refine(gray, found, scale)
         self.last_timing = {"detect_ms": (t1 - t0) * 1e3, "refine_ms": (time.perf_counter() - t1) * 1e3}
@@ -239,6 +289,16 @@ class MarkerDetector:
         x0, y0 = np.maximum(np.floor(c - half), 0).astype(int)
         x1, y1 = np.minimum(np.ceil(c + half), (w, h)).astype(int)
         self._roi = (int(x0), int(y0), int(x1), int(y1))
+
+    def _track_bottom(self, found: dict[int, np.ndarray], scale: int) -> None:
+        if self._roi is None:
+            self._bottom = None
+            self._descent.clear()
+            return
+        bottom = max(float(self._roi[3]), self._reach_px(found, self._scale or scale))
+        if self._bottom is not None:
+            self._descent.append(max(bottom - self._bottom, 0.0))
+        self._bottom = bottom
 
     def _refine(self, gray: np.ndarray, found: dict[int, np.ndarray], scale: int = 1) -> list[MarkerDetection]:
         out = []
