@@ -99,9 +99,11 @@ def test_opencv_fallback_for_files_pyav_cannot_read(tmp_path):
     assert issubclass(VideoFile, object)
 
 
-def test_corrupt_frames_and_a_size_change_are_flagged(frames, tmp_path):
+@pytest.mark.parametrize("partial", [False, True])
+def test_corrupt_frames_and_a_size_change_are_flagged(frames, tmp_path, partial):
     """A raw MJPEG stream: frames of another size (same aspect: tracked on the scaled camera; other aspect:
-    flagged) and a damaged frame (flagged); every frame gets a row, in order."""
+    flagged) and a damaged frame (flagged); every frame gets a row, in order; also when the frames are
+    decoded only down to the markers."""
     gray = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]
     jpeg = [cv2.imencode(".jpg", g)[1].tobytes() for g in gray]
     half = cv2.imencode(".jpg", cv2.resize(gray[1], (320, 240)))[1].tobytes()
@@ -110,7 +112,8 @@ def test_corrupt_frames_and_a_size_change_are_flagged(frames, tmp_path):
     path = tmp_path / "mixed.mjpeg"
     path.write_bytes(b"".join([jpeg[0], half, square, damaged, jpeg[0]]))
     src = open_video(path)
-    rows = [row for _, _, row in track(src, Tracker(JointModel(), sim_camera()))]
+    src.workers = 1  # each frame decoded as it is asked for: with the rows the frame before asked for
+    rows = [row for _, _, row in track(src, Tracker(JointModel(), sim_camera()), partial_decode=partial)]
     src.close()
     assert [r.frame for r in rows] == [0, 1, 2, 3, 4]
     assert rows[0].status != Status.BAD_FRAME and rows[4].status != Status.BAD_FRAME

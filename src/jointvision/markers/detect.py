@@ -179,12 +179,10 @@ class MarkerDetector:
 
     def _reach_px(self, found: dict[int, np.ndarray], scale: int) -> float:
         """The lowest row the refinement of ``found`` reads (``_refine_model``'s crop, at twice the search)."""
-        search = max(self.settings.edge_search_px, 1.5 * scale + 1.0)
-        bottom = 0.0
-        for c in found.values():
-            side = max(side_lengths_px(c))
-            bottom = max(bottom, float(c[:, 1].max()) + 2.0 * max(search, side / 32.0) + 0.35 * side + 12.0)
-        return bottom
+        sides = {i: max(side_lengths_px(c)) for i, c in found.items()}
+        search = max(self.settings.edge_search_px, 1.5 * scale + 1.0, max(sides.values(), default=0.0) / 32.0)
+        return max((float(c[:, 1].max()) + 2.0 * search + 0.35 * sides[i] + 12.0 for i, c in found.items()),
+                   default=0.0)
 
     def _raw_detect(self, gray: np.ndarray, x0: int = 0, y0: int = 0, scale: int = 1,
                     fast: bool = False) -> dict[int, np.ndarray]:
