@@ -158,9 +158,20 @@ class TestFastSearch:
                      np.random.default_rng(1))
         d = load_dictionary("DICT_4X4_50")
         det = MarkerDetector(d, {30, 42}, cam)
+        searched = []
+        raw = det._raw_detect
+
+        def counting(gray, x0=0, y0=0, scale=1, fast=False):
+            searched.append((gray.shape, scale))
+            return raw(gray, x0, y0, scale, fast)
+
+        monkeypatch.setattr(det, "_raw_detect", counting)
         found = det.detect(img.image)
         assert {x.marker_id for x in found} == {30, 42} and det._scale == 1
-        # markers of about 85 px: what a reduced search found is dropped, the frame searched at full resolution
+        # markers of about 85 px: the corners a reduced search found are dropped, the region around them is
+        # searched at full resolution (not the whole frame), to the corners the whole frame's search gives
+        assert searched[0] == ((1080, 1920), 2) and len(searched) == 2
+        assert searched[1][1] == 1 and searched[1][0][0] * searched[1][0][1] < 0.1 * 1920 * 1080
         monkeypatch.setattr(detect, "COLD_SEARCH_MIN_PX", 10**9)
         full = MarkerDetector(d, {30, 42}, cam).detect(img.image)
         for x, y in zip(found, full, strict=True):

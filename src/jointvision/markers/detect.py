@@ -253,6 +253,7 @@ class MarkerDetector:
                         found = {}
         elif partial:
             gray, partial = whole(gray), False
+        seen: dict[int, np.ndarray] = {}  # every marker, found reduced but smaller than that reduction allows
         for scale in reduced if not found else []:  # lost the region: the whole frame, still reduced
             found = self._raw_detect(gray, 0, 0, scale)
             complete = self.ids is None or set(found) == self.ids
@@ -262,7 +263,16 @@ class MarkerDetector:
             if found and (complete or known) and _reduction(found) >= scale:  # as large as tracking reduces them
                 self._partial += 1
                 break
+            if found and complete and self.ids is not None and not seen:
+                seen = found
             found = {}
+        if not found and seen:  # searched at full resolution around them only (most of the frame is not)
+            x0, y0, x1, y1 = self._region(seen, w, h)
+            found = self._raw_detect(gray[y0:y1, x0:x1], x0, y0)
+            if set(found) == set(seen):
+                scale, self._seen_full, self._partial = 1, None, 0
+            else:
+                found = {}
         if not found:
             scale = 1
             found = self._raw_detect(gray)
@@ -280,13 +290,17 @@ class MarkerDetector:
         if not found or (self.ids is not None and set(found) != self.ids):
             self._roi = None
             return
-        pts = np.vstack(list(found.values()))
         self._scale = _reduction(found)
+        self._roi = self._region(found, w, h)
+
+    def _region(self, found: dict[int, np.ndarray], w: int, h: int) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1): the markers' bounding box grown ``roi_margin`` times and by 20 px, in the frame."""
+        pts = np.vstack(list(found.values()))
         lo, hi = pts.min(0), pts.max(0)
         c, half = (lo + hi) / 2, (hi - lo) / 2 * self.settings.roi_margin + 20
         x0, y0 = np.maximum(np.floor(c - half), 0).astype(int)
         x1, y1 = np.minimum(np.ceil(c + half), (w, h)).astype(int)
-        self._roi = (int(x0), int(y0), int(x1), int(y1))
+        return int(x0), int(y0), int(x1), int(y1)
 
     def _track_bottom(self, found: dict[int, np.ndarray], scale: int) -> None:
         if self._roi is None:
