@@ -79,7 +79,10 @@ def test_page_in_chromium(live, tmp_path):
             page.wait_for_function("() => window.jv.state.rows_recorded >= 3", timeout=30_000)
             page.click("#record")
             page.wait_for_function("() => window.jv.state.recording === null", timeout=10_000)
-            assert "recorded" in page.text_content("#message")
+            # the click's own answer ('recording stops') can reach the page after the state that says how many
+            # rows were recorded: the message settles on the latter
+            page.wait_for_function("() => document.getElementById('message').textContent.includes('recorded')",
+                                   timeout=10_000)
             (path,) = live.actions.recordings
             assert len(read_angles_csv(path)) >= 3
             # the zero button records a zero

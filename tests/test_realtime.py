@@ -462,3 +462,27 @@ def test_a_live_camera_decodes_the_rows_asked_for(frames):
     assert np.array_equal(frame.image[:208], whole[:208])
     assert np.array_equal(frame.complete(), whole) and frame.rows is None
     camera.close()
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="per-thread priority: Linux")
+def test_jpeg_decoders_run_below_the_tracking(videos, monkeypatch):
+    """The decoders work ahead of tracking on threads of lower priority: tracking gets a core when it wants one."""
+    import os
+
+    from jointvision.io import decode
+
+    nice = []
+    real = decode._decode_timed
+
+    def noted(*a):
+        nice.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
+        return real(*a)
+
+    monkeypatch.setattr(decode, "_decode_timed", noted)
+    src = open_video(videos["mjpeg"])
+    src.workers = 2
+    assert len(list(src)) == 12
+    src.close()
+    mine = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    # the first frame is decoded where the file is opened, the others on the pool
+    assert nice[0] == mine and set(nice[1:]) == {min(mine + decode.DECODER_NICE, 19)}

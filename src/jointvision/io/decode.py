@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import os
 import re
+import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Iterator
@@ -87,6 +89,22 @@ class _AvSource:
             pass
 
 
+#: how much lower the JPEG decoders' threads run than the tracking (Linux nice steps): decoding is ahead of
+#: tracking, which is the one that must not wait for a core
+DECODER_NICE = 10
+
+
+def _lower_priority() -> None:
+    """Lower the calling thread's priority by ``DECODER_NICE`` (Linux: per thread; elsewhere left alone)."""
+    if not sys.platform.startswith("linux") or DECODER_NICE <= 0:
+        return
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(os.getpriority(os.PRIO_PROCESS, tid) + DECODER_NICE, 19))
+    except OSError:  # not allowed here: the decoders run at the tracking's priority
+        pass
+
+
 def _decode_timed(data: bytes, rows: int | None = None) -> tuple[np.ndarray | None, str, float, int | None]:
     """(grey image or None, error, decode time in ms, rows decoded or None when all were) of one JPEG; only
     its top ``rows`` rows when ``rows`` is given."""
@@ -142,7 +160,8 @@ class MjpegVideo(_AvSource):
         return _frame(result, self._t(0, pts), 0, read_ms, data)
 
     def __iter__(self) -> Iterator[Frame]:
-        pool = ThreadPoolExecutor(self.workers, thread_name_prefix="jointvision-jpeg") if self.workers > 1 else None
+        pool = (ThreadPoolExecutor(self.workers, thread_name_prefix="jointvision-jpeg", initializer=_lower_priority)
+                if self.workers > 1 else None)
         pending: deque = deque()  # (index, pts, read ms, JPEG, decode future or result), in order
 
         def ready() -> Frame:
