@@ -112,7 +112,7 @@ def test_corrupt_frames_and_a_size_change_are_flagged(frames, tmp_path, partial)
     path = tmp_path / "mixed.mjpeg"
     path.write_bytes(b"".join([jpeg[0], half, square, damaged, jpeg[0]]))
     src = open_video(path)
-    src.workers = 1  # each frame decoded as it is asked for: with the rows the frame before asked for
+    src.workers = 1  # one frame decoded ahead: with the rows the frame before last asked for
     rows = [row for _, _, row in track(src, Tracker(JointModel(), sim_camera()), partial_decode=partial)]
     src.close()
     assert [r.frame for r in rows] == [0, 1, 2, 3, 4]
@@ -486,3 +486,33 @@ def test_jpeg_decoders_run_below_the_tracking(videos, monkeypatch):
     mine = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
     # the first frame is decoded where the file is opened, the others on the pool
     assert nice[0] == mine and set(nice[1:]) == {min(mine + decode.DECODER_NICE, 19)}
+
+
+def test_a_frame_decoded_again_in_full_makes_the_next_ones_whole(tmp_path):
+    """The instrument drops 150 px below the rows decoded: that frame is decoded again in full and the next
+    ``PARTIAL_BACKOFF_FRAMES`` ones are decoded whole; every frame is measured, as from whole frames."""
+    from jointvision import pipeline
+
+    rng = np.random.default_rng(5)
+    cam = sim_camera()
+    pose = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
+    up = [render(cam, GEOMETRIES["y"], pose, float(a), Imaging(), rng).image for a in np.linspace(0, 5, 6)]
+    down = []
+    for img in up:
+        shifted = np.zeros_like(img)
+        shifted[150:] = img[:-150]
+        down.append(shifted)
+    path = _mjpeg_file(tmp_path / "drop.mjpeg", up + down + up[:2])
+    runs = {}
+    for partial in (False, True):
+        src = open_video(path)
+        src.workers = 1  # one frame decoded ahead: with the rows the frame before last asked for
+        runs[partial] = [(f.rows, row.angle_deg) for f, _, row in
+                         track(src, Tracker(JointModel(), cam), partial_decode=partial)]
+        src.close()
+    rows = [r for r, _ in runs[True]]
+    assert all(r is not None for r in rows[2:6])  # tracked: the top rows only
+    # frames 6 and 7 (decoded before 6 was processed) were decoded again in full, the rest whole
+    assert all(r is None for r in rows[6:]) and 6 + 1 + 1 < pipeline.PARTIAL_BACKOFF_FRAMES
+    assert [a for _, a in runs[True]] == [a for _, a in runs[False]]
+    assert all(a is not None for _, a in runs[True])

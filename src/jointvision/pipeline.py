@@ -160,6 +160,9 @@ def _process(tracker: Tracker | ChainTracker, frame: Frame):  # noqa: ANN202
 
 #: how many frames a file's decoders work ahead of tracking (``Prefetch``'s queue and the JPEG decoders')
 DECODE_LEAD_FRAMES = 8
+#: frames decoded whole after one that had to be decoded again in full (the markers were not in its rows):
+#: motion the rows did not foresee costs a second decoding at most once in this many frames
+PARTIAL_BACKOFF_FRAMES = 30
 
 
 def track(
@@ -177,11 +180,17 @@ def track(
 
     A frame whose size does not fit the camera (a resolution change mid-stream) is flagged ``bad_frame``."""
     target = decode_rows_target(source) if partial_decode else None
+    backoff = 0
     for frame in source:
         t0 = now()
+        partial = frame.rows is not None
         est = _process(tracker, frame)
         if target is not None:
-            target.decode_rows = tracker.rows_needed(DECODE_LEAD_FRAMES)  # type: ignore[attr-defined]
+            if partial and frame.rows is None:  # decoded again in full: whole frames for a while
+                backoff = PARTIAL_BACKOFF_FRAMES
+            rows = None if backoff else tracker.rows_needed(DECODE_LEAD_FRAMES)
+            target.decode_rows = rows  # type: ignore[attr-defined]
+            backoff = max(backoff - 1, 0)
         if on_warning is not None:
             while tracker.warnings:
                 on_warning(tracker.warnings.pop(0))
