@@ -166,6 +166,7 @@ class MarkerDetector:
         """Forget the tracked region (e.g. after a jump in the video)."""
         self._roi = None
         self._bottom = None
+        self._descent.clear()
 
     def rows_needed(self, lead_frames: int = 1) -> int | None:
         """How many rows from the top of a frame ``lead_frames`` ahead the tracked markers' search and
@@ -234,23 +235,14 @@ class MarkerDetector:
             reduced = [self._scale] if self._scale > 1 else []
         scale = 1
         if self.settings.roi_tracking and self._roi is not None and self._scale is not None:
-            x0, y0, x1, y1 = self._roi
             scale = self._scale
-            if partial and y1 > rows:  # type: ignore[operator]
+            if partial and self._roi[3] > rows:  # type: ignore[operator]
                 gray, partial = whole(gray), False
-            for fast in (True, False):
-                found = self._raw_detect(gray[y0:y1, x0:x1], x0, y0, scale, fast)
-                if found and (self.ids is None or set(found) == self.ids):
-                    break
-                found = {}
+            found = self._search_region(gray, scale)
             if partial and (not found or self._reach_px(found, scale) > rows):  # type: ignore[operator]
                 gray, partial = whole(gray), False
                 if not found:  # the region failed: search it again in the whole image
-                    for fast in (True, False):
-                        found = self._raw_detect(gray[y0:y1, x0:x1], x0, y0, scale, fast)
-                        if found and (self.ids is None or set(found) == self.ids):
-                            break
-                        found = {}
+                    found = self._search_region(gray, scale)
         elif partial:
             gray, partial = whole(gray), False
         seen: dict[int, np.ndarray] = {}  # every marker, found reduced but smaller than that reduction allows
@@ -285,6 +277,16 @@ class MarkerDetector:
         out = self._refine(gray, found, scale)
         self.last_timing = {"detect_ms": (t1 - t0) * 1e3, "refine_ms": (time.perf_counter() - t1) * 1e3}
         return out
+
+    def _search_region(self, gray: np.ndarray, scale: int) -> dict[int, np.ndarray]:
+        """All the markers of interest in the tracked region, or none: with one adaptive threshold first, the
+        full detector where that finds less."""
+        x0, y0, x1, y1 = self._roi  # type: ignore[misc]
+        for fast in (True, False):
+            found = self._raw_detect(gray[y0:y1, x0:x1], x0, y0, scale, fast)
+            if found and (self.ids is None or set(found) == self.ids):
+                return found
+        return {}
 
     def _update_roi(self, found: dict[int, np.ndarray], w: int, h: int) -> None:
         if not found or (self.ids is not None and set(found) != self.ids):
