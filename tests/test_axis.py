@@ -86,6 +86,46 @@ class TestFitAxis:
             fit_axis(_sweep(rng, n=2), ZERO, np.array([0.0, 1.0, 0.0]))
 
 
+class TestSwingKernels:
+    """The fit's compiled residuals against scipy's rotations, its Gauss-Newton terms against differences."""
+
+    @staticmethod
+    def _problem(rng, n=25):
+        from jointvision.joint.axis import _Problem
+
+        Q = np.array([r.prox_R_dist for r in _sweep(rng, n=n, noise_deg=0.5)]) @ ZERO.T
+        cov = np.array([r.cov for r in _sweep(rng, n=n)])
+        a = TRUE_AXIS + rng.normal(0, 0.03, 3)
+        return _Problem(Q, cov), a / np.linalg.norm(a), rng.uniform(-0.7, 0.7, n)
+
+    def test_residuals_against_scipy(self):
+        prob, a, theta = self._problem(np.random.default_rng(11))
+        z = prob.residuals(a, theta)
+        for i in range(len(theta)):
+            d = (Rotation.from_matrix(prob.Q[i]) * Rotation.from_rotvec(theta[i] * a).inv()).as_rotvec()
+            assert np.allclose(z[i], prob.Ct[i] @ d, rtol=1e-9, atol=1e-12)
+
+    def test_normal_terms_against_differences(self):
+        from jointvision.geometry import check_axis, tangent_basis
+        from jointvision.joint.axis import _normal_terms
+
+        prob, a, theta = self._problem(np.random.default_rng(12))
+        w = np.random.default_rng(13).uniform(0.2, 1.0, len(theta))
+        B = tangent_basis(a)
+        htt, htu, huu, gt, gu = _normal_terms(prob.Q, prob.Ct, a, theta, w, B)
+        h = 1e-6
+        z = prob.residuals(a, theta)
+        jt = np.stack([(prob.residuals(a, theta + h * e) - prob.residuals(a, theta - h * e))[i] / (2 * h)
+                       for i, e in enumerate(np.eye(len(theta)))])
+        ju = np.stack([(prob.residuals(check_axis(a + h * B[:, k]), theta)
+                        - prob.residuals(check_axis(a - h * B[:, k]), theta)) / (2 * h) for k in range(2)], -1)
+        assert np.allclose(htt, w * np.einsum("ni,ni->n", jt, jt) + 1e-18, rtol=1e-6)
+        assert np.allclose(gt, w * np.einsum("ni,ni->n", jt, z), rtol=1e-6, atol=1e-12)
+        assert np.allclose(htu, w[:, None] * np.einsum("ni,nik->nk", jt, ju), rtol=1e-5, atol=1e-9)
+        assert np.allclose(huu, np.einsum("n,nik,nil->kl", w, ju, ju), rtol=1e-6)
+        assert np.allclose(gu, np.einsum("n,nik,ni->k", w, ju, z), rtol=1e-5, atol=1e-9)
+
+
 class TestObservations:
     def test_rotation_covariance_matches_monte_carlo(self):
         rng = np.random.default_rng(2)

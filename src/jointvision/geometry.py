@@ -196,7 +196,9 @@ def tangent_basis(axis: np.ndarray) -> np.ndarray:
     ref = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = ref - (ref @ a) * a
     e1 /= np.linalg.norm(e1)
-    return np.column_stack([e1, np.cross(a, e1)])
+    # a x e1 written out (np.cross costs 20 times more on two 3-vectors)
+    e2 = np.array([a[1] * e1[2] - a[2] * e1[1], a[2] * e1[0] - a[0] * e1[2], a[0] * e1[1] - a[1] * e1[0]])
+    return np.column_stack([e1, e2])
 
 
 def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:

@@ -19,17 +19,17 @@ import threading
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
+from numba import njit
 
 from ..errors import MeasurementError
 from ..geometry import (
     angle_between_deg,
     axis_to_text,
     check_axis,
-    left_jacobians,
     matrices_to_rotvecs,
-    right_jacobians_inv,
     rotvecs_to_matrices,
     swing_twists,
     tangent_basis,
@@ -40,6 +40,9 @@ from .status import Status
 
 #: median of the chi-square distribution with 2 degrees of freedom (a frame's swing residual has two)
 _CHI2_2_MEDIAN = 2.0 * math.log(2.0)
+#: the smallest residual scale taken from the data (whitened for 1 px corner noise: 1e-9 px): exact rotations
+#: leave only rounding, which must not weigh frames or leave them out
+_SCALE2_FLOOR = 1e-18
 
 
 @dataclass(frozen=True)
@@ -160,6 +163,101 @@ class AxisFit:
             return 0.0
 
 
+# ---- the swing least squares' residuals and normal equations, frame by frame in compiled loops (without the
+# interpreter lock: the monitor's fits run beside tracking), on scalars and work arrays made once
+@njit(cache=True, nogil=True, error_model="numpy")
+def _swing(Qi: np.ndarray, a: np.ndarray, theta: float, M: np.ndarray, d: np.ndarray) -> None:
+    """d = log(Q_i Rot(a, theta)^T) as a rotation vector (``geometry.matrices_to_rotvecs``); M: work (3, 3)."""
+    c, s = math.cos(theta), math.sin(theta)
+    v = 1.0 - c
+    x, y, z = a[0], a[1], a[2]
+    R = ((c + v * x * x, v * x * y - s * z, v * x * z + s * y),
+         (v * y * x + s * z, c + v * y * y, v * y * z - s * x),
+         (v * z * x - s * y, v * z * y + s * x, c + v * z * z))
+    for r in range(3):
+        for k in range(3):
+            M[r, k] = Qi[r, 0] * R[k][0] + Qi[r, 1] * R[k][1] + Qi[r, 2] * R[k][2]
+    cth = min(max((M[0, 0] + M[1, 1] + M[2, 2] - 1.0) / 2.0, -1.0), 1.0)
+    th = math.acos(cth)
+    sn = math.sin(th)
+    f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * (sn if sn >= 1e-12 else 1.0))
+    d[0], d[1], d[2] = (M[2, 1] - M[1, 2]) * f, (M[0, 2] - M[2, 0]) * f, (M[1, 0] - M[0, 1]) * f
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _times_skew_poly(A: np.ndarray, v: np.ndarray, p: float, q: float, out: np.ndarray) -> None:
+    """out = A (I + p [v]x + q [v]x^2), with [v]x^2 = v v^T - |v|^2 I."""
+    n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    S = ((0.0, -v[2], v[1]), (v[2], 0.0, -v[0]), (-v[1], v[0], 0.0))
+    for r in range(3):
+        for k in range(3):
+            acc = 0.0
+            for m in range(3):
+                e = (1.0 - q * n2 if m == k else 0.0) + p * S[m][k] + q * v[m] * v[k]
+                acc += A[r, m] * e
+            out[r, k] = acc
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _misfits(Q: np.ndarray, Ct: np.ndarray, a: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """The whitened swings z_i = C_i^T d_i (n, 3)."""
+    z = np.empty((Q.shape[0], 3))
+    M, d = np.empty((3, 3)), np.empty(3)
+    for i in range(Q.shape[0]):
+        _swing(Q[i], a, theta[i], M, d)
+        for r in range(3):
+            z[i, r] = Ct[i, r, 0] * d[0] + Ct[i, r, 1] * d[1] + Ct[i, r, 2] * d[2]
+    return z
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _normal_terms(Q: np.ndarray, Ct: np.ndarray, a: np.ndarray, theta: np.ndarray, w: np.ndarray,
+                  B: np.ndarray) -> tuple:
+    """The Gauss-Newton terms at (a, theta) with weights w: per frame h_tt, h_tu (2,), g_t, and summed h_uu
+    (2, 2), g_u (2,); theta's and the axis's tangent coordinates' (basis ``B``) derivatives of z through the
+    inverse right Jacobian of the swing and the left Jacobian of theta a."""
+    n = Q.shape[0]
+    htt, htu, gt = np.empty(n), np.empty((n, 2)), np.empty(n)
+    huu, gu = np.zeros((2, 2)), np.zeros(2)
+    M, d, phi, CJ, CJJ = np.empty((3, 3)), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3))
+    jt, ju, z = np.empty(3), np.empty((3, 2)), np.empty(3)
+    for i in range(n):
+        th = theta[i]
+        _swing(Q[i], a, th, M, d)
+        t = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        c = 1.0 / 12.0 if t < 1e-4 else 1.0 / t**2 - (1.0 + math.cos(t)) / (2.0 * t * math.sin(t))
+        _times_skew_poly(Ct[i], d, 0.5, c, CJ)
+        for r in range(3):
+            phi[r] = a[r] * th
+        t = abs(th)
+        al = 0.5 if t < 1e-6 else (1.0 - math.cos(t)) / t**2
+        bl = 1.0 / 6.0 if t < 1e-6 else (t - math.sin(t)) / t**3
+        _times_skew_poly(CJ, phi, al, bl, CJJ)
+        for r in range(3):
+            z[r] = Ct[i, r, 0] * d[0] + Ct[i, r, 1] * d[1] + Ct[i, r, 2] * d[2]
+            jt[r] = -(CJ[r, 0] * a[0] + CJ[r, 1] * a[1] + CJ[r, 2] * a[2])
+            for k in range(2):
+                ju[r, k] = -(CJJ[r, 0] * B[0, k] + CJJ[r, 1] * B[1, k] + CJJ[r, 2] * B[2, k]) * th
+        wi = w[i]
+        htt[i] = wi * (jt[0] * jt[0] + jt[1] * jt[1] + jt[2] * jt[2]) + 1e-18
+        gt[i] = wi * (jt[0] * z[0] + jt[1] * z[1] + jt[2] * z[2])
+        for k in range(2):
+            htu[i, k] = wi * (jt[0] * ju[0, k] + jt[1] * ju[1, k] + jt[2] * ju[2, k])
+            gu[k] += wi * (ju[0, k] * z[0] + ju[1, k] * z[1] + ju[2, k] * z[2])
+            for m in range(2):
+                huu[k, m] += wi * (ju[0, k] * ju[0, m] + ju[1, k] * ju[1, m] + ju[2, k] * ju[2, m])
+    return htt, htu, huu, gt, gu
+
+
+@cache
+def compile_kernels() -> None:
+    """Compile the swing fit's kernels, or load them from numba's cache, once per process: called where a
+    monitor is made, so that no fit running beside tracking compiles them."""
+    Q, Ct, a, th = np.eye(3)[None], np.eye(3)[None], np.array([0.0, 1.0, 0.0]), np.zeros(1)
+    _misfits(Q, Ct, a, th)
+    _normal_terms(Q, Ct, a, th, np.ones(1), np.eye(3)[:, :2].copy())
+
+
 class _Problem:
     """The weighted swing least squares for fixed data: residuals, Jacobians, Gauss-Newton steps."""
 
@@ -167,21 +265,10 @@ class _Problem:
         self.Q = Q
         # whitening: C C^T = cov^-1, residual z = C^T d has unit covariance (for 1 px corner noise)
         floor = math.radians(1e-4) ** 2 * np.eye(3)
-        self.Ct = np.swapaxes(np.linalg.cholesky(np.linalg.inv(cov + floor)), -1, -2)
+        self.Ct = np.ascontiguousarray(np.swapaxes(np.linalg.cholesky(np.linalg.inv(cov + floor)), -1, -2))
 
     def residuals(self, a: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        d = matrices_to_rotvecs(self.Q @ np.swapaxes(rotvecs_to_matrices(theta[:, None] * a), -1, -2))
-        return np.einsum("nij,nj->ni", self.Ct, d)
-
-    def linearize(self, a: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        phi = theta[:, None] * a
-        d = matrices_to_rotvecs(self.Q @ np.swapaxes(rotvecs_to_matrices(phi), -1, -2))
-        Ji = right_jacobians_inv(d)
-        B = tangent_basis(a)
-        z = np.einsum("nij,nj->ni", self.Ct, d)
-        j_theta = -np.einsum("nij,nj->ni", self.Ct @ Ji, np.broadcast_to(a, d.shape))
-        j_u = -np.einsum("nij,jk->nik", self.Ct @ Ji @ left_jacobians(phi), B) * theta[:, None, None]
-        return z, j_theta, j_u
+        return _misfits(self.Q, self.Ct, np.ascontiguousarray(a, dtype=np.float64), np.asarray(theta, np.float64))
 
     def solve(
         self, a: np.ndarray, theta: np.ndarray, w: np.ndarray, iterations: int = 30
@@ -197,12 +284,9 @@ class _Problem:
         c0 = cost(a, theta)
         S = np.zeros((2, 2))
         for _ in range(iterations):
-            z, jt, ju = self.linearize(a, theta)
-            htt = w * np.einsum("ni,ni->n", jt, jt) + 1e-18
-            htu = w[:, None] * np.einsum("ni,nik->nk", jt, ju)
-            huu = np.einsum("n,nik,nil->kl", w, ju, ju)
-            gt = w * np.einsum("ni,ni->n", jt, z)
-            gu = np.einsum("n,nik,ni->k", w, ju, z)
+            B = tangent_basis(a)
+            htt, htu, huu, gt, gu = _normal_terms(self.Q, self.Ct, np.ascontiguousarray(a, dtype=np.float64),
+                                                  np.asarray(theta, np.float64), w, B)
             S = huu - np.einsum("nk,nl->kl", htu / htt[:, None], htu)
             b = gu - np.einsum("nk,n->k", htu, gt / htt)
             try:
@@ -210,7 +294,6 @@ class _Problem:
             except np.linalg.LinAlgError:
                 break
             dth = -(gt + htu @ du) / htt
-            B = tangent_basis(a)
             step = 1.0
             while step > 1e-3:
                 a_new = check_axis(a + B @ (step * du))
@@ -269,7 +352,7 @@ def fit_axis(
         for _ in range(8):  # iteratively reweighted: scale from the residuals, Huber weights, outliers out
             a, theta, S = prob.solve(a, theta, w)
             m2 = np.sum(prob.residuals(a, theta) ** 2, axis=1)
-            scale2 = max(float(np.median(m2[w > 0] if (w > 0).any() else m2)) / _CHI2_2_MEDIAN, 1e-30)
+            scale2 = max(float(np.median(m2[w > 0] if (w > 0).any() else m2)) / _CHI2_2_MEDIAN, _SCALE2_FLOOR)
             m = np.sqrt(m2 / scale2)
             w_new = np.where(m > reject_k, 0.0, np.minimum(1.0, huber_k / np.maximum(m, 1e-12)))
             if np.allclose(w_new, w, atol=1e-3):
@@ -342,12 +425,13 @@ class AxisMonitor:
         self.last_fit: AxisFit | None = None
         self._running: threading.Thread | None = None
         self._result: tuple[AxisFit, float] | None = None
+        compile_kernels()
 
     def update(self, est: JointEstimate, K: np.ndarray) -> str | None:
         """Add one frame's estimate; returns the warning the first time the axis shows to be off.
 
-        The fits run on a thread of their own (each takes tens of milliseconds): a live track never waits for
-        them; their verdict comes with a later frame."""
+        The fits run on a thread of their own (3-8 ms for 90-600 frames, mostly without the interpreter lock):
+        a live track never waits for them; their verdict comes with a later frame."""
         if self.warned:
             return None
         message = self._verdict()
