@@ -65,19 +65,26 @@ def rotation_covariance(R: np.ndarray, t: np.ndarray, marker_mm: float, K: np.nd
 
 def _pose_information(R: np.ndarray, t: np.ndarray, marker_mm: float, K: np.ndarray) -> np.ndarray:
     """J^T J (6, 6) of a marker's 6-dof pose (left rotation increment, translation) from its four corners."""
-    X = marker_object_points(marker_mm) @ np.asarray(R).T  # corners relative to the marker origin, camera axes
-    P = X + np.asarray(t).reshape(3)
-    fx, fy = K[0, 0], K[1, 1]
-    x, y, z = P[:, 0], P[:, 1], P[:, 2]
-    # per corner (rows 2k, 2k + 1): D = d uv / d P and D @ -[X_k]x, in one (4, 2, 6) array
-    J = np.zeros((4, 2, 6))
-    J[:, 0, 3], J[:, 0, 5] = fx / z, -fx * x / z**2
-    J[:, 1, 4], J[:, 1, 5] = fy / z, -fy * y / z**2
-    minus_skew = np.zeros((4, 3, 3))
-    minus_skew[:, 0, 1], minus_skew[:, 0, 2], minus_skew[:, 1, 2] = X[:, 2], -X[:, 1], X[:, 0]
-    minus_skew[:, 1, 0], minus_skew[:, 2, 0], minus_skew[:, 2, 1] = -X[:, 2], X[:, 1], -X[:, 0]
-    J[:, :, 0:3] = J[:, :, 3:6] @ minus_skew
-    J = J.reshape(8, 6)
+    return _information(np.ascontiguousarray(R, dtype=np.float64),
+                        np.ascontiguousarray(t, dtype=np.float64).reshape(3),
+                        marker_object_points(marker_mm), float(K[0, 0]), float(K[1, 1]))
+
+
+@njit(cache=True, error_model="numpy")
+def _information(R: np.ndarray, t: np.ndarray, obj: np.ndarray, fx: float, fy: float) -> np.ndarray:
+    """``_pose_information`` in a compiled loop: per corner (rows 2k, 2k + 1) D = d uv / d P and D -[X_k]x."""
+    J = np.zeros((8, 6))
+    for k in range(4):
+        X = np.empty(3)
+        for r in range(3):
+            X[r] = obj[k, 0] * R[r, 0] + obj[k, 1] * R[r, 1] + obj[k, 2] * R[r, 2]
+        x, y, z = X[0] + t[0], X[1] + t[1], X[2] + t[2]
+        D = ((fx / z, 0.0, -fx * x / z**2), (0.0, fy / z, -fy * y / z**2))
+        minus_skew = ((0.0, X[2], -X[1]), (-X[2], 0.0, X[0]), (X[1], -X[0], 0.0))
+        for r in range(2):
+            for c in range(3):
+                J[2 * k + r, 3 + c] = D[r][c]
+                J[2 * k + r, c] = D[r][0] * minus_skew[0][c] + D[r][1] * minus_skew[1][c] + D[r][2] * minus_skew[2][c]
     return J.T @ J
 
 
@@ -96,7 +103,7 @@ def observe(est: JointEstimate, marker_mm: float, K: np.ndarray, proximal_id: in
         pose = known.get(mid) or estimate_marker_pose(mid, dets[mid].corners_ideal_px, marker_mm, K)
         if not pose.solutions:
             return None
-        sol = min(pose.solutions, key=lambda s: float(np.linalg.norm(s.R - T[:3, :3])))
+        sol = min(pose.solutions, key=lambda s: float(np.square(s.R - T[:3, :3]).sum()))
         chosen.append((sol.R, sol.tvec))
     (Rp, tp), (Rd, td) = chosen
     # both markers' rotation_covariance in one call (four corners fix a pose: the inverse exists, and costs a
@@ -256,6 +263,7 @@ def compile_kernels() -> None:
     Q, Ct, a, th = np.eye(3)[None], np.eye(3)[None], np.array([0.0, 1.0, 0.0]), np.zeros(1)
     _misfits(Q, Ct, a, th)
     _normal_terms(Q, Ct, a, th, np.ones(1), np.eye(3)[:, :2].copy())
+    _pose_information(np.eye(3), np.array([0.0, 0.0, 100.0]), 9.0, np.eye(3))
 
 
 class _Problem:
