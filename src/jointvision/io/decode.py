@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from ..errors import SourceError
-from .jpeg import decode_gray, decode_gray_top
+from .jpeg import decode_gray_top
 from .sources import Frame
 
 
@@ -109,14 +109,10 @@ def _decode_timed(data: bytes, rows: int | None = None) -> tuple[np.ndarray | No
     """(grey image or None, error, decode time in ms, rows decoded or None when all were) of one JPEG; only
     its top ``rows`` rows when ``rows`` is given."""
     t0 = time.perf_counter()
-    done = None
     try:
-        if rows is None:
-            img, error = decode_gray(data), ""
-        else:
-            (img, done), error = decode_gray_top(data, rows), ""
+        (img, done), error = decode_gray_top(data, rows), ""
     except ValueError as exc:
-        img, error = None, f"corrupt frame ({exc})"
+        img, done, error = None, None, f"corrupt frame ({exc})"
     return img, error, (time.perf_counter() - t0) * 1e3, done
 
 

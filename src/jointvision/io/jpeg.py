@@ -75,16 +75,17 @@ def _baseline_frame(buf: bytes) -> tuple[int, int, int, int] | None:
     return None
 
 
-def decode_gray_top(data: bytes | np.ndarray, rows: int) -> tuple[np.ndarray, int | None]:
+def decode_gray_top(data: bytes | np.ndarray, rows: int | None) -> tuple[np.ndarray, int | None]:
     """A JPEG's luminance with only its top ``rows`` rows decoded (rounded up to whole MCU rows), as an image of
-    the JPEG's full size whose other rows are zero; returns (image, rows decoded, None when all were).
+    the JPEG's full size whose other rows are zero; returns (image, rows decoded, None when all were). ``rows``
+    None: the whole image.
 
     Entropy decoding, most of the work at high quality, stops after those rows: the frame header is told that
     the image ends there, and libjpeg ignores the rest of the data. The rows decoded are the same as a whole
     decode gives them. A JPEG of another kind than baseline (progressive ...) is decoded whole."""
     buf = data.tobytes() if isinstance(data, np.ndarray) else data
-    frame = _baseline_frame(buf) if simplejpeg is not None else None
-    if frame is None:
+    frame = _baseline_frame(buf) if simplejpeg is not None and rows is not None else None
+    if frame is None or rows is None:
         return decode_gray(buf), None
     at, height, width, mcu = frame
     _check_size(width, height)

@@ -51,7 +51,7 @@ class Frame:
     dropped: int = 0
     compressed: np.ndarray | None = None
     rows: int | None = None
-    jpeg: bytes | None = field(default=None, repr=False)  # what ``complete`` decodes
+    jpeg: bytes | np.ndarray | None = field(default=None, repr=False)  # what ``complete`` decodes
 
     def complete(self) -> np.ndarray | None:
         """The whole image: the frame's JPEG decoded again in full when only its top rows were (``rows``); None,
@@ -308,22 +308,17 @@ class CameraCapture:
 
     def decode(self, frame: Frame) -> Frame:
         """``frame`` with its JPEG (``Frame.compressed``) decoded to grey, or flagged when it is corrupt."""
-        from .jpeg import decode_gray, decode_gray_top
+        from .jpeg import decode_gray_top
 
         if frame.compressed is None:
             return frame
         d0 = time.perf_counter()
         try:
-            if self.decode_rows is None:
-                frame.image = decode_gray(frame.compressed)
-            else:
-                frame.jpeg = frame.compressed.tobytes()
-                frame.image, frame.rows = decode_gray_top(frame.jpeg, self.decode_rows)
-                if frame.rows is None:
-                    frame.jpeg = None
+            frame.image, frame.rows = decode_gray_top(frame.compressed, self.decode_rows)
+            if frame.rows is not None:  # kept for ``Frame.complete``
+                frame.jpeg = frame.compressed
         except ValueError as exc:
             frame.error = f"corrupt frame from camera {self.index} ({exc})"
-            frame.jpeg = None
         frame.compressed = None
         frame.decode_ms = (time.perf_counter() - d0) * 1e3
         return frame

@@ -272,7 +272,7 @@ class MarkerDetector:
             self._seen_full, self._partial = (None if complete or not found else set(found)), 0
         if self.settings.roi_tracking:
             self._update_roi(found, w, h)
-            self._track_bottom(found, scale)
+            self._track_bottom(found)
         t1 = time.perf_counter()
         out = self._refine(gray, found, scale)
         self.last_timing = {"detect_ms": (t1 - t0) * 1e3, "refine_ms": (time.perf_counter() - t1) * 1e3}
@@ -304,12 +304,14 @@ class MarkerDetector:
         x1, y1 = np.minimum(np.ceil(c + half), (w, h)).astype(int)
         return int(x0), int(y0), int(x1), int(y1)
 
-    def _track_bottom(self, found: dict[int, np.ndarray], scale: int) -> None:
-        if self._roi is None:
+    def _track_bottom(self, found: dict[int, np.ndarray]) -> None:
+        """The lowest row the next frame's search and refinement will read (at the reduction ``_update_roi`` set
+        for them), and how far it moved down."""
+        if self._roi is None or self._scale is None:
             self._bottom = None
             self._descent.clear()
             return
-        bottom = max(float(self._roi[3]), self._reach_px(found, self._scale or scale))
+        bottom = max(float(self._roi[3]), self._reach_px(found, self._scale))
         if self._bottom is not None:
             self._descent.append(max(bottom - self._bottom, 0.0))
         self._bottom = bottom
