@@ -279,3 +279,65 @@ def test_side_lines_are_the_weighted_total_least_squares_lines():
     ok[side == 3] = False
     ok[np.flatnonzero(side == 3)[:2]] = True
     assert _lines_of_sides(points, side, ok, n_sides, w) is None
+
+
+@pytest.mark.parametrize("ramp", [0, 1])
+def test_gauss_newton_system_is_the_projected_jacobian(ramp):
+    """The compiled model columns and Gauss-Newton system (variable projection) against a numpy reference: the
+    model's derivatives by (e, sigma, mu) at fixed levels by central differences (scipy's normal distribution
+    function), projected off the levels' span in the weighted least-squares sense, give A = J' W J and
+    g = J' W y; the levels are the weighted least-squares ones."""
+    from jointvision.markers.edge_model import _eliminate_levels, _model_gram, _model_step
+
+    rng = np.random.default_rng(7)
+    n_prof, n = 5, 40
+    offsets = np.linspace(-12.0, 14.0, n)
+    e = rng.uniform(-0.5, 0.5, n_prof)
+    S = e[:, None] + offsets[None, :]
+    sigma, kappa = 1.3, rng.uniform(0.8, 1.0, n_prof)
+    M, mu = rng.uniform(5.0, 7.0, n_prof), 1.1
+    inner = rng.uniform(8.0, 10.0, n_prof)
+    y = rng.normal(100.0, 30.0, (n_prof, n))
+    W = (rng.random((n_prof, n)) > 0.1).astype(float)
+    on = np.ones((n_prof, 3))
+    plat_k, span = 1, float(offsets[-1] - offsets[0])
+    ramp_on = np.full(n_prof, float(ramp))
+    nb = 2 + 3 + ramp
+
+    def basis(e, sigma, mu):
+        """The levels' basis (P, nb, N) in numpy: background, the edge, the platform edge, the cell row, ramp."""
+        sp = sigma / kappa
+        x = S - e[:, None]
+        cols = [np.ones_like(S), np.broadcast_to(offsets / span, S.shape)]
+        zs = [x / sp[:, None], (x - (M * mu)[:, None]) / sp[:, None], (x + inner[:, None]) / sp[:, None]]
+        cols += [ndtr(z) for z in zs]
+        if ramp:
+            z = zs[1]
+            cols.append(sp[:, None] * (z * ndtr(z) + np.exp(-0.5 * z * z) / np.sqrt(2 * np.pi)) / span)
+        return np.stack(cols, 1)
+
+    dist = np.stack([np.zeros(n_prof), M * mu, -inner])
+    ridge = np.full((n_prof, nb), 1e-12)
+    ydev = y - (y * W).sum(1, keepdims=True) / W.sum(1, keepdims=True)
+    F, z, phi, gram = _model_gram(S, e, dist, sigma / kappa, np.zeros((0, 0)), on, ramp_on, plat_k, ramp, offsets,
+                                  span, ydev, W, ridge)
+    B = basis(e, sigma, mu)
+    np.testing.assert_allclose(F[:, :nb], B, atol=2e-7)  # the normal distribution function to 1.5e-7
+    G, a_t = _eliminate_levels(gram, 2, 3 + ramp, np.zeros(n_prof), np.zeros(n_prof))
+    A, g = _model_step(F, z, phi, np.zeros((0, 0)), a_t, on, ramp_on, plat_k, ramp, kappa, sigma / kappa, M, span,
+                       True, W, G)
+    h = 1e-5
+    for p in range(n_prof):
+        Bp, w = B[p].T, W[p]
+        lev = np.linalg.lstsq(Bp * np.sqrt(w)[:, None], ydev[p] * np.sqrt(w), rcond=None)[0]
+        np.testing.assert_allclose(a_t[:, p], lev[2:], rtol=1e-5, atol=1e-6 * np.abs(lev).max())
+
+        def model(de=0.0, ds=0.0, dm=0.0, p=p, lev=lev):
+            return basis(e + de * (np.arange(n_prof) == p), sigma + ds, mu + dm)[p].T @ lev
+
+        J = np.stack([(model(de=h) - model(de=-h)) / (2 * h), (model(ds=h) - model(ds=-h)) / (2 * h),
+                      (model(dm=h) - model(dm=-h)) / (2 * h)], 1)
+        proj = Bp @ np.linalg.solve(Bp.T @ (Bp * w[:, None]), (Bp * w[:, None]).T)
+        Jp = J - proj @ J
+        np.testing.assert_allclose(A[p], Jp.T @ (Jp * w[:, None]), rtol=2e-4, atol=1e-6 * np.abs(A[p]).max())
+        np.testing.assert_allclose(g[p], Jp.T @ (w * ydev[p]), rtol=2e-4, atol=1e-4 * np.abs(g[p]).max())

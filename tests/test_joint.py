@@ -33,6 +33,20 @@ class TestEstimateMarkerPose:
         img = project(obj @ R.T + t) + rng.normal(0, 0.3, (4, 2))
         assert estimate_marker_pose(30, img, 9.0, K_REF).error_ratio > 0.1
 
+    def test_reprojection_error_is_opencvs(self):
+        """Each solution's RMS reprojection error against cv2.projectPoints, small and large rotations."""
+        import cv2
+
+        rng = np.random.default_rng(3)
+        obj = marker_object_points(9.0)
+        for az in (0.0, 25.0, 170.0):
+            R, t = look(150.0, az, 35.0, (0.0, 0.0, 0.0))
+            img = project(obj @ R.T + t) + rng.normal(0, 0.5, (4, 2))
+            for sol in estimate_marker_pose(30, img, 9.0, K_REF).solutions:
+                proj = cv2.projectPoints(obj, sol.rvec, sol.tvec, K_REF, None)[0].reshape(4, 2)
+                want = np.sqrt(np.mean(np.sum((proj - img) ** 2, axis=1)))
+                assert sol.reproj_px == pytest.approx(want, rel=1e-10, abs=1e-12)
+
 
 class TestJointEstimator:
     @pytest.mark.parametrize("axis,hinge", [((0, 1, 0), (8, 0, -3)), ((0, 0, 1), (9, 0, 0)), ((1, 0, 0), (8, 0, -3))])

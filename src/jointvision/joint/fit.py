@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from ..geometry import axis_angle_matrix
+from ..markers.pose import compile_kernels as compile_pose_kernels
 
 
 @njit(cache=True, error_model="numpy")
@@ -252,7 +253,8 @@ def _normal_equations(J: np.ndarray, r: np.ndarray, A: np.ndarray, g: np.ndarray
 @cache
 def compile_kernels() -> None:
     """Compile the fit's kernels, or load them from numba's cache, once per process: called where a fit is set
-    up, so that its first frame is not the slow one."""
+    up, so that its first frame is not the slow one (the markers' pose kernel with them)."""
+    compile_pose_kernels()
     pts, img = np.zeros((1, 3)), np.zeros((1, 2))
     _fit_batch(np.eye(3)[None], np.zeros((1, 3)), np.zeros(1), np.zeros((1, 3)), pts, pts, pts, np.ones(3), np.zeros(3),
                False, True, np.eye(3), img, img, np.ones(4), 0, 0.0)

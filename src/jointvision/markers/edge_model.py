@@ -24,7 +24,8 @@ neighbouring edge is modelled only where the blur reaches it; each profile is fi
 holds (short of an unmodelled edge, and only just past the platform edge). The levels c and a are free per
 profile (pattern, background and links differ along a side); e per profile, sigma per marker (and mu per side)
 are found by Gauss-Newton with the levels projected out (variable projection) and the profiles' edge positions
-eliminated by their Schur complement. The levels' elimination, a few unknowns per profile, is compiled (numba).
+eliminated by their Schur complement. The per-profile work (the model's columns, their Gram matrices, the
+levels' elimination, the Gauss-Newton system) is compiled (numba).
 
 Saturated pixels are left out. Where they clip a profile near its edge, the step height at the edge is
 taken from the unclipped profiles (a plane over the marker: a highlight adds light to black and white
@@ -171,6 +172,10 @@ def _normal(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 # a Gaussian peak of width x (in half-windows) seen in a window of half-width 1 looks x (2 Phi(1/x) - 1) wide
+#: floating-point licence for the compiled sums: reassociation (vectorised reductions) and fused multiply-adds
+_SUMS = {"reassoc", "contract"}
+_NO_ROOT = np.zeros((0, 0))  # no per-sample blur (see ``_model_gram``)
+_NO_PLATFORM = np.zeros(0)
 _TRUNC_TRUE = np.linspace(0.02, 1.2, 60)
 _TRUNC_SEEN = _TRUNC_TRUE * (2.0 * _normal(1.0 / _TRUNC_TRUE)[1] - 1.0)
 
@@ -380,6 +385,142 @@ def _project_off_levels(G: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.nd
     return A, g
 
 
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _model_gram(S: np.ndarray, e: np.ndarray, dist: np.ndarray, sig_p: np.ndarray, root: np.ndarray,
+                on: np.ndarray, ramp_on: np.ndarray, plat_k: int, nr: int, offsets: np.ndarray, span: float,
+                ydev: np.ndarray, W: np.ndarray, ridge: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The model's columns at the samples S (P, N) for the edges e (P,) and the neighbours at ``dist``
+    (ne, P) from them, and the Gram matrices of [levels' basis | data] with the ridge on their diagonal.
+
+    The basis per profile: the background's constant and slope (offsets over ``span``), the ne edges' steps
+    Phi(z) (where ``on``), the ramp behind the platform edge (column ``plat_k``; when nr), then the data about
+    its mean ``ydev``; z = (s - e - dist) / sigma along the profile (``root`` (P, N): each sample's share of
+    the blur, or an empty array: all alike). Returns (F (P, nb + 4, N): the basis and data, room left for
+    the 3 derivative columns; z and phi (P, ne, N); the Gram matrices (nb + 1, nb + 1, P))."""
+    P, N = S.shape
+    ne = on.shape[1]
+    nl = 2
+    nb = nl + ne + nr
+    with_root = root.shape[0] == P
+    F = np.zeros((P, nb + 4, N))
+    z = np.empty((P, ne, N))
+    phi = np.empty((P, ne, N))
+    gram = np.empty((nb + 1, nb + 1, P))
+    a1, a2, a3, a4, a5 = _AS_A
+    for p in range(P):
+        for n in range(N):
+            inv = (root[p, n] if with_root else 1.0) / sig_p[p]
+            F[p, 0, n] = 1.0
+            F[p, 1, n] = offsets[n] / span
+            F[p, nb, n] = ydev[p, n]
+            rel = S[p, n] - e[p]
+            for k in range(ne):
+                zz = (rel - dist[k, p]) * inv
+                ex = math.exp(-0.5 * zz * zz)
+                t = 1.0 / (1.0 + _AS_P * abs(zz))
+                tail = (0.5 * ex) * (t * (a1 + t * (a2 + t * (a3 + t * (a4 + t * a5)))))
+                ph = ex * _INV_SQRT_2PI
+                Ph = 1.0 - tail if zz >= 0 else tail
+                z[p, k, n] = zz
+                phi[p, k, n] = ph
+                F[p, nl + k, n] = Ph * on[p, k]
+                if nr and k == plat_k:  # the blurred ramp sigma (z Phi + phi) from the platform edge
+                    F[p, nl + ne, n] = (zz * Ph + ph) / inv * (ramp_on[p] / span)
+        for i in range(nb + 1):
+            for j in range(i, nb + 1):
+                v = 0.0
+                for n in range(N):
+                    v += F[p, i, n] * W[p, n] * F[p, j, n]
+                gram[i, j, p] = v
+                gram[j, i, p] = v
+        for i in range(nb):
+            gram[i, i, p] += ridge[p, i]
+    return F, z, phi, gram
+
+
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _model_step(F: np.ndarray, z: np.ndarray, phi: np.ndarray, root: np.ndarray, a_t: np.ndarray,
+                on: np.ndarray, ramp_on: np.ndarray, plat_k: int, nr: int, kappa: np.ndarray, sig_p: np.ndarray,
+                M: np.ndarray, span: float, free_sigma: bool, W: np.ndarray, G: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The Gauss-Newton system of (e, sigma, mu) per profile with the levels projected out: the model's
+    derivatives, from the levels ``a_t`` (ne + nr, P) and the columns of ``_model_gram``, their Gram terms
+    with [levels | data | themselves] taken through the levels' elimination ``G`` -> (A (P, 3, 3), g (P, 3)).
+    Fills F's last 3 columns."""
+    P, _, N = F.shape
+    ne = on.shape[1]
+    nb = F.shape[1] - 4
+    with_root = root.shape[0] == P
+    C = np.empty((P, 3, nb + 4))
+    L = np.zeros((2 * ne, 3))
+    for p in range(P):
+        L[:] = 0.0
+        for k in range(ne):
+            a = a_t[k, p] * on[p, k]
+            L[k, 0] = a
+            if free_sigma:
+                L[ne + k, 1] = a / kappa[p]
+        if plat_k:
+            L[plat_k, 2] = a_t[plat_k, p] * on[p, plat_k] * M[p]
+            if nr and free_sigma:
+                L[plat_k, 1] = -a_t[ne, p] * ramp_on[p] * sig_p[p] / (kappa[p] * span)
+        s = -1.0 / sig_p[p]
+        for n in range(N):
+            r = root[p, n] if with_root else 1.0
+            for q in range(3):
+                v = 0.0
+                for k in range(ne):
+                    ph = phi[p, k, n] * r
+                    v += L[k, q] * ph
+                    if free_sigma:
+                        v += L[ne + k, q] * z[p, k, n] * ph * r
+                F[p, nb + 1 + q, n] = v * s
+        for q in range(3):
+            for j in range(nb + 4):
+                v = 0.0
+                for n in range(N):
+                    v += F[p, nb + 1 + q, n] * W[p, n] * F[p, j, n]
+                C[p, q, j] = v
+    return _project_off_levels(G, C)
+
+
+@njit(cache=True, error_model="numpy")
+def _schur_terms(A: np.ndarray, g: np.ndarray, usable: np.ndarray, clipped: np.ndarray, tight: np.ndarray,
+                 mk: np.ndarray, n_mk: int, side: np.ndarray, n_sides: int) -> tuple:
+    """The Gauss-Newton systems of the profiles (A (P, 3, 3), g (P, 3) in (e, sigma, mu)) with their edges
+    eliminated: (the profiles whose edge is determined (P,), the edge's information A_ee and its inverse (P,),
+    per marker the blur's Hessian (damped) and gradient, per side the blur-scale cross term, the scale's
+    Hessian and gradient). A clipped profile with a free step height says little about the shared blur: it
+    joins once its step height is held (``tight``)."""
+    P = A.shape[0]
+    u = np.zeros(P, np.bool_)
+    A_ee = np.zeros(P)
+    inv_ee = np.zeros(P)
+    hss = np.zeros(n_mk)
+    rs = np.zeros(n_mk)
+    cross = np.zeros(n_sides)
+    mm = np.zeros(n_sides)
+    rm = np.zeros(n_sides)
+    for p in range(P):
+        if not (usable[p] and A[p, 0, 0] > 1e-12):
+            continue
+        u[p] = True
+        A_ee[p] = A[p, 0, 0]
+        inv_ee[p] = 1.0 / A[p, 0, 0]
+        if clipped[p] and not tight[p] > 0:
+            continue
+        m, sd, iv = mk[p], side[p], inv_ee[p]
+        hss[m] += A[p, 1, 1] - A[p, 0, 1] ** 2 * iv
+        rs[m] += g[p, 1] - A[p, 0, 1] * g[p, 0] * iv
+        cross[sd] += A[p, 1, 2] - A[p, 0, 1] * A[p, 0, 2] * iv
+        mm[sd] += A[p, 2, 2] - A[p, 0, 2] ** 2 * iv
+        rm[sd] += g[p, 2] - A[p, 0, 2] * g[p, 0] * iv
+    for m in range(n_mk):
+        hss[m] = hss[m] * (1.0 + 1e-3) + 1e-12
+    return u, A_ee, inv_ee, hss, rs, cross, mm, rm
+
+
 @cache
 def compile_kernels() -> None:
     """Compile the model's kernels, or load them from numba's cache (about 0.4 s, once per process): called
@@ -387,11 +528,19 @@ def compile_kernels() -> None:
     gram = np.ascontiguousarray(np.eye(4)[:, :, None])
     G, _ = _eliminate_levels(gram, 1, 2, np.zeros(1), np.zeros(1))
     _project_off_levels(G, np.zeros((1, 3, 7)))
+    S = np.zeros((1, 3))
+    on, w, ridge = np.ones((1, 2)), np.ones((1, 3)), np.ones((1, 5))
+    for root, plat in ((_NO_ROOT, _NO_PLATFORM), (np.ones((1, 3)), np.ones(1))):
+        F, z, phi, gram = _model_gram(S, np.zeros(1), np.zeros((2, 1)), np.ones(1), root, on, np.ones(1), 1, 1,
+                                      np.arange(3.0), 2.0, S, w, ridge)
+        G, a_t = _eliminate_levels(gram, 2, 3, np.zeros(1), np.zeros(1))
+        A, g = _model_step(F, z, phi, root, a_t, on, np.ones(1), 1, 1, np.ones(1), np.ones(1), plat, 2.0, True, w, G)
+    one = np.zeros(1, np.intp)
+    _schur_terms(A, g, np.ones(1, np.bool_), np.zeros(1, np.bool_), np.zeros(1), one, 1, one, 1)
     _side_lines(np.zeros((3, 2)), np.zeros(3, np.intp), np.ones(3, np.bool_), np.ones(3), 1)
     centroid_edges(np.arange(5.0), np.arange(10.0).reshape(2, 5), np.ones((2, 5), bool), 2.0)
     _place_profiles([np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]])], 3.0, 2)
     square = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
-    one = np.zeros(1, np.intp)
     _clear_kernel(square, one, one, np.zeros((1, 2)), np.ones((1, 2)), np.zeros(1), np.ones(1), np.ones((1, 1)),
                   np.zeros(1))
 
@@ -483,7 +632,6 @@ def fit_profiles(
             Y, valid, sat, dvar = sample(S)
             sampled = sigma.copy()
             stale = True
-            F = np.empty((P, 1, offsets.size), np.float32)
         if stale:  # which samples and neighbouring edges each profile's model takes in
             lo, hi, edges = wins or _windows(sig_p, inner, None if M is None else M * mu[side])
             rel0 = offsets[None, :]
@@ -506,15 +654,9 @@ def fit_profiles(
                 ramp_w = np.where(lit_mk, 0.0, 1.0 / RAMP_TOL**2)
             nr = int(bool(plat_k) and bool(ramp_mk.any()))
             nb = nl + ne + nr
-            dg = np.arange(nb)
-            if F.shape[1] != nb + 4:  # the levels' basis, the data and the model's derivatives by (e, sigma, mu)
-                F = np.empty((P, nb + 4, offsets.size), np.float32)
-            F[:, 0] = 1.0
-            span = offsets[-1] - offsets[0]  # the slopes' scale
-            F[:, 1] = offsets / span
-            # the data about its mean (the constant absorbs it): its Gram terms then keep their precision in
-            # single precision
-            F[:, nb] = Y - (Y * V).sum(1, keepdims=True) / np.maximum(V.sum(1, keepdims=True), 1.0)
+            span = float(offsets[-1] - offsets[0])  # the slopes' scale
+            # the data about its mean (the constant absorbs it)
+            ydev = Y - (Y * V).sum(1, keepdims=True) / np.maximum(V.sum(1, keepdims=True), 1.0)
             n_valid = V.sum(1)
             ramp_on = on[:, plat_k] * ramp_mk[mk] if nr else np.zeros(P)
             n_par = 1.0 + nl + on.sum(1) + ramp_on  # background, levels and edge position
@@ -525,7 +667,7 @@ def fit_profiles(
             stale = False
             W = None
         if W is None:
-            W = (V * usable[:, None]).astype(np.float32)[:, None, :]
+            W = V * usable[:, None]
             ridge = np.zeros((P, nb))
             ridge[:, nl : nl + ne] = 1.0 - on  # a level a profile does not model is held at 0
             if nr:
@@ -533,25 +675,16 @@ def fit_profiles(
             ridge += 1e-9 + (~usable)[:, None]
         if plat_k:
             dist[plat_k] = M * mu[side]
-        # single precision is plenty for the model's shape, and twice as fast
         if dvar is None:
-            inv = (1.0 / sig_p).astype(np.float32)[:, None]
-            root = None
+            root = _NO_ROOT
         else:  # each sample's own blur: the interpolation's share differs from sample to sample
             s2 = (sigma * sigma)[mk][:, None]
-            root = np.sqrt(s2 / np.maximum(s2 + dvar, 0.05)).astype(np.float32)  # sig_p over the sample's
-            inv = root / sig_p.astype(np.float32)[:, None]
-        z = ((S - e[:, None]).astype(np.float32)[:, None, :] - dist.T.astype(np.float32)[:, :, None]) * inv[:, None, :]
-        phi, Phi = _normal(z)  # (P, ne, N)
-        F[:, nl : nl + ne] = Phi * on[:, :, None]
-        if nr:  # the blurred ramp sigma (z Phi + phi) from the platform edge, scaled as the slope
-            F[:, nl + ne] = (z[:, plat_k] * Phi[:, plat_k] + phi[:, plat_k]) / inv * (ramp_on / span)[:, None]
-        # the Gram matrices of [levels' basis | data] laid out (nb + 1, nb + 1, P): the elimination below then
-        # runs along the profiles
+            root = np.sqrt(s2 / np.maximum(s2 + dvar, 0.05))  # sig_p over the sample's
+        # the model's columns and the Gram matrices of [levels' basis | data] (nb + 1, nb + 1, P): the
+        # elimination below then runs along the profiles
         Wg = W  # this iteration's weights (the screening below sets W anew for the next one)
-        F1 = F[:, : nb + 1]
-        Gam0 = ((F1 * Wg) @ F1.transpose(0, 2, 1)).transpose(1, 2, 0).astype(np.float64, order="C")
-        Gam0[dg, dg] += ridge.T
+        F, z, phi, Gam0 = _model_gram(S, e, dist, sig_p, root, on, ramp_on, plat_k, nr, offsets, span, ydev, Wg,
+                                      ridge)
         Gam, a_t = _eliminate_levels(Gam0, nl, ne + nr, tight * noise2, expect)
         a_l = a_t[:ne].T * on
         amp = a_l[:, 0]
@@ -603,38 +736,14 @@ def fit_profiles(
                 a_l = a_t[:ne].T * on
                 amp = a_l[:, 0]
                 rms = np.sqrt(np.maximum(Gam[nb, nb], 0.0) * usable / np.maximum(n_valid - n_par, 1.0))
-        # the model's derivatives by (e, sigma, mu) in terms of the phi and z phi columns
-        L = np.zeros((P, (1 + free_sigma) * ne, 3))
-        L[:, :ne, 0] = a_l
-        if free_sigma:
-            L[:, ne:, 1] = a_l / kappa[:, None]  # d z / d sigma = -z / sigma
-        if plat_k:
-            L[:, plat_k, 2] = a_l[:, plat_k] * M
-            if nr and free_sigma:  # d ramp / d sigma = its slope times phi (in the span: its d / d edge)
-                L[:, plat_k, 1] = -a_t[ne] * ramp_on * sig_p / (kappa * span)
-        L *= (-1.0 / sig_p)[:, None, None]
-        Lt = L.transpose(0, 2, 1).astype(np.float32)
-        # the derivative columns (P, 3, N), their Gram terms with [levels | data | themselves], and (the
-        # elimination's steps applied to them) their Gram matrix and their products with the data projected
-        # off the levels' span: the Gauss-Newton system
-        if root is not None:  # d z / d (e, sigma, mu) per sample, relative to the profile's
-            phi = phi * root[:, None, :]
-        D = Lt[:, :, :ne] @ phi
-        if free_sigma:
-            D += Lt[:, :, ne:] @ (z * phi if root is None else z * phi * root[:, None, :])
-        F[:, nb + 1 :] = D
-        C = ((D * Wg) @ F.transpose(0, 2, 1)).astype(np.float64)  # (P, 3, nb + 4)
-        A, g = _project_off_levels(Gam, C)  # (P, 3, 3), (P, 3)
-        u = usable & (A[:, 0, 0] > 1e-12)
-        A_ee = np.where(u, A[:, 0, 0], 0.0)
-        inv_ee = u / np.where(u, A[:, 0, 0], 1.0)
-        # a clipped profile with a free step height says little about the shared blur: it joins once held
-        inv_sh = inv_ee * (~clipped | (tight > 0))
-        u_sh = inv_sh > 0
+        # the model's derivatives by (e, sigma, mu), their Gram terms with [levels | data | themselves] and
+        # (the elimination's steps applied to them) their Gram matrix and their products with the data
+        # projected off the levels' span: the Gauss-Newton system (P, 3, 3), (P, 3)
+        A, g = _model_step(F, z, phi, root, a_t, on, ramp_on, plat_k, nr, kappa, sig_p, _NO_PLATFORM if M is None
+                           else M, span, free_sigma, Wg, Gam)
         # Schur complement over the profiles' edges; the shared parameters are each marker's blur (and each
         # side's platform scale)
-        hss = np.bincount(mk, u_sh * A[:, 1, 1] - A[:, 0, 1] ** 2 * inv_sh, n_mk) * (1.0 + 1e-3) + 1e-12
-        rs = np.bincount(mk, u_sh * g[:, 1] - A[:, 0, 1] * g[:, 0] * inv_sh, n_mk)
+        u, A_ee, inv_ee, hss, rs, cross, mm, rm = _schur_terms(A, g, usable, clipped, tight, mk, n_mk, side, n_sides)
         dmu = np.zeros(n_sides)
         if fit_mu and plat_k:
             side_mk = np.zeros(n_sides, np.intp)
@@ -642,11 +751,9 @@ def fit_profiles(
             prior = noise2 / margin_tolerance**2
             H = np.zeros((n_mk + n_sides, n_mk + n_sides))
             H[np.arange(n_mk), np.arange(n_mk)] = hss
-            cross = np.bincount(side, u_sh * A[:, 1, 2] - A[:, 0, 1] * A[:, 0, 2] * inv_sh, n_sides)
             H[side_mk, n_mk + np.arange(n_sides)] = H[n_mk + np.arange(n_sides), side_mk] = cross
-            mm = np.bincount(side, u_sh * A[:, 2, 2] - A[:, 0, 2] ** 2 * inv_sh, n_sides) + prior
-            H[n_mk + np.arange(n_sides), n_mk + np.arange(n_sides)] = mm * (1.0 + 1e-3)
-            rm = np.bincount(side, u_sh * g[:, 2] - A[:, 0, 2] * g[:, 0] * inv_sh, n_sides) - prior * (mu - 1.0)
+            H[n_mk + np.arange(n_sides), n_mk + np.arange(n_sides)] = (mm + prior) * (1.0 + 1e-3)
+            rm -= prior * (mu - 1.0)
             try:
                 dth = np.linalg.solve(H, np.concatenate([rs, rm]))
             except np.linalg.LinAlgError:

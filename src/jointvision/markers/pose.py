@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
 
 import cv2
 import numpy as np
+from numba import njit
 
 from ..geometry import rotvec_to_matrix
 
@@ -50,11 +52,36 @@ class MarkerPose:
         return self.solutions[0].reproj_px / max(self.solutions[1].reproj_px, 1e-12)
 
 
+@njit(cache=True, error_model="numpy")
 def _rms(obj: np.ndarray, img: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, K: np.ndarray) -> float:
-    proj, _ = cv2.projectPoints(obj, rvec, tvec, K, None)
-    return float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img) ** 2, axis=1))))
+    """RMS reprojection error (px) of the points ``obj`` (n, 3) seen at ``img`` (n, 2) from the pose (rvec,
+    tvec) through the pinhole K (its focal lengths and principal point, as cv2.projectPoints takes them)."""
+    t = math.sqrt(rvec[0] * rvec[0] + rvec[1] * rvec[1] + rvec[2] * rvec[2])
+    R = np.eye(3)
+    if t > 1e-12:
+        x, y, z = rvec[0] / t, rvec[1] / t, rvec[2] / t
+        c, s = math.cos(t), math.sin(t)
+        C = 1.0 - c
+        R[0, 0], R[0, 1], R[0, 2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
+        R[1, 0], R[1, 1], R[1, 2] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
+        R[2, 0], R[2, 1], R[2, 2] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
+    ss = 0.0
+    n = obj.shape[0]
+    for i in range(n):
+        X = R[0, 0] * obj[i, 0] + R[0, 1] * obj[i, 1] + R[0, 2] * obj[i, 2] + tvec[0]
+        Y = R[1, 0] * obj[i, 0] + R[1, 1] * obj[i, 1] + R[1, 2] * obj[i, 2] + tvec[1]
+        Z = R[2, 0] * obj[i, 0] + R[2, 1] * obj[i, 1] + R[2, 2] * obj[i, 2] + tvec[2]
+        du = K[0, 0] * X / Z + K[0, 2] - img[i, 0]
+        dv = K[1, 1] * Y / Z + K[1, 2] - img[i, 1]
+        ss += du * du + dv * dv
+    return math.sqrt(ss / n)
 
 
+
+@cache
+def compile_kernels() -> None:
+    """Compile the pose's kernel, or load it from numba's cache, once per process."""
+    _rms(marker_object_points(1.0), np.zeros((4, 2)), np.zeros(3), np.array([0.0, 0.0, 1.0]), np.eye(3))
 def estimate_marker_pose(
     marker_id: int, corners_ideal_px: np.ndarray, marker_mm: float, K: np.ndarray, refine: bool = True
 ) -> MarkerPose:
