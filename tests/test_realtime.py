@@ -81,8 +81,8 @@ def test_a_video_is_opened_and_decoded_once(videos, codec, monkeypatch):
     open_container, decode_timed = decode._open_container, decode._decode_timed
     monkeypatch.setattr(decode, "_open_container", lambda p: opened.append(p) or open_container(p))
     monkeypatch.setattr(decode, "_decode_timed", lambda *a: decoded.append(1) or decode_timed(*a))
-    luma = decode.luma
-    monkeypatch.setattr(decode, "luma", lambda frame: decoded.append(1) or luma(frame))
+    luma_top = decode.luma_top
+    monkeypatch.setattr(decode, "luma_top", lambda *a: decoded.append(1) or luma_top(*a))
     src = open_video(videos[codec])
     frames = list(src)
     src.close()
@@ -399,14 +399,19 @@ def _mjpeg_file(path, images):
     return path
 
 
-def test_tracking_decodes_only_the_rows_the_markers_need(tmp_path):
+@pytest.mark.parametrize("codec", ["mjpeg", "h264"])
+def test_tracking_decodes_only_the_rows_the_markers_need(tmp_path, codec):
     """With ``partial_decode`` an MJPEG file's frames are decoded only down to the tracked markers (with
-    room for their motion) and give the same angles to the last digit as whole frames."""
+    room for their motion), an H.264 file's luma taken only so far, and give the same angles to the last
+    digit as whole frames."""
+    from jointvision.benchmark import write_video
+
     rng = np.random.default_rng(3)
     cam = sim_camera()
     pose = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
     images = [render(cam, GEOMETRIES["y"], pose, float(a), Imaging(), rng).image for a in np.linspace(0, 20, 24)]
-    path = _mjpeg_file(tmp_path / "sweep.mjpeg", images)
+    path = (_mjpeg_file(tmp_path / "sweep.mjpeg", images) if codec == "mjpeg"
+            else write_video(tmp_path / "sweep.mp4", [cv2.cvtColor(i, cv2.COLOR_GRAY2BGR) for i in images], "h264"))
     runs = {}
     for partial in (False, True):
         src = Prefetch(open_video(path))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -108,9 +109,9 @@ def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: Join
         row.error = frame.error
         return row
     sides = {d.marker_id: d.side_px for d in est.detections}
-    blur = [d.blur_px for d in est.detections if np.isfinite(d.blur_px)]
+    blur = [d.blur_px for d in est.detections if math.isfinite(d.blur_px)]
     flags = [f"{model.role(d.marker_id)}:{d.quality}" for d in est.detections if d.quality != QUALITY_OK]
-    row.blur_px = float(np.mean(blur)) if blur else None
+    row.blur_px = sum(blur) / len(blur) if blur else None  # (numpy's mean costs more for a few values)
     row.edge_quality = " ".join(flags) if flags else (QUALITY_OK if est.detections else "")
     row.status = est.status
     row.angle_deg = est.angle_deg if est.has_angle else None

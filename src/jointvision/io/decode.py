@@ -197,11 +197,14 @@ class MjpegVideo(_AvSource):
 
 
 class AvVideo(_AvSource):
-    """Any codec PyAV decodes (H.264, H.265, ...), with frame threads; the luma plane taken as it is."""
+    """Any codec PyAV decodes (H.264, H.265, ...), with frame threads; the luma plane taken as it is.
+    ``decode_rows`` (set by a tracker that needs no more of the frames to come): only that many rows from the
+    top are taken from the plane (``Frame.rows``; None: all of them); ``Frame.complete`` takes the rest."""
 
     def __init__(self, path: Path, container: object) -> None:
         super().__init__(path, container)
         self._stream.thread_type = "AUTO"
+        self.decode_rows: int | None = None
 
     def peek(self) -> Frame | None:
         frames = self._container.decode(self._stream)  # type: ignore[attr-defined]
@@ -211,7 +214,7 @@ class AvVideo(_AvSource):
         except Exception:  # noqa: BLE001 - nothing PyAV can decode (StopIteration: no frames at all)
             return None
         t1 = time.perf_counter()
-        img = luma(frame)
+        img = luma_top(frame)[0]
         self._peeked = (frames, frame, img, (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3)
         return Frame(img, self._t(0, frame.pts), 0, "", read_ms=self._peeked[3], decode_ms=self._peeked[4])
 
@@ -241,10 +244,10 @@ class AvVideo(_AvSource):
                 yield Frame(None, self._t(i, None), i, "", error=f"the video cannot be read past frame {i} ({exc})")
                 return
             t1 = time.perf_counter()
-            img = luma(frame)
+            img, plane = luma_top(frame, self.decode_rows)
             t2 = time.perf_counter()
             yield Frame(img, self._t(i, frame.pts), i, "", read_ms=(t1 - t0) * 1e3, decode_ms=(t2 - t1) * 1e3,
-                        arrival_s=time.monotonic())
+                        arrival_s=time.monotonic(), rows=None if plane is None else plane.done, plane=plane)
             i += 1
         yield from self._ended_early(i)
 
@@ -252,26 +255,49 @@ class AvVideo(_AvSource):
 _FULL_RANGE = 2  # AVCOL_RANGE_JPEG
 
 
-def expand_limited_range(y: np.ndarray) -> np.ndarray:
+def expand_limited_range(y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Limited-range ("MPEG", 16-235) luma (uint8) to the full 0-255 range, as OpenCV's colour conversion
-    gives it: round((y - 16) 255 / 219), clipped. One scaled add (a third of a table look-up's time on a 4K
-    frame; no value lies near a rounding tie, so float arithmetic rounds every one as exactly)."""
-    return cv2.addWeighted(y, 255.0 / 219.0, y, 0.0, -16.0 * 255.0 / 219.0)
+    gives it: round((y - 16) 255 / 219), clipped (into ``out`` when given). One scaled add (a third of a table
+    look-up's time on a 4K frame; no value lies near a rounding tie, so float arithmetic rounds every one as
+    exactly)."""
+    return cv2.addWeighted(y, 255.0 / 219.0, y, 0.0, -16.0 * 255.0 / 219.0, dst=out)
 
 #: pixel formats whose first plane is the 8-bit luma (grey) image
 _LUMA_FIRST = re.compile(r"^(yuvj?4[0-9]{2}p|nv12|nv21|gray)$")
 
 
-def luma(frame: object) -> np.ndarray:
-    """The grey image of a PyAV video frame: the Y plane itself for planar 8-bit YUV, a conversion otherwise."""
+class LumaPlane:
+    """A decoded video frame's 8-bit luma plane (a view of PyAV's buffer: it keeps the frame), full or limited
+    range, of which the top ``done`` rows are in the frame's image so far."""
+
+    def __init__(self, y: np.ndarray, full: bool, done: int) -> None:
+        self.y, self.full, self.done = y, full, done
+
+    def fill(self, out: np.ndarray, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Rows start:stop of the grey image (full range) written into the same rows of ``out``."""
+        src, dst = self.y[start:stop], out[start:stop]
+        if self.full:
+            dst[:] = src
+        else:
+            expand_limited_range(src, dst)
+        return out
+
+
+def luma_top(frame: object, rows: int | None = None) -> tuple[np.ndarray, LumaPlane | None]:
+    """The grey image of a PyAV video frame: the Y plane itself for planar 8-bit YUV (limited range expanded),
+    a conversion otherwise. With ``rows`` (fewer than the frame's), only the top rows are taken, the others
+    left zero, and the plane is returned to take the rest from (``LumaPlane.fill``); else (image, None)."""
     fmt = frame.format.name  # type: ignore[attr-defined]
     w, h = frame.width, frame.height  # type: ignore[attr-defined]
-    if _LUMA_FIRST.match(fmt):
-        plane = frame.planes[0]  # type: ignore[attr-defined]
-        y = np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)[:h, :w]
-        full = fmt.startswith("yuvj") or fmt == "gray" or getattr(frame, "color_range", 0) == _FULL_RANGE
-        return y.copy() if full else expand_limited_range(y)
-    return frame.to_ndarray(format="gray")  # type: ignore[attr-defined]
+    if not _LUMA_FIRST.match(fmt):
+        return frame.to_ndarray(format="gray"), None  # type: ignore[attr-defined]
+    plane = frame.planes[0]  # type: ignore[attr-defined]
+    y = np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)[:h, :w]
+    full = fmt.startswith("yuvj") or fmt == "gray" or getattr(frame, "color_range", 0) == _FULL_RANGE
+    if rows is None or rows >= h:
+        return (y.copy() if full else expand_limited_range(y)), None
+    top = LumaPlane(y, full, max(int(rows), 0))
+    return top.fill(np.zeros((h, w), np.uint8), 0, top.done), top
 
 
 def open_video(path: str | Path) -> object:

@@ -14,12 +14,15 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import cv2
 import numpy as np
 
 from ..errors import ConfigError, SourceError
+
+if TYPE_CHECKING:
+    from .decode import LumaPlane
 
 #: largest camera index accepted (OpenCV's VideoCapture takes a C int; V4L2 numbers devices from 0)
 MAX_CAMERA_INDEX = 1023
@@ -52,10 +55,18 @@ class Frame:
     compressed: np.ndarray | None = None
     rows: int | None = None
     jpeg: bytes | np.ndarray | None = field(default=None, repr=False)  # what ``complete`` decodes
+    plane: LumaPlane | None = field(default=None, repr=False)  # or the video frame's plane it takes the rest from
 
     def complete(self) -> np.ndarray | None:
-        """The whole image: the frame's JPEG decoded again in full when only its top rows were (``rows``); None,
-        with ``error`` saying why, when the rest of it does not decode."""
+        """The whole image: the frame's JPEG decoded again in full when only its top rows were (``rows``), or the
+        rest of the rows taken from its video frame's plane; None, with ``error`` saying why, when the rest of
+        it does not decode."""
+        if self.rows is not None and self.plane is not None and self.image is not None:
+            t0 = time.perf_counter()
+            self.plane.fill(self.image, self.plane.done)
+            self.decode_ms += (time.perf_counter() - t0) * 1e3
+            self.rows, self.plane = None, None
+            return self.image
         if self.rows is None or self.jpeg is None:
             return self.image
         from .jpeg import decode_gray
