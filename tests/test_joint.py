@@ -86,6 +86,33 @@ class TestJointEstimator:
         # the reported uncertainty is of the right size (within a factor of two of the actual error)
         assert 0.5 < rms / math.sqrt(np.mean(np.square(sig))) < 2.0
 
+    def test_hinge_fit_needs_no_polished_marker_poses(self, monkeypatch):
+        """The hinge fit starts from the markers' raw planar (IPPE) solutions: over noisy views, frontal ones
+        (the two planar solutions close) included, it finds the fit it finds from solutions polished per marker
+        by OpenCV's Levenberg-Marquardt: as good a reprojection error, the same status, uncertainty and
+        ambiguity, and the angle within a twentieth of its uncertainty (measured: 0.04 in a frontal view with
+        0.3 px noise, where the valley is flat; 1e-3 of it or less in the rest)."""
+        from jointvision.joint import estimator as estimator_module
+
+        rng = np.random.default_rng(11)
+        views = [dict(angle_deg=rng.uniform(-40, 40), noise_px=rng.choice([0.05, 0.3]), azimuth_deg=rng.uniform(0, 360),
+                      oblique_deg=rng.uniform(0, 45), distance_mm=rng.uniform(100, 200)) for _ in range(40)]
+        raw = estimator_module.estimate_marker_pose
+        runs = {}
+        for polished in (False, True):
+            if polished:
+                monkeypatch.setattr(estimator_module, "estimate_marker_pose", lambda *a: raw(*a[:4], refine=True))
+            est = JointEstimator(JointModel(), K_REF)
+            runs[polished] = [est.estimate(synthetic_pair(rng=np.random.default_rng(i), **v))
+                              for i, v in enumerate(views)]
+        for a, b in zip(runs[False], runs[True], strict=True):
+            assert a.status == b.status
+            assert a.reproj_px <= b.reproj_px * (1 + 1e-4)
+            assert abs(a.angle_deg - b.angle_deg) <= 0.05 * b.sigma_deg or not b.has_angle
+            assert a.sigma_deg == pytest.approx(b.sigma_deg, rel=5e-2)  # measured: 2 % in the frontal view
+            # where both are ambiguous the alternative's own flat valley moves its probability (0.36 / 0.50)
+            assert a.ambiguity == pytest.approx(b.ambiguity, abs=1e-2) or a.status == Status.AMBIGUOUS
+
     def test_uncertainty_from_the_edge_fits(self):
         # with each marker's corner uncertainty from its edge fits, sigma_deg pools it with the residual's
         # estimate and follows it; without it (other refinements), the residual with its floor as before

@@ -291,8 +291,11 @@ class JointEstimator:
             proximal marker's last pose can stand in for it; None for an independent view."""
         m = self.model
         dets = {d.marker_id: d for d in detections if d.marker_id in self._marker}
+        # the planar solutions start the hinge fit, which refines them with both links' corners: polished on
+        # their own (Levenberg-Marquardt per marker) only where they are the answer (unconstrained)
+        refine = not self.settings.constrained
         poses = {
-            i: estimate_marker_pose(i, d.corners_ideal_px, self._marker[i][0], self.K) for i, d in dets.items()
+            i: estimate_marker_pose(i, d.corners_ideal_px, self._marker[i][0], self.K, refine) for i, d in dets.items()
         }
         poses = {i: p for i, p in poses.items() if p.solutions}
         vp, vd = self._view("proximal", poses, dets), self._view("distal", poses, dets)
