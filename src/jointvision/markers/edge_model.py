@@ -171,11 +171,12 @@ def _normal(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return ex * _INV_SQRT_2PI, np.where(z >= 0, 1.0 - tail, tail)
 
 
-# a Gaussian peak of width x (in half-windows) seen in a window of half-width 1 looks x (2 Phi(1/x) - 1) wide
 #: floating-point licence for the compiled sums: reassociation (vectorised reductions) and fused multiply-adds
 _SUMS = {"reassoc", "contract"}
 _NO_ROOT = np.zeros((0, 0))  # no per-sample blur (see ``_model_gram``)
 _NO_PLATFORM = np.zeros(0)
+
+# a Gaussian peak of width x (in half-windows) seen in a window of half-width 1 looks x (2 Phi(1/x) - 1) wide
 _TRUNC_TRUE = np.linspace(0.02, 1.2, 60)
 _TRUNC_SEEN = _TRUNC_TRUE * (2.0 * _normal(1.0 / _TRUNC_TRUE)[1] - 1.0)
 
@@ -455,19 +456,20 @@ def _model_step(F: np.ndarray, z: np.ndarray, phi: np.ndarray, root: np.ndarray,
     C = np.empty((P, 3, nb + 4))
     L = np.zeros((2 * ne, 3))
     for p in range(P):
+        # the derivatives in terms of the phi (rows :ne) and z phi (rows ne:) columns, times -1 / sigma
         L[:] = 0.0
         for k in range(ne):
             a = a_t[k, p] * on[p, k]
             L[k, 0] = a
             if free_sigma:
-                L[ne + k, 1] = a / kappa[p]
+                L[ne + k, 1] = a / kappa[p]  # d z / d sigma = -z / sigma
         if plat_k:
             L[plat_k, 2] = a_t[plat_k, p] * on[p, plat_k] * M[p]
-            if nr and free_sigma:
+            if nr and free_sigma:  # d ramp / d sigma = its slope times phi (in the span: its d / d edge)
                 L[plat_k, 1] = -a_t[ne, p] * ramp_on[p] * sig_p[p] / (kappa[p] * span)
         s = -1.0 / sig_p[p]
         for n in range(N):
-            r = root[p, n] if with_root else 1.0
+            r = root[p, n] if with_root else 1.0  # d z / d (e, sigma, mu) per sample, relative to the profile's
             for q in range(3):
                 v = 0.0
                 for k in range(ne):

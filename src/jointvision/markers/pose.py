@@ -77,17 +77,20 @@ def _rms(obj: np.ndarray, img: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, K
     return math.sqrt(ss / n)
 
 
-
 @cache
 def compile_kernels() -> None:
     """Compile the pose's kernel, or load it from numba's cache, once per process."""
     _rms(marker_object_points(1.0), np.zeros((4, 2)), np.zeros(3), np.array([0.0, 0.0, 1.0]), np.eye(3))
+
+
 def estimate_marker_pose(
     marker_id: int, corners_ideal_px: np.ndarray, marker_mm: float, K: np.ndarray, refine: bool = True
 ) -> MarkerPose:
     """Both IPPE_SQUARE solutions for a marker from its corners in the ideal (undistorted) image.
 
-    Each solution is polished by Levenberg-Marquardt (it stays in its own basin of the two-fold ambiguity).
+    With ``refine``, each solution is polished by OpenCV's Levenberg-Marquardt (it stays in its own basin of
+    the two-fold ambiguity); without, the solutions are IPPE's own (a fit that refines them anyway, as the
+    hinge fit does, need not pay for it).
     """
     obj = marker_object_points(marker_mm)
     img = np.asarray(corners_ideal_px, dtype=np.float64).reshape(4, 2)
