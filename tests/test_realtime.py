@@ -297,6 +297,47 @@ def test_marker_that_leaves_the_search_region_is_found_in_the_same_frame():
     assert {d.marker_id for d in est.detections} == {30, 42}
 
 
+def test_markers_are_refined_where_their_motion_takes_them(monkeypatch):
+    """A smooth sweep: the detector searches one frame in ``predict_frames + 1``; the others are refined from
+    the last frame's corners moved at their velocity, as accurate as with a search every frame; a jerk the
+    motion did not foresee is searched in the same frame."""
+    from jointvision.markers.detect import DetectorSettings, MarkerDetector
+
+    rng = np.random.default_rng(4)
+    cam = sim_camera()
+    pose = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
+    truth = 30.0 * np.sin(np.linspace(0.0, np.pi, 18))
+    images = [render(cam, GEOMETRIES["y"], pose, float(a), Imaging(supersample=4), rng).image for a in truth]
+    jerk = pose.copy()
+    jerk[:3, 3] += (-2.0, -1.0, 0.0)  # about 15 px: far beyond the refinement's reach
+    images.append(render(cam, GEOMETRIES["y"], jerk, float(truth[-1]), Imaging(supersample=4), rng).image)
+    calls = []
+    raw_detect = MarkerDetector._raw_detect
+    monkeypatch.setattr(MarkerDetector, "_raw_detect", lambda *a, **k: calls.append(1) or raw_detect(*a, **k))
+    runs = {}
+    for predict in (4, 0):
+        tracker = Tracker(JointModel(), cam, detector_settings=DetectorSettings(predict_frames=predict))
+        angles, searched = [], []
+        for i, img in enumerate(images):
+            before = len(calls)
+            angles.append(tracker.process(img, i / 30).angle_deg)
+            if len(calls) > before:
+                searched.append(i)
+        runs[predict] = (np.array(angles[1:]), searched)
+    angles, frames = runs[4]
+    # measured: frames 0, 1 (the first motion, not known yet, moved the markers beyond the refinement's
+    # reach), 6, 11, 16 and 18 (the jerk: the prediction's fit fails, the search finds them)
+    assert frames[0] == 0 and 18 in frames and len(frames) <= 7
+    assert max(np.diff(frames)) <= 5  # never more than predict_frames in a row without a search
+    assert runs[0][1] == list(range(19))
+    assert np.all(np.isfinite(angles))
+    err = angles[:-1] - truth[1:]
+    err0 = runs[0][0][:-1] - truth[1:]
+    # measured: RMS 0.100 against 0.098 deg, no frame more than 0.07 deg apart
+    assert np.sqrt(np.mean(err**2)) < 1.2 * np.sqrt(np.mean(err0**2))
+    assert np.abs(angles - runs[0][0]).max() < 0.15  # the fits sample other pixels: noise apart
+
+
 def test_track_csv_has_latency(videos, tmp_path, capsys):
     from jointvision.camera.io import write_opencv_yaml
 

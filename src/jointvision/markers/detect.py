@@ -1,5 +1,6 @@
 """Marker detection: OpenCV's ArucoDetector finds and decodes the markers (searching first around the last
-frame's markers), then the corners are refined at sub-pixel precision.
+frame's markers), then the corners are refined at sub-pixel precision. While the markers are tracked, most
+frames need no search: their refinement starts from the last frame's corners moved at their velocity.
 
 The edge points come from a fit of the blurred edge profile with its neighbouring edges and a smooth
 background (``refine="model"``, ``markers.edge_model``), which neither defocus nor uneven light moves, or from
@@ -77,7 +78,9 @@ class DetectorSettings:
     'jointvision markers' prints them; None when the platform's edge is not within a few pixels of the
     marker, e.g. a marker on a large sheet). ``platform_tolerance``: how far off (relative) a side's margin
     may be (0: as given, the most precise under strong blur; e.g. 0.3 for platforms cut by hand: each side's
-    platform edge is then located too)."""
+    platform edge is then located too). ``predict_frames``: while every marker is tracked, this many frames
+    in a row are refined from the corners the last two frames' motion predicts, without the detector's search
+    (which takes the next frame, and any frame whose refinement does not fit; 0: a search every frame)."""
 
     refine: str = "model"
     roi_tracking: bool = True
@@ -85,6 +88,7 @@ class DetectorSettings:
     # with some markers missing (hidden), a reduced search of the whole frame that finds all the others is
     # taken for this many frames before the full-resolution search looks for the missing ones again
     missing_search_frames: int = 10
+    predict_frames: int = 4
     edge_search_px: float = 3.0
     platform_margin: float | None = 1.0 / 9.0
     platform_tolerance: float = 0.0
@@ -160,6 +164,8 @@ class MarkerDetector:
         self._partial = 0  # frames since then
         self._bottom: float | None = None  # the lowest row the last frame's search and refinement needed
         self._descent: deque[float] = deque(maxlen=4)  # how far that row moved down from frame to frame (px)
+        self._refined: list[dict[int, np.ndarray]] = []  # the last two frames' refined corners (all markers fitted)
+        self._predicted = 0  # frames in a row refined from predicted corners
         self.last_timing: dict[str, float] = {}
 
     def reset(self) -> None:
@@ -167,6 +173,7 @@ class MarkerDetector:
         self._roi = None
         self._bottom = None
         self._descent.clear()
+        self._refined.clear()
 
     def rows_needed(self, lead_frames: int = 1) -> int | None:
         """How many rows from the top of a frame ``lead_frames`` ahead the tracked markers' search and
@@ -228,6 +235,18 @@ class MarkerDetector:
                 return gray  # the rest does not decode: what was decoded is searched
             return full if full.ndim == 2 else cv2.cvtColor(full, cv2.COLOR_BGR2GRAY)
 
+        predicted = self._prediction(w, h)
+        if predicted is not None:  # the markers where their motion takes them, refined without a search
+            if partial and self._reach_px(predicted, self._scale) > rows:  # type: ignore[arg-type, operator]
+                gray, partial = whole(gray), False
+            t1 = time.perf_counter()
+            out = self._refine(gray, predicted, self._scale)  # type: ignore[arg-type]
+            if len(out) == len(predicted) and all(d.quality == QUALITY_OK for d in out):
+                self._predicted += 1
+                self._after_refine({d.marker_id: d.corners_px for d in out}, out, w, h)
+                self.last_timing = {"detect_ms": (t1 - t0) * 1e3, "refine_ms": (time.perf_counter() - t1) * 1e3}
+                return out
+        self._predicted = 0
         found: dict[int, np.ndarray] = {}
         if self._scale is None:  # nothing seen yet: large markers are found much faster in a reduced frame
             reduced = [s for s in (4, 2) if min(h, w) >= COLD_SEARCH_MIN_PX * s]
@@ -270,12 +289,44 @@ class MarkerDetector:
             found = self._raw_detect(gray)
             complete = self.ids is None or set(found) == self.ids
             self._seen_full, self._partial = (None if complete or not found else set(found)), 0
-        if self.settings.roi_tracking:
-            self._update_roi(found, w, h)
-            self._track_bottom(found)
         t1 = time.perf_counter()
         out = self._refine(gray, found, scale)
+        self._after_refine(found, out, w, h)
         self.last_timing = {"detect_ms": (t1 - t0) * 1e3, "refine_ms": (time.perf_counter() - t1) * 1e3}
+        return out
+
+    def _after_refine(self, found: dict[int, np.ndarray], out: list[MarkerDetection], w: int, h: int) -> None:
+        """The tracked region and rows from the corners ``found`` (as searched or as refined), and the refined
+        corners kept for the next frame's prediction where every marker was fitted."""
+        if not self.settings.roi_tracking:
+            return
+        self._update_roi(found, w, h)
+        self._track_bottom(found)
+        if self._roi is not None and out and all(d.quality == QUALITY_OK for d in out):
+            self._refined = [*self._refined[-1:], {d.marker_id: d.corners_px for d in out}]
+        else:
+            self._refined.clear()
+
+    def _prediction(self, w: int, h: int) -> dict[int, np.ndarray] | None:
+        """Every marker's corners where the last two frames' motion takes them (None: the detector searches,
+        also where a marker moved more than a tenth of its side in a frame, or would come near the frame's
+        edge)."""
+        if (not self.settings.roi_tracking or self._predicted >= self.settings.predict_frames or self.ids is None
+                or self._roi is None or self._scale is None or not self._refined
+                or set(self._refined[-1]) != self.ids):
+            return None
+        last = self._refined[-1]
+        prev = self._refined[0] if len(self._refined) == 2 and set(self._refined[0]) == self.ids else last
+        out = {}
+        for i, c in last.items():
+            side = mean_side_px(c)
+            step = c - prev[i]
+            pad = 0.35 * side + 2.0 * self.settings.edge_search_px + 3.0 * self._scale + 8.0
+            q = c + step
+            if (np.abs(step).max() > 0.1 * side or q.min() < pad or q[:, 0].max() > w - 1 - pad
+                    or q[:, 1].max() > h - 1 - pad):
+                return None
+            out[i] = q
         return out
 
     def _search_region(self, gray: np.ndarray, scale: int) -> dict[int, np.ndarray]:
