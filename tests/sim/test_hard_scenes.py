@@ -98,9 +98,10 @@ def _run(name: str) -> HardResult:
 
 
 # condition: (measured share at least, at most), RMS of the measured frames at most (deg); measured (seed 0,
-# 30 frames): clean 100 %, 0.21 deg; smear 100 %, 0.30; smear edge 100 % (all flagged weak_side), 1.26; smear
-# opaque 0 %; leaving view 63 %, 0.49; plume 100 %, 0.22; plume close 80 %, 0.50; plume on marker 7 %, 0.50;
-# glare small 60 %, 0.24; glare 0 %; motion 30 ms 100 %, 0.20; motion 60 ms 100 %, 0.22
+# 30 frames): clean 100 %, 0.14 deg; smear 100 %, 0.38; smear edge 100 % (all flagged weak_side), 1.73; smear
+# opaque 0 %; leaving view 63 %, 0.35; plume 100 %, 0.15; plume close 80 %, 0.22; plume on marker 7 %, 0.27;
+# glare small 90 %, 0.14 (60 %, 0.24 with a search every frame); glare 0 %; motion 30 ms 100 %, 0.15; motion
+# 60 ms 100 %, 0.17
 EXPECTED = {
     "clean": ((0.9, 1.0), 0.42),
     "smear": ((0.9, 1.0), 0.6),
@@ -110,7 +111,7 @@ EXPECTED = {
     "plume": ((0.9, 1.0), 0.45),
     "plume close": ((0.5, 0.95), 1.0),
     "plume on marker": ((0.0, 0.3), 1.0),
-    "glare small": ((0.3, 0.85), 0.5),
+    "glare small": ((0.3, 1.0), 0.5),  # refined from predicted corners, most frames are measured
     "glare": ((0.0, 0.0), None),
     "motion 30 ms": ((0.9, 1.0), 0.4),
     "motion 60 ms": ((0.9, 1.0), 0.45),
