@@ -99,6 +99,11 @@ class DetectorSettings:
 FAST_THRESHOLD_WINDOW_PX = 7
 #: rows decoded beyond those the tracked markers are expected to need (``MarkerDetector.rows_needed``)
 ROWS_SPARE_PX = 32
+#: a marker refined from predicted corners is taken where its edge RMS grew no more than this factor and slack
+#: (px) and no side changed by more than this share since the last frame
+PREDICT_RMS_GROWTH = 3.0
+PREDICT_RMS_SLACK_PX = 0.05
+PREDICT_SIDE_CHANGE = 0.05
 #: a frame searched before any marker was seen is first reduced 4 or 2 times where that leaves this many rows
 COLD_SEARCH_MIN_PX = 480
 
@@ -165,6 +170,7 @@ class MarkerDetector:
         self._bottom: float | None = None  # the lowest row the last frame's search and refinement needed
         self._descent: deque[float] = deque(maxlen=4)  # how far that row moved down from frame to frame (px)
         self._refined: list[dict[int, np.ndarray]] = []  # the last two frames' refined corners (all markers fitted)
+        self._last_fit: dict[int, MarkerDetection] = {}  # the last frame's refined markers
         self._predicted = 0  # frames in a row refined from predicted corners
         self.last_timing: dict[str, float] = {}
 
@@ -241,7 +247,7 @@ class MarkerDetector:
                 gray, partial = whole(gray), False
             t1 = time.perf_counter()
             out = self._refine(gray, predicted, self._scale)  # type: ignore[arg-type]
-            if len(out) == len(predicted) and all(d.quality == QUALITY_OK for d in out):
+            if len(out) == len(predicted) and all(self._fits_as_before(d) for d in out):
                 self._predicted += 1
                 self._after_refine({d.marker_id: d.corners_px for d in out}, out, w, h)
                 self.last_timing = {"detect_ms": (t1 - t0) * 1e3, "refine_ms": (time.perf_counter() - t1) * 1e3}
@@ -304,8 +310,21 @@ class MarkerDetector:
         self._track_bottom(found)
         if self._roi is not None and out and all(d.quality == QUALITY_OK for d in out):
             self._refined = [*self._refined[-1:], {d.marker_id: d.corners_px for d in out}]
+            self._last_fit = {d.marker_id: d for d in out}
         else:
             self._refined.clear()
+
+    def _fits_as_before(self, det: MarkerDetection) -> bool:
+        """A marker refined from predicted corners is taken where its fit is as good and its shape as the last
+        frame's: something covering part of it (the detector would not decode it) moves an edge and spoils
+        the fit."""
+        last = self._last_fit.get(det.marker_id)
+        if det.quality != QUALITY_OK or last is None:
+            return False
+        if not det.edge_rms_px <= PREDICT_RMS_GROWTH * last.edge_rms_px + PREDICT_RMS_SLACK_PX:
+            return False
+        now, before = side_lengths_px(det.corners_px), side_lengths_px(last.corners_px)
+        return all(abs(a - b) <= PREDICT_SIDE_CHANGE * b for a, b in zip(now, before, strict=True))
 
     def _prediction(self, w: int, h: int) -> dict[int, np.ndarray] | None:
         """Every marker's corners where the last two frames' motion takes them (None: the detector searches,
