@@ -157,28 +157,33 @@ class EdgeRefinement:
     weak_sides: tuple[int, ...] = ()
 
 
+#: floating-point licence for the compiled sums: reassociation (vectorised reductions) and fused multiply-adds
+_SUMS = {"reassoc", "contract"}
+
 # Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7): the normal distribution function from the density's exp
 _AS_P = 0.3275911 / math.sqrt(2.0)
 _AS_A = (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429)
 
 
-def _normal(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(density phi(z), distribution Phi(z)) of the standard normal distribution (in z's precision)."""
-    ex = np.exp(-0.5 * z * z)
-    t = 1.0 / (1.0 + _AS_P * np.abs(z))
+def _normal(z: float) -> tuple[float, float]:
+    """(density phi(z), distribution Phi(z)) of the standard normal distribution at one z (also compiled:
+    ``_normal_c``, for the kernels)."""
+    ex = math.exp(-0.5 * z * z)
+    t = 1.0 / (1.0 + _AS_P * abs(z))
     a1, a2, a3, a4, a5 = _AS_A
     tail = (0.5 * ex) * (t * (a1 + t * (a2 + t * (a3 + t * (a4 + t * a5)))))  # Phi(-|z|)
-    return ex * _INV_SQRT_2PI, np.where(z >= 0, 1.0 - tail, tail)
+    return ex * _INV_SQRT_2PI, (1.0 - tail if z >= 0 else tail)
 
 
-#: floating-point licence for the compiled sums: reassociation (vectorised reductions) and fused multiply-adds
-_SUMS = {"reassoc", "contract"}
+_normal_c = njit(cache=True, error_model="numpy", fastmath=_SUMS)(_normal)
+
+
 _NO_ROOT = np.zeros((0, 0))  # no per-sample blur (see ``_model_gram``)
 _NO_PLATFORM = np.zeros(0)
 
 # a Gaussian peak of width x (in half-windows) seen in a window of half-width 1 looks x (2 Phi(1/x) - 1) wide
 _TRUNC_TRUE = np.linspace(0.02, 1.2, 60)
-_TRUNC_SEEN = _TRUNC_TRUE * (2.0 * _normal(1.0 / _TRUNC_TRUE)[1] - 1.0)
+_TRUNC_SEEN = _TRUNC_TRUE * (2.0 * np.array([_normal(1.0 / x)[1] for x in _TRUNC_TRUE.tolist()]) - 1.0)
 
 
 def side_lengths_px(quad: np.ndarray) -> list[float]:
@@ -408,7 +413,6 @@ def _model_gram(S: np.ndarray, e: np.ndarray, dist: np.ndarray, sig_p: np.ndarra
     z = np.empty((P, ne, N))
     phi = np.empty((P, ne, N))
     gram = np.empty((nb + 1, nb + 1, P))
-    a1, a2, a3, a4, a5 = _AS_A
     for p in range(P):
         for n in range(N):
             inv = (root[p, n] if with_root else 1.0) / sig_p[p]
@@ -418,11 +422,7 @@ def _model_gram(S: np.ndarray, e: np.ndarray, dist: np.ndarray, sig_p: np.ndarra
             rel = S[p, n] - e[p]
             for k in range(ne):
                 zz = (rel - dist[k, p]) * inv
-                ex = math.exp(-0.5 * zz * zz)
-                t = 1.0 / (1.0 + _AS_P * abs(zz))
-                tail = (0.5 * ex) * (t * (a1 + t * (a2 + t * (a3 + t * (a4 + t * a5)))))
-                ph = ex * _INV_SQRT_2PI
-                Ph = 1.0 - tail if zz >= 0 else tail
+                ph, Ph = _normal_c(zz)
                 z[p, k, n] = zz
                 phi[p, k, n] = ph
                 F[p, nl + k, n] = Ph * on[p, k]
