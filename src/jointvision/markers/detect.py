@@ -169,8 +169,7 @@ class MarkerDetector:
         self._partial = 0  # frames since then
         self._bottom: float | None = None  # the lowest row the last frame's search and refinement needed
         self._descent: deque[float] = deque(maxlen=4)  # how far that row moved down from frame to frame (px)
-        self._refined: list[dict[int, np.ndarray]] = []  # the last two frames' refined corners (all markers fitted)
-        self._last_fit: dict[int, MarkerDetection] = {}  # the last frame's refined markers
+        self._fits: list[dict[int, MarkerDetection]] = []  # the last two frames' markers (every one fitted)
         self._predicted = 0  # frames in a row refined from predicted corners
         self.last_timing: dict[str, float] = {}
 
@@ -179,7 +178,7 @@ class MarkerDetector:
         self._roi = None
         self._bottom = None
         self._descent.clear()
-        self._refined.clear()
+        self._fits.clear()
 
     def rows_needed(self, lead_frames: int = 1) -> int | None:
         """How many rows from the top of a frame ``lead_frames`` ahead the tracked markers' search and
@@ -303,22 +302,21 @@ class MarkerDetector:
 
     def _after_refine(self, found: dict[int, np.ndarray], out: list[MarkerDetection], w: int, h: int) -> None:
         """The tracked region and rows from the corners ``found`` (as searched or as refined), and the refined
-        corners kept for the next frame's prediction where every marker was fitted."""
+        markers kept for the next frame's prediction where every marker was fitted."""
         if not self.settings.roi_tracking:
             return
         self._update_roi(found, w, h)
         self._track_bottom(found)
         if self._roi is not None and out and all(d.quality == QUALITY_OK for d in out):
-            self._refined = [*self._refined[-1:], {d.marker_id: d.corners_px for d in out}]
-            self._last_fit = {d.marker_id: d for d in out}
+            self._fits = [*self._fits[-1:], {d.marker_id: d for d in out}]
         else:
-            self._refined.clear()
+            self._fits.clear()
 
     def _fits_as_before(self, det: MarkerDetection) -> bool:
         """A marker refined from predicted corners is taken where its fit is as good and its shape as the last
         frame's: something covering part of it (the detector would not decode it) moves an edge and spoils
         the fit."""
-        last = self._last_fit.get(det.marker_id)
+        last = self._fits[-1].get(det.marker_id) if self._fits else None
         if det.quality != QUALITY_OK or last is None:
             return False
         if not det.edge_rms_px <= PREDICT_RMS_GROWTH * last.edge_rms_px + PREDICT_RMS_SLACK_PX:
@@ -331,15 +329,15 @@ class MarkerDetector:
         also where a marker moved more than a tenth of its side in a frame, or would come near the frame's
         edge)."""
         if (not self.settings.roi_tracking or self._predicted >= self.settings.predict_frames or self.ids is None
-                or self._roi is None or self._scale is None or not self._refined
-                or set(self._refined[-1]) != self.ids):
+                or self._roi is None or self._scale is None or not self._fits or set(self._fits[-1]) != self.ids):
             return None
-        last = self._refined[-1]
-        prev = self._refined[0] if len(self._refined) == 2 and set(self._refined[0]) == self.ids else last
+        last = self._fits[-1]
+        prev = self._fits[0] if len(self._fits) == 2 and set(self._fits[0]) == self.ids else last
         out = {}
-        for i, c in last.items():
+        for i, d in last.items():
+            c = d.corners_px
             side = mean_side_px(c)
-            step = c - prev[i]
+            step = c - prev[i].corners_px
             pad = 0.35 * side + 2.0 * self.settings.edge_search_px + 3.0 * self._scale + 8.0
             q = c + step
             if (np.abs(step).max() > 0.1 * side or q.min() < pad or q[:, 0].max() > w - 1 - pad
