@@ -47,7 +47,7 @@ def synthetic(sigma, margin_true=MARGIN, slope=3.0, highlight=0.0, lit=None, noi
 
 def pixelated(optics, highlight=0.0, lit=None, noise=1.0, seed=0, interpolation_blur=True):
     """Sampler of P profiles along image rows across a marker edge blurred by the lens (``optics`` px) and
-    integrated over the pixels, read between the pixel centres by linear interpolation (as cv2.remap does),
+    integrated over the pixels, read between the pixel centres by linear interpolation (as the refinement reads),
     the pixel centres at a random phase per profile; ``highlight`` grey levels added to the profiles ``lit``,
     pixels saturated at 255 (a sample is saturated when one of its pixels is)."""
     rng = np.random.default_rng(seed)
@@ -279,6 +279,53 @@ def test_side_lines_are_the_weighted_total_least_squares_lines():
     ok[side == 3] = False
     ok[np.flatnonzero(side == 3)[:2]] = True
     assert _lines_of_sides(points, side, ok, n_sides, w) is None
+
+
+def test_profiles_are_read_by_bilinear_interpolation():
+    """The compiled profile reader against scipy's linear interpolation (border pixels repeated), the mean over
+    each profile's sub-profiles; a sample is usable inside the image with no saturated pixel among those the
+    interpolation weighs, and its interpolation variance is t (1 - t) along each axis (projected on the
+    profile) less 1/6."""
+    from scipy.ndimage import map_coordinates
+
+    from jointvision.markers.edge_model import SATURATED, _sample_profiles
+
+    rng = np.random.default_rng(5)
+    img = rng.uniform(0.0, 250.0, (40, 50)).astype(np.float32)
+    img[rng.random(img.shape) < 0.03] = 255.0
+    img[10, 20] = 255.0
+    n_prof, group, n = 24, 3, 15
+    sub = np.stack([rng.uniform(-3.0, 52.0, (n_prof, group)), rng.uniform(-3.0, 42.0, (n_prof, group))], -1)
+    sub[0] = [[20.0, 10.0], [20.5, 10.0], [21.0, 10.0]]  # on the saturated pixel's row: at, halfway, one beyond
+    angle = rng.uniform(0.0, 2.0 * np.pi, n_prof)
+    nrm = np.stack([np.cos(angle), np.sin(angle)], 1)
+    nrm[0] = [0.0, 1.0]
+    offsets = np.sort(rng.uniform(-6.0, 6.0, (n_prof, n)), axis=1)
+    offsets[0] = np.linspace(-7.0, 7.0, n)  # 0 among them
+    prof, ok, sat, dvar = _sample_profiles(img, sub, nrm, offsets, SATURATED, True)
+
+    x = sub[:, :, None, 0] + offsets[:, None, :] * nrm[:, None, None, 0]  # (P, group, N)
+    y = sub[:, :, None, 1] + offsets[:, None, :] * nrm[:, None, None, 1]
+    want = map_coordinates(img.astype(np.float64), [y.ravel(), x.ravel()], order=1, mode="nearest")
+    np.testing.assert_allclose(prof, want.reshape(x.shape).mean(1), atol=1e-9)
+    fx, fy = np.floor(x), np.floor(y)
+    tx, ty = x - fx, y - fy
+    lit = np.zeros(x.shape, bool)
+    for dx, dy, wgt in ((0, 0, (1 - tx) * (1 - ty)), (1, 0, tx * (1 - ty)), (0, 1, (1 - tx) * ty), (1, 1, tx * ty)):
+        px = np.clip(fx + dx, 0, img.shape[1] - 1).astype(int)
+        py = np.clip(fy + dy, 0, img.shape[0] - 1).astype(int)
+        lit |= (img[py, px] >= SATURATED) & (wgt > 0)
+    inside = (x >= 0) & (x <= img.shape[1] - 1) & (y >= 0) & (y <= img.shape[0] - 1)
+    np.testing.assert_array_equal(sat, lit.any(1))
+    np.testing.assert_array_equal(ok, inside.all(1) & ~lit.any(1))
+    assert sat.any() and (~ok & ~sat).any() and ok.any()
+    # profile 0 at offset 0: the sub-profile on the saturated pixel and the one halfway to the next are
+    # saturated, so the sample is
+    assert sat[0, n // 2] and not ok[0, n // 2]
+    want_var = ((tx * (1 - tx)) * nrm[:, None, None, 0] ** 2 + (ty * (1 - ty)) * nrm[:, None, None, 1] ** 2).mean(1)
+    np.testing.assert_allclose(dvar, want_var - 1.0 / 6.0, atol=1e-12)
+    _, _, _, none = _sample_profiles(img, sub, nrm, offsets, SATURATED, False)
+    assert none.size == 0
 
 
 @pytest.mark.parametrize("ramp", [0, 1])

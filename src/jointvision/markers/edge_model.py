@@ -24,8 +24,8 @@ neighbouring edge is modelled only where the blur reaches it; each profile is fi
 holds (short of an unmodelled edge, and only just past the platform edge). The levels c and a are free per
 profile (pattern, background and links differ along a side); e per profile, sigma per marker (and mu per side)
 are found by Gauss-Newton with the levels projected out (variable projection) and the profiles' edge positions
-eliminated by their Schur complement. The per-profile work (the model's columns, their Gram matrices, the
-levels' elimination, the Gauss-Newton system) is compiled (numba).
+eliminated by their Schur complement. The per-profile work (reading the profiles off the image, the model's
+columns, their Gram matrices, the levels' elimination, the Gauss-Newton system) is compiled (numba).
 
 Saturated pixels are left out. Where they clip a profile near its edge, the step height at the edge is
 taken from the unclipped profiles (a plane over the marker: a highlight adds light to black and white
@@ -40,7 +40,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 
-import cv2
 import numpy as np
 from numba import njit
 
@@ -523,6 +522,52 @@ def _schur_terms(A: np.ndarray, g: np.ndarray, usable: np.ndarray, clipped: np.n
     return u, A_ee, inv_ee, hss, rs, cross, mm, rm
 
 
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _sample_profiles(img: np.ndarray, sub: np.ndarray, nrm: np.ndarray, offsets: np.ndarray, saturated: float,
+                     with_var: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The image ``img`` (H, W) read by bilinear interpolation along profiles: profile p's ``group``
+    sub-profiles start at ``sub`` (P, group, 2) and run along ``nrm`` (P, 2); at ``offsets`` (P, N) along them
+    they are averaged. Returns (grey levels, usable: every sub-profile's sample inside the image and none
+    saturated, saturated: a pixel the interpolation weighs at ``saturated`` or above, and with ``with_var`` the
+    variance the interpolation adds across the profile, t (1 - t) per axis, less its mean 1/6 (else an empty
+    array)), (P, N) each. Outside the image the border pixels are repeated."""
+    h, w = img.shape
+    P, group = sub.shape[0], sub.shape[1]
+    N = offsets.shape[1]
+    prof = np.empty((P, N))
+    ok = np.empty((P, N), np.bool_)
+    sat = np.zeros((P, N), np.bool_)
+    dvar = np.empty((P, N) if with_var else (0, 0))
+    for p in range(P):
+        nx, ny = nrm[p, 0], nrm[p, 1]
+        for n in range(N):
+            o = offsets[p, n]
+            acc, var, inside, lit = 0.0, 0.0, True, False
+            for g in range(group):
+                x, y = sub[p, g, 0] + o * nx, sub[p, g, 1] + o * ny
+                if not (0.0 <= x <= w - 1 and 0.0 <= y <= h - 1):
+                    inside = False
+                    if not (abs(x) < 1e9 and abs(y) < 1e9):  # not a number, or far out: nothing to read
+                        continue
+                fx, fy = math.floor(x), math.floor(y)
+                tx, ty = x - fx, y - fy
+                ix, iy = int(fx), int(fy)
+                x0, x1 = min(max(ix, 0), w - 1), min(max(ix + 1, 0), w - 1)
+                y0, y1 = min(max(iy, 0), h - 1), min(max(iy + 1, 0), h - 1)
+                a, b, c, d = img[y0, x0], img[y0, x1], img[y1, x0], img[y1, x1]
+                acc += (1.0 - ty) * ((1.0 - tx) * a + tx * b) + ty * ((1.0 - tx) * c + tx * d)
+                if ((a >= saturated and tx < 1.0 and ty < 1.0) or (b >= saturated and tx > 0.0 and ty < 1.0)
+                        or (c >= saturated and tx < 1.0 and ty > 0.0) or (d >= saturated and tx > 0.0 and ty > 0.0)):
+                    lit = True
+                var += tx * (1.0 - tx) * nx * nx + ty * (1.0 - ty) * ny * ny
+            prof[p, n] = acc / group
+            sat[p, n] = lit
+            ok[p, n] = inside and not lit
+            if with_var:
+                dvar[p, n] = var / group - 1.0 / 6.0
+    return prof, ok, sat, dvar
+
+
 @cache
 def compile_kernels() -> None:
     """Compile the model's kernels, or load them from numba's cache (about 0.4 s, once per process): called
@@ -542,6 +587,8 @@ def compile_kernels() -> None:
     _side_lines(np.zeros((3, 2)), np.zeros(3, np.intp), np.ones(3, np.bool_), np.ones(3), 1)
     centroid_edges(np.arange(5.0), np.arange(10.0).reshape(2, 5), np.ones((2, 5), bool), 2.0)
     _place_profiles([np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]])], 3.0, 2)
+    _sample_profiles(np.zeros((2, 2), np.float32), np.zeros((1, 1, 2)), np.ones((1, 2)), np.zeros((1, 1)), SATURATED,
+                     True)
     square = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
     _clear_kernel(square, one, one, np.zeros((1, 2)), np.ones((1, 2)), np.zeros(1), np.ones(1), np.ones((1, 1)),
                   np.zeros(1))
@@ -1071,8 +1118,7 @@ def refine_markers_model(
     quads = [np.asarray(c, dtype=np.float64).reshape(4, 2) - origin for c in corners_px]
     sides = [mean_side_px(q) for q in quads]
     # profiles of ``group`` sub-profiles about 1 px apart, averaged: at least 8 of them on each side
-    h_img, w_img = gray.shape
-    sat_img = (gray >= SATURATED).astype(np.float32) if gray.max() >= SATURATED else None
+    img = np.ascontiguousarray(gray, dtype=np.float32)
     span = min(sides) - 2.0 * (search_px + 1.5) if quads else 0.0
     group = int(min(max(round(float(np.mean(sides)) / GROUP_PX), 1), GROUP_MAX, max(span // 8, 1))) if quads else 1
     placed = _place_profiles(quads, search_px, group) if quads else []
@@ -1080,35 +1126,12 @@ def refine_markers_model(
     def sampler(pr: list[_Profiles]) -> Sampler:
         sub = np.concatenate([p.sub for p in pr])
         nrm = np.concatenate([p.normals for p in pr])
-        P = sub.shape[0]
-        sx, sy = sub[..., 0:1].astype(np.float32), sub[..., 1:2].astype(np.float32)
-        nx, ny = nrm[:, 0:1, None].astype(np.float32), nrm[:, 1:2, None].astype(np.float32)
 
         def sample(offsets: np.ndarray, interpolation: bool = True
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-            off = offsets.astype(np.float32)[:, None, :]
-            mx = (sx + off * nx).reshape(P * group, -1)
-            my = (sy + off * ny).reshape(P * group, -1)
-            shape = (P, group, offsets.shape[1])
-            prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            prof = prof.reshape(shape).sum(1) / group  # the mean over the sub-profiles
-            ok = np.ones(offsets.shape, bool)
-            # the offsets ascend along each profile: its ends are its samples' extremes
-            ex, ey = mx[:, [0, -1]], my[:, [0, -1]]
-            if ex.min() < 0 or ey.min() < 0 or ex.max() > w_img - 1 or ey.max() > h_img - 1:
-                ok = ((mx >= 0) & (mx <= w_img - 1) & (my >= 0) & (my <= h_img - 1)).reshape(shape).all(1)
-            sat = np.zeros(offsets.shape, bool)
-            if sat_img is not None:
-                sat = cv2.remap(sat_img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) > 0
-                sat = sat.reshape(shape).any(1)
-            dvar = None
-            if interpolation:
-                # bilinear interpolation blurs a sample by t (1 - t) along each axis (t its fraction of a
-                # pixel): none at a pixel centre, 1/4 px^2 halfway between, 1/6 on average
-                tx, ty = mx - np.floor(mx), my - np.floor(my)
-                dvar = ((tx * (1 - tx)).reshape(shape) * nx**2 + (ty * (1 - ty)).reshape(shape) * ny**2).mean(1)
-                dvar -= 1.0 / 6.0
-            return prof.astype(np.float64), ok & ~sat, sat, dvar
+            prof, ok, sat, dvar = _sample_profiles(img, sub, nrm, np.ascontiguousarray(offsets, dtype=np.float64),
+                                                   SATURATED, interpolation)
+            return prof, ok, sat, dvar if interpolation else None
 
         return sample
 
