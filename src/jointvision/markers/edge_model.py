@@ -532,39 +532,55 @@ def _sample_profiles(img: np.ndarray, sub: np.ndarray, nrm: np.ndarray, offsets:
     variance the interpolation adds across the profile, t (1 - t) per axis, less its mean 1/6 (else an empty
     array)), (P, N) each. Outside the image the border pixels are repeated."""
     h, w = img.shape
+    flat = img.ravel()
     P, group = sub.shape[0], sub.shape[1]
     N = offsets.shape[1]
-    prof = np.empty((P, N))
-    ok = np.empty((P, N), np.bool_)
+    prof = np.zeros((P, N))
+    ok = np.ones((P, N), np.bool_)
     sat = np.zeros((P, N), np.bool_)
-    dvar = np.empty((P, N) if with_var else (0, 0))
+    dvar = np.zeros((P, N) if with_var else (0, 0))
+    right, bottom = w - 1.0, h - 1.0
     for p in range(P):
         nx, ny = nrm[p, 0], nrm[p, 1]
-        for n in range(N):
-            o = offsets[p, n]
-            acc, var, inside, lit = 0.0, 0.0, True, False
-            for g in range(group):
-                x, y = sub[p, g, 0] + o * nx, sub[p, g, 1] + o * ny
-                if not (0.0 <= x <= w - 1 and 0.0 <= y <= h - 1):
-                    inside = False
-                    if not (abs(x) < 1e9 and abs(y) < 1e9):  # not a number, or far out: nothing to read
-                        continue
-                fx, fy = math.floor(x), math.floor(y)
-                tx, ty = x - fx, y - fy
-                ix, iy = int(fx), int(fy)
-                x0, x1 = min(max(ix, 0), w - 1), min(max(ix + 1, 0), w - 1)
-                y0, y1 = min(max(iy, 0), h - 1), min(max(iy + 1, 0), h - 1)
-                a, b, c, d = img[y0, x0], img[y0, x1], img[y1, x0], img[y1, x1]
-                acc += (1.0 - ty) * ((1.0 - tx) * a + tx * b) + ty * ((1.0 - tx) * c + tx * d)
-                if ((a >= saturated and tx < 1.0 and ty < 1.0) or (b >= saturated and tx > 0.0 and ty < 1.0)
+        vx, vy = nx * nx / group, ny * ny / group
+        for g in range(group):
+            bx, by = sub[p, g, 0], sub[p, g, 1]
+            xa, ya = bx + offsets[p, 0] * nx, by + offsets[p, 0] * ny
+            xb, yb = bx + offsets[p, N - 1] * nx, by + offsets[p, N - 1] * ny
+            # the offsets ascend: a sub-profile whose ends are inside (short of the last row and column) is
+            # read without clamping
+            inner = 0.0 <= min(xa, xb) and max(xa, xb) < right and 0.0 <= min(ya, yb) and max(ya, yb) < bottom
+            for n in range(N):
+                o = offsets[p, n]
+                x, y = bx + o * nx, by + o * ny
+                if inner:
+                    ix, iy = int(x), int(y)
+                    tx, ty = x - ix, y - iy
+                    k = iy * w + ix
+                    a, b, c, d = flat[k], flat[k + 1], flat[k + w], flat[k + w + 1]
+                else:
+                    if not (0.0 <= x <= right and 0.0 <= y <= bottom):
+                        ok[p, n] = False
+                        if not (abs(x) < 1e9 and abs(y) < 1e9):  # not a number, or far out: nothing to read
+                            continue
+                    fx, fy = math.floor(x), math.floor(y)
+                    tx, ty = x - fx, y - fy
+                    x0, y0 = min(max(int(fx), 0), w - 1), min(max(int(fy), 0), h - 1) * w
+                    x1, y1 = min(max(int(fx) + 1, 0), w - 1), min(max(int(fy) + 1, 0), h - 1) * w
+                    a, b, c, d = flat[y0 + x0], flat[y0 + x1], flat[y1 + x0], flat[y1 + x1]
+                top = a + tx * (b - a)
+                prof[p, n] += (top + ty * (c + tx * (d - c) - top)) / group
+                if max(max(a, b), max(c, d)) >= saturated and (
+                        (a >= saturated and tx < 1.0 and ty < 1.0) or (b >= saturated and tx > 0.0 and ty < 1.0)
                         or (c >= saturated and tx < 1.0 and ty > 0.0) or (d >= saturated and tx > 0.0 and ty > 0.0)):
-                    lit = True
-                var += tx * (1.0 - tx) * nx * nx + ty * (1.0 - ty) * ny * ny
-            prof[p, n] = acc / group
-            sat[p, n] = lit
-            ok[p, n] = inside and not lit
+                    sat[p, n] = True
+                if with_var:
+                    dvar[p, n] += tx * (1.0 - tx) * vx + ty * (1.0 - ty) * vy
+    for p in range(P):
+        for n in range(N):
+            ok[p, n] &= not sat[p, n]
             if with_var:
-                dvar[p, n] = var / group - 1.0 / 6.0
+                dvar[p, n] -= 1.0 / 6.0
     return prof, ok, sat, dvar
 
 
