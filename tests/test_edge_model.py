@@ -328,6 +328,82 @@ def test_profiles_are_read_by_bilinear_interpolation():
     assert none.size == 0
 
 
+def _windows_reference(sigma, inner_px, platform_px):
+    """``_windows`` in whole-array numpy: the window of about 4 sigma each way, cut CLEAR sigma short of the
+    first cell row the blur does not reach, and run PLATFORM_REACH sigma past a platform edge it may reach."""
+    from jointvision.markers.edge_model import CLEAR, PLATFORM_REACH
+
+    core = 4.0 * sigma + 2.0
+    P = sigma.size
+    K = 0 if inner_px is None else inner_px.shape[1]
+    edges = np.zeros((P, 1 + K))
+    lo = -core
+    if K:
+        clear = np.ones((P, K + 1), bool)
+        clear[:, :K] = inner_px - (CLEAR + 3.0) * sigma[:, None] >= 1.0
+        k = np.argmax(clear, axis=1)
+        rows_px = np.empty((P, K + 2))
+        rows_px[:, 0], rows_px[:, 1:-1], rows_px[:, -1] = 0.0, inner_px, np.inf
+        ls, nx = rows_px[np.arange(P), k], rows_px[np.arange(P), k + 1]
+        reach = np.minimum(np.where(k == 0, core, ls + CLEAR * sigma), nx - CLEAR * sigma)
+        lo = -np.maximum(reach, ls)
+        edges[:, 1:] = np.arange(K)[None, :] < k[:, None]
+    hi = core
+    if platform_px is not None:
+        near = 0.6 * platform_px - CLEAR * sigma < core
+        hi = np.where(near, platform_px + PLATFORM_REACH * sigma, np.minimum(core, 0.6 * platform_px - CLEAR * sigma))
+        edges[:, 0] = near
+    return lo, hi, edges
+
+
+def test_model_windows_match_the_array_formulation():
+    """The compiled windows (where each profile's model holds, which neighbouring edges it takes in) against
+    the same rule in whole-array numpy, over blurs from sharp to far beyond the cell rows, with and without
+    cell rows and platform edges, and with a distance that is not a number."""
+    from jointvision.markers.edge_model import _windows
+
+    rng = np.random.default_rng(8)
+    P = 400
+    sigma = rng.uniform(0.3, 12.0, P)
+    inner = np.sort(rng.uniform(1.0, 60.0, (P, 3)), axis=1)
+    plat = rng.uniform(2.0, 40.0, P)
+    inner[3, 1], plat[5] = np.nan, np.nan
+    for args in ((inner, plat), (inner, None), (None, plat), (None, None), (inner[:, :1], plat)):
+        got, want = _windows(sigma, *args), _windows_reference(sigma, *args)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(np.broadcast_to(g, w.shape), w)
+    lo, hi, edges = _windows(sigma, inner, plat)
+    assert 0 < edges[:, 1:].sum() < edges[:, 1:].size and 0 < edges[:, 0].sum() < P  # every case is met
+
+
+def test_neighbour_distances_follow_the_marker_homography():
+    """The distances along each profile to the cell rows and the platform edge against OpenCV's homography of
+    the unit square onto the marker (getPerspectiveTransform, perspectiveTransform): the profile's centre
+    taken into the marker plane, moved outwards by each distance in marker sides, and back."""
+    import cv2
+
+    from jointvision.markers.edge_model import _SQUARE_OUT, _neighbour_distances
+
+    rng = np.random.default_rng(9)
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    quads = np.stack([square * 80 + [100, 60] + rng.normal(0, 6, (4, 2)) for _ in range(2)])
+    mk = np.repeat([0, 1], 12)
+    side = np.tile(np.repeat(np.arange(4), 3), 2)
+    t = np.tile([0.25, 0.5, 0.75], 8)
+    a, b = quads[mk, side], quads[mk, (side + 1) % 4]
+    centres = a + t[:, None] * (b - a)
+    ang = rng.uniform(0, 2 * np.pi, mk.size)
+    normals = np.stack([np.cos(ang), np.sin(ang)], 1)
+    deltas = np.array([-1 / 6, -2 / 6, 1 / 9])
+    q_out = _SQUARE_OUT[side]
+    got = _neighbour_distances(quads, mk, centres, normals, deltas, q_out)
+    for p in range(mk.size):
+        H = cv2.getPerspectiveTransform(square.astype(np.float32), quads[mk[p]].astype(np.float32))
+        uv = cv2.perspectiveTransform(centres[p][None, None], np.linalg.inv(H))[0, 0]
+        xy = cv2.perspectiveTransform((uv + deltas[:, None] * q_out[p])[None], H)[0]
+        np.testing.assert_allclose(got[p], (xy - centres[p]) @ normals[p], atol=5e-6)  # float32 in OpenCV
+
+
 @pytest.mark.parametrize("ramp", [0, 1])
 def test_gauss_newton_system_is_the_projected_jacobian(ramp):
     """The compiled model columns and Gauss-Newton system (variable projection) against a numpy reference: the

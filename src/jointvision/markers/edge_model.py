@@ -179,6 +179,7 @@ _normal_c = njit(cache=True, error_model="numpy", fastmath=_SUMS)(_normal)
 
 _NO_ROOT = np.zeros((0, 0))  # no per-sample blur (see ``_model_gram``)
 _NO_PLATFORM = np.zeros(0)
+_NO_INNER = np.zeros((0, 0))
 
 # a Gaussian peak of width x (in half-windows) seen in a window of half-width 1 looks x (2 Phi(1/x) - 1) wide
 _TRUNC_TRUE = np.linspace(0.02, 1.2, 60)
@@ -271,30 +272,60 @@ def _windows(sigma: np.ndarray, inner_px: np.ndarray | None, platform_px: np.nda
     ends CLEAR sigma short of the first one that is not (but not before the last modelled one). Outside,
     the platform edge is modelled when a platform cut up to 40 % narrow would reach the window, and the
     window then runs PLATFORM_REACH sigma past it."""
-    core = 4.0 * sigma + 2.0
     P = sigma.size
-    K = 0 if inner_px is None else inner_px.shape[1]
+    inner = _NO_INNER if inner_px is None else np.ascontiguousarray(inner_px, dtype=np.float64).reshape(P, -1)
+    plat = _NO_PLATFORM if platform_px is None else np.ascontiguousarray(platform_px, dtype=np.float64)
+    return _windows_kernel(np.ascontiguousarray(sigma, dtype=np.float64), inner, plat, platform_px is not None)
+
+
+def _nan_min(a: float, b: float) -> float:
+    """np.minimum of two floats: NaN when either is."""
+    return a if a != a or a < b else b
+
+
+def _nan_max(a: float, b: float) -> float:
+    """np.maximum of two floats: NaN when either is."""
+    return a if a != a or a > b else b
+
+
+_nan_min_c = njit(cache=True)(_nan_min)
+_nan_max_c = njit(cache=True)(_nan_max)
+
+
+@njit(cache=True, error_model="numpy")
+def _windows_kernel(sigma: np.ndarray, inner: np.ndarray, plat: np.ndarray, platform: bool
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``_windows`` per profile (inner (P, K), K may be 0; plat (P,) when ``platform``)."""
+    P, K = sigma.size, inner.shape[1]
+    lo = np.empty(P)
+    hi = np.empty(P)
     edges = np.zeros((P, 1 + K))
-    lo = -core
-    if K:
-        # model the first k rows, k the smallest count whose next row is clear of the core window (K when
-        # none is: the clear column appended)
-        clear = np.ones((P, K + 1), bool)
-        clear[:, :K] = inner_px - (CLEAR + 3.0) * sigma[:, None] >= 1.0
-        k = np.argmax(clear, axis=1)
-        # the rows' distances between 0 (the edge) and inf (no next row): the last modelled and the next
-        rows_px = np.empty((P, K + 2))
-        rows_px[:, 0], rows_px[:, 1:-1], rows_px[:, -1] = 0.0, inner_px, np.inf
-        rows = np.arange(P)
-        ls, nx = rows_px[rows, k], rows_px[rows, k + 1]
-        reach = np.minimum(np.where(k == 0, core, ls + CLEAR * sigma), nx - CLEAR * sigma)
-        lo = -np.maximum(reach, ls)
-        edges[:, 1:] = np.arange(K)[None, :] < k[:, None]
-    hi = core
-    if platform_px is not None:
-        near = 0.6 * platform_px - CLEAR * sigma < core  # a platform cut 40 % narrow would reach the window
-        hi = np.where(near, platform_px + PLATFORM_REACH * sigma, np.minimum(core, 0.6 * platform_px - CLEAR * sigma))
-        edges[:, 0] = near
+    for p in range(P):
+        sg = sigma[p]
+        core = 4.0 * sg + 2.0
+        lo[p] = -core
+        if K:
+            # model the first k rows, k the smallest count whose next row is clear of the core window (K when
+            # none is); between the last modelled row (0: the edge) and the next (inf: none)
+            k = K
+            for j in range(K):
+                if inner[p, j] - (CLEAR + 3.0) * sg >= 1.0:
+                    k = j
+                    break
+            ls = 0.0 if k == 0 else inner[p, k - 1]
+            nx = np.inf if k == K else inner[p, k]
+            reach = _nan_min_c(core if k == 0 else ls + CLEAR * sg, nx - CLEAR * sg)
+            lo[p] = -_nan_max_c(reach, ls)
+            for j in range(k):
+                edges[p, 1 + j] = 1.0
+        hi[p] = core
+        if platform:
+            far = 0.6 * plat[p] - CLEAR * sg
+            if far < core:  # a platform cut 40 % narrow would reach the window
+                hi[p] = plat[p] + PLATFORM_REACH * sg
+                edges[p, 0] = 1.0
+            else:
+                hi[p] = _nan_min_c(core, far)
     return lo, hi, edges
 
 
@@ -603,9 +634,11 @@ def compile_kernels() -> None:
     _side_lines(np.zeros((3, 2)), np.zeros(3, np.intp), np.ones(3, np.bool_), np.ones(3), 1)
     centroid_edges(np.arange(5.0), np.arange(10.0).reshape(2, 5), np.ones((2, 5), bool), 2.0)
     _place_profiles([np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]])], 3.0, 2)
+    _windows(np.ones(2), np.ones((2, 3)), np.ones(2))
     _sample_profiles(np.zeros((2, 2), np.float32), np.zeros((1, 1, 2)), np.ones((1, 2)), np.zeros((1, 1)), SATURATED,
                      True)
     square = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
+    _neighbour_distances(square, one, np.zeros((1, 2)), np.ones((1, 2)), np.ones(2), np.ones((1, 2)))
     _clear_kernel(square, one, one, np.zeros((1, 2)), np.ones((1, 2)), np.zeros(1), np.ones(1), np.ones((1, 1)),
                   np.zeros(1))
 
@@ -947,6 +980,27 @@ def _homography(quad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return H, adj / (a * adj[0, 0] + b * adj[1, 0] + c * adj[2, 0])
 
 
+@njit(cache=True, error_model="numpy")
+def _neighbour_distances(Q: np.ndarray, mk: np.ndarray, centres: np.ndarray, normals: np.ndarray,
+                         deltas: np.ndarray, q_out: np.ndarray) -> np.ndarray:
+    """Distances (P, D) along each profile from its centre to the images of the lines ``deltas`` (D,) (in
+    marker sides) beyond its side, outwards ``q_out`` (P, 2) in the marker plane, through its marker's
+    homography (quads Q (n, 4, 2), the profiles' markers mk (P,))."""
+    P, D = centres.shape[0], deltas.size
+    Hs = np.empty((Q.shape[0], 2, 3, 3))
+    for m in range(Q.shape[0]):
+        Hs[m, 0], Hs[m, 1] = _homography(Q[m])
+    d = np.empty((P, D))
+    for p in range(P):
+        H, Hi = Hs[mk[p], 0], Hs[mk[p], 1]
+        cx, cy = centres[p, 0], centres[p, 1]
+        u, v = _apply_h1(Hi, cx, cy)
+        for j in range(D):
+            x, y = _apply_h1(H, u + deltas[j] * q_out[p, 0], v + deltas[j] * q_out[p, 1])
+            d[p, j] = (x - cx) * normals[p, 0] + (y - cy) * normals[p, 1]
+    return d
+
+
 def _clear_of_corners(quads: np.ndarray, mk: np.ndarray, side: np.ndarray, centres: np.ndarray,
                       normals: np.ndarray, edge: np.ndarray, sigma: np.ndarray, inner_px: np.ndarray,
                       platform_px: np.ndarray | None) -> np.ndarray:
@@ -1189,16 +1243,8 @@ def refine_markers_model(
     def neighbours(quads_now: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
         """Distances along the profiles from each marker's edge to the pattern's cell rows inside it and to
         the platform edge outside it, from the image homography of the marker ``quad`` (4, 2)."""
-        hs = [_homography(q) for q in quads_now]
-        Hm = np.stack([hh[0].ravel() for hh in hs])[mk].T  # (9, P) each profile's marker homography
-        Hi = np.stack([hh[1].ravel() for hh in hs])[mk].T
-        cx, cy = centres[:, 0], centres[:, 1]
-        w = Hi[6] * cx + Hi[7] * cy + Hi[8]
-        X = (Hi[0] * cx + Hi[1] * cy + Hi[2]) / w + deltas[:, None] * q_out[:, 0]  # (D, P) in the marker plane
-        Y = (Hi[3] * cx + Hi[4] * cy + Hi[5]) / w + deltas[:, None] * q_out[:, 1]
-        w = Hm[6] * X + Hm[7] * Y + Hm[8]
-        d = (((Hm[0] * X + Hm[1] * Y + Hm[2]) / w - cx) * normals[:, 0]
-             + ((Hm[3] * X + Hm[4] * Y + Hm[5]) / w - cy) * normals[:, 1]).T  # (P, D)
+        d = _neighbour_distances(np.ascontiguousarray(np.stack(quads_now), dtype=np.float64), mk, centres, normals,
+                                 deltas, q_out)
         return -d[:, :n_rows], (d[:, n_rows] if layout.margin is not None else None)
 
     located = [p.corners for p in pr]
