@@ -25,6 +25,8 @@ from .markers.pose import marker_object_points
 from .pipeline import Tracker, track
 
 RESOLUTIONS = {"4k": (3840, 2160), "1080p": (1920, 1080), "480p": (640, 480)}
+#: the simulated live camera's loop: frames rendered, and the largest change of the joint angle between two
+LIVE_FRAMES, LIVE_STEP_DEG = 8, 2.0
 CODECS = ("mjpeg", "h264")
 
 
@@ -42,8 +44,10 @@ def machine() -> str:
     return f"{os.cpu_count()} cores, {model}, Python {platform.python_version()}, OpenCV {cv2.__version__}"
 
 
-def render_sequence(width: int, height: int, frames: int, seed: int = 0) -> tuple[list[np.ndarray], CameraModel]:
-    """Colour frames of the simulated joint swinging +-40 deg at 30 fps (up to 60 deg/s), seen at 120 mm."""
+def render_sequence(width: int, height: int, frames: int, seed: int = 0, angles_deg: np.ndarray | None = None
+                    ) -> tuple[list[np.ndarray], CameraModel]:
+    """Colour frames of the simulated joint swinging +-40 deg at 30 fps (up to 60 deg/s, 2 deg a frame), seen at
+    120 mm; or at the joint angles ``angles_deg`` (one frame each)."""
     from .sim.render import Imaging, look_at, render
     from .sim.scenes import GEOMETRIES, sim_camera
 
@@ -51,7 +55,7 @@ def render_sequence(width: int, height: int, frames: int, seed: int = 0) -> tupl
     cam = sim_camera(width, height)
     pose = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
     imaging = Imaging(supersample=2, color=True, noise_sigma=2.0)
-    angles = 40.0 * np.sin(2 * np.pi * np.arange(frames) / 30.0 / 4.0)
+    angles = 40.0 * np.sin(2 * np.pi * np.arange(frames) / 30.0 / 4.0) if angles_deg is None else angles_deg
     return [render(cam, GEOMETRIES["y"], pose, float(a), imaging, rng).image for a in angles], cam
 
 
@@ -237,8 +241,14 @@ def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg:
     from .sim.camera import SimulatedCapture
 
     w, h = RESOLUTIONS[resolution]
-    images, cam = render_sequence(w, h, 8)
-    cap = SimulatedCapture(images, fps=fps, stop_after=int(seconds * fps), jpeg=jpeg, jpeg_quality=jpeg_quality)
+    # a smooth loop, as a real joint moves: a swing between two turning points played forth and back, as fast
+    # as the files' motion at its fastest (2 deg a frame; markers that jumped back at each loop would be
+    # searched for anew there)
+    n = LIVE_FRAMES
+    amplitude = LIVE_STEP_DEG * (n - 1) / math.pi
+    images, cam = render_sequence(w, h, n, angles_deg=amplitude * np.cos(np.pi * np.arange(n) / (n - 1)))
+    cap = SimulatedCapture(images + images[-2:0:-1], fps=fps, stop_after=int(seconds * fps), jpeg=jpeg,
+                           jpeg_quality=jpeg_quality)
     source = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1))
     latencies, n = [], 0
     try:
