@@ -409,6 +409,21 @@ def test_bench_writes_mjpeg_at_the_quality_asked(tmp_path):
     assert abs(sizes[95] / ref - 1) < 0.25  # as large as libjpeg's JPEG at quality 95: measured +11 %
 
 
+def test_the_simulated_live_camera_moves_smoothly():
+    """The bench's live camera loops without a jump: no frame-to-frame change beyond 2 deg, the loop's end
+    included (by hand: amplitude A = 2 (n - 1) / pi deg, the fastest step between the two middle frames
+    2 A sin(pi / (2 (n - 1))) = 1.98 deg for n = 8), and a live run delivers every frame of a second,
+    processed or dropped."""
+    from jointvision.benchmark import LIVE_FRAMES, live_latency, live_loop_angles_deg
+
+    a = live_loop_angles_deg()
+    assert a.size == 2 * LIVE_FRAMES - 2 and a[0] == pytest.approx(2.0 * (LIVE_FRAMES - 1) / np.pi)
+    steps = np.abs(np.diff(np.append(a, a[0])))
+    assert steps.max() <= 2.0 + 1e-12 and steps.max() > 1.9
+    res = live_latency("480p", seconds=1.0)
+    assert res.frames + res.dropped == 30 and res.frames > 0 and np.isfinite(res.latency_p95_ms)
+
+
 @pytest.mark.parametrize("kind,mcu", [("colour", 16), ("grey", 8), ("444", 8), ("progressive", None)])
 def test_the_top_rows_of_a_jpeg_decode_as_the_whole_does(frames, kind, mcu):
     """Only the rows asked for (rounded up to whole MCU rows) are decoded, to the pixels OpenCV's whole decode

@@ -232,6 +232,14 @@ class LiveResult:
     latency_p95_ms: float
 
 
+def live_loop_angles_deg(n: int = LIVE_FRAMES, step_deg: float = LIVE_STEP_DEG) -> np.ndarray:
+    """The joint angles of the simulated live camera's loop, as a real joint moves: a swing between two
+    turning points, ``n`` frames played forth and back (2 n - 2 a loop), as fast as the files' motion at its
+    fastest (markers that jumped back at each loop would be searched for anew there)."""
+    forth = step_deg * (n - 1) / math.pi * np.cos(np.pi * np.arange(n) / (n - 1))
+    return np.concatenate([forth, forth[-2:0:-1]])
+
+
 def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg: bool = True,
                  jpeg_quality: int = 95) -> LiveResult:
     """A simulated camera delivering ``fps`` (MJPG at ``jpeg_quality``: JPEG bytes, decoded once taken for
@@ -241,12 +249,7 @@ def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg:
     from .sim.camera import SimulatedCapture
 
     w, h = RESOLUTIONS[resolution]
-    # a smooth loop, as a real joint moves: a swing between two turning points played forth and back, as fast
-    # as the files' motion at its fastest (2 deg a frame; markers that jumped back at each loop would be
-    # searched for anew there)
-    n = LIVE_FRAMES
-    amplitude = LIVE_STEP_DEG * (n - 1) / math.pi
-    images, cam = render_sequence(w, h, n, angles_deg=amplitude * np.cos(np.pi * np.arange(n) / (n - 1)))
+    images, cam = render_sequence(w, h, LIVE_FRAMES, angles_deg=live_loop_angles_deg()[:LIVE_FRAMES])
     cap = SimulatedCapture(images + images[-2:0:-1], fps=fps, stop_after=int(seconds * fps), jpeg=jpeg,
                            jpeg_quality=jpeg_quality)
     source = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1))
