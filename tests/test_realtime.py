@@ -428,7 +428,7 @@ def test_the_simulated_live_camera_moves_smoothly():
 def test_the_top_rows_of_a_jpeg_decode_as_the_whole_does(frames, kind, mcu):
     """Only the rows asked for (rounded up to whole MCU rows) are decoded, to the pixels OpenCV's whole decode
     gives; the rest is zero. A progressive JPEG is decoded whole. A truncated JPEG is refused as a whole
-    decode refuses it."""
+    decode refuses it. A bytearray (patched where it is) decodes the same and is left as it was."""
     from jointvision.io.jpeg import decode_gray_top
 
     img = cv2.cvtColor(frames[1], cv2.COLOR_BGR2GRAY) if kind == "grey" else frames[1]
@@ -444,8 +444,15 @@ def test_the_top_rows_of_a_jpeg_decode_as_the_whole_does(frames, kind, mcu):
             continue
         assert done == -(-rows // mcu) * mcu
         assert np.array_equal(got[:done], whole[:done]) and not got[done:].any()
+        mutable = bytearray(data)
+        again, done_again = decode_gray_top(mutable, rows)
+        assert done_again == done and np.array_equal(again, got) and mutable == data
     with pytest.raises(ValueError):
         decode_gray_top(data[: len(data) // 3], 40)
+    cut = bytearray(data[: len(data) // 3])
+    with pytest.raises(ValueError):
+        decode_gray_top(cut, 40)
+    assert cut == data[: len(data) // 3]
 
 
 def _mjpeg_file(path, images):

@@ -105,7 +105,7 @@ def _lower_priority() -> None:
         pass
 
 
-def _decode_timed(data: bytes, rows: int | None = None) -> tuple[np.ndarray | None, str, float, int | None]:
+def _decode_timed(data: bytes | bytearray, rows: int | None = None) -> tuple[np.ndarray | None, str, float, int | None]:
     """(grey image or None, error, decode time in ms, rows decoded or None when all were) of one JPEG; only
     its top ``rows`` rows when ``rows`` is given."""
     t0 = time.perf_counter()
@@ -116,7 +116,7 @@ def _decode_timed(data: bytes, rows: int | None = None) -> tuple[np.ndarray | No
     return img, error, (time.perf_counter() - t0) * 1e3, done
 
 
-def _frame(result: tuple, t_s: float, index: int, read_ms: float, data: bytes, **kw: object) -> Frame:
+def _frame(result: tuple, t_s: float, index: int, read_ms: float, data: bytes | bytearray, **kw: object) -> Frame:
     img, error, decode_ms, rows = result
     return Frame(img, t_s, index, "", error=error, read_ms=read_ms, decode_ms=decode_ms, rows=rows,
                  jpeg=data if rows is not None else None, **kw)
@@ -133,13 +133,13 @@ class MjpegVideo(_AvSource):
         self.workers = max(1, min(os.cpu_count() or 1, 4) if workers is None else int(workers))
         self.decode_rows: int | None = None
 
-    def _payloads(self) -> Iterator[tuple[int | None, float, bytes]]:
+    def _payloads(self) -> Iterator[tuple[int | None, float, bytearray]]:
         """(pts, read ms, JPEG bytes) of every non-empty packet, in file order."""
         for packet in self._container.demux(self._stream):  # type: ignore[attr-defined]
             if packet.size == 0:
                 continue
             t0 = time.perf_counter()
-            data = bytes(packet)
+            data = bytearray(packet)  # patched where it is to decode only the top rows (``decode_gray_top``)
             yield packet.pts, (time.perf_counter() - t0) * 1e3, data
 
     def peek(self) -> Frame | None:

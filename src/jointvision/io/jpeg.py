@@ -25,7 +25,7 @@ def _check_size(width: int, height: int) -> None:
         raise ValueError(f"the image claims {width}x{height} px, more than any camera's ({MAX_PIXELS} px at most)")
 
 
-def decode_gray(data: bytes | np.ndarray) -> np.ndarray:
+def decode_gray(data: bytes | bytearray | np.ndarray) -> np.ndarray:
     """A JPEG's luminance as a (H, W) uint8 image; ValueError when it is not a readable JPEG."""
     buf = data.tobytes() if isinstance(data, np.ndarray) else data
     if simplejpeg is None:  # pragma: no cover
@@ -75,7 +75,7 @@ def _baseline_frame(buf: bytes) -> tuple[int, int, int, int] | None:
     return None
 
 
-def decode_gray_top(data: bytes | np.ndarray, rows: int | None) -> tuple[np.ndarray, int | None]:
+def decode_gray_top(data: bytes | bytearray | np.ndarray, rows: int | None) -> tuple[np.ndarray, int | None]:
     """A JPEG's luminance with only its top ``rows`` rows decoded (rounded up to whole MCU rows), as an image of
     the JPEG's full size whose other rows are zero; returns (image, rows decoded, None when all were). ``rows``
     None: the whole image.
@@ -93,7 +93,9 @@ def decode_gray_top(data: bytes | np.ndarray, rows: int | None) -> tuple[np.ndar
     if rows >= height:
         return decode_gray(buf), None
     out = np.zeros((height, width), np.uint8)
-    patched = bytearray(buf)
+    # a bytearray is patched where it is (and put back): a megabyte's copy saved
+    patched = buf if isinstance(buf, bytearray) else bytearray(buf)
+    saved = bytes(patched[at:at + 2])
     patched[at:at + 2] = struct.pack(">H", rows)
     try:
         simplejpeg.decode_jpeg(patched, colorspace="GRAY", buffer=out)
@@ -101,6 +103,8 @@ def decode_gray_top(data: bytes | np.ndarray, rows: int | None) -> tuple[np.ndar
         # the data beyond the rows is skipped with this warning, after every row asked for is out
         if not _TRUNCATED.search(str(exc)):
             raise
+    finally:
+        patched[at:at + 2] = saved
     return out, rows
 
 

@@ -54,7 +54,7 @@ class Frame:
     dropped: int = 0
     compressed: np.ndarray | None = None
     rows: int | None = None
-    jpeg: bytes | np.ndarray | None = field(default=None, repr=False)  # what ``complete`` decodes
+    jpeg: bytes | bytearray | np.ndarray | None = field(default=None, repr=False)  # what ``complete`` decodes
     plane: LumaPlane | None = field(default=None, repr=False)  # or the video frame's plane it takes the rest from
 
     def complete(self) -> np.ndarray | None:
