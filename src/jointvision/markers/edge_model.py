@@ -617,7 +617,7 @@ def _sample_profiles(img: np.ndarray, sub: np.ndarray, nrm: np.ndarray, offsets:
 
 @cache
 def compile_kernels() -> None:
-    """Compile the model's kernels, or load them from numba's cache (about 0.4 s, once per process): called
+    """Compile the model's kernels, or load them from numba's cache (0.4-0.8 s, once per process): called
     where a detector that refines with the model is made, so that its first frame is not the slow one."""
     gram = np.ascontiguousarray(np.eye(4)[:, :, None])
     G, _ = _eliminate_levels(gram, 1, 2, np.zeros(1), np.zeros(1))
