@@ -278,18 +278,16 @@ def _windows(sigma: np.ndarray, inner_px: np.ndarray | None, platform_px: np.nda
     return _windows_kernel(np.ascontiguousarray(sigma, dtype=np.float64), inner, plat, platform_px is not None)
 
 
+@njit(cache=True)
 def _nan_min(a: float, b: float) -> float:
     """np.minimum of two floats: NaN when either is."""
     return a if a != a or a < b else b
 
 
+@njit(cache=True)
 def _nan_max(a: float, b: float) -> float:
     """np.maximum of two floats: NaN when either is."""
     return a if a != a or a > b else b
-
-
-_nan_min_c = njit(cache=True)(_nan_min)
-_nan_max_c = njit(cache=True)(_nan_max)
 
 
 @njit(cache=True, error_model="numpy")
@@ -314,8 +312,8 @@ def _windows_kernel(sigma: np.ndarray, inner: np.ndarray, plat: np.ndarray, plat
                     break
             ls = 0.0 if k == 0 else inner[p, k - 1]
             nx = np.inf if k == K else inner[p, k]
-            reach = _nan_min_c(core if k == 0 else ls + CLEAR * sg, nx - CLEAR * sg)
-            lo[p] = -_nan_max_c(reach, ls)
+            reach = _nan_min(core if k == 0 else ls + CLEAR * sg, nx - CLEAR * sg)
+            lo[p] = -_nan_max(reach, ls)
             for j in range(k):
                 edges[p, 1 + j] = 1.0
         hi[p] = core
@@ -325,7 +323,7 @@ def _windows_kernel(sigma: np.ndarray, inner: np.ndarray, plat: np.ndarray, plat
                 hi[p] = plat[p] + PLATFORM_REACH * sg
                 edges[p, 0] = 1.0
             else:
-                hi[p] = _nan_min_c(core, far)
+                hi[p] = _nan_min(core, far)
     return lo, hi, edges
 
 
