@@ -249,8 +249,10 @@ def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg:
     from .sim.camera import SimulatedCapture
 
     w, h = RESOLUTIONS[resolution]
-    images, cam = render_sequence(w, h, LIVE_FRAMES, angles_deg=live_loop_angles_deg()[:LIVE_FRAMES])
-    cap = SimulatedCapture(images + images[-2:0:-1], fps=fps, stop_after=int(seconds * fps), jpeg=jpeg,
+    # each angle of the loop rendered once, played in the loop's order
+    angles, order = np.unique(live_loop_angles_deg(), return_inverse=True)
+    images, cam = render_sequence(w, h, angles.size, angles_deg=angles)
+    cap = SimulatedCapture([images[k] for k in order], fps=fps, stop_after=int(seconds * fps), jpeg=jpeg,
                            jpeg_quality=jpeg_quality)
     source = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1))
     latencies, n = [], 0
