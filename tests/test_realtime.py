@@ -71,6 +71,23 @@ def test_limited_range_luma_is_expanded_as_the_formula_says():
     np.testing.assert_array_equal(got, np.broadcast_to(want, (3, 256)))
 
 
+def test_a_region_of_a_video_frame_and_then_the_rest_make_the_whole(videos):
+    """An H.264 frame's luma taken only in a region, the rest zero; ``complete`` fills in the rest, to the image
+    the whole frame gives."""
+    src = open_video(videos["h264"])
+    src.decode_box = (123, 45, 321, 234)
+    boxed = list(src)
+    src.close()
+    src = open_video(videos["h264"])
+    whole = [f.image for f in src]
+    src.close()
+    assert boxed[0].box is None and all(f.box == (123, 45, 321, 234) for f in boxed[1:])  # the first: peeked
+    for f, want in zip(boxed[1:], whole[1:], strict=True):
+        assert np.array_equal(f.image[45:234, 123:321], want[45:234, 123:321])
+        assert not f.image[:45].any() and not f.image[234:].any() and not f.image[:, :123].any()
+        assert f.complete() is f.image and f.box is None and np.array_equal(f.image, want)
+
+
 @pytest.mark.parametrize("codec", ["mjpeg", "h264"])
 def test_a_video_is_opened_and_decoded_once(videos, codec, monkeypatch):
     """The check that PyAV decodes the file reads its first frame, and tracking starts with that frame: the
@@ -81,8 +98,8 @@ def test_a_video_is_opened_and_decoded_once(videos, codec, monkeypatch):
     open_container, decode_timed = decode._open_container, decode._decode_timed
     monkeypatch.setattr(decode, "_open_container", lambda p: opened.append(p) or open_container(p))
     monkeypatch.setattr(decode, "_decode_timed", lambda *a: decoded.append(1) or decode_timed(*a))
-    luma_top = decode.luma_top
-    monkeypatch.setattr(decode, "luma_top", lambda *a: decoded.append(1) or luma_top(*a))
+    luma_region = decode.luma_region
+    monkeypatch.setattr(decode, "luma_region", lambda *a: decoded.append(1) or luma_region(*a))
     src = open_video(videos[codec])
     frames = list(src)
     src.close()
@@ -455,6 +472,37 @@ def test_the_top_rows_of_a_jpeg_decode_as_the_whole_does(frames, kind, mcu):
     assert cut == data[: len(data) // 3]
 
 
+@pytest.mark.parametrize("kind,mcu", [("colour", 16), ("grey", 8), ("444", 8), ("progressive", 16)])
+def test_a_region_of_a_jpeg_decodes_as_the_whole_does(frames, kind, mcu):
+    """Only the region asked for is decoded (its columns widened to whole MCUs at most), to the pixels OpenCV's
+    whole decode gives; the rest is zero. A JPEG cut short is refused as a whole decode refuses it."""
+    from jointvision.io import jpeg
+
+    assert jpeg._decode_region is not None  # the C extension is built (setup.py)
+    img = cv2.cvtColor(frames[1], cv2.COLOR_BGR2GRAY) if kind == "grey" else frames[1]
+    params = {"444": [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444],
+              "progressive": [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]}.get(kind, [])
+    data = cv2.imencode(".jpg", img, params)[1].tobytes()
+    whole = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    for box in [(0, 0, 640, 1), (0, 100, 640, 237), (203, 77, 411, 300), (1, 1, 2, 2), (600, 470, 700, 900),
+                (-5, -5, 320, 200)]:
+        got, done = jpeg.decode_gray_region(bytearray(data), box)
+        assert got.shape == (480, 640) and got.dtype == np.uint8
+        x0, y0, x1, y1 = done
+        assert (y0, y1) == (max(box[1], 0), min(box[3], 480))
+        assert max(box[0], 0) - mcu < x0 <= max(box[0], 0) and min(box[2], 640) <= x1 < min(box[2], 640) + mcu
+        assert np.array_equal(got[y0:y1, x0:x1], whole[y0:y1, x0:x1])
+        got[y0:y1, x0:x1] = 0
+        assert not got.any()
+    got, done = jpeg.decode_gray_region(data, (-1, 0, 641, 480))
+    assert done is None and np.array_equal(got, whole)
+    for cut in (data[: len(data) // 3], data[: len(data) - 2]):
+        with pytest.raises(ValueError):
+            jpeg.decode_gray_region(cut, (0, 0, 320, 40))
+    with pytest.raises(ValueError):
+        jpeg.decode_gray_region(b"\xff\xd8 not a jpeg", (0, 0, 10, 10))
+
+
 def _mjpeg_file(path, images):
     with path.open("wb") as f:
         for im in images:
@@ -463,10 +511,10 @@ def _mjpeg_file(path, images):
 
 
 @pytest.mark.parametrize("codec", ["mjpeg", "h264"])
-def test_tracking_decodes_only_the_rows_the_markers_need(tmp_path, codec):
-    """With ``partial_decode`` an MJPEG file's frames are decoded only down to the tracked markers (with
-    room for their motion), an H.264 file's luma taken only so far, and give the same angles to the last
-    digit as whole frames."""
+def test_tracking_decodes_only_the_region_the_markers_need(tmp_path, codec):
+    """With ``partial_decode`` an MJPEG file's frames are decoded only around the tracked markers (with room
+    for their motion), an H.264 file's luma taken only there, and give the same angles to the last digit as
+    whole frames."""
     from jointvision.benchmark import write_video
 
     rng = np.random.default_rng(3)
@@ -478,57 +526,64 @@ def test_tracking_decodes_only_the_rows_the_markers_need(tmp_path, codec):
     runs = {}
     for partial in (False, True):
         src = Prefetch(open_video(path))
-        runs[partial] = [(f.rows, f.image.shape, row.angle_deg, row.sigma_deg)
+        runs[partial] = [(f.box, f.image.shape, row.angle_deg, row.sigma_deg)
                          for f, _, row in track(src, Tracker(JointModel(), cam), partial_decode=partial)]
         src.close()
     assert all(r[0] is None for r in runs[False])
-    cut = [r[0] for r in runs[True] if r[0] is not None]
-    # the markers end about row 280: with the refinement's reach and room for motion, well short of 480
-    assert len(cut) >= 10 and max(cut) < 480 and all(r[1] == (480, 640) for r in runs[True])
+    cut = np.array([r[0] for r in runs[True] if r[0] is not None])
+    # the markers lie in rows 130-280 and columns 190-420: with the refinement's reach and room for motion,
+    # well inside the frame
+    assert len(cut) >= 10 and all(r[1] == (480, 640) for r in runs[True])
+    assert cut[:, 0].min() > 60 and cut[:, 1].min() > 20 and cut[:, 2].max() < 560 and cut[:, 3].max() < 420
     assert [r[2:] for r in runs[True]] == [r[2:] for r in runs[False]]
     assert all(r[2] is not None for r in runs[True])
 
 
-def test_a_marker_below_the_decoded_rows_is_found_in_the_same_frame():
-    """The instrument drops 150 px between two frames, below the rows the tracker asked for: the frame is
-    decoded whole then, and the markers are found in it as in the whole image."""
-    from jointvision.io.jpeg import decode_gray_top
+@pytest.mark.parametrize("dx,dy", [(0, 150), (0, -120), (190, 0), (-170, 0)])
+def test_a_marker_outside_the_decoded_region_is_found_in_the_same_frame(dx, dy):
+    """The instrument jumps by 120-190 px between two frames, out of the region the tracker asked for: the
+    frame is decoded whole then, and the markers are found in it as in the whole image."""
+    from jointvision.io.jpeg import decode_gray, decode_gray_region
 
     rng = np.random.default_rng(4)
     cam = sim_camera()
     pose = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
     a = render(cam, GEOMETRIES["y"], pose, 0.0, Imaging(), rng).image
-    b = np.zeros_like(a)
-    b[150:] = a[:-150]
+    b = np.full_like(a, int(np.median(a)))
+    h, w = a.shape
+    b[max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = a[max(-dy, 0):h - max(dy, 0), max(-dx, 0):w - max(dx, 0)]
     data = cv2.imencode(".jpg", b, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
-    whole = decode_gray_top(data, 10_000)[0]
+    whole = decode_gray(data)
     ref = Tracker(JointModel(), cam)
     ref.process(a, 0.0)
     want = {d.marker_id: d.corners_px for d in ref.process(whole, 1 / 30).detections}
     tracker = Tracker(JointModel(), cam)
     tracker.process(a, 0.0)
-    rows_needed = tracker.rows_needed(1)
-    assert rows_needed is not None and rows_needed <= 360  # the markers end about row 280, 430 in b
-    img, rows = decode_gray_top(data, rows_needed)
-    frame = Frame(img, 1 / 30, 1, rows=rows, jpeg=data)
-    est = tracker.process(frame.image, frame.t_s, frame.rows, frame.complete)
-    assert frame.rows is None and np.array_equal(frame.image, whole)  # decoded whole, once it was needed
+    box = tracker.box_needed(1)
+    # the markers lie in rows 130-280 and columns 190-420
+    assert box is not None and box[0] >= 100 and box[1] >= 60 and box[2] <= 520 and box[3] <= 360
+    img, done = decode_gray_region(data, box)
+    frame = Frame(img, 1 / 30, 1, box=done, jpeg=data)
+    est = tracker.process(frame.image, frame.t_s, frame.box, frame.complete)
+    assert frame.box is None and np.array_equal(frame.image, whole)  # decoded whole, once it was needed
     got = {d.marker_id: d.corners_px for d in est.detections}
     assert set(got) == set(want) == {30, 42}
     for i in want:
         assert np.array_equal(got[i], want[i])
 
 
-def test_a_live_camera_decodes_the_rows_asked_for(frames):
-    """A camera's JPEG decoded only down to the rows the tracker asked for; ``complete`` gives the rest."""
+def test_a_live_camera_decodes_the_region_asked_for(frames):
+    """A camera's JPEG decoded only in the region the tracker asked for; ``complete`` gives the rest."""
     cap = SimulatedCapture(frames, fps=30.0, stop_after=2, jpeg=True)
     camera = CameraCapture(0, capture_factory=lambda i: cap, max_failures=1)
-    camera.decode_rows = 200
+    camera.decode_box = (100, 50, 300, 200)
     frame = next(iter(camera))
-    assert frame.rows == 208 and frame.image.shape == (480, 640) and not frame.image[208:].any()
+    assert frame.box == (96, 50, 300, 200) and frame.image.shape == (480, 640)  # from a whole 16 px MCU
     whole = cv2.imdecode(np.frombuffer(cap.frames[0], np.uint8), cv2.IMREAD_GRAYSCALE)
-    assert np.array_equal(frame.image[:208], whole[:208])
-    assert np.array_equal(frame.complete(), whole) and frame.rows is None
+    assert np.array_equal(frame.image[50:200, 96:300], whole[50:200, 96:300])
+    frame.image[50:200, 96:300] = 0
+    assert not frame.image.any()
+    assert np.array_equal(frame.complete(), whole) and frame.box is None
     camera.close()
 
 
@@ -557,7 +612,7 @@ def test_jpeg_decoders_run_below_the_tracking(videos, monkeypatch):
 
 
 def test_a_frame_decoded_again_in_full_makes_the_next_ones_whole(tmp_path):
-    """The instrument drops 150 px below the rows decoded: that frame is decoded again in full and the next
+    """The instrument drops 150 px below the region decoded: that frame is decoded again in full and the next
     ``PARTIAL_BACKOFF_FRAMES`` ones are decoded whole; every frame is measured, as from whole frames."""
     from jointvision import pipeline
 
@@ -574,13 +629,13 @@ def test_a_frame_decoded_again_in_full_makes_the_next_ones_whole(tmp_path):
     runs = {}
     for partial in (False, True):
         src = open_video(path)
-        src.workers = 1  # one frame decoded ahead: with the rows the frame before last asked for
-        runs[partial] = [(f.rows, row.angle_deg) for f, _, row in
+        src.workers = 1  # one frame decoded ahead: with the region the frame before last asked for
+        runs[partial] = [(f.box, row.angle_deg) for f, _, row in
                          track(src, Tracker(JointModel(), cam), partial_decode=partial)]
         src.close()
-    rows = [r for r, _ in runs[True]]
-    assert all(r is not None for r in rows[2:6])  # tracked: the top rows only
+    boxes = [b for b, _ in runs[True]]
+    assert all(b is not None for b in boxes[2:6])  # tracked: a region only
     # frames 6 and 7 (decoded before 6 was processed) were decoded again in full, the rest whole
-    assert all(r is None for r in rows[6:]) and 6 + 1 + 1 < pipeline.PARTIAL_BACKOFF_FRAMES
+    assert all(b is None for b in boxes[6:]) and 6 + 1 + 1 < pipeline.PARTIAL_BACKOFF_FRAMES
     assert [a for _, a in runs[True]] == [a for _, a in runs[False]]
     assert all(a is not None for _, a in runs[True])

@@ -14,7 +14,7 @@ from .camera.model import CameraModel
 from .errors import ConfigError
 from .filters import FilterOutput
 from .io.sinks import TrackRow
-from .io.sources import Frame, decode_rows_target
+from .io.sources import Box, Frame, decode_box_target
 from .joint.axis import AxisMonitor
 from .joint.chain import ChainEstimator, ChainModel
 from .joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
@@ -71,23 +71,23 @@ class Tracker:
         self.model = model
         self.__post_init__()
 
-    def detect(self, image: np.ndarray, rows: int | None = None,
+    def detect(self, image: np.ndarray, box: Box | None = None,
                complete: Callable[[], np.ndarray | None] | None = None) -> list[MarkerDetection]:
-        """The joint's markers in ``image`` (the detector and estimator follow the image size); ``rows`` and
-        ``complete``: an image decoded only down to a row (``MarkerDetector.detect``)."""
+        """The joint's markers in ``image`` (the detector and estimator follow the image size); ``box`` and
+        ``complete``: an image decoded only in a region (``MarkerDetector.detect``)."""
         h, w = image.shape[:2]
         if self._size != (w, h):
             self._setup(w, h)
-        return self.detector.detect(image, rows, complete)
+        return self.detector.detect(image, box, complete)
 
-    def rows_needed(self, lead_frames: int = 1) -> int | None:
-        """The rows of a frame ``lead_frames`` ahead that tracking will need (None: all of them)."""
-        return self.detector.rows_needed(lead_frames) if self._size is not None else None
+    def box_needed(self, lead_frames: int = 1) -> Box | None:
+        """The region of a frame ``lead_frames`` ahead that tracking will need (None: all of it)."""
+        return self.detector.box_needed(lead_frames) if self._size is not None else None
 
-    def process(self, image: np.ndarray, t_s: float | None, rows: int | None = None,
+    def process(self, image: np.ndarray, t_s: float | None, box: Box | None = None,
                 complete: Callable[[], np.ndarray | None] | None = None) -> JointEstimate:
         """The estimate of one frame; ``last_timing`` then holds detect_ms, refine_ms and estimate_ms."""
-        detections = self.detect(image, rows, complete)  # first: it sets the estimator up for this image size
+        detections = self.detect(image, box, complete)  # first: it sets the estimator up for this image size
         t0 = time.perf_counter()
         est = self.estimator.estimate(detections, t_s)
         self.last_timing = {**self.detector.last_timing, "estimate_ms": (time.perf_counter() - t0) * 1e3}
@@ -150,9 +150,9 @@ def _process(tracker: Tracker | ChainTracker, frame: Frame):  # noqa: ANN202
     if frame.image is None:
         return None
     try:
-        if frame.rows is not None and isinstance(tracker, Tracker):  # the top rows only (``partial_decode``)
-            return tracker.process(frame.image, frame.t_s, frame.rows, frame.complete)
-        image = frame.image if frame.rows is None else frame.complete()
+        if frame.box is not None and isinstance(tracker, Tracker):  # a region only (``partial_decode``)
+            return tracker.process(frame.image, frame.t_s, frame.box, frame.complete)
+        image = frame.image if frame.box is None else frame.complete()
         return tracker.process(frame.image if image is None else image, frame.t_s)
     except ConfigError as exc:
         frame.error = str(exc)
@@ -161,8 +161,8 @@ def _process(tracker: Tracker | ChainTracker, frame: Frame):  # noqa: ANN202
 
 #: how many frames a file's decoders work ahead of tracking (``Prefetch``'s queue and the JPEG decoders')
 DECODE_LEAD_FRAMES = 8
-#: frames decoded whole after one that had to be decoded again in full (the markers were not in its rows):
-#: motion the rows did not foresee costs a second decoding at most once in this many frames
+#: frames decoded whole after one that had to be decoded again in full (the markers were not in its region):
+#: motion the region did not foresee costs a second decoding at most once in this many frames
 PARTIAL_BACKOFF_FRAMES = 30
 
 
@@ -175,22 +175,21 @@ def track(
     of the frames' ``arrival_s`` (host monotonic); ``angle_filter`` (``filters``) smooths the angle over time.
     Warnings of the tracker (a hinge axis that looks off) go to ``on_warning`` as they arise.
 
-    ``partial_decode``: a source that can (MJPEG files and cameras) decodes only the rows of its frames the
-    tracked markers need (``Frame.rows``; the frames yielded are then not whole images): for runs where
-    nothing else looks at the images.
+    ``partial_decode``: a source that can (MJPEG and other video files, cameras) decodes only the region of its
+    frames the tracked markers need (``Frame.box``; the frames yielded are then not whole images): for runs
+    where nothing else looks at the images.
 
     A frame whose size does not fit the camera (a resolution change mid-stream) is flagged ``bad_frame``."""
-    target = decode_rows_target(source) if partial_decode else None
+    target = decode_box_target(source) if partial_decode else None
     backoff = 0
     for frame in source:
         t0 = now()
-        partial = frame.rows is not None
+        partial = frame.box is not None
         est = _process(tracker, frame)
         if target is not None:
-            if partial and frame.rows is None:  # decoded again in full: whole frames for a while
+            if partial and frame.box is None:  # decoded again in full: whole frames for a while
                 backoff = PARTIAL_BACKOFF_FRAMES
-            rows = None if backoff else tracker.rows_needed(DECODE_LEAD_FRAMES)
-            target.decode_rows = rows  # type: ignore[attr-defined]
+            target.decode_box = None if backoff else tracker.box_needed(DECODE_LEAD_FRAMES)  # type: ignore[attr-defined]
             backoff = max(backoff - 1, 0)
         if on_warning is not None:
             while tracker.warnings:
@@ -202,7 +201,7 @@ def track(
         row.proc_ms, row.ready_time_s, row.latency_ms = (t1 - t0) * 1e3, t1, (t1 - frame.arrival_s) * 1e3
         yield frame, est, row
     if target is not None:
-        target.decode_rows = None  # type: ignore[attr-defined]
+        target.decode_box = None  # type: ignore[attr-defined]
     if tracker.monitor is not None:  # a check still running when the frames ended
         message = tracker.monitor.finish()
         if message is not None:

@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from ..errors import SourceError
-from .jpeg import decode_gray_top
+from .jpeg import Box, decode_gray_region
 from .sources import Frame
 
 
@@ -105,33 +105,33 @@ def _lower_priority() -> None:
         pass
 
 
-def _decode_timed(data: bytes | bytearray, rows: int | None = None) -> tuple[np.ndarray | None, str, float, int | None]:
-    """(grey image or None, error, decode time in ms, rows decoded or None when all were) of one JPEG; only
-    its top ``rows`` rows when ``rows`` is given."""
+def _decode_timed(data: bytes | bytearray, box: Box | None = None) -> tuple[np.ndarray | None, str, float, Box | None]:
+    """(grey image or None, error, decode time in ms, region decoded or None when all was) of one JPEG; only
+    the region ``box`` when it is given."""
     t0 = time.perf_counter()
     try:
-        (img, done), error = decode_gray_top(data, rows), ""
+        (img, done), error = decode_gray_region(data, box), ""
     except ValueError as exc:
         img, done, error = None, None, f"corrupt frame ({exc})"
     return img, error, (time.perf_counter() - t0) * 1e3, done
 
 
 def _frame(result: tuple, t_s: float, index: int, read_ms: float, data: bytes | bytearray, **kw: object) -> Frame:
-    img, error, decode_ms, rows = result
-    return Frame(img, t_s, index, "", error=error, read_ms=read_ms, decode_ms=decode_ms, rows=rows,
-                 jpeg=data if rows is not None else None, **kw)
+    img, error, decode_ms, box = result
+    return Frame(img, t_s, index, "", error=error, read_ms=read_ms, decode_ms=decode_ms, box=box,
+                 jpeg=data if box is not None else None, **kw)
 
 
 class MjpegVideo(_AvSource):
     """An MJPEG file: each packet is one JPEG, decoded to grey with libjpeg-turbo, on ``workers`` threads
     (libjpeg-turbo runs without the interpreter lock: a 4K frame at quality 95 takes 21-25 ms on one core);
-    the frames come in order. ``decode_rows`` (set by a tracker that needs no more of the frames to come):
-    only that many rows from the top are decoded (``Frame.rows``; None: all of them)."""
+    the frames come in order. ``decode_box`` (set by a tracker that needs no more of the frames to come):
+    only that region is decoded (``Frame.box``; None: the whole frame)."""
 
     def __init__(self, path: Path, container: object, workers: int | None = None) -> None:
         super().__init__(path, container)
         self.workers = max(1, min(os.cpu_count() or 1, 4) if workers is None else int(workers))
-        self.decode_rows: int | None = None
+        self.decode_box: Box | None = None
 
     def _payloads(self) -> Iterator[tuple[int | None, float, bytearray]]:
         """(pts, read ms, JPEG bytes) of every non-empty packet, in file order."""
@@ -139,7 +139,7 @@ class MjpegVideo(_AvSource):
             if packet.size == 0:
                 continue
             t0 = time.perf_counter()
-            data = bytearray(packet)  # patched where it is to decode only the top rows (``decode_gray_top``)
+            data = bytearray(packet)  # without the C extension, patched where it is to decode top rows only
             yield packet.pts, (time.perf_counter() - t0) * 1e3, data
 
     def peek(self) -> Frame | None:
@@ -176,9 +176,9 @@ class MjpegVideo(_AvSource):
         try:
             try:
                 for pts, read_ms, data in payloads:
-                    rows = self.decode_rows
-                    job = (pool.submit(_decode_timed, data, rows) if pool is not None
-                           else _decode_timed(data, rows))
+                    box = self.decode_box
+                    job = (pool.submit(_decode_timed, data, box) if pool is not None
+                           else _decode_timed(data, box))
                     pending.append((i, pts, read_ms, data, job))
                     i += 1
                     if len(pending) > 2 * self.workers - 1:
@@ -198,13 +198,13 @@ class MjpegVideo(_AvSource):
 
 class AvVideo(_AvSource):
     """Any codec PyAV decodes (H.264, H.265, ...), with frame threads; the luma plane taken as it is.
-    ``decode_rows`` (set by a tracker that needs no more of the frames to come): only that many rows from the
-    top are taken from the plane (``Frame.rows``; None: all of them); ``Frame.complete`` takes the rest."""
+    ``decode_box`` (set by a tracker that needs no more of the frames to come): only that region is taken from
+    the plane (``Frame.box``; None: the whole frame); ``Frame.complete`` takes the rest."""
 
     def __init__(self, path: Path, container: object) -> None:
         super().__init__(path, container)
         self._stream.thread_type = "AUTO"
-        self.decode_rows: int | None = None
+        self.decode_box: Box | None = None
 
     def peek(self) -> Frame | None:
         frames = self._container.decode(self._stream)  # type: ignore[attr-defined]
@@ -214,7 +214,7 @@ class AvVideo(_AvSource):
         except Exception:  # noqa: BLE001 - nothing PyAV can decode (StopIteration: no frames at all)
             return None
         t1 = time.perf_counter()
-        img = luma_top(frame)[0]
+        img = luma_region(frame)[0]
         self._peeked = (frames, frame, img, (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3)
         return Frame(img, self._t(0, frame.pts), 0, "", read_ms=self._peeked[3], decode_ms=self._peeked[4])
 
@@ -244,10 +244,11 @@ class AvVideo(_AvSource):
                 yield Frame(None, self._t(i, None), i, "", error=f"the video cannot be read past frame {i} ({exc})")
                 return
             t1 = time.perf_counter()
-            img, plane = luma_top(frame, self.decode_rows)
+            box = self.decode_box
+            img, plane = luma_region(frame, box)
             t2 = time.perf_counter()
             yield Frame(img, self._t(i, frame.pts), i, "", read_ms=(t1 - t0) * 1e3, decode_ms=(t2 - t1) * 1e3,
-                        arrival_s=time.monotonic(), rows=None if plane is None else plane.done, plane=plane)
+                        arrival_s=time.monotonic(), box=None if plane is None else box, plane=plane)
             i += 1
         yield from self._ended_early(i)
 
@@ -268,25 +269,36 @@ _LUMA_FIRST = re.compile(r"^(yuvj?4[0-9]{2}p|nv12|nv21|gray)$")
 
 class LumaPlane:
     """A decoded video frame's 8-bit luma plane (a view of PyAV's buffer: it keeps the frame), full or limited
-    range, of which the top ``done`` rows are in the frame's image so far."""
+    range."""
 
-    def __init__(self, y: np.ndarray, full: bool, done: int) -> None:
-        self.y, self.full, self.done = y, full, done
+    def __init__(self, y: np.ndarray, full: bool) -> None:
+        self.y, self.full = y, full
 
-    def fill(self, out: np.ndarray, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """Rows start:stop of the grey image (full range) written into the same rows of ``out``."""
-        src, dst = self.y[start:stop], out[start:stop]
+    def fill(self, out: np.ndarray, box: Box) -> np.ndarray:
+        """The region ``box`` of the grey image (full range) written into the same region of ``out``."""
+        x0, y0, x1, y1 = box
+        src, dst = self.y[y0:y1, x0:x1], out[y0:y1, x0:x1]
+        if dst.size == 0:
+            return out
         if self.full:
             dst[:] = src
         else:
             expand_limited_range(src, dst)
         return out
 
+    def fill_rest(self, out: np.ndarray, box: Box) -> np.ndarray:
+        """Everything of the grey image but the region ``box`` written into ``out``."""
+        h, w = out.shape
+        x0, y0, x1, y1 = box
+        for part in ((0, 0, w, y0), (0, y1, w, h), (0, y0, x0, y1), (x1, y0, w, y1)):
+            self.fill(out, part)
+        return out
 
-def luma_top(frame: object, rows: int | None = None) -> tuple[np.ndarray, LumaPlane | None]:
+
+def luma_region(frame: object, box: Box | None = None) -> tuple[np.ndarray, LumaPlane | None]:
     """The grey image of a PyAV video frame: the Y plane itself for planar 8-bit YUV (limited range expanded),
-    a conversion otherwise. With ``rows`` (fewer than the frame's), only the top rows are taken, the others
-    left zero, and the plane is returned to take the rest from (``LumaPlane.fill``); else (image, None)."""
+    a conversion otherwise. With ``box`` (less than the frame), only that region is taken, the other pixels
+    left zero, and the plane is returned to take the rest from (``LumaPlane.fill_rest``); else (image, None)."""
     fmt = frame.format.name  # type: ignore[attr-defined]
     w, h = frame.width, frame.height  # type: ignore[attr-defined]
     if not _LUMA_FIRST.match(fmt):
@@ -294,10 +306,13 @@ def luma_top(frame: object, rows: int | None = None) -> tuple[np.ndarray, LumaPl
     plane = frame.planes[0]  # type: ignore[attr-defined]
     y = np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)[:h, :w]
     full = fmt.startswith("yuvj") or fmt == "gray" or getattr(frame, "color_range", 0) == _FULL_RANGE
-    if rows is None or rows >= h:
+    if box is None:
         return (y.copy() if full else expand_limited_range(y)), None
-    top = LumaPlane(y, full, max(int(rows), 0))
-    return top.fill(np.zeros((h, w), np.uint8), 0, top.done), top
+    x0, y0, x1, y1 = max(box[0], 0), max(box[1], 0), min(box[2], w), min(box[3], h)
+    if x0 <= 0 and y0 <= 0 and x1 >= w and y1 >= h:
+        return (y.copy() if full else expand_limited_range(y)), None
+    plane = LumaPlane(y, full)
+    return plane.fill(np.zeros((h, w), np.uint8), (x0, y0, x1, y1)), plane
 
 
 def open_video(path: str | Path) -> object:

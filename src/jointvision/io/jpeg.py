@@ -1,4 +1,4 @@
-"""Images to grey: JPEG with libjpeg-turbo (simplejpeg), at full or reduced scale, or only its top rows; other
+"""Images to grey: JPEG with libjpeg-turbo (simplejpeg), at full or reduced scale, or only a region of it; other
 formats with Pillow. Nothing here prints: a damaged or oversized image raises ValueError saying why."""
 
 from __future__ import annotations
@@ -15,6 +15,13 @@ try:  # libjpeg-turbo through simplejpeg; OpenCV's decoder otherwise
     import simplejpeg
 except ImportError:  # pragma: no cover - simplejpeg is a dependency
     simplejpeg = None
+try:  # a region of a JPEG decoded by libjpeg-turbo itself (the optional C extension, setup.py)
+    from ._cropjpeg import decode_gray_region as _decode_region
+except ImportError:  # not built here: the top rows down to the region's bottom are decoded instead
+    _decode_region = None
+
+#: (x0, y0, x1, y1): columns x0 to x1 and rows y0 to y1 of an image, the ends excluded (px)
+Box = tuple[int, int, int, int]
 
 #: the largest image accepted, pixels (8192 x 6144): a larger one is a damaged or hostile file, not a frame
 MAX_PIXELS = 8192 * 6144
@@ -106,6 +113,41 @@ def decode_gray_top(data: bytes | bytearray | np.ndarray, rows: int | None) -> t
     finally:
         patched[at:at + 2] = saved
     return out, rows
+
+
+def decode_gray_region(data: bytes | bytearray | np.ndarray, box: Box | None) -> tuple[np.ndarray, Box | None]:
+    """A JPEG's luminance with only the region ``box`` decoded, as an image of the JPEG's full size whose other
+    pixels are zero; returns (image, region decoded, None when all was). ``box`` None: the whole image.
+
+    libjpeg-turbo skips the rows above the region (their data is read, not transformed), crops the columns
+    beside it (to whole MCU columns, so the region decoded may be wider) and stops below it. The pixels decoded
+    are the ones a whole decode gives. Without the C extension the top rows down to the region's bottom are
+    decoded (``decode_gray_top``). A JPEG that does not decode that way (damaged, cut short, or with stray
+    bytes that a whole decode tolerates) is decoded whole, or refused as a whole decode refuses it; damage
+    below the region is not read, and shows when the rest is decoded."""
+    buf = data.tobytes() if isinstance(data, np.ndarray) else data
+    if box is None:
+        return decode_gray(buf), None
+    if _decode_region is None or simplejpeg is None:  # pragma: no cover - the C extension is not built
+        img, rows = decode_gray_top(buf, box[3])
+        return img, None if rows is None else (0, 0, img.shape[1], rows)
+    try:
+        height, width, _, _ = simplejpeg.decode_jpeg_header(buf)
+    except ValueError:
+        return decode_gray(buf), None  # raises what a whole decode says of it
+    _check_size(width, height)
+    if buf.rfind(b"\xff\xd9", max(len(buf) - 4096, 0)) < 0:  # cut short: a whole decode says how
+        return decode_gray(buf), None
+    x0, y0 = max(int(box[0]), 0), max(int(box[1]), 0)
+    x1, y1 = min(int(box[2]), width), min(int(box[3]), height)
+    if x0 <= 0 and y0 <= 0 and x1 >= width and y1 >= height:
+        return decode_gray(buf), None
+    out = np.zeros((height, width), np.uint8)
+    try:
+        done = _decode_region(buf, out, x0, y0, max(x1, x0 + 1), max(y1, y0 + 1))
+    except ValueError:
+        return decode_gray(buf), None
+    return out, done
 
 
 def decode_gray_reduced(data: bytes | np.ndarray, factor: int) -> np.ndarray:

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError, SourceError
+from .jpeg import Box
 
 if TYPE_CHECKING:
     from .decode import LumaPlane
@@ -38,8 +39,8 @@ class Frame:
     skipped before this one because processing was busy; ``compressed``: a live camera's JPEG not decoded
     yet (``image`` None until ``CameraCapture.decode``).
 
-    ``rows``: only the top ``rows`` rows of ``image`` are decoded, the others are zero (a tracker that asked
-    for no more, ``decode_rows``); ``complete()`` decodes the rest. None: the whole image is there."""
+    ``box``: only this region (x0, y0, x1, y1) of ``image`` is decoded, the other pixels are zero (a tracker
+    that asked for no more, ``decode_box``); ``complete()`` decodes the rest. None: the whole image is there."""
 
     image: np.ndarray | None
     t_s: float
@@ -53,21 +54,21 @@ class Frame:
     decode_ms: float = float("nan")
     dropped: int = 0
     compressed: np.ndarray | None = None
-    rows: int | None = None
+    box: Box | None = None
     jpeg: bytes | bytearray | np.ndarray | None = field(default=None, repr=False)  # what ``complete`` decodes
     plane: LumaPlane | None = field(default=None, repr=False)  # or the video frame's plane it takes the rest from
 
     def complete(self) -> np.ndarray | None:
-        """The whole image: the frame's JPEG decoded again in full when only its top rows were (``rows``), or the
-        rest of the rows taken from its video frame's plane; None, with ``error`` saying why, when the rest of
-        it does not decode."""
-        if self.rows is not None and self.plane is not None and self.image is not None:
+        """The whole image: the frame's JPEG decoded again in full when only a region of it was (``box``), or the
+        rest taken from its video frame's plane; None, with ``error`` saying why, when the rest of it does not
+        decode."""
+        if self.box is not None and self.plane is not None and self.image is not None:
             t0 = time.perf_counter()
-            self.plane.fill(self.image, self.plane.done)
+            self.plane.fill_rest(self.image, self.box)
             self.decode_ms += (time.perf_counter() - t0) * 1e3
-            self.rows, self.plane = None, None
+            self.box, self.plane = None, None
             return self.image
-        if self.rows is None or self.jpeg is None:
+        if self.box is None or self.jpeg is None:
             return self.image
         from .jpeg import decode_gray
 
@@ -75,19 +76,19 @@ class Frame:
         try:
             self.image = decode_gray(self.jpeg)
         except ValueError as exc:
-            self.error = f"corrupt frame below row {self.rows} ({exc})"
+            self.error = f"corrupt frame outside the region decoded first, {self.box} ({exc})"
             return None
         finally:
             self.decode_ms += (time.perf_counter() - t0) * 1e3
-        self.rows, self.jpeg = None, None
+        self.box, self.jpeg = None, None
         return self.image
 
 
-def decode_rows_target(source: object) -> object | None:
+def decode_box_target(source: object) -> object | None:
     """The source under ``source``'s wrappers (``Prefetch``, ``Latest``, ``Paced``, ``FirstFrames``) that can
-    decode only the top rows of its frames (it has ``decode_rows``), or None."""
+    decode only a region of its frames (it has ``decode_box``), or None."""
     for _ in range(8):
-        if source is None or hasattr(source, "decode_rows"):
+        if source is None or hasattr(source, "decode_box"):
             return source
         source = getattr(source, "source", None)
     return None
@@ -281,7 +282,7 @@ class CameraCapture:
         self.max_failures = max_failures
         self.max_frames = max_frames
         self.decode_later = False
-        self.decode_rows: int | None = None  # set by the tracker: the JPEG's rows it needs (None: all)
+        self.decode_box: Box | None = None  # set by the tracker: the JPEG's region it needs (None: all)
         factory = capture_factory or cv2.VideoCapture
         self._cap = factory(index)
         if not self._cap.isOpened():
@@ -319,14 +320,14 @@ class CameraCapture:
 
     def decode(self, frame: Frame) -> Frame:
         """``frame`` with its JPEG (``Frame.compressed``) decoded to grey, or flagged when it is corrupt."""
-        from .jpeg import decode_gray_top
+        from .jpeg import decode_gray_region
 
         if frame.compressed is None:
             return frame
         d0 = time.perf_counter()
         try:
-            frame.image, frame.rows = decode_gray_top(frame.compressed, self.decode_rows)
-            if frame.rows is not None:  # kept for ``Frame.complete``
+            frame.image, frame.box = decode_gray_region(frame.compressed, self.decode_box)
+            if frame.box is not None:  # kept for ``Frame.complete``
                 frame.jpeg = frame.compressed
         except ValueError as exc:
             frame.error = f"corrupt frame from camera {self.index} ({exc})"

@@ -97,8 +97,9 @@ class DetectorSettings:
 
 #: the adaptive threshold's window (px) of the quick search in the tracked region
 FAST_THRESHOLD_WINDOW_PX = 7
-#: rows decoded beyond those the tracked markers are expected to need (``MarkerDetector.rows_needed``)
-ROWS_SPARE_PX = 32
+#: pixels decoded beyond the region the tracked markers are expected to need, on every side
+#: (``MarkerDetector.box_needed``)
+BOX_SPARE_PX = 32
 #: a marker refined from predicted corners is taken where its edge RMS grew no more than this factor and slack
 #: (px) and no side changed by more than this share since the last frame
 PREDICT_RMS_GROWTH = 3.0
@@ -167,8 +168,10 @@ class MarkerDetector:
         self._scale: int | None = None  # the reduction the markers were last found at (None: never found)
         self._seen_full: set[int] | None = None  # what the last full-resolution search with some missing found
         self._partial = 0  # frames since then
-        self._bottom: float | None = None  # the lowest row the last frame's search and refinement needed
-        self._descent: deque[float] = deque(maxlen=4)  # how far that row moved down from frame to frame (px)
+        self._needed: np.ndarray | None = None  # the region (x0, y0, x1, y1) the last frame's search and
+        # refinement needed, and how far each of its sides moved outwards from frame to frame (px)
+        self._growth: deque[np.ndarray] = deque(maxlen=4)
+        self._size: tuple[int, int] = (0, 0)  # the last frame's (width, height)
         self._fits: list[dict[int, MarkerDetection]] = []  # the last two frames' markers (every one fitted)
         self._predicted = 0  # frames in a row refined from predicted corners
         self.last_timing: dict[str, float] = {}
@@ -176,26 +179,39 @@ class MarkerDetector:
     def reset(self) -> None:
         """Forget the tracked region (e.g. after a jump in the video)."""
         self._roi = None
-        self._bottom = None
-        self._descent.clear()
+        self._needed = None
+        self._growth.clear()
         self._fits.clear()
 
-    def rows_needed(self, lead_frames: int = 1) -> int | None:
-        """How many rows from the top of a frame ``lead_frames`` ahead the tracked markers' search and
-        refinement will need (their recent downward motion included, with room to spare), or None when the
-        whole frame will be searched. A frame decoded only that far (``detect``'s ``rows``) is decoded in full
-        where the markers are not all in it."""
-        if self._roi is None or self._bottom is None:
+    def box_needed(self, lead_frames: int = 1) -> tuple[int, int, int, int] | None:
+        """The region (x0, y0, x1, y1) of a frame ``lead_frames`` ahead that the tracked markers' search and
+        refinement will need (their recent motion included, with room to spare), or None when the whole frame
+        will be searched. A frame decoded only there (``detect``'s ``box``) is decoded in full where the
+        markers are not all in it."""
+        if self._roi is None or self._needed is None:
             return None
-        descent = max(self._descent, default=0.0)
-        return int(np.ceil(self._bottom + (max(lead_frames, 1) + 1) * descent)) + ROWS_SPARE_PX
+        grow = np.max(self._growth, axis=0) if self._growth else np.zeros(4)
+        reach = (max(lead_frames, 1) + 1) * grow + BOX_SPARE_PX
+        w, h = self._size
+        x0, y0 = np.maximum(np.floor(self._needed[:2] - reach[:2]), 0).astype(int)
+        x1, y1 = np.minimum(np.ceil(self._needed[2:] + reach[2:]), (w, h)).astype(int)
+        return int(x0), int(y0), int(x1), int(y1)
 
-    def _reach_px(self, found: dict[int, np.ndarray], scale: int) -> float:
-        """The lowest row the refinement of ``found`` reads (``_refine_model``'s crop, at twice the search)."""
+    def _reach(self, found: dict[int, np.ndarray], scale: int) -> np.ndarray:
+        """The region (x0, y0, x1, y1) the refinement of ``found`` reads (``_refine_model``'s crop, at twice the
+        search)."""
         sides = {i: max(side_lengths_px(c)) for i, c in found.items()}
         search = max(self.settings.edge_search_px, 1.5 * scale + 1.0, max(sides.values(), default=0.0) / 32.0)
-        return max((float(c[:, 1].max()) + 2.0 * search + 0.35 * sides[i] + 12.0 for i, c in found.items()),
-                   default=0.0)
+        pad = {i: 2.0 * search + 0.35 * sides[i] + 12.0 for i in found}
+        lo = np.min([c.min(0) - pad[i] for i, c in found.items()], axis=0)
+        hi = np.max([c.max(0) + pad[i] for i, c in found.items()], axis=0)
+        return np.concatenate([lo, hi])
+
+    def _within(self, region: np.ndarray | tuple[int, int, int, int], box: tuple[int, int, int, int]) -> bool:
+        """Whether ``region`` (x0, y0, x1, y1), as far as it lies in the frame, lies in ``box``."""
+        w, h = self._size
+        return (max(region[0], 0) >= box[0] and max(region[1], 0) >= box[1] and min(region[2], w) <= box[2]
+                and min(region[3], h) <= box[3])
 
     def _raw_detect(self, gray: np.ndarray, x0: int = 0, y0: int = 0, scale: int = 1,
                     fast: bool = False) -> dict[int, np.ndarray]:
@@ -221,18 +237,19 @@ class MarkerDetector:
             found[i] = c
         return found
 
-    def detect(self, image: np.ndarray, rows: int | None = None,
+    def detect(self, image: np.ndarray, box: tuple[int, int, int, int] | None = None,
                complete: Callable[[], np.ndarray | None] | None = None) -> list[MarkerDetection]:
         """Detect, decode and refine the markers of interest in ``image`` (grey or BGR uint8).
 
-        ``rows``: only the top ``rows`` rows of ``image`` are decoded (``io.sources.Frame.rows``); where the
-        tracked markers are not all found within them, ``complete()`` gives the whole image (None: it cannot),
+        ``box``: only this region (x0, y0, x1, y1) of ``image`` is decoded (``io.sources.Frame.box``); where the
+        tracked markers are not all found within it, ``complete()`` gives the whole image (None: it cannot),
         searched as any other frame.
         ``last_timing`` then holds the time the search (``detect_ms``) and the refinement (``refine_ms``) took."""
         t0 = time.perf_counter()
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         h, w = gray.shape
-        partial = rows is not None and complete is not None and rows < h
+        self._size = (w, h)
+        partial = box is not None and complete is not None and box != (0, 0, w, h)
 
         def whole(gray: np.ndarray) -> np.ndarray:
             full = complete() if complete is not None else None
@@ -242,7 +259,7 @@ class MarkerDetector:
 
         predicted = self._prediction(w, h)
         if predicted is not None:  # the markers where their motion takes them, refined without a search
-            if partial and self._reach_px(predicted, self._scale) > rows:  # type: ignore[arg-type, operator]
+            if partial and not self._within(self._reach(predicted, self._scale), box):  # type: ignore[arg-type]
                 gray, partial = whole(gray), False
             t1 = time.perf_counter()
             out = self._refine(gray, predicted, self._scale)  # type: ignore[arg-type]
@@ -260,10 +277,10 @@ class MarkerDetector:
         scale = 1
         if self.settings.roi_tracking and self._roi is not None and self._scale is not None:
             scale = self._scale
-            if partial and self._roi[3] > rows:  # type: ignore[operator]
+            if partial and not self._within(self._roi, box):  # type: ignore[arg-type]
                 gray, partial = whole(gray), False
             found = self._search_region(gray, scale)
-            if partial and (not found or self._reach_px(found, scale) > rows):  # type: ignore[operator]
+            if partial and (not found or not self._within(self._reach(found, scale), box)):  # type: ignore[arg-type]
                 gray, partial = whole(gray), False
                 if not found:  # the region failed: search it again in the whole image
                     found = self._search_region(gray, scale)
@@ -301,12 +318,12 @@ class MarkerDetector:
         return out
 
     def _after_refine(self, found: dict[int, np.ndarray], out: list[MarkerDetection], w: int, h: int) -> None:
-        """The tracked region and rows from the corners ``found`` (as searched or as refined), and the refined
-        markers kept for the next frame's prediction where every marker was fitted."""
+        """The tracked region and the region needed from the corners ``found`` (as searched or as refined), and
+        the refined markers kept for the next frame's prediction where every marker was fitted."""
         if not self.settings.roi_tracking:
             return
         self._update_roi(found, w, h)
-        self._track_bottom(found)
+        self._track_needed(found)
         if self._roi is not None and out and all(d.quality == QUALITY_OK for d in out):
             self._fits = [*self._fits[-1:], {d.marker_id: d for d in out}]
         else:
@@ -372,17 +389,19 @@ class MarkerDetector:
         x1, y1 = np.minimum(np.ceil(c + half), (w, h)).astype(int)
         return int(x0), int(y0), int(x1), int(y1)
 
-    def _track_bottom(self, found: dict[int, np.ndarray]) -> None:
-        """The lowest row the next frame's search and refinement will read (at the reduction ``_update_roi`` set
-        for them), and how far it moved down."""
+    def _track_needed(self, found: dict[int, np.ndarray]) -> None:
+        """The region the next frame's search and refinement will read (at the reduction ``_update_roi`` set for
+        them), and how far each of its sides moved outwards."""
         if self._roi is None or self._scale is None:
-            self._bottom = None
-            self._descent.clear()
+            self._needed = None
+            self._growth.clear()
             return
-        bottom = max(float(self._roi[3]), self._reach_px(found, self._scale))
-        if self._bottom is not None:
-            self._descent.append(max(bottom - self._bottom, 0.0))
-        self._bottom = bottom
+        reach = self._reach(found, self._scale)
+        roi = np.asarray(self._roi, np.float64)
+        needed = np.concatenate([np.minimum(roi[:2], reach[:2]), np.maximum(roi[2:], reach[2:])])
+        if self._needed is not None:
+            self._growth.append(np.maximum((needed - self._needed) * (-1, -1, 1, 1), 0.0))
+        self._needed = needed
 
     def _refine(self, gray: np.ndarray, found: dict[int, np.ndarray], scale: int = 1) -> list[MarkerDetection]:
         out = []
