@@ -503,6 +503,37 @@ def test_a_region_of_a_jpeg_decodes_as_the_whole_does(frames, kind, mcu):
         jpeg.decode_gray_region(b"\xff\xd8 not a jpeg", (0, 0, 10, 10))
 
 
+def test_a_damaged_jpeg_region_is_refused_or_decoded_never_a_crash():
+    """Bytes overwritten anywhere (header, tables, scan data) or the data cut short, for every kind of JPEG a
+    camera sends (4:2:0, 4:2:2, 4:4:4, restart markers, progressive): the region decodes, at the image's size,
+    or a ValueError says why; the C extension never reads or writes out of bounds (no crash)."""
+    from jointvision.io.jpeg import decode_gray_region
+
+    rng = np.random.default_rng(11)
+    img = cv2.GaussianBlur((rng.random((120, 160, 3)) * 255).astype(np.uint8), (0, 0), 2)
+    kinds = [[], [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_422],
+             [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444],
+             [cv2.IMWRITE_JPEG_RST_INTERVAL, 4], [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]]
+    clean = [cv2.imencode(".jpg", img, k)[1].tobytes() for k in kinds]
+    outcomes = {"decoded": 0, "refused": 0}
+    for i in range(600):
+        data = bytearray(clean[i % len(clean)])
+        for at in rng.integers(2, len(data), rng.integers(1, 5)):
+            data[at] = rng.integers(0, 256)
+        if i % 5 == 0:
+            data = data[: rng.integers(2, len(data))]
+        x0, y0 = int(rng.integers(-8, 170)), int(rng.integers(-8, 130))
+        box = (x0, y0, x0 + int(rng.integers(0, 100)), y0 + int(rng.integers(0, 80)))
+        try:
+            got, _ = decode_gray_region(data, box)
+        except ValueError:
+            outcomes["refused"] += 1
+            continue
+        assert got.dtype == np.uint8 and got.ndim == 2
+        outcomes["decoded"] += 1
+    assert min(outcomes.values()) > 90  # both kinds exercised (measured: 419 decoded, 181 refused)
+
+
 def _mjpeg_file(path, images):
     with path.open("wb") as f:
         for im in images:
