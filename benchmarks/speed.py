@@ -1,4 +1,5 @@
-"""Speed: detection + estimation per resolution (single thread, frames rendered beforehand), then the end-to-end
+"""Speed: detection + estimation per resolution (single thread, frames rendered beforehand), the decoding of one
+JPEG frame (whole, down to the tracked region's bottom, the region only), then the end-to-end
 comparison of 'jointvision bench' (MJPEG and H.264 files: OpenCV read-only, the naive pipeline, jointvision
 from file to CSV).
 
@@ -13,9 +14,11 @@ from __future__ import annotations
 import argparse
 import time
 
+import cv2
 import numpy as np
 
 from jointvision.cli import main as cli_main
+from jointvision.io.jpeg import decode_gray, decode_gray_region, decode_gray_top
 from jointvision.joint import JointModel
 from jointvision.pipeline import Tracker
 from jointvision.sim.render import Imaging, look_at, render
@@ -43,12 +46,48 @@ def processing_table(frames: int) -> None:
               f"{1000 / np.median(t[1:]):8.0f}", flush=True)
 
 
+def decoding_table(repeats: int) -> None:
+    """One simulated colour frame as a JPEG at quality 95 (a camera's MJPG frame), decoded to grey on one
+    thread: OpenCV in colour (what ``VideoCapture.read`` does), whole, the rows down to the bottom of the region
+    tracking asks for (the markers still: no room for motion but the spare pixels), and that region only
+    (median ms)."""
+    print(f"{'resolution':<12}{'region px':>20}{'opencv ms':>11}{'whole ms':>10}{'top rows ms':>13}{'region ms':>11}")
+    for w, h in ((640, 480), (1920, 1080), (3840, 2160)):
+        cam = sim_camera(w, h)
+        T = look_at(120.0, 22.0, 30.0, 0.0, (8.0, 0.0, 0.0))
+        rng = np.random.default_rng(1)
+        image = render(cam, GEOMETRIES["y"], T, 0.0, Imaging(supersample=2, color=True, noise_sigma=2.0), rng).image
+        data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes()
+        tracker = Tracker(JointModel(), cam)
+        for i in range(2):
+            tracker.process(decode_gray(data), i / 30)
+        box = tracker.box_needed(8)
+        if box is None:
+            print(f"{w}x{h:<7} the markers were not tracked")
+            continue
+        ways = {"opencv": (cv2.imdecode, np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
+                "whole": (decode_gray, data), "top": (decode_gray_top, data, box[3]),
+                "region": (decode_gray_region, data, box)}
+        times: dict[str, list[float]] = {k: [] for k in ways}
+        for _ in range(repeats):  # the ways take turns: a machine whose speed drifts slows them alike
+            for k, (f, *args) in ways.items():
+                t0 = time.perf_counter()
+                f(*args)
+                times[k].append((time.perf_counter() - t0) * 1e3)
+        med = {k: float(np.median(v)) for k, v in times.items()}
+        region = f"{box[2] - box[0]}x{box[3] - box[1]}+{box[0]}+{box[1]}"
+        print(f"{w}x{h:<7}{region:>20}{med['opencv']:11.2f}{med['whole']:10.2f}{med['top']:13.2f}{med['region']:11.2f}",
+              flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--no-bench", action="store_true", help="only the processing table")
     args = ap.parse_args()
     processing_table(args.frames)
+    print()
+    decoding_table(args.frames)
     if not args.no_bench:
         print()
         cli_main(["bench"])
