@@ -326,6 +326,11 @@ def test_profiles_are_read_by_bilinear_interpolation():
     np.testing.assert_allclose(dvar, want_var - 1.0 / 6.0, atol=1e-12)
     _, _, _, none = _sample_profiles(img, sub, nrm, offsets, SATURATED, False)
     assert none.size == 0
+    # a camera's uint8 frame is read as it is, to the same values as its float copy, to the last bit
+    grey = np.round(img).astype(np.uint8)
+    for got, want in zip(_sample_profiles(grey, sub, nrm, offsets, SATURATED, True),
+                         _sample_profiles(grey.astype(np.float32), sub, nrm, offsets, SATURATED, True), strict=True):
+        np.testing.assert_array_equal(got, want)
 
 
 def _windows_reference(sigma, inner_px, platform_px):

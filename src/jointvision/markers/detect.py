@@ -490,5 +490,4 @@ class MarkerDetector:
             hi = np.maximum(hi, np.ceil(c.max(0)).astype(int) + pad + 1)
         x0, y0 = np.maximum(lo, 0)
         x1, y1 = np.minimum(hi, (w, h))
-        crop = gray[y0:y1, x0:x1].astype(np.float32)
-        return refine_markers_model(crop, corners, self.camera, layout, search, origin=(int(x0), int(y0)))
+        return refine_markers_model(gray[y0:y1, x0:x1], corners, self.camera, layout, search, origin=(int(x0), int(y0)))

@@ -554,7 +554,7 @@ def _schur_terms(A: np.ndarray, g: np.ndarray, usable: np.ndarray, clipped: np.n
 @njit(cache=True, error_model="numpy", fastmath=_SUMS)
 def _sample_profiles(img: np.ndarray, sub: np.ndarray, nrm: np.ndarray, offsets: np.ndarray, saturated: float,
                      with_var: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The image ``img`` (H, W) read by bilinear interpolation along profiles: profile p's ``group``
+    """The image ``img`` (H, W; uint8 or float) read by bilinear interpolation along profiles: profile p's ``group``
     sub-profiles start at ``sub`` (P, group, 2) and run along ``nrm`` (P, 2); at ``offsets`` (P, N) along them
     they are averaged. Returns (grey levels, usable: every sub-profile's sample inside the image and none
     saturated, saturated: a pixel the interpolation weighs at ``saturated`` or above, and with ``with_var`` the
@@ -586,7 +586,7 @@ def _sample_profiles(img: np.ndarray, sub: np.ndarray, nrm: np.ndarray, offsets:
                     ix, iy = int(x), int(y)
                     tx, ty = x - ix, y - iy
                     k = iy * w + ix
-                    a, b, c, d = flat[k], flat[k + 1], flat[k + w], flat[k + w + 1]
+                    a, b, c, d = float(flat[k]), float(flat[k + 1]), float(flat[k + w]), float(flat[k + w + 1])
                 else:
                     if not (0.0 <= x <= right and 0.0 <= y <= bottom):
                         ok[p, n] = False
@@ -596,7 +596,8 @@ def _sample_profiles(img: np.ndarray, sub: np.ndarray, nrm: np.ndarray, offsets:
                     tx, ty = x - fx, y - fy
                     x0, y0 = min(max(int(fx), 0), w - 1), min(max(int(fy), 0), h - 1) * w
                     x1, y1 = min(max(int(fx) + 1, 0), w - 1), min(max(int(fy) + 1, 0), h - 1) * w
-                    a, b, c, d = flat[y0 + x0], flat[y0 + x1], flat[y1 + x0], flat[y1 + x1]
+                    a, b = float(flat[y0 + x0]), float(flat[y0 + x1])
+                    c, d = float(flat[y1 + x0]), float(flat[y1 + x1])
                 top = a + tx * (b - a)
                 prof[p, n] += (top + ty * (c + tx * (d - c) - top)) / group
                 if max(max(a, b), max(c, d)) >= saturated and (
@@ -633,8 +634,9 @@ def compile_kernels() -> None:
     centroid_edges(np.arange(5.0), np.arange(10.0).reshape(2, 5), np.ones((2, 5), bool), 2.0)
     _place_profiles([np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]])], 3.0, 2)
     _windows(np.ones(2), np.ones((2, 3)), np.ones(2))
-    _sample_profiles(np.zeros((2, 2), np.float32), np.zeros((1, 1, 2)), np.ones((1, 2)), np.zeros((1, 1)), SATURATED,
-                     True)
+    for dtype in (np.uint8, np.float32):  # a camera's frame, or an image made float
+        _sample_profiles(np.zeros((2, 2), dtype), np.zeros((1, 1, 2)), np.ones((1, 2)), np.zeros((1, 1)), SATURATED,
+                         True)
     square = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
     _neighbour_distances(square, one, np.zeros((1, 2)), np.ones((1, 2)), np.ones(2), np.ones((1, 2)))
     _clear_kernel(square, one, one, np.zeros((1, 2)), np.ones((1, 2)), np.zeros(1), np.ones(1), np.ones((1, 1)),
@@ -1175,8 +1177,8 @@ def refine_markers_model(
     """Refine the four corners of each marker by fitting the blurred edge model to profiles across its
     sides (all the markers in one fit: the cost is mostly numpy's per call).
 
-    gray : float32 image, or a crop of it whose top-left pixel is ``origin`` in the full image (reaching
-        about a third of each marker's side beyond it)
+    gray : grey image (uint8, read as it is; any other type as float32), or a crop of it whose top-left pixel
+        is ``origin`` in the full image (reaching about a third of each marker's side beyond it)
     corners_px : per marker, (4, 2) initial corners (distorted pixels of the full image, OpenCV order),
         within ``search_px`` of the truth
     min_usable : share of a side's profiles that must fit the model; fewer make the side weak
@@ -1186,7 +1188,7 @@ def refine_markers_model(
     quads = [np.asarray(c, dtype=np.float64).reshape(4, 2) - origin for c in corners_px]
     sides = [mean_side_px(q) for q in quads]
     # profiles of ``group`` sub-profiles about 1 px apart, averaged: at least 8 of them on each side
-    img = np.ascontiguousarray(gray, dtype=np.float32)
+    img = np.ascontiguousarray(gray, dtype=np.uint8 if gray.dtype == np.uint8 else np.float32)
     span = min(sides) - 2.0 * (search_px + 1.5) if quads else 0.0
     group = int(min(max(round(float(np.mean(sides)) / GROUP_PX), 1), GROUP_MAX, max(span // 8, 1))) if quads else 1
     placed = _place_profiles(quads, search_px, group) if quads else []
