@@ -244,11 +244,10 @@ class AvVideo(_AvSource):
                 yield Frame(None, self._t(i, None), i, "", error=f"the video cannot be read past frame {i} ({exc})")
                 return
             t1 = time.perf_counter()
-            box = self.decode_box
-            img, plane = luma_region(frame, box)
+            img, plane = luma_region(frame, self.decode_box)
             t2 = time.perf_counter()
             yield Frame(img, self._t(i, frame.pts), i, "", read_ms=(t1 - t0) * 1e3, decode_ms=(t2 - t1) * 1e3,
-                        arrival_s=time.monotonic(), box=None if plane is None else box, plane=plane)
+                        arrival_s=time.monotonic(), box=None if plane is None else plane.box, plane=plane)
             i += 1
         yield from self._ended_early(i)
 
@@ -269,10 +268,10 @@ _LUMA_FIRST = re.compile(r"^(yuvj?4[0-9]{2}p|nv12|nv21|gray)$")
 
 class LumaPlane:
     """A decoded video frame's 8-bit luma plane (a view of PyAV's buffer: it keeps the frame), full or limited
-    range."""
+    range, of which the region ``box`` is in the frame's image so far."""
 
-    def __init__(self, y: np.ndarray, full: bool) -> None:
-        self.y, self.full = y, full
+    def __init__(self, y: np.ndarray, full: bool, box: Box) -> None:
+        self.y, self.full, self.box = y, full, box
 
     def fill(self, out: np.ndarray, box: Box) -> np.ndarray:
         """The region ``box`` of the grey image (full range) written into the same region of ``out``."""
@@ -286,10 +285,10 @@ class LumaPlane:
             expand_limited_range(src, dst)
         return out
 
-    def fill_rest(self, out: np.ndarray, box: Box) -> np.ndarray:
+    def fill_rest(self, out: np.ndarray) -> np.ndarray:
         """Everything of the grey image but the region ``box`` written into ``out``."""
         h, w = out.shape
-        x0, y0, x1, y1 = box
+        x0, y0, x1, y1 = self.box
         for part in ((0, 0, w, y0), (0, y1, w, h), (0, y0, x0, y1), (x1, y0, w, y1)):
             self.fill(out, part)
         return out
@@ -311,8 +310,8 @@ def luma_region(frame: object, box: Box | None = None) -> tuple[np.ndarray, Luma
     x0, y0, x1, y1 = max(box[0], 0), max(box[1], 0), min(box[2], w), min(box[3], h)
     if x0 <= 0 and y0 <= 0 and x1 >= w and y1 >= h:
         return (y.copy() if full else expand_limited_range(y)), None
-    plane = LumaPlane(y, full)
-    return plane.fill(np.zeros((h, w), np.uint8), (x0, y0, x1, y1)), plane
+    plane = LumaPlane(y, full, (x0, y0, x1, y1))
+    return plane.fill(np.zeros((h, w), np.uint8), plane.box), plane
 
 
 def open_video(path: str | Path) -> object:

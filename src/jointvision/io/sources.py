@@ -64,7 +64,7 @@ class Frame:
         decode."""
         if self.box is not None and self.plane is not None and self.image is not None:
             t0 = time.perf_counter()
-            self.plane.fill_rest(self.image, self.box)
+            self.plane.fill_rest(self.image)
             self.decode_ms += (time.perf_counter() - t0) * 1e3
             self.box, self.plane = None, None
             return self.image
