@@ -396,8 +396,8 @@ def run_track(
     sink: CsvSink | None = None
     rows: list[TrackRow] = []
     try:
-        # without sinks or the live view's buttons nothing but the tracker looks at the images: MJPEG frames
-        # are then decoded only as far down as the markers need
+        # without sinks or the live view's buttons nothing but the tracker looks at the images: video frames
+        # are then decoded only in the region the markers need
         for frame, est, row in track(FirstFrameChecked(source, tracker.camera), tracker, angle_filter=filt,
                                      on_warning=on_warning, partial_decode=not sinks and actions is None):
             if sink is None and out_path is not None:
