@@ -618,6 +618,27 @@ def test_a_live_camera_decodes_the_region_asked_for(frames):
     camera.close()
 
 
+def test_the_region_asked_for_allows_for_the_frames_decoded_ahead(frames, videos):
+    """A file's decoders work ``DECODE_LEAD_FRAMES`` ahead of tracking: its region allows for that much motion;
+    a live camera's frame is decoded when it is taken, the next one after the frame tracked."""
+    from jointvision import pipeline
+
+    cam = sim_camera()
+    leads = {}
+    for name, source in (("file", Prefetch(open_video(videos["mjpeg"]))),
+                         ("camera", Latest(CameraCapture(0, capture_factory=lambda i: SimulatedCapture(
+                             frames, fps=30.0, stop_after=6, jpeg=True), max_failures=1)))):
+        tracker = Tracker(JointModel(), cam)
+        asked = []
+        real = tracker.box_needed
+        tracker.box_needed = lambda lead, real=real, asked=asked: asked.append(lead) or real(lead)
+        boxes = [f.box for f, _, _ in track(source, tracker, partial_decode=True)]
+        source.close()
+        leads[name] = set(asked)
+        assert len(boxes) >= 5 and any(b is not None for b in boxes)
+    assert leads == {"file": {pipeline.DECODE_LEAD_FRAMES}, "camera": {1}}
+
+
 @pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="per-thread priority: Linux")
 def test_jpeg_decoders_run_below_the_tracking(videos, monkeypatch):
     """The decoders work ahead of tracking on threads of lower priority: tracking gets a core when it wants one."""

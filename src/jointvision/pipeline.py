@@ -159,7 +159,8 @@ def _process(tracker: Tracker | ChainTracker, frame: Frame):  # noqa: ANN202
         return None
 
 
-#: how many frames a file's decoders work ahead of tracking (``Prefetch``'s queue and the JPEG decoders')
+#: how many frames a file's decoders work ahead of tracking (``Prefetch``'s queue and the JPEG decoders'); a
+#: source that decodes fewer ahead says so in ``decode_lead_frames`` (a live camera: 1)
 DECODE_LEAD_FRAMES = 8
 #: frames decoded whole after one that had to be decoded again in full (the markers were not in its region):
 #: motion the region did not foresee costs a second decoding at most once in this many frames
@@ -181,6 +182,7 @@ def track(
 
     A frame whose size does not fit the camera (a resolution change mid-stream) is flagged ``bad_frame``."""
     target = decode_box_target(source) if partial_decode else None
+    lead = getattr(target, "decode_lead_frames", DECODE_LEAD_FRAMES)
     backoff = 0
     for frame in source:
         t0 = now()
@@ -189,7 +191,7 @@ def track(
         if target is not None:
             if partial and frame.box is None:  # decoded again in full: whole frames for a while
                 backoff = PARTIAL_BACKOFF_FRAMES
-            target.decode_box = None if backoff else tracker.box_needed(DECODE_LEAD_FRAMES)  # type: ignore[attr-defined]
+            target.decode_box = None if backoff else tracker.box_needed(lead)  # type: ignore[attr-defined]
             backoff = max(backoff - 1, 0)
         if on_warning is not None:
             while tracker.warnings:

@@ -283,6 +283,8 @@ class CameraCapture:
         self.max_frames = max_frames
         self.decode_later = False
         self.decode_box: Box | None = None  # set by the tracker: the JPEG's region it needs (None: all)
+        # a frame is decoded when it is taken, the one after the frame whose tracking set ``decode_box``
+        self.decode_lead_frames = 1
         factory = capture_factory or cv2.VideoCapture
         self._cap = factory(index)
         if not self._cap.isOpened():
