@@ -83,7 +83,7 @@ def decoding_table(repeats: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--no-bench", action="store_true", help="only the processing table")
+    ap.add_argument("--no-bench", action="store_true", help="only the processing and decoding tables")
     args = ap.parse_args()
     processing_table(args.frames)
     print()
