@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from ..errors import SourceError
-from .jpeg import Box, decode_gray_region
+from .jpeg import Box, clip_box, decode_gray_region
 from .sources import Frame
 
 
@@ -305,12 +305,10 @@ def luma_region(frame: object, box: Box | None = None) -> tuple[np.ndarray, Luma
     plane = frame.planes[0]  # type: ignore[attr-defined]
     y = np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)[:h, :w]
     full = fmt.startswith("yuvj") or fmt == "gray" or getattr(frame, "color_range", 0) == _FULL_RANGE
-    if box is None:
+    clipped = None if box is None else clip_box(box, w, h)
+    if clipped is None:
         return (y.copy() if full else expand_limited_range(y)), None
-    x0, y0, x1, y1 = max(box[0], 0), max(box[1], 0), min(box[2], w), min(box[3], h)
-    if x0 <= 0 and y0 <= 0 and x1 >= w and y1 >= h:
-        return (y.copy() if full else expand_limited_range(y)), None
-    plane = LumaPlane(y, full, (x0, y0, x1, y1))
+    plane = LumaPlane(y, full, clipped)
     return plane.fill(np.zeros((h, w), np.uint8), plane.box), plane
 
 

@@ -23,6 +23,13 @@ except ImportError:  # not built here: the top rows down to the region's bottom 
 #: (x0, y0, x1, y1): columns x0 to x1 and rows y0 to y1 of an image, the ends excluded (px)
 Box = tuple[int, int, int, int]
 
+
+def clip_box(box: Box, width: int, height: int) -> Box | None:
+    """``box`` clipped to an image of ``width`` x ``height`` px; None where it covers the whole image."""
+    x0, y0 = max(int(box[0]), 0), max(int(box[1]), 0)
+    x1, y1 = min(int(box[2]), width), min(int(box[3]), height)
+    return None if x0 <= 0 and y0 <= 0 and x1 >= width and y1 >= height else (x0, y0, x1, y1)
+
 #: the largest image accepted, pixels (8192 x 6144): a larger one is a damaged or hostile file, not a frame
 MAX_PIXELS = 8192 * 6144
 
@@ -138,10 +145,10 @@ def decode_gray_region(data: bytes | bytearray | np.ndarray, box: Box | None) ->
     _check_size(width, height)
     if buf.rfind(b"\xff\xd9", max(len(buf) - 4096, 0)) < 0:  # cut short: a whole decode says how
         return decode_gray(buf), None
-    x0, y0 = max(int(box[0]), 0), max(int(box[1]), 0)
-    x1, y1 = min(int(box[2]), width), min(int(box[3]), height)
-    if x0 <= 0 and y0 <= 0 and x1 >= width and y1 >= height:
+    clipped = clip_box(box, width, height)
+    if clipped is None:
         return decode_gray(buf), None
+    x0, y0, x1, y1 = clipped
     out = np.zeros((height, width), np.uint8)
     try:
         done = _decode_region(buf, out, x0, y0, max(x1, x0 + 1), max(y1, y0 + 1))
