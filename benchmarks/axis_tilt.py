@@ -29,14 +29,13 @@ import numpy as np
 
 from jointvision.errors import MeasurementError
 from jointvision.geometry import angle_between_deg
-from jointvision.io.sources import Frame
+from jointvision.io.frame import Frame
 from jointvision.joint import JointEstimator, JointModel
-from jointvision.joint.setup import measure_hinge
 from jointvision.markers.detect import MarkerDetector
 from jointvision.markers.dictionary import load_dictionary
-from jointvision.pipeline import Tracker
+from jointvision.pipeline.setup import calibrate_joint, measure_hinge
+from jointvision.pipeline.track import Tracker
 from jointvision.sim.scenes import SCENES, instrument, random_views, sim_camera, with_imaging
-from jointvision.workflows import calibrate_joint
 
 
 def _frames(spec, geom, n: int, seed: int, angles: tuple[float, float]) -> list[Frame]:

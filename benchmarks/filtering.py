@@ -17,12 +17,12 @@ import time
 import numpy as np
 
 from jointvision.filters import AngleKalman, OneEuro
-from jointvision.io.sources import Frame
+from jointvision.io.frame import Frame
 from jointvision.joint import JointModel
-from jointvision.pipeline import Tracker, apply_filter, track
+from jointvision.pipeline.setup import calibrate_joint
+from jointvision.pipeline.track import Tracker, apply_filter, track
 from jointvision.sim.render import look_at, render
 from jointvision.sim.scenes import GEOMETRIES, SCENES, instrument, random_views, sim_camera, with_imaging
-from jointvision.workflows import calibrate_joint
 
 FPS = 30.0
 

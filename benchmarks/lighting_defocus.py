@@ -22,12 +22,12 @@ import math
 import cv2
 import numpy as np
 
-from jointvision.io.sources import Frame
+from jointvision.io.frame import Frame
 from jointvision.joint import JointEstimator, JointModel, Status
 from jointvision.markers.detect import DetectorSettings, MarkerDetector
 from jointvision.markers.dictionary import load_dictionary
+from jointvision.pipeline.setup import calibrate_joint
 from jointvision.sim.scenes import GEOMETRIES, SCENES, instrument, random_views, sim_camera, with_imaging
-from jointvision.workflows import calibrate_joint
 
 LIGHTING = {
     "even": {},

@@ -29,13 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from jointvision.io.sources import Frame, SimSource
+from jointvision.io.frame import Frame
 from jointvision.live.logs import McapSink, RosbagSink
 from jointvision.live.messages import WallClock
 from jointvision.live.publish import UdpPublisher, ZmqPublisher
 from jointvision.live.web import LiveView
-from jointvision.pipeline import Tracker, track
+from jointvision.pipeline.track import Tracker, track
 from jointvision.sim.scenes import Motion
+from jointvision.sim.source import SimSource
 from jointvision.workflows import load_model
 
 

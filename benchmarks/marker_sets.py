@@ -19,11 +19,11 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from jointvision.io.sources import Frame
+from jointvision.io.frame import Frame
 from jointvision.joint.model import JointModel, LinkMarker
-from jointvision.pipeline import Tracker
+from jointvision.pipeline.setup import hinge_model, learn_markers_model, zero_model
+from jointvision.pipeline.track import Tracker
 from jointvision.sim.scenes import SCENES, Motion, instrument, sequence, sim_camera, with_link_markers
-from jointvision.workflows import hinge_model, learn_markers_model, zero_model
 
 HIDE = {"all seen": (), "30 hidden": (30,), "31 hidden": (31,), "42 hidden": (42,), "43 hidden": (43,),
         "first markers only": (31, 43)}

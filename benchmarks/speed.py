@@ -20,7 +20,7 @@ import numpy as np
 from jointvision.cli import main as cli_main
 from jointvision.io.jpeg import decode_gray, decode_gray_region, decode_gray_top
 from jointvision.joint import JointModel
-from jointvision.pipeline import Tracker
+from jointvision.pipeline.track import Tracker
 from jointvision.sim.render import Imaging, look_at, render
 from jointvision.sim.scenes import GEOMETRIES, sim_camera
 

@@ -8,9 +8,10 @@ import threading
 import time
 from collections.abc import Iterator
 
-from jointvision.io.sources import Frame, SimSource
-from jointvision.pipeline import Tracker, track
+from jointvision.io.frame import Frame
+from jointvision.pipeline.track import Tracker, track
 from jointvision.sim.scenes import Motion
+from jointvision.sim.source import SimSource
 from jointvision.workflows import load_model
 
 

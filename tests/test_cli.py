@@ -8,8 +8,8 @@ from typer.testing import CliRunner
 from jointvision.camera import load_camera, write_opencv_yaml, write_ros_yaml
 from jointvision.cli import app
 from jointvision.errors import SourceError
+from jointvision.io.capture import CameraCapture
 from jointvision.io.sinks import CSV_COLUMNS
-from jointvision.io.sources import CameraCapture
 from jointvision.sim.scenes import Motion, sequence, sim_camera
 
 runner = CliRunner()

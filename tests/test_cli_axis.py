@@ -10,11 +10,11 @@ from typer.testing import CliRunner
 
 from jointvision.camera import write_opencv_yaml
 from jointvision.cli import app
-from jointvision.io.sources import SimSource
 from jointvision.joint import JointModel, load_joint
-from jointvision.joint.setup import measure_zero_offset
-from jointvision.pipeline import Tracker, track
+from jointvision.pipeline.setup import measure_zero_offset
+from jointvision.pipeline.track import Tracker, track
 from jointvision.sim.scenes import SCENES, Motion, instrument, sequence, sim_camera, with_imaging
+from jointvision.sim.source import SimSource
 
 runner = CliRunner()
 TILT = instrument("y", axis_tilt_deg=3.0, axis_tilt_direction_deg=70.0)

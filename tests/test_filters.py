@@ -12,7 +12,7 @@ from jointvision.errors import ConfigError
 from jointvision.filters import AngleKalman, FilterSettings, OneEuro, gaussian_smooth, make_filter, rts_smooth
 from jointvision.io.sinks import TrackRow
 from jointvision.joint.status import Status
-from jointvision.pipeline import apply_filter
+from jointvision.pipeline.track import apply_filter
 
 SIGMA = 0.44  # per-frame noise of the 32 px scene, deg
 T = np.arange(0, 4, 1 / 30)

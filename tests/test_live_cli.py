@@ -9,7 +9,8 @@ import socket
 import pytest
 
 from jointvision.cli import main
-from jointvision.io.sources import Frame, Paced
+from jointvision.io.frame import Frame
+from jointvision.io.threads import Paced
 
 pytest.importorskip("zmq")
 

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from jointvision import workflows
+from jointvision.io.frame import Frame
 from jointvision.io.sinks import read_angles_csv
-from jointvision.io.sources import Frame
 from jointvision.joint.model import load_joint
 from jointvision.live import web
 from jointvision.live.web import LiveView

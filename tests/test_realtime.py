@@ -12,10 +12,13 @@ import numpy as np
 import pytest
 
 from jointvision.cli import main
-from jointvision.io.decode import AvVideo, MjpegVideo, open_video
-from jointvision.io.sources import CameraCapture, CameraSettings, Frame, Latest, Prefetch, VideoFile
+from jointvision.io.capture import CameraCapture, CameraSettings
+from jointvision.io.decode import AvVideo, MjpegVideo
+from jointvision.io.frame import Frame
+from jointvision.io.threads import Latest, Prefetch
+from jointvision.io.video import VideoFile, open_video
 from jointvision.joint import JointModel, Status
-from jointvision.pipeline import Tracker, track
+from jointvision.pipeline.track import Tracker, track
 from jointvision.sim.camera import SimulatedCapture
 from jointvision.sim.render import Imaging, look_at, render
 from jointvision.sim.scenes import GEOMETRIES, sim_camera

@@ -6,9 +6,9 @@ import tomllib
 from dataclasses import replace
 
 from jointvision import workflows
-from jointvision.io.sources import SimSource
 from jointvision.joint import JointModel, setup
 from jointvision.sim.scenes import Motion
+from jointvision.sim.source import SimSource
 
 
 def _sources(scene: str, frames_per_angle: int = 2):

@@ -33,10 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError, MeasurementError
-from .files import check_number
-from .tendon.fit import CalibratedModel
-from .tendon.model import TendonJoint
+from jointvision.errors import ConfigError, MeasurementError
+from jointvision.files import check_number
+from jointvision.tendon.fit import CalibratedModel
+from jointvision.tendon.model import TendonJoint
 
 CONTROL_COLUMNS = ["t_s", "target_deg", "angle_deg", "angle_raw_deg", "true_angle_deg", "servo1_deg", "servo2_deg",
                    "mode", "status"]
@@ -243,7 +243,7 @@ class Plan:
 
     def target_deg(self, t_s: float) -> float:
         if self.sweep is not None:
-            from .sim.lab import sweep_deg
+            from jointvision.sim.lab import sweep_deg
 
             amp, period, cycles, rest = self.sweep
             return sweep_deg(t_s - rest, amp, period, cycles)
@@ -325,7 +325,7 @@ def make_plan(to_deg: float | None = None, targets: str | None = None, trajector
     """The plan of one of ``--to ANGLE``, ``--targets 10,25,40``, ``--trajectory FILE``, ``--protocol discrete``
     (the lab runs' discretized protocol, each target held ``hold_s``) or ``--protocol continuous`` (their sweep:
     a 1.5 s rest, two 8 s cycles through +-40 deg, a rest)."""
-    from .tendon.actuation import parse_targets
+    from jointvision.tendon.actuation import parse_targets
 
     given = [n for n, v in zip(PLAN_MODES, (to_deg, targets, trajectory, protocol), strict=True) if v is not None]
     if len(given) != 1:
@@ -338,11 +338,11 @@ def make_plan(to_deg: float | None = None, targets: str | None = None, trajector
     if trajectory is not None:
         return trajectory_plan(trajectory)
     if protocol == "discrete":
-        from .experiments import DiscreteSettings
+        from jointvision.experiments import DiscreteSettings
 
         return targets_plan(DiscreteSettings().targets(), hold_s, "discrete")
     if protocol == "continuous":
-        from .experiments import ContinuousSettings
+        from jointvision.experiments import ContinuousSettings
 
         c = ContinuousSettings()
         return sweep_plan(c.amplitude_deg, c.period_s, c.cycles, c.rest_s)
@@ -365,10 +365,10 @@ def run_control(rig: Any, out_dir: Path, plan: Plan, settings: ControlSettings =
     """Drive the joint along ``plan`` on the rig (``experiments.Rig``) into the session folder ``out_dir``:
     one tick per camera frame, ``control.csv`` a row per tick (flushed), the session's other files as the lab
     runs write them; any stop leaves the servos at their safe position (``experiments``)."""
-    from .experiments import _run
-    from .filters import AngleKalman, FilterSettings
-    from .io.sinks import RowLog
-    from .joint.status import Status
+    from jointvision.experiments import _run
+    from jointvision.filters import AngleKalman, FilterSettings
+    from jointvision.io.sinks import RowLog
+    from jointvision.joint.status import Status
 
     actuation = ActuationMap(rig.derived, rig.calibrated)
     ctrl = Controller(actuation, settings)

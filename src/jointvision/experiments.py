@@ -30,18 +30,18 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from .camera.model import CameraModel
-from .devices.ndi import EM_COLUMNS, EmLog, ReferenceTracker
-from .devices.servo import ServoDriver
-from .errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
-from .files import Outputs, write_text_atomic
-from .io.sinks import CsvSink, RowLog
-from .io.sources import Frame
-from .joint.model import JointModel
-from .pipeline import Tracker, apply_filter, row_for
-from .tendon.actuation import actuation_sequence
-from .tendon.fit import CalibratedModel
-from .tendon.model import TendonJoint
+from jointvision.camera.model import CameraModel
+from jointvision.devices.ndi import EM_COLUMNS, EmLog, ReferenceTracker
+from jointvision.devices.servo import ServoDriver
+from jointvision.errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
+from jointvision.files import Outputs, write_text_atomic
+from jointvision.io.frame import Frame
+from jointvision.io.sinks import CsvSink, RowLog
+from jointvision.joint.model import JointModel
+from jointvision.pipeline.track import Tracker, apply_filter, row_for
+from jointvision.tendon.actuation import actuation_sequence
+from jointvision.tendon.fit import CalibratedModel
+from jointvision.tendon.model import TendonJoint
 
 SESSION_FILES = ("session.toml", "vision.csv", "em.csv", "commands.csv", "protocol.csv")
 COMMAND_COLUMNS = ["t_s", "step", "motor", "servo_deg", "target_deg"]
@@ -63,7 +63,7 @@ class DiscreteSettings:
     max_hold_s: float = 10.0
 
     def targets(self) -> list[float]:
-        from .sim.experiment import discretized_protocol
+        from jointvision.sim.experiment import discretized_protocol
 
         return discretized_protocol(self.step_deg, self.max_deg)
 
@@ -182,7 +182,7 @@ def _versions() -> dict[str, str]:
     import cv2
     import numpy as np
 
-    from . import __version__
+    from jointvision import __version__
 
     return {"jointvision": __version__, "python": platform.python_version(), "numpy": np.__version__,
             "opencv": cv2.__version__, "platform": platform.platform()}
@@ -411,7 +411,7 @@ def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = Conti
     """The servo sweep: a rest at 0 deg (the protocol's zero hold: the EM's zero), the sweep through
     +-amplitude (both servos commanded through the derived model at every frame of a live rig, at 100 Hz in
     simulated time), a rest at 0 deg."""
-    from .sim.lab import sweep_deg
+    from jointvision.sim.lab import sweep_deg
 
     rig.derived.servo_deg(settings.amplitude_deg)  # refused before any move
     rig.derived.servo_deg(-settings.amplitude_deg)
@@ -470,7 +470,7 @@ class SessionFiles:
 
 def read_session(folder: str | Path) -> SessionFiles:
     """The files of a session folder written by 'jointvision experiment' (ConfigError naming what is wrong)."""
-    from .files import Fields, read_toml
+    from jointvision.files import Fields, read_toml
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -550,7 +550,7 @@ def _median_angle(tracker: Tracker, frames: Iterator[Frame], readings: int, max_
 
 def _taut_change_mm(joint: TendonJoint, motor: int, angle_deg: float) -> float:
     """The tendon change r (servo - taut) of ``motor`` that makes its tendon just taut at ``angle_deg``."""
-    from .tendon.model import f_inverse_mm, g_inverse_mm
+    from jointvision.tendon.model import f_inverse_mm, g_inverse_mm
 
     a = min(abs(float(angle_deg)), joint.geometry.max_angle_deg)
     inside = (motor == 1 and angle_deg < 0) or (motor == 2 and angle_deg > 0)

@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
+from jointvision.errors import ConfigError
 
 _MISSING: Any = object()
 _REPR = reprlib.Repr()

@@ -18,37 +18,34 @@ from typing import Any
 
 import numpy as np
 
-from .camera.board import BoardSpec, save_board_spec
-from .camera.calibration import CalibrationResult, View, calibrate_views, collect_views, plot_coverage
-from .camera.checks import check_camera
-from .camera.io import check_camera_path, load_camera, write_opencv_yaml, write_ros_yaml
-from .camera.model import CameraModel
-from .errors import ConfigError, MeasurementError
-from .files import Outputs, atomic_write, check_writable, write_text_atomic
-from .filters import make_filter
-from .io.sinks import FILTER_COLUMNS, MARKER_SET_COLUMNS, ChainCsvSink, CsvSink, FrameSink, TrackRow
-from .io.sources import (
-    CameraCapture,
-    CameraSettings,
-    FirstFrames,
-    Frame,
-    FrameSource,
-    ImageFiles,
-    Paced,
-    SimChainSource,
-    SimSource,
-    check_fps,
-    open_source,
-    scene_spec,
-    threaded,
+from jointvision.camera.board import BoardSpec, save_board_spec
+from jointvision.camera.calibration import CalibrationResult, View, calibrate_views, collect_views, plot_coverage
+from jointvision.camera.checks import check_camera
+from jointvision.camera.io import check_camera_path, load_camera, write_opencv_yaml, write_ros_yaml
+from jointvision.camera.model import CameraModel
+from jointvision.errors import ConfigError
+from jointvision.files import Outputs, atomic_write, check_writable, write_text_atomic
+from jointvision.filters import make_filter
+from jointvision.io.capture import CameraCapture, CameraSettings
+from jointvision.io.frame import Frame, FrameSink, FrameSource, check_fps
+from jointvision.io.images import ImageFiles
+from jointvision.io.sinks import FILTER_COLUMNS, MARKER_SET_COLUMNS, ChainCsvSink, CsvSink, TrackRow
+from jointvision.io.sources import open_source
+from jointvision.io.threads import FirstFrames, Paced, threaded
+from jointvision.joint.chain import ChainModel, load_chain
+from jointvision.joint.markerset import MarkerSetCalibration
+from jointvision.joint.model import JointModel, load_joint, save_joint
+from jointvision.joint.setup import HingeCalibration, ZeroResult
+from jointvision.pipeline.setup import (
+    JointCalibration,
+    calibrate_joint,
+    hinge_model,
+    learn_markers_model,
+    zero_model,
 )
-from .joint.chain import ChainModel, load_chain
-from .joint.markerset import MarkerSetCalibration, learn_link_markers
-from .joint.model import JointModel, load_joint, save_joint
-from .joint.setup import PIN_MAX_RMS_MM, HingeCalibration, ZeroResult, measure_hinge, measure_zero_offset
-from .markers.detect import DetectorSettings
-from .pipeline import ChainTracker, Tracker, track, track_chain
-from .sim.scenes import Motion
+from jointvision.pipeline.track import ChainTracker, FirstFrameChecked, Tracker, track, track_chain
+from jointvision.sim.scenes import Motion
+from jointvision.sim.source import SimChainSource, SimSource, scene_spec
 
 #: progress callback: (frames done, frames in all or None, a short text)
 Progress = Callable[[int, int | None, str], None]
@@ -108,8 +105,8 @@ def _sim_scene(sim: SimOptions) -> tuple[object, tuple[float, float]]:
     """The simulated scene (a name, or its spec changed by the hard condition) and the camera's drift, mm/s."""
     if sim.condition is None:
         return sim.scene, (0.0, 0.0)
-    from .sim.hard import CONDITIONS
-    from .sim.scenes import with_imaging
+    from jointvision.sim.hard import CONDITIONS
+    from jointvision.sim.scenes import with_imaging
 
     c = CONDITIONS.get(sim.condition)
     if c is None:
@@ -141,7 +138,7 @@ def sim_link_markers(model: JointModel) -> tuple[tuple[int, ...], tuple[int, ...
 def load_model(joint_path: Path | None, **overrides: Any) -> tuple[JointModel, list[str]]:
     """The joint file (or the defaults) with the command line's options applied, its ids checked against its
     dictionary; returns (model, notes)."""
-    from .markers.dictionary import load_dictionary
+    from jointvision.markers.dictionary import load_dictionary
 
     base = load_joint(joint_path) if joint_path is not None else JointModel()
     model, notes = base.with_overrides(**overrides)
@@ -212,99 +209,6 @@ def _existing_files(names: Iterable[str]) -> list[Path]:
     return found
 
 
-class FirstFrameChecked:
-    """The frames of ``source``; the first readable one must fit the camera (ConfigError before any output)."""
-
-    def __init__(self, source: Iterable[Frame], camera: CameraModel) -> None:
-        self.source, self.camera = source, camera
-
-    def __iter__(self) -> Iterator[Frame]:
-        checked = False
-        for frame in self.source:
-            if not checked and frame.image is not None:
-                h, w = frame.image.shape[:2]
-                self.camera.check_image(w, h)
-                checked = True
-            yield frame
-
-
-# ----------------------------------------------------------------------------------------- joint set-up
-def zero_model(
-    model: JointModel, camera: CameraModel, source: Iterable[Frame],
-    on_frame: Callable[[Frame, bool], None] | None = None, detector_settings: DetectorSettings | None = None,
-) -> tuple[JointModel, ZeroResult]:
-    """The model with its zero offset measured on ``source`` (the joint locked at 0 deg), on the links' first
-    markers. A new zero drops the hinge (it was measured against the old one)."""
-    res = measure_zero_offset(FirstFrameChecked(source, camera),
-                              Tracker(model.first_markers_only(), camera, detector_settings), on_frame)
-    return model.with_zero(res.prox_R_dist, res.spread_deg, res.frames_used, res.rest_offset_mm), res
-
-
-def hinge_model(
-    model: JointModel, camera: CameraModel, source: Iterable[Frame],
-    on_frame: Callable[[Frame, bool], None] | None = None, detector_settings: DetectorSettings | None = None,
-) -> tuple[JointModel, HingeCalibration]:
-    """The hinge axis's direction and the hinge point measured from ``source`` (the joint moved over its
-    range), and the model that uses them: the direction always, the point only where the pin model fits
-    (``HingeCalibration.apply``)."""
-    res = measure_hinge(FirstFrameChecked(source, camera), Tracker(model, camera, detector_settings), on_frame)
-    return res.apply(model), res
-
-
-def pin_refused_note(res: HingeCalibration) -> str:
-    """Why the hinge point was not saved (empty when it was)."""
-    if res.pin_ok:
-        return ""
-    why = (f"the pin model does not fit ({res.pin.misfit_text()} > {PIN_MAX_RMS_MM} mm: the joint is no pin joint, "
-           "or too few frames, or frames too noisy, to tell)" if res.pin is not None else
-           f"the hinge point cannot be located ({res.pin_note})")
-    return (why + ": no hinge point is saved, the angle uses the rotation-only model"
-            + ("; the axis direction was estimated from the rotations alone" if res.axis is not None else ""))
-
-
-@dataclass
-class JointCalibration:
-    """Zero and hinge measured in one go. ``model`` is what the commands would save (the axis direction, and
-    the hinge point only when it was accepted); ``hinge_note`` says why the point was left out."""
-
-    model: JointModel
-    zero: ZeroResult
-    hinge: HingeCalibration | None = None
-    hinge_note: str = ""
-
-    def with_hinge_regardless(self) -> JointModel:
-        """The model with the fitted hinge point even where it was refused (for comparisons)."""
-        if self.hinge is None or self.hinge.pin is None:
-            return self.model
-        p = self.hinge.pin
-        return self.model.with_hinge(p.hinge_point_mm, p.rest_offset_mm, p.rms_mm)
-
-
-def calibrate_joint(
-    model: JointModel, camera: CameraModel, zero_source: Iterable[Frame],
-    hinge_source: Iterable[Frame] | None = None, detector_settings: DetectorSettings | None = None,
-) -> JointCalibration:
-    """Zero offset from ``zero_source``, then (optionally) the hinge axis and point from ``hinge_source``, with
-    the rule that keeps the point only where the pin model fits. A hinge that cannot be measured at all (too
-    few good frames, too little motion) leaves the rotation-only model, with the reason in ``hinge_note``."""
-    zeroed, zres = zero_model(model, camera, zero_source, detector_settings=detector_settings)
-    cal = JointCalibration(zeroed, zres)
-    if hinge_source is None:
-        return cal
-    try:
-        res = measure_hinge(hinge_source, Tracker(zeroed, camera, detector_settings))
-    except MeasurementError as exc:
-        cal.hinge_note = f"hinge not measured: {exc}"
-        return cal
-    cal.hinge = res
-    cal.model = res.apply(zeroed)
-    if not res.pin_ok:
-        cal.hinge_note = (f"hinge point not used: {res.pin.misfit_text()} > {PIN_MAX_RMS_MM} mm"
-                          if res.pin is not None else
-                          f"hinge point not located: {res.pin_note}")
-    return cal
-
-
 def zero(
     inp: Input, model: JointModel, out_path: Path, joint_path: Path | None = None, overwrite: bool = False,
     on_frame: Callable[[Frame, bool], None] | None = None,
@@ -329,25 +233,6 @@ def hinge(
     ``out_path``)."""
     return _update_joint_file(inp, joint_path, out_path, overwrite,
                               lambda: hinge_model(model, inp.camera, inp.source, on_frame))
-
-
-def learn_markers_model(
-    model: JointModel, camera: CameraModel, source: Iterable[Frame], relearn: bool = False,
-    on_frame: Callable[[Frame, bool], None] | None = None, detector_settings: DetectorSettings | None = None,
-) -> tuple[JointModel, MarkerSetCalibration]:
-    """The poses of the further markers of each link learned from ``source`` (the instrument shown from several
-    directions, each further marker together with a marker of known pose on its link), and the model that
-    uses them (``joint.markerset``)."""
-    tracker = Tracker(model, camera, detector_settings, watch_axis=False)
-    frames = []
-    for frame in FirstFrameChecked(source, camera):
-        dets = tracker.detect(frame.image) if frame.image is not None else []
-        if len(dets) > 1:
-            frames.append(dets)
-        if on_frame is not None:
-            on_frame(frame, len(dets) > 1)
-    res = learn_link_markers(model, tracker.estimator.K if frames else camera.K, frames, relearn)
-    return res.apply(model), res
 
 
 def learn_markers(
@@ -475,7 +360,7 @@ def track_file(
 
 def load_chain_file(path: Path) -> ChainModel:
     """The chain file and its joints' files, every joint's ids checked against the dictionary."""
-    from .markers.dictionary import load_dictionary
+    from jointvision.markers.dictionary import load_dictionary
 
     chain = load_chain(path)
     d = load_dictionary(chain.joints[0].dictionary)
@@ -540,7 +425,7 @@ class LiveOptions:
 
     def check_outputs(self, outputs: Outputs) -> None:
         """Add the files to ``outputs`` and check what ``Outputs`` cannot (a bag is a folder)."""
-        from .live.logs import bag_is_replaceable
+        from jointvision.live.logs import bag_is_replaceable
 
         if self.mcap is not None:
             outputs.add(self.mcap)
@@ -563,29 +448,29 @@ def open_live_sinks(live: LiveOptions, camera: CameraModel, model_of: Callable[[
                     actions: LiveActions | None, say: Callable[[str], None]) -> list[FrameSink]:
     """The sinks ``live`` asks for, streams first; ConfigError (and none left open) when one cannot be opened
     (a missing extra, a bad address); an address in use is a message and the others go on."""
-    from .live.messages import WallClock
+    from jointvision.live.messages import WallClock
 
     clock = WallClock()
     sinks: list[FrameSink] = []
     try:
         if live.publish:
-            from .live.publish import ZmqPublisher
+            from jointvision.live.publish import ZmqPublisher
 
             sinks.append(ZmqPublisher(live.publish, live.joint_name, say, clock))
         if live.udp:
-            from .live.publish import UdpPublisher
+            from jointvision.live.publish import UdpPublisher
 
             sinks.append(UdpPublisher(live.udp, live.joint_name, say, clock))
         if live.mcap is not None:
-            from .live.logs import McapSink
+            from jointvision.live.logs import McapSink
 
             sinks.append(McapSink(live.mcap, camera, model_of(), live.joint_name, clock))
         if live.rosbag is not None:
-            from .live.logs import RosbagSink
+            from jointvision.live.logs import RosbagSink
 
             sinks.append(RosbagSink(live.rosbag, live.joint_name, live.overwrite, clock))
         if live.serve:
-            from .live.web import LiveView
+            from jointvision.live.web import LiveView
 
             sinks.append(LiveView(camera, model_of, live.host, live.port, actions, say))
     except BaseException:
@@ -741,8 +626,8 @@ def smooth_file(csv_path: Path, out_path: Path, method: str = "rts", width_s: fl
     Returns the number of frames with a smoothed angle."""
     import csv
 
-    from .files import check_number
-    from .filters import gaussian_smooth, rts_smooth
+    from jointvision.files import check_number
+    from jointvision.filters import gaussian_smooth, rts_smooth
 
     if method not in ("rts", "gaussian"):
         raise ConfigError(f"--method must be rts or gaussian, got {method!r}")
@@ -822,7 +707,7 @@ MAX_PLAN_ANGLES = 100_000
 
 
 def _plan_angles(model: JointModel, from_deg: float | None, to_deg: float | None, step_deg: float) -> np.ndarray:
-    from .files import check_number
+    from jointvision.files import check_number
 
     lo = max(model.limits_deg[0], -60.0) if from_deg is None else check_number(from_deg, "--from-deg", lo=-180, hi=180)
     hi = min(model.limits_deg[1], 60.0) if to_deg is None else check_number(to_deg, "--to-deg", lo=-180, hi=180)
@@ -849,10 +734,10 @@ def plan_setup(
     ``plot_path`` (both optional)."""
     from dataclasses import replace
 
-    from .files import check_number
-    from .joint.plan import plan_angles, plot_plan
-    from .sim.render import InstrumentGeometry, look_at
-    from .sim.scenes import sim_camera
+    from jointvision.files import check_number
+    from jointvision.joint.plan import plan_angles, plot_plan
+    from jointvision.sim.render import InstrumentGeometry, look_at
+    from jointvision.sim.scenes import sim_camera
 
     outputs = Outputs([camera_path, joint_path], overwrite)
     for p in (csv_path, plot_path):
@@ -913,7 +798,7 @@ def plan_setup(
     if csv_path is not None:
         import csv
 
-        from .joint.plan import COLUMNS
+        from jointvision.joint.plan import COLUMNS
 
         def write(p: Path) -> None:
             with p.open("w", newline="", encoding="utf-8") as fh:
@@ -967,7 +852,7 @@ def demo(
     """The main job on the simulated instrument: zero with the joint locked at 0 deg, the hinge from a sweep
     (kept only where the pin model fits), a smooth motion tracked with each marker hidden for a moment, the
     CSV and a plot of measured against true angle. ``out_dir`` is the demo's own folder (it may be reused)."""
-    from .validation.report import plot_tracking
+    from jointvision.validation.report import plot_tracking
 
     model, _ = JointModel().with_overrides(axis=axis)
     ax = sim_axis(model)
@@ -994,7 +879,7 @@ def demo(
 # ----------------------------------------------------------------------------------------------- camera
 def board_spec_from_options(board: Path | None, chessboard: str | None, square_mm: float | None) -> BoardSpec:
     """The board of 'calibrate': a board file, or a chessboard given by its inner corners and square size."""
-    from .camera.board import load_board_spec
+    from jointvision.camera.board import load_board_spec
 
     if board is not None and chessboard is not None:
         raise ConfigError("give either --board or --chessboard, not both")
@@ -1099,10 +984,10 @@ def board_files(spec: BoardSpec, out_path: Path, page: str = "A4", dpi: int = 30
                 overwrite: bool = False) -> list[Path]:
     """'jointvision board': the board as vector PDF (exact mm, scale bar, parameters), SVG, PNG at ``dpi`` and
     the board file (TOML) that 'calibrate --board' reads."""
-    from .printing.layout import Drawing, board_page, charuco_rects
-    from .printing.pdf import write_pdf
-    from .printing.raster import write_png
-    from .printing.svg import svg_string
+    from jointvision.printing.layout import Drawing, board_page, charuco_rects
+    from jointvision.printing.pdf import write_pdf
+    from jointvision.printing.raster import write_png
+    from jointvision.printing.svg import svg_string
 
     _file_name(out_path)
     stem = out_path.with_suffix("")
@@ -1124,10 +1009,10 @@ def marker_files(dictionary: str, ids: Sequence[int], marker_mm: float, platform
                  page: str = "A4", dpi: int = 600, overwrite: bool = False) -> tuple[list[Path], int]:
     """'jointvision markers': sheets of markers at exact scale (PDF) and one PNG per marker; returns
     (paths, pages)."""
-    from .markers.dictionary import load_dictionary
-    from .printing.layout import marker_png, marker_sheet
-    from .printing.pdf import write_pdf
-    from .printing.raster import write_png
+    from jointvision.markers.dictionary import load_dictionary
+    from jointvision.printing.layout import marker_png, marker_sheet
+    from jointvision.printing.pdf import write_pdf
+    from jointvision.printing.raster import write_png
 
     d = load_dictionary(dictionary)
     for i in ids:
@@ -1147,10 +1032,9 @@ def marker_files(dictionary: str, ids: Sequence[int], marker_mm: float, platform
     return [pdf, *pngs.values()], len(pages)
 
 
-
 # -------------------------------------------------------------------------------------------- validation
 def _write_report(out_dir: Path, title: str, sections: list, tables: dict[str, list], pdf: bool) -> list[Path]:
-    from .validation.report import write_html_report, write_pdf_report, write_tables_csv
+    from jointvision.validation.report import write_html_report, write_pdf_report, write_tables_csv
 
     written = []
     for name, rows in tables.items():
@@ -1188,9 +1072,9 @@ def discrete_report(
     """'jointvision analyze discrete': every method against the gold standard (the zero hold left out), the
     precision of each hold and the hysteresis between visits of one angle, the calibrated model fitted to the
     gold standard (``calibrated.toml``) and to each reference, the report and its tables."""
-    from .tendon.fit import save_calibrated
-    from .tendon.model import load_tendon_joint
-    from .validation.experiments import analyze_discrete, calibrated_model, plot_discrete
+    from jointvision.tendon.fit import save_calibrated
+    from jointvision.tendon.model import load_tendon_joint
+    from jointvision.validation.experiments import analyze_discrete, calibrated_model, plot_discrete
 
     names = ["errors.csv", "steps.csv", "precision.csv", "hysteresis.csv", "readings.csv", "calibrated_fits.csv",
              "report.html", "calibrated.toml"] + (["report.pdf"] if pdf else [])
@@ -1224,8 +1108,8 @@ def continuous_report(
 ) -> Any:
     """'jointvision analyze continuous': vision and EM on one time base, the lag (refused when it cannot be
     trusted), the errors as recorded and after alignment, at rest and in motion, the report."""
-    from .files import check_number
-    from .validation.experiments import analyze_continuous, plot_continuous
+    from jointvision.files import check_number
+    from jointvision.validation.experiments import analyze_continuous, plot_continuous
 
     check_number(zero_s, "--zero-s", lo=0.0, lo_open=True, hi=3600.0)
     check_number(max_lag_s, "--max-lag-s", lo=0.0, lo_open=True, hi=600.0)
@@ -1275,14 +1159,14 @@ class LabOptions:
 
 
 def _sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
-    from .devices.clock import HostClock, ManualClock
-    from .experiments import Rig
-    from .sim.lab import SimView, sim_lab
-    from .tendon.model import save_tendon_joint
+    from jointvision.devices.clock import HostClock, ManualClock
+    from jointvision.experiments import Rig
+    from jointvision.sim.lab import SimView, sim_lab
+    from jointvision.tendon.model import save_tendon_joint
 
     clock = ManualClock() if opts.simulated_time else HostClock()
     w, h = opts.sim_resolution
-    from .sim.render import Imaging
+    from jointvision.sim.render import Imaging
 
     # the markers as large in the image (about 55 px) at any resolution
     view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
@@ -1306,7 +1190,7 @@ def _sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
     files = {"camera": "simulated", "joint": "joint.toml", "tendon": "tendon.toml"}
     calibrated = None
     if opts.calibrated is not None:
-        from .tendon.fit import load_calibrated
+        from jointvision.tendon.fit import load_calibrated
 
         calibrated = load_calibrated(opts.calibrated)
         files["calibrated"] = str(opts.calibrated)
@@ -1315,12 +1199,12 @@ def _sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
 
 
 def _lab_rig(opts: LabOptions) -> Any:
-    from .devices.clock import HostClock
-    from .devices.ndi import AuroraTracker
-    from .devices.servo import PhidgetServo, load_servo_channels
-    from .experiments import Rig
-    from .tendon.fit import load_calibrated
-    from .tendon.model import load_tendon_joint
+    from jointvision.devices.clock import HostClock
+    from jointvision.devices.ndi import AuroraTracker
+    from jointvision.devices.servo import PhidgetServo, load_servo_channels
+    from jointvision.experiments import Rig
+    from jointvision.tendon.fit import load_calibrated
+    from jointvision.tendon.model import load_tendon_joint
 
     missing = [n for n, v in (("--camera", opts.camera), ("--joint", opts.joint), ("--tendon", opts.tendon),
                               ("--servos", opts.servos)) if v is None]
@@ -1361,7 +1245,13 @@ def _lab_rig(opts: LabOptions) -> Any:
 def experiment(kind: str, out_dir: Path, opts: LabOptions, settings: Any = None, overwrite: bool = False) -> Any:
     """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
     ``experiments``); its files are checked before any device is opened."""
-    from .experiments import ContinuousSettings, DiscreteSettings, run_continuous, run_discrete, session_outputs
+    from jointvision.experiments import (
+        ContinuousSettings,
+        DiscreteSettings,
+        run_continuous,
+        run_discrete,
+        session_outputs,
+    )
 
     if kind not in ("discrete", "continuous"):
         raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")
@@ -1391,8 +1281,8 @@ def control(out_dir: Path, plan: Any, opts: LabOptions, settings: Any = None, ov
     zero and record buttons are not offered: the session folder records the run)."""
     from dataclasses import replace as _replace
 
-    from .control import ControlSettings, run_control
-    from .experiments import session_outputs
+    from jointvision.control import ControlSettings, run_control
+    from jointvision.experiments import session_outputs
 
     settings = settings or ControlSettings()
     inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
@@ -1429,8 +1319,8 @@ def control_report(session: Path, plan: Any) -> Any:
     """The report of a control session: the step-response metrics of each held step (against the true angle on
     the simulator, the filtered vision angle otherwise) in ``report/steps.csv`` and ``report/report.html`` with
     the plots."""
-    from .control import plot_control, read_control_csv, step_metrics
-    from .validation.report import figure_png
+    from jointvision.control import plot_control, read_control_csv, step_metrics
+    from jointvision.validation.report import figure_png
 
     cols = read_control_csv(session / "control.csv")
     truth = np.isfinite(cols["true_angle_deg"]).any()
@@ -1458,8 +1348,8 @@ def taut(tendon: Path, opts: LabOptions, settings: Any = None) -> Any:
     atomically; the rest of the file kept)."""
     from dataclasses import replace as _replace
 
-    from .experiments import TautSettings, run_taut
-    from .tendon.model import load_tendon_joint, save_tendon_joint
+    from jointvision.experiments import TautSettings, run_taut
+    from jointvision.tendon.model import load_tendon_joint, save_tendon_joint
 
     outputs = Outputs([opts.camera, opts.joint, opts.servos])
     outputs.add(tendon, in_place=True)
@@ -1480,7 +1370,7 @@ def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: boo
                             **options: Any) -> Any:
     """'jointvision analyze discrete SESSION/': the discrete report from a session folder (its protocol,
     vision and EM recordings, the tendon model it used, the readings it asked of each hold)."""
-    from .experiments import read_session
+    from jointvision.experiments import read_session
 
     f = read_session(session)
     if f.kind != "discrete":
@@ -1495,8 +1385,8 @@ def session_continuous_report(session: Path, out_dir: Path | None = None, pdf: b
                               overwrite: bool = False, **options: Any) -> Any:
     """'jointvision analyze continuous SESSION/': the continuous report from a session folder (the EM zero from
     its first rest hold)."""
-    from .experiments import read_session
-    from .validation.experiments import read_protocol
+    from jointvision.experiments import read_session
+    from jointvision.validation.experiments import read_protocol
 
     f = read_session(session)
     if f.em is None:
@@ -1511,7 +1401,7 @@ def session_continuous_report(session: Path, out_dir: Path | None = None, pdf: b
 def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **options: Any) -> Any:
     """'jointvision simulate discrete|continuous': the experiment's files (as a lab records them) in
     ``out_dir``, with the simulated truth beside them."""
-    from .sim import experiment
+    from jointvision.sim import experiment
 
     names = {"discrete": ["protocol.csv", "vision.csv", "em.csv", "tendon.toml", "truth.csv", "svg"],
              "continuous": ["vision.csv", "em.csv"]}[kind]

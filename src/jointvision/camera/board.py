@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import tomli_w
 
-from ..errors import ConfigError
-from ..files import Fields, read_toml, write_text_atomic
-from ..markers.dictionary import load_dictionary
+from jointvision.errors import ConfigError
+from jointvision.files import Fields, read_toml, write_text_atomic
+from jointvision.markers.dictionary import load_dictionary
 
 BOARD_KINDS = ("charuco", "chessboard")
 MAX_SQUARES = 200

@@ -8,8 +8,8 @@ import sys
 
 import typer
 
-from . import batch, bench, camera, control, joint, lab, plan
-from .common import err, one_line, out
+from jointvision.cli import batch, bench, camera, control, joint, lab, plan
+from jointvision.cli.common import err, one_line, out
 
 app = typer.Typer(
     add_completion=False,

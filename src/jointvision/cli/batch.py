@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from .. import batch as batch_workflow
-from .common import (
+from jointvision import batch as batch_workflow
+from jointvision.cli.common import (
     AxisOpt,
     DictOpt,
     DistOpt,

@@ -8,14 +8,24 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from .. import workflows
-from ..camera.board import BoardSpec
-from ..camera.calibration import coverage_map
-from ..camera.checks import check_camera
-from ..camera.io import load_camera
-from ..errors import ConfigError
-from ..markers.dictionary import DEFAULT_DICTIONARY, load_dictionary
-from .common import DictOpt, FramesOpt, OverwriteOpt, PageOpt, SourceArg, cli_errors, err, out, progress_bar
+from jointvision import workflows
+from jointvision.camera.board import BoardSpec
+from jointvision.camera.calibration import coverage_map
+from jointvision.camera.checks import check_camera
+from jointvision.camera.io import load_camera
+from jointvision.cli.common import (
+    DictOpt,
+    FramesOpt,
+    OverwriteOpt,
+    PageOpt,
+    SourceArg,
+    cli_errors,
+    err,
+    out,
+    progress_bar,
+)
+from jointvision.errors import ConfigError
+from jointvision.markers.dictionary import DEFAULT_DICTIONARY, load_dictionary
 
 _BOARD = BoardSpec()
 

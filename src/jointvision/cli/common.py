@@ -12,9 +12,9 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from ..errors import JointVisionError
-from ..markers.dictionary import DEFAULT_DICTIONARY
-from ..sim.scenes import SCENES
+from jointvision.errors import JointVisionError
+from jointvision.markers.dictionary import DEFAULT_DICTIONARY
+from jointvision.sim.scenes import SCENES
 
 err = Console(stderr=True, soft_wrap=True, markup=False, highlight=False)
 out = Console(soft_wrap=True, markup=False, highlight=False)
@@ -70,7 +70,7 @@ def warn(notes: list[str]) -> None:
 def camera_settings(resolution: str | None, fourcc: str | None, exposure: float | None,
                     autofocus: bool | None) -> Any:
     """The live-camera options as the settings asked of the camera."""
-    from ..io.sources import CameraSettings, parse_resolution
+    from jointvision.io.capture import CameraSettings, parse_resolution
 
     return CameraSettings(parse_resolution(resolution), None, fourcc, exposure, autofocus)
 

@@ -7,10 +7,9 @@ from typing import Annotated
 
 import typer
 
-from .. import workflows
-from ..files import check_number
-from .common import LiveReport, OverwriteOpt, SimSeedOpt, cli_errors, out, warn
-from .lab import (
+from jointvision import workflows
+from jointvision.cli.common import LiveReport, OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from jointvision.cli.lab import (
     CameraFileOpt,
     JointFileOpt,
     NoEmOpt,
@@ -22,6 +21,7 @@ from .lab import (
     TendonFileOpt,
     _lab_options,
 )
+from jointvision.files import check_number
 
 
 def register(app: typer.Typer) -> None:
@@ -81,7 +81,7 @@ def control_cmd(
     range and rate; frames without a usable angle hold the last command, an angle outside the joint's limits
     is driven no further, and any stop (Ctrl-C, a device failing, no usable vision for 2 s) sends the servos
     to their safe position."""
-    from ..control import ControlSettings, make_plan
+    from jointvision.control import ControlSettings, make_plan
 
     check_number(hold_s, "--hold-s", lo=0.1, hi=3600.0)
     plan = make_plan(to, targets, trajectory, protocol, hold_s)

@@ -8,14 +8,8 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from .. import workflows
-from ..errors import ConfigError
-from ..geometry import angle_between_deg, axis_to_text
-from ..io.sinks import TrackRow
-from ..joint.markerset import describe as describe_marker_set
-from ..joint.model import JointModel
-from ..sim.scenes import Motion
-from .common import (
+from jointvision import workflows
+from jointvision.cli.common import (
     AutofocusOpt,
     AxisOpt,
     CameraOpt,
@@ -46,6 +40,12 @@ from .common import (
     show_granted,
     warn,
 )
+from jointvision.errors import ConfigError
+from jointvision.geometry import angle_between_deg, axis_to_text
+from jointvision.io.sinks import TrackRow
+from jointvision.joint.markerset import describe as describe_marker_set
+from jointvision.joint.model import JointModel
+from jointvision.sim.scenes import Motion
 
 
 def register(app: typer.Typer) -> None:
@@ -415,7 +415,7 @@ def demo(
     seed: SimSeedOpt = 0,
 ) -> None:
     """The main job on the built-in simulated instrument: zero, hinge, track a motion, plot measured vs true."""
-    from ..validation.report import tracking_summary
+    from jointvision.validation.report import tracking_summary
 
     with progress_bar("demo", None) as update:
         res = workflows.demo(out_dir, axis, duration_s, scene, seed, lambda row: update(row.frame + 1, ""))

@@ -8,11 +8,11 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from .. import workflows
-from ..errors import ConfigError
-from ..files import Outputs, atomic_write, check_number
-from ..geometry import parse_axis
-from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from jointvision import workflows
+from jointvision.cli.common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from jointvision.errors import ConfigError
+from jointvision.files import Outputs, atomic_write, check_number
+from jointvision.geometry import parse_axis
 
 analyze_app = typer.Typer(no_args_is_help=True, help="Validation experiments: errors against a gold standard.")
 experiment_app = typer.Typer(no_args_is_help=True, help="Lab runs: the servos driven, the camera tracked and the EM "
@@ -152,7 +152,7 @@ def analyze_continuous_cmd(
 
 
 def _resolution(text: str) -> tuple[int, int]:
-    from ..io.sources import parse_resolution
+    from jointvision.io.capture import parse_resolution
 
     try:
         res = parse_resolution(text)
@@ -223,7 +223,7 @@ def experiment_discrete_cmd(
     """The discretized-angle experiment: the servos driven through -max..max deg in steps (out and back,
     through the derived or the calibrated model), each hold kept until --readings vision readings after
     --settle-s, with the EM sensor recorded beside; the protocol is written with its hold times."""
-    from ..experiments import DiscreteSettings
+    from jointvision.experiments import DiscreteSettings
 
     check_number(step_deg, "--step-deg", lo=0.5, hi=90.0)
     check_number(max_deg, "--max-deg", lo=step_deg, hi=90.0)
@@ -260,7 +260,7 @@ def experiment_continuous_cmd(
     """The servo sweep: a rest at 0 deg, --cycles sine cycles through +-amplitude (both servos commanded through
     the derived model at every frame; at 100 Hz with --sim), a rest at 0 deg; vision and EM recorded on one
     clock."""
-    from ..experiments import ContinuousSettings
+    from jointvision.experiments import ContinuousSettings
 
     check_number(amplitude_deg, "--amplitude-deg", lo=1.0, hi=90.0)
     check_number(period_s, "--period-s", lo=0.5, hi=3600.0)
@@ -294,7 +294,7 @@ def taut_cmd(
 ) -> None:
     """Find, per motor, the servo angle at which its tendon becomes taut at 0 deg: both tendons paid out, the
     motor's servo stepped in until the vision angle starts to move; written to the tendon file's taut_deg."""
-    from ..experiments import TautSettings
+    from jointvision.experiments import TautSettings
 
     check_number(step_deg, "--step-deg", lo=0.01, hi=10.0)
     check_number(slack_deg, "--slack-deg", lo=step_deg, hi=90.0)
@@ -359,8 +359,8 @@ def record_em_cmd(
 ) -> None:
     """Record an NDI Aurora (via scikit-surgerynditracker) into the EM log that 'analyze' reads: each sample
     stamped from the device's frame number on the host's monotonic clock (s since the start)."""
-    from ..devices.clock import HostClock
-    from ..devices.ndi import AuroraTracker, record_em
+    from jointvision.devices.clock import HostClock
+    from jointvision.devices.ndi import AuroraTracker, record_em
 
     check_number(duration_s, "--duration-s", lo=0.0, lo_open=True, hi=24 * 3600.0)
     check_number(rate_hz, "--rate-hz", lo=0.0, lo_open=True, hi=1000.0)
@@ -389,10 +389,10 @@ def actuate(
 ) -> None:
     """The servo command sequence for a list of target angles (the actuation map): which motor pulls, in
     which regime, and both servo commands, from the derived tendon model or the calibrated one."""
-    from ..tendon.actuation import actuation_sequence, parse_targets
-    from ..tendon.fit import load_calibrated
-    from ..tendon.model import load_tendon_joint
-    from ..validation.report import write_tables_csv
+    from jointvision.tendon.actuation import actuation_sequence, parse_targets
+    from jointvision.tendon.fit import load_calibrated
+    from jointvision.tendon.model import load_tendon_joint
+    from jointvision.validation.report import write_tables_csv
 
     if out_path is not None:
         outputs = Outputs([tendon, calibrated], overwrite)
@@ -422,7 +422,7 @@ def measure_lines(
 ) -> None:
     """Angle between two lines drawn along the links on an image: click two points on the proximal link, then
     two on the distal link, in a local web page (or give --points). Each measurement is appended to --out."""
-    from ..validation.drawn import LinesRecorder, serve_lines_page
+    from jointvision.validation.drawn import LinesRecorder, serve_lines_page
 
     rec = LinesRecorder(image, out_path)
     if points is not None:

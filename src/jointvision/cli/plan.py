@@ -8,9 +8,9 @@ from typing import Annotated
 
 import typer
 
-from .. import workflows
-from ..errors import ConfigError
-from .common import AxisOpt, JointOpt, OverwriteOpt, SizeOpt, cli_errors, out, warn
+from jointvision import workflows
+from jointvision.cli.common import AxisOpt, JointOpt, OverwriteOpt, SizeOpt, cli_errors, out, warn
+from jointvision.errors import ConfigError
 
 
 def register(app: typer.Typer) -> None:

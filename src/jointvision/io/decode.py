@@ -27,12 +27,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import SourceError
-from .jpeg import Box, clip_box, decode_gray_region
-from .sources import Frame
+from jointvision.io.frame import Frame
+from jointvision.io.jpeg import Box, clip_box, decode_gray_region
 
 
-def _open_container(path: Path) -> object | None:
+def open_container(path: Path) -> object | None:
     """A PyAV container with a video stream, or None when PyAV cannot read the file."""
     try:
         import av
@@ -48,7 +47,7 @@ def _open_container(path: Path) -> object | None:
     return container
 
 
-class _AvSource:
+class AvSource:
     """What the PyAV sources share: the stream, its frame count and frame rate, time stamps."""
 
     def __init__(self, path: Path, container: object) -> None:
@@ -122,7 +121,7 @@ def _frame(result: tuple, t_s: float, index: int, read_ms: float, data: bytes | 
                  jpeg=data if box is not None else None, **kw)
 
 
-class MjpegVideo(_AvSource):
+class MjpegVideo(AvSource):
     """An MJPEG file: each packet is one JPEG, decoded to grey with libjpeg-turbo, on ``workers`` threads
     (libjpeg-turbo runs without the interpreter lock: a 4K frame at quality 95 takes 21-25 ms on one core);
     the frames come in order. ``decode_box`` (set by a tracker that needs no more of the frames to come):
@@ -196,7 +195,7 @@ class MjpegVideo(_AvSource):
         yield from self._ended_early(i)
 
 
-class AvVideo(_AvSource):
+class AvVideo(AvSource):
     """Any codec PyAV decodes (H.264, H.265, ...), with frame threads; the luma plane taken as it is.
     ``decode_box`` (set by a tracker that needs no more of the frames to come): only that region is taken from
     the plane (``Frame.box``; None: the whole frame); ``Frame.complete`` takes the rest."""
@@ -312,21 +311,3 @@ def luma_region(frame: object, box: Box | None = None) -> tuple[np.ndarray, Luma
     return plane.fill(np.zeros((h, w), np.uint8), plane.box), plane
 
 
-def open_video(path: str | Path) -> object:
-    """The fastest reader for a video file: MJPEG through PyAV and libjpeg-turbo, other codecs through PyAV,
-    anything else through OpenCV's VideoCapture."""
-    from .sources import VideoFile
-
-    p = Path(path)
-    if not p.is_file():
-        raise SourceError(f"video file {p} does not exist")
-    container = _open_container(p)
-    if container is None:
-        return VideoFile(p)
-    codec = container.streams.video[0].codec_context.name  # type: ignore[attr-defined]
-    source: _AvSource = MjpegVideo(p, container) if codec == "mjpeg" else AvVideo(p, container)
-    first = source.peek()
-    if first is None or first.image is None:  # PyAV opens it but cannot decode it: let OpenCV try
-        source.close()
-        return VideoFile(p)
-    return source

@@ -14,12 +14,11 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
-from ..errors import ConfigError
-from ..joint.status import Status
+from jointvision.errors import ConfigError
+from jointvision.joint.status import Status
 
 if TYPE_CHECKING:
-    from ..joint.estimator import JointEstimate
-    from .sources import Frame
+    pass
 
 #: the CSV contract of ``jointvision track --out`` (more columns may be added, never renamed)
 CSV_COLUMNS = [
@@ -103,17 +102,6 @@ class AngleSink(Protocol):
     """Where rows go: a CSV file, a stream, a live view. ``write`` must not block the estimator for long."""
 
     def write(self, row: TrackRow) -> None: ...
-
-    def close(self) -> None: ...
-
-
-class FrameSink(Protocol):
-    """A sink that sees the frame and its estimate as well as the row (a live view, a stream, an MCAP log; the
-    implementations are in ``jointvision.live``). ``put`` is called on the estimator's thread and returns at
-    once: what can block sits behind a bounded queue or a latest-only slot and drops, counting drops in
-    ``stats``; ``close`` flushes and stops."""
-
-    def put(self, frame: Frame | None, est: JointEstimate | None, row: TrackRow) -> None: ...
 
     def close(self) -> None: ...
 

@@ -10,10 +10,17 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from ..errors import ConfigError
-from ..files import Fields, read_toml, write_text_atomic
-from ..geometry import axis_to_text, check_axis, make_transform, matrix_to_rotvec, parse_axis, rotvec_to_matrix
-from ..markers.dictionary import DEFAULT_DICTIONARY, MarkerDictionary
+from jointvision.errors import ConfigError
+from jointvision.files import Fields, read_toml, write_text_atomic
+from jointvision.geometry import (
+    axis_to_text,
+    check_axis,
+    make_transform,
+    matrix_to_rotvec,
+    parse_axis,
+    rotvec_to_matrix,
+)
+from jointvision.markers.dictionary import DEFAULT_DICTIONARY, MarkerDictionary
 
 #: largest marker side accepted, mm
 MAX_MARKER_MM = 1000.0
@@ -310,7 +317,7 @@ class JointModel:
         """This model with the options given on the command line; returns (model, warnings).
 
         The hinge was measured with the file's markers and axis: options that change them drop it."""
-        from ..markers.dictionary import load_dictionary
+        from jointvision.markers.dictionary import load_dictionary
 
         changes: dict[str, Any] = {}
         if dictionary is not None:

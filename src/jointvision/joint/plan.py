@@ -18,12 +18,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..camera.model import CameraModel
-from ..geometry import apply_transform
-from ..markers.pose import marker_object_points
-from ..sim.render import InstrumentGeometry, prox_T_dist
-from .estimator import JointEstimator
-from .model import JointModel
+from jointvision.camera.model import CameraModel
+from jointvision.geometry import apply_transform
+from jointvision.joint.estimator import JointEstimator
+from jointvision.joint.model import JointModel
+from jointvision.markers.pose import marker_object_points
+from jointvision.sim.render import InstrumentGeometry, prox_T_dist
 
 #: a marker is counted visible when every corner is at least this far inside the image, px
 MARGIN_PX = 5.0

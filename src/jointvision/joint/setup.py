@@ -3,21 +3,16 @@ measured over many frames, with the rule that decides whether the hinge is used.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import MeasurementError
-from ..geometry import average_rotations, axis_angle_matrix, check_axis, invert_transform, rotation_angle_deg
-from ..io.sources import Frame
-from ..markers.detect import MarkerDetection
-from ..markers.pose import estimate_marker_pose
-from ..pipeline import Tracker, track
-from .axis import AxisFit, fit_axis, observe
-from .estimator import EstimatorSettings, JointEstimate, JointEstimator
-from .model import JointModel
-from .status import Status
+from jointvision.errors import MeasurementError
+from jointvision.geometry import average_rotations, axis_angle_matrix, check_axis
+from jointvision.joint.axis import AxisFit
+from jointvision.joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
+from jointvision.joint.model import JointModel
+from jointvision.markers.detect import MarkerDetection
 
 
 @dataclass
@@ -120,54 +115,6 @@ def measure_zero(relative_rotations: list[np.ndarray], frames_total: int) -> Zer
     return ZeroResult(R, spread, len(relative_rotations), frames_total, resid)
 
 
-def measure_zero_offset(
-    source: Iterable[Frame], tracker: Tracker, on_frame: Callable[[Frame, bool], None] | None = None
-) -> ZeroResult:
-    """Relative rotation prox_R_dist over all frames of ``source`` with the joint locked at 0 deg.
-
-    Each frame offers up to four relative rotations (two planar solutions per marker). The robust average
-    of every frame's best pair is refined by choosing, per frame, the pair closest to it, and averaging
-    again (geodesic median, outliers dropped); the spread is the RMS distance to the result. With that
-    zero, each frame is fitted again under the hinge model at 0 deg to locate the distal marker in the
-    proximal frame (the median over frames is the rest offset).
-    """
-    pairs: list[list[np.ndarray]] = []
-    kept: list[tuple[MarkerDetection, MarkerDetection]] = []
-    total = 0
-    m = tracker.model
-    for frame in source:
-        total += 1
-        found = False
-        if frame.image is not None:
-            dets = {d.marker_id: d for d in tracker.detect(frame.image)}
-            if m.proximal_id in dets and m.distal_id in dets:
-                K = tracker.estimator.K
-                pp = estimate_marker_pose(m.proximal_id, dets[m.proximal_id].corners_ideal_px, m.marker_mm, K)
-                pd = estimate_marker_pose(m.distal_id, dets[m.distal_id].corners_ideal_px, m.marker_mm, K)
-                cands = [sp.R.T @ sd.R for sp in pp.solutions for sd in pd.solutions]
-                if cands:
-                    pairs.append(cands)
-                    kept.append((dets[m.proximal_id], dets[m.distal_id]))
-                    found = True
-        if on_frame is not None:
-            on_frame(frame, found)
-    if not pairs:
-        raise MeasurementError(f"none of the {total} frames showed both markers {m.proximal_id} and {m.distal_id}")
-    first = measure_zero([c[0] for c in pairs], total)
-    closest = [min(c, key=lambda R: rotation_angle_deg(first.prox_R_dist.T @ R)) for c in pairs]
-    result = measure_zero(closest, total)
-    zeroed = replace(m.with_zero(result.prox_R_dist, result.spread_deg, result.frames_used), limits_deg=(-5, 5))
-    est = JointEstimator(zeroed, tracker.estimator.K, EstimatorSettings(hold_s=0.0))
-    offsets = []
-    for dp, dd in kept:
-        e = est.estimate([dp, dd])
-        if e.has_angle and e.status == Status.OK:
-            offsets.append(invert_transform(e.cam_T_prox)[:3, :3] @ (e.cam_T_dist[:3, 3] - e.cam_T_prox[:3, 3]))
-    if offsets:
-        result.rest_offset_mm = np.median(np.array(offsets), axis=0)
-    return result
-
-
 @dataclass(frozen=True)
 class HingeCalibration:
     """What 'hinge' measures: the hinge axis's direction from the relative rotations (``axis``; None when it
@@ -194,64 +141,10 @@ class HingeCalibration:
         return m
 
 
-def _reestimate(model: JointModel, K: np.ndarray, frames: list[tuple[list[MarkerDetection], float | None]]
+def reestimate(model: JointModel, K: np.ndarray, frames: list[tuple[list[MarkerDetection], float | None]]
                 ) -> list[JointEstimate]:
     """The rotation-only estimates of stored detections, in order (the previous frame as a prior)."""
     est = JointEstimator(model, K, EstimatorSettings(hold_s=0.0))
     return [est.estimate(dets, t_s) for dets, t_s in frames]
 
 
-def measure_hinge(
-    source: Iterable[Frame], tracker: Tracker, on_frame: Callable[[Frame, bool], None] | None = None,
-    max_sigma_deg: float = 0.5, estimate_axis: bool = True,
-) -> HingeCalibration:
-    """The hinge axis's direction and location from a motion over a range of angles (the zero must be known).
-
-    With ``estimate_axis``, every frame is tracked with the rotation-only hinge model about the nominal axis
-    (``tracker.model.axis``, the starting guess) and the axis's direction is fitted to the frames' relative
-    rotations (``axis.fit_axis``: the swing of every frame, weighted by its uncertainty), the frames are
-    estimated again about the new axis and the direction fitted again (the pose pairing can change). Then
-    frames whose angle is well determined (``sigma_deg`` <= ``max_sigma_deg``) give the distal marker's
-    position in the proximal frame, and the pin-joint geometry is fitted to those positions about the axis
-    (``fit_hinge``). Without ``estimate_axis`` the model's own axis (``angle_axis``) is kept and only the pin
-    is located. Only the links' first markers are used (as by the zero).
-    """
-    m = tracker.model
-    nominal = np.asarray(m.axis)
-    base = m.without_calibration() if estimate_axis else replace(m, hinge_point_mm=None, hinge_rms_mm=None)
-    # the hinge belongs to the links' first markers (their frames are the links'): further markers, whose learned
-    # poses carry their own small errors, are left out of its measurement
-    base = replace(base.first_markers_only(), rest_offset_mm=None, limits_deg=(-180.0, 180.0))
-    plain = Tracker(base, tracker.camera, tracker.detector_settings, EstimatorSettings(hold_s=0.0),
-                    watch_axis=False)
-    frames: list[tuple[list[MarkerDetection], float | None]] = []
-    ids = {m.proximal_id, m.distal_id}
-    for frame, est, _ in track(source, plain):
-        # every frame with both markers is kept: one ambiguous about the starting axis may not be about the
-        # measured one
-        use = est is not None and ids <= {d.marker_id for d in est.detections}
-        if use:
-            frames.append((list(est.detections), frame.t_s))
-        if on_frame is not None:
-            on_frame(frame, use)
-    if not frames:
-        raise MeasurementError(f"no frame showed both markers {m.proximal_id} and {m.distal_id}")
-    K = plain.estimator.K
-    model, fit = base, None
-    if estimate_axis:
-        for _ in range(2):
-            obs = [observe(e, m.marker_mm, K, m.proximal_id, m.distal_id) for e in _reestimate(model, K, frames)]
-            fit = fit_axis([o for o in obs if o is not None], m.zero_R, nominal)
-            model = replace(model, calibrated_axis=tuple(float(v) for v in fit.axis))
-    angles, offsets = [], []
-    for est in _reestimate(model, K, frames):
-        if est.status == Status.OK and est.sigma_deg <= max_sigma_deg:
-            angles.append(est.angle_deg)
-            offsets.append(invert_transform(est.cam_T_prox)[:3, :3] @ (est.cam_T_dist[:3, 3] - est.cam_T_prox[:3, 3]))
-    try:
-        pin = fit_hinge(np.array(angles), np.array(offsets), np.asarray(model.angle_axis))
-    except MeasurementError as exc:
-        if fit is None:
-            raise
-        return HingeCalibration(fit, None, str(exc))
-    return HingeCalibration(fit, pin)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from ..errors import ConfigError
+from jointvision.errors import ConfigError
 
 EXTRA = "live"
 

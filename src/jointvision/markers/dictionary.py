@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import ConfigError
+from jointvision.errors import ConfigError
 
 DEFAULT_DICTIONARY = "DICT_4X4_50"
 

@@ -10,18 +10,19 @@ from typing import Protocol
 
 import numpy as np
 
-from .camera.model import CameraModel
-from .errors import ConfigError
-from .filters import FilterOutput
-from .io.sinks import TrackRow
-from .io.sources import Box, Frame, decode_box_target
-from .joint.axis import AxisMonitor
-from .joint.chain import ChainEstimator, ChainModel
-from .joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
-from .joint.model import JointModel
-from .joint.status import Status
-from .markers.detect import QUALITY_OK, DetectorSettings, MarkerDetection, MarkerDetector
-from .markers.dictionary import load_dictionary
+from jointvision.camera.model import CameraModel
+from jointvision.errors import ConfigError
+from jointvision.filters import FilterOutput
+from jointvision.io.frame import Frame, decode_box_target
+from jointvision.io.jpeg import Box
+from jointvision.io.sinks import TrackRow
+from jointvision.joint.axis import AxisMonitor
+from jointvision.joint.chain import ChainEstimator, ChainModel
+from jointvision.joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
+from jointvision.joint.model import JointModel
+from jointvision.joint.status import Status
+from jointvision.markers.detect import QUALITY_OK, DetectorSettings, MarkerDetection, MarkerDetector
+from jointvision.markers.dictionary import load_dictionary
 
 
 class AngleFilter(Protocol):
@@ -268,3 +269,19 @@ def track_chain(
         for row in rows:
             row.proc_ms, row.ready_time_s, row.latency_ms = (t1 - t0) * 1e3, t1, (t1 - frame.arrival_s) * 1e3
         yield frame, ests, rows
+
+
+class FirstFrameChecked:
+    """The frames of ``source``; the first readable one must fit the camera (ConfigError before any output)."""
+
+    def __init__(self, source: Iterable[Frame], camera: CameraModel) -> None:
+        self.source, self.camera = source, camera
+
+    def __iter__(self) -> Iterator[Frame]:
+        checked = False
+        for frame in self.source:
+            if not checked and frame.image is not None:
+                h, w = frame.image.shape[:2]
+                self.camera.check_image(w, h)
+                checked = True
+            yield frame
