@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from jointvision import workflows
-from jointvision.control import ControlSettings, targets_plan
+from jointvision.lab.controller import ControlSettings
+from jointvision.lab.protocols import targets_plan
 
 STEPS = [10.0, 30.0, 0.0, 40.0, 0.0, -20.0, -40.0, -10.0]
 DROPOUT_HOLDS = [10.0, 25.0, -30.0]

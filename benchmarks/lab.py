@@ -26,7 +26,7 @@ import numpy as np
 
 from jointvision import workflows
 from jointvision.errors import JointVisionError
-from jointvision.experiments import ContinuousSettings, DiscreteSettings
+from jointvision.lab.experiment import ContinuousSettings, DiscreteSettings
 from jointvision.sim.experiment import simulate_continuous
 from jointvision.validation.experiments import analyze_continuous
 

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from jointvision.io.frame import Frame
+from jointvision.joint.model import load_model
 from jointvision.live.logs import McapSink, RosbagSink
 from jointvision.live.messages import WallClock
 from jointvision.live.publish import UdpPublisher, ZmqPublisher
@@ -37,7 +38,6 @@ from jointvision.live.web import LiveView
 from jointvision.pipeline.track import Tracker, track
 from jointvision.sim.scenes import Motion
 from jointvision.sim.source import SimSource
-from jointvision.workflows import load_model
 
 
 def free_port() -> int:

@@ -9,10 +9,10 @@ import time
 from collections.abc import Iterator
 
 from jointvision.io.frame import Frame
+from jointvision.joint.model import load_model
 from jointvision.pipeline.track import Tracker, track
 from jointvision.sim.scenes import Motion
 from jointvision.sim.source import SimSource
-from jointvision.workflows import load_model
 
 
 @functools.lru_cache(maxsize=4)

@@ -9,21 +9,14 @@ import numpy as np
 import pytest
 
 from jointvision import workflows
-from jointvision.control import (
-    CONTROL_COLUMNS,
-    ActuationMap,
-    Controller,
-    ControlSettings,
-    Measurement,
-    step_metrics,
-    targets_plan,
-    trajectory_plan,
-)
 from jointvision.devices.clock import ManualClock
 from jointvision.devices.servo import FakeServo
 from jointvision.errors import ConfigError, DeviceError, MeasurementError, SourceError
+from jointvision.lab.controller import ActuationMap, Controller, ControlSettings, Measurement
+from jointvision.lab.protocols import targets_plan, trajectory_plan
 from jointvision.sim.experiment import DESIGNED
 from jointvision.sim.lab import TendonPlant
+from jointvision.validation.control import CONTROL_COLUMNS, step_metrics
 
 from .test_experiments import _complete, _rows
 
@@ -246,7 +239,7 @@ def test_device_failure_mid_run(tmp_path, fault, error, safe):
 
 
 def test_ctrl_c_sends_the_servos_safe(tmp_path, monkeypatch):
-    from jointvision.control import Controller as C
+    from jointvision.lab.controller import Controller as C
 
     calls = {"n": 0}
     real = C.step

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from jointvision import workflows
 from jointvision.cli import app
 from jointvision.errors import DeviceError, SourceError
-from jointvision.experiments import ContinuousSettings, DiscreteSettings
+from jointvision.lab.experiment import ContinuousSettings, DiscreteSettings
 
 runner = CliRunner()
 # 3 x 3 subsamples a pixel: fewer bias the corners (aliased edges) by up to 2 deg at this size
@@ -135,7 +135,7 @@ def test_continuous_run_and_its_lag(tmp_path):
 def test_taut_finds_where_each_tendon_becomes_taut(tmp_path):
     from dataclasses import replace
 
-    from jointvision.experiments import TautSettings
+    from jointvision.lab.experiment import TautSettings
     from jointvision.sim.experiment import DESIGNED
     from jointvision.tendon.model import load_tendon_joint, save_tendon_joint
 

@@ -198,7 +198,7 @@ def test_replay_tracker_replays_a_recording(tmp_path):
 
 
 def test_simulated_tracker_on_a_thread_with_the_host_clock(tmp_path):
-    from jointvision.experiments import EmRecorder
+    from jointvision.lab.experiment import EmRecorder
 
     clock = HostClock()
     trk = SimulatedTracker(lambda t: 10.0, now=clock.now)

@@ -402,7 +402,7 @@ def check_recording(rec: Recording, out_dir: Path, content_hash: bool = False) -
     from jointvision.camera.io import load_camera
     from jointvision.filters import make_filter
     from jointvision.io.frame import check_fps
-    from jointvision.workflows import load_model
+    from jointvision.joint.model import load_model
 
     try:
         _check_name(rec)
@@ -590,7 +590,8 @@ def run_task(task: Task, on_frames: Callable[[int], None] | None = None) -> Resu
     complete, then its key file. ``on_frames`` hears of the frames tracked so far, every ``FRAMES_EVERY_S``.
     Never raises: a failure is a ``failed`` result with the one-line error (and the recording's earlier results,
     made from other inputs, are removed)."""
-    from jointvision.workflows import load_model, open_input, track_file
+    from jointvision.joint.model import load_model
+    from jointvision.workflows import open_input, track_file
 
     rec, opts = task.recording, task.recording.options
     t0 = time.perf_counter()

@@ -7,6 +7,7 @@ its fields through :class:`Fields`, so that a wrong field is reported as ``file:
 
 from __future__ import annotations
 
+import csv
 import math
 import os
 import reprlib
@@ -240,3 +241,17 @@ def check_writable(path: Path) -> None:
         os.unlink(name)
     except OSError as exc:
         raise ConfigError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def read_csv_rows(path: Path, what: str, columns: Sequence[str]) -> list[dict[str, str]]:
+    """The rows of a CSV file that must have ``columns`` (ConfigError naming ``what`` otherwise)."""
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror}") from None
+    except (UnicodeDecodeError, csv.Error):
+        raise ConfigError(f"{what} {path} is not a text CSV file") from None
+    if not rows or not set(columns) <= set(rows[0]):
+        raise ConfigError(f"{what} {path} needs the columns {', '.join(columns)} and at least one row")
+    return rows

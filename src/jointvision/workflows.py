@@ -34,16 +34,12 @@ from jointvision.io.sources import open_source
 from jointvision.io.threads import FirstFrames, Paced, threaded
 from jointvision.joint.chain import ChainModel, load_chain
 from jointvision.joint.markerset import MarkerSetCalibration
-from jointvision.joint.model import JointModel, load_joint, save_joint
+from jointvision.joint.model import JointModel, load_model, save_joint
 from jointvision.joint.setup import HingeCalibration, ZeroResult
-from jointvision.pipeline.setup import (
-    JointCalibration,
-    calibrate_joint,
-    hinge_model,
-    learn_markers_model,
-    zero_model,
-)
+from jointvision.lab.rig import LabOptions, lab_rig
+from jointvision.pipeline.setup import JointCalibration, calibrate_joint, hinge_model, learn_markers_model, zero_model
 from jointvision.pipeline.track import ChainTracker, FirstFrameChecked, Tracker, track, track_chain
+from jointvision.sim.rig import CONTROL_SIM_PLANT, sim_rig
 from jointvision.sim.scenes import Motion
 from jointvision.sim.source import SimChainSource, SimSource, scene_spec
 
@@ -133,17 +129,6 @@ def parse_hidden(specs: Sequence[str]) -> dict[int, tuple[float, float]] | None:
 def sim_link_markers(model: JointModel) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """The ids of the further markers the simulated instrument carries for ``model`` (its marker sets)."""
     return (tuple(e.marker_id for e in model.proximal_markers), tuple(e.marker_id for e in model.distal_markers))
-
-
-def load_model(joint_path: Path | None, **overrides: Any) -> tuple[JointModel, list[str]]:
-    """The joint file (or the defaults) with the command line's options applied, its ids checked against its
-    dictionary; returns (model, notes)."""
-    from jointvision.markers.dictionary import load_dictionary
-
-    base = load_joint(joint_path) if joint_path is not None else JointModel()
-    model, notes = base.with_overrides(**overrides)
-    model.check_ids(load_dictionary(model.dictionary))
-    return model, notes
 
 
 def open_input(
@@ -1129,123 +1114,10 @@ def continuous_report(
     return res
 
 
-# ------------------------------------------------------------------------------------------------ lab runs
-@dataclass(frozen=True)
-class LabOptions:
-    """The devices of 'jointvision experiment': the simulated rig (``sim``: rendered camera of
-    ``sim_resolution``, simulated EM sensor, a plant whose geometry differs from the derived model, with
-    hysteresis; in simulated time unless ``simulated_time`` is False: the run takes what rendering and
-    tracking take, whatever the machine's load), or the lab's: a camera index (``source``) with its ``camera``
-    file and the ``joint`` file, the servos of ``servos`` (Phidget), the Aurora on ``serial_port``
-    (``em=False``: none), the derived model ``tendon`` and optionally the ``calibrated`` one."""
-
-    sim: bool = False
-    source: str = "0"
-    camera: Path | None = None
-    joint: Path | None = None
-    tendon: Path | None = None
-    calibrated: Path | None = None
-    servos: Path | None = None
-    serial_port: str | None = None
-    em: bool = True
-    sim_resolution: tuple[int, int] = (640, 480)
-    seed: int = 0
-    attach_timeout_s: float = 2.0
-    sim_faults: dict[str, Any] = field(default_factory=dict)
-    simulated_time: bool = True
-    sim_supersample: int = 4
-    sim_fps: float = 30.0
-    sim_plant: dict[str, Any] = field(default_factory=dict)  # sim.lab.sim_lab's plant and camera options
-
-
-def _sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
-    from jointvision.devices.clock import HostClock, ManualClock
-    from jointvision.experiments import Rig
-    from jointvision.sim.lab import SimView, sim_lab
-    from jointvision.tendon.model import save_tendon_joint
-
-    clock = ManualClock() if opts.simulated_time else HostClock()
-    w, h = opts.sim_resolution
-    from jointvision.sim.render import Imaging
-
-    # the markers as large in the image (about 55 px) at any resolution
-    view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
-    lab = sim_lab(clock.now, clock.sleep, view, opts.sim_fps, seed=opts.seed, virtual=opts.simulated_time,
-                  **opts.sim_faults, **opts.sim_plant)
-    zero_frames = [lab.camera.read() for _ in range(8)]
-    model = calibrate_joint(JointModel(axis=tuple(lab.camera.geometry.hinge_axis)), lab.camera.camera,
-                            zero_frames).model
-    if out_dir is not None:
-        save_joint(model, out_dir / "joint.toml")
-        save_tendon_joint(lab.derived, out_dir / "tendon.toml")
-    describe = {"camera": {"kind": "simulated", "resolution": [w, h], "fps": lab.camera.fps},
-                "servos": {"kind": "simulated", "velocity_deg_s": lab.servos.velocity_deg_s},
-                "tracker": {"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg},
-                "plant": {"l1_mm": lab.plant.built.geometry.l1_mm, "l2_mm": lab.plant.built.geometry.l2_mm,
-                          "diameter_mm": lab.plant.built.geometry.diameter_mm,
-                          "moment_arm1_mm": lab.plant.built.motor1.moment_arm_mm,
-                          "moment_arm2_mm": lab.plant.built.motor2.moment_arm_mm, "play_deg": lab.plant.play_deg}}
-    describe["plant"].update({k: v for k, v in opts.sim_plant.items() if k != "dropouts_s"})
-    describe["clock"] = "simulated time" if opts.simulated_time else "host monotonic"
-    files = {"camera": "simulated", "joint": "joint.toml", "tendon": "tendon.toml"}
-    calibrated = None
-    if opts.calibrated is not None:
-        from jointvision.tendon.fit import load_calibrated
-
-        calibrated = load_calibrated(opts.calibrated)
-        files["calibrated"] = str(opts.calibrated)
-    return Rig(clock, lab.servos, iter(lab.camera), lab.tracker, lab.derived, model, lab.camera.camera, calibrated,
-               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s)
-
-
-def _lab_rig(opts: LabOptions) -> Any:
-    from jointvision.devices.clock import HostClock
-    from jointvision.devices.ndi import AuroraTracker
-    from jointvision.devices.servo import PhidgetServo, load_servo_channels
-    from jointvision.experiments import Rig
-    from jointvision.tendon.fit import load_calibrated
-    from jointvision.tendon.model import load_tendon_joint
-
-    missing = [n for n, v in (("--camera", opts.camera), ("--joint", opts.joint), ("--tendon", opts.tendon),
-                              ("--servos", opts.servos)) if v is None]
-    if missing:
-        raise ConfigError(f"a lab run needs {', '.join(missing)} (or --sim for the simulated rig)")
-    camera = load_camera(opts.camera)
-    joint, _ = load_model(opts.joint)
-    derived = load_tendon_joint(opts.tendon)
-    calibrated = load_calibrated(opts.calibrated) if opts.calibrated is not None else None
-    channels = load_servo_channels(opts.servos)
-    if not (opts.source.isascii() and opts.source.isdigit()):
-        raise ConfigError(f"a lab run tracks a live camera: give its index as --source, not {opts.source!r}")
-    clock = HostClock()
-    servos = PhidgetServo(channels, opts.attach_timeout_s)
-    tracker = None
-    try:
-        tracker = AuroraTracker(opts.serial_port) if opts.em else None
-        source = threaded(CameraCapture(int(opts.source), CameraSettings(), now=clock.now))
-    except Exception:
-        servos.close()
-        if tracker is not None:
-            tracker.close()
-        raise
-
-    def close() -> None:
-        source.close()
-        if tracker is not None:
-            tracker.close()
-
-    describe = {"camera": {"kind": "live", "index": int(opts.source)},
-                "servos": {"kind": "phidget22 RCServo", **{f"motor{m}": vars(c) for m, c in channels.items()}},
-                "tracker": {"kind": "NDI Aurora" if opts.em else "none", "serial_port": opts.serial_port or "auto"}}
-    files = {k: str(v) for k, v in (("camera", opts.camera), ("joint", opts.joint), ("tendon", opts.tendon),
-                                    ("calibrated", opts.calibrated), ("servos", opts.servos)) if v is not None}
-    return Rig(clock, servos, iter(source), tracker, derived, joint, camera, calibrated, describe, files, (), close)
-
-
 def experiment(kind: str, out_dir: Path, opts: LabOptions, settings: Any = None, overwrite: bool = False) -> Any:
     """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
     ``experiments``); its files are checked before any device is opened."""
-    from jointvision.experiments import (
+    from jointvision.lab.experiment import (
         ContinuousSettings,
         DiscreteSettings,
         run_continuous,
@@ -1257,17 +1129,10 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions, settings: Any = None,
         raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")
     inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
     session_outputs(out_dir, inputs, overwrite, ("joint.toml", "tendon.toml") if opts.sim else ())
-    rig = _sim_rig(out_dir, opts) if opts.sim else _lab_rig(opts)
+    rig = sim_rig(out_dir, opts) if opts.sim else lab_rig(opts)
     if kind == "discrete":
         return run_discrete(rig, out_dir, settings or DiscreteSettings())
     return run_continuous(rig, out_dir, settings or ContinuousSettings())
-
-
-#: the simulated plant of 'jointvision control --sim': servos of 300 deg/s with a 0.1 deg dead band, tendons that
-#: stretch 3 % under the bend's load and settle in 40 ms, 0.5 deg of backlash at each servo horn, the pin's
-#: 0.6 deg friction play (the lab runs' plant), a camera delivering its frames 30 ms after capture
-CONTROL_SIM_PLANT: dict[str, Any] = {"servo_velocity_deg_s": 300.0, "dead_band_deg": 0.1, "compliance": 0.03,
-                                     "tau_s": 0.04, "backlash_deg": 0.5, "latency_s": 0.03}
 
 
 def control(out_dir: Path, plan: Any, opts: LabOptions, settings: Any = None, overwrite: bool = False,
@@ -1281,8 +1146,8 @@ def control(out_dir: Path, plan: Any, opts: LabOptions, settings: Any = None, ov
     zero and record buttons are not offered: the session folder records the run)."""
     from dataclasses import replace as _replace
 
-    from jointvision.control import ControlSettings, run_control
-    from jointvision.experiments import session_outputs
+    from jointvision.lab.controller import ControlSettings, run_control
+    from jointvision.lab.experiment import session_outputs
 
     settings = settings or ControlSettings()
     inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
@@ -1295,7 +1160,7 @@ def control(out_dir: Path, plan: Any, opts: LabOptions, settings: Any = None, ov
         live_outputs.check()
     if opts.sim:
         opts = _replace(opts, sim_plant={**CONTROL_SIM_PLANT, **opts.sim_plant})
-    rig = _sim_rig(out_dir, opts) if opts.sim else _lab_rig(opts)
+    rig = sim_rig(out_dir, opts) if opts.sim else lab_rig(opts)
     if live is not None and live.any:
         try:
             rig.sinks = open_live_sinks(live, rig.camera, lambda: rig.joint, None, on_message or (lambda _m: None))
@@ -1319,7 +1184,7 @@ def control_report(session: Path, plan: Any) -> Any:
     """The report of a control session: the step-response metrics of each held step (against the true angle on
     the simulator, the filtered vision angle otherwise) in ``report/steps.csv`` and ``report/report.html`` with
     the plots."""
-    from jointvision.control import plot_control, read_control_csv, step_metrics
+    from jointvision.validation.control import plot_control, read_control_csv, step_metrics
     from jointvision.validation.report import figure_png
 
     cols = read_control_csv(session / "control.csv")
@@ -1348,7 +1213,7 @@ def taut(tendon: Path, opts: LabOptions, settings: Any = None) -> Any:
     atomically; the rest of the file kept)."""
     from dataclasses import replace as _replace
 
-    from jointvision.experiments import TautSettings, run_taut
+    from jointvision.lab.experiment import TautSettings, run_taut
     from jointvision.tendon.model import load_tendon_joint, save_tendon_joint
 
     outputs = Outputs([opts.camera, opts.joint, opts.servos])
@@ -1356,7 +1221,7 @@ def taut(tendon: Path, opts: LabOptions, settings: Any = None) -> Any:
     outputs.check()
     joint = load_tendon_joint(tendon)
     opts = _replace(opts, tendon=tendon)
-    rig = _sim_rig(None, opts) if opts.sim else _lab_rig(opts)
+    rig = sim_rig(None, opts) if opts.sim else lab_rig(opts)
     rig.derived = joint
     results = run_taut(rig, settings or TautSettings())
     new = {r.motor: r.taut_deg for r in results}
@@ -1370,7 +1235,7 @@ def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: boo
                             **options: Any) -> Any:
     """'jointvision analyze discrete SESSION/': the discrete report from a session folder (its protocol,
     vision and EM recordings, the tendon model it used, the readings it asked of each hold)."""
-    from jointvision.experiments import read_session
+    from jointvision.lab.experiment import read_session
 
     f = read_session(session)
     if f.kind != "discrete":
@@ -1385,7 +1250,7 @@ def session_continuous_report(session: Path, out_dir: Path | None = None, pdf: b
                               overwrite: bool = False, **options: Any) -> Any:
     """'jointvision analyze continuous SESSION/': the continuous report from a session folder (the EM zero from
     its first rest hold)."""
-    from jointvision.experiments import read_session
+    from jointvision.lab.experiment import read_session
     from jointvision.validation.experiments import read_protocol
 
     f = read_session(session)

@@ -81,7 +81,7 @@ def control_cmd(
     range and rate; frames without a usable angle hold the last command, an angle outside the joint's limits
     is driven no further, and any stop (Ctrl-C, a device failing, no usable vision for 2 s) sends the servos
     to their safe position."""
-    from jointvision.control import ControlSettings, make_plan
+    from jointvision.lab.controller import ControlSettings, make_plan
 
     check_number(hold_s, "--hold-s", lo=0.1, hi=3600.0)
     plan = make_plan(to, targets, trajectory, protocol, hold_s)

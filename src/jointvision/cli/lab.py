@@ -223,7 +223,7 @@ def experiment_discrete_cmd(
     """The discretized-angle experiment: the servos driven through -max..max deg in steps (out and back,
     through the derived or the calibrated model), each hold kept until --readings vision readings after
     --settle-s, with the EM sensor recorded beside; the protocol is written with its hold times."""
-    from jointvision.experiments import DiscreteSettings
+    from jointvision.lab.experiment import DiscreteSettings
 
     check_number(step_deg, "--step-deg", lo=0.5, hi=90.0)
     check_number(max_deg, "--max-deg", lo=step_deg, hi=90.0)
@@ -260,7 +260,7 @@ def experiment_continuous_cmd(
     """The servo sweep: a rest at 0 deg, --cycles sine cycles through +-amplitude (both servos commanded through
     the derived model at every frame; at 100 Hz with --sim), a rest at 0 deg; vision and EM recorded on one
     clock."""
-    from jointvision.experiments import ContinuousSettings
+    from jointvision.lab.experiment import ContinuousSettings
 
     check_number(amplitude_deg, "--amplitude-deg", lo=1.0, hi=90.0)
     check_number(period_s, "--period-s", lo=0.5, hi=3600.0)
@@ -294,7 +294,7 @@ def taut_cmd(
 ) -> None:
     """Find, per motor, the servo angle at which its tendon becomes taut at 0 deg: both tendons paid out, the
     motor's servo stepped in until the vision angle starts to move; written to the tendon file's taut_deg."""
-    from jointvision.experiments import TautSettings
+    from jointvision.lab.experiment import TautSettings
 
     check_number(step_deg, "--step-deg", lo=0.01, hi=10.0)
     check_number(slack_deg, "--slack-deg", lo=step_deg, hi=90.0)

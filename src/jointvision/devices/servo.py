@@ -149,7 +149,10 @@ class PhidgetServo:
         self._exc = phidget_exception
         try:
             for motor, ch in sorted(channels.items()):
-                rc = rc_servo()
+                try:
+                    rc = rc_servo()
+                except OSError as exc:  # phidget22 loads its native library (libphidget22, libusb) here
+                    raise DeviceError(f"the Phidget library does not load ({exc}): {LIBUSB_HINT}") from None
                 if ch.serial_number is not None:
                     rc.setDeviceSerialNumber(int(ch.serial_number))
                 if ch.hub_port is not None:

@@ -492,3 +492,13 @@ def load_joint(path: str | Path) -> JointModel:
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
 
+
+def load_model(joint_path: Path | None, **overrides: Any) -> tuple[JointModel, list[str]]:
+    """The joint file (or the defaults) with the command line's options applied, its ids checked against its
+    dictionary; returns (model, notes)."""
+    from jointvision.markers.dictionary import load_dictionary
+
+    base = load_joint(joint_path) if joint_path is not None else JointModel()
+    model, notes = base.with_overrides(**overrides)
+    model.check_ids(load_dictionary(model.dictionary))
+    return model, notes

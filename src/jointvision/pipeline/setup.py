@@ -17,14 +17,7 @@ from jointvision.joint.axis import fit_axis, observe
 from jointvision.joint.estimator import EstimatorSettings, JointEstimator
 from jointvision.joint.markerset import MarkerSetCalibration, learn_link_markers
 from jointvision.joint.model import JointModel
-from jointvision.joint.setup import (
-    PIN_MAX_RMS_MM,
-    HingeCalibration,
-    ZeroResult,
-    fit_hinge,
-    measure_zero,
-    reestimate,
-)
+from jointvision.joint.setup import PIN_MAX_RMS_MM, HingeCalibration, ZeroResult, fit_hinge, measure_zero, reestimate
 from jointvision.joint.status import Status
 from jointvision.markers.detect import DetectorSettings, MarkerDetection
 from jointvision.markers.pose import estimate_marker_pose

@@ -19,6 +19,7 @@ from jointvision.geometry import axis_angle_matrix, matrix_to_quaternion, rotvec
 from jointvision.io.frame import Frame
 from jointvision.io.sinks import CsvSink
 from jointvision.joint.model import JointModel
+from jointvision.lab.protocols import discretized_protocol
 from jointvision.pipeline.setup import calibrate_joint
 from jointvision.pipeline.track import Tracker, track
 from jointvision.sim.render import look_at, render
@@ -49,12 +50,6 @@ class Step:
     t_end_s: float
     svg: str
     true_deg: float
-
-
-def discretized_protocol(step_deg: float = 5.0, max_deg: float = 40.0) -> list[float]:
-    """0 -> +max -> 0 -> -max -> 0 in steps: every angle reached by each motor in both regimes."""
-    up = list(np.arange(step_deg, max_deg + 1e-9, step_deg))
-    return up + up[-2::-1] + [0.0] + [-a for a in up] + [-a for a in up[-2::-1]] + [0.0]
 
 
 def _plant_angle(motor: int, direction: str, servo1: float, servo2: float) -> float:

@@ -198,8 +198,3 @@ def sim_lab(now: Callable[[], float], sleep: Callable[[float], None] = time.slee
     return SimLab(servos, plant, camera, tracker)
 
 
-def sweep_deg(t_s: float, amplitude_deg: float, period_s: float, cycles: int) -> float:
-    """The continuous experiment's path: 0 -> +amplitude -> -amplitude -> 0, ``cycles`` times (a sine)."""
-    if t_s <= 0 or t_s >= cycles * period_s:
-        return 0.0
-    return amplitude_deg * math.sin(2 * math.pi * t_s / period_s)

@@ -30,17 +30,14 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from jointvision.camera.model import CameraModel
 from jointvision.devices.ndi import EM_COLUMNS, EmLog, ReferenceTracker
-from jointvision.devices.servo import ServoDriver
 from jointvision.errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
 from jointvision.files import Outputs, write_text_atomic
 from jointvision.io.frame import Frame
 from jointvision.io.sinks import CsvSink, RowLog
-from jointvision.joint.model import JointModel
+from jointvision.lab.rig import Rig
 from jointvision.pipeline.track import Tracker, apply_filter, row_for
 from jointvision.tendon.actuation import actuation_sequence
-from jointvision.tendon.fit import CalibratedModel
 from jointvision.tendon.model import TendonJoint
 
 SESSION_FILES = ("session.toml", "vision.csv", "em.csv", "commands.csv", "protocol.csv")
@@ -63,7 +60,7 @@ class DiscreteSettings:
     max_hold_s: float = 10.0
 
     def targets(self) -> list[float]:
-        from jointvision.sim.experiment import discretized_protocol
+        from jointvision.lab.protocols import discretized_protocol
 
         return discretized_protocol(self.step_deg, self.max_deg)
 
@@ -78,35 +75,6 @@ class ContinuousSettings:
     cycles: int = 2
     rest_s: float = 1.5
     settle_s: float = 0.5
-
-
-@dataclass
-class Rig:
-    """The devices of a run on one clock: ``now`` (s, monotonic), ``sleep`` and ``wall_start_iso`` of
-    ``clock``; ``frames``: the camera's frames (``Frame.arrival_s`` on ``now``); ``tracker`` may be None (no
-    EM sensor); ``derived``: the tendon model commands come from (``calibrated`` replaces the pulling motor's
-    command where given); ``joint`` and ``camera``: what the vision pipeline tracks with; ``describe``: the
-    devices as session.toml records them; ``files``: the input files used."""
-
-    clock: Any
-    servos: ServoDriver
-    frames: Iterator[Frame]
-    tracker: ReferenceTracker | None
-    derived: TendonJoint
-    joint: JointModel
-    camera: CameraModel
-    calibrated: CalibratedModel | None = None
-    describe: dict[str, Any] = field(default_factory=dict)
-    files: dict[str, str] = field(default_factory=dict)
-    extra_columns: Sequence[str] = ()
-    close: Callable[[], None] = lambda: None
-    next_frame_s: Callable[[], float] | None = None  # a simulated camera: when its next frame comes
-    sinks: list[Any] = field(default_factory=list)  # live outputs (io.sinks.FrameSink): each frame handed on
-
-    @property
-    def safe_deg(self) -> tuple[float, float]:
-        """Where the servos go when a run ends or stops: the tendons just taut at 0 deg."""
-        return self.derived.servo_deg(0.0)
 
 
 @dataclass
@@ -134,7 +102,7 @@ class EmRecorder:
 
     def start(self) -> None:
         if self.sleep is None:
-            self._thread = threading.Thread(target=self._run, name="em-recorder", daemon=True)
+            self._thread = threading.Thread(target=self.run_session, name="em-recorder", daemon=True)
             self._thread.start()
 
     def next_ready_s(self) -> float:
@@ -147,7 +115,7 @@ class EmRecorder:
         self.sleep(self.next_ready_s() - self.now())
         self.log.write(self.tracker.get_frame(), self.now())
 
-    def _run(self) -> None:
+    def run_session(self) -> None:
         try:
             while not self._stop.is_set():
                 data = self.tracker.get_frame()
@@ -337,7 +305,7 @@ def _clean(v: Any) -> Any:
     return v
 
 
-def _run(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
+def run_session(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
          body: Callable[[_Session], None]) -> SessionResult:
     session = _Session(kind, rig, out_dir, settings)
     error: BaseException | None = None
@@ -404,14 +372,14 @@ def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteS
     doc = {"step_deg": settings.step_deg, "max_deg": settings.max_deg, "readings": settings.readings,
            "settle_s": settings.settle_s, "max_hold_s": settings.max_hold_s,
            "model": "calibrated" if rig.calibrated is not None else "derived"}
-    return _run("discrete", rig, out_dir, doc, body)
+    return run_session("discrete", rig, out_dir, doc, body)
 
 
 def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = ContinuousSettings()) -> SessionResult:
     """The servo sweep: a rest at 0 deg (the protocol's zero hold: the EM's zero), the sweep through
     +-amplitude (both servos commanded through the derived model at every frame of a live rig, at 100 Hz in
     simulated time), a rest at 0 deg."""
-    from jointvision.sim.lab import sweep_deg
+    from jointvision.lab.protocols import sweep_deg
 
     rig.derived.servo_deg(settings.amplitude_deg)  # refused before any move
     rig.derived.servo_deg(-settings.amplitude_deg)
@@ -446,7 +414,7 @@ def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = Conti
     doc = {"amplitude_deg": settings.amplitude_deg, "period_s": settings.period_s, "cycles": settings.cycles,
            "rest_s": settings.rest_s, "settle_s": settings.settle_s,
            "servo_travel_deg": _travel(rig.derived, settings.amplitude_deg)}
-    return _run("continuous", rig, out_dir, doc, body)
+    return run_session("continuous", rig, out_dir, doc, body)
 
 
 def _travel(joint: TendonJoint, amplitude_deg: float) -> list[float]:

@@ -26,22 +26,16 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from jointvision.errors import ConfigError, MeasurementError
 from jointvision.files import check_number
+from jointvision.lab.protocols import Plan, sweep_plan, targets_plan, trajectory_plan
 from jointvision.tendon.fit import CalibratedModel
 from jointvision.tendon.model import TendonJoint
-
-CONTROL_COLUMNS = ["t_s", "target_deg", "angle_deg", "angle_raw_deg", "true_angle_deg", "servo1_deg", "servo2_deg",
-                   "mode", "status"]
-#: the settling band of the step-response metrics, deg
-SETTLE_BAND_DEG = 0.5
+from jointvision.validation.control import CONTROL_COLUMNS, StepMetrics
 
 
 # ------------------------------------------------------------------------------------------------ settings
@@ -227,96 +221,6 @@ class Controller:
         return ControlOutput(servo[0], servo[1], u, ref, status)
 
 
-# ------------------------------------------------------------------------------------------------- plans
-@dataclass(frozen=True)
-class Plan:
-    """The desired angle over time: ``segments`` of (start s, target deg, kind) where kind is ``step`` (held
-    from its start) or ``ramp`` (interpolated to the next segment's target: a trajectory); ``end_s`` when the
-    run ends; ``mode`` names it (``to``, ``targets``, ``trajectory``, ``discrete``, ``continuous``)."""
-
-    mode: str
-    times_s: tuple[float, ...]
-    targets_deg: tuple[float, ...]
-    end_s: float
-    interpolate: bool = False
-    sweep: tuple[float, float, int, float] | None = None  # amplitude, period, cycles, rest (continuous)
-
-    def target_deg(self, t_s: float) -> float:
-        if self.sweep is not None:
-            from jointvision.sim.lab import sweep_deg
-
-            amp, period, cycles, rest = self.sweep
-            return sweep_deg(t_s - rest, amp, period, cycles)
-        k = int(np.searchsorted(self.times_s, t_s, side="right")) - 1
-        if k < 0:
-            return self.targets_deg[0]
-        if not self.interpolate or k >= len(self.times_s) - 1:
-            return self.targets_deg[k]
-        t0, t1 = self.times_s[k], self.times_s[k + 1]
-        a0, a1 = self.targets_deg[k], self.targets_deg[k + 1]
-        return a0 + (a1 - a0) * (t_s - t0) / (t1 - t0)
-
-    def step_index(self, t_s: float) -> int:
-        return max(int(np.searchsorted(self.times_s, t_s, side="right")) - 1, 0)
-
-    @property
-    def steps(self) -> list[tuple[float, float, float]]:
-        """The held steps: (start s, end s, target deg); none for a trajectory or a sweep."""
-        if self.interpolate or self.sweep is not None:
-            return []
-        ends = (*self.times_s[1:], self.end_s)
-        return list(zip(self.times_s, ends, self.targets_deg, strict=True))
-
-
-def targets_plan(targets_deg: Sequence[float], hold_s: float, mode: str = "targets", start_s: float = 0.0) -> Plan:
-    """Each target held ``hold_s``, after ``start_s`` at 0 deg."""
-    check_number(hold_s, "--hold-s", lo=0.0, lo_open=True, hi=1e5)
-    times = [k * hold_s + start_s for k in range(len(targets_deg))]
-    targets = list(targets_deg)
-    if start_s > 0:
-        times, targets = [0.0, *times], [0.0, *targets]
-    return Plan(mode, tuple(times), tuple(float(t) for t in targets), times[-1] + hold_s)
-
-
-def _csv_rows(path: Path, what: str, columns: Sequence[str]) -> list[dict[str, str]]:
-    """The rows of a CSV file that must have ``columns`` (ConfigError naming ``what`` otherwise)."""
-    import csv
-
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-    except OSError as exc:
-        raise ConfigError(f"cannot read {what} {path}: {exc.strerror}") from None
-    except (UnicodeDecodeError, csv.Error):
-        raise ConfigError(f"{what} {path} is not a text CSV file") from None
-    if not rows or not set(columns) <= set(rows[0]):
-        raise ConfigError(f"{what} {path} needs the columns {', '.join(columns)} and at least one row")
-    return rows
-
-
-def trajectory_plan(path: str | Path) -> Plan:
-    """A trajectory file: CSV with columns ``t_s, angle_deg`` (increasing times), linearly interpolated."""
-    path = Path(path)
-    rows = _csv_rows(path, "the trajectory", ["t_s", "angle_deg"])
-    times, angles = [], []
-    for n, row in enumerate(rows, start=2):
-        try:
-            t, a = float(row["t_s"]), float(row["angle_deg"])
-        except (TypeError, ValueError):
-            raise ConfigError(f"{path} line {n}: t_s and angle_deg must be numbers") from None
-        if not (math.isfinite(t) and math.isfinite(a)) or (times and t <= times[-1]) or t < 0:
-            raise ConfigError(f"{path} line {n}: times must be finite, >= 0 and increasing, angles finite")
-        times.append(t)
-        angles.append(a)
-    return Plan("trajectory", tuple(times), tuple(angles), times[-1], interpolate=True)
-
-
-def sweep_plan(amplitude_deg: float, period_s: float, cycles: int, rest_s: float) -> Plan:
-    """The lab runs' continuous sweep: a rest at 0 deg, ``cycles`` sine cycles through +-amplitude, a rest."""
-    return Plan("continuous", (0.0,), (0.0,), 2 * rest_s + cycles * period_s,
-                sweep=(float(amplitude_deg), float(period_s), int(cycles), float(rest_s)))
-
-
 PLAN_MODES = ("--to", "--targets", "--trajectory", "--protocol")
 
 
@@ -338,11 +242,11 @@ def make_plan(to_deg: float | None = None, targets: str | None = None, trajector
     if trajectory is not None:
         return trajectory_plan(trajectory)
     if protocol == "discrete":
-        from jointvision.experiments import DiscreteSettings
+        from jointvision.lab.experiment import DiscreteSettings
 
         return targets_plan(DiscreteSettings().targets(), hold_s, "discrete")
     if protocol == "continuous":
-        from jointvision.experiments import ContinuousSettings
+        from jointvision.lab.experiment import ContinuousSettings
 
         c = ContinuousSettings()
         return sweep_plan(c.amplitude_deg, c.period_s, c.cycles, c.rest_s)
@@ -365,10 +269,10 @@ def run_control(rig: Any, out_dir: Path, plan: Plan, settings: ControlSettings =
     """Drive the joint along ``plan`` on the rig (``experiments.Rig``) into the session folder ``out_dir``:
     one tick per camera frame, ``control.csv`` a row per tick (flushed), the session's other files as the lab
     runs write them; any stop leaves the servos at their safe position (``experiments``)."""
-    from jointvision.experiments import _run
     from jointvision.filters import AngleKalman, FilterSettings
     from jointvision.io.sinks import RowLog
     from jointvision.joint.status import Status
+    from jointvision.lab.experiment import run_session
 
     actuation = ActuationMap(rig.derived, rig.calibrated)
     ctrl = Controller(actuation, settings)
@@ -406,118 +310,7 @@ def run_control(rig: Any, out_dir: Path, plan: Plan, settings: ControlSettings =
 
     doc = {"plan": plan.mode, "model": actuation.model, "end_s": plan.end_s,
            **{k: v for k, v in vars(settings).items()}}
-    res = _run("control", rig, out_dir, doc, body)
+    res = run_session("control", rig, out_dir, doc, body)
     return ControlResult(Path(out_dir), counts["ticks"], res.frames, counts["held"], plan, res.notes)
 
 
-# ------------------------------------------------------------------------------------------------ metrics
-@dataclass(frozen=True)
-class StepMetrics:
-    """One held step: rise time (10 -> 90 % of the step, s), overshoot past the target (deg, >= 0), settling
-    time (from the step until the angle stays within ``SETTLE_BAND_DEG``, s; NaN if it never does) and the
-    steady-state error (mean of angle - target over the last ``tail_s`` of the hold, deg)."""
-
-    step: int
-    t_start_s: float
-    from_deg: float
-    target_deg: float
-    rise_s: float
-    overshoot_deg: float
-    settling_s: float
-    steady_error_deg: float
-    max_hold_move_deg: float
-
-    def as_row(self) -> dict[str, object]:
-        return dict(vars(self))
-
-
-def step_metrics(t_s: np.ndarray, angle_deg: np.ndarray, steps: Sequence[tuple[float, float, float]],
-                 tail_s: float = 0.5, band_deg: float = SETTLE_BAND_DEG) -> list[StepMetrics]:
-    """The metrics of each step of ``steps`` ((start s, end s, target deg), times on ``t_s``'s clock) from the
-    angle recorded ``angle_deg`` (NaN where unknown)."""
-    t_s, angle_deg = np.asarray(t_s, float), np.asarray(angle_deg, float)
-    out = []
-    prev = 0.0
-    for k, (a, b, target) in enumerate(steps):
-        m = (t_s >= a) & (t_s < b) & np.isfinite(angle_deg)
-        if m.sum() < 2:
-            prev = target
-            continue
-        t, y = t_s[m] - a, angle_deg[m]
-        size = target - prev
-        nan = float("nan")
-        if abs(size) > 1e-9:
-            frac = (y - prev) / size
-            i10, i90 = np.flatnonzero(frac >= 0.1), np.flatnonzero(frac >= 0.9)
-            rise = float(t[i90[0]] - t[i10[0]]) if len(i10) and len(i90) else nan
-            overshoot = max(float(np.max((y - target) * np.sign(size))), 0.0)
-        else:
-            rise, overshoot = nan, max(float(np.max(np.abs(y - target))), 0.0)
-        outside = np.flatnonzero(np.abs(y - target) > band_deg)
-        if not len(outside):
-            settling = 0.0
-        elif outside[-1] == len(y) - 1:
-            settling = nan
-        else:
-            settling = float(t[outside[-1] + 1])
-        tail = t >= (b - a) - tail_s
-        steady = float(np.mean(y[tail] - target)) if tail.any() else nan
-        settled = t >= settling if math.isfinite(settling) else np.zeros_like(t, bool)
-        hold_move = float(np.ptp(y[settled])) if settled.sum() > 1 else nan
-        out.append(StepMetrics(k, a, prev, target, rise, overshoot, settling, steady, hold_move))
-        prev = target
-    return out
-
-
-def read_control_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """The numeric columns of a ``control.csv`` (empty cells NaN) and ``status``."""
-    rows = _csv_rows(Path(path), "the control log", CONTROL_COLUMNS)
-
-    def num(v: str) -> float:
-        try:
-            return float(v) if v != "" else float("nan")
-        except ValueError:
-            return float("nan")
-
-    cols: dict[str, np.ndarray] = {c: np.array([num(r[c]) for r in rows]) for c in CONTROL_COLUMNS
-                                   if c not in ("mode", "status")}
-    cols["status"] = np.array([r["status"] for r in rows])
-    cols["mode"] = np.array([r["mode"] for r in rows])
-    return cols
-
-
-def plot_control(cols: dict[str, np.ndarray], title: str = "") -> Any:
-    """The figure of a run: target, vision (filtered and raw) and true angle over time; the error below; the
-    servo commands at the bottom."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = cols["t_s"]
-    fig, ax = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, height_ratios=[3, 1.5, 1.5])
-    ax[0].plot(t, cols["target_deg"], "k--", lw=1, label="target")
-    ax[0].plot(t, cols["angle_raw_deg"], ".", ms=2, color="0.6", label="vision, per frame")
-    ax[0].plot(t, cols["angle_deg"], lw=1.2, label="vision, filtered")
-    if np.isfinite(cols["true_angle_deg"]).any():
-        ax[0].plot(t, cols["true_angle_deg"], lw=1, label="true angle (simulator)")
-    held = np.char.startswith(cols["status"].astype(str), "hold")
-    if held.any():
-        ax[0].plot(t[held], cols["target_deg"][held], "rx", ms=3, label="held (no usable vision)")
-    ax[0].set_ylabel("joint angle (deg)")
-    ax[0].legend(fontsize=8)
-    ref = cols["true_angle_deg"] if np.isfinite(cols["true_angle_deg"]).any() else cols["angle_deg"]
-    ax[1].plot(t, ref - cols["target_deg"], lw=1)
-    ax[1].axhline(SETTLE_BAND_DEG, color="0.7", lw=0.8)
-    ax[1].axhline(-SETTLE_BAND_DEG, color="0.7", lw=0.8)
-    ax[1].set_ylim(-3, 3)
-    ax[1].set_ylabel("angle - target (deg)")
-    ax[2].plot(t, cols["servo1_deg"], lw=1, label="servo 1")
-    ax[2].plot(t, cols["servo2_deg"], lw=1, label="servo 2")
-    ax[2].set_ylabel("servo (deg)")
-    ax[2].set_xlabel("t (s, session clock)")
-    ax[2].legend(fontsize=8)
-    if title:
-        ax[0].set_title(title)
-    fig.tight_layout()
-    return fig

@@ -1,0 +1,58 @@
+"""The simulated rig of lab runs: the rendered camera, the simulated EM sensor and servos, a plant whose
+geometry differs from the derived model, and the joint's set-up measured on it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from jointvision.joint.model import JointModel, save_joint
+from jointvision.lab.rig import LabOptions
+from jointvision.pipeline.setup import calibrate_joint
+
+
+def sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
+    from jointvision.devices.clock import HostClock, ManualClock
+    from jointvision.lab.rig import Rig
+    from jointvision.sim.lab import SimView, sim_lab
+    from jointvision.tendon.model import save_tendon_joint
+
+    clock = ManualClock() if opts.simulated_time else HostClock()
+    w, h = opts.sim_resolution
+    from jointvision.sim.render import Imaging
+
+    # the markers as large in the image (about 55 px) at any resolution
+    view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
+    lab = sim_lab(clock.now, clock.sleep, view, opts.sim_fps, seed=opts.seed, virtual=opts.simulated_time,
+                  **opts.sim_faults, **opts.sim_plant)
+    zero_frames = [lab.camera.read() for _ in range(8)]
+    model = calibrate_joint(JointModel(axis=tuple(lab.camera.geometry.hinge_axis)), lab.camera.camera,
+                            zero_frames).model
+    if out_dir is not None:
+        save_joint(model, out_dir / "joint.toml")
+        save_tendon_joint(lab.derived, out_dir / "tendon.toml")
+    describe = {"camera": {"kind": "simulated", "resolution": [w, h], "fps": lab.camera.fps},
+                "servos": {"kind": "simulated", "velocity_deg_s": lab.servos.velocity_deg_s},
+                "tracker": {"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg},
+                "plant": {"l1_mm": lab.plant.built.geometry.l1_mm, "l2_mm": lab.plant.built.geometry.l2_mm,
+                          "diameter_mm": lab.plant.built.geometry.diameter_mm,
+                          "moment_arm1_mm": lab.plant.built.motor1.moment_arm_mm,
+                          "moment_arm2_mm": lab.plant.built.motor2.moment_arm_mm, "play_deg": lab.plant.play_deg}}
+    describe["plant"].update({k: v for k, v in opts.sim_plant.items() if k != "dropouts_s"})
+    describe["clock"] = "simulated time" if opts.simulated_time else "host monotonic"
+    files = {"camera": "simulated", "joint": "joint.toml", "tendon": "tendon.toml"}
+    calibrated = None
+    if opts.calibrated is not None:
+        from jointvision.tendon.fit import load_calibrated
+
+        calibrated = load_calibrated(opts.calibrated)
+        files["calibrated"] = str(opts.calibrated)
+    return Rig(clock, lab.servos, iter(lab.camera), lab.tracker, lab.derived, model, lab.camera.camera, calibrated,
+               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s)
+
+
+#: the simulated plant of 'jointvision control --sim': servos of 300 deg/s with a 0.1 deg dead band, tendons that
+#: stretch 3 % under the bend's load and settle in 40 ms, 0.5 deg of backlash at each servo horn, the pin's
+#: 0.6 deg friction play (the lab runs' plant), a camera delivering its frames 30 ms after capture
+CONTROL_SIM_PLANT: dict[str, Any] = {"servo_velocity_deg_s": 300.0, "dead_band_deg": 0.1, "compliance": 0.03,
+                                     "tau_s": 0.04, "backlash_deg": 0.5, "latency_s": 0.03}

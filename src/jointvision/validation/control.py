@@ -1,0 +1,134 @@
+"""The step response of a control run: rise time, overshoot, settling and steady-state error per held step,
+the control log read back, and its plots."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jointvision.files import read_csv_rows
+
+#: the columns of the control log (control.csv)
+CONTROL_COLUMNS = ["t_s", "target_deg", "angle_deg", "angle_raw_deg", "true_angle_deg", "servo1_deg", "servo2_deg",
+                   "mode", "status"]
+
+
+#: the settling band of the step-response metrics, deg
+SETTLE_BAND_DEG = 0.5
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """One held step: rise time (10 -> 90 % of the step, s), overshoot past the target (deg, >= 0), settling
+    time (from the step until the angle stays within ``SETTLE_BAND_DEG``, s; NaN if it never does) and the
+    steady-state error (mean of angle - target over the last ``tail_s`` of the hold, deg)."""
+
+    step: int
+    t_start_s: float
+    from_deg: float
+    target_deg: float
+    rise_s: float
+    overshoot_deg: float
+    settling_s: float
+    steady_error_deg: float
+    max_hold_move_deg: float
+
+    def as_row(self) -> dict[str, object]:
+        return dict(vars(self))
+
+
+def step_metrics(t_s: np.ndarray, angle_deg: np.ndarray, steps: Sequence[tuple[float, float, float]],
+                 tail_s: float = 0.5, band_deg: float = SETTLE_BAND_DEG) -> list[StepMetrics]:
+    """The metrics of each step of ``steps`` ((start s, end s, target deg), times on ``t_s``'s clock) from the
+    angle recorded ``angle_deg`` (NaN where unknown)."""
+    t_s, angle_deg = np.asarray(t_s, float), np.asarray(angle_deg, float)
+    out = []
+    prev = 0.0
+    for k, (a, b, target) in enumerate(steps):
+        m = (t_s >= a) & (t_s < b) & np.isfinite(angle_deg)
+        if m.sum() < 2:
+            prev = target
+            continue
+        t, y = t_s[m] - a, angle_deg[m]
+        size = target - prev
+        nan = float("nan")
+        if abs(size) > 1e-9:
+            frac = (y - prev) / size
+            i10, i90 = np.flatnonzero(frac >= 0.1), np.flatnonzero(frac >= 0.9)
+            rise = float(t[i90[0]] - t[i10[0]]) if len(i10) and len(i90) else nan
+            overshoot = max(float(np.max((y - target) * np.sign(size))), 0.0)
+        else:
+            rise, overshoot = nan, max(float(np.max(np.abs(y - target))), 0.0)
+        outside = np.flatnonzero(np.abs(y - target) > band_deg)
+        if not len(outside):
+            settling = 0.0
+        elif outside[-1] == len(y) - 1:
+            settling = nan
+        else:
+            settling = float(t[outside[-1] + 1])
+        tail = t >= (b - a) - tail_s
+        steady = float(np.mean(y[tail] - target)) if tail.any() else nan
+        settled = t >= settling if math.isfinite(settling) else np.zeros_like(t, bool)
+        hold_move = float(np.ptp(y[settled])) if settled.sum() > 1 else nan
+        out.append(StepMetrics(k, a, prev, target, rise, overshoot, settling, steady, hold_move))
+        prev = target
+    return out
+
+
+def read_control_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """The numeric columns of a ``control.csv`` (empty cells NaN) and ``status``."""
+    rows = read_csv_rows(Path(path), "the control log", CONTROL_COLUMNS)
+
+    def num(v: str) -> float:
+        try:
+            return float(v) if v != "" else float("nan")
+        except ValueError:
+            return float("nan")
+
+    cols: dict[str, np.ndarray] = {c: np.array([num(r[c]) for r in rows]) for c in CONTROL_COLUMNS
+                                   if c not in ("mode", "status")}
+    cols["status"] = np.array([r["status"] for r in rows])
+    cols["mode"] = np.array([r["mode"] for r in rows])
+    return cols
+
+
+def plot_control(cols: dict[str, np.ndarray], title: str = "") -> Any:
+    """The figure of a run: target, vision (filtered and raw) and true angle over time; the error below; the
+    servo commands at the bottom."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = cols["t_s"]
+    fig, ax = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, height_ratios=[3, 1.5, 1.5])
+    ax[0].plot(t, cols["target_deg"], "k--", lw=1, label="target")
+    ax[0].plot(t, cols["angle_raw_deg"], ".", ms=2, color="0.6", label="vision, per frame")
+    ax[0].plot(t, cols["angle_deg"], lw=1.2, label="vision, filtered")
+    if np.isfinite(cols["true_angle_deg"]).any():
+        ax[0].plot(t, cols["true_angle_deg"], lw=1, label="true angle (simulator)")
+    held = np.char.startswith(cols["status"].astype(str), "hold")
+    if held.any():
+        ax[0].plot(t[held], cols["target_deg"][held], "rx", ms=3, label="held (no usable vision)")
+    ax[0].set_ylabel("joint angle (deg)")
+    ax[0].legend(fontsize=8)
+    ref = cols["true_angle_deg"] if np.isfinite(cols["true_angle_deg"]).any() else cols["angle_deg"]
+    ax[1].plot(t, ref - cols["target_deg"], lw=1)
+    ax[1].axhline(SETTLE_BAND_DEG, color="0.7", lw=0.8)
+    ax[1].axhline(-SETTLE_BAND_DEG, color="0.7", lw=0.8)
+    ax[1].set_ylim(-3, 3)
+    ax[1].set_ylabel("angle - target (deg)")
+    ax[2].plot(t, cols["servo1_deg"], lw=1, label="servo 1")
+    ax[2].plot(t, cols["servo2_deg"], lw=1, label="servo 2")
+    ax[2].set_ylabel("servo (deg)")
+    ax[2].set_xlabel("t (s, session clock)")
+    ax[2].legend(fontsize=8)
+    if title:
+        ax[0].set_title(title)
+    fig.tight_layout()
+    return fig
