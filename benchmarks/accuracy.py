@@ -27,12 +27,12 @@ import numpy as np
 from jointvision.geometry import swing_twist
 from jointvision.io.frame import Frame
 from jointvision.joint import JointEstimator, JointModel, Status
+from jointvision.joint.setup import PIN_MAX_RMS_MM
 from jointvision.markers.detect import REFINE_METHODS, DetectorSettings, MarkerDetector
 from jointvision.markers.dictionary import load_dictionary
 from jointvision.markers.pose import marker_object_points
 from jointvision.pipeline.setup import JointCalibration, calibrate_joint
 from jointvision.sim.scenes import GEOMETRIES, SCENES, instrument, random_views, sim_camera, with_imaging
-from jointvision.workflows import PIN_MAX_RMS_MM
 
 
 def naive_angle(image: np.ndarray, cam, axis: np.ndarray, detector: cv2.aruco.ArucoDetector,

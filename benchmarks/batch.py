@@ -25,8 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from jointvision.batch import KEY_SUFFIX, read_results
-from jointvision.benchmark import machine
+from jointvision.app.batch import KEY_SUFFIX, read_results
+from jointvision.app.bench import machine
 from jointvision.joint.model import JointModel, save_joint
 from jointvision.sim.recordings import render_motion, small_scene, write_camera, write_video
 

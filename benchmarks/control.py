@@ -24,9 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from jointvision import workflows
+from jointvision.app import lab as lab_app
 from jointvision.lab.controller import ControlSettings
 from jointvision.lab.protocols import targets_plan
+from jointvision.lab.rig import LabOptions
+from jointvision.sim.rig import CONTROL_SIM_PLANT
 
 STEPS = [10.0, 30.0, 0.0, 40.0, 0.0, -20.0, -40.0, -10.0]
 DROPOUT_HOLDS = [10.0, 25.0, -30.0]
@@ -37,15 +39,15 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def _opts(args, seed: int, **plant) -> workflows.LabOptions:
-    return workflows.LabOptions(sim=True, sim_resolution=args.resolution, sim_supersample=args.supersample,
+def _opts(args, seed: int, **plant) -> LabOptions:
+    return LabOptions(sim=True, sim_resolution=args.resolution, sim_supersample=args.supersample,
                                 seed=seed, em=False, sim_fps=args.fps, sim_plant=plant)
 
 
 def steps(root: Path, args, seed: int, open_loop: bool) -> list:
     out = root / f"steps_{'open' if open_loop else 'closed'}_{seed}"
     t0 = time.perf_counter()
-    res = workflows.control(out, targets_plan(STEPS, args.hold_s), _opts(args, seed),
+    res = lab_app.control(out, targets_plan(STEPS, args.hold_s), _opts(args, seed),
                             ControlSettings(open_loop=open_loop))
     wall = time.perf_counter() - t0
     sim_s = res.plan.end_s
@@ -64,7 +66,7 @@ def dropouts(root: Path, args, seed: int) -> list[float]:
     start = 8 / args.fps + 0.1
     spans = tuple((start + k * hold + 2.5, start + k * hold + 3.0) for k in range(len(DROPOUT_HOLDS)))
     out = root / f"dropout_{seed}"
-    workflows.control(out, targets_plan(DROPOUT_HOLDS, hold), _opts(args, seed, dropouts_s=spans), report=False)
+    lab_app.control(out, targets_plan(DROPOUT_HOLDS, hold), _opts(args, seed, dropouts_s=spans), report=False)
     rows = _rows(out / "control.csv")
     t = np.array([float(r["t_s"]) for r in rows])
     truth = np.array([float(r["true_angle_deg"]) for r in rows])
@@ -92,7 +94,7 @@ def main() -> None:
     w, h = (int(v) for v in args.resolution.lower().split("x"))
     args.resolution = (w, h)
     seeds = [int(s) for s in args.seeds.split(",")]
-    print(f"simulated plant: {workflows.CONTROL_SIM_PLANT}, camera {w}x{h} at {args.fps:g} fps")
+    print(f"simulated plant: {CONTROL_SIM_PLANT}, camera {w}x{h} at {args.fps:g} fps")
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         closed = [m for s in seeds for m in steps(root, args, s, False)]

@@ -24,9 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from jointvision import workflows
+from jointvision.app import lab as lab_app
+from jointvision.app import reports as reports_app
 from jointvision.errors import JointVisionError
 from jointvision.lab.experiment import ContinuousSettings, DiscreteSettings
+from jointvision.lab.rig import LabOptions
 from jointvision.sim.experiment import simulate_continuous
 from jointvision.validation.experiments import analyze_continuous
 
@@ -42,13 +44,13 @@ def _f(v: str) -> float:
 
 def discrete(root: Path, args) -> None:
     out = root / "discrete"
-    opts = workflows.LabOptions(sim=True, sim_resolution=args.resolution, sim_supersample=args.supersample,
+    opts = LabOptions(sim=True, sim_resolution=args.resolution, sim_supersample=args.supersample,
                                 seed=args.seed)
     t0 = time.perf_counter()
-    res = workflows.experiment("discrete", out, opts, DiscreteSettings(args.step_deg, 40.0, args.readings,
+    res = lab_app.experiment("discrete", out, opts, DiscreteSettings(args.step_deg, 40.0, args.readings,
                                                                        args.settle_s))
     t_run = time.perf_counter() - t0
-    rep = workflows.session_discrete_report(out, out / "report")
+    rep = reports_app.session_discrete_report(out, out / "report")
     print(f"\n== experiment discrete --sim: {res.holds} holds, {res.frames} frames, {res.em_samples} EM samples "
           f"({t_run:.0f} s to render and track)")
     for n in rep.notes:
@@ -109,10 +111,10 @@ def discrete(root: Path, args) -> None:
 
 def continuous(root: Path, args) -> Path:
     out = root / "continuous"
-    opts = workflows.LabOptions(sim=True, sim_resolution=args.resolution, sim_supersample=args.supersample,
+    opts = LabOptions(sim=True, sim_resolution=args.resolution, sim_supersample=args.supersample,
                                 seed=args.seed)
-    res = workflows.experiment("continuous", out, opts, ContinuousSettings(cycles=2, period_s=args.period_s))
-    rep = workflows.session_continuous_report(out, out / "report")
+    res = lab_app.experiment("continuous", out, opts, ContinuousSettings(cycles=2, period_s=args.period_s))
+    rep = reports_app.session_continuous_report(out, out / "report")
     print(f"\n== experiment continuous --sim: {res.frames} frames, {res.em_samples} EM samples")
     print(f"lag of EM behind vision: {rep.lag_s * 1000:+.2f} ms (target 0), correlation {rep.correlation:.5f}")
     for name, st in (("after alignment", rep.stats_aligned), ("at rest", rep.stats_rest),

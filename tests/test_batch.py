@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from jointvision import batch as jb
+from jointvision.app import batch as jb
 from jointvision.cli import app
 from jointvision.errors import ConfigError, SourceError
 from jointvision.joint.model import JointModel, save_joint

@@ -8,12 +8,13 @@ import tomllib
 import numpy as np
 import pytest
 
-from jointvision import workflows
+from jointvision.app import lab as lab_app
 from jointvision.devices.clock import ManualClock
 from jointvision.devices.servo import FakeServo
 from jointvision.errors import ConfigError, DeviceError, MeasurementError, SourceError
 from jointvision.lab.controller import ActuationMap, Controller, ControlSettings, Measurement
 from jointvision.lab.protocols import targets_plan, trajectory_plan
+from jointvision.lab.rig import LabOptions
 from jointvision.sim.experiment import DESIGNED
 from jointvision.sim.lab import TendonPlant
 from jointvision.validation.control import CONTROL_COLUMNS, step_metrics
@@ -182,8 +183,8 @@ SMALL = {"sim": True, "sim_resolution": (320, 240), "sim_supersample": 3, "em": 
 @pytest.fixture(scope="module")
 def step_session(tmp_path_factory):
     out = tmp_path_factory.mktemp("control") / "s"
-    opts = workflows.LabOptions(**SMALL, sim_plant={"dropouts_s": ((2.2, 2.7),)})
-    res = workflows.control(out, targets_plan([15.0], 2.5), opts)
+    opts = LabOptions(**SMALL, sim_plant={"dropouts_s": ((2.2, 2.7),)})
+    res = lab_app.control(out, targets_plan([15.0], 2.5), opts)
     return out, res
 
 
@@ -216,7 +217,7 @@ class TestSimulatedLoop:
         assert all(r["angle_raw_deg"] == "" for r in held) and float(held[0]["t_s"]) - t0 > 1.0
 
     def test_open_loop_shows_the_models_bias(self, tmp_path):
-        res = workflows.control(tmp_path / "s", targets_plan([30.0], 1.0), workflows.LabOptions(**SMALL),
+        res = lab_app.control(tmp_path / "s", targets_plan([30.0], 1.0), LabOptions(**SMALL),
                                 ControlSettings(open_loop=True))
         assert abs(res.metrics[0].steady_error_deg) > 2.0
         assert {r["mode"] for r in _rows(tmp_path / "s" / "control.csv")} == {"open_loop"}
@@ -229,7 +230,7 @@ class TestSimulatedLoop:
 def test_device_failure_mid_run(tmp_path, fault, error, safe):
     out = tmp_path / "s"
     with pytest.raises(error, match="the run stopped"):
-        workflows.control(out, targets_plan([10.0], 3.0), workflows.LabOptions(**SMALL, sim_faults=fault))
+        lab_app.control(out, targets_plan([10.0], 3.0), LabOptions(**SMALL, sim_faults=fault))
     doc = tomllib.loads((out / "session.toml").read_text())
     assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] is safe
     assert _complete(out / "control.csv") and _complete(out / "commands.csv")
@@ -253,7 +254,7 @@ def test_ctrl_c_sends_the_servos_safe(tmp_path, monkeypatch):
     monkeypatch.setattr(C, "step", interrupted)
     out = tmp_path / "s"
     with pytest.raises(KeyboardInterrupt):
-        workflows.control(out, targets_plan([10.0], 3.0), workflows.LabOptions(**SMALL))
+        lab_app.control(out, targets_plan([10.0], 3.0), LabOptions(**SMALL))
     doc = tomllib.loads((out / "session.toml").read_text())
     assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] is True
     assert len(_rows(out / "control.csv")) == 19 and _complete(out / "control.csv")
@@ -263,7 +264,7 @@ def test_ctrl_c_sends_the_servos_safe(tmp_path, monkeypatch):
 def test_outputs_checked_before_any_device(step_session):
     out, _ = step_session
     with pytest.raises(ConfigError, match="exists"):
-        workflows.control(out, targets_plan([5.0], 1.0), workflows.LabOptions(**SMALL))
+        lab_app.control(out, targets_plan([5.0], 1.0), LabOptions(**SMALL))
 
 
 class TestCli:

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from jointvision import workflows
+from jointvision.app import lab as lab_app
 from jointvision.cli import app
 from jointvision.errors import DeviceError, SourceError
 from jointvision.lab.experiment import ContinuousSettings, DiscreteSettings
+from jointvision.lab.rig import LabOptions
 
 runner = CliRunner()
 # 3 x 3 subsamples a pixel: fewer bias the corners (aliased edges) by up to 2 deg at this size
@@ -34,7 +35,7 @@ def _complete(path):
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("lab") / "s"
-    res = workflows.experiment("discrete", out, workflows.LabOptions(**SMALL), FEW)
+    res = lab_app.experiment("discrete", out, LabOptions(**SMALL), FEW)
     return out, res
 
 
@@ -100,9 +101,9 @@ class TestDiscreteRun:
 ])
 def test_unplugged_mid_run(tmp_path, fault, error, safe):
     out = tmp_path / "s"
-    opts = workflows.LabOptions(**SMALL, sim_faults=fault)
+    opts = LabOptions(**SMALL, sim_faults=fault)
     with pytest.raises(error, match="the run stopped at step") as exc:
-        workflows.experiment("discrete", out, opts, FEW)
+        lab_app.experiment("discrete", out, opts, FEW)
     doc = tomllib.loads((out / "session.toml").read_text())
     assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] is safe
     assert "unplugged" in doc["result"]["reason"] and 0 < doc["result"]["stopped_at_step"] < 13
@@ -120,7 +121,7 @@ def test_unplugged_mid_run(tmp_path, fault, error, safe):
 
 def test_continuous_run_and_its_lag(tmp_path):
     out = tmp_path / "c"
-    res = workflows.experiment("continuous", out, workflows.LabOptions(**SMALL),
+    res = lab_app.experiment("continuous", out, LabOptions(**SMALL),
                                ContinuousSettings(amplitude_deg=30.0, period_s=2.5, cycles=1, rest_s=0.8,
                                                   settle_s=0.3))
     assert res.holds == 2
@@ -143,7 +144,7 @@ def test_taut_finds_where_each_tendon_becomes_taut(tmp_path):
     path = tmp_path / "tendon.toml"
     save_tendon_joint(replace(DESIGNED, motor1=replace(DESIGNED.motor1, taut_deg=88.0),
                               motor2=replace(DESIGNED.motor2, taut_deg=91.0)), path)
-    res = workflows.taut(path, workflows.LabOptions(**SMALL),
+    res = lab_app.taut(path, LabOptions(**SMALL),
                          TautSettings(slack_deg=4.0, step_deg=1.0, readings=3, settle_s=0.1))
     joint = load_tendon_joint(path)
     # found to 0.01 and 0.07 deg; the plant's friction play is 0.25 deg of servo each way

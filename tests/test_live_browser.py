@@ -9,7 +9,9 @@ import threading
 
 import pytest
 
-from jointvision import workflows
+from jointvision.app import inputs as inputs_app
+from jointvision.app import live as live_app
+from jointvision.app import track as track_app
 from jointvision.io.sinks import read_angles_csv
 
 from .live_frames import Cycling, sim_track
@@ -25,10 +27,10 @@ FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "-
 def live(tmp_path):
     frames, _, _, camera, model = sim_track()
     src = Cycling(frames, fps=15.0, limit=3000)
-    inp = workflows.Input(src, camera, kind="sim")
-    opts = workflows.LiveOptions(serve=True, port=0, record_dir=tmp_path / "rec")
+    inp = inputs_app.Input(src, camera, kind="sim")
+    opts = live_app.LiveOptions(serve=True, port=0, record_dir=tmp_path / "rec")
     state = {}
-    t = threading.Thread(target=lambda: state.setdefault("rows", workflows.track_file(
+    t = threading.Thread(target=lambda: state.setdefault("rows", track_app.track_file(
         inp, model, None, live=opts, on_live=lambda s: state.setdefault("view", s[-1]))), daemon=True)
     t.start()
     for _ in range(500):

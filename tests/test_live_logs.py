@@ -8,7 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from jointvision import workflows
+from jointvision.app import inputs as inputs_app
+from jointvision.app import live as live_app
+from jointvision.app import track as track_app
 from jointvision.errors import ConfigError
 from jointvision.io.sinks import read_angles_csv
 
@@ -20,9 +22,9 @@ pytest.importorskip("rosbags")
 
 def run(tmp_path, **live):
     frames, _, _, camera, model = sim_track()
-    inp = workflows.Input(FrameList(frames), camera, kind="sim")
-    opts = workflows.LiveOptions(**live)
-    rows = workflows.track_file(inp, model, tmp_path / "a.csv", live=opts, overwrite=live.get("overwrite", False))
+    inp = inputs_app.Input(FrameList(frames), camera, kind="sim")
+    opts = live_app.LiveOptions(**live)
+    rows = track_app.track_file(inp, model, tmp_path / "a.csv", live=opts, overwrite=live.get("overwrite", False))
     return rows, read_angles_csv(tmp_path / "a.csv"), model
 
 

@@ -12,12 +12,15 @@ import time
 import numpy as np
 import pytest
 
-from jointvision import workflows
+from jointvision.app import inputs as inputs_app
+from jointvision.app import live as live_app
+from jointvision.app import track as track_app
 from jointvision.io.frame import Frame
 from jointvision.io.sinks import read_angles_csv
 from jointvision.joint.model import load_joint
 from jointvision.live import web
 from jointvision.live.web import LiveView
+from jointvision.pipeline.setup import zero_model
 
 from .live_frames import Cycling, sim_track
 
@@ -172,11 +175,11 @@ class TestButtons:
     def run_live(self, tmp_path, frames, fps=15.0):
         _, _, _, camera, model = sim_track()
         src = Cycling(frames, fps=fps, limit=2000)
-        inp = workflows.Input(src, camera, kind="sim")
-        opts = workflows.LiveOptions(serve=True, port=0, record_dir=tmp_path / "rec")
+        inp = inputs_app.Input(src, camera, kind="sim")
+        opts = live_app.LiveOptions(serve=True, port=0, record_dir=tmp_path / "rec")
         state = {}
         said = []
-        t = threading.Thread(target=lambda: state.setdefault("rows", workflows.track_file(
+        t = threading.Thread(target=lambda: state.setdefault("rows", track_app.track_file(
             inp, model, tmp_path / "a.csv", live=opts, on_live=lambda s: state.setdefault("view", s[-1]),
             on_message=said.append)), daemon=True)
         t.start()
@@ -206,7 +209,7 @@ class TestButtons:
             # what 'jointvision zero' measures on the same frames, about the sim's axis by its true angle (one
             # view of 32-55 px markers: 1.0 deg off here)
             _, _, _, camera, model = sim_track()
-            offline, _ = workflows.zero_model(model, camera, [frames[0]] * workflows.LIVE_ZERO_FRAMES)
+            offline, _ = zero_model(model, camera, [frames[0]] * live_app.LIVE_ZERO_FRAMES)
             np.testing.assert_allclose(zeroed.zero_rotvec_deg, offline.zero_rotvec_deg, atol=1e-6)
             assert zeroed.zero_rotvec_deg[1] == pytest.approx(rows[0].true_angle_deg, abs=2.0)
             n = view.latest()["frame"]

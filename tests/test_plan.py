@@ -9,15 +9,14 @@ import math
 import numpy as np
 import pytest
 
+from jointvision.app.plan import COLUMNS, PlanView, marker_view, plan_angles, plan_setup
 from jointvision.camera.io import write_opencv_yaml
 from jointvision.camera.model import CameraModel
 from jointvision.geometry import rotvec_to_matrix
 from jointvision.joint.model import JointModel, save_joint
-from jointvision.joint.plan import COLUMNS, marker_view, plan_angles
 from jointvision.pipeline.track import Tracker
 from jointvision.sim.render import Imaging, InstrumentGeometry, look_at, prox_T_dist, render
 from jointvision.sim.scenes import sim_camera
-from jointvision.workflows import PlanView, plan_setup
 
 from .test_bad_input import assert_one_line, run
 

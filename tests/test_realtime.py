@@ -34,7 +34,7 @@ def frames():
 
 @pytest.fixture(scope="module")
 def videos(frames, tmp_path_factory):
-    from jointvision.benchmark import write_video
+    from jointvision.app.bench import write_video
 
     root = tmp_path_factory.mktemp("videos")
     return {c: write_video(root / f"v.{'avi' if c == 'mjpeg' else 'mp4'}", frames * 3, c, 30.0)
@@ -387,7 +387,7 @@ def test_threads_end_with_the_run(videos, tmp_path):
 
 
 def test_bench_whose_mjpeg_writer_fails_stops_with_one_line(tmp_path, monkeypatch, capsys):
-    import jointvision.benchmark as bm
+    import jointvision.app.bench as bm
     from jointvision.cli import main
 
     class Closed:
@@ -410,7 +410,7 @@ def test_bench_writes_mjpeg_at_the_quality_asked(tmp_path):
     import av
     from typer.testing import CliRunner
 
-    from jointvision.benchmark import render_sequence
+    from jointvision.app.bench import render_sequence
     from jointvision.cli import app
 
     sizes = {}
@@ -434,7 +434,7 @@ def test_the_simulated_live_camera_moves_smoothly():
     included (by hand: amplitude A = 2 (n - 1) / pi deg, the fastest step between the two middle frames
     2 A sin(pi / (2 (n - 1))) = 1.98 deg for n = 8), and a live run delivers every frame of a second,
     processed or dropped."""
-    from jointvision.benchmark import LIVE_FRAMES, live_latency, live_loop_angles_deg
+    from jointvision.app.bench import LIVE_FRAMES, live_latency, live_loop_angles_deg
 
     a = live_loop_angles_deg()
     assert a.size == 2 * LIVE_FRAMES - 2 and a[0] == pytest.approx(2.0 * (LIVE_FRAMES - 1) / np.pi)
@@ -549,7 +549,7 @@ def test_tracking_decodes_only_the_region_the_markers_need(tmp_path, codec):
     """With ``partial_decode`` an MJPEG file's frames are decoded only around the tracked markers (with room
     for their motion), an H.264 file's luma taken only there, and give the same angles to the last digit as
     whole frames."""
-    from jointvision.benchmark import write_video
+    from jointvision.app.bench import write_video
 
     rng = np.random.default_rng(3)
     cam = sim_camera()

@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from jointvision.errors import ConfigError
+from .errors import ConfigError
 
 _MISSING: Any = object()
 _REPR = reprlib.Repr()
@@ -255,3 +255,20 @@ def read_csv_rows(path: Path, what: str, columns: Sequence[str]) -> list[dict[st
     if not rows or not set(columns) <= set(rows[0]):
         raise ConfigError(f"{what} {path} needs the columns {', '.join(columns)} and at least one row")
     return rows
+
+
+def claim_folder(folder: Path, stamp: str, names: Sequence[str], overwrite: bool = False) -> None:
+    """A folder a command fills with its own files: refused when it holds any of ``names`` that this command
+    did not write (no ``stamp`` file in it) unless ``overwrite``; the stamp is left for the next run."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot write the folder {folder}: {exc.strerror}") from None
+    if not folder.is_dir():
+        raise ConfigError(f"{folder} is not a folder")
+    if not (folder / stamp).exists() and not overwrite:
+        taken = [n for n in names if (folder / n).exists()]
+        if taken:
+            raise ConfigError(f"{folder} holds {', '.join(taken)} not written by this command: give another folder "
+                              "or --overwrite")
+    write_text_atomic(folder / stamp, "written by jointvision; its files here may be replaced by the next run\n")

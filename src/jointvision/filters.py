@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jointvision.errors import ConfigError
+from .errors import ConfigError
 
 
 @dataclass(frozen=True)

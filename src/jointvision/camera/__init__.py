@@ -1,6 +1,2 @@
-"""The camera: its model, its files, its calibration from a board, and plausibility checks."""
-
-from jointvision.camera.io import load_camera, write_opencv_yaml, write_ros_yaml
-from jointvision.camera.model import CameraModel, reference_camera
-
-__all__ = ["CameraModel", "load_camera", "reference_camera", "write_opencv_yaml", "write_ros_yaml"]
+"""The camera: its model (``model``), its files (``io``), its calibration from a board (``calibration``,
+``board``), and plausibility checks (``checks``)."""

@@ -5,14 +5,15 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
-import numpy as np
 import tomli_w
 
-from jointvision.errors import ConfigError
-from jointvision.files import Fields, read_toml, write_text_atomic
-from jointvision.markers.dictionary import load_dictionary
+from ..errors import ConfigError
+from ..files import Fields, read_toml, write_text_atomic
+
+if TYPE_CHECKING:
+    import cv2
 
 BOARD_KINDS = ("charuco", "chessboard")
 MAX_SQUARES = 200
@@ -52,6 +53,10 @@ class BoardSpec:
 
     def charuco_board(self) -> cv2.aruco.CharucoBoard:
         """The OpenCV board (lengths in mm); ConfigError when the dictionary has too few markers."""
+        import cv2  # OpenCV only where a board is built: the command line reads the spec's defaults without it
+
+        from ..markers.dictionary import load_dictionary
+
         d = load_dictionary(self.dictionary)
         need = (self.squares_x * self.squares_y) // 2
         if need > d.size:
@@ -81,6 +86,8 @@ def board_y_down(board: cv2.aruco.CharucoBoard) -> bool:
 
     Found by drawing the board and comparing which squares are solid black with the squares that, by their object
     points, hold a marker (read with y down, and with y up)."""
+    import numpy as np
+
     nx, ny = board.getChessboardSize()
     sq = float(board.getSquareLength())
     cells = int(board.getDictionary().markerSize) + 2

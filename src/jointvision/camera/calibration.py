@@ -11,10 +11,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from jointvision.camera.board import BoardSpec
-from jointvision.camera.checks import check_camera
-from jointvision.camera.model import CameraModel
-from jointvision.errors import CalibrationError
+from ..errors import CalibrationError
+from .board import BoardSpec
+from .checks import check_camera
+from .model import CameraModel
 
 
 @dataclass

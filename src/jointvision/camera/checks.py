@@ -8,7 +8,7 @@ import math
 import cv2
 import numpy as np
 
-from jointvision.camera.model import CameraModel
+from .model import CameraModel
 
 
 def _fold_free(camera: CameraModel, samples: int = 41) -> tuple[bool, str]:

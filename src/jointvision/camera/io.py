@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import yaml
 
-from jointvision.camera.model import CameraModel
-from jointvision.errors import ConfigError
-from jointvision.files import Fields, atomic_write, shown
+from ..errors import ConfigError
+from ..files import Fields, atomic_write, shown
+from .model import CameraModel
 
 #: file suffixes OpenCV's FileStorage writes (and this module reads)
 CAMERA_SUFFIXES = (".yaml", ".yml", ".xml", ".json")

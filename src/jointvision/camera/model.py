@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from jointvision.errors import ConfigError
+from ..errors import ConfigError
 
 #: largest image side accepted, px (larger sizes are taken as a wrong file, not a camera)
 MAX_IMAGE_SIDE_PX = 100_000

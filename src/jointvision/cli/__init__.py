@@ -5,18 +5,37 @@ from __future__ import annotations
 
 import inspect
 import sys
+from typing import Annotated
 
 import typer
 
-from jointvision.cli import batch, bench, camera, control, joint, lab, plan
-from jointvision.cli.common import err, one_line, out
+from .. import __version__
+from . import batch, bench, camera, control, joint, lab, plan
+from .common import err, one_line, out
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
     help="Measure the joint angle of a tendon-driven instrument from two ArUco markers in camera images.",
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        out.print(f"jointvision {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """Measure the joint angle of a tendon-driven instrument from two ArUco markers in camera images."""
+
+
 joint.register(app)
 camera.register(app)
 lab.register(app)
@@ -42,18 +61,6 @@ _reflow_help(app)
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point; returns (and exits with) the exit code."""
-    import os
-    import warnings
-
-    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # our own messages say what failed
-    import av
-    import cv2
-    import numpy as np
-
-    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
-    av.logging.set_level(None)
-    np.seterr(all="ignore")  # overflow in a malformed input is caught by the checks, not printed
-    warnings.simplefilter("ignore", RuntimeWarning)
     try:
         code = app(args=argv, prog_name="jointvision", standalone_mode=False)
     except typer.TyperException as exc:  # bad or missing options: one line, with where to look

@@ -7,8 +7,7 @@ from typing import Annotated
 
 import typer
 
-from jointvision import batch as batch_workflow
-from jointvision.cli.common import (
+from .common import (
     AxisOpt,
     DictOpt,
     DistOpt,
@@ -67,6 +66,8 @@ def batch_cmd(
     recording in RESULTS/summary.csv. Options given here apply to every row that does not set them (with a
     manifest, --camera and --joint fill empty cells). A re-run skips the recordings whose inputs are unchanged.
     Exit code 1 when a recording failed (its error is in the summary), 2 for bad input."""
+    from ..app import batch as batch_workflow
+
     defaults = batch_workflow.TrackOptions(dictionary, proximal_id, distal_id, marker_mm, platform_mm, axis, fps,
                                            angle_filter, frames)
     with progress_bar("batch", None) as update:

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from jointvision.cli.common import OverwriteOpt, cli_errors, out
+from .common import OverwriteOpt, cli_errors, out
 
 
 def register(app: typer.Typer) -> None:
@@ -36,8 +36,8 @@ def bench(
     for each the frame rate of OpenCV merely reading the file, of the reference work's naive pipeline
     (full-frame default detector, per-marker PnP) and of jointvision end to end (file to CSV, start-up
     included), the ratios, and where jointvision's time goes (median ms per frame)."""
-    from jointvision.benchmark import CODECS, RESOLUTIONS, live_latency, machine, run_bench
-    from jointvision.errors import ConfigError
+    from ..app.bench import CODECS, RESOLUTIONS, live_latency, machine, run_bench
+    from ..errors import ConfigError
 
     res = [r.strip().lower() for r in resolutions.split(",") if r.strip()]
     cod = [c.strip().lower() for c in codecs.split(",") if c.strip()]

@@ -5,27 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 
-from jointvision import workflows
-from jointvision.camera.board import BoardSpec
-from jointvision.camera.calibration import coverage_map
-from jointvision.camera.checks import check_camera
-from jointvision.camera.io import load_camera
-from jointvision.cli.common import (
-    DictOpt,
-    FramesOpt,
-    OverwriteOpt,
-    PageOpt,
-    SourceArg,
-    cli_errors,
-    err,
-    out,
-    progress_bar,
-)
-from jointvision.errors import ConfigError
-from jointvision.markers.dictionary import DEFAULT_DICTIONARY, load_dictionary
+from ..camera.board import BoardSpec
+from ..errors import ConfigError
+from .common import DictOpt, FramesOpt, OverwriteOpt, PageOpt, SourceArg, cli_errors, err, out, progress_bar
 
 _BOARD = BoardSpec()
 
@@ -59,10 +43,14 @@ def board(
 ) -> None:
     """Write a ChArUco calibration board: vector PDF at exact millimetres (with a scale bar and the board's
     parameters), SVG, PNG at --dpi, and the board file (TOML) that 'calibrate --board' reads."""
+    from ..app import prints as prints_app
+    from ..camera.board import BoardSpec
+    from ..markers.dictionary import load_dictionary
+
     spec = BoardSpec(squares_x=squares_x, squares_y=squares_y, square_mm=square_mm, marker_mm=marker_mm,
                      dictionary=load_dictionary(dictionary).spec, legacy=legacy)
     spec.charuco_board()  # checks that the dictionary has enough markers
-    paths = workflows.board_files(spec, out_path, page, dpi, overwrite)
+    paths = prints_app.board_files(spec, out_path, page, dpi, overwrite)
     out.print(f"{spec.describe()} on {page} -> " + ", ".join(str(p) for p in paths))
     out.print("print at 100 % (no fit to page) and check the 50 mm scale bar with a ruler")
 
@@ -84,6 +72,9 @@ def markers(
 ) -> None:
     """Write print-ready marker sheets at exact scale (each marker on its white platform with a cut outline)
     and one PNG per marker (the white margin included)."""
+    from ..app import prints as prints_app
+    from ..markers.dictionary import DEFAULT_DICTIONARY, load_dictionary
+
     try:
         id_list = [int(v) for v in ids.replace(" ", "").split(",") if v]
     except ValueError:
@@ -91,7 +82,7 @@ def markers(
     if not id_list:
         raise ConfigError("--ids wants at least one marker id, e.g. 30,42")
     spec = dictionary or DEFAULT_DICTIONARY
-    paths, pages = workflows.marker_files(spec, id_list, marker_mm, platform_mm, out_path, page, dpi, overwrite)
+    paths, pages = prints_app.marker_files(spec, id_list, marker_mm, platform_mm, out_path, page, dpi, overwrite)
     out.print(f"{len(id_list)} marker(s) of {load_dictionary(spec).spec}, {marker_mm:g} mm on {platform_mm:g} mm, "
               f"{pages} page(s) -> " + ", ".join(str(p) for p in paths))
 
@@ -123,13 +114,16 @@ def calibrate(
     solved again.
     The report (RMS, per-view errors, uncertainties, coverage, verdict and advice) is printed and saved
     beside the camera file."""
-    spec = workflows.board_spec_from_options(board, chessboard, square_mm)
+    from ..app import calibrate as calibrate_app
+    from ..camera.calibration import coverage_map
+
+    spec = calibrate_app.board_spec_from_options(board, chessboard, square_mm)
     with progress_bar("calibrate", None) as update:
         def on_view(seen: int, total: int | None, found: list, size: tuple[int, int]) -> None:
             cover = (coverage_map(found, size) > 0).mean() if found else 0.0
             update(seen, f"views {len(found)}, image covered {cover:.0%}")
 
-        res = workflows.calibrate_camera(source, spec, out_path, board, ros, views, frames, overwrite, on_view)
+        res = calibrate_app.calibrate_camera(source, spec, out_path, board, ros, views, frames, overwrite, on_view)
     out.print(res.report)
     out.print("-> " + ", ".join(str(p) for p in res.written))
 
@@ -140,6 +134,11 @@ def camera_check(
 ) -> None:
     """Check a camera file: plausible focal lengths and principal point, and a distortion that does not fold
     the image. Exit code 1 when there are warnings."""
+    import numpy as np
+
+    from ..camera.checks import check_camera
+    from ..camera.io import load_camera
+
     cam = load_camera(camera)
     warnings = check_camera(cam)
     size = f"{cam.width}x{cam.height}" if cam.width else "size not given"

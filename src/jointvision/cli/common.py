@@ -3,21 +3,34 @@
 from __future__ import annotations
 
 import functools
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from jointvision.errors import JointVisionError
-from jointvision.markers.dictionary import DEFAULT_DICTIONARY
-from jointvision.sim.scenes import SCENES
+from ..errors import JointVisionError
+from ..markers import DEFAULT_DICTIONARY
+from ..sim import SCENE_NAMES
 
-err = Console(stderr=True, soft_wrap=True, markup=False, highlight=False)
-out = Console(soft_wrap=True, markup=False, highlight=False)
+
+class Console:
+    """Plain lines on standard output or standard error (no markup, no wrapping): what every command prints.
+    (rich is loaded only for a progress bar, so that --help starts at once.)"""
+
+    def __init__(self, stderr: bool = False) -> None:
+        self.stderr = stderr
+
+    def print(self, *objects: object, end: str = "\n") -> None:
+        stream = sys.stderr if self.stderr else sys.stdout
+        stream.write(" ".join(str(o) for o in objects) + end)
+        stream.flush()
+
+
+err = Console(stderr=True)
+out = Console()
 
 
 #: longest error message printed, characters (a malformed file may hold anything)
@@ -30,6 +43,23 @@ def one_line(text: str) -> str:
     return line if len(line) <= MAX_MESSAGE else line[: MAX_MESSAGE - 3] + "..."
 
 
+def quiet_libraries() -> None:
+    """Keep OpenCV's, FFmpeg's and numpy's own messages off the console when a command runs (the command's own
+    messages say what failed); loaded here, not at start-up, so that --help needs none of them."""
+    import os
+    import warnings
+
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    import av
+    import cv2
+    import numpy as np
+
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    av.logging.set_level(None)
+    np.seterr(all="ignore")  # overflow in a malformed input is caught by the checks, not printed
+    warnings.simplefilter("ignore", RuntimeWarning)
+
+
 def cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Turn the package's errors, and the system's refusals to read or write a file, into one line on stderr
     and exit code 2."""
@@ -37,6 +67,7 @@ def cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
+            quiet_libraries()
             return fn(*args, **kwargs)
         except JointVisionError as exc:
             err.print(f"error: {one_line(str(exc))}")
@@ -70,7 +101,7 @@ def warn(notes: list[str]) -> None:
 def camera_settings(resolution: str | None, fourcc: str | None, exposure: float | None,
                     autofocus: bool | None) -> Any:
     """The live-camera options as the settings asked of the camera."""
-    from jointvision.io.capture import CameraSettings, parse_resolution
+    from ..io.capture import CameraSettings, parse_resolution
 
     return CameraSettings(parse_resolution(resolution), None, fourcc, exposure, autofocus)
 
@@ -85,14 +116,18 @@ def show_granted(granted: dict[str, object]) -> None:
 def progress_bar(name: str, total: int | None) -> Iterator[Callable[..., None]]:
     """A progress bar on stderr, shown from the first update (an error before any work prints its line
     alone); yields ``update(done, info)`` (``update(done, info, total)`` when the total is known late)."""
-    prog: Progress | None = None
+    prog: Any = None
     task = None
 
     def update(done: int, info: str, new_total: int | None = None) -> None:
         nonlocal prog, task
         if prog is None:
+            from rich.console import Console as RichConsole
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            console = RichConsole(stderr=True, soft_wrap=True, markup=False, highlight=False)
             prog = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                            TextColumn("{task.fields[info]}"), TimeRemainingColumn(), console=err, transient=False)
+                            TextColumn("{task.fields[info]}"), TimeRemainingColumn(), console=console, transient=False)
             prog.start()
             task = prog.add_task(name, total=total if new_total is None else new_total, info="")
         prog.update(task, completed=done, info=info, **({} if new_total is None else {"total": new_total}))
@@ -152,7 +187,7 @@ AxisOpt = Annotated[
 ]
 FpsOpt = Annotated[float | None, typer.Option("--fps", help="Frame rate of an image sequence, for t_s (frames/s).")]
 SimMotionOpt = Annotated[str, typer.Option("--sim-motion", help="sim source: 'smooth' or 'sweep'.")]
-SimSceneOpt = Annotated[str, typer.Option("--sim-scene", help=f"sim source: {', '.join(SCENES)}.")]
+SimSceneOpt = Annotated[str, typer.Option("--sim-scene", help=f"sim source: {', '.join(SCENE_NAMES)}.")]
 SimDurOpt = Annotated[float, typer.Option("--sim-duration-s", help="sim source: length of the smooth motion, s.")]
 SimSeedOpt = Annotated[int, typer.Option("--sim-seed", help="sim source: random seed.", min=0, max=2**63 - 1)]
 FramesOpt = Annotated[

@@ -7,9 +7,9 @@ from typing import Annotated
 
 import typer
 
-from jointvision import workflows
-from jointvision.cli.common import LiveReport, OverwriteOpt, SimSeedOpt, cli_errors, out, warn
-from jointvision.cli.lab import (
+from ..files import check_number
+from .common import LiveReport, OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from .lab import (
     CameraFileOpt,
     JointFileOpt,
     NoEmOpt,
@@ -21,7 +21,6 @@ from jointvision.cli.lab import (
     TendonFileOpt,
     _lab_options,
 )
-from jointvision.files import check_number
 
 
 def register(app: typer.Typer) -> None:
@@ -81,16 +80,18 @@ def control_cmd(
     range and rate; frames without a usable angle hold the last command, an angle outside the joint's limits
     is driven no further, and any stop (Ctrl-C, a device failing, no usable vision for 2 s) sends the servos
     to their safe position."""
-    from jointvision.lab.controller import ControlSettings, make_plan
+    from ..app import lab as lab_app
+    from ..app import live as live_app
+    from ..lab.controller import ControlSettings, make_plan
 
     check_number(hold_s, "--hold-s", lo=0.1, hi=3600.0)
     plan = make_plan(to, targets, trajectory, protocol, hold_s)
     settings = ControlSettings(kp=kp, ki_per_s=ki, kd_s=kd, servo_rate_deg_s=servo_rate_deg_s, open_loop=open_loop)
     opts = _lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
                         seed, sim_supersample)
-    live = workflows.LiveOptions(serve, host, port, publish, udp)
+    live = live_app.LiveOptions(serve, host, port, publish, udp)
     report = LiveReport()
-    res = workflows.control(out_dir, plan, opts, settings, overwrite, live=live, on_live=report.on_live,
+    res = lab_app.control(out_dir, plan, opts, settings, overwrite, live=live, on_live=report.on_live,
                             on_message=report.on_message)
     report.summary()
     warn(res.notes)

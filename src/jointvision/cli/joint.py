@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 
-from jointvision import workflows
-from jointvision.cli.common import (
+from ..errors import ConfigError
+from .common import (
     AutofocusOpt,
     AxisOpt,
     CameraOpt,
@@ -40,12 +39,11 @@ from jointvision.cli.common import (
     show_granted,
     warn,
 )
-from jointvision.errors import ConfigError
-from jointvision.geometry import angle_between_deg, axis_to_text
-from jointvision.io.sinks import TrackRow
-from jointvision.joint.markerset import describe as describe_marker_set
-from jointvision.joint.model import JointModel
-from jointvision.sim.scenes import Motion
+
+if TYPE_CHECKING:
+    from ..app import inputs as inputs_app
+    from ..io.sinks import TrackRow
+    from ..joint.model import JointModel
 
 
 def register(app: typer.Typer) -> None:
@@ -68,7 +66,9 @@ def smooth(
 ) -> None:
     """Smooth a recording offline: every frame's angle estimated from the frames before and after it (weighted by
     each frame's sigma_deg); adds angle_smoothed_deg and sigma_smoothed_deg."""
-    n = workflows.smooth_file(csv_path, out_path, method, width_s, overwrite)
+    from ..app import track as track_app
+
+    n = track_app.smooth_file(csv_path, out_path, method, width_s, overwrite)
     out.print(f"{n} frames smoothed ({method}) -> {out_path}")
 
 
@@ -94,18 +94,23 @@ def zero(
     autofocus: AutofocusOpt = None,
 ) -> None:
     """Measure the zero offset with the joint locked at 0 deg, over all frames of SOURCE."""
-    model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
+    from ..app import inputs as inputs_app
+    from ..app import joint as joint_app
+    from ..joint.model import load_model
+    from ..sim.scenes import Motion
+
+    model, notes = load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
                                         marker_mm=marker_mm, axis=axis, platform_mm=platform_mm)
     warn(notes)
     if model.calibrated_axis is not None:
         out.print(f"using the calibrated hinge axis of {joint} ({axis_summary(model)}); it is kept")
-    sim = workflows.SimOptions(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15), "near", sim_seed)
-    inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES,
+    sim = inputs_app.SimOptions(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15), "near", sim_seed)
+    inp = inputs_app.open_input(source, model, camera, fps, sim, frames, inputs_app.LIVE_FRAMES,
                                camera_settings(resolution, fourcc, exposure, autofocus))
     warn(inp.notes)
     show_granted(inp.granted)
-    with frame_counter("zero", workflows._count(inp.source), "both markers in") as on_frame:
-        model, res = workflows.zero(inp, model, out_path, joint, overwrite, on_frame)
+    with frame_counter("zero", inputs_app.count_frames(inp.source), "both markers in") as on_frame:
+        model, res = joint_app.zero(inp, model, out_path, joint, overwrite, on_frame)
     z = ", ".join(f"{v:.3f}" for v in model.zero_rotvec_deg)
     out.print(
         f"zero offset (rotation vector) [{z}] deg from {res.frames_used}/{res.frames_total} frames, "
@@ -142,15 +147,21 @@ def hinge(
     times more precise where a marker is seen nearly face-on. The point is saved only where the pin model
     fits: the misfit that the frames' own noise leaves unexplained is at most 0.1 mm RMS (its 97.5 % bound);
     else the axis alone is saved."""
-    model, _ = workflows.load_model(joint)
-    sim = workflows.SimOptions(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2), "near",
+    from ..app import inputs as inputs_app
+    from ..app import joint as joint_app
+    from ..joint.model import load_model
+    from ..pipeline.setup import pin_refused_note
+    from ..sim.scenes import Motion
+
+    model, _ = load_model(joint)
+    sim = inputs_app.SimOptions(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2), "near",
                                sim_seed)
-    inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES,
+    inp = inputs_app.open_input(source, model, camera, fps, sim, frames, inputs_app.LIVE_FRAMES,
                                camera_settings(resolution, fourcc, exposure, autofocus))
     warn(inp.notes)
     show_granted(inp.granted)
-    with frame_counter("hinge", workflows._count(inp.source), "frames used:") as on_frame:
-        model, res, target = workflows.hinge(inp, model, joint, out_path, overwrite, on_frame)
+    with frame_counter("hinge", inputs_app.count_frames(inp.source), "frames used:") as on_frame:
+        model, res, target = joint_app.hinge(inp, model, joint, out_path, overwrite, on_frame)
     fit, pin = res.axis, res.pin
     if fit is not None:
         out.print(f"hinge axis {axis_summary(model)} (proximal marker frame), from {fit.frames_used} frames "
@@ -161,7 +172,7 @@ def hinge(
         out.print(f"hinge point [{p}] mm (proximal marker frame), {pin.misfit_text()}, over "
                   f"{pin.frames_used} frames spanning {pin.angle_span_deg:.0f} deg")
     else:
-        warn([workflows.pin_refused_note(res)])
+        warn([pin_refused_note(res)])
     out.print(f"-> {target}")
 
 
@@ -190,15 +201,21 @@ def learn_markers(
 
     Each further marker must be seen in 5 frames or more together with a marker of known pose on its link. The
     joint angle then uses every visible marker of each link, so it survives any one marker hidden."""
-    model, _ = workflows.load_model(joint)
-    sim = workflows.SimOptions(Motion(kind="smooth", duration_s=4.0, amplitude_deg=30.0), "near", sim_seed,
+    from ..app import inputs as inputs_app
+    from ..app import joint as joint_app
+    from ..joint.markerset import describe as describe_marker_set
+    from ..joint.model import load_model
+    from ..sim.scenes import Motion
+
+    model, _ = load_model(joint)
+    sim = inputs_app.SimOptions(Motion(kind="smooth", duration_s=4.0, amplitude_deg=30.0), "near", sim_seed,
                                tour=True)
-    inp = workflows.open_input(source, model, camera, fps, sim, frames, workflows.LIVE_FRAMES,
+    inp = inputs_app.open_input(source, model, camera, fps, sim, frames, inputs_app.LIVE_FRAMES,
                                camera_settings(resolution, fourcc, exposure, autofocus))
     warn(inp.notes)
     show_granted(inp.granted)
-    with frame_counter("learn-markers", workflows._count(inp.source), "frames used:") as on_frame:
-        model, res, target = workflows.learn_markers(inp, model, joint, out_path, relearn, overwrite, on_frame)
+    with frame_counter("learn-markers", inputs_app.count_frames(inp.source), "frames used:") as on_frame:
+        model, res, target = joint_app.learn_markers(inp, model, joint, out_path, relearn, overwrite, on_frame)
     for line in describe_marker_set(res):
         out.print(line)
     if res.frames_dropped:
@@ -208,6 +225,10 @@ def learn_markers(
 
 def axis_summary(model: JointModel) -> str:
     """The axis the angle is measured about, against the nominal one."""
+    import numpy as np
+
+    from ..geometry import angle_between_deg, axis_to_text
+
     a = model.angle_axis
     text = (f"[{', '.join(f'{v:.4f}' for v in a)}], {angle_between_deg(a, model.axis):.2f} deg from the nominal "
             f"{axis_to_text(np.array(model.axis))}")
@@ -300,8 +321,14 @@ def track_cmd(
     angle is in angle_raw_deg. --serve, --publish, --udp, --mcap and --rosbag send the estimates to a live web
     view, controllers and standard logs as they are made; none of them slows the estimator (what cannot keep up
     is dropped and counted)."""
-    sim = workflows.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed,
-                               workflows.parse_hidden(sim_hide or []), condition=sim_condition)
+    from ..app import inputs as inputs_app
+    from ..app import live as live_app
+    from ..app import track as track_app
+    from ..joint.model import load_model
+    from ..sim.scenes import Motion
+
+    sim = inputs_app.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed,
+                               inputs_app.parse_hidden(sim_hide or []), condition=sim_condition)
     if chain is not None:
         used = [name for name, value in (("--joint", joint), ("--dictionary", dictionary), ("--proximal-id",
                 proximal_id), ("--distal-id", distal_id), ("--marker-mm", marker_mm), ("--axis", axis),
@@ -313,11 +340,11 @@ def track_cmd(
         _track_chain(source, chain, camera, fps, sim, frames, out_path, overwrite, angle_filter, realtime,
                      camera_settings(resolution, fourcc, exposure, autofocus))
         return
-    model, notes = workflows.load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
+    model, notes = load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
                                         marker_mm=marker_mm, axis=axis, platform_mm=platform_mm)
     warn(notes)
-    live = workflows.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite)
-    inp = workflows.open_input(source, model, camera, fps, sim, frames,
+    live = live_app.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite)
+    inp = inputs_app.open_input(source, model, camera, fps, sim, frames,
                                camera_settings=camera_settings(resolution, fourcc, exposure, autofocus),
                                realtime=realtime)
     warn(inp.notes)
@@ -339,14 +366,14 @@ def track_cmd(
             first_bad[:] = first_bad or [row]
 
     if out_path is not None:
-        with progress_bar("track", workflows._count(inp.source)) as update:
+        with progress_bar("track", inputs_app.count_frames(inp.source)) as update:
             def on_row(row: TrackRow) -> None:
                 count(row)
                 rate.add(row)
                 angle = f"{row.angle_deg:7.2f} deg" if row.has_angle else str(row.status)
                 update(row.frame + 1, f"{angle}  {rate.text} fps  latency {row.latency_ms:5.1f} ms")
 
-            workflows.track_file(inp, model, out_path, joint, overwrite, on_row, angle_filter,
+            track_app.track_file(inp, model, out_path, joint, overwrite, on_row, angle_filter,
                                  on_warning=lambda m: warn([m]), **live_args)
     else:
         def on_row(row: TrackRow) -> None:
@@ -357,7 +384,7 @@ def track_cmd(
                       f"latency {row.latency_ms:6.1f} ms" + (f"  dropped {row.dropped_frames}"
                                                               if row.dropped_frames else ""))
 
-        workflows.track_file(inp, model, None, joint, overwrite, on_row, angle_filter,
+        track_app.track_file(inp, model, None, joint, overwrite, on_row, angle_filter,
                              on_warning=lambda m: warn([m]), **live_args)
     report.summary()
     if first_bad:
@@ -367,12 +394,15 @@ def track_cmd(
         out.print(f"{seen['frames']} frames, {seen['angles']} with an angle -> {out_path}")
 
 
-def _track_chain(source: str, chain_path: Path, camera: Path | None, fps: float | None, sim: workflows.SimOptions,
+def _track_chain(source: str, chain_path: Path, camera: Path | None, fps: float | None, sim: inputs_app.SimOptions,
                  frames: int | None, out_path: Path | None, overwrite: bool, angle_filter: str, realtime: bool,
                  settings: object) -> None:
     """'track --chain': every joint's angle per frame, to the CSV or one line per frame."""
-    chain = workflows.load_chain_file(chain_path)
-    inp = workflows.open_input(source, chain.joints[0], camera, fps, sim, frames, camera_settings=settings,
+    from ..app import inputs as inputs_app
+    from ..app import track as track_app
+
+    chain = track_app.load_chain_file(chain_path)
+    inp = inputs_app.open_input(source, chain.joints[0], camera, fps, sim, frames, camera_settings=settings,
                                realtime=realtime, chain=chain)  # type: ignore[arg-type]
     warn(inp.notes)
     show_granted(inp.granted)
@@ -389,19 +419,19 @@ def _track_chain(source: str, chain_path: Path, camera: Path | None, fps: float 
             angles[n] += r.has_angle
 
     if out_path is not None:
-        with progress_bar("track", workflows._count(inp.source)) as update:
+        with progress_bar("track", inputs_app.count_frames(inp.source)) as update:
             def on_rows(rows: list[TrackRow]) -> None:
                 count(rows)
                 update(rows[0].frame + 1, text(rows))
 
-            workflows.track_chain_file(inp, chain, out_path, chain_path, overwrite, on_rows, angle_filter)
+            track_app.track_chain_file(inp, chain, out_path, chain_path, overwrite, on_rows, angle_filter)
     else:
         def on_rows(rows: list[TrackRow]) -> None:
             count(rows)
             out.print(f"frame {rows[0].frame:>6}  t {rows[0].t_s:8.3f} s  {text(rows)}  "
                       f"latency {rows[0].latency_ms:6.1f} ms")
 
-        workflows.track_chain_file(inp, chain, None, chain_path, overwrite, on_rows, angle_filter)
+        track_app.track_chain_file(inp, chain, None, chain_path, overwrite, on_rows, angle_filter)
     got = ", ".join(f"{n} {k}" for n, k in angles.items())
     out.print(f"{seen['frames']} frames; with an angle: {got}" + (f" -> {out_path}" if out_path is not None else ""))
 
@@ -415,10 +445,11 @@ def demo(
     seed: SimSeedOpt = 0,
 ) -> None:
     """The main job on the built-in simulated instrument: zero, hinge, track a motion, plot measured vs true."""
-    from jointvision.validation.report import tracking_summary
+    from ..app import demo as demo_app
+    from ..validation.report import tracking_summary
 
     with progress_bar("demo", None) as update:
-        res = workflows.demo(out_dir, axis, duration_s, scene, seed, lambda row: update(row.frame + 1, ""))
+        res = demo_app.demo(out_dir, axis, duration_s, scene, seed, lambda row: update(row.frame + 1, ""))
     cal = res.calibration
     out.print(f"zero: {cal.zero.frames_used} frames, spread {cal.zero.spread_deg:.3f} deg")
     if cal.hinge is not None:

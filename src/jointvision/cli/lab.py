@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 
-from jointvision import workflows
-from jointvision.cli.common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
-from jointvision.errors import ConfigError
-from jointvision.files import Outputs, atomic_write, check_number
-from jointvision.geometry import parse_axis
+from ..errors import ConfigError
+from ..files import Outputs, atomic_write, check_number
+from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from ..lab.rig import LabOptions
 
 analyze_app = typer.Typer(no_args_is_help=True, help="Validation experiments: errors against a gold standard.")
 experiment_app = typer.Typer(no_args_is_help=True, help="Lab runs: the servos driven, the camera tracked and the EM "
@@ -42,6 +44,8 @@ PdfOpt = Annotated[bool, typer.Option("--pdf", help="Also write report.pdf.")]
 
 
 def _em_args(em_tools: str, em_axis: str) -> tuple[tuple[str, str], np.ndarray | None]:
+    from ..geometry import parse_axis
+
     tools = tuple(t.strip() for t in em_tools.split(","))
     if len(tools) != 2 or not all(tools):
         raise ConfigError(f"--em-tools wants two tools, proximal,distal, not {em_tools!r}")
@@ -95,16 +99,18 @@ def analyze_discrete_cmd(
     """Discretized angles: every method against the gold standard (max/min absolute error, mean, std, RMS; the
     zero hold, the EM's reference, left out), the precision of each hold, the hysteresis between visits of one
     angle, and the calibrated model (a line per motor and direction) fitted to the gold, to EM and to vision."""
+    from ..app import reports as reports_app
+
     tools, axis = _em_args(em_tools, em_axis)
     _files_or_session(session, protocol=protocol, vision=vision)
     if session is not None:
         out_dir = out_dir or session / "report"
         options = {k: v for k, v in (("tendon", tendon), ("readings_per_hold", readings)) if v is not None}
-        res = workflows.session_discrete_report(session, out_dir, pdf, overwrite, em_tools=tools, em_axis=axis,
+        res = reports_app.session_discrete_report(session, out_dir, pdf, overwrite, em_tools=tools, em_axis=axis,
                                                 svg_dir=svg_dir, gold=gold, lines=lines, **options)
     else:
         out_dir = out_dir or Path("report")
-        res = workflows.discrete_report(protocol, vision, out_dir, em, tools, axis, tendon, svg_dir, gold, pdf,
+        res = reports_app.discrete_report(protocol, vision, out_dir, em, tools, axis, tendon, svg_dir, gold, pdf,
                                         overwrite, readings, lines)
     warn(res.notes)
     for e in res.errors:
@@ -132,15 +138,17 @@ def analyze_continuous_cmd(
     fraction of a frame; the EM axis sign chosen at the best lag; refused at the edge of the searched range, at
     a poor correlation or when another lag fits almost as well), and the errors after alignment, at rest and
     in motion."""
+    from ..app import reports as reports_app
+
     tools, axis = _em_args(em_tools, em_axis)
     _files_or_session(session, vision=vision, em=em)
     if session is not None:
         out_dir = out_dir or session / "report"
-        res = workflows.session_continuous_report(session, out_dir, pdf, overwrite, em_tools=tools, em_axis=axis,
+        res = reports_app.session_continuous_report(session, out_dir, pdf, overwrite, em_tools=tools, em_axis=axis,
                                                   zero_s=zero_s, max_lag_s=max_lag_s)
     else:
         out_dir = out_dir or Path("report")
-        res = workflows.continuous_report(vision, em, out_dir, tools, axis, zero_s, max_lag_s, pdf, overwrite)
+        res = reports_app.continuous_report(vision, em, out_dir, tools, axis, zero_s, max_lag_s, pdf, overwrite)
     warn(res.notes)
     out.print(f"EM lags vision by {res.lag_s * 1000:+.1f} ms (correlation {res.correlation:.4f}); after alignment "
               f"RMS {res.stats_aligned['rms_error_deg']:.3f} deg, max {res.stats_aligned['abs_max_error_deg']:.3f} "
@@ -152,7 +160,7 @@ def analyze_continuous_cmd(
 
 
 def _resolution(text: str) -> tuple[int, int]:
-    from jointvision.io.capture import parse_resolution
+    from ..io.capture import parse_resolution
 
     try:
         res = parse_resolution(text)
@@ -183,8 +191,10 @@ SimSupersampleOpt = Annotated[int, typer.Option("--sim-supersample", help="--sim
 
 def _lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None, tendon: Path | None,
                  calibrated: Path | None, servos: Path | None, serial_port: str | None, no_em: bool,
-                 sim_resolution: str, seed: int, supersample: int) -> workflows.LabOptions:
-    return workflows.LabOptions(sim, source, camera, joint, tendon, calibrated, servos, serial_port, not no_em,
+                 sim_resolution: str, seed: int, supersample: int) -> LabOptions:
+    from ..lab.rig import LabOptions
+
+    return LabOptions(sim, source, camera, joint, tendon, calibrated, servos, serial_port, not no_em,
                                 _resolution(sim_resolution), seed, sim_supersample=supersample)
 
 
@@ -223,7 +233,8 @@ def experiment_discrete_cmd(
     """The discretized-angle experiment: the servos driven through -max..max deg in steps (out and back,
     through the derived or the calibrated model), each hold kept until --readings vision readings after
     --settle-s, with the EM sensor recorded beside; the protocol is written with its hold times."""
-    from jointvision.lab.experiment import DiscreteSettings
+    from ..app import lab as lab_app
+    from ..lab.experiment import DiscreteSettings
 
     check_number(step_deg, "--step-deg", lo=0.5, hi=90.0)
     check_number(max_deg, "--max-deg", lo=step_deg, hi=90.0)
@@ -231,7 +242,7 @@ def experiment_discrete_cmd(
     check_number(max_hold_s, "--max-hold-s", lo=0.1, hi=3600.0)
     opts = _lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
                         seed, sim_supersample)
-    res = workflows.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
+    res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
                                                                            max_hold_s), overwrite)
     _session_printed(res, out_dir, "discrete")
 
@@ -260,14 +271,15 @@ def experiment_continuous_cmd(
     """The servo sweep: a rest at 0 deg, --cycles sine cycles through +-amplitude (both servos commanded through
     the derived model at every frame; at 100 Hz with --sim), a rest at 0 deg; vision and EM recorded on one
     clock."""
-    from jointvision.lab.experiment import ContinuousSettings
+    from ..app import lab as lab_app
+    from ..lab.experiment import ContinuousSettings
 
     check_number(amplitude_deg, "--amplitude-deg", lo=1.0, hi=90.0)
     check_number(period_s, "--period-s", lo=0.5, hi=3600.0)
     check_number(rest_s, "--rest-s", lo=0.6, hi=600.0)
     opts = _lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
                         sim_supersample)
-    res = workflows.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
+    res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
                                                                                rest_s), overwrite)
     _session_printed(res, out_dir, "continuous")
 
@@ -294,7 +306,9 @@ def taut_cmd(
 ) -> None:
     """Find, per motor, the servo angle at which its tendon becomes taut at 0 deg: both tendons paid out, the
     motor's servo stepped in until the vision angle starts to move; written to the tendon file's taut_deg."""
-    from jointvision.lab.experiment import TautSettings
+    from ..app import lab as lab_app
+    from ..lab.experiment import TautSettings
+    from ..lab.rig import LabOptions
 
     check_number(step_deg, "--step-deg", lo=0.01, hi=10.0)
     check_number(slack_deg, "--slack-deg", lo=step_deg, hi=90.0)
@@ -302,8 +316,8 @@ def taut_cmd(
     check_number(threshold_deg, "--threshold-deg", lo=0.01, hi=20.0)
     opts = _lab_options(sim, source, camera, joint, tendon, None, servos, None, True, sim_resolution, seed,
                         sim_supersample)
-    opts = workflows.LabOptions(**{**vars(opts), "em": False})
-    res = workflows.taut(tendon, opts, TautSettings(slack_deg, step_deg, readings, settle_s, threshold_deg))
+    opts = LabOptions(**{**vars(opts), "em": False})
+    res = lab_app.taut(tendon, opts, TautSettings(slack_deg, step_deg, readings, settle_s, threshold_deg))
     for r in res:
         out.print(f"motor {r.motor}: taut at servo {r.taut_deg:.2f} deg (joint resting at {r.rest_deg:+.2f} deg; "
                   f"{r.steps} steps)")
@@ -321,8 +335,10 @@ def simulate_discrete_cmd(
 ) -> None:
     """A discretized experiment on the simulator (as-built joint differs from the derived model; EM sensor
     with 0.30 deg RMS orientation error; lines drawn on side views), ready for 'analyze discrete'."""
+    from ..app import lab as lab_app
+
     check_number(step_deg, "--step-deg", lo=0.5, hi=40.0)
-    steps = workflows.simulate_experiment("discrete", out_dir, overwrite, seed=seed, step_deg=step_deg,
+    steps = lab_app.simulate_experiment("discrete", out_dir, overwrite, seed=seed, step_deg=step_deg,
                                           readings=readings)
     out.print(f"{len(steps)} steps -> {out_dir}; analyse with: jointvision analyze discrete --protocol "
               f"{out_dir}/protocol.csv --vision {out_dir}/vision.csv --em {out_dir}/em.csv --tendon "
@@ -339,9 +355,11 @@ def simulate_continuous_cmd(
     overwrite: OverwriteOpt = False,
 ) -> None:
     """A continuous experiment on the simulator: vision at 4-30 fps, EM at 40 fps delayed by --em-delay-s."""
+    from ..app import lab as lab_app
+
     check_number(duration_s, "--duration-s", lo=1.0, hi=600.0)
     check_number(em_delay_s, "--em-delay-s", lo=-5.0, hi=5.0)
-    info = workflows.simulate_experiment("continuous", out_dir, overwrite, seed=seed, duration_s=duration_s,
+    info = lab_app.simulate_experiment("continuous", out_dir, overwrite, seed=seed, duration_s=duration_s,
                                          em_delay_s=em_delay_s)
     out.print(f"{int(info['vision_frames'])} vision frames, EM delayed by {em_delay_s} s -> {out_dir}; analyse "
               f"with: jointvision analyze continuous --vision {out_dir}/vision.csv --em {out_dir}/em.csv")
@@ -359,8 +377,8 @@ def record_em_cmd(
 ) -> None:
     """Record an NDI Aurora (via scikit-surgerynditracker) into the EM log that 'analyze' reads: each sample
     stamped from the device's frame number on the host's monotonic clock (s since the start)."""
-    from jointvision.devices.clock import HostClock
-    from jointvision.devices.ndi import AuroraTracker, record_em
+    from ..devices.clock import HostClock
+    from ..devices.ndi import AuroraTracker, record_em
 
     check_number(duration_s, "--duration-s", lo=0.0, lo_open=True, hi=24 * 3600.0)
     check_number(rate_hz, "--rate-hz", lo=0.0, lo_open=True, hi=1000.0)
@@ -389,10 +407,10 @@ def actuate(
 ) -> None:
     """The servo command sequence for a list of target angles (the actuation map): which motor pulls, in
     which regime, and both servo commands, from the derived tendon model or the calibrated one."""
-    from jointvision.tendon.actuation import actuation_sequence, parse_targets
-    from jointvision.tendon.fit import load_calibrated
-    from jointvision.tendon.model import load_tendon_joint
-    from jointvision.validation.report import write_tables_csv
+    from ..tendon.actuation import actuation_sequence, parse_targets
+    from ..tendon.fit import load_calibrated
+    from ..tendon.model import load_tendon_joint
+    from ..validation.report import write_tables_csv
 
     if out_path is not None:
         outputs = Outputs([tendon, calibrated], overwrite)
@@ -422,7 +440,7 @@ def measure_lines(
 ) -> None:
     """Angle between two lines drawn along the links on an image: click two points on the proximal link, then
     two on the distal link, in a local web page (or give --points). Each measurement is appended to --out."""
-    from jointvision.validation.drawn import LinesRecorder, serve_lines_page
+    from ..validation.drawn import LinesRecorder, serve_lines_page
 
     rec = LinesRecorder(image, out_path)
     if points is not None:

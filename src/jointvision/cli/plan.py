@@ -8,9 +8,8 @@ from typing import Annotated
 
 import typer
 
-from jointvision import workflows
-from jointvision.cli.common import AxisOpt, JointOpt, OverwriteOpt, SizeOpt, cli_errors, out, warn
-from jointvision.errors import ConfigError
+from ..errors import ConfigError
+from .common import AxisOpt, JointOpt, OverwriteOpt, SizeOpt, cli_errors, out, warn
 
 
 def register(app: typer.Typer) -> None:
@@ -70,8 +69,10 @@ def plan_cmd(
 ) -> None:
     """Predict the angle's 1-sigma over the joint's range for a camera, the markers and a view, and warn where
     it is poor (a marker out of view or too small, a distal marker seen face-on for an out-of-plane bend)."""
-    view = workflows.PlanView(distance_mm, oblique_deg, azimuth_deg, roll_deg)
-    res = workflows.plan_setup(camera, joint, axis, marker_mm, spacing_mm, _point(hinge_mm), view, corner_sigma_px,
+    from ..app import plan as plan_app
+
+    view = plan_app.PlanView(distance_mm, oblique_deg, azimuth_deg, roll_deg)
+    res = plan_app.plan_setup(camera, joint, axis, marker_mm, spacing_mm, _point(hinge_mm), view, corner_sigma_px,
                                from_deg, to_deg, step_deg, warn_deg, out_path, plot_path, overwrite)
     warn(res.notes)
     plan, g = res.plan, res.geometry

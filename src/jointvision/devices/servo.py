@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from jointvision.errors import ConfigError, DeviceError
-from jointvision.files import Fields, read_toml
+from ..errors import ConfigError, DeviceError
+from ..files import Fields, read_toml
 
 #: what a Phidget needs besides the Python package
 LIBUSB_HINT = "the Phidget library needs libusb-1.0 (Debian: apt-get install libusb-1.0-0)"

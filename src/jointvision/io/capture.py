@@ -10,13 +10,13 @@ from typing import TYPE_CHECKING
 
 import cv2
 
-from jointvision.errors import ConfigError, SourceError
-from jointvision.io.jpeg import Box
+from ..errors import ConfigError, SourceError
+from .jpeg import Box
 
 if TYPE_CHECKING:
     pass
-from jointvision.io.frame import Frame, check_fps
-from jointvision.io.images import to_gray8
+from .frame import Frame, check_fps
+from .images import to_gray8
 
 #: largest camera index accepted (OpenCV's VideoCapture takes a C int; V4L2 numbers devices from 0)
 MAX_CAMERA_INDEX = 1023
@@ -138,7 +138,7 @@ class CameraCapture:
 
     def decode(self, frame: Frame) -> Frame:
         """``frame`` with its JPEG (``Frame.compressed``) decoded to grey, or flagged when it is corrupt."""
-        from jointvision.io.jpeg import decode_gray_region
+        from .jpeg import decode_gray_region
 
         if frame.compressed is None:
             return frame

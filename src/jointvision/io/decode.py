@@ -27,8 +27,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from jointvision.io.frame import Frame
-from jointvision.io.jpeg import Box, clip_box, decode_gray_region
+from .frame import Frame
+from .jpeg import Box, clip_box, decode_gray_region
 
 
 def open_container(path: Path) -> object | None:

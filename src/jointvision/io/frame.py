@@ -10,15 +10,15 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from jointvision.io.jpeg import Box
+from .jpeg import Box
 
 if TYPE_CHECKING:
-    from jointvision.io.decode import LumaPlane
-    from jointvision.io.sinks import TrackRow
-    from jointvision.joint.estimator import JointEstimate
+    from ..joint.estimator import JointEstimate
+    from .decode import LumaPlane
+    from .sinks import TrackRow
 import math
 
-from jointvision.errors import ConfigError
+from ..errors import ConfigError
 
 
 @dataclass
@@ -61,7 +61,7 @@ class Frame:
             return self.image
         if self.box is None or self.jpeg is None:
             return self.image
-        from jointvision.io.jpeg import decode_gray
+        from .jpeg import decode_gray
 
         t0 = time.perf_counter()
         try:

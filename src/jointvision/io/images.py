@@ -12,11 +12,11 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from jointvision.errors import SourceError
+from ..errors import SourceError
 
 if TYPE_CHECKING:
     pass
-from jointvision.io.frame import Frame, check_fps
+from .frame import Frame, check_fps
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm"}
 
@@ -53,7 +53,7 @@ class ImageFiles:
         return len(self.paths)
 
     def __iter__(self) -> Iterator[Frame]:
-        from jointvision.io.jpeg import read_gray
+        from .jpeg import read_gray
 
         for i, path in enumerate(self.paths):
             t = i / self.fps if self.fps else float(i)

@@ -16,7 +16,7 @@ try:  # libjpeg-turbo through simplejpeg; OpenCV's decoder otherwise
 except ImportError:  # pragma: no cover - simplejpeg is a dependency
     simplejpeg = None
 try:  # a region of a JPEG decoded by libjpeg-turbo itself (the optional C extension, setup.py)
-    from jointvision.io._cropjpeg import decode_gray_region as _decode_region
+    from ._cropjpeg import decode_gray_region as _decode_region
 except ImportError:  # not built here: the top rows down to the region's bottom are decoded instead
     _decode_region = None
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
-from jointvision.errors import ConfigError
-from jointvision.joint.status import Status
+from ..errors import ConfigError
+from ..joint.status import Status
 
 if TYPE_CHECKING:
     pass

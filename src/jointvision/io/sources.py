@@ -10,13 +10,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from jointvision.errors import SourceError
+from ..errors import SourceError
 
 if TYPE_CHECKING:
     pass
-from jointvision.io.capture import MAX_CAMERA_INDEX, CameraCapture, CameraSettings
-from jointvision.io.frame import FrameSource, check_fps
-from jointvision.io.images import IMAGE_SUFFIXES, ImageFiles
+from .capture import MAX_CAMERA_INDEX, CameraCapture, CameraSettings
+from .frame import FrameSource, check_fps
+from .images import IMAGE_SUFFIXES, ImageFiles
 
 
 def open_source(spec: str, fps: float | None = None, camera: CameraSettings | None = None) -> FrameSource:
@@ -25,7 +25,7 @@ def open_source(spec: str, fps: float | None = None, camera: CameraSettings | No
 
     ``fps`` is the frame rate of an image sequence (its time stamps), or the rate asked of a camera; video
     files are read by the fastest reader for their codec (``io.decode.open_video``)."""
-    from jointvision.io.video import open_video
+    from .video import open_video
 
     s = str(spec).strip()
     fps = check_fps(fps)

@@ -7,12 +7,12 @@ import time
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING
 
-from jointvision.errors import SourceError
+from ..errors import SourceError
 
 if TYPE_CHECKING:
     pass
-from jointvision.io.capture import CameraCapture
-from jointvision.io.frame import Frame, FrameSource
+from .capture import CameraCapture
+from .frame import Frame, FrameSource
 
 _END = object()
 

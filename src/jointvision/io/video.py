@@ -8,13 +8,13 @@ from typing import TYPE_CHECKING
 
 import cv2
 
-from jointvision.errors import SourceError
+from ..errors import SourceError
 
 if TYPE_CHECKING:
     pass
-from jointvision.io.decode import AvSource, AvVideo, MjpegVideo, open_container
-from jointvision.io.frame import Frame
-from jointvision.io.images import to_gray8
+from .decode import AvSource, AvVideo, MjpegVideo, open_container
+from .frame import Frame
+from .images import to_gray8
 
 
 class VideoFile:
@@ -58,7 +58,7 @@ class VideoFile:
 def open_video(path: str | Path) -> object:
     """The fastest reader for a video file: MJPEG through PyAV and libjpeg-turbo, other codecs through PyAV,
     anything else through OpenCV's VideoCapture."""
-    from jointvision.io.video import VideoFile
+    from .video import VideoFile
 
     p = Path(path)
     if not p.is_file():

@@ -24,8 +24,8 @@ from functools import cache
 import numpy as np
 from numba import njit
 
-from jointvision.errors import MeasurementError
-from jointvision.geometry import (
+from ..errors import MeasurementError
+from ..geometry import (
     angle_between_deg,
     axis_to_text,
     check_axis,
@@ -34,9 +34,9 @@ from jointvision.geometry import (
     swing_twists,
     tangent_basis,
 )
-from jointvision.joint.estimator import JointEstimate
-from jointvision.joint.status import Status
-from jointvision.markers.pose import estimate_marker_pose, marker_object_points
+from ..markers.pose import estimate_marker_pose, marker_object_points
+from .estimator import JointEstimate
+from .status import Status
 
 #: median of the chi-square distribution with 2 degrees of freedom (a frame's swing residual has two)
 _CHI2_2_MEDIAN = 2.0 * math.log(2.0)

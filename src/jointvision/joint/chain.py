@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from jointvision.errors import ConfigError
-from jointvision.files import Fields, read_toml
-from jointvision.joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
-from jointvision.joint.model import JointModel, load_joint
-from jointvision.markers.detect import MarkerDetection
+from ..errors import ConfigError
+from ..files import Fields, read_toml
+from ..markers.detect import MarkerDetection
+from .estimator import EstimatorSettings, JointEstimate, JointEstimator
+from .model import JointModel, load_joint
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 

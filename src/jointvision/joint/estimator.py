@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from jointvision.geometry import (
+from ..geometry import (
     apply_transform,
     check_axis,
     invert_transform,
@@ -28,11 +28,11 @@ from jointvision.geometry import (
     rotation_angle_deg,
     swing_twist_unit,
 )
-from jointvision.joint.fit import HingeFit
-from jointvision.joint.model import LINKS, JointModel
-from jointvision.joint.status import Status
-from jointvision.markers.detect import QUALITY_OK, MarkerDetection
-from jointvision.markers.pose import MarkerPose, PoseSolution, estimate_marker_pose, marker_object_points
+from ..markers.detect import QUALITY_OK, MarkerDetection
+from ..markers.pose import MarkerPose, PoseSolution, estimate_marker_pose, marker_object_points
+from .fit import HingeFit
+from .model import LINKS, JointModel
+from .status import Status
 
 #: starting poses of a link closer than this in rotation are one start, deg
 _SAME_START_DEG = 2.0

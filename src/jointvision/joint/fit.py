@@ -18,8 +18,8 @@ from functools import cache
 import numpy as np
 from numba import njit
 
-from jointvision.geometry import axis_angle_matrix
-from jointvision.markers.pose import compile_kernels as compile_pose_kernels
+from ..geometry import axis_angle_matrix
+from ..markers.pose import compile_kernels as compile_pose_kernels
 
 
 @njit(cache=True, error_model="numpy")

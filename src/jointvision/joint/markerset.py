@@ -17,17 +17,11 @@ import numpy as np
 from scipy.optimize import OptimizeResult, least_squares
 from scipy.sparse import lil_matrix
 
-from jointvision.errors import MeasurementError
-from jointvision.geometry import (
-    invert_transform,
-    make_transform,
-    matrices_to_rotvecs,
-    rotation_angle_deg,
-    rotvecs_to_matrices,
-)
-from jointvision.joint.model import LINKS, JointModel, LinkMarker
-from jointvision.markers.detect import MarkerDetection
-from jointvision.markers.pose import estimate_marker_pose, marker_object_points
+from ..errors import MeasurementError
+from ..geometry import invert_transform, make_transform, matrices_to_rotvecs, rotation_angle_deg, rotvecs_to_matrices
+from ..markers.detect import MarkerDetection
+from ..markers.pose import estimate_marker_pose, marker_object_points
+from .model import LINKS, JointModel, LinkMarker
 
 #: fewest frames that must show a marker to learn together with a known marker of its link
 MIN_FRAMES = 5

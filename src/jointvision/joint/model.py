@@ -10,17 +10,10 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from jointvision.errors import ConfigError
-from jointvision.files import Fields, read_toml, write_text_atomic
-from jointvision.geometry import (
-    axis_to_text,
-    check_axis,
-    make_transform,
-    matrix_to_rotvec,
-    parse_axis,
-    rotvec_to_matrix,
-)
-from jointvision.markers.dictionary import DEFAULT_DICTIONARY, MarkerDictionary
+from ..errors import ConfigError
+from ..files import Fields, read_toml, write_text_atomic
+from ..geometry import axis_to_text, check_axis, make_transform, matrix_to_rotvec, parse_axis, rotvec_to_matrix
+from ..markers.dictionary import DEFAULT_DICTIONARY, MarkerDictionary
 
 #: largest marker side accepted, mm
 MAX_MARKER_MM = 1000.0
@@ -317,7 +310,7 @@ class JointModel:
         """This model with the options given on the command line; returns (model, warnings).
 
         The hinge was measured with the file's markers and axis: options that change them drop it."""
-        from jointvision.markers.dictionary import load_dictionary
+        from ..markers.dictionary import load_dictionary
 
         changes: dict[str, Any] = {}
         if dictionary is not None:
@@ -496,7 +489,7 @@ def load_joint(path: str | Path) -> JointModel:
 def load_model(joint_path: Path | None, **overrides: Any) -> tuple[JointModel, list[str]]:
     """The joint file (or the defaults) with the command line's options applied, its ids checked against its
     dictionary; returns (model, notes)."""
-    from jointvision.markers.dictionary import load_dictionary
+    from ..markers.dictionary import load_dictionary
 
     base = load_joint(joint_path) if joint_path is not None else JointModel()
     model, notes = base.with_overrides(**overrides)

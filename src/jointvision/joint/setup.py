@@ -7,12 +7,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jointvision.errors import MeasurementError
-from jointvision.geometry import average_rotations, axis_angle_matrix, check_axis
-from jointvision.joint.axis import AxisFit
-from jointvision.joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
-from jointvision.joint.model import JointModel
-from jointvision.markers.detect import MarkerDetection
+from ..errors import MeasurementError
+from ..geometry import average_rotations, axis_angle_matrix, check_axis
+from ..markers.detect import MarkerDetection
+from .axis import AxisFit
+from .estimator import EstimatorSettings, JointEstimate, JointEstimator
+from .model import JointModel
 
 
 @dataclass

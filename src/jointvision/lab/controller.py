@@ -30,12 +30,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from jointvision.errors import ConfigError, MeasurementError
-from jointvision.files import check_number
-from jointvision.lab.protocols import Plan, sweep_plan, targets_plan, trajectory_plan
-from jointvision.tendon.fit import CalibratedModel
-from jointvision.tendon.model import TendonJoint
-from jointvision.validation.control import CONTROL_COLUMNS, StepMetrics
+from ..errors import ConfigError, MeasurementError
+from ..files import check_number
+from ..tendon.fit import CalibratedModel
+from ..tendon.model import TendonJoint
+from ..validation.control import CONTROL_COLUMNS, StepMetrics
+from .protocols import Plan, sweep_plan, targets_plan, trajectory_plan
 
 
 # ------------------------------------------------------------------------------------------------ settings
@@ -229,7 +229,7 @@ def make_plan(to_deg: float | None = None, targets: str | None = None, trajector
     """The plan of one of ``--to ANGLE``, ``--targets 10,25,40``, ``--trajectory FILE``, ``--protocol discrete``
     (the lab runs' discretized protocol, each target held ``hold_s``) or ``--protocol continuous`` (their sweep:
     a 1.5 s rest, two 8 s cycles through +-40 deg, a rest)."""
-    from jointvision.tendon.actuation import parse_targets
+    from ..tendon.actuation import parse_targets
 
     given = [n for n, v in zip(PLAN_MODES, (to_deg, targets, trajectory, protocol), strict=True) if v is not None]
     if len(given) != 1:
@@ -242,11 +242,11 @@ def make_plan(to_deg: float | None = None, targets: str | None = None, trajector
     if trajectory is not None:
         return trajectory_plan(trajectory)
     if protocol == "discrete":
-        from jointvision.lab.experiment import DiscreteSettings
+        from .experiment import DiscreteSettings
 
         return targets_plan(DiscreteSettings().targets(), hold_s, "discrete")
     if protocol == "continuous":
-        from jointvision.lab.experiment import ContinuousSettings
+        from .experiment import ContinuousSettings
 
         c = ContinuousSettings()
         return sweep_plan(c.amplitude_deg, c.period_s, c.cycles, c.rest_s)
@@ -269,10 +269,10 @@ def run_control(rig: Any, out_dir: Path, plan: Plan, settings: ControlSettings =
     """Drive the joint along ``plan`` on the rig (``experiments.Rig``) into the session folder ``out_dir``:
     one tick per camera frame, ``control.csv`` a row per tick (flushed), the session's other files as the lab
     runs write them; any stop leaves the servos at their safe position (``experiments``)."""
-    from jointvision.filters import AngleKalman, FilterSettings
-    from jointvision.io.sinks import RowLog
-    from jointvision.joint.status import Status
-    from jointvision.lab.experiment import run_session
+    from ..filters import AngleKalman, FilterSettings
+    from ..io.sinks import RowLog
+    from ..joint.status import Status
+    from .experiment import run_session
 
     actuation = ActuationMap(rig.derived, rig.calibrated)
     ctrl = Controller(actuation, settings)

@@ -30,15 +30,15 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from jointvision.devices.ndi import EM_COLUMNS, EmLog, ReferenceTracker
-from jointvision.errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
-from jointvision.files import Outputs, write_text_atomic
-from jointvision.io.frame import Frame
-from jointvision.io.sinks import CsvSink, RowLog
-from jointvision.lab.rig import Rig
-from jointvision.pipeline.track import Tracker, apply_filter, row_for
-from jointvision.tendon.actuation import actuation_sequence
-from jointvision.tendon.model import TendonJoint
+from ..devices.ndi import EM_COLUMNS, EmLog, ReferenceTracker
+from ..errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
+from ..files import Outputs, write_text_atomic
+from ..io.frame import Frame
+from ..io.sinks import CsvSink, RowLog
+from ..pipeline.track import Tracker, apply_filter, row_for
+from ..tendon.actuation import actuation_sequence
+from ..tendon.model import TendonJoint
+from .rig import Rig
 
 SESSION_FILES = ("session.toml", "vision.csv", "em.csv", "commands.csv", "protocol.csv")
 COMMAND_COLUMNS = ["t_s", "step", "motor", "servo_deg", "target_deg"]
@@ -60,7 +60,7 @@ class DiscreteSettings:
     max_hold_s: float = 10.0
 
     def targets(self) -> list[float]:
-        from jointvision.lab.protocols import discretized_protocol
+        from .protocols import discretized_protocol
 
         return discretized_protocol(self.step_deg, self.max_deg)
 
@@ -150,7 +150,7 @@ def _versions() -> dict[str, str]:
     import cv2
     import numpy as np
 
-    from jointvision import __version__
+    from .. import __version__
 
     return {"jointvision": __version__, "python": platform.python_version(), "numpy": np.__version__,
             "opencv": cv2.__version__, "platform": platform.platform()}
@@ -379,7 +379,7 @@ def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = Conti
     """The servo sweep: a rest at 0 deg (the protocol's zero hold: the EM's zero), the sweep through
     +-amplitude (both servos commanded through the derived model at every frame of a live rig, at 100 Hz in
     simulated time), a rest at 0 deg."""
-    from jointvision.lab.protocols import sweep_deg
+    from .protocols import sweep_deg
 
     rig.derived.servo_deg(settings.amplitude_deg)  # refused before any move
     rig.derived.servo_deg(-settings.amplitude_deg)
@@ -438,7 +438,7 @@ class SessionFiles:
 
 def read_session(folder: str | Path) -> SessionFiles:
     """The files of a session folder written by 'jointvision experiment' (ConfigError naming what is wrong)."""
-    from jointvision.files import Fields, read_toml
+    from ..files import Fields, read_toml
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -518,7 +518,7 @@ def _median_angle(tracker: Tracker, frames: Iterator[Frame], readings: int, max_
 
 def _taut_change_mm(joint: TendonJoint, motor: int, angle_deg: float) -> float:
     """The tendon change r (servo - taut) of ``motor`` that makes its tendon just taut at ``angle_deg``."""
-    from jointvision.tendon.model import f_inverse_mm, g_inverse_mm
+    from ..tendon.model import f_inverse_mm, g_inverse_mm
 
     a = min(abs(float(angle_deg)), joint.geometry.max_angle_deg)
     inside = (motor == 1 and angle_deg < 0) or (motor == 2 and angle_deg > 0)

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jointvision.errors import ConfigError
-from jointvision.files import check_number, read_csv_rows
+from ..errors import ConfigError
+from ..files import check_number, read_csv_rows
 
 
 def discretized_protocol(step_deg: float = 5.0, max_deg: float = 40.0) -> list[float]:
@@ -43,7 +43,7 @@ class Plan:
 
     def target_deg(self, t_s: float) -> float:
         if self.sweep is not None:
-            from jointvision.lab.protocols import sweep_deg
+            from .protocols import sweep_deg
 
             amp, period, cycles, rest = self.sweep
             return sweep_deg(t_s - rest, amp, period, cycles)

@@ -8,17 +8,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from jointvision.camera.io import load_camera
-from jointvision.camera.model import CameraModel
-from jointvision.devices.ndi import ReferenceTracker
-from jointvision.devices.servo import ServoDriver
-from jointvision.errors import ConfigError
-from jointvision.io.capture import CameraCapture, CameraSettings
-from jointvision.io.frame import Frame
-from jointvision.io.threads import threaded
-from jointvision.joint.model import JointModel, load_model
-from jointvision.tendon.fit import CalibratedModel
-from jointvision.tendon.model import TendonJoint
+from ..camera.io import load_camera
+from ..camera.model import CameraModel
+from ..devices.ndi import ReferenceTracker
+from ..devices.servo import ServoDriver
+from ..errors import ConfigError
+from ..io.capture import CameraCapture, CameraSettings
+from ..io.frame import Frame
+from ..io.threads import threaded
+from ..joint.model import JointModel, load_model
+from ..tendon.fit import CalibratedModel
+from ..tendon.model import TendonJoint
 
 
 @dataclass
@@ -80,12 +80,12 @@ class LabOptions:
 
 
 def lab_rig(opts: LabOptions) -> Any:
-    from jointvision.devices.clock import HostClock
-    from jointvision.devices.ndi import AuroraTracker
-    from jointvision.devices.servo import PhidgetServo, load_servo_channels
-    from jointvision.lab.rig import Rig
-    from jointvision.tendon.fit import load_calibrated
-    from jointvision.tendon.model import load_tendon_joint
+    from ..devices.clock import HostClock
+    from ..devices.ndi import AuroraTracker
+    from ..devices.servo import PhidgetServo, load_servo_channels
+    from ..tendon.fit import load_calibrated
+    from ..tendon.model import load_tendon_joint
+    from .rig import Rig
 
     missing = [n for n, v in (("--camera", opts.camera), ("--joint", opts.joint), ("--tendon", opts.tendon),
                               ("--servos", opts.servos)) if v is None]

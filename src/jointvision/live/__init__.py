@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from jointvision.errors import ConfigError
+from ..errors import ConfigError
 
 EXTRA = "live"
 

@@ -29,16 +29,16 @@ from pathlib import Path
 
 import numpy as np
 
-from jointvision.camera.model import CameraModel
-from jointvision.errors import ConfigError
-from jointvision.io.frame import Frame
-from jointvision.io.sinks import TrackRow
-from jointvision.joint.estimator import JointEstimate
-from jointvision.joint.model import JointModel
-from jointvision.live import require
-from jointvision.live.messages import JointStateFormatter, WallClock
-from jointvision.live.publish import encode
-from jointvision.live.queues import SinkStats, Worker
+from ..camera.model import CameraModel
+from ..errors import ConfigError
+from ..io.frame import Frame
+from ..io.sinks import TrackRow
+from ..joint.estimator import JointEstimate
+from ..joint.model import JointModel
+from . import require
+from .messages import JointStateFormatter, WallClock
+from .publish import encode
+from .queues import SinkStats, Worker
 
 #: frames waiting for their JPEG; beyond this a frame is logged without its image
 MAX_PENDING_IMAGES = 4

@@ -18,8 +18,8 @@ import math
 import time
 from collections.abc import Callable
 
-from jointvision.io.sinks import TrackRow
-from jointvision.joint.status import Status
+from ..io.sinks import TrackRow
+from ..joint.status import Status
 
 #: a velocity from two frames further apart than this is not given (s)
 MAX_RATE_GAP_S = 0.5

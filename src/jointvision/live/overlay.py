@@ -8,10 +8,10 @@ import math
 import cv2
 import numpy as np
 
-from jointvision.camera.model import CameraModel
-from jointvision.io.sinks import TrackRow
-from jointvision.joint.estimator import JointEstimate
-from jointvision.joint.model import JointModel
+from ..camera.model import CameraModel
+from ..io.sinks import TrackRow
+from ..joint.estimator import JointEstimate
+from ..joint.model import JointModel
 
 PROXIMAL_BGR = (80, 220, 80)
 DISTAL_BGR = (40, 160, 255)

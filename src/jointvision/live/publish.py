@@ -14,13 +14,13 @@ import json
 import socket
 from collections.abc import Callable
 
-from jointvision.errors import ConfigError
-from jointvision.io.frame import Frame
-from jointvision.io.sinks import TrackRow
-from jointvision.joint.estimator import JointEstimate
-from jointvision.live import require
-from jointvision.live.messages import JointStateFormatter, WallClock
-from jointvision.live.queues import SinkStats
+from ..errors import ConfigError
+from ..io.frame import Frame
+from ..io.sinks import TrackRow
+from ..joint.estimator import JointEstimate
+from . import require
+from .messages import JointStateFormatter, WallClock
+from .queues import SinkStats
 
 #: messages a ZeroMQ subscriber may have queued before new ones are dropped (about 3 s at 30 fps)
 ZMQ_HWM = 100

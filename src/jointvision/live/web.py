@@ -38,15 +38,15 @@ from typing import Protocol
 
 import numpy as np
 
-from jointvision.camera.model import CameraModel
-from jointvision.errors import ConfigError
-from jointvision.io.frame import Frame
-from jointvision.io.sinks import TrackRow
-from jointvision.joint.estimator import JointEstimate
-from jointvision.joint.model import JointModel
-from jointvision.live.messages import flags_of
-from jointvision.live.overlay import draw_overlay, to_jpeg
-from jointvision.live.queues import LatestSlot, SinkStats
+from ..camera.model import CameraModel
+from ..errors import ConfigError
+from ..io.frame import Frame
+from ..io.sinks import TrackRow
+from ..joint.estimator import JointEstimate
+from ..joint.model import JointModel
+from .messages import flags_of
+from .overlay import draw_overlay, to_jpeg
+from .queues import LatestSlot, SinkStats
 
 #: a client that cannot take a picture or an event for this long is let go, s
 WRITE_TIMEOUT_S = 10.0
@@ -61,7 +61,7 @@ Say = Callable[[str], None]
 
 
 class LiveActions(Protocol):
-    """What the page's buttons ask the track for (``workflows.LiveActions``)."""
+    """What the page's buttons ask the track for (``jointvision.app.live.LiveActions``)."""
 
     def request_zero(self) -> str: ...
 

@@ -18,10 +18,10 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from jointvision.camera.model import CameraModel
-from jointvision.errors import ConfigError
-from jointvision.markers.dictionary import MarkerDictionary
-from jointvision.markers.edge_model import (
+from ..camera.model import CameraModel
+from ..errors import ConfigError
+from .dictionary import MarkerDictionary
+from .edge_model import (
     EdgeRefinement,
     MarkerLayout,
     compile_kernels,
@@ -29,7 +29,7 @@ from jointvision.markers.edge_model import (
     refine_markers_model,
     side_lengths_px,
 )
-from jointvision.markers.edges import refine_corners_lines
+from .edges import refine_corners_lines
 
 REFINE_METHODS = ("model", "lines", "subpix", "none")
 #: MarkerDetection.quality: corners from the edge model on every side; a side with too few profiles that

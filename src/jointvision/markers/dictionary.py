@@ -8,9 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from jointvision.errors import ConfigError
-
-DEFAULT_DICTIONARY = "DICT_4X4_50"
+from ..errors import ConfigError
 
 
 def predefined_names() -> list[str]:

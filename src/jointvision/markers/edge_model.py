@@ -43,7 +43,7 @@ from functools import cache
 import numpy as np
 from numba import njit
 
-from jointvision.camera.model import CameraModel
+from ..camera.model import CameraModel
 
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 #: variance added to the optical blur by the pixels' area (1/12) and by bilinear sampling (1/6 on average)

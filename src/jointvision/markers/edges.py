@@ -8,7 +8,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from jointvision.camera.model import CameraModel
+from ..camera.model import CameraModel
 
 
 def _line_intersection(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:

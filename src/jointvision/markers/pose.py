@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from jointvision.geometry import rotvec_to_matrix
+from ..geometry import rotvec_to_matrix
 
 
 def marker_object_points(marker_mm: float) -> np.ndarray:

@@ -9,19 +9,19 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from jointvision.camera.model import CameraModel
-from jointvision.errors import MeasurementError
-from jointvision.geometry import invert_transform, rotation_angle_deg
-from jointvision.io.frame import Frame
-from jointvision.joint.axis import fit_axis, observe
-from jointvision.joint.estimator import EstimatorSettings, JointEstimator
-from jointvision.joint.markerset import MarkerSetCalibration, learn_link_markers
-from jointvision.joint.model import JointModel
-from jointvision.joint.setup import PIN_MAX_RMS_MM, HingeCalibration, ZeroResult, fit_hinge, measure_zero, reestimate
-from jointvision.joint.status import Status
-from jointvision.markers.detect import DetectorSettings, MarkerDetection
-from jointvision.markers.pose import estimate_marker_pose
-from jointvision.pipeline.track import FirstFrameChecked, Tracker, track
+from ..camera.model import CameraModel
+from ..errors import MeasurementError
+from ..geometry import invert_transform, rotation_angle_deg
+from ..io.frame import Frame
+from ..joint.axis import fit_axis, observe
+from ..joint.estimator import EstimatorSettings, JointEstimator
+from ..joint.markerset import MarkerSetCalibration, learn_link_markers
+from ..joint.model import JointModel
+from ..joint.setup import PIN_MAX_RMS_MM, HingeCalibration, ZeroResult, fit_hinge, measure_zero, reestimate
+from ..joint.status import Status
+from ..markers.detect import DetectorSettings, MarkerDetection
+from ..markers.pose import estimate_marker_pose
+from .track import FirstFrameChecked, Tracker, track
 
 
 def measure_zero_offset(

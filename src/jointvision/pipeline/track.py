@@ -10,19 +10,19 @@ from typing import Protocol
 
 import numpy as np
 
-from jointvision.camera.model import CameraModel
-from jointvision.errors import ConfigError
-from jointvision.filters import FilterOutput
-from jointvision.io.frame import Frame, decode_box_target
-from jointvision.io.jpeg import Box
-from jointvision.io.sinks import TrackRow
-from jointvision.joint.axis import AxisMonitor
-from jointvision.joint.chain import ChainEstimator, ChainModel
-from jointvision.joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
-from jointvision.joint.model import JointModel
-from jointvision.joint.status import Status
-from jointvision.markers.detect import QUALITY_OK, DetectorSettings, MarkerDetection, MarkerDetector
-from jointvision.markers.dictionary import load_dictionary
+from ..camera.model import CameraModel
+from ..errors import ConfigError
+from ..filters import FilterOutput
+from ..io.frame import Frame, decode_box_target
+from ..io.jpeg import Box
+from ..io.sinks import TrackRow
+from ..joint.axis import AxisMonitor
+from ..joint.chain import ChainEstimator, ChainModel
+from ..joint.estimator import EstimatorSettings, JointEstimate, JointEstimator
+from ..joint.model import JointModel
+from ..joint.status import Status
+from ..markers.detect import QUALITY_OK, DetectorSettings, MarkerDetection, MarkerDetector
+from ..markers.dictionary import load_dictionary
 
 
 class AngleFilter(Protocol):

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from jointvision.camera.board import BoardSpec, board_y_down
-from jointvision.errors import ConfigError
+from ..camera.board import BoardSpec, board_y_down
+from ..errors import ConfigError
 
 PT_PER_MM = 72.0 / 25.4
 MM_PER_INCH = 25.4
@@ -95,7 +95,7 @@ class Drawing:
 
     def render(self, dpi: float, region_mm: tuple[float, float, float, float] | None = None) -> np.ndarray:
         """The drawing as a uint8 grey image; ``region_mm`` = (x, y, w, h) crops it (default: whole page)."""
-        from jointvision.printing.raster import render
+        from .raster import render
 
         return render(self, dpi, region_mm)
 

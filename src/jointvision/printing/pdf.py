@@ -6,9 +6,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from jointvision.errors import ConfigError
-from jointvision.files import atomic_write
-from jointvision.printing.layout import PT_PER_MM, Drawing, _num, _text_start_mm
+from ..errors import ConfigError
+from ..files import atomic_write
+from .layout import PT_PER_MM, Drawing, _num, _text_start_mm
 
 
 def _pdf_string(text: str) -> str:

@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 from PIL import Image
 
-from jointvision.errors import ConfigError
-from jointvision.printing.layout import MM_PER_INCH, Drawing
+from ..errors import ConfigError
+from .layout import MM_PER_INCH, Drawing
 
 
 def _pixel_span(a_mm: float, b_mm: float, px_per_mm: float, n: int) -> tuple[int, int]:

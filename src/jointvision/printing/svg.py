@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from xml.sax.saxutils import escape as _xml_escape
 
-from jointvision.printing.layout import Drawing, _num, _text_start_mm
+from .layout import Drawing, _num, _text_start_mm
 
 
 def _svg_grey(g: float) -> str:

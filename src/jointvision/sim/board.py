@@ -12,9 +12,9 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from jointvision.camera.board import BoardSpec
-from jointvision.camera.model import CameraModel
-from jointvision.sim.render import look_at
+from ..camera.board import BoardSpec
+from ..camera.model import CameraModel
+from .render import look_at
 
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
 

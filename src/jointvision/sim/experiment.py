@@ -15,17 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
-from jointvision.geometry import axis_angle_matrix, matrix_to_quaternion, rotvec_to_matrix
-from jointvision.io.frame import Frame
-from jointvision.io.sinks import CsvSink
-from jointvision.joint.model import JointModel
-from jointvision.lab.protocols import discretized_protocol
-from jointvision.pipeline.setup import calibrate_joint
-from jointvision.pipeline.track import Tracker, track
-from jointvision.sim.render import look_at, render
-from jointvision.sim.scenes import SCENES, instrument, sim_camera
-from jointvision.tendon.model import Command, Servo, TendonGeometry, TendonJoint, save_tendon_joint
-from jointvision.validation.em import ToolTrack, write_em_log
+from ..geometry import axis_angle_matrix, matrix_to_quaternion, rotvec_to_matrix
+from ..io.frame import Frame
+from ..io.sinks import CsvSink
+from ..joint.model import JointModel
+from ..lab.protocols import discretized_protocol
+from ..pipeline.setup import calibrate_joint
+from ..pipeline.track import Tracker, track
+from ..tendon.model import Command, Servo, TendonGeometry, TendonJoint, save_tendon_joint
+from ..validation.em import ToolTrack, write_em_log
+from .render import look_at, render
+from .scenes import SCENES, instrument, sim_camera
 
 #: the model as designed, and the joint as built (longer proximal edge, wider tube, a stretchier tendon)
 DESIGNED = TendonJoint(TendonGeometry(2.5, 2.5, 6.0), Servo(5.0, 90.0), Servo(5.0, 90.0), theta_max_deg=60.0)

@@ -13,13 +13,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jointvision.joint.model import JointModel
-from jointvision.joint.status import Status
-from jointvision.markers.detect import QUALITY_OK
-from jointvision.pipeline.track import Tracker, track
-from jointvision.sim.render import prox_T_dist
-from jointvision.sim.scenes import SCENES, Motion, instrument, with_imaging
-from jointvision.sim.source import SimSource
+from ..joint.model import JointModel
+from ..joint.status import Status
+from ..markers.detect import QUALITY_OK
+from ..pipeline.track import Tracker, track
+from .render import prox_T_dist
+from .scenes import SCENES, Motion, instrument, with_imaging
+from .source import SimSource
 
 #: a frame with an angle is wrong when its error exceeds this many of its sigma_deg ...
 WRONG_SIGMAS = 4.0

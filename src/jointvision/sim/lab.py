@@ -19,15 +19,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jointvision.camera.model import CameraModel
-from jointvision.devices.ndi import SimulatedTracker
-from jointvision.devices.servo import FakeServo
-from jointvision.errors import SourceError
-from jointvision.io.frame import Frame
-from jointvision.sim.experiment import AS_BUILT, DESIGNED
-from jointvision.sim.render import Imaging, look_at, render
-from jointvision.sim.scenes import instrument, sim_camera
-from jointvision.tendon.model import TendonJoint, f_deg, g_deg
+from ..camera.model import CameraModel
+from ..devices.ndi import SimulatedTracker
+from ..devices.servo import FakeServo
+from ..errors import SourceError
+from ..io.frame import Frame
+from ..tendon.model import TendonJoint, f_deg, g_deg
+from .experiment import AS_BUILT, DESIGNED
+from .render import Imaging, look_at, render
+from .scenes import instrument, sim_camera
 
 #: friction play of the simulated pin joint, deg
 PLAY_DEG = 0.6

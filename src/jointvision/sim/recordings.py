@@ -9,9 +9,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from jointvision.camera.io import write_opencv_yaml
-from jointvision.sim.render import Imaging
-from jointvision.sim.scenes import SCENES, Motion, SceneSpec, sequence, sim_camera
+from ..camera.io import write_opencv_yaml
+from .render import Imaging
+from .scenes import SCENES, Motion, SceneSpec, sequence, sim_camera
 
 
 def small_scene(width: int = 320, height: int = 240, supersample: int = 2) -> SceneSpec:

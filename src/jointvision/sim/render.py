@@ -21,9 +21,9 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from jointvision.camera.model import CameraModel
-from jointvision.geometry import apply_transform, check_axis, make_transform, rotvec_to_matrix
-from jointvision.markers.pose import marker_object_points
+from ..camera.model import CameraModel
+from ..geometry import apply_transform, check_axis, make_transform, rotvec_to_matrix
+from ..markers.pose import marker_object_points
 
 __all__ = [
     "SimMarker",

@@ -6,20 +6,20 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from jointvision.joint.model import JointModel, save_joint
-from jointvision.lab.rig import LabOptions
-from jointvision.pipeline.setup import calibrate_joint
+from ..joint.model import JointModel, save_joint
+from ..lab.rig import LabOptions
+from ..pipeline.setup import calibrate_joint
 
 
 def sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
-    from jointvision.devices.clock import HostClock, ManualClock
-    from jointvision.lab.rig import Rig
-    from jointvision.sim.lab import SimView, sim_lab
-    from jointvision.tendon.model import save_tendon_joint
+    from ..devices.clock import HostClock, ManualClock
+    from ..lab.rig import Rig
+    from ..tendon.model import save_tendon_joint
+    from .lab import SimView, sim_lab
 
     clock = ManualClock() if opts.simulated_time else HostClock()
     w, h = opts.sim_resolution
-    from jointvision.sim.render import Imaging
+    from .render import Imaging
 
     # the markers as large in the image (about 55 px) at any resolution
     view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
@@ -43,7 +43,7 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
     files = {"camera": "simulated", "joint": "joint.toml", "tendon": "tendon.toml"}
     calibrated = None
     if opts.calibrated is not None:
-        from jointvision.tendon.fit import load_calibrated
+        from ..tendon.fit import load_calibrated
 
         calibrated = load_calibrated(opts.calibrated)
         files["calibrated"] = str(opts.calibrated)

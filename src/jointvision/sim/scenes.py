@@ -7,11 +7,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from jointvision.camera.model import CameraModel, reference_camera
-from jointvision.errors import ConfigError
-from jointvision.files import check_integer, check_number
-from jointvision.geometry import make_transform
-from jointvision.sim.render import (
+from ..camera.model import CameraModel, reference_camera
+from ..errors import ConfigError
+from ..files import check_integer, check_number
+from ..geometry import make_transform
+from .render import (
     ChainFrame,
     Imaging,
     InstrumentGeometry,

@@ -6,16 +6,16 @@ from collections.abc import Iterator
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
-from jointvision.errors import SourceError
+from ..errors import SourceError
 
 if TYPE_CHECKING:
     pass
-from jointvision.io.frame import Frame
+from ..io.frame import Frame
 
 
 def scene_spec(scene: object) -> object:
     """A simulated scene given by name (``sim.scenes.SCENES``) or as a ``SceneSpec``: the spec."""
-    from jointvision.sim.scenes import SCENES
+    from .scenes import SCENES
 
     if not isinstance(scene, str):
         return scene
@@ -39,7 +39,7 @@ class SimSource:
         ``link_markers``: the ids of further markers on the proximal and the distal link (at
         ``sim.scenes.link_marker_place``); ``tour``: the camera goes around the instrument; ``ids``: the
         proximal and distal markers' ids."""
-        from jointvision.sim.scenes import Motion, instrument, sim_camera, with_link_markers
+        from .scenes import Motion, instrument, sim_camera, with_link_markers
 
         scene = scene_spec(scene)
         if axis not in ("y", "z"):
@@ -58,7 +58,7 @@ class SimSource:
         return self._n
 
     def __iter__(self) -> Iterator[Frame]:
-        from jointvision.sim.scenes import sequence
+        from .scenes import sequence
 
         frames = sequence(
             self.motion, self.axis, self.scene, self.seed, occlude=self.occlude, geometry=self.geometry,
@@ -79,7 +79,7 @@ class SimChainSource:
 
     def __init__(self, ids: tuple[int, ...], motion: object | None = None, scene: object = "near", seed: int = 0,
                  occlude: dict[int, tuple[float, float]] | None = None) -> None:
-        from jointvision.sim.scenes import Motion, instrument, sim_camera
+        from .scenes import Motion, instrument, sim_camera
 
         scene = scene_spec(scene)
         self.motion = motion if motion is not None else Motion()
@@ -93,7 +93,7 @@ class SimChainSource:
         return self._n
 
     def __iter__(self) -> Iterator[Frame]:
-        from jointvision.sim.scenes import chain_sequence
+        from .scenes import chain_sequence
 
         for i, (t, f) in enumerate(chain_sequence(self.motion, self.joints, self.scene, self.seed,  # type: ignore[arg-type]
                                                   self.occlude)):

@@ -6,9 +6,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from jointvision.errors import ConfigError
-from jointvision.tendon.fit import CalibratedModel
-from jointvision.tendon.model import TendonJoint
+from ..errors import ConfigError
+from .fit import CalibratedModel
+from .model import TendonJoint
 
 
 @dataclass(frozen=True)

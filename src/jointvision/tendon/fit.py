@@ -13,9 +13,9 @@ import numpy as np
 import numpy.typing as npt
 import tomli_w
 
-from jointvision.errors import ConfigError
-from jointvision.files import Fields, read_toml, write_text_atomic
-from jointvision.tendon.model import DIRECTIONS, check_direction, check_motor
+from ..errors import ConfigError
+from ..files import Fields, read_toml, write_text_atomic
+from .model import DIRECTIONS, check_direction, check_motor
 
 ArrayLike = npt.ArrayLike
 

@@ -39,8 +39,8 @@ import numpy as np
 import numpy.typing as npt
 import tomli_w
 
-from jointvision.errors import ConfigError
-from jointvision.files import Fields, read_toml, write_text_atomic
+from ..errors import ConfigError
+from ..files import Fields, read_toml, write_text_atomic
 
 ArrayLike = npt.ArrayLike
 FloatOrArray = float | np.ndarray

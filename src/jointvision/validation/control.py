@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from jointvision.files import read_csv_rows
+from ..files import read_csv_rows
 
 #: the columns of the control log (control.csv)
 CONTROL_COLUMNS = ["t_s", "target_deg", "angle_deg", "angle_raw_deg", "true_angle_deg", "servo1_deg", "servo2_deg",

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jointvision.errors import ConfigError
-from jointvision.files import check_writable, shown
+from ..errors import ConfigError
+from ..files import check_writable, shown
 
 
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jointvision.errors import ConfigError
-from jointvision.geometry import average_rotations, check_axis, matrix_to_rotvec, quaternion_to_matrix, swing_twist
+from ..errors import ConfigError
+from ..geometry import average_rotations, check_axis, matrix_to_rotvec, quaternion_to_matrix, swing_twist
 
 QUAT_COLS = ("q0", "qx", "qy", "qz")
 POS_COLS = ("tx", "ty", "tz")
@@ -221,7 +221,7 @@ def em_joint_angles(
             tw, s = swing_twist(R @ zero_R.T, a)
             ang[k], sw[k] = math.degrees(tw), math.degrees(s)
     if axis is None and sign_reference is not None:
-        from jointvision.validation.stats import resample
+        from .stats import resample
 
         ref = resample(sign_reference[0], sign_reference[1], rec.t_s)
         ok = np.isfinite(ref) & np.isfinite(ang)

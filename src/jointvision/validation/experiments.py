@@ -10,20 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from jointvision.errors import ConfigError, MeasurementError
-from jointvision.files import shown
-from jointvision.tendon.fit import CalibratedModel, LinearFit, fit_line
-from jointvision.tendon.model import TendonJoint
-from jointvision.validation.drawn import read_lines_csv, svg_angle_deg
-from jointvision.validation.em import EmAngles, em_joint_angles, read_em_csv
-from jointvision.validation.stats import (
-    LagResult,
-    compare_in_time,
-    error_stats,
-    estimate_lag,
-    precision_by_hold,
-    resample,
-)
+from ..errors import ConfigError, MeasurementError
+from ..files import shown
+from ..tendon.fit import CalibratedModel, LinearFit, fit_line
+from ..tendon.model import TendonJoint
+from .drawn import read_lines_csv, svg_angle_deg
+from .em import EmAngles, em_joint_angles, read_em_csv
+from .stats import LagResult, compare_in_time, error_stats, estimate_lag, precision_by_hold, resample
 
 REQUIRED_PROTOCOL = ("step", "target_deg", "motor", "direction", "servo1_deg", "servo2_deg", "dl_mm", "t_start_s",
                      "t_end_s")
@@ -464,7 +457,7 @@ def plot_fits(result: DiscreteResult, reference: str) -> bytes | None:
     """The calibrated model fitted to one reference (the reference work's Figs. 6.6 and 6.7): per motor and
     direction, the holds, the line and its 95 % confidence and prediction bands; below, the residuals about
     the line with the same bands (at the scale of the residuals, where the bands are visible)."""
-    from jointvision.validation.report import figure_png
+    from .report import figure_png
 
     fits = result.fits_by_reference.get(reference, {})
     if not fits:
@@ -501,7 +494,7 @@ def plot_fits(result: DiscreteResult, reference: str) -> bytes | None:
 
 
 def plot_discrete(result: DiscreteResult) -> list[bytes]:
-    from jointvision.validation.report import figure_png
+    from .report import figure_png
 
     plt = _plt()
     s = result.steps
@@ -548,7 +541,7 @@ def plot_discrete(result: DiscreteResult) -> list[bytes]:
 
 
 def plot_continuous(result: ContinuousResult) -> bytes:
-    from jointvision.validation.report import figure_png
+    from .report import figure_png
 
     plt = _plt()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from jointvision.errors import MeasurementError
+from ..errors import MeasurementError
 
 
 def error_stats(measured: np.ndarray, reference: np.ndarray) -> dict[str, float]:

@@ -1,4 +1,4 @@
-"""Setup advice: the angle's predicted uncertainty over the joint's range for a camera, a marker geometry and a
+"""'plan': set-up advice: the angle's predicted uncertainty over the joint's range for a camera, a marker geometry and a
 view, before anything is recorded.
 
 For every angle the true marker poses come from the instrument's geometry (``sim.render.prox_T_dist``), the
@@ -15,15 +15,21 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from jointvision.camera.model import CameraModel
-from jointvision.geometry import apply_transform
-from jointvision.joint.estimator import JointEstimator
-from jointvision.joint.model import JointModel
-from jointvision.markers.pose import marker_object_points
-from jointvision.sim.render import InstrumentGeometry, prox_T_dist
+from ..camera.checks import check_camera
+from ..camera.io import load_camera
+from ..camera.model import CameraModel
+from ..errors import ConfigError
+from ..files import Outputs, atomic_write
+from ..geometry import apply_transform
+from ..joint.estimator import JointEstimator
+from ..joint.model import JointModel, load_model
+from ..markers.pose import marker_object_points
+from ..sim.render import InstrumentGeometry, prox_T_dist
 
 #: a marker is counted visible when every corner is at least this far inside the image, px
 MARGIN_PX = 5.0
@@ -261,3 +267,137 @@ def plot_plan(plan: Plan, path: str, title: str = "") -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+@dataclass(frozen=True)
+class PlanView:
+    """The camera's view of the joint as ``sim.render.look_at`` takes it (mm, deg)."""
+
+    distance_mm: float = 120.0
+    oblique_deg: float = 22.0
+    azimuth_deg: float = 30.0
+    roll_deg: float = 0.0
+
+
+@dataclass
+class PlanResult:
+    plan: Any  # joint.plan.Plan
+    camera_note: str  # which camera was used
+    geometry: Any  # sim.render.InstrumentGeometry
+    notes: list[str]
+    csv_path: Path | None
+    plot_path: Path | None
+
+
+#: most angles a plan evaluates
+MAX_PLAN_ANGLES = 100_000
+
+
+def plan_range(model: JointModel, from_deg: float | None, to_deg: float | None, step_deg: float) -> np.ndarray:
+    from ..files import check_number
+
+    lo = max(model.limits_deg[0], -60.0) if from_deg is None else check_number(from_deg, "--from-deg", lo=-180, hi=180)
+    hi = min(model.limits_deg[1], 60.0) if to_deg is None else check_number(to_deg, "--to-deg", lo=-180, hi=180)
+    step = check_number(step_deg, "--step-deg", lo=0.0, lo_open=True, hi=360.0)
+    if not lo < hi:
+        raise ConfigError(f"the angle range must be increasing: --from-deg {lo:g} --to-deg {hi:g}")
+    if (hi - lo) / step > MAX_PLAN_ANGLES:
+        raise ConfigError(f"--step-deg {step:g} gives more than {MAX_PLAN_ANGLES} angles: take a larger step")
+    return np.arange(lo, hi + 1e-9 * step, step)
+
+
+def plan_setup(
+    camera_path: Path | None = None, joint_path: Path | None = None, axis: str | None = None,
+    marker_mm: float | None = None, spacing_mm: float | None = None,
+    hinge_mm: tuple[float, float, float] | None = None, view: PlanView | None = None,
+    corner_sigma_px: float = 0.05, from_deg: float | None = None, to_deg: float | None = None,
+    step_deg: float = 1.0, warn_deg: float | None = None, csv_path: Path | None = None,
+    plot_path: Path | None = None, overwrite: bool = False,
+) -> PlanResult:
+    """'jointvision plan': the angle's predicted 1-sigma over the joint's range for a camera (default the
+    simulator's), the joint file's markers and axis and the instrument's geometry (the markers ``spacing_mm``
+    apart at rest, the hinge through ``hinge_mm``; the joint file's calibrated hinge where it has one) seen
+    from ``view``, with ``corner_sigma_px`` of corner noise; the table to ``csv_path`` and its plot to
+    ``plot_path`` (both optional)."""
+    from dataclasses import replace
+
+    from ..files import check_number
+    from ..sim.render import InstrumentGeometry, look_at
+    from ..sim.scenes import sim_camera
+    from .plan import plan_angles, plot_plan
+
+    outputs = Outputs([camera_path, joint_path], overwrite)
+    for p in (csv_path, plot_path):
+        if p is not None:
+            outputs.add(p)
+    if plot_path is not None and Path(plot_path).suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise ConfigError(f"--plot {plot_path}: give a .png, .pdf or .svg file")
+    if csv_path is not None and plot_path is not None and Path(csv_path) == Path(plot_path):
+        raise ConfigError("--out and --plot name the same file")
+    outputs.check()
+    view = view or PlanView()
+    check_number(view.distance_mm, "--distance-mm", lo=1.0, hi=100_000.0)
+    check_number(view.oblique_deg, "--oblique-deg", lo=0.0, hi=89.0)
+    check_number(view.azimuth_deg, "--azimuth-deg", lo=-360.0, hi=360.0)
+    check_number(view.roll_deg, "--roll-deg", lo=-360.0, hi=360.0)
+    check_number(corner_sigma_px, "--corner-sigma-px", lo=0.0, lo_open=True, hi=10.0)
+    if warn_deg is not None:
+        check_number(warn_deg, "--warn-deg", lo=0.0, lo_open=True, hi=180.0)
+    model, notes = load_model(joint_path, axis=axis, marker_mm=marker_mm)
+    if camera_path is not None:
+        camera = load_camera(camera_path)
+        notes += [f"{camera_path}: {w}" for w in check_camera(camera)]
+        camera_note = f"camera {camera_path}"
+    else:
+        camera = sim_camera()
+        camera_note = "camera: the simulator's (sim.scenes.sim_camera, 640x480, fx 748 px); give --camera for yours"
+    if camera.width == 0:
+        raise ConfigError(f"{camera_path}: the camera file does not give the image size (image_width, image_height)")
+    angles = plan_range(model, from_deg, to_deg, step_deg)
+    default = InstrumentGeometry()
+    if spacing_mm is None:
+        spacing_mm = (float(np.linalg.norm(model.rest_offset_mm)) if model.rest_offset_mm is not None
+                      else default.spacing_mm)
+    check_number(spacing_mm, "--spacing-mm", lo=0.0, lo_open=True, hi=10_000.0)
+    for v in hinge_mm or ():
+        check_number(v, "--hinge-mm", lo=-10_000.0, hi=10_000.0)
+    if model.has_hinge:
+        if hinge_mm is not None:
+            notes.append(f"{joint_path} has the calibrated hinge point: --hinge-mm is not used")
+        hinge = model.hinge_point_mm
+    else:
+        # the simulator's: midway between the markers, as far below their plane
+        hinge = (spacing_mm / 2, *default.hinge_point_mm[1:]) if hinge_mm is None else tuple(hinge_mm)
+    if spacing_mm <= model.marker_mm:
+        raise ConfigError(f"--spacing-mm {spacing_mm:g} must exceed the marker side ({model.marker_mm:g} mm): the "
+                          "markers would overlap")
+    geometry = replace(default, marker_mm=model.marker_mm, platform_mm=model.marker_mm + 2 * model.marker_mm
+                       * model.platform_margin, spacing_mm=float(spacing_mm), hinge_axis=tuple(model.angle_axis),
+                       hinge_point_mm=tuple(float(v) for v in hinge), mount_error_deg=model.zero_rotvec_deg,
+                       proximal_id=model.proximal_id, distal_id=model.distal_id)
+    cam_T_prox = look_at(view.distance_mm, view.oblique_deg, view.azimuth_deg, view.roll_deg,
+                         (geometry.spacing_mm / 2, 0.0, 0.0))
+    plan = plan_angles(camera, model, geometry, cam_T_prox, angles, corner_sigma_px, warn_deg)
+    if not any(r.visible for r in plan.rows):
+        mid = plan.rows[len(plan.rows) // 2]
+        raise ConfigError(f"no angle of {angles[0]:g}..{angles[-1]:g} deg shows both markers from this view (at "
+                          f"{mid.angle_deg:g} deg: {mid.warning}): change the view")
+    if csv_path is not None:
+        import csv
+
+        from .plan import COLUMNS
+
+        def write(p: Path) -> None:
+            with p.open("w", newline="", encoding="utf-8") as fh:
+                w = csv.DictWriter(fh, fieldnames=COLUMNS, lineterminator="\n")
+                w.writeheader()
+                for r in plan.rows:
+                    w.writerow(r.csv_row())
+
+        atomic_write(csv_path, write)
+    if plot_path is not None:
+        title = (f"{camera_path.name if camera_path is not None else 'simulated camera'}, {view.distance_mm:g} mm, "
+                 f"oblique {view.oblique_deg:g} deg, azimuth {view.azimuth_deg:g} deg, corner noise "
+                 f"{corner_sigma_px:g} px")
+        atomic_write(plot_path, lambda p: plot_plan(plan, str(p), title))
+    return PlanResult(plan, camera_note, geometry, notes, csv_path, plot_path)

@@ -3,7 +3,7 @@
 ``jointvision batch`` reads a manifest (CSV or TOML, one recording per row: ``source, camera, joint``, an optional
 ``name`` and per-row track options) or takes every video and image folder of a folder with shared settings.
 Every row is checked before any work (unknown columns, missing files, bad options end in one line naming the
-row). Each recording is tracked by the track workflow (``workflows.track_file``) in one process, so that frame
+row). Each recording is tracked by the track workflow (``track_app.track_file``) in one process, so that frame
 order and filters are those of ``jointvision track``; recordings run side by side in a local process pool (one
 process per core) or as tasks on a Dask distributed cluster.
 
@@ -33,9 +33,9 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from jointvision import __version__
-from jointvision.errors import ConfigError, JointVisionError, SourceError
-from jointvision.files import Fields, Outputs, atomic_write, check_integer, check_number, read_toml, shown
+from .. import __version__
+from ..errors import ConfigError, JointVisionError, SourceError
+from ..files import Fields, Outputs, atomic_write, check_integer, check_number, read_toml, shown
 
 #: progress callback: (recordings finished, recordings in all, a short text)
 Progress = Callable[[int, int, str], None]
@@ -132,7 +132,7 @@ def _check_option(column: str, value: Any, what: str) -> Any:
     if not isinstance(value, str):
         raise ConfigError(f"{what} must be a string, got {shown(value)}")
     if column == "filter":
-        from jointvision.filters import FILTERS
+        from ..filters import FILTERS
 
         if value not in FILTERS:
             raise ConfigError(f"{what} must be one of {', '.join(FILTERS)}, got {shown(value)}")
@@ -273,7 +273,7 @@ def default_name(source: str) -> str:
 def folder_recordings(folder: Path, camera: Path | None, joint: Path | None,
                       defaults: TrackOptions | None = None) -> list[Recording]:
     """Every video file and every folder of images in ``folder`` (natural name order), with shared settings."""
-    from jointvision.io.images import IMAGE_SUFFIXES, natural_key
+    from ..io.images import IMAGE_SUFFIXES, natural_key
 
     folder = Path(folder)
     if camera is None:
@@ -378,7 +378,7 @@ def _source_stamp(path: Path, content_hash: bool) -> list[Any]:
 def _source_files(spec: str) -> list[Path]:
     """The files of a recording: the video, or the images of a folder or glob (SourceError when there are none).
     A video is not opened here: one that cannot be decoded fails alone, when it is tracked."""
-    from jointvision.io.images import IMAGE_SUFFIXES, ImageFiles
+    from ..io.images import IMAGE_SUFFIXES, ImageFiles
 
     p = Path(spec)
     if p.is_dir() or (not p.exists() and any(ch in spec for ch in "*?[")):
@@ -399,10 +399,10 @@ def _source_fingerprint(media: Sequence[Path], content_hash: bool) -> dict[str, 
 def check_recording(rec: Recording, out_dir: Path, content_hash: bool = False) -> Task:
     """The recording checked as 'jointvision track' would check it before reading a frame (the source opens,
     the camera and joint files load, the options are valid), with the key of its inputs. Errors name the row."""
-    from jointvision.camera.io import load_camera
-    from jointvision.filters import make_filter
-    from jointvision.io.frame import check_fps
-    from jointvision.joint.model import load_model
+    from ..camera.io import load_camera
+    from ..filters import make_filter
+    from ..io.frame import check_fps
+    from ..joint.model import load_model
 
     try:
         _check_name(rec)
@@ -590,8 +590,9 @@ def run_task(task: Task, on_frames: Callable[[int], None] | None = None) -> Resu
     complete, then its key file. ``on_frames`` hears of the frames tracked so far, every ``FRAMES_EVERY_S``.
     Never raises: a failure is a ``failed`` result with the one-line error (and the recording's earlier results,
     made from other inputs, are removed)."""
-    from jointvision.joint.model import load_model
-    from jointvision.workflows import open_input, track_file
+    from ..joint.model import load_model
+    from .inputs import open_input
+    from .track import track_file
 
     rec, opts = task.recording, task.recording.options
     t0 = time.perf_counter()
@@ -727,7 +728,7 @@ def _run_pool(tasks: Sequence[Task], jobs: int, on_result: Callable[[Result], No
     from concurrent.futures.process import BrokenProcessPool
 
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["jointvision.batch", "jointvision.workflows"])
+    ctx.set_forkserver_preload(["jointvision.app.batch", "jointvision.app.track"])
     queue = ctx.SimpleQueue()
 
     def relay() -> None:  # the workers' frame counts, to the progress bar

@@ -1,0 +1,5 @@
+"""``python -m jointvision``: the command line."""
+
+from .cli import main
+
+main()

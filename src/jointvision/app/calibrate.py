@@ -1,0 +1,121 @@
+"""'calibrate': the camera solved from views of a ChArUco board or a chessboard, and its files written."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..camera.board import BoardSpec
+from ..camera.calibration import CalibrationResult, View, calibrate_views, collect_views, plot_coverage
+from ..camera.io import check_camera_path, write_opencv_yaml, write_ros_yaml
+from ..errors import ConfigError
+from ..files import Outputs, atomic_write, write_text_atomic
+from ..io.capture import CameraCapture
+from ..io.frame import FrameSource
+from ..io.images import ImageFiles
+from ..io.sources import open_source
+from ..io.threads import FirstFrames
+from .inputs import count_frames
+
+
+# ----------------------------------------------------------------------------------------------- camera
+def board_spec_from_options(board: Path | None, chessboard: str | None, square_mm: float | None) -> BoardSpec:
+    """The board of 'calibrate': a board file, or a chessboard given by its inner corners and square size."""
+    from ..camera.board import load_board_spec
+
+    if board is not None and chessboard is not None:
+        raise ConfigError("give either --board or --chessboard, not both")
+    if chessboard is not None:
+        try:
+            nx, ny = (int(v) for v in chessboard.lower().split("x"))
+        except ValueError:
+            raise ConfigError(f"--chessboard wants inner corners as COLSxROWS, e.g. 9x6, not {chessboard!r}") from None
+        if square_mm is None:
+            raise ConfigError("--chessboard needs --square-mm (the side of one square)")
+        return BoardSpec(kind="chessboard", squares_x=nx, squares_y=ny, square_mm=square_mm)
+    if board is None:
+        raise ConfigError("give the board: --board board.toml (from 'jointvision board') or --chessboard 9x6")
+    if square_mm is not None:
+        raise ConfigError("--square-mm is for --chessboard; a board file holds its own sizes")
+    return load_board_spec(board)
+
+
+@dataclass
+class CameraCalibration:
+    result: CalibrationResult
+    report: str
+    written: list[Path]
+
+
+def camera_output_paths(out_path: Path, ros: bool) -> dict[str, Path]:
+    """The files 'calibrate' writes beside ``out_path``: the camera, optionally ROS, the report, coverage."""
+    check_camera_path(out_path)
+    stem = out_path.with_suffix("")
+    paths = {"camera": out_path, "report": Path(f"{stem}report_progress.txt"), "coverage": Path(f"{stem}_coverage.png")}
+    if ros:
+        paths["ros"] = Path(f"{stem}_ros.yaml")
+    return paths
+
+
+def calibrate_camera(
+    source_spec: str, spec: BoardSpec, out_path: Path, board_path: Path | None = None, ros: bool = False,
+    views: int = 25, frames: int | None = None, overwrite: bool = False,
+    on_view: Callable[[int, int | None, list[View], tuple[int, int]], None] | None = None,
+) -> CameraCalibration:
+    """'jointvision calibrate': board views from an image folder or glob (every image), a video or a live camera
+    (only views that add information, until ``views``; Ctrl-C ends a live session and calibrates with the
+    views taken), the camera solved with outlier rejection, and its files written."""
+    paths = camera_output_paths(Path(out_path), ros)
+    src: FrameSource = open_source(source_spec)
+    inputs: list[Path | None] = [board_path]
+    if isinstance(src, ImageFiles):
+        inputs += src.paths
+    elif not isinstance(src, CameraCapture):
+        inputs.append(Path(source_spec))
+    outputs = Outputs(inputs, overwrite)
+    for p in paths.values():
+        outputs.add(p)
+    try:
+        outputs.check()
+    except ConfigError:
+        src.close()
+        raise
+    if frames is not None:
+        src = FirstFrames(src, frames)
+    select = not isinstance(src, ImageFiles)
+    total = count_frames(src)
+    state: dict[str, Any] = {"views": [], "size": None}
+
+    def stream() -> Iterator[tuple[np.ndarray | None, str]]:
+        for f in src:
+            if f.image is None and f.error.startswith("camera"):
+                break
+            yield f.image, (Path(f.file).name if f.file else f"frame {f.index}")
+            if select and len(state["views"]) >= views:
+                break
+
+    def seen(n: int, found: list[View], size: tuple[int, int], _kept: bool) -> None:
+        state["views"], state["size"] = found, size
+        if on_view is not None:
+            on_view(n, total, found, size)
+
+    try:
+        found, size = collect_views(stream(), spec, select=select, on_view=seen)
+    except KeyboardInterrupt:  # a live session ended by hand: calibrate with the views taken
+        found, size = state["views"], state["size"]
+        if size is None:
+            raise
+    finally:
+        src.close()
+    res = calibrate_views(found, size)
+    report = res.report(spec)
+    write_opencv_yaml(res.camera, paths["camera"])
+    if ros:
+        write_ros_yaml(res.camera, paths["ros"])
+    write_text_atomic(paths["report"], report + "\n")
+    atomic_write(paths["coverage"], lambda p: plot_coverage(res, p))
+    return CameraCalibration(res, report, list(paths.values()))

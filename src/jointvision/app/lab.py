@@ -1,0 +1,115 @@
+"""'experiment', 'control', 'taut' and 'simulate': lab runs on the lab's devices or the simulated rig."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError
+from ..files import Outputs
+from ..io.frame import FrameSink
+from ..lab.rig import LabOptions, lab_rig
+from ..sim.rig import CONTROL_SIM_PLANT, sim_rig
+from .live import LiveOptions, open_live_sinks
+from .reports import control_report, report_outputs
+
+
+def experiment(kind: str, out_dir: Path, opts: LabOptions, settings: Any = None, overwrite: bool = False) -> Any:
+    """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
+    ``experiments``); its files are checked before any device is opened."""
+    from ..lab.experiment import ContinuousSettings, DiscreteSettings, run_continuous, run_discrete, session_outputs
+
+    if kind not in ("discrete", "continuous"):
+        raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")
+    inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
+    session_outputs(out_dir, inputs, overwrite, ("joint.toml", "tendon.toml") if opts.sim else ())
+    rig = sim_rig(out_dir, opts) if opts.sim else lab_rig(opts)
+    if kind == "discrete":
+        return run_discrete(rig, out_dir, settings or DiscreteSettings())
+    return run_continuous(rig, out_dir, settings or ContinuousSettings())
+
+
+def control(out_dir: Path, plan: Any, opts: LabOptions, settings: Any = None, overwrite: bool = False,
+            report: bool = True, live: LiveOptions | None = None,
+            on_live: Callable[[list[FrameSink]], None] | None = None,
+            on_message: Callable[[str], None] | None = None) -> Any:
+    """'jointvision control': the joint driven along ``plan`` (``control.Plan``) in closed loop (or open loop)
+    into the session folder ``out_dir`` (the lab runs' files and ``control.csv``), then the report in
+    ``out_dir/report``: step-response metrics and plots. ``--sim`` uses ``CONTROL_SIM_PLANT`` unless
+    ``opts.sim_plant`` says otherwise. ``live``: the web view and the streams, as for 'track' (the page's
+    zero and record buttons are not offered: the session folder records the run)."""
+    from dataclasses import replace as _replace
+
+    from ..lab.controller import ControlSettings, run_control
+    from ..lab.experiment import session_outputs
+
+    settings = settings or ControlSettings()
+    inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
+    extra = ("control.csv", "joint.toml", "tendon.toml") if opts.sim else ("control.csv",)
+    report_names = ("report/report.html", "report/steps.csv") if report else ()
+    session_outputs(out_dir, inputs, overwrite, (*extra, *report_names))
+    if live is not None and live.any:
+        live_outputs = Outputs([p for p in inputs if p is not None], overwrite)
+        live.check_outputs(live_outputs)
+        live_outputs.check()
+    if opts.sim:
+        opts = _replace(opts, sim_plant={**CONTROL_SIM_PLANT, **opts.sim_plant})
+    rig = sim_rig(out_dir, opts) if opts.sim else lab_rig(opts)
+    if live is not None and live.any:
+        try:
+            rig.sinks = open_live_sinks(live, rig.camera, lambda: rig.joint, None, on_message or (lambda _m: None))
+        except BaseException:
+            for close in (rig.servos.close, rig.close):
+                close()
+            raise
+        if on_live is not None:
+            on_live(rig.sinks)
+    lo, hi = rig.joint.limits_deg
+    lim = rig.derived.limit_deg
+    settings = _replace(settings, joint_limits_deg=(max(lo, -lim, settings.joint_limits_deg[0]),
+                                                    min(hi, lim, settings.joint_limits_deg[1])))
+    res = run_control(rig, out_dir, plan, settings)
+    if report:
+        res.metrics = control_report(out_dir, plan)
+    return res
+
+
+def taut(tendon: Path, opts: LabOptions, settings: Any = None) -> Any:
+    """'jointvision taut': per motor, the servo angle at which its tendon becomes taut at 0 deg (the servo
+    stepped in until the vision angle starts to move), written to the tendon file's ``taut_deg`` (in place,
+    atomically; the rest of the file kept)."""
+    from dataclasses import replace as _replace
+
+    from ..lab.experiment import TautSettings, run_taut
+    from ..tendon.model import load_tendon_joint, save_tendon_joint
+
+    outputs = Outputs([opts.camera, opts.joint, opts.servos])
+    outputs.add(tendon, in_place=True)
+    outputs.check()
+    joint = load_tendon_joint(tendon)
+    opts = _replace(opts, tendon=tendon)
+    rig = sim_rig(None, opts) if opts.sim else lab_rig(opts)
+    rig.derived = joint
+    results = run_taut(rig, settings or TautSettings())
+    new = {r.motor: r.taut_deg for r in results}
+    joint = _replace(joint, motor1=_replace(joint.motor1, taut_deg=round(new[1], 3)),
+                     motor2=_replace(joint.motor2, taut_deg=round(new[2], 3)))
+    save_tendon_joint(joint, tendon)
+    return results
+
+
+def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **options: Any) -> Any:
+    """'jointvision simulate discrete|continuous': the experiment's files (as a lab records them) in
+    ``out_dir``, with the simulated truth beside them."""
+    from ..sim import experiment
+
+    names = {"discrete": ["protocol.csv", "vision.csv", "em.csv", "tendon.toml", "truth.csv", "svg"],
+             "continuous": ["vision.csv", "em.csv"]}[kind]
+    if not overwrite and out_dir.is_dir() and any((out_dir / n).exists() for n in names):
+        taken = [n for n in names if (out_dir / n).exists()]
+        raise ConfigError(f"{out_dir} holds {', '.join(taken)}: give --overwrite to replace them, or another --out")
+    report_outputs(out_dir, [n for n in names if n != "svg"], (), True)
+    if kind == "discrete":
+        return experiment.simulate_discrete(out_dir, **options)
+    return experiment.simulate_continuous(out_dir, **options)

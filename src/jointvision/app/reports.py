@@ -1,0 +1,168 @@
+"""'analyze': the reports of lab runs (discrete, continuous, control), their tables and plots."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..files import Outputs, atomic_write
+
+
+# -------------------------------------------------------------------------------------------- validation
+def write_report(out_dir: Path, title: str, sections: list, tables: dict[str, list], pdf: bool) -> list[Path]:
+    from ..validation.report import write_html_report, write_pdf_report, write_tables_csv
+
+    written = []
+    for name, rows in tables.items():
+        path = out_dir / f"{name}.csv"
+        atomic_write(path, lambda p, rows=rows: write_tables_csv(rows, p))
+        written.append(path)
+    atomic_write(out_dir / "report.html", lambda p: write_html_report(p, title, sections))
+    written.append(out_dir / "report.html")
+    if pdf:
+        atomic_write(out_dir / "report.pdf", lambda p: write_pdf_report(p, title, sections))
+        written.append(out_dir / "report.pdf")
+    return written
+
+
+def report_outputs(out_dir: Path, names: Iterable[str], inputs: Iterable[Path | None], overwrite: bool) -> None:
+    outputs = Outputs(inputs, overwrite)
+    for n in names:
+        outputs.add(out_dir / n)
+    outputs.check()
+
+
+def fit_rows(fits_by_reference: dict[str, dict]) -> list[dict[str, object]]:
+    return [{"reference": ref, "motor": m, "direction": d, "slope_deg_per_mm": f.slope, "intercept_deg": f.intercept,
+             "slope_se_deg_per_mm": f.slope_se, "intercept_se_deg": f.intercept_se, "r2": f.r2,
+             "residual_se_deg": f.residual_se, "n": f.n}
+            for ref, fits in fits_by_reference.items() for (m, d), f in sorted(fits.items())]
+
+
+def discrete_report(
+    protocol: Path, vision: Path, out_dir: Path, em: Path | None = None, em_tools: tuple[str, str] = ("1", "2"),
+    em_axis: np.ndarray | None = None, tendon: Path | None = None, svg_dir: Path | None = None, gold: str = "em",
+    pdf: bool = False, overwrite: bool = False, readings_per_hold: int | None = None, lines: Path | None = None,
+    inputs: Sequence[Path] = (),
+) -> Any:
+    """'jointvision analyze discrete': every method against the gold standard (the zero hold left out), the
+    precision of each hold and the hysteresis between visits of one angle, the calibrated model fitted to the
+    gold standard (``calibrated.toml``) and to each reference, the report and its tables."""
+    from ..tendon.fit import save_calibrated
+    from ..tendon.model import load_tendon_joint
+    from ..validation.experiments import analyze_discrete, calibrated_model, plot_discrete
+
+    names = ["errors.csv", "steps.csv", "precision.csv", "hysteresis.csv", "readings.csv", "calibrated_fits.csv",
+             "report.html", "calibrated.toml"] + (["report.pdf"] if pdf else [])
+    report_outputs(out_dir, names, [protocol, vision, em, tendon, lines, *inputs], overwrite)
+    model = load_tendon_joint(tendon) if tendon is not None else None
+    res = analyze_discrete(protocol, vision, em, em_tools, em_axis, model, svg_dir, gold, readings_per_hold, lines)
+    fits = fit_rows({**({} if gold in res.fits_by_reference else {gold: res.fits}), **res.fits_by_reference})
+    notes = [f"<p>warning: {n}</p>" for n in res.notes]
+    sections = [
+        (f"Errors against the gold standard ({gold}); the zero hold (the EM's reference) left out",
+         [*notes, res.errors]),
+        ("Per step", [res.steps]),
+        ("Precision: the spread of the vision readings within each hold", [res.precision]),
+        ("Hysteresis: the difference between visits of one target angle", [res.hysteresis]),
+        ("Calibrated model: joint angle = slope * dL + intercept (dL = r (servo - taut) of the pulling motor)",
+         [fits]),
+        ("Plots", plot_discrete(res)),
+    ]
+    write_report(out_dir, "Discretized angle measurements", sections,
+                  {"errors": res.errors, "steps": res.steps, "precision": res.precision,
+                   "hysteresis": res.hysteresis, "readings": res.readings, "calibrated_fits": fits}, pdf)
+    if res.fits:
+        save_calibrated(calibrated_model(res), out_dir / "calibrated.toml")
+    return res
+
+
+def continuous_report(
+    vision: Path, em: Path, out_dir: Path, em_tools: tuple[str, str] = ("1", "2"), em_axis: np.ndarray | None = None,
+    zero_s: float = 0.5, max_lag_s: float = 3.0, pdf: bool = False, overwrite: bool = False,
+    inputs: Sequence[Path] = (), zero_window_s: tuple[float, float] | None = None,
+) -> Any:
+    """'jointvision analyze continuous': vision and EM on one time base, the lag (refused when it cannot be
+    trusted), the errors as recorded and after alignment, at rest and in motion, the report."""
+    from ..files import check_number
+    from ..validation.experiments import analyze_continuous, plot_continuous
+
+    check_number(zero_s, "--zero-s", lo=0.0, lo_open=True, hi=3600.0)
+    check_number(max_lag_s, "--max-lag-s", lo=0.0, lo_open=True, hi=600.0)
+    names = ["lag.csv", "errors.csv", "report.html"] + (["report.pdf"] if pdf else [])
+    report_outputs(out_dir, names, [vision, em, *inputs], overwrite)
+    res = analyze_continuous(vision, em, em_tools, em_axis, zero_s, max_lag_s, zero_window_s=zero_window_s)
+    summary = [{"lag_s": res.lag_s, "correlation": res.correlation, "em_sign": res.sign,
+                "second_lag_s": res.second_lag_s, "second_correlation": res.second_correlation}]
+    stats = [{"alignment": "as recorded", **res.stats_raw}, {"alignment": "after the lag", **res.stats_aligned}]
+    for name, st in (("after the lag, at rest", res.stats_rest), ("after the lag, in motion", res.stats_motion)):
+        if st is not None:
+            stats.append({"alignment": name, **st})
+    notes = [f"<p>warning: {n}</p>" for n in res.notes]
+    write_report(out_dir, "Continuous tracking against the EM sensor",
+                  [("Lag of the EM signal behind vision", [*notes, summary]), ("Errors (vision - EM)", [stats]),
+                   ("Overlay", [plot_continuous(res)])], {"lag": summary, "errors": stats}, pdf)
+    return res
+
+
+def control_report(session: Path, plan: Any) -> Any:
+    """The report of a control session: the step-response metrics of each held step (against the true angle on
+    the simulator, the filtered vision angle otherwise) in ``report/steps.csv`` and ``report/report.html`` with
+    the plots."""
+    from ..validation.control import plot_control, read_control_csv, step_metrics
+    from ..validation.report import figure_png
+
+    cols = read_control_csv(session / "control.csv")
+    truth = np.isfinite(cols["true_angle_deg"]).any()
+    angle = cols["true_angle_deg"] if truth else cols["angle_deg"]
+    t0 = cols["t_s"][0] if len(cols["t_s"]) else 0.0
+    steps = [(a + t0, b + t0, target) for a, b, target in plan.steps]
+    metrics = step_metrics(cols["t_s"], angle, steps)
+    rows = [m.as_row() for m in metrics]
+    vision_err = cols["angle_deg"] - cols["true_angle_deg"]
+    summary = [{"ticks": len(cols["t_s"]), "held_ticks": int(np.char.startswith(cols["status"].astype(str),
+                                                                                 "hold").sum()),
+                "measured_against": "true angle (simulator)" if truth else "filtered vision angle",
+                "tracking_rms_deg": float(np.sqrt(np.nanmean((angle - cols["target_deg"]) ** 2))),
+                "vision_rms_vs_truth_deg": float(np.sqrt(np.nanmean(vision_err ** 2))) if truth else None}]
+    fig = plot_control(cols, f"jointvision control: {plan.mode}")
+    write_report(session / "report", "Closed-loop control of the joint",
+                  [("Run", [summary]), ("Step response (settling band 0.5 deg)", [rows]),
+                   ("Plots", [figure_png(fig)])], {"steps": rows}, False)
+    return metrics
+
+
+def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: bool = False, overwrite: bool = False,
+                            **options: Any) -> Any:
+    """'jointvision analyze discrete SESSION/': the discrete report from a session folder (its protocol,
+    vision and EM recordings, the tendon model it used, the readings it asked of each hold)."""
+    from ..lab.experiment import read_session
+
+    f = read_session(session)
+    if f.kind != "discrete":
+        raise ConfigError(f"{session} holds a {f.kind} run: use 'analyze {f.kind}'")
+    options.setdefault("tendon", f.tendon)
+    options.setdefault("readings_per_hold", f.readings)
+    return discrete_report(f.protocol, f.vision, out_dir or session / "report", f.em, pdf=pdf, overwrite=overwrite,
+                           inputs=[f.session], **options)
+
+
+def session_continuous_report(session: Path, out_dir: Path | None = None, pdf: bool = False,
+                              overwrite: bool = False, **options: Any) -> Any:
+    """'jointvision analyze continuous SESSION/': the continuous report from a session folder (the EM zero from
+    its first rest hold)."""
+    from ..lab.experiment import read_session
+    from ..validation.experiments import read_protocol
+
+    f = read_session(session)
+    if f.em is None:
+        raise ConfigError(f"{session} has no EM recording to compare vision with")
+    zero = next((p for p in read_protocol(f.protocol) if p["direction"] == "zero"), None) if f.protocol.is_file() \
+        else None
+    window = (float(zero["t_start_s"]), float(zero["t_end_s"])) if zero is not None else None
+    return continuous_report(f.vision, f.em, out_dir or session / "report", pdf=pdf, overwrite=overwrite,
+                             inputs=[f.session, f.protocol], zero_window_s=window, **options)

@@ -1,0 +1,213 @@
+"""'track' and 'smooth': the angle of every frame to a CSV (and the live outputs), a chain of joints, a
+recording smoothed offline."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..files import Outputs, atomic_write
+from ..filters import make_filter
+from ..io.frame import FrameSink, FrameSource
+from ..io.sinks import FILTER_COLUMNS, MARKER_SET_COLUMNS, ChainCsvSink, CsvSink, TrackRow
+from ..joint.chain import ChainModel, load_chain
+from ..joint.model import JointModel
+from ..pipeline.track import ChainTracker, FirstFrameChecked, Tracker, track, track_chain
+from .inputs import Input
+from .live import LiveActions, LiveOptions, close_sinks, open_live_sinks
+
+
+# --------------------------------------------------------------------------------------------- tracking
+def run_track(
+    source: FrameSource, tracker: Tracker, out_path: Path | None = None, extra_columns: Sequence[str] = (),
+    on_row: Callable[[TrackRow], None] | None = None, keep_rows: bool = True, angle_filter: str = "none",
+    on_warning: Callable[[str], None] | None = None, sinks: Sequence[FrameSink] = (),
+    actions: LiveActions | None = None,
+) -> list[TrackRow]:
+    """Track every frame of ``source``; rows go to the CSV at ``out_path`` (flushed as they go), to ``on_row``
+    and, with their frame and estimate, to ``sinks`` (``jointvision.live``: each returns at once). ``actions``
+    carries out the live view's buttons between frames. The first frame must fit the camera: a mismatch stops
+    before any row is written. ``angle_filter``: 'kalman', 'one-euro' or 'none' (``filters``)."""
+    filt = make_filter(angle_filter)
+    if filt is not None:
+        extra_columns = [*FILTER_COLUMNS, *extra_columns]
+    if tracker.model.has_marker_sets:
+        extra_columns = [*extra_columns, *MARKER_SET_COLUMNS]
+    if actions is not None:
+        actions.columns = list(extra_columns)
+    sink: CsvSink | None = None
+    rows: list[TrackRow] = []
+    try:
+        # without sinks or the live view's buttons nothing but the tracker looks at the images: video frames
+        # are then decoded only in the region the markers need
+        for frame, est, row in track(FirstFrameChecked(source, tracker.camera), tracker, angle_filter=filt,
+                                     on_warning=on_warning, partial_decode=not sinks and actions is None):
+            if sink is None and out_path is not None:
+                sink = CsvSink(out_path, list(extra_columns))
+            if sink is not None:
+                sink.write(row)
+            for s in sinks:
+                s.put(frame, est, row)
+            if actions is not None and actions.step(frame, row, tracker) and filt is not None:
+                filt.reset()  # a new zero: the angle jumps
+            if keep_rows:
+                rows.append(row)
+            if on_row is not None:
+                on_row(row)
+        if sink is None and out_path is not None:  # a source without frames: the header only
+            CsvSink(out_path, list(extra_columns)).close()
+    finally:
+        source.close()
+        if sink is not None:
+            sink.close()
+        if actions is not None:
+            actions.close()
+        close_sinks(sinks)
+    return rows
+
+
+def track_file(
+    inp: Input, model: JointModel, out_path: Path | None = None, joint_path: Path | None = None,
+    overwrite: bool = False, on_row: Callable[[TrackRow], None] | None = None, angle_filter: str = "none",
+    on_warning: Callable[[str], None] | None = None, live: LiveOptions | None = None,
+    on_live: Callable[[list[FrameSink]], None] | None = None, on_message: Callable[[str], None] | None = None,
+    keep_rows: bool = True,
+) -> list[TrackRow]:
+    """'jointvision track': the angle of every frame of the input, to a CSV when ``out_path`` is given (and
+    returned unless ``keep_rows`` is off: a live session of hours would keep them all in memory);
+    ``on_warning`` hears of a hinge axis that looks off (once). ``live``: the web view, streams and logs
+    (``LiveOptions``); ``on_live`` gets the opened sinks before the first frame, ``on_message`` hears what
+    they report while tracking goes on (a client that left, a port in use, the page's buttons)."""
+    make_filter(angle_filter)  # a wrong name stops before any work
+    outputs = Outputs(inp.files + [joint_path], overwrite)
+    if out_path is not None:
+        outputs.add(out_path)
+    if live is not None:
+        live.check_outputs(outputs)
+    outputs.check()
+    extra = ["true_angle_deg"] if inp.is_sim else []
+    tracker = Tracker(model, inp.camera)
+    if live is None or not live.any:
+        return run_track(inp.source, tracker, out_path, extra, on_row, keep_rows, angle_filter=angle_filter,
+                         on_warning=on_warning)
+    say = on_message or (lambda _m: None)
+    actions = LiveActions(live.record_dir, say) if live.serve else None
+    try:
+        sinks = open_live_sinks(live, inp.camera, lambda: tracker.model, actions, say)
+    except BaseException:
+        inp.source.close()
+        raise
+    if on_live is not None:
+        on_live(sinks)
+    return run_track(inp.source, tracker, out_path, extra, on_row, keep_rows, angle_filter=angle_filter,
+                     on_warning=on_warning, sinks=sinks, actions=actions)
+
+
+def load_chain_file(path: Path) -> ChainModel:
+    """The chain file and its joints' files, every joint's ids checked against the dictionary."""
+    from ..markers.dictionary import load_dictionary
+
+    chain = load_chain(path)
+    d = load_dictionary(chain.joints[0].dictionary)
+    for name, joint in zip(chain.names, chain.joints, strict=True):
+        joint.check_ids(d, name)
+    return chain
+
+
+def track_chain_file(
+    inp: Input, chain: ChainModel, out_path: Path | None = None, chain_path: Path | None = None,
+    overwrite: bool = False, on_rows: Callable[[list[TrackRow]], None] | None = None, angle_filter: str = "none",
+) -> int:
+    """'jointvision track --chain': every joint's angle in every frame, to a CSV with a column group per joint
+    (``ChainCsvSink``) written as it goes; ``on_rows`` gets each frame's rows. Returns the number of frames."""
+    make_filter(angle_filter)
+    outputs = Outputs(inp.files + [chain_path], overwrite)
+    if out_path is not None:
+        outputs.add(out_path)
+    outputs.check()
+    filters = None
+    if angle_filter != "none":
+        filters = [make_filter(angle_filter) for _ in chain.joints]
+    extra = ([*FILTER_COLUMNS] if filters else []) + (["true_angle_deg"] if inp.is_sim else [])
+    sink = None if out_path is None else ChainCsvSink(out_path, list(chain.names), extra)
+    n = 0
+    try:
+        for _, _, rows in track_chain(FirstFrameChecked(inp.source, inp.camera), ChainTracker(chain, inp.camera),
+                                      angle_filters=filters):  # type: ignore[arg-type]
+            if sink is not None:
+                sink.write(rows)
+            if on_rows is not None:
+                on_rows(rows)
+            n += 1
+    finally:
+        inp.source.close()
+        if sink is not None:
+            sink.close()
+    return n
+
+
+def smooth_file(csv_path: Path, out_path: Path, method: str = "rts", width_s: float = 0.1,
+                overwrite: bool = False) -> int:
+    """'jointvision smooth': a recording written by 'track' smoothed offline (every frame estimated from the
+    frames before and after it); the CSV comes back with ``angle_smoothed_deg`` and ``sigma_smoothed_deg``.
+    Returns the number of frames with a smoothed angle."""
+    import csv
+
+    from ..files import check_number
+    from ..filters import gaussian_smooth, rts_smooth
+
+    if method not in ("rts", "gaussian"):
+        raise ConfigError(f"--method must be rts or gaussian, got {method!r}")
+    check_number(width_s, "--width-s", lo=0.001, hi=60.0)
+    outputs = Outputs([csv_path], overwrite)
+    outputs.add(out_path)
+    outputs.check()
+    rows = read_track_csv(csv_path)
+    raw = "angle_raw_deg" if "angle_raw_deg" in rows[0] else "angle_deg"
+
+    def col(name: str) -> np.ndarray:
+        vals = []
+        for r in rows:
+            try:
+                vals.append(float(r.get(name) or "nan"))
+            except ValueError:
+                vals.append(math.nan)
+        return np.array(vals)
+
+    t = col("t_s")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+        raise ConfigError(f"{csv_path}: column t_s must hold increasing time stamps")
+    fn = rts_smooth if method == "rts" else gaussian_smooth
+    res = fn(t, col(raw), col("sigma_deg")) if method == "rts" else fn(t, col(raw), col("sigma_deg"), width_s)
+    fields = list(rows[0]) + [c for c in ("angle_smoothed_deg", "sigma_smoothed_deg") if c not in rows[0]]
+
+    def write(p: Path) -> None:
+        with p.open("w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=fields, lineterminator="\n")
+            w.writeheader()
+            for r, a, sg in zip(rows, res.angle_deg, res.sigma_deg, strict=True):
+                w.writerow({**r, "angle_smoothed_deg": "" if not math.isfinite(a) else f"{a:.6g}",
+                            "sigma_smoothed_deg": "" if not math.isfinite(sg) else f"{sg:.6g}"})
+
+    atomic_write(out_path, write)
+    return int(np.isfinite(res.angle_deg).sum())
+
+
+def read_track_csv(path: Path) -> list[dict[str, str]]:
+    """The rows of a CSV written by 'track' (ConfigError when it is not one)."""
+    import csv
+
+    if not Path(path).is_file():
+        raise ConfigError(f"track CSV {path} does not exist")
+    try:
+        with Path(path).open(newline="", encoding="utf-8", errors="replace") as fh:
+            rows = list(csv.DictReader(fh))
+    except csv.Error as exc:
+        raise ConfigError(f"{path}: not a readable CSV ({exc})") from None
+    if not rows or not {"t_s", "angle_deg", "sigma_deg"} <= set(rows[0]):
+        raise ConfigError(f"{path}: not a CSV written by 'jointvision track' (needs t_s, angle_deg, sigma_deg)")
+    return rows
