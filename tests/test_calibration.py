@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from jointvision.camera import CameraModel, load_camera
+from jointvision.camera.model import CameraModel
+from jointvision.camera.io import load_camera
 from jointvision.camera.board import BoardSpec, load_board_spec, save_board_spec
 from jointvision.camera.calibration import BoardDetector, ViewSelector, calibrate_views, collect_views
 from jointvision.camera.checks import check_camera
@@ -196,7 +197,7 @@ class TestCalibrateCommand:
     def test_camera_check_command(self, tmp_path, data_dir):
         assert runner.invoke(app, ["camera-check", str(data_dir / "tutorial_camera_charuco.yml")]).exit_code == 0
         bad = tmp_path / "bad.yaml"
-        from jointvision.camera import write_opencv_yaml
+        from jointvision.camera.io import write_opencv_yaml
 
         K = np.array([[748.0, 0.0, 317.0], [0.0, 749.0, 249.0], [0.0, 0.0, 1.0]])
         write_opencv_yaml(CameraModel(K, np.array([1.90, -2.39, 2.05, -1.47, -1.15]), 640, 480), bad)
@@ -237,7 +238,7 @@ class TestCalibrateBadInput:
         assert r.exit_code == 2 and message in r.output
 
     def test_track_warns_about_a_folding_camera(self, tmp_path):
-        from jointvision.camera import write_opencv_yaml
+        from jointvision.camera.io import write_opencv_yaml
 
         K = np.array([[748.0, 0.0, 317.0], [0.0, 749.0, 249.0], [0.0, 0.0, 1.0]])
         write_opencv_yaml(CameraModel(K, np.array([1.90, -2.39, 2.05, -1.47, -1.15]), 640, 480), tmp_path / "c.yaml")

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from jointvision.camera import load_camera, write_opencv_yaml, write_ros_yaml
+from jointvision.camera.io import load_camera, write_opencv_yaml, write_ros_yaml
 from jointvision.cli import app
 from jointvision.errors import SourceError
 from jointvision.io.capture import CameraCapture

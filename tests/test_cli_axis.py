@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from jointvision.camera import write_opencv_yaml
+from jointvision.camera.io import write_opencv_yaml
 from jointvision.cli import app
 from jointvision.joint import JointModel, load_joint
 from jointvision.pipeline.setup import measure_zero_offset

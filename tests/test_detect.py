@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from jointvision.camera import CameraModel
+from jointvision.camera.model import CameraModel
 from jointvision.errors import ConfigError
 from jointvision.joint import JointEstimator, JointModel
 from jointvision.markers.detect import DetectorSettings, MarkerDetector

@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.special import ndtr
 
-from jointvision.camera import CameraModel, reference_camera
+from jointvision.camera.model import CameraModel, reference_camera
 from jointvision.markers.pose import marker_object_points as marker_corners
 from jointvision.sim.render import (
     ChainFrame,

@@ -19,7 +19,7 @@ from .lab import (
     SimSupersampleOpt,
     SourceOpt,
     TendonFileOpt,
-    _lab_options,
+    lab_options,
 )
 
 
@@ -87,7 +87,7 @@ def control_cmd(
     check_number(hold_s, "--hold-s", lo=0.1, hi=3600.0)
     plan = make_plan(to, targets, trajectory, protocol, hold_s)
     settings = ControlSettings(kp=kp, ki_per_s=ki, kd_s=kd, servo_rate_deg_s=servo_rate_deg_s, open_loop=open_loop)
-    opts = _lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
+    opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
                         seed, sim_supersample)
     live = live_app.LiveOptions(serve, host, port, publish, udp)
     report = LiveReport()

@@ -189,7 +189,7 @@ SimSupersampleOpt = Annotated[int, typer.Option("--sim-supersample", help="--sim
                                                 "the renderer (1: fastest).", min=1, max=8)]
 
 
-def _lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None, tendon: Path | None,
+def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None, tendon: Path | None,
                  calibrated: Path | None, servos: Path | None, serial_port: str | None, no_em: bool,
                  sim_resolution: str, seed: int, supersample: int) -> LabOptions:
     from ..lab.rig import LabOptions
@@ -240,7 +240,7 @@ def experiment_discrete_cmd(
     check_number(max_deg, "--max-deg", lo=step_deg, hi=90.0)
     check_number(settle_s, "--settle-s", lo=0.0, hi=60.0)
     check_number(max_hold_s, "--max-hold-s", lo=0.1, hi=3600.0)
-    opts = _lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
+    opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
                         seed, sim_supersample)
     res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
                                                                            max_hold_s), overwrite)
@@ -277,7 +277,7 @@ def experiment_continuous_cmd(
     check_number(amplitude_deg, "--amplitude-deg", lo=1.0, hi=90.0)
     check_number(period_s, "--period-s", lo=0.5, hi=3600.0)
     check_number(rest_s, "--rest-s", lo=0.6, hi=600.0)
-    opts = _lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
+    opts = lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
                         sim_supersample)
     res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
                                                                                rest_s), overwrite)
@@ -314,7 +314,7 @@ def taut_cmd(
     check_number(slack_deg, "--slack-deg", lo=step_deg, hi=90.0)
     check_number(settle_s, "--settle-s", lo=0.0, hi=60.0)
     check_number(threshold_deg, "--threshold-deg", lo=0.01, hi=20.0)
-    opts = _lab_options(sim, source, camera, joint, tendon, None, servos, None, True, sim_resolution, seed,
+    opts = lab_options(sim, source, camera, joint, tendon, None, servos, None, True, sim_resolution, seed,
                         sim_supersample)
     opts = LabOptions(**{**vars(opts), "em": False})
     res = lab_app.taut(tendon, opts, TautSettings(slack_deg, step_deg, readings, settle_s, threshold_deg))

@@ -14,11 +14,11 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
-from ..camera.model import CameraModel
 from ..errors import ConfigError
 from .dictionary import MarkerDictionary
 from .edge_model import (
@@ -30,6 +30,9 @@ from .edge_model import (
     side_lengths_px,
 )
 from .edges import refine_corners_lines
+
+if TYPE_CHECKING:
+    from ..camera.model import CameraModel
 
 REFINE_METHODS = ("model", "lines", "subpix", "none")
 #: MarkerDetection.quality: corners from the edge model on every side; a side with too few profiles that

@@ -39,11 +39,14 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 
-from ..camera.model import CameraModel
+if TYPE_CHECKING:
+    from ..camera.model import CameraModel
+
 
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 #: variance added to the optical blur by the pixels' area (1/12) and by bilinear sampling (1/6 on average)

@@ -5,10 +5,14 @@ straight, so lens distortion does not bend them."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
 
-from ..camera.model import CameraModel
+if TYPE_CHECKING:
+    from ..camera.model import CameraModel
+
 
 
 def _line_intersection(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:

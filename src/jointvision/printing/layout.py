@@ -95,12 +95,10 @@ class Drawing:
 
     def render(self, dpi: float, region_mm: tuple[float, float, float, float] | None = None) -> np.ndarray:
         """The drawing as a uint8 grey image; ``region_mm`` = (x, y, w, h) crops it (default: whole page)."""
-        from .raster import render
-
-        return render(self, dpi, region_mm)
+        return render_drawing(self, dpi, region_mm)
 
 
-def _num(v: float) -> str:
+def fmt(v: float) -> str:
     """A length as the shortest decimal text (6 decimals at most)."""
     s = f"{v:.6f}".rstrip("0").rstrip(".")
     return "0" if s in ("", "-0") else s
@@ -128,7 +126,7 @@ def text_width_mm(text: str, size_mm: float) -> float:
     return total / 1000.0 * size_mm
 
 
-def _text_start_mm(t: Text) -> float:
+def text_start_mm(t: Text) -> float:
     if t.anchor == "start":
         return t.x_mm
     width = text_width_mm(t.text, t.size_mm)
@@ -242,7 +240,7 @@ def board_page(spec: BoardSpec | None = None, page: str | tuple[float, float] = 
     text_mm, line_mm = 3.0, 4.5
     info = [
         f"ChArUco board: {squares_x} x {squares_y} squares, legacy pattern {'yes' if legacy else 'no'}",
-        f"square {_num(square_mm)} mm, marker {_num(marker_mm)} mm, dictionary {dictionary_name}",
+        f"square {fmt(square_mm)} mm, marker {fmt(marker_mm)} mm, dictionary {dictionary_name}",
         "Print at 100 % (actual size, no fit-to-page), then measure the scale bar.",
     ]
     gap_mm = 6.0
@@ -251,10 +249,10 @@ def board_page(spec: BoardSpec | None = None, page: str | tuple[float, float] = 
     page_name = page if isinstance(page, str) else "page"
     if board_w > avail_w or board_h + below_mm > avail_h:
         raise ConfigError(
-            f"a {squares_x} x {squares_y} board of {_num(square_mm)} mm squares is {_num(board_w)} x {_num(board_h)} mm"
-            f" and needs {_num(below_mm)} mm below it for the scale bar and labels; {page_name} "
-            f"({_num(page_w)} x {_num(page_h)} mm) with {_num(PAGE_MARGIN_MM)} mm margins leaves "
-            f"{_num(avail_w)} x {_num(avail_h)} mm: use fewer or smaller squares"
+            f"a {squares_x} x {squares_y} board of {fmt(square_mm)} mm squares is {fmt(board_w)} x {fmt(board_h)} mm"
+            f" and needs {fmt(below_mm)} mm below it for the scale bar and labels; {page_name} "
+            f"({fmt(page_w)} x {fmt(page_h)} mm) with {fmt(PAGE_MARGIN_MM)} mm margins leaves "
+            f"{fmt(avail_w)} x {fmt(avail_h)} mm: use fewer or smaller squares"
         )
     x0 = (page_w - board_w) / 2.0
     y0 = (page_h - board_h - below_mm) / 2.0
@@ -286,7 +284,7 @@ def _check_platform(marker_mm: float, platform_mm: float) -> None:
 
 
 def marker_label(marker_id: int, marker_mm: float, platform_mm: float, dictionary_name: str) -> str:
-    return f"id {marker_id}, {_num(marker_mm)} mm on {_num(platform_mm)} mm, {dictionary_name}"
+    return f"id {marker_id}, {fmt(marker_mm)} mm on {fmt(platform_mm)} mm, {dictionary_name}"
 
 
 def marker_sheet(
@@ -315,8 +313,8 @@ def marker_sheet(
     per_col = int(avail_h // cell_h)
     if per_row < 1 or per_col < 1:
         raise ConfigError(
-            f"a {_num(platform_mm)} mm platform with its label ({_num(cell_w)} x {_num(cell_h)} mm) does not fit "
-            f"{_num(page_w)} x {_num(page_h)} mm with {_num(PAGE_MARGIN_MM)} mm margins"
+            f"a {fmt(platform_mm)} mm platform with its label ({fmt(cell_w)} x {fmt(cell_h)} mm) does not fit "
+            f"{fmt(page_w)} x {fmt(page_h)} mm with {fmt(PAGE_MARGIN_MM)} mm margins"
         )
     per_page = per_row * per_col
     inset = (platform_mm - marker_mm) / 2.0
@@ -349,3 +347,56 @@ def marker_png(
     inset = (platform_mm - marker_mm) / 2.0
     d = Drawing(platform_mm, platform_mm, marker_rects(dictionary, marker_id, marker_mm, inset, inset))
     return d.render(dpi)
+
+
+def _pixel_span(a_mm: float, b_mm: float, px_per_mm: float, n: int) -> tuple[int, int]:
+    """Pixels i (0 <= i < n) whose centre (i + 0.5) / px_per_mm lies in [a, b)."""
+    lo = int(np.ceil(a_mm * px_per_mm - 0.5))
+    hi = int(np.ceil(b_mm * px_per_mm - 0.5))
+    return max(lo, 0), min(hi, n)
+
+
+def render_drawing(d: Drawing, dpi: float, region_mm: tuple[float, float, float, float] | None = None) -> np.ndarray:
+    """Rasterise a drawing at ``dpi``: a rectangle covers the pixels whose centres fall inside it. Lines are drawn
+    the same way when axis-aligned (at least one pixel wide; anti-aliased otherwise); text is approximated with a
+    Hershey font, so use the PDF or SVG for printing text."""
+    if dpi <= 0:
+        raise ConfigError(f"dpi must be positive, got {dpi}")
+    s = dpi / MM_PER_INCH
+    x0, y0, w, h = region_mm if region_mm is not None else (0.0, 0.0, d.width_mm, d.height_mm)
+    cols, rows = round(float(w * s)), round(float(h * s))
+    img = np.full((rows, cols), 255, np.uint8)
+
+    def fill(x: float, y: float, rw: float, rh: float, grey: float) -> None:
+        c0, c1 = _pixel_span(x - x0, x - x0 + rw, s, cols)
+        r0, r1 = _pixel_span(y - y0, y - y0 + rh, s, rows)
+        if c1 > c0 and r1 > r0:
+            img[r0:r1, c0:c1] = round(float(255 * grey))
+
+    for r in d.rects:
+        fill(r.x_mm, r.y_mm, r.w_mm, r.h_mm, r.grey)
+    for ln in d.lines:
+        width = max(ln.width_mm, 1.0 / s)  # hairlines still cover one pixel
+        half = width / 2.0
+        if ln.y1_mm == ln.y2_mm:
+            xa, xb = sorted((ln.x1_mm, ln.x2_mm))
+            fill(xa, ln.y1_mm - half, xb - xa, width, ln.grey)
+        elif ln.x1_mm == ln.x2_mm:
+            ya, yb = sorted((ln.y1_mm, ln.y2_mm))
+            fill(ln.x1_mm - half, ya, width, yb - ya, ln.grey)
+        else:
+            p1 = (round(float(((ln.x1_mm - x0) * s - 0.5) * 16)), round(float(((ln.y1_mm - y0) * s - 0.5) * 16)))
+            p2 = (round(float(((ln.x2_mm - x0) * s - 0.5) * 16)), round(float(((ln.y2_mm - y0) * s - 0.5) * 16)))
+            cv2.line(img, p1, p2, round(float(255 * ln.grey)), max(1, round(float(ln.width_mm * s))), cv2.LINE_AA, 4)
+    for t in d.texts:
+        cap_px = 0.72 * t.size_mm * s  # Helvetica cap height is about 0.72 em
+        scale = cap_px / 22.0  # FONT_HERSHEY_SIMPLEX capitals are about 22 units high at scale 1
+        thickness = max(1, round(float(cap_px / 10)))
+        (tw, _), _ = cv2.getTextSize(t.text, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)
+        xs = (t.x_mm - x0) * s
+        xs -= {"start": 0.0, "middle": tw / 2.0, "end": float(tw)}.get(t.anchor, 0.0)
+        org = (round(float(xs)), round(float((t.y_mm - y0) * s)))
+        cv2.putText(
+            img, t.text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, round(float(255 * t.grey)), thickness, cv2.LINE_AA
+        )
+    return img

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from ..files import atomic_write
-from .layout import PT_PER_MM, Drawing, _num, _text_start_mm
+from .layout import PT_PER_MM, Drawing, fmt, text_start_mm
 
 
 def _pdf_string(text: str) -> str:
@@ -24,29 +24,29 @@ def _content_stream(d: Drawing) -> bytes:
     for r in d.rects:
         if r.grey != fill:
             fill = r.grey
-            out.append(f"{_num(fill)} g")
+            out.append(f"{fmt(fill)} g")
         y_pt = page_h - (r.y_mm + r.h_mm) * k
-        out.append(f"{_num(r.x_mm * k)} {_num(y_pt)} {_num(r.w_mm * k)} {_num(r.h_mm * k)} re f")
+        out.append(f"{fmt(r.x_mm * k)} {fmt(y_pt)} {fmt(r.w_mm * k)} {fmt(r.h_mm * k)} re f")
     stroke: float | None = None
     width: float | None = None
     for ln in d.lines:
         if ln.grey != stroke:
             stroke = ln.grey
-            out.append(f"{_num(stroke)} G")
+            out.append(f"{fmt(stroke)} G")
         if ln.width_mm != width:
             width = ln.width_mm
-            out.append(f"{_num(width * k)} w")
+            out.append(f"{fmt(width * k)} w")
         out.append(
-            f"{_num(ln.x1_mm * k)} {_num(page_h - ln.y1_mm * k)} m "
-            f"{_num(ln.x2_mm * k)} {_num(page_h - ln.y2_mm * k)} l S"
+            f"{fmt(ln.x1_mm * k)} {fmt(page_h - ln.y1_mm * k)} m "
+            f"{fmt(ln.x2_mm * k)} {fmt(page_h - ln.y2_mm * k)} l S"
         )
     for t in d.texts:
         if t.grey != fill:
             fill = t.grey
-            out.append(f"{_num(fill)} g")
-        x_pt = _text_start_mm(t) * k
+            out.append(f"{fmt(fill)} g")
+        x_pt = text_start_mm(t) * k
         y_pt = page_h - t.y_mm * k
-        out.append(f"BT /F1 {_num(t.size_mm * k)} Tf {_num(x_pt)} {_num(y_pt)} Td {_pdf_string(t.text)} Tj ET")
+        out.append(f"BT /F1 {fmt(t.size_mm * k)} Tf {fmt(x_pt)} {fmt(y_pt)} Td {_pdf_string(t.text)} Tj ET")
     return ("\n".join(out) + "\n").encode("latin-1")
 
 
@@ -63,7 +63,7 @@ def pdf_bytes(drawings: Sequence[Drawing]) -> bytes:
         b"<< /Type /Font /Subtype /Type1 /BaseFont /Helvetica /Encoding /WinAnsiEncoding >>",
     ]
     for i, d in enumerate(drawings):
-        media = f"[0 0 {_num(d.width_mm * PT_PER_MM)} {_num(d.height_mm * PT_PER_MM)}]"
+        media = f"[0 0 {fmt(d.width_mm * PT_PER_MM)} {fmt(d.height_mm * PT_PER_MM)}]"
         objects.append(
             (
                 f"<< /Type /Page /Parent 2 0 R /MediaBox {media} "

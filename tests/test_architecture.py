@@ -1,0 +1,78 @@
+"""The package's shape: no module imports another module's private name, and the command line's help loads no
+numeric stack (the import contracts themselves are checked by lint-imports in CI)."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import jointvision
+
+SRC = Path(jointvision.__file__).parent
+
+
+def _module(path: Path) -> str:
+    parts = list(path.relative_to(SRC.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imported(path: Path, node: ast.ImportFrom) -> str:
+    if not node.level:
+        return node.module or ""
+    base = _module(path).split(".")
+    if path.name != "__init__.py":
+        base = base[:-1]
+    base = base[: len(base) - node.level + 1]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def test_no_private_name_imported_from_another_module():
+    found = []
+    for path in sorted(SRC.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom):
+                target = _imported(path, node)
+                for alias in node.names:
+                    private = alias.name.startswith("_") and not alias.name.startswith("__")
+                    if target.startswith("jointvision") and private and target != _module(path):
+                        found.append(f"{_module(path)} imports {target}.{alias.name}")
+    assert found == []
+
+
+def test_the_checker_sees_a_private_import(tmp_path):
+    # the test above would pass on a tree it cannot read: show it finds one
+    mod = tmp_path / "m.py"
+    mod.write_text("from jointvision.io.decode import _x\n")
+    node = ast.parse(mod.read_text()).body[0]
+    assert isinstance(node, ast.ImportFrom) and node.names[0].name == "_x"
+    assert _imported(SRC / "io" / "sources.py", ast.parse("from .decode import _x").body[0]) == "jointvision.io.decode"
+
+
+HEAVY = ("numpy", "cv2", "scipy", "numba", "matplotlib")
+PROBE = """
+import sys
+from jointvision.cli import app
+try:
+    app(sys.argv[1:], prog_name="jointvision", standalone_mode=False)
+except SystemExit:
+    pass
+print("LOADED:" + ",".join(m for m in {heavy!r} if m in sys.modules))
+"""
+
+
+def _loaded(*args: str) -> str:
+    code = PROBE.format(heavy=HEAVY)
+    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120,
+                         check=True)
+    return res.stdout.rsplit("LOADED:", 1)[1].strip()
+
+
+def test_help_and_version_load_no_numeric_stack():
+    for args in (["--help"], ["--version"], ["track", "--help"], ["calibrate", "--help"], ["experiment", "discrete",
+                                                                                            "--help"]):
+        assert _loaded(*args) == "", args
+
+
+def test_a_command_loads_what_it_uses():
+    # the probe is not blind: running a command does load numpy
+    assert "numpy" in _loaded("camera-check", "/nonexistent.yaml").split(",")
