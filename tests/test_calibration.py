@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from jointvision.camera.model import CameraModel
-from jointvision.camera.io import load_camera
 from jointvision.camera.board import BoardSpec, load_board_spec, save_board_spec
 from jointvision.camera.calibration import BoardDetector, ViewSelector, calibrate_views, collect_views
 from jointvision.camera.checks import check_camera
+from jointvision.camera.io import load_camera
+from jointvision.camera.model import CameraModel
 from jointvision.cli import app
 from jointvision.errors import CalibrationError, ConfigError
 from jointvision.sim.board import calibration_views
