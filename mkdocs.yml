@@ -50,7 +50,7 @@ plugins:
       default_handler: python
       handlers:
         python:
-          paths: [src, src/jointvision]  # the second: subpackages without an __init__.py (validation)
+          paths: [src]
           options:
             docstring_style: sphinx
             show_source: false

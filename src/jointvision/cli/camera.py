@@ -73,7 +73,8 @@ def markers(
     """Write print-ready marker sheets at exact scale (each marker on its white platform with a cut outline)
     and one PNG per marker (the white margin included)."""
     from ..app import prints as prints_app
-    from ..markers.dictionary import DEFAULT_DICTIONARY, load_dictionary
+    from ..markers import DEFAULT_DICTIONARY
+    from ..markers.dictionary import load_dictionary
 
     try:
         id_list = [int(v) for v in ids.replace(" ", "").split(",") if v]

@@ -13,7 +13,8 @@ import tomli_w
 from ..errors import ConfigError
 from ..files import Fields, read_toml, write_text_atomic
 from ..geometry import axis_to_text, check_axis, make_transform, matrix_to_rotvec, parse_axis, rotvec_to_matrix
-from ..markers.dictionary import DEFAULT_DICTIONARY, MarkerDictionary
+from ..markers import DEFAULT_DICTIONARY
+from ..markers.dictionary import MarkerDictionary
 
 #: largest marker side accepted, mm
 MAX_MARKER_MM = 1000.0
