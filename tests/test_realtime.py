@@ -95,11 +95,11 @@ def test_a_region_of_a_video_frame_and_then_the_rest_make_the_whole(videos):
 def test_a_video_is_opened_and_decoded_once(videos, codec, monkeypatch):
     """The check that PyAV decodes the file reads its first frame, and tracking starts with that frame: the
     file is opened once and no frame is decoded twice."""
-    from jointvision.io import decode
+    from jointvision.io import decode, video
 
     opened, decoded = [], []
-    open_container, decode_timed = decode._open_container, decode._decode_timed
-    monkeypatch.setattr(decode, "_open_container", lambda p: opened.append(p) or open_container(p))
+    open_container, decode_timed = video.open_container, decode._decode_timed
+    monkeypatch.setattr(video, "open_container", lambda p: opened.append(p) or open_container(p))
     monkeypatch.setattr(decode, "_decode_timed", lambda *a: decoded.append(1) or decode_timed(*a))
     luma_region = decode.luma_region
     monkeypatch.setattr(decode, "luma_region", lambda *a: decoded.append(1) or luma_region(*a))
@@ -624,7 +624,7 @@ def test_a_live_camera_decodes_the_region_asked_for(frames):
 def test_the_region_asked_for_allows_for_the_frames_decoded_ahead(frames, videos):
     """A file's decoders work ``DECODE_LEAD_FRAMES`` ahead of tracking: its region allows for that much motion;
     a live camera's frame is decoded when it is taken, the next one after the frame tracked."""
-    from jointvision import pipeline
+    from jointvision.pipeline import track as pipeline
 
     cam = sim_camera()
     leads = {}
@@ -669,7 +669,7 @@ def test_jpeg_decoders_run_below_the_tracking(videos, monkeypatch):
 def test_a_frame_decoded_again_in_full_makes_the_next_ones_whole(tmp_path):
     """The instrument drops 150 px below the region decoded: that frame is decoded again in full and the next
     ``PARTIAL_BACKOFF_FRAMES`` ones are decoded whole; every frame is measured, as from whole frames."""
-    from jointvision import pipeline
+    from jointvision.pipeline import track as pipeline
 
     rng = np.random.default_rng(5)
     cam = sim_camera()

@@ -55,7 +55,7 @@ def camera_output_paths(out_path: Path, ros: bool) -> dict[str, Path]:
     """The files 'calibrate' writes beside ``out_path``: the camera, optionally ROS, the report, coverage."""
     check_camera_path(out_path)
     stem = out_path.with_suffix("")
-    paths = {"camera": out_path, "report": Path(f"{stem}report_progress.txt"), "coverage": Path(f"{stem}_coverage.png")}
+    paths = {"camera": out_path, "report": Path(f"{stem}_report.txt"), "coverage": Path(f"{stem}_coverage.png")}
     if ros:
         paths["ros"] = Path(f"{stem}_ros.yaml")
     return paths
