@@ -102,7 +102,7 @@ class EmRecorder:
 
     def start(self) -> None:
         if self.sleep is None:
-            self._thread = threading.Thread(target=self.run_session, name="em-recorder", daemon=True)
+            self._thread = threading.Thread(target=self._run, name="em-recorder", daemon=True)
             self._thread.start()
 
     def next_ready_s(self) -> float:
@@ -115,7 +115,7 @@ class EmRecorder:
         self.sleep(self.next_ready_s() - self.now())
         self.log.write(self.tracker.get_frame(), self.now())
 
-    def run_session(self) -> None:
+    def _run(self) -> None:
         try:
             while not self._stop.is_set():
                 data = self.tracker.get_frame()
