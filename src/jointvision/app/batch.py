@@ -592,7 +592,7 @@ def run_task(task: Task, on_frames: Callable[[int], None] | None = None) -> Resu
     made from other inputs, are removed)."""
     from ..joint.model import load_model
     from .inputs import open_input
-    from .track import track_file
+    from .track import NO_JOINT_NOTE, track_file
 
     rec, opts = task.recording, task.recording.options
     t0 = time.perf_counter()
@@ -625,7 +625,7 @@ def run_task(task: Task, on_frames: Callable[[int], None] | None = None) -> Resu
         model, model_notes = load_model(rec.joint, **opts.model_overrides())
         notes += model_notes
         if rec.joint is None:
-            notes.append("no joint file: the zero offset is taken as 0 (markers glued square)")
+            notes.append(NO_JOINT_NOTE)
         inp = open_input(rec.source, model, rec.camera, opts.fps, frames=opts.frames)
         notes += inp.notes
         try:

@@ -8,6 +8,7 @@ import math
 import os
 import platform
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -17,7 +18,7 @@ import cv2
 import numpy as np
 
 from ..camera.model import CameraModel
-from ..errors import SourceError
+from ..errors import ConfigError, SourceError
 from ..files import claim_folder
 from ..io.sinks import CsvSink
 from ..io.threads import threaded
@@ -267,3 +268,20 @@ def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg:
         source.close()
     return LiveResult(resolution, fps, n, int(source.dropped_total), float(np.percentile(latencies, 50)),
                       float(np.percentile(latencies, 95)))
+
+
+def bench(resolutions: str, codecs: str, out_dir: Path | None = None, frames: int = 90, repeats: int = 3,
+          naive: bool = True, on_result: Callable[[BenchRow], None] | None = None, overwrite: bool = False,
+          jpeg_quality: int = 95) -> list[BenchRow]:
+    """'jointvision bench': ``run_bench`` for the comma-separated ``resolutions`` and ``codecs`` (ConfigError for
+    an unknown one), its videos in ``out_dir`` or in a temporary folder removed afterwards."""
+    res = [r.strip().lower() for r in resolutions.split(",") if r.strip()]
+    cod = [c.strip().lower() for c in codecs.split(",") if c.strip()]
+    bad = [r for r in res if r not in RESOLUTIONS] + [c for c in cod if c not in CODECS]
+    if bad or not res or not cod:
+        raise ConfigError(f"unknown resolution or codec {', '.join(bad) or '(none given)'}: use "
+                          f"{', '.join(RESOLUTIONS)} and {', '.join(CODECS)}")
+    if out_dir is not None:
+        return run_bench(out_dir, res, cod, frames, repeats, naive, on_result, overwrite, jpeg_quality)
+    with tempfile.TemporaryDirectory() as tmp:
+        return run_bench(Path(tmp), res, cod, frames, repeats, naive, on_result, overwrite, jpeg_quality)

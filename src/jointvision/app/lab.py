@@ -6,16 +6,26 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..devices.clock import HostClock
+from ..devices.ndi import AuroraTracker, record_em
 from ..errors import ConfigError
-from ..files import Outputs
+from ..files import Outputs, atomic_write, check_number
 from ..io.frame import FrameSink
+from ..lab.controller import ControlResult, ControlSettings
+from ..lab.experiment import ContinuousSettings, DiscreteSettings, SessionResult, TautResult, TautSettings
+from ..lab.protocols import Plan
 from ..lab.rig import LabOptions, lab_rig
 from ..sim.rig import CONTROL_SIM_PLANT, sim_rig
+from ..tendon.actuation import ActuationStep, actuation_sequence, parse_targets
+from ..tendon.fit import load_calibrated
+from ..tendon.model import load_tendon_joint
+from ..validation.report import write_tables_csv
 from .live import LiveOptions, open_live_sinks
 from .reports import control_report, report_outputs
 
 
-def experiment(kind: str, out_dir: Path, opts: LabOptions, settings: Any = None, overwrite: bool = False) -> Any:
+def experiment(kind: str, out_dir: Path, opts: LabOptions,
+               settings: DiscreteSettings | ContinuousSettings | None = None, overwrite: bool = False) -> SessionResult:
     """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
     ``experiments``); its files are checked before any device is opened."""
     from ..lab.experiment import ContinuousSettings, DiscreteSettings, run_continuous, run_discrete, session_outputs
@@ -30,10 +40,11 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions, settings: Any = None,
     return run_continuous(rig, out_dir, settings or ContinuousSettings())
 
 
-def control(out_dir: Path, plan: Any, opts: LabOptions, settings: Any = None, overwrite: bool = False,
+def control(out_dir: Path, plan: Plan, opts: LabOptions, settings: ControlSettings | None = None,
+            overwrite: bool = False,
             report: bool = True, live: LiveOptions | None = None,
             on_live: Callable[[list[FrameSink]], None] | None = None,
-            on_message: Callable[[str], None] | None = None) -> Any:
+            on_message: Callable[[str], None] | None = None) -> ControlResult:
     """'jointvision control': the joint driven along ``plan`` (``control.Plan``) in closed loop (or open loop)
     into the session folder ``out_dir`` (the lab runs' files and ``control.csv``), then the report in
     ``out_dir/report``: step-response metrics and plots. ``--sim`` uses ``CONTROL_SIM_PLANT`` unless
@@ -75,14 +86,14 @@ def control(out_dir: Path, plan: Any, opts: LabOptions, settings: Any = None, ov
     return res
 
 
-def taut(tendon: Path, opts: LabOptions, settings: Any = None) -> Any:
+def taut(tendon: Path, opts: LabOptions, settings: TautSettings | None = None) -> list[TautResult]:
     """'jointvision taut': per motor, the servo angle at which its tendon becomes taut at 0 deg (the servo
     stepped in until the vision angle starts to move), written to the tendon file's ``taut_deg`` (in place,
     atomically; the rest of the file kept)."""
     from dataclasses import replace as _replace
 
     from ..lab.experiment import TautSettings, run_taut
-    from ..tendon.model import load_tendon_joint, save_tendon_joint
+    from ..tendon.model import save_tendon_joint
 
     outputs = Outputs([opts.camera, opts.joint, opts.servos])
     outputs.add(tendon, in_place=True)
@@ -113,3 +124,39 @@ def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **opt
     if kind == "discrete":
         return experiment.simulate_discrete(out_dir, **options)
     return experiment.simulate_continuous(out_dir, **options)
+
+
+def record_em_file(out_path: Path, duration_s: float = 30.0, serial_port: str | None = None, rate_hz: float = 40.0,
+                   overwrite: bool = False) -> int:
+    """'jointvision record-em': an NDI Aurora recorded into the EM log that 'analyze' reads, each sample stamped
+    from the device's frame number on the host's monotonic clock (s since the start); the tracker is closed
+    however the recording ends. Returns the number of samples."""
+    check_number(duration_s, "--duration-s", lo=0.0, lo_open=True, hi=24 * 3600.0)
+    check_number(rate_hz, "--rate-hz", lo=0.0, lo_open=True, hi=1000.0)
+    outputs = Outputs((), overwrite)
+    outputs.add(out_path)
+    outputs.check()
+    tracker = AuroraTracker(serial_port)
+    clock = HostClock()
+    try:
+        return record_em(tracker, out_path, duration_s, rate_hz, now=clock.now)
+    finally:
+        tracker.close()
+
+
+def actuation_table(targets: str, tendon: Path, calibrated: Path | None = None, start_deg: float = 0.0,
+                    out_path: Path | None = None, overwrite: bool = False) -> list[ActuationStep]:
+    """'jointvision actuate': the servo command sequence for the comma-separated target angles ``targets``
+    (deg) from the derived tendon model, or the calibrated one; written to ``out_path`` as CSV when given."""
+    from ..tendon.model import load_tendon_joint
+    if out_path is not None:
+        outputs = Outputs([tendon, calibrated], overwrite)
+        outputs.add(out_path)
+        outputs.check()
+    joint = load_tendon_joint(tendon)
+    model = load_calibrated(calibrated) if calibrated is not None else None
+    steps = actuation_sequence(joint, parse_targets(targets), check_number(start_deg, "--start-deg"), model)
+    if out_path is not None:
+        rows = [s.as_row() for s in steps]
+        atomic_write(out_path, lambda p: write_tables_csv(rows, p))
+    return steps

@@ -16,7 +16,6 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -281,9 +280,9 @@ class PlanView:
 
 @dataclass
 class PlanResult:
-    plan: Any  # joint.plan.Plan
+    plan: Plan
     camera_note: str  # which camera was used
-    geometry: Any  # sim.render.InstrumentGeometry
+    geometry: InstrumentGeometry
     notes: list[str]
     csv_path: Path | None
     plot_path: Path | None

@@ -10,6 +10,9 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..files import Outputs, atomic_write
+from ..lab.protocols import Plan
+from ..validation.control import StepMetrics
+from ..validation.experiments import ContinuousResult, DiscreteResult
 
 
 # -------------------------------------------------------------------------------------------- validation
@@ -48,7 +51,7 @@ def discrete_report(
     em_axis: np.ndarray | None = None, tendon: Path | None = None, svg_dir: Path | None = None, gold: str = "em",
     pdf: bool = False, overwrite: bool = False, readings_per_hold: int | None = None, lines: Path | None = None,
     inputs: Sequence[Path] = (),
-) -> Any:
+) -> DiscreteResult:
     """'jointvision analyze discrete': every method against the gold standard (the zero hold left out), the
     precision of each hold and the hysteresis between visits of one angle, the calibrated model fitted to the
     gold standard (``calibrated.toml``) and to each reference, the report and its tables."""
@@ -85,7 +88,7 @@ def continuous_report(
     vision: Path, em: Path, out_dir: Path, em_tools: tuple[str, str] = ("1", "2"), em_axis: np.ndarray | None = None,
     zero_s: float = 0.5, max_lag_s: float = 3.0, pdf: bool = False, overwrite: bool = False,
     inputs: Sequence[Path] = (), zero_window_s: tuple[float, float] | None = None,
-) -> Any:
+) -> ContinuousResult:
     """'jointvision analyze continuous': vision and EM on one time base, the lag (refused when it cannot be
     trusted), the errors as recorded and after alignment, at rest and in motion, the report."""
     from ..files import check_number
@@ -109,7 +112,7 @@ def continuous_report(
     return res
 
 
-def control_report(session: Path, plan: Any) -> Any:
+def control_report(session: Path, plan: Plan) -> list[StepMetrics]:
     """The report of a control session: the step-response metrics of each held step (against the true angle on
     the simulator, the filtered vision angle otherwise) in ``report/steps.csv`` and ``report/report.html`` with
     the plots."""
@@ -137,7 +140,7 @@ def control_report(session: Path, plan: Any) -> Any:
 
 
 def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: bool = False, overwrite: bool = False,
-                            **options: Any) -> Any:
+                            **options: Any) -> DiscreteResult:
     """'jointvision analyze discrete SESSION/': the discrete report from a session folder (its protocol,
     vision and EM recordings, the tendon model it used, the readings it asked of each hold)."""
     from ..lab.experiment import read_session
@@ -152,7 +155,7 @@ def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: boo
 
 
 def session_continuous_report(session: Path, out_dir: Path | None = None, pdf: bool = False,
-                              overwrite: bool = False, **options: Any) -> Any:
+                              overwrite: bool = False, **options: Any) -> ContinuousResult:
     """'jointvision analyze continuous SESSION/': the continuous report from a session folder (the EM zero from
     its first rest hold)."""
     from ..lab.experiment import read_session

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -12,12 +13,13 @@ import numpy as np
 from ..errors import ConfigError
 from ..files import Outputs, atomic_write
 from ..filters import make_filter
+from ..io.capture import CameraSettings
 from ..io.frame import FrameSink, FrameSource
 from ..io.sinks import FILTER_COLUMNS, MARKER_SET_COLUMNS, ChainCsvSink, CsvSink, TrackRow
 from ..joint.chain import ChainModel, load_chain
-from ..joint.model import JointModel
+from ..joint.model import JointModel, load_model
 from ..pipeline.track import ChainTracker, FirstFrameChecked, Tracker, track, track_chain
-from .inputs import Input
+from .inputs import Input, SimOptions, open_input
 from .live import LiveActions, LiveOptions, close_sinks, open_live_sinks
 
 
@@ -211,3 +213,117 @@ def read_track_csv(path: Path) -> list[dict[str, str]]:
     if not rows or not {"t_s", "angle_deg", "sigma_deg"} <= set(rows[0]):
         raise ConfigError(f"{path}: not a CSV written by 'jointvision track' (needs t_s, angle_deg, sigma_deg)")
     return rows
+
+
+# ------------------------------------------------------------------------------------------- 'track' itself
+#: the warning of a real source tracked without a joint file
+NO_JOINT_NOTE = ("no joint file: the zero offset is taken as 0 (markers glued square); measure it with "
+                 "'jointvision zero'")
+
+
+@dataclass
+class TrackCounts:
+    """What a track saw, counted row by row (a session of hours keeps no rows): frames, frames with an angle,
+    frames that could not be processed (``bad_frame``) and the first of those."""
+
+    frames: int = 0
+    angles: int = 0
+    bad: int = 0
+    first_bad: TrackRow | None = None
+
+    def add(self, row: TrackRow) -> None:
+        self.frames += 1
+        self.angles += row.has_angle
+        if row.status == "bad_frame":
+            self.bad += 1
+            self.first_bad = self.first_bad or row
+
+    @property
+    def bad_note(self) -> str:
+        """Empty when every frame could be processed."""
+        if self.first_bad is None:
+            return ""
+        return (f"{self.bad} of {self.frames} frames could not be processed (first: frame {self.first_bad.frame}: "
+                f"{self.first_bad.error})")
+
+
+class FrameRate:
+    """The frame rate over the last second of rows, by their ready times (frames/s; None before two rows)."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+
+    def add(self, row: TrackRow) -> None:
+        self.times.append(row.ready_time_s)
+        while len(self.times) > 2 and self.times[-1] - self.times[0] > 1.0:
+            self.times.pop(0)
+
+    @property
+    def fps(self) -> float | None:
+        span = self.times[-1] - self.times[0] if len(self.times) > 1 else 0.0
+        return (len(self.times) - 1) / span if span > 0 else None
+
+
+def track_source(
+    source: str, joint_path: Path | None = None, camera_path: Path | None = None, out_path: Path | None = None,
+    overrides: dict[str, object] | None = None, fps: float | None = None, frames: int | None = None,
+    sim: SimOptions | None = None, camera_settings: CameraSettings | None = None, realtime: bool = False,
+    angle_filter: str = "none", live: LiveOptions | None = None, overwrite: bool = False,
+    on_open: Callable[[Input, list[str]], None] | None = None, on_row: Callable[[TrackRow], None] | None = None,
+    on_warning: Callable[[str], None] | None = None, on_live: Callable[[list[FrameSink]], None] | None = None,
+    on_message: Callable[[str], None] | None = None,
+) -> TrackCounts:
+    """'jointvision track SOURCE': the joint file with the command line's ``overrides``, SOURCE opened with its
+    camera, every frame tracked (``track_file``) to ``out_path`` and the live outputs. ``on_open`` gets the
+    opened input and the warnings found so far (the joint file's, the camera file's, a real source without a
+    joint file) before the first frame; returns what was counted."""
+    model, notes = load_model(joint_path, **(overrides or {}))
+    inp = open_input(source, model, camera_path, fps, sim, frames, camera_settings=camera_settings,
+                     realtime=realtime)
+    notes += inp.notes + ([NO_JOINT_NOTE] if joint_path is None and not inp.is_sim else [])
+    if on_open is not None:
+        on_open(inp, notes)
+    counts = TrackCounts()
+
+    def row_seen(row: TrackRow) -> None:
+        counts.add(row)
+        if on_row is not None:
+            on_row(row)
+
+    track_file(inp, model, out_path, joint_path, overwrite, row_seen, angle_filter, on_warning=on_warning,
+               live=live, on_live=on_live, on_message=on_message, keep_rows=False)
+    return counts
+
+
+def check_chain_options(**given: object) -> None:
+    """With --chain the joints come from the chain file and the rows go to --out: ConfigError naming the options
+    given beside it (``given``: option name -> value, None or False when not given)."""
+    used = [name for name, value in given.items() if value is not None and value is not False]
+    if used:
+        raise ConfigError(f"--chain takes its joints from the chain file and writes --out: not with {', '.join(used)}")
+
+
+def track_chain_source(
+    source: str, chain_path: Path, camera_path: Path | None = None, out_path: Path | None = None,
+    fps: float | None = None, frames: int | None = None, sim: SimOptions | None = None,
+    camera_settings: CameraSettings | None = None, realtime: bool = False, angle_filter: str = "none",
+    overwrite: bool = False, on_open: Callable[[Input, ChainModel], None] | None = None,
+    on_rows: Callable[[list[TrackRow]], None] | None = None,
+) -> tuple[int, dict[str, int]]:
+    """'jointvision track SOURCE --chain': every joint's angle in every frame (``track_chain_file``); returns the
+    number of frames and, per joint, the frames with an angle."""
+    chain = load_chain_file(chain_path)
+    inp = open_input(source, chain.joints[0], camera_path, fps, sim, frames, camera_settings=camera_settings,
+                     realtime=realtime, chain=chain)
+    if on_open is not None:
+        on_open(inp, chain)
+    angles = dict.fromkeys(chain.names, 0)
+
+    def rows_seen(rows: list[TrackRow]) -> None:
+        for name, r in zip(chain.names, rows, strict=True):
+            angles[name] += r.has_angle
+        if on_rows is not None:
+            on_rows(rows)
+
+    n = track_chain_file(inp, chain, out_path, chain_path, overwrite, rows_seen, angle_filter)
+    return n, angles

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 from typing import Annotated
 
@@ -36,15 +35,8 @@ def bench(
     for each the frame rate of OpenCV merely reading the file, of the reference work's naive pipeline
     (full-frame default detector, per-marker PnP) and of jointvision end to end (file to CSV, start-up
     included), the ratios, and where jointvision's time goes (median ms per frame)."""
-    from ..app.bench import CODECS, RESOLUTIONS, live_latency, machine, run_bench
-    from ..errors import ConfigError
+    from ..app.bench import bench, live_latency, machine
 
-    res = [r.strip().lower() for r in resolutions.split(",") if r.strip()]
-    cod = [c.strip().lower() for c in codecs.split(",") if c.strip()]
-    bad = [r for r in res if r not in RESOLUTIONS] + [c for c in cod if c not in CODECS]
-    if bad or not res or not cod:
-        raise ConfigError(f"unknown resolution or codec {', '.join(bad) or '(none given)'}: use "
-                          f"{', '.join(RESOLUTIONS)} and {', '.join(CODECS)}")
     out.print(f"machine: {machine()}")
     out.print(f"MJPEG frames at JPEG quality {jpeg_quality}; H.264 by libx264 at crf 18")
     out.print(f"{'video':<13}{'read-only':>10}{'naive':>8}{'jointvision':>12}{'x read':>8}{'x naive':>8}"
@@ -57,15 +49,14 @@ def bench(
                   f"{r.measured:>4}/{r.frames:<4}   {s['read']:5.1f} {s['decode']:6.1f} | {s['detect']:6.1f} "  # type: ignore[attr-defined]
                   f"{s['refine']:6.1f} {s['estimate']:8.1f} {s['write']:5.2f}")
 
-    with tempfile.TemporaryDirectory() as tmp:
-        run_bench(out_dir or Path(tmp), res, cod, frames, repeats, naive, show, overwrite, jpeg_quality)
+    rows = bench(resolutions, codecs, out_dir, frames, repeats, naive, show, overwrite, jpeg_quality)
     out.print("fps: frames per second (median of the runs); x read: jointvision / OpenCV read-only, "
               "x naive: jointvision / naive pipeline; read and decode run on the reader thread beside the rest")
     out.print("targets: 4k mjpeg >= 1.5x read and >= 3x naive; 1080p mjpeg >= 1.5x read; 4k h264 >= 1.0x read")
     if live:
         out.print("live: a simulated MJPG camera at 30 fps (frame period 33.3 ms), tracked as it delivers")
         out.print(f"{'camera':<10}{'frames':>8}{'dropped':>9}{'latency p50 ms':>16}{'p95 ms':>9}")
-        for r in res:
+        for r in dict.fromkeys(row.resolution for row in rows):
             lv = live_latency(r, jpeg_quality=jpeg_quality)
             out.print(f"{r:<10}{lv.frames:8d}{lv.dropped:9d}{lv.latency_p50_ms:16.1f}{lv.latency_p95_ms:9.1f}")
         out.print("target: latency p95 below one frame period (33.3 ms); frames that come while one is processed "

@@ -7,7 +7,6 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from ..errors import ConfigError
 from .common import (
     AutofocusOpt,
     AxisOpt,
@@ -42,7 +41,9 @@ from .common import (
 
 if TYPE_CHECKING:
     from ..app import inputs as inputs_app
+    from ..io.capture import CameraSettings
     from ..io.sinks import TrackRow
+    from ..joint.chain import ChainModel
     from ..joint.model import JointModel
 
 
@@ -237,23 +238,6 @@ def axis_summary(model: JointModel) -> str:
     return text
 
 
-class _Rate:
-    """The frame rate over the last second of rows (by their ready times)."""
-
-    def __init__(self) -> None:
-        self.times: list[float] = []
-
-    def add(self, row: TrackRow) -> None:
-        self.times.append(row.ready_time_s)
-        while len(self.times) > 2 and self.times[-1] - self.times[0] > 1.0:
-            self.times.pop(0)
-
-    @property
-    def text(self) -> str:
-        span = self.times[-1] - self.times[0] if len(self.times) > 1 else 0.0
-        return f"{(len(self.times) - 1) / span:5.1f}" if span > 0 else "    -"
-
-
 @cli_errors
 def track_cmd(
     source: SourceArg,
@@ -324,116 +308,86 @@ def track_cmd(
     from ..app import inputs as inputs_app
     from ..app import live as live_app
     from ..app import track as track_app
-    from ..joint.model import load_model
     from ..sim.scenes import Motion
 
     sim = inputs_app.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed,
-                               inputs_app.parse_hidden(sim_hide or []), condition=sim_condition)
+                                inputs_app.parse_hidden(sim_hide or []), condition=sim_condition)
+    settings = camera_settings(resolution, fourcc, exposure, autofocus)
     if chain is not None:
-        used = [name for name, value in (("--joint", joint), ("--dictionary", dictionary), ("--proximal-id",
-                proximal_id), ("--distal-id", distal_id), ("--marker-mm", marker_mm), ("--axis", axis),
-                ("--platform-mm", platform_mm), ("--serve", serve or None), ("--publish", publish), ("--udp", udp),
-                ("--mcap", mcap), ("--rosbag", rosbag)) if value is not None]
-        if used:
-            raise ConfigError(f"--chain takes its joints from the chain file and writes --out: not with "
-                              f"{', '.join(used)}")
-        _track_chain(source, chain, camera, fps, sim, frames, out_path, overwrite, angle_filter, realtime,
-                     camera_settings(resolution, fourcc, exposure, autofocus))
+        track_app.check_chain_options(**{"--joint": joint, "--dictionary": dictionary, "--proximal-id": proximal_id,
+                                         "--distal-id": distal_id, "--marker-mm": marker_mm, "--axis": axis,
+                                         "--platform-mm": platform_mm, "--serve": serve, "--publish": publish,
+                                         "--udp": udp, "--mcap": mcap, "--rosbag": rosbag})
+        _track_chain(source, chain, camera, fps, sim, frames, out_path, overwrite, angle_filter, realtime, settings)
         return
-    model, notes = load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
-                                        marker_mm=marker_mm, axis=axis, platform_mm=platform_mm)
-    warn(notes)
+    overrides = {"dictionary": dictionary, "proximal_id": proximal_id, "distal_id": distal_id,
+                 "marker_mm": marker_mm, "axis": axis, "platform_mm": platform_mm}
     live = live_app.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite)
-    inp = inputs_app.open_input(source, model, camera, fps, sim, frames,
-                               camera_settings=camera_settings(resolution, fourcc, exposure, autofocus),
-                               realtime=realtime)
-    warn(inp.notes)
-    show_granted(inp.granted)
-    if joint is None and not inp.is_sim:
-        warn(["no joint file: the zero offset is taken as 0 (markers glued square); measure it with "
-              "'jointvision zero'"])
     report = LiveReport()
-    live_args = {"live": live, "on_live": report.on_live, "on_message": report.on_message, "keep_rows": False}
-    rate = _Rate()
-    seen = {"frames": 0, "angles": 0, "bad": 0}
-    first_bad: list[TrackRow] = []
+    rate = track_app.FrameRate()
+    total: list[int | None] = [None]
 
-    def count(row: TrackRow) -> None:  # the summary, without keeping every row of a long session
-        seen["frames"] += 1
-        seen["angles"] += row.has_angle
-        if row.status == "bad_frame":
-            seen["bad"] += 1
-            first_bad[:] = first_bad or [row]
+    def opened(inp: inputs_app.Input, notes: list[str]) -> None:
+        warn(notes)
+        show_granted(inp.granted)
+        total[0] = inputs_app.count_frames(inp.source)
 
-    if out_path is not None:
-        with progress_bar("track", inputs_app.count_frames(inp.source)) as update:
-            def on_row(row: TrackRow) -> None:
-                count(row)
-                rate.add(row)
-                angle = f"{row.angle_deg:7.2f} deg" if row.has_angle else str(row.status)
-                update(row.frame + 1, f"{angle}  {rate.text} fps  latency {row.latency_ms:5.1f} ms")
-
-            track_app.track_file(inp, model, out_path, joint, overwrite, on_row, angle_filter,
-                                 on_warning=lambda m: warn([m]), **live_args)
-    else:
+    with progress_bar("track", None) as update:
         def on_row(row: TrackRow) -> None:
-            count(row)
             rate.add(row)
+            fps_text = f"{rate.fps:5.1f}" if rate.fps is not None else "    -"
+            if out_path is not None:
+                angle = f"{row.angle_deg:7.2f} deg" if row.has_angle else str(row.status)
+                update(row.frame + 1, f"{angle}  {fps_text} fps  latency {row.latency_ms:5.1f} ms", total[0])
+                return
             angle = f"{row.angle_deg:8.2f} deg" if row.has_angle else "       - deg"
-            out.print(f"frame {row.frame:>6}  t {row.t_s:8.3f} s  {angle}  {row.status:<16} {rate.text:>6} fps  "
+            out.print(f"frame {row.frame:>6}  t {row.t_s:8.3f} s  {angle}  {row.status:<16} {fps_text:>6} fps  "
                       f"latency {row.latency_ms:6.1f} ms" + (f"  dropped {row.dropped_frames}"
                                                               if row.dropped_frames else ""))
 
-        track_app.track_file(inp, model, None, joint, overwrite, on_row, angle_filter,
-                             on_warning=lambda m: warn([m]), **live_args)
+        counts = track_app.track_source(source, joint, camera, out_path, overrides, fps, frames, sim, settings,
+                                        realtime, angle_filter, live, overwrite, opened, on_row,
+                                        on_warning=lambda m: warn([m]), on_live=report.on_live,
+                                        on_message=report.on_message)
     report.summary()
-    if first_bad:
-        err.print(f"warning: {seen['bad']} of {seen['frames']} frames could not be processed "
-                  f"(first: frame {first_bad[0].frame}: {first_bad[0].error})")
+    if counts.bad_note:
+        warn([counts.bad_note])
     if out_path is not None:
-        out.print(f"{seen['frames']} frames, {seen['angles']} with an angle -> {out_path}")
+        out.print(f"{counts.frames} frames, {counts.angles} with an angle -> {out_path}")
 
 
 def _track_chain(source: str, chain_path: Path, camera: Path | None, fps: float | None, sim: inputs_app.SimOptions,
                  frames: int | None, out_path: Path | None, overwrite: bool, angle_filter: str, realtime: bool,
-                 settings: object) -> None:
-    """'track --chain': every joint's angle per frame, to the CSV or one line per frame."""
+                 settings: CameraSettings | None) -> None:
+    """'track --chain': every joint's angle per frame, to the CSV (with a progress bar) or one line per frame."""
     from ..app import inputs as inputs_app
     from ..app import track as track_app
 
-    chain = track_app.load_chain_file(chain_path)
-    inp = inputs_app.open_input(source, chain.joints[0], camera, fps, sim, frames, camera_settings=settings,
-                               realtime=realtime, chain=chain)  # type: ignore[arg-type]
-    warn(inp.notes)
-    show_granted(inp.granted)
-    seen = {"frames": 0}
-    angles = dict.fromkeys(chain.names, 0)
+    names: list[str] = []
+    total: list[int | None] = [None]
+
+    def opened(inp: inputs_app.Input, chain: ChainModel) -> None:
+        warn(inp.notes)
+        show_granted(inp.granted)
+        names.extend(chain.names)
+        total[0] = inputs_app.count_frames(inp.source)
 
     def text(rows: list[TrackRow]) -> str:
         return "  ".join(f"{n} " + (f"{r.angle_deg:7.2f} deg" if r.has_angle else f"{r.status}")
-                         for n, r in zip(chain.names, rows, strict=True))
+                         for n, r in zip(names, rows, strict=True))
 
-    def count(rows: list[TrackRow]) -> None:
-        seen["frames"] += 1
-        for n, r in zip(chain.names, rows, strict=True):
-            angles[n] += r.has_angle
-
-    if out_path is not None:
-        with progress_bar("track", inputs_app.count_frames(inp.source)) as update:
-            def on_rows(rows: list[TrackRow]) -> None:
-                count(rows)
-                update(rows[0].frame + 1, text(rows))
-
-            track_app.track_chain_file(inp, chain, out_path, chain_path, overwrite, on_rows, angle_filter)
-    else:
+    with progress_bar("track", None) as update:
         def on_rows(rows: list[TrackRow]) -> None:
-            count(rows)
-            out.print(f"frame {rows[0].frame:>6}  t {rows[0].t_s:8.3f} s  {text(rows)}  "
-                      f"latency {rows[0].latency_ms:6.1f} ms")
+            if out_path is not None:
+                update(rows[0].frame + 1, text(rows), total[0])
+            else:
+                out.print(f"frame {rows[0].frame:>6}  t {rows[0].t_s:8.3f} s  {text(rows)}  "
+                          f"latency {rows[0].latency_ms:6.1f} ms")
 
-        track_app.track_chain_file(inp, chain, None, chain_path, overwrite, on_rows, angle_filter)
-    got = ", ".join(f"{n} {k}" for n, k in angles.items())
-    out.print(f"{seen['frames']} frames; with an angle: {got}" + (f" -> {out_path}" if out_path is not None else ""))
+        n, angles = track_app.track_chain_source(source, chain_path, camera, out_path, fps, frames, sim, settings,
+                                                 realtime, angle_filter, overwrite, opened, on_rows)
+    got = ", ".join(f"{name} {k}" for name, k in angles.items())
+    out.print(f"{n} frames; with an angle: {got}" + (f" -> {out_path}" if out_path is not None else ""))
 
 
 @cli_errors

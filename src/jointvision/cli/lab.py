@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write, check_number
+from ..files import check_number
 from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
 
 if TYPE_CHECKING:
@@ -377,20 +377,9 @@ def record_em_cmd(
 ) -> None:
     """Record an NDI Aurora (via scikit-surgerynditracker) into the EM log that 'analyze' reads: each sample
     stamped from the device's frame number on the host's monotonic clock (s since the start)."""
-    from ..devices.clock import HostClock
-    from ..devices.ndi import AuroraTracker, record_em
+    from ..app import lab as lab_app
 
-    check_number(duration_s, "--duration-s", lo=0.0, lo_open=True, hi=24 * 3600.0)
-    check_number(rate_hz, "--rate-hz", lo=0.0, lo_open=True, hi=1000.0)
-    outputs = Outputs((), overwrite)
-    outputs.add(out_path)
-    outputs.check()
-    tracker = AuroraTracker(serial_port)
-    clock = HostClock()  # t_s: s since the start, from the device's frame numbers
-    try:
-        n = record_em(tracker, out_path, duration_s, rate_hz, now=clock.now)
-    finally:
-        tracker.close()
+    n = lab_app.record_em_file(out_path, duration_s, serial_port, rate_hz, overwrite)
     out.print(f"{n} samples -> {out_path}")
 
 
@@ -407,24 +396,11 @@ def actuate(
 ) -> None:
     """The servo command sequence for a list of target angles (the actuation map): which motor pulls, in
     which regime, and both servo commands, from the derived tendon model or the calibrated one."""
-    from ..tendon.actuation import actuation_sequence, parse_targets
-    from ..tendon.fit import load_calibrated
-    from ..tendon.model import load_tendon_joint
-    from ..validation.report import write_tables_csv
+    from ..app import lab as lab_app
 
-    if out_path is not None:
-        outputs = Outputs([tendon, calibrated], overwrite)
-        outputs.add(out_path)
-        outputs.check()
-    joint = load_tendon_joint(tendon)
-    model = load_calibrated(calibrated) if calibrated is not None else None
-    steps = actuation_sequence(joint, parse_targets(targets), check_number(start_deg, "--start-deg"), model)
-    for s in steps:
+    for s in lab_app.actuation_table(targets, tendon, calibrated, start_deg, out_path, overwrite):
         out.print(f"{s.target_deg:7.2f} deg: motor {s.motor} {s.direction:<4}  servo1 {s.servo1_deg:8.3f} "
                   f"deg  servo2 {s.servo2_deg:8.3f} deg  ({s.model})")
-    if out_path is not None:
-        rows = [s.as_row() for s in steps]
-        atomic_write(out_path, lambda p: write_tables_csv(rows, p))
 
 
 @cli_errors

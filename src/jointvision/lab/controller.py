@@ -36,6 +36,7 @@ from ..tendon.fit import CalibratedModel
 from ..tendon.model import TendonJoint
 from ..validation.control import CONTROL_COLUMNS, StepMetrics
 from .protocols import Plan, sweep_plan, targets_plan, trajectory_plan
+from .rig import Rig
 
 
 # ------------------------------------------------------------------------------------------------ settings
@@ -265,7 +266,7 @@ class ControlResult:
     metrics: list[StepMetrics] = field(default_factory=list)
 
 
-def run_control(rig: Any, out_dir: Path, plan: Plan, settings: ControlSettings = ControlSettings()) -> ControlResult:
+def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings = ControlSettings()) -> ControlResult:
     """Drive the joint along ``plan`` on the rig (``experiments.Rig``) into the session folder ``out_dir``:
     one tick per camera frame, ``control.csv`` a row per tick (flushed), the session's other files as the lab
     runs write them; any stop leaves the servos at their safe position (``experiments``)."""

@@ -14,7 +14,7 @@ from ..devices.ndi import ReferenceTracker
 from ..devices.servo import ServoDriver
 from ..errors import ConfigError
 from ..io.capture import CameraCapture, CameraSettings
-from ..io.frame import Frame
+from ..io.frame import Frame, FrameSink
 from ..io.threads import threaded
 from ..joint.model import JointModel, load_model
 from ..tendon.fit import CalibratedModel
@@ -42,7 +42,7 @@ class Rig:
     extra_columns: Sequence[str] = ()
     close: Callable[[], None] = lambda: None
     next_frame_s: Callable[[], float] | None = None  # a simulated camera: when its next frame comes
-    sinks: list[Any] = field(default_factory=list)  # live outputs (io.sinks.FrameSink): each frame handed on
+    sinks: list[FrameSink] = field(default_factory=list)  # live outputs: each frame handed on
 
     @property
     def safe_deg(self) -> tuple[float, float]:
@@ -79,7 +79,7 @@ class LabOptions:
     sim_plant: dict[str, Any] = field(default_factory=dict)  # sim.lab.sim_lab's plant and camera options
 
 
-def lab_rig(opts: LabOptions) -> Any:
+def lab_rig(opts: LabOptions) -> Rig:
     from ..devices.clock import HostClock
     from ..devices.ndi import AuroraTracker
     from ..devices.servo import PhidgetServo, load_servo_channels

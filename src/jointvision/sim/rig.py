@@ -7,11 +7,11 @@ from pathlib import Path
 from typing import Any
 
 from ..joint.model import JointModel, save_joint
-from ..lab.rig import LabOptions
+from ..lab.rig import LabOptions, Rig
 from ..pipeline.setup import calibrate_joint
 
 
-def sim_rig(out_dir: Path | None, opts: LabOptions) -> Any:
+def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
     from ..devices.clock import HostClock, ManualClock
     from ..lab.rig import Rig
     from ..tendon.model import save_tendon_joint
