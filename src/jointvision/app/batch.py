@@ -34,8 +34,15 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from ..camera.io import load_camera
 from ..errors import ConfigError, JointVisionError, SourceError
 from ..files import Fields, Outputs, atomic_write, check_integer, check_number, read_toml, shown
+from ..filters import FILTERS, make_filter
+from ..io.frame import check_fps
+from ..io.images import IMAGE_SUFFIXES, ImageFiles, natural_key
+from ..joint.model import load_model
+from .inputs import open_input
+from .track import NO_JOINT_NOTE, track_file
 
 #: progress callback: (recordings finished, recordings in all, a short text)
 Progress = Callable[[int, int, str], None]
@@ -132,8 +139,6 @@ def _check_option(column: str, value: Any, what: str) -> Any:
     if not isinstance(value, str):
         raise ConfigError(f"{what} must be a string, got {shown(value)}")
     if column == "filter":
-        from ..filters import FILTERS
-
         if value not in FILTERS:
             raise ConfigError(f"{what} must be one of {', '.join(FILTERS)}, got {shown(value)}")
     return value
@@ -273,7 +278,6 @@ def default_name(source: str) -> str:
 def folder_recordings(folder: Path, camera: Path | None, joint: Path | None,
                       defaults: TrackOptions | None = None) -> list[Recording]:
     """Every video file and every folder of images in ``folder`` (natural name order), with shared settings."""
-    from ..io.images import IMAGE_SUFFIXES, natural_key
 
     folder = Path(folder)
     if camera is None:
@@ -378,7 +382,6 @@ def _source_stamp(path: Path, content_hash: bool) -> list[Any]:
 def _source_files(spec: str) -> list[Path]:
     """The files of a recording: the video, or the images of a folder or glob (SourceError when there are none).
     A video is not opened here: one that cannot be decoded fails alone, when it is tracked."""
-    from ..io.images import IMAGE_SUFFIXES, ImageFiles
 
     p = Path(spec)
     if p.is_dir() or (not p.exists() and any(ch in spec for ch in "*?[")):
@@ -399,10 +402,6 @@ def _source_fingerprint(media: Sequence[Path], content_hash: bool) -> dict[str, 
 def check_recording(rec: Recording, out_dir: Path, content_hash: bool = False) -> Task:
     """The recording checked as 'jointvision track' would check it before reading a frame (the source opens,
     the camera and joint files load, the options are valid), with the key of its inputs. Errors name the row."""
-    from ..camera.io import load_camera
-    from ..filters import make_filter
-    from ..io.frame import check_fps
-    from ..joint.model import load_model
 
     try:
         _check_name(rec)
@@ -590,9 +589,6 @@ def run_task(task: Task, on_frames: Callable[[int], None] | None = None) -> Resu
     complete, then its key file. ``on_frames`` hears of the frames tracked so far, every ``FRAMES_EVERY_S``.
     Never raises: a failure is a ``failed`` result with the one-line error (and the recording's earlier results,
     made from other inputs, are removed)."""
-    from ..joint.model import load_model
-    from .inputs import open_input
-    from .track import NO_JOINT_NOTE, track_file
 
     rec, opts = task.recording, task.recording.options
     t0 = time.perf_counter()

@@ -20,11 +20,16 @@ import numpy as np
 from ..camera.model import CameraModel
 from ..errors import ConfigError, SourceError
 from ..files import claim_folder
+from ..io.capture import CameraCapture
 from ..io.sinks import CsvSink
-from ..io.threads import threaded
+from ..io.sources import open_source
+from ..io.threads import Latest, threaded
 from ..joint.model import JointModel
 from ..markers.pose import marker_object_points
 from ..pipeline.track import Tracker, track
+from ..sim.camera import SimulatedCapture
+from ..sim.render import Imaging, look_at, render
+from ..sim.scenes import GEOMETRIES, sim_camera
 
 RESOLUTIONS = {"4k": (3840, 2160), "1080p": (1920, 1080), "480p": (640, 480)}
 #: the simulated live camera's loop: frames rendered, and the largest change of the joint angle between two
@@ -50,8 +55,6 @@ def render_sequence(width: int, height: int, frames: int, seed: int = 0, angles_
                     ) -> tuple[list[np.ndarray], CameraModel]:
     """Colour frames of the simulated joint swinging +-40 deg at 30 fps (up to 60 deg/s, 2 deg a frame), seen at
     120 mm; or at the joint angles ``angles_deg`` (one frame each)."""
-    from ..sim.render import Imaging, look_at, render
-    from ..sim.scenes import GEOMETRIES, sim_camera
 
     rng = np.random.default_rng(seed)
     cam = sim_camera(width, height)
@@ -141,7 +144,6 @@ class RunResult:
 def jointvision_run(path: Path, camera: CameraModel, model: JointModel, csv_path: Path) -> RunResult:
     """jointvision end to end: the file opened (the fastest reader for its codec, on its own thread), every
     frame tracked, each row written to the CSV; start-up included."""
-    from ..io.sources import open_source
 
     t0 = time.perf_counter()
     source = threaded(open_source(str(path)))
@@ -246,9 +248,6 @@ def live_latency(resolution: str, seconds: float = 4.0, fps: float = 30.0, jpeg:
     """A simulated camera delivering ``fps`` (MJPG at ``jpeg_quality``: JPEG bytes, decoded once taken for
     processing) tracked live: the latency from capture to angle ready, and the frames dropped because
     processing was busy."""
-    from ..io.capture import CameraCapture
-    from ..io.threads import Latest
-    from ..sim.camera import SimulatedCapture
 
     w, h = RESOLUTIONS[resolution]
     # each angle of the loop rendered once, played in the loop's order

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..camera.board import BoardSpec
+from ..camera.board import BoardSpec, load_board_spec
 from ..camera.calibration import CalibrationResult, View, calibrate_views, collect_views, plot_coverage
 from ..camera.io import check_camera_path, write_opencv_yaml, write_ros_yaml
 from ..errors import ConfigError
@@ -25,7 +25,6 @@ from .inputs import count_frames
 # ----------------------------------------------------------------------------------------------- camera
 def board_spec_from_options(board: Path | None, chessboard: str | None, square_mm: float | None) -> BoardSpec:
     """The board of 'calibrate': a board file, or a chessboard given by its inner corners and square size."""
-    from ..camera.board import load_board_spec
 
     if board is not None and chessboard is not None:
         raise ConfigError("give either --board or --chessboard, not both")

@@ -13,6 +13,7 @@ from ..pipeline.setup import JointCalibration, calibrate_joint
 from ..pipeline.track import Tracker
 from ..sim.scenes import Motion
 from ..sim.source import SimSource
+from ..validation.report import plot_tracking
 from .inputs import sim_axis
 from .track import run_track
 
@@ -35,7 +36,6 @@ def demo(
     """The main job on the simulated instrument: zero with the joint locked at 0 deg, the hinge from a sweep
     (kept only where the pin model fits), a smooth motion tracked with each marker hidden for a moment, the
     CSV and a plot of measured against true angle. ``out_dir`` is the demo's own folder (it may be reused)."""
-    from ..validation.report import plot_tracking
 
     model, _ = JointModel().with_overrides(axis=axis)
     ax = sim_axis(model)

@@ -11,14 +11,25 @@ from ..devices.ndi import AuroraTracker, record_em
 from ..errors import ConfigError
 from ..files import Outputs, atomic_write, check_number
 from ..io.frame import FrameSink
-from ..lab.controller import ControlResult, ControlSettings
-from ..lab.experiment import ContinuousSettings, DiscreteSettings, SessionResult, TautResult, TautSettings
+from ..lab.controller import ControlResult, ControlSettings, run_control
+from ..lab.experiment import (
+    ContinuousSettings,
+    DiscreteSettings,
+    SessionResult,
+    TautResult,
+    TautSettings,
+    run_continuous,
+    run_discrete,
+    run_taut,
+    session_outputs,
+)
 from ..lab.protocols import Plan
 from ..lab.rig import LabOptions, lab_rig
+from ..sim import experiment as sim_experiment
 from ..sim.rig import CONTROL_SIM_PLANT, sim_rig
 from ..tendon.actuation import ActuationStep, actuation_sequence, parse_targets
 from ..tendon.fit import load_calibrated
-from ..tendon.model import load_tendon_joint
+from ..tendon.model import load_tendon_joint, save_tendon_joint
 from ..validation.report import write_tables_csv
 from .live import LiveOptions, open_live_sinks
 from .reports import control_report, report_outputs
@@ -28,7 +39,6 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions,
                settings: DiscreteSettings | ContinuousSettings | None = None, overwrite: bool = False) -> SessionResult:
     """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
     ``experiments``); its files are checked before any device is opened."""
-    from ..lab.experiment import ContinuousSettings, DiscreteSettings, run_continuous, run_discrete, session_outputs
 
     if kind not in ("discrete", "continuous"):
         raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")
@@ -52,8 +62,6 @@ def control(out_dir: Path, plan: Plan, opts: LabOptions, settings: ControlSettin
     zero and record buttons are not offered: the session folder records the run)."""
     from dataclasses import replace as _replace
 
-    from ..lab.controller import ControlSettings, run_control
-    from ..lab.experiment import session_outputs
 
     settings = settings or ControlSettings()
     inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
@@ -92,8 +100,6 @@ def taut(tendon: Path, opts: LabOptions, settings: TautSettings | None = None) -
     atomically; the rest of the file kept)."""
     from dataclasses import replace as _replace
 
-    from ..lab.experiment import TautSettings, run_taut
-    from ..tendon.model import save_tendon_joint
 
     outputs = Outputs([opts.camera, opts.joint, opts.servos])
     outputs.add(tendon, in_place=True)
@@ -113,7 +119,6 @@ def taut(tendon: Path, opts: LabOptions, settings: TautSettings | None = None) -
 def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **options: Any) -> Any:
     """'jointvision simulate discrete|continuous': the experiment's files (as a lab records them) in
     ``out_dir``, with the simulated truth beside them."""
-    from ..sim import experiment
 
     names = {"discrete": ["protocol.csv", "vision.csv", "em.csv", "tendon.toml", "truth.csv", "svg"],
              "continuous": ["vision.csv", "em.csv"]}[kind]
@@ -122,8 +127,8 @@ def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **opt
         raise ConfigError(f"{out_dir} holds {', '.join(taken)}: give --overwrite to replace them, or another --out")
     report_outputs(out_dir, [n for n in names if n != "svg"], (), True)
     if kind == "discrete":
-        return experiment.simulate_discrete(out_dir, **options)
-    return experiment.simulate_continuous(out_dir, **options)
+        return sim_experiment.simulate_discrete(out_dir, **options)
+    return sim_experiment.simulate_continuous(out_dir, **options)
 
 
 def record_em_file(out_path: Path, duration_s: float = 30.0, serial_port: str | None = None, rate_hz: float = 40.0,
@@ -148,7 +153,6 @@ def actuation_table(targets: str, tendon: Path, calibrated: Path | None = None, 
                     out_path: Path | None = None, overwrite: bool = False) -> list[ActuationStep]:
     """'jointvision actuate': the servo command sequence for the comma-separated target angles ``targets``
     (deg) from the derived tendon model, or the calibrated one; written to ``out_path`` as CSV when given."""
-    from ..tendon.model import load_tendon_joint
     if out_path is not None:
         outputs = Outputs([tendon, calibrated], overwrite)
         outputs.add(out_path)

@@ -23,12 +23,13 @@ from ..camera.checks import check_camera
 from ..camera.io import load_camera
 from ..camera.model import CameraModel
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write
+from ..files import Outputs, atomic_write, check_number
 from ..geometry import apply_transform
 from ..joint.estimator import JointEstimator
 from ..joint.model import JointModel, load_model
 from ..markers.pose import marker_object_points
-from ..sim.render import InstrumentGeometry, prox_T_dist
+from ..sim.render import InstrumentGeometry, look_at, prox_T_dist
+from ..sim.scenes import sim_camera
 
 #: a marker is counted visible when every corner is at least this far inside the image, px
 MARGIN_PX = 5.0
@@ -293,7 +294,6 @@ MAX_PLAN_ANGLES = 100_000
 
 
 def plan_range(model: JointModel, from_deg: float | None, to_deg: float | None, step_deg: float) -> np.ndarray:
-    from ..files import check_number
 
     lo = max(model.limits_deg[0], -60.0) if from_deg is None else check_number(from_deg, "--from-deg", lo=-180, hi=180)
     hi = min(model.limits_deg[1], 60.0) if to_deg is None else check_number(to_deg, "--to-deg", lo=-180, hi=180)
@@ -318,12 +318,6 @@ def plan_setup(
     apart at rest, the hinge through ``hinge_mm``; the joint file's calibrated hinge where it has one) seen
     from ``view``, with ``corner_sigma_px`` of corner noise; the table to ``csv_path`` and its plot to
     ``plot_path`` (both optional)."""
-    from dataclasses import replace
-
-    from ..files import check_number
-    from ..sim.render import InstrumentGeometry, look_at
-    from ..sim.scenes import sim_camera
-    from .plan import plan_angles, plot_plan
 
     outputs = Outputs([camera_path, joint_path], overwrite)
     for p in (csv_path, plot_path):
@@ -383,8 +377,6 @@ def plan_setup(
                           f"{mid.angle_deg:g} deg: {mid.warning}): change the view")
     if csv_path is not None:
         import csv
-
-        from .plan import COLUMNS
 
         def write(p: Path) -> None:
             with p.open("w", newline="", encoding="utf-8") as fh:

@@ -8,6 +8,11 @@ from pathlib import Path
 from ..camera.board import BoardSpec, save_board_spec
 from ..errors import ConfigError
 from ..files import Outputs, atomic_write, write_text_atomic
+from ..markers.dictionary import load_dictionary
+from ..printing.layout import Drawing, board_page, charuco_rects, marker_png, marker_sheet
+from ..printing.pdf import write_pdf
+from ..printing.raster import write_png
+from ..printing.svg import svg_string
 from .inputs import existing_files
 
 
@@ -20,10 +25,6 @@ def board_files(spec: BoardSpec, out_path: Path, page: str = "A4", dpi: int = 30
                 overwrite: bool = False) -> list[Path]:
     """'jointvision board': the board as vector PDF (exact mm, scale bar, parameters), SVG, PNG at ``dpi`` and
     the board file (TOML) that 'calibrate --board' reads."""
-    from ..printing.layout import Drawing, board_page, charuco_rects
-    from ..printing.pdf import write_pdf
-    from ..printing.raster import write_png
-    from ..printing.svg import svg_string
 
     check_file_name(out_path)
     stem = out_path.with_suffix("")
@@ -45,10 +46,6 @@ def marker_files(dictionary: str, ids: Sequence[int], marker_mm: float, platform
                  page: str = "A4", dpi: int = 600, overwrite: bool = False) -> tuple[list[Path], int]:
     """'jointvision markers': sheets of markers at exact scale (PDF) and one PNG per marker; returns
     (paths, pages)."""
-    from ..markers.dictionary import load_dictionary
-    from ..printing.layout import marker_png, marker_sheet
-    from ..printing.pdf import write_pdf
-    from ..printing.raster import write_png
 
     d = load_dictionary(dictionary)
     for i in ids:

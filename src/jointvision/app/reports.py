@@ -9,15 +9,27 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write
+from ..files import Outputs, atomic_write, check_number
+from ..lab.experiment import read_session
 from ..lab.protocols import Plan
-from ..validation.control import StepMetrics
-from ..validation.experiments import ContinuousResult, DiscreteResult
+from ..tendon.fit import save_calibrated
+from ..tendon.model import load_tendon_joint
+from ..validation.control import StepMetrics, plot_control, read_control_csv, step_metrics
+from ..validation.experiments import (
+    ContinuousResult,
+    DiscreteResult,
+    analyze_continuous,
+    analyze_discrete,
+    calibrated_model,
+    plot_continuous,
+    plot_discrete,
+    read_protocol,
+)
+from ..validation.report import figure_png, write_html_report, write_pdf_report, write_tables_csv
 
 
 # -------------------------------------------------------------------------------------------- validation
 def write_report(out_dir: Path, title: str, sections: list, tables: dict[str, list], pdf: bool) -> list[Path]:
-    from ..validation.report import write_html_report, write_pdf_report, write_tables_csv
 
     written = []
     for name, rows in tables.items():
@@ -55,9 +67,6 @@ def discrete_report(
     """'jointvision analyze discrete': every method against the gold standard (the zero hold left out), the
     precision of each hold and the hysteresis between visits of one angle, the calibrated model fitted to the
     gold standard (``calibrated.toml``) and to each reference, the report and its tables."""
-    from ..tendon.fit import save_calibrated
-    from ..tendon.model import load_tendon_joint
-    from ..validation.experiments import analyze_discrete, calibrated_model, plot_discrete
 
     names = ["errors.csv", "steps.csv", "precision.csv", "hysteresis.csv", "readings.csv", "calibrated_fits.csv",
              "report.html", "calibrated.toml"] + (["report.pdf"] if pdf else [])
@@ -91,8 +100,6 @@ def continuous_report(
 ) -> ContinuousResult:
     """'jointvision analyze continuous': vision and EM on one time base, the lag (refused when it cannot be
     trusted), the errors as recorded and after alignment, at rest and in motion, the report."""
-    from ..files import check_number
-    from ..validation.experiments import analyze_continuous, plot_continuous
 
     check_number(zero_s, "--zero-s", lo=0.0, lo_open=True, hi=3600.0)
     check_number(max_lag_s, "--max-lag-s", lo=0.0, lo_open=True, hi=600.0)
@@ -116,8 +123,6 @@ def control_report(session: Path, plan: Plan) -> list[StepMetrics]:
     """The report of a control session: the step-response metrics of each held step (against the true angle on
     the simulator, the filtered vision angle otherwise) in ``report/steps.csv`` and ``report/report.html`` with
     the plots."""
-    from ..validation.control import plot_control, read_control_csv, step_metrics
-    from ..validation.report import figure_png
 
     cols = read_control_csv(session / "control.csv")
     truth = np.isfinite(cols["true_angle_deg"]).any()
@@ -143,7 +148,6 @@ def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: boo
                             **options: Any) -> DiscreteResult:
     """'jointvision analyze discrete SESSION/': the discrete report from a session folder (its protocol,
     vision and EM recordings, the tendon model it used, the readings it asked of each hold)."""
-    from ..lab.experiment import read_session
 
     f = read_session(session)
     if f.kind != "discrete":
@@ -158,8 +162,6 @@ def session_continuous_report(session: Path, out_dir: Path | None = None, pdf: b
                               overwrite: bool = False, **options: Any) -> ContinuousResult:
     """'jointvision analyze continuous SESSION/': the continuous report from a session folder (the EM zero from
     its first rest hold)."""
-    from ..lab.experiment import read_session
-    from ..validation.experiments import read_protocol
 
     f = read_session(session)
     if f.em is None:

@@ -11,13 +11,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write
-from ..filters import make_filter
+from ..files import Outputs, atomic_write, check_number
+from ..filters import gaussian_smooth, make_filter, rts_smooth
 from ..io.capture import CameraSettings
 from ..io.frame import FrameSink, FrameSource
 from ..io.sinks import FILTER_COLUMNS, MARKER_SET_COLUMNS, ChainCsvSink, CsvSink, TrackRow
 from ..joint.chain import ChainModel, load_chain
 from ..joint.model import JointModel, load_model
+from ..markers.dictionary import load_dictionary
 from ..pipeline.track import ChainTracker, FirstFrameChecked, Tracker, track, track_chain
 from .inputs import Input, SimOptions, open_input
 from .live import LiveActions, LiveOptions, close_sinks, open_live_sinks
@@ -111,7 +112,6 @@ def track_file(
 
 def load_chain_file(path: Path) -> ChainModel:
     """The chain file and its joints' files, every joint's ids checked against the dictionary."""
-    from ..markers.dictionary import load_dictionary
 
     chain = load_chain(path)
     d = load_dictionary(chain.joints[0].dictionary)
@@ -159,8 +159,6 @@ def smooth_file(csv_path: Path, out_path: Path, method: str = "rts", width_s: fl
     Returns the number of frames with a smoothed angle."""
     import csv
 
-    from ..files import check_number
-    from ..filters import gaussian_smooth, rts_smooth
 
     if method not in ("rts", "gaussian"):
         raise ConfigError(f"--method must be rts or gaussian, got {method!r}")

@@ -13,7 +13,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..errors import DeviceError
-from ..geometry import axis_angle_matrix, matrix_to_quaternion
+from ..geometry import axis_angle_matrix, matrix_to_quaternion, rotvec_to_matrix
+from ..validation.em import read_em_csv
 
 Frame = tuple[list[Any], list[float], list[int], list[np.ndarray], list[float]]
 
@@ -151,7 +152,6 @@ class SimulatedTracker:
         self.k = k + 1
         self.measured_at.append(t_meas)
         rv = self.rng.normal(0.0, math.radians(self.noise_deg) / math.sqrt(3.0), 3) if self.noise_deg else np.zeros(3)
-        from ..geometry import rotvec_to_matrix
 
         R = axis_angle_matrix(self.axis, math.radians(self.angle_deg(t_meas - self.delay_s))) @ rotvec_to_matrix(rv)
         q_d = matrix_to_quaternion(R)
@@ -172,7 +172,6 @@ class ReplayTracker:
 
     def __init__(self, path: str | Path, now: Callable[[], float] | None = None,
                  sleep: Callable[[float], None] = time.sleep) -> None:
-        from ..validation.em import read_em_csv
 
         self.rec = read_em_csv(path)
         self.now, self.sleep = now, sleep

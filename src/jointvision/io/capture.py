@@ -17,6 +17,7 @@ if TYPE_CHECKING:
     pass
 from .frame import Frame, check_fps
 from .images import to_gray8
+from .jpeg import decode_gray_region
 
 #: largest camera index accepted (OpenCV's VideoCapture takes a C int; V4L2 numbers devices from 0)
 MAX_CAMERA_INDEX = 1023
@@ -138,7 +139,6 @@ class CameraCapture:
 
     def decode(self, frame: Frame) -> Frame:
         """``frame`` with its JPEG (``Frame.compressed``) decoded to grey, or flagged when it is corrupt."""
-        from .jpeg import decode_gray_region
 
         if frame.compressed is None:
             return frame

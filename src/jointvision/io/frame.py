@@ -19,6 +19,7 @@ if TYPE_CHECKING:
 import math
 
 from ..errors import ConfigError
+from .jpeg import decode_gray
 
 
 @dataclass
@@ -61,7 +62,6 @@ class Frame:
             return self.image
         if self.box is None or self.jpeg is None:
             return self.image
-        from .jpeg import decode_gray
 
         t0 = time.perf_counter()
         try:

@@ -17,6 +17,7 @@ from ..errors import SourceError
 if TYPE_CHECKING:
     pass
 from .frame import Frame, check_fps
+from .jpeg import read_gray
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm"}
 
@@ -53,7 +54,6 @@ class ImageFiles:
         return len(self.paths)
 
     def __iter__(self) -> Iterator[Frame]:
-        from .jpeg import read_gray
 
         for i, path in enumerate(self.paths):
             t = i / self.fps if self.fps else float(i)

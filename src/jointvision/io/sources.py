@@ -17,6 +17,7 @@ if TYPE_CHECKING:
 from .capture import MAX_CAMERA_INDEX, CameraCapture, CameraSettings
 from .frame import FrameSource, check_fps
 from .images import IMAGE_SUFFIXES, ImageFiles
+from .video import open_video
 
 
 def open_source(spec: str, fps: float | None = None, camera: CameraSettings | None = None) -> FrameSource:
@@ -25,7 +26,6 @@ def open_source(spec: str, fps: float | None = None, camera: CameraSettings | No
 
     ``fps`` is the frame rate of an image sequence (its time stamps), or the rate asked of a camera; video
     files are read by the fastest reader for their codec (``io.decode.open_video``)."""
-    from .video import open_video
 
     s = str(spec).strip()
     fps = check_fps(fps)

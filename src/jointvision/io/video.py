@@ -58,7 +58,6 @@ class VideoFile:
 def open_video(path: str | Path) -> object:
     """The fastest reader for a video file: MJPEG through PyAV and libjpeg-turbo, other codecs through PyAV,
     anything else through OpenCV's VideoCapture."""
-    from .video import VideoFile
 
     p = Path(path)
     if not p.is_file():

@@ -14,7 +14,7 @@ from ..errors import ConfigError
 from ..files import Fields, read_toml, write_text_atomic
 from ..geometry import axis_to_text, check_axis, make_transform, matrix_to_rotvec, parse_axis, rotvec_to_matrix
 from ..markers import DEFAULT_DICTIONARY
-from ..markers.dictionary import MarkerDictionary
+from ..markers.dictionary import MarkerDictionary, load_dictionary
 
 #: largest marker side accepted, mm
 MAX_MARKER_MM = 1000.0
@@ -311,7 +311,6 @@ class JointModel:
         """This model with the options given on the command line; returns (model, warnings).
 
         The hinge was measured with the file's markers and axis: options that change them drop it."""
-        from ..markers.dictionary import load_dictionary
 
         changes: dict[str, Any] = {}
         if dictionary is not None:
@@ -490,7 +489,6 @@ def load_joint(path: str | Path) -> JointModel:
 def load_model(joint_path: Path | None, **overrides: Any) -> tuple[JointModel, list[str]]:
     """The joint file (or the defaults) with the command line's options applied, its ids checked against its
     dictionary; returns (model, notes)."""
-    from ..markers.dictionary import load_dictionary
 
     base = load_joint(joint_path) if joint_path is not None else JointModel()
     model, notes = base.with_overrides(**overrides)

@@ -32,9 +32,14 @@ from typing import Any
 
 from ..errors import ConfigError, MeasurementError
 from ..files import check_number
+from ..filters import AngleKalman, FilterSettings
+from ..io.sinks import RowLog
+from ..joint.status import Status
+from ..tendon.actuation import parse_targets
 from ..tendon.fit import CalibratedModel
 from ..tendon.model import TendonJoint
 from ..validation.control import CONTROL_COLUMNS, StepMetrics
+from .experiment import ContinuousSettings, DiscreteSettings, run_session
 from .protocols import Plan, sweep_plan, targets_plan, trajectory_plan
 from .rig import Rig
 
@@ -230,7 +235,6 @@ def make_plan(to_deg: float | None = None, targets: str | None = None, trajector
     """The plan of one of ``--to ANGLE``, ``--targets 10,25,40``, ``--trajectory FILE``, ``--protocol discrete``
     (the lab runs' discretized protocol, each target held ``hold_s``) or ``--protocol continuous`` (their sweep:
     a 1.5 s rest, two 8 s cycles through +-40 deg, a rest)."""
-    from ..tendon.actuation import parse_targets
 
     given = [n for n, v in zip(PLAN_MODES, (to_deg, targets, trajectory, protocol), strict=True) if v is not None]
     if len(given) != 1:
@@ -243,12 +247,8 @@ def make_plan(to_deg: float | None = None, targets: str | None = None, trajector
     if trajectory is not None:
         return trajectory_plan(trajectory)
     if protocol == "discrete":
-        from .experiment import DiscreteSettings
-
         return targets_plan(DiscreteSettings().targets(), hold_s, "discrete")
     if protocol == "continuous":
-        from .experiment import ContinuousSettings
-
         c = ContinuousSettings()
         return sweep_plan(c.amplitude_deg, c.period_s, c.cycles, c.rest_s)
     raise ConfigError(f"--protocol is discrete or continuous, not {protocol!r}")
@@ -270,10 +270,6 @@ def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings =
     """Drive the joint along ``plan`` on the rig (``experiments.Rig``) into the session folder ``out_dir``:
     one tick per camera frame, ``control.csv`` a row per tick (flushed), the session's other files as the lab
     runs write them; any stop leaves the servos at their safe position (``experiments``)."""
-    from ..filters import AngleKalman, FilterSettings
-    from ..io.sinks import RowLog
-    from ..joint.status import Status
-    from .experiment import run_session
 
     actuation = ActuationMap(rig.derived, rig.calibrated)
     ctrl = Controller(actuation, settings)

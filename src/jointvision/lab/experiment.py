@@ -30,14 +30,16 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from .. import __version__
 from ..devices.ndi import EM_COLUMNS, EmLog, ReferenceTracker
 from ..errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
-from ..files import Outputs, write_text_atomic
+from ..files import Fields, Outputs, read_toml, write_text_atomic
 from ..io.frame import Frame
 from ..io.sinks import CsvSink, RowLog
 from ..pipeline.track import Tracker, apply_filter, row_for
 from ..tendon.actuation import actuation_sequence
-from ..tendon.model import TendonJoint
+from ..tendon.model import TendonJoint, f_inverse_mm, g_inverse_mm
+from .protocols import discretized_protocol, sweep_deg
 from .rig import Rig
 
 SESSION_FILES = ("session.toml", "vision.csv", "em.csv", "commands.csv", "protocol.csv")
@@ -60,7 +62,6 @@ class DiscreteSettings:
     max_hold_s: float = 10.0
 
     def targets(self) -> list[float]:
-        from .protocols import discretized_protocol
 
         return discretized_protocol(self.step_deg, self.max_deg)
 
@@ -150,7 +151,6 @@ def _versions() -> dict[str, str]:
     import cv2
     import numpy as np
 
-    from .. import __version__
 
     return {"jointvision": __version__, "python": platform.python_version(), "numpy": np.__version__,
             "opencv": cv2.__version__, "platform": platform.platform()}
@@ -379,7 +379,6 @@ def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = Conti
     """The servo sweep: a rest at 0 deg (the protocol's zero hold: the EM's zero), the sweep through
     +-amplitude (both servos commanded through the derived model at every frame of a live rig, at 100 Hz in
     simulated time), a rest at 0 deg."""
-    from .protocols import sweep_deg
 
     rig.derived.servo_deg(settings.amplitude_deg)  # refused before any move
     rig.derived.servo_deg(-settings.amplitude_deg)
@@ -438,7 +437,6 @@ class SessionFiles:
 
 def read_session(folder: str | Path) -> SessionFiles:
     """The files of a session folder written by 'jointvision experiment' (ConfigError naming what is wrong)."""
-    from ..files import Fields, read_toml
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -518,7 +516,6 @@ def _median_angle(tracker: Tracker, frames: Iterator[Frame], readings: int, max_
 
 def _taut_change_mm(joint: TendonJoint, motor: int, angle_deg: float) -> float:
     """The tendon change r (servo - taut) of ``motor`` that makes its tendon just taut at ``angle_deg``."""
-    from ..tendon.model import f_inverse_mm, g_inverse_mm
 
     a = min(abs(float(angle_deg)), joint.geometry.max_angle_deg)
     inside = (motor == 1 and angle_deg < 0) or (motor == 2 and angle_deg > 0)

@@ -43,8 +43,6 @@ class Plan:
 
     def target_deg(self, t_s: float) -> float:
         if self.sweep is not None:
-            from .protocols import sweep_deg
-
             amp, period, cycles, rest = self.sweep
             return sweep_deg(t_s - rest, amp, period, cycles)
         k = int(np.searchsorted(self.times_s, t_s, side="right")) - 1

@@ -10,15 +10,16 @@ from typing import Any
 
 from ..camera.io import load_camera
 from ..camera.model import CameraModel
-from ..devices.ndi import ReferenceTracker
-from ..devices.servo import ServoDriver
+from ..devices.clock import HostClock
+from ..devices.ndi import AuroraTracker, ReferenceTracker
+from ..devices.servo import PhidgetServo, ServoDriver, load_servo_channels
 from ..errors import ConfigError
 from ..io.capture import CameraCapture, CameraSettings
 from ..io.frame import Frame, FrameSink
 from ..io.threads import threaded
 from ..joint.model import JointModel, load_model
-from ..tendon.fit import CalibratedModel
-from ..tendon.model import TendonJoint
+from ..tendon.fit import CalibratedModel, load_calibrated
+from ..tendon.model import TendonJoint, load_tendon_joint
 
 
 @dataclass
@@ -80,12 +81,6 @@ class LabOptions:
 
 
 def lab_rig(opts: LabOptions) -> Rig:
-    from ..devices.clock import HostClock
-    from ..devices.ndi import AuroraTracker
-    from ..devices.servo import PhidgetServo, load_servo_channels
-    from ..tendon.fit import load_calibrated
-    from ..tendon.model import load_tendon_joint
-    from .rig import Rig
 
     missing = [n for n, v in (("--camera", opts.camera), ("--joint", opts.joint), ("--tendon", opts.tendon),
                               ("--servos", opts.servos)) if v is None]

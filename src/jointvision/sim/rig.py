@@ -6,20 +6,20 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from ..devices.clock import HostClock, ManualClock
 from ..joint.model import JointModel, save_joint
 from ..lab.rig import LabOptions, Rig
 from ..pipeline.setup import calibrate_joint
+from ..tendon.fit import load_calibrated
+from ..tendon.model import save_tendon_joint
+from .lab import SimView, sim_lab
+from .render import Imaging
 
 
 def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
-    from ..devices.clock import HostClock, ManualClock
-    from ..lab.rig import Rig
-    from ..tendon.model import save_tendon_joint
-    from .lab import SimView, sim_lab
 
     clock = ManualClock() if opts.simulated_time else HostClock()
     w, h = opts.sim_resolution
-    from .render import Imaging
 
     # the markers as large in the image (about 55 px) at any resolution
     view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
@@ -43,8 +43,6 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
     files = {"camera": "simulated", "joint": "joint.toml", "tendon": "tendon.toml"}
     calibrated = None
     if opts.calibrated is not None:
-        from ..tendon.fit import load_calibrated
-
         calibrated = load_calibrated(opts.calibrated)
         files["calibrated"] = str(opts.calibrated)
     return Rig(clock, lab.servos, iter(lab.camera), lab.tracker, lab.derived, model, lab.camera.camera, calibrated,

@@ -1,4 +1,7 @@
-"""The simulated instrument as a frame source (``SOURCE`` = ``sim``): frames that carry the true angle."""
+"""The simulated instrument as a frame source (``SOURCE`` = ``sim``): frames that carry the true angle.
+
+The scenes and the renderer (``sim.scenes``) are imported when a simulated source is built, so that a command
+that opens a real source loads none of them."""
 
 from __future__ import annotations
 

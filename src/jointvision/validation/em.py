@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..geometry import average_rotations, check_axis, matrix_to_rotvec, quaternion_to_matrix, swing_twist
+from .stats import resample
 
 QUAT_COLS = ("q0", "qx", "qy", "qz")
 POS_COLS = ("tx", "ty", "tz")
@@ -221,8 +222,6 @@ def em_joint_angles(
             tw, s = swing_twist(R @ zero_R.T, a)
             ang[k], sw[k] = math.degrees(tw), math.degrees(s)
     if axis is None and sign_reference is not None:
-        from .stats import resample
-
         ref = resample(sign_reference[0], sign_reference[1], rec.t_s)
         ok = np.isfinite(ref) & np.isfinite(ang)
         if ok.sum() > 3 and float(np.dot(ref[ok], ang[ok])) < 0:

@@ -16,6 +16,7 @@ from ..tendon.fit import CalibratedModel, LinearFit, fit_line
 from ..tendon.model import TendonJoint
 from .drawn import read_lines_csv, svg_angle_deg
 from .em import EmAngles, em_joint_angles, read_em_csv
+from .report import figure_png
 from .stats import LagResult, compare_in_time, error_stats, estimate_lag, precision_by_hold, resample
 
 REQUIRED_PROTOCOL = ("step", "target_deg", "motor", "direction", "servo1_deg", "servo2_deg", "dl_mm", "t_start_s",
@@ -457,7 +458,6 @@ def plot_fits(result: DiscreteResult, reference: str) -> bytes | None:
     """The calibrated model fitted to one reference (the reference work's Figs. 6.6 and 6.7): per motor and
     direction, the holds, the line and its 95 % confidence and prediction bands; below, the residuals about
     the line with the same bands (at the scale of the residuals, where the bands are visible)."""
-    from .report import figure_png
 
     fits = result.fits_by_reference.get(reference, {})
     if not fits:
@@ -494,7 +494,6 @@ def plot_fits(result: DiscreteResult, reference: str) -> bytes | None:
 
 
 def plot_discrete(result: DiscreteResult) -> list[bytes]:
-    from .report import figure_png
 
     plt = _plt()
     s = result.steps
@@ -541,7 +540,6 @@ def plot_discrete(result: DiscreteResult) -> list[bytes]:
 
 
 def plot_continuous(result: ContinuousResult) -> bytes:
-    from .report import figure_png
 
     plt = _plt()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
