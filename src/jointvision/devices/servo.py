@@ -149,10 +149,7 @@ class PhidgetServo:
         self._exc = phidget_exception
         try:
             for motor, ch in sorted(channels.items()):
-                try:
-                    rc = rc_servo()
-                except OSError as exc:  # phidget22 loads its native library (libphidget22, libusb) here
-                    raise DeviceError(f"the Phidget library does not load ({exc}): {LIBUSB_HINT}") from None
+                rc = rc_servo()
                 if ch.serial_number is not None:
                     rc.setDeviceSerialNumber(int(ch.serial_number))
                 if ch.hub_port is not None:
@@ -216,7 +213,10 @@ def _phidget22() -> tuple[Any, Any, Any]:
     try:
         from Phidget22.Devices.RCServo import RCServo
         from Phidget22.ErrorCode import ErrorCode
+        from Phidget22.Phidget import Phidget
         from Phidget22.PhidgetException import PhidgetException
+
+        Phidget.getLibraryVersion()  # the native library (libphidget22, libusb) loads at its first call
     except ImportError:
         raise DeviceError("the Phidget servo controller needs phidget22: pip install 'jointvision[hardware]' "
                           f"({LIBUSB_HINT})") from None
