@@ -199,54 +199,111 @@ def test_prefetch_keeps_every_frame_in_order_and_passes_errors_on():
 
 
 def test_prefetch_reads_while_the_consumer_works():
-    delay = 0.02
+    """The reader goes on to the next frame while the consumer still works on the one it has: seen in the order
+    of events (the consumer, holding frame i, waits for the reader to start on frame i + 1), not in timings."""
+    reading = [threading.Event() for _ in range(11)]
 
     def slow():
         for i in range(10):
-            time.sleep(delay)  # reading and decoding
+            reading[i].set()  # reading and decoding frame i starts
             yield Frame(None, 0.0, i)
+        reading[10].set()
 
-    t0 = time.perf_counter()
-    for _ in Prefetch(_Iter(slow())):
-        time.sleep(delay)  # processing
-    assert time.perf_counter() - t0 < 10 * 2 * delay * 0.8  # overlapped, not one after the other
+    overlapped = []
+    got = []
+    for f in Prefetch(_Iter(slow()), depth=2):
+        # processing frame i: the reader has started on frame i + 1 meanwhile (the wait is only a timeout)
+        overlapped.append(reading[f.index + 1].wait(10.0))
+        got.append(f.index)
+    assert got == list(range(10))
+    assert all(overlapped) and len(overlapped) == 10
+    # the reference: the same source read without Prefetch does not read ahead
+    reading = [threading.Event() for _ in range(11)]
+    assert [reading[f.index + 1].is_set() for f in _Iter(slow())] == [False] * 10
+
+
+class _GatedCapture:
+    """A camera whose every ``read()`` waits until the test lets one more frame come (``release``): the frames
+    come when the test says, not on a clock. Frame k is ``frames[k % len(frames)]``; after ``n`` frames it
+    fails, as an unplugged camera does. ``entered``: the reads begun; ``delivered``: the frames returned."""
+
+    def __init__(self, frames, n, jpeg=False):
+        self.frames = [cv2.imencode(".jpg", f)[1].reshape(-1) if jpeg else f for f in frames]
+        self.n, self.entered, self.delivered = n, 0, 0
+        self._gate = threading.Semaphore(0)
+        self._cond = threading.Condition()
+
+    def isOpened(self):  # noqa: N802
+        return True
+
+    def set(self, prop, value):
+        return True
+
+    def get(self, prop):
+        return 0.0
+
+    def release(self):
+        pass
+
+    def let(self, k, wait=True):
+        """Let ``k`` more frames come and (``wait``) wait until the camera's reader has taken them all and begun
+        the next read (so each has reached ``Latest``)."""
+        target = self.delivered + k
+        for _ in range(k):
+            self._gate.release()
+        if not wait:
+            return
+        with self._cond:
+            assert self._cond.wait_for(lambda: self.entered > target, 10.0), "the reader did not come back"
+
+    def read(self):
+        with self._cond:
+            self.entered += 1
+            self._cond.notify_all()
+        if not self._gate.acquire(timeout=10.0) or self.delivered >= self.n:
+            return False, None
+        frame = self.frames[self.delivered % len(self.frames)]
+        self.delivered += 1
+        return True, frame
 
 
 def test_live_camera_gives_the_newest_frame_and_counts_the_rest(frames):
-    cap = SimulatedCapture(frames, fps=30.0, stop_after=40)
+    """A consumer slower than the camera (three frames come while it works on one): it gets the newest frame
+    each time, the two it had no time for dropped and counted; never a backlog."""
+    cap = _GatedCapture(frames, n=16)
     src = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1))
+    cap.let(1, wait=False)  # the reader starts with the loop
     got = []
     for f in src:
         if f.image is None:
             break
-        got.append(f)
-        time.sleep(0.08)  # a consumer slower than the camera: 2-3 frames come while it works
+        got.append((f.index, f.dropped))
+        if cap.delivered < 16:
+            cap.let(3)
+        else:
+            cap.let(1, wait=False)  # the last read: the camera stops
     src.close()
-    assert got and sum(f.dropped for f in got) + len(got) == 40
-    assert np.mean([f.dropped for f in got[1:]]) > 1.0
-    # never a backlog: the frames handed over are about one consumer's step apart (a queue would hand over
-    # frames one camera period apart), give or take a thread stalled on a busy machine
-    steps = np.diff([g.arrival_s for g in got])
-    assert np.median(steps) > 0.08 - 1 / 30.0 and np.median(steps) < 0.08 + 2 / 30.0
+    assert got == [(0, 0)] + [(3 * k, 2) for k in range(1, 6)]  # the newest each time, two dropped
+    assert sum(d for _, d in got) + len(got) == 16 and src.dropped_total == 10
 
 
 def test_live_latency_of_a_fast_consumer(frames):
-    """Processing faster than the camera: no frame dropped, each handed over as it comes."""
-    cap = SimulatedCapture(frames, fps=30.0, stop_after=20)
-    src = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1))
-    lat: list[float] = []
-    dropped: list[int] = []
+    """Processing faster than the camera: no frame dropped, each handed over as it comes (the consumer has
+    frame k while the camera still waits to deliver frame k + 1), stamped on the camera's clock when read."""
+    cap = _GatedCapture(frames, n=20)
+    clock = iter(range(1000, 10_000))
+    src = Latest(CameraCapture(0, capture_factory=lambda i: cap, max_failures=1, now=lambda: float(next(clock))))
+    cap.let(1, wait=False)
+    got = []
     for f in src:
         if f.image is None:
             break
-        lat.append(time.monotonic() - f.arrival_s)
-        dropped.append(f.dropped)
-        time.sleep(0.005)
+        got.append((f.index, f.dropped, cap.delivered, f.arrival_s))
+        cap.let(1, wait=cap.delivered < 20)
     src.close()
-    # measured on a quiet machine: none dropped, latency well under a millisecond; a busy machine can stall a
-    # thread for a frame period now and then
-    assert len(lat) + sum(dropped) == 20 and sum(dropped) <= 1
-    assert np.median(lat) < 0.25 / 30.0 and np.percentile(lat, 90) < 1 / 30.0
+    assert [g[:3] for g in got] == [(k, 0, k + 1) for k in range(20)]
+    assert [g[3] for g in got] == [1001.0 + k for k in range(20)]  # t0 read first, then one tick per read
+    assert src.dropped_total == 0
 
 
 def test_live_camera_decodes_only_the_frames_it_hands_on(frames, monkeypatch):
@@ -261,20 +318,24 @@ def test_live_camera_decodes_only_the_frames_it_hands_on(frames, monkeypatch):
         return real(data)
 
     monkeypatch.setattr(jpeg, "decode_gray", counted)
-    cap = SimulatedCapture(frames, fps=30.0, stop_after=30, jpeg=True)
+    cap = _GatedCapture(frames, n=31, jpeg=True)  # a consumer slower than the camera: 3 frames per step
     camera = CameraCapture(0, capture_factory=lambda i: cap, max_failures=1)
     cut = camera.decode(Frame(None, 0.0, 0, compressed=cap.frames[1][: len(cap.frames[1]) // 3]))
     assert cut.image is None and "corrupt frame from camera 0" in cut.error
     decoded.clear()
     src = Latest(camera)
     got = []
+    cap.let(1, wait=False)
     for f in src:
         if f.image is None and "stopped delivering" in f.error:
             break
         got.append(f)
-        time.sleep(0.08)
+        if cap.delivered < 31:
+            cap.let(3)
+        else:
+            cap.let(1, wait=False)
     src.close()
-    assert sum(f.dropped for f in got) + len(got) == 30 and sum(f.dropped for f in got) > 10
+    assert [f.index for f in got] == list(range(0, 31, 3)) and [f.dropped for f in got] == [0] + [2] * 10
     assert len(decoded) == len(got)  # only the frames handed on
     assert "jointvision-camera" not in decoded  # on the consumer's thread, not the camera's
     assert all(f.compressed is None and f.image is not None and f.decode_ms > 0 for f in got)
