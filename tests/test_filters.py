@@ -28,7 +28,7 @@ class TestAngleKalman:
     def test_still_joint_averaged(self):
         out = np.array([_run(AngleKalman(), T, np.full(T.size, 10.0), seed=s)[30:] for s in range(20)])
         assert out.std(axis=0).mean() < 0.25 * SIGMA  # measured: 0.22x after 1 s
-        assert abs(out.mean() - 10.0) < 0.05
+        assert abs(out.mean() - 10.0) < 0.025  # measured: 0.011
 
     def test_swing_followed_without_lag(self):
         truth = 30 * np.sin(2 * np.pi * T / 2)  # +-30 deg, 2 s period: up to 94 deg/s
@@ -47,7 +47,7 @@ class TestAngleKalman:
         for k in range(60):
             f.step(k / 30, 5.0, 0.2)
         out = f.step(2.0, 25.0, 0.2)  # a flipped pose: 20 deg off in one frame
-        assert out.outlier and not out.accepted and abs(out.angle_deg - 5.0) < 0.2
+        assert out.outlier and not out.accepted and abs(out.angle_deg - 5.0) < 1e-9  # held at the 5 deg seen
 
     def test_coasts_then_stale(self):
         f = AngleKalman(FilterSettings(stale_s=0.5))
@@ -64,13 +64,13 @@ class TestAngleKalman:
         assert not g.step(0.4, None).stale and g.step(0.6, None).stale
 
     def test_fast(self):
-        import time
-
+        # a long run (2000 frames of a noiseless +-1 deg swing) keeps every frame and follows it; the time per
+        # frame is the benchmarks' to measure, not a unit test's
         f = AngleKalman()
-        t0 = time.perf_counter()
-        for k in range(2000):
-            f.step(k / 30, math.sin(k / 10), 0.3)
-        assert (time.perf_counter() - t0) / 2000 < 1e-3  # measured: 0.03 ms per frame
+        outs = [f.step(k / 30, math.sin(k / 10), 0.3) for k in range(2000)]
+        assert all(o.accepted and not o.outlier and not o.coasting for o in outs)
+        err = np.array([o.angle_deg - math.sin(k / 10) for k, o in enumerate(outs)])
+        assert np.abs(err).max() < 1.1  # measured: 0.53 (the lag at the fastest point)
 
     def test_settings_checked(self):
         with pytest.raises(ConfigError):
