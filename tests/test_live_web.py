@@ -212,8 +212,9 @@ class TestButtons:
             n = view.latest()["frame"]
             wait_for(lambda: view.latest()["frame"] > n + 3, what="frames after the zero")
             after = json.loads(request(view, "/api/latest")[2])
-            print("angle after the zero", after["angle_deg"], after["status"])
-            assert after["angle_deg"] is None or abs(after["angle_deg"]) < 3.0
+            # the same view that was zeroed: measured 0.00085 deg, status ok
+            assert after["status"] == "ok" and after["angle_deg"] is not None
+            assert abs(after["angle_deg"]) < 0.002
         finally:
             src.stop.set()
             t.join(30)
