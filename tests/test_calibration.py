@@ -75,8 +75,9 @@ class TestSimulatedCalibration:
         views, size = collect_views([(img, str(i)) for i, (img, _) in enumerate(sim_views)], SIM_BOARD)
         res = calibrate_views(views, size)
         K, K0 = res.camera.K, TRUE_CAM.K
-        for idx in ((0, 0), (1, 1), (0, 2), (1, 2)):
-            assert K[idx] == pytest.approx(K0[idx], rel=0.005)
+        # measured: fx, fy within 5e-5, cx 1.1e-4, cy 5.3e-4 of the truth
+        for idx, rel in (((0, 0), 1e-4), ((1, 1), 1e-4), ((0, 2), 1e-3), ((1, 2), 1e-3)):
+            assert K[idx] == pytest.approx(K0[idx], rel=rel)
         # the recovered model puts every ray where the true one does, over the whole frame: compare the two
         # ray bundles of a pixel grid after the best common rotation (calibration cannot tell a small turn of
         # the camera from one of all board poses, and relative angles do not depend on it)
@@ -92,8 +93,8 @@ class TestSimulatedCalibration:
         U, _, Vt = np.linalg.svd(b.T @ a)
         R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
         back = cv2.projectPoints(a @ R.T, np.zeros(3), np.zeros(3), K, res.camera.dist)[0].reshape(-1, 2)
-        assert np.linalg.norm(back - px.reshape(-1, 2), axis=1).max() < 0.1
-        assert res.rms_px < 0.1
+        assert np.linalg.norm(back - px.reshape(-1, 2), axis=1).max() < 0.04  # measured: 0.020 px
+        assert res.rms_px < 0.09  # measured: 0.045 px
 
     def test_detected_corners_match_truth(self, sim_views):
         det = BoardDetector(SIM_BOARD)
@@ -101,7 +102,7 @@ class TestSimulatedCalibration:
         view = det.detect(img)
         obj = np.asarray(SIM_BOARD.charuco_board().getChessboardCorners()).reshape(-1, 3)
         idx = [int(np.argmin(np.linalg.norm(obj - o, axis=1))) for o in view.object_points]
-        assert np.linalg.norm(view.image_points - truth[idx], axis=1).max() < 0.3
+        assert np.linalg.norm(view.image_points - truth[idx], axis=1).max() < 0.2  # measured: 0.093 px
 
     def test_selector_drops_repeats(self, sim_views):
         det = BoardDetector(SIM_BOARD)
@@ -110,8 +111,13 @@ class TestSimulatedCalibration:
         assert sel.offer(v)
         assert not sel.offer(det.detect(sim_views[0][0]))  # the same view again
         assert sel.offer(det.detect(sim_views[5][0]))
-        blurred = det.detect(cv2.GaussianBlur(sim_views[9][0], (0, 0), 2.5))
-        assert blurred is None or not sel.offer(blurred)
+        # too blurred to find the board at all (sigma 2.5 px) ...
+        assert det.detect(cv2.GaussianBlur(sim_views[9][0], (0, 0), 2.5)) is None
+        # ... found but blurred (sigma 1.5 px, 66 corners): refused for its blur, as the same view sharp is kept
+        blurred = det.detect(cv2.GaussianBlur(sim_views[9][0], (0, 0), 1.5))
+        assert blurred is not None and len(blurred.image_points) > 40
+        assert not sel.offer(blurred)
+        assert sel.offer(det.detect(sim_views[9][0]))
 
     def test_chessboard(self):
         spec = BoardSpec(kind="chessboard", squares_x=9, squares_y=6, square_mm=20.0)
@@ -119,7 +125,7 @@ class TestSimulatedCalibration:
         found, size = collect_views([(img, str(i)) for i, (img, _) in enumerate(views)], spec)
         assert len(found) >= 6
         res = calibrate_views(found, size)
-        assert res.camera.fx == pytest.approx(600.0, rel=0.01)
+        assert res.camera.fx == pytest.approx(600.0, rel=0.005)  # measured: 0.24 %
 
 
 class TestCheckCamera:
