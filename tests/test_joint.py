@@ -31,7 +31,7 @@ class TestEstimateMarkerPose:
         obj = marker_object_points(9.0)
         R, t = look(190.0, 10.0, 0.0, (0.0, 0.0, 0.0))
         img = project(obj @ R.T + t) + rng.normal(0, 0.3, (4, 2))
-        assert estimate_marker_pose(30, img, 9.0, K_REF).error_ratio > 0.1
+        assert estimate_marker_pose(30, img, 9.0, K_REF).error_ratio > 0.4  # measured: 0.77
 
     def test_reprojection_error_is_opencvs(self):
         """Each solution's RMS reprojection error against cv2.projectPoints, small and large rotations."""
@@ -67,8 +67,9 @@ class TestJointEstimator:
         assert JointEstimator(model, K_REF).estimate(dets).angle_deg == pytest.approx(15.0, abs=1e-4)
         # without the zero the hinge model does not fit: the misfit shows in the reprojection error
         wrong = JointEstimator(JointModel(), K_REF).estimate(dets)
-        assert wrong.reproj_px > 0.1
-        assert not wrong.has_angle or abs(wrong.angle_deg - 15.0) > 0.3
+        assert wrong.reproj_px > 0.3  # measured: 0.64 px
+        # and no angle is given for it (measured: the two hinge solutions fit alike, ambiguous)
+        assert wrong.status == Status.AMBIGUOUS and not wrong.has_angle and math.isnan(wrong.angle_deg)
 
     def test_noise_accuracy_and_uncertainty(self):
         rng = np.random.default_rng(7)
@@ -82,7 +83,7 @@ class TestJointEstimator:
             errs.append(est.angle_deg - a)
             sig.append(est.sigma_deg)
         rms = math.sqrt(np.mean(np.square(errs)))
-        assert rms < 0.3
+        assert rms < 0.25  # measured: 0.123 deg
         # the reported uncertainty is of the right size (within a factor of two of the actual error)
         assert 0.5 < rms / math.sqrt(np.mean(np.square(sig))) < 2.0
 
@@ -105,13 +106,20 @@ class TestJointEstimator:
             est = JointEstimator(JointModel(), K_REF)
             runs[polished] = [est.estimate(synthetic_pair(rng=np.random.default_rng(i), **v))
                               for i, v in enumerate(views)]
+        n_ambiguous = 0
         for a, b in zip(runs[False], runs[True], strict=True):
             assert a.status == b.status
             assert a.reproj_px <= b.reproj_px * (1 + 1e-4)
-            assert abs(a.angle_deg - b.angle_deg) <= 0.05 * b.sigma_deg or not b.has_angle
             assert a.sigma_deg == pytest.approx(b.sigma_deg, rel=5e-2)  # measured: 2 % in the frontal view
-            # where both are ambiguous the alternative's own flat valley moves its probability (0.36 / 0.50)
-            assert a.ambiguity == pytest.approx(b.ambiguity, abs=1e-2) or a.status == Status.AMBIGUOUS
+            if b.status == Status.AMBIGUOUS:
+                # both without an angle; the alternative's own flat valley moves its probability (0.36 / 0.50)
+                n_ambiguous += 1
+                assert math.isnan(a.angle_deg) and math.isnan(b.angle_deg) and a.ambiguity > 0.01
+            else:
+                assert a.has_angle and b.has_angle
+                assert abs(a.angle_deg - b.angle_deg) <= 0.05 * b.sigma_deg
+                assert a.ambiguity == pytest.approx(b.ambiguity, abs=1e-6)  # measured: 2e-9
+        assert 0 < n_ambiguous < 10  # both cases seen: measured 5 of the 40 views ambiguous
 
     def test_uncertainty_from_the_edge_fits(self):
         # with each marker's corner uncertainty from its edge fits, sigma_deg pools it with the residual's
@@ -264,10 +272,10 @@ class TestFitHinge:
         angles = rng.uniform(-40, 40, 30)
         pos = _pin_positions(angles)
         res = fit_hinge(angles, pos + rng.normal(0, 0.005, pos.shape), PIN_AXIS)
-        assert np.allclose(res.rest_offset_mm, PIN_REST, atol=0.01)
+        assert np.allclose(res.rest_offset_mm, PIN_REST, atol=0.006)  # measured: 0.0030 mm
         # p is returned in the plane through r perpendicular to the axis
-        assert np.allclose(res.hinge_point_mm, [8.0, 0.2, -3.0], atol=0.02)
-        assert res.rms_mm < 0.02
+        assert np.allclose(res.hinge_point_mm, [8.0, 0.2, -3.0], atol=0.004)  # measured: 0.0018 mm
+        assert res.rms_mm < 0.016  # measured: 0.0081 mm
 
     def test_not_a_pin(self):
         angles = np.linspace(-40, 40, 20)
@@ -319,7 +327,7 @@ class TestPinnedModel:
             e_rot.append(JointEstimator(JointModel(), K_REF).estimate(dets).angle_deg - 22.0)
             e_pin.append(JointEstimator(self.PINNED, K_REF).estimate(dets).angle_deg - 22.0)
         rms_rot, rms_pin = np.sqrt(np.mean(np.square(e_rot))), np.sqrt(np.mean(np.square(e_pin)))
-        assert rms_pin < 0.5 * rms_rot
+        assert rms_pin < 0.45 * rms_rot  # measured: 0.21x
 
     def test_fallback_corners_weighted_down(self):
         """A marker whose corners carry no uncertainty of their own (the edge model did not fit it) beside one
@@ -347,8 +355,8 @@ class TestPinnedModel:
         pair = [replace(synthetic_pair(22.0)[0], corner_sigma_px=0.02), fallback(off, off.corners_ideal_px)]
         plain = JointEstimator(JointModel(), K_REF, same).estimate(pair)
         est = JointEstimator(JointModel(), K_REF).estimate(pair)
-        assert est.angle_deg == pytest.approx(22.5, abs=0.05)
-        assert est.sigma_deg > 3.0 * plain.sigma_deg and est.sigma_deg > 0.25
+        assert est.angle_deg == pytest.approx(22.5, abs=1e-6)  # measured: 2e-12 off
+        assert est.sigma_deg > 5.0 * plain.sigma_deg and est.sigma_deg > 0.5  # measured: 10x, 1.03 deg
 
     def test_held_proximal(self):
         est = JointEstimator(self.PINNED, K_REF)
