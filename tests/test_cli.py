@@ -55,8 +55,8 @@ def test_zero_then_track(scene, tmp_path):
     for row, truth in zip(rows, truths, strict=True):
         assert row["status"] == "ok"
         # the zero measured on the sim's glued-off distal marker is removed
-        assert float(row["angle_deg"]) == pytest.approx(truth, abs=0.5)
-        assert float(row["reproj_error_px"]) < 0.2
+        assert float(row["angle_deg"]) == pytest.approx(truth, abs=0.15)  # measured: 0.070 deg at most
+        assert float(row["reproj_error_px"]) < 0.04  # measured: 0.020 px at most
         # the markers' blur as the edge model estimates it (the sim renders 0.6 px), and their edges' quality
         assert 0.3 < float(row["blur_px"]) < 0.9
         assert row["edge_quality"] == "ok"
@@ -73,8 +73,10 @@ def test_zero_hinge_track(scene, tmp_path):
     r = runner.invoke(app, ["track", str(root / "move"), "--camera", cam, "--joint", str(joint), "--out",
                             str(tmp_path / "a.csv")])
     assert r.exit_code == 0, r.output
-    for row, truth in zip(_read(tmp_path / "a.csv"), truths, strict=True):
-        assert float(row["angle_deg"]) == pytest.approx(truth, abs=0.5)
+    rows = _read(tmp_path / "a.csv")
+    assert len(rows) == len(truths)
+    for row, truth in zip(rows, truths, strict=True):
+        assert float(row["angle_deg"]) == pytest.approx(truth, abs=0.15)  # measured: 0.066 deg at most
     r = runner.invoke(app, ["track", str(root / "move"), "--camera", cam, "--joint", str(joint), "--axis", "z",
                             "--frames", "1"])
     assert r.exit_code == 0 and "hinge is not used" in r.output
@@ -246,7 +248,7 @@ def test_demo(tmp_path):
     assert (tmp_path / "angles.png").stat().st_size > 10_000
     assert "error vs true angle" in r.output
     err = [abs(float(x["angle_deg"]) - float(x["true_angle_deg"])) for x in rows if x["angle_deg"]]
-    assert len(err) >= 20 and max(err) < 1.0
+    assert len(err) == 30 and max(err) < 0.3  # measured: every frame, max 0.144 deg
 
 
 def test_camera_files_round_trip(tmp_path, data_dir):

@@ -97,24 +97,24 @@ def _run(name: str) -> HardResult:
     return run_condition(name, duration_s=1.0)  # 30 frames, the near scene, supersample 2, seed 0
 
 
-# condition: (measured share at least, at most), RMS of the measured frames at most (deg); measured (seed 0,
-# 30 frames): clean 100 %, 0.14 deg; smear 100 %, 0.38; smear edge 100 % (all flagged weak_side), 1.73; smear
-# opaque 0 %; leaving view 63 %, 0.35; plume 100 %, 0.15; plume close 80 %, 0.22; plume on marker 7 %, 0.27;
-# glare small 90 %, 0.14 (60 %, 0.24 with a search every frame); glare 0 %; motion 30 ms 100 %, 0.15; motion
-# 60 ms 100 %, 0.17
+# condition: (measured share at least, at most), RMS of the measured frames at most (deg, about twice the
+# measured value); measured (seed 0, 30 frames): clean 100 %, 0.142 deg; smear 100 %, 0.381; smear edge 100 %
+# (all flagged weak_side), 1.73; smear opaque 0 %; leaving view 63 %, 0.348; plume 100 %, 0.145; plume close
+# 80 %, 0.221; plume on marker 7 %, 0.267; glare small 90 %, 0.143 (60 %, 0.24 with a search every frame);
+# glare 0 %; motion 30 ms 100 %, 0.147; motion 60 ms 100 %, 0.170
 EXPECTED = {
-    "clean": ((0.9, 1.0), 0.42),
+    "clean": ((0.9, 1.0), 0.3),
     "smear": ((0.9, 1.0), 0.6),
     "smear edge": ((0.9, 1.0), 2.5),
     "smear opaque": ((0.0, 0.0), None),
-    "leaving view": ((0.45, 0.8), 1.0),
-    "plume": ((0.9, 1.0), 0.45),
-    "plume close": ((0.5, 0.95), 1.0),
-    "plume on marker": ((0.0, 0.3), 1.0),
-    "glare small": ((0.3, 1.0), 0.5),  # refined from predicted corners, most frames are measured
+    "leaving view": ((0.45, 0.8), 0.7),
+    "plume": ((0.9, 1.0), 0.3),
+    "plume close": ((0.5, 0.95), 0.45),
+    "plume on marker": ((0.0, 0.3), 0.55),
+    "glare small": ((0.3, 1.0), 0.3),  # refined from predicted corners, most frames are measured
     "glare": ((0.0, 0.0), None),
-    "motion 30 ms": ((0.9, 1.0), 0.4),
-    "motion 60 ms": ((0.9, 1.0), 0.45),
+    "motion 30 ms": ((0.9, 1.0), 0.3),
+    "motion 60 ms": ((0.9, 1.0), 0.35),
 }
 
 
@@ -125,8 +125,10 @@ class TestTrackerUnderHardScenes:
         assert r.frames == 30
         (lo, hi), rms_max = EXPECTED[name]
         assert lo <= r.measured_share <= hi
-        if rms_max is not None:
-            assert r.rms_deg() <= rms_max
+        if rms_max is None:  # nothing measured: no RMS to bound
+            assert r.measured_share == 0.0 and not r.measured.any()
+        else:
+            assert r.measured.any() and r.rms_deg() <= rms_max
         wrong = r.wrong_unflagged
         assert wrong.size == 0, (
             f"{name}: {wrong.size} frames off by more than {WRONG_SIGMAS} sigma and {WRONG_MIN_DEG} deg without "
