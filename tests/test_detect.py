@@ -101,21 +101,21 @@ class TestRealImages:
         # 62 and 124 are printed turned in the sheet's plane; the four upright ones are compared on every axis
         _, angles, flagged = _pair_angles(img, "DICT_6X6_250", cam, {23, 40, 98, 203})
         assert flagged == 0
-        assert np.median(angles) < 1.5
-        assert angles.max() < 5.0  # 30-44 px markers, tilt about in-plane axes is the weak direction
+        assert np.median(angles) < 1.25  # measured: 0.61 deg
+        assert angles.max() < 5.0  # 30-44 px markers, tilt about in-plane axes is the weak direction: 4.54
 
     def test_grid_board(self, data_dir):
         img = cv2.imread(str(data_dir / "gboriginal.jpg"), cv2.IMREAD_GRAYSCALE)
         cam = _tutorial_camera(data_dir)
         dets, angles, flagged = _pair_angles(img, str(data_dir / "tutorial_dict.yml"), cam)
         assert len(dets) == 35
-        assert flagged <= 0.01 * (angles.size + flagged)
-        assert np.median(angles) < 1.0
-        assert np.percentile(angles, 95) < 4.0
-        assert angles.max() < 6.0
+        assert flagged <= 0.007 * (angles.size + flagged)  # measured: 6 of 1785 pairs
+        assert np.median(angles) < 1.0  # measured: 0.69 deg
+        assert np.percentile(angles, 95) < 4.0  # 3.49
+        assert angles.max() < 6.0  # 5.08
         # about the sheet's normal (the markers turn in their own plane) the angle is far better determined
         _, in_plane, _ = _pair_angles(img, str(data_dir / "tutorial_dict.yml"), cam, axes=((0, 0, 1),))
-        assert np.median(in_plane) < 0.6 and in_plane.max() < 2.0
+        assert np.median(in_plane) < 0.6 and in_plane.max() < 2.0  # measured: 0.42, 1.46 deg
 
 
 @pytest.fixture(scope="module")
