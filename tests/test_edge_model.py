@@ -139,8 +139,8 @@ class TestFitProfiles:
         held, _, _ = fit(sample)
         assert np.mean(held.edge - truth) < -0.15
         free, _, _ = fit(sample, tolerance=0.3)
-        assert abs(np.mean(free.edge - truth)) < 0.01  # measured 0.001
-        assert free.margin_scale == pytest.approx(5.0 / 6.0, abs=0.03)
+        assert abs(np.mean(free.edge - truth)) < 0.008  # measured 0.0037
+        assert free.margin_scale == pytest.approx(5.0 / 6.0, abs=0.0012)  # measured 0.0005 off
 
     def test_saturated_profiles(self):
         # half the profiles under a highlight that clips the white margin at 255: their step height is that
@@ -200,8 +200,9 @@ class TestRenderedMarkers:
         # blur 2.5 px on 55 px markers: measured corner error 0.037 RMS / 0.059 max (the centroid: 0.5 / 0.7)
         dets, err = _detect(Imaging(blur_px=2.5, supersample=4))
         assert np.sqrt(np.mean(err**2)) < 0.07 and err.max() < 0.12
-        assert all(d.quality == QUALITY_OK and d.blur_px == pytest.approx(2.5, abs=0.1) for d in dets)
-        assert all(0 < d.corner_sigma_px < 0.1 for d in dets)
+        assert len(dets) == 2  # measured: blur 0.025 px off at most, corner sigma 0.026 px at most
+        assert all(d.quality == QUALITY_OK and d.blur_px == pytest.approx(2.5, abs=0.05) for d in dets)
+        assert all(0 < d.corner_sigma_px < 0.05 for d in dets)
         _, old = _detect(Imaging(blur_px=2.5, supersample=4), refine="lines")
         assert np.sqrt(np.mean(old**2)) > 4 * np.sqrt(np.mean(err**2))
 
@@ -215,8 +216,8 @@ class TestRenderedMarkers:
 
     def test_even_light(self):
         dets, err = _detect(Imaging(supersample=4))
-        assert np.sqrt(np.mean(err**2)) < 0.027 and err.max() < 0.05  # measured 0.013 / 0.024
-        assert all(d.blur_px == pytest.approx(0.6, abs=0.1) for d in dets)
+        assert np.sqrt(np.mean(err**2)) < 0.027 and err.max() < 0.05  # measured 0.015 / 0.031
+        assert len(dets) == 2 and all(d.blur_px == pytest.approx(0.6, abs=0.006) for d in dets)  # 0.0026 off
 
     def test_saturated_side_is_weak(self):
         def spoil(image, corners):
@@ -248,8 +249,8 @@ class TestRenderedMarkers:
         res = refine_corners_model(crop, start, None, MarkerLayout(), 3.0, origin=(int(x0), int(y0)))
         assert res is not None and not res.weak_sides
         # no camera: the ideal corners are the distorted ones (the truth is in distorted pixels)
-        assert np.linalg.norm(res.corners_px - c, axis=1).max() < 0.1
-        assert res.blur_px == pytest.approx(1.5, abs=0.08)
+        assert np.linalg.norm(res.corners_px - c, axis=1).max() < 0.04  # measured 0.019 px
+        assert res.blur_px == pytest.approx(1.5, abs=0.006)  # measured 0.0027 px off
 
 
 def test_side_lines_are_the_weighted_total_least_squares_lines():
