@@ -171,6 +171,7 @@ def _track_reference(lab, tmp_path, name, *options):
     return jb.read_results(out)
 
 
+@pytest.mark.slow  # 11-16 s here (the same recordings sequentially, on a process pool and on dask)
 def test_backends_give_what_track_writes(lab, tmp_path):
     rows = _rows(lab) + [{"source": "trial1.avi", "camera": "camera.yaml", "joint": "joint.toml",
                           "name": "trial1_kalman", "filter": "kalman"}]
@@ -273,6 +274,7 @@ def test_dask_extra_named_when_missing(lab, tmp_path, monkeypatch):
 
 
 # ------------------------------------------------------------------------------------------------ resume
+@pytest.mark.slow  # 7-16 s each here, by the load of the machine
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_resume_after_a_kill(lab, tmp_path, sig):
     """A batch killed half way, then run again: the results equal an uninterrupted run's, and the recordings
