@@ -205,7 +205,7 @@ class TestSubscriberExample:
         import threading
         from pathlib import Path
 
-        path = Path(__file__).resolve().parents[1] / "examples" / "subscribe.py"
+        path = Path(__file__).resolve().parents[2] / "examples" / "subscribe.py"
         spec = importlib.util.spec_from_file_location("subscribe_example", path)
         example = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(example)

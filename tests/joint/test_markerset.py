@@ -13,7 +13,7 @@ from jointvision.joint import JointEstimator, JointModel, Status, load_joint, sa
 from jointvision.joint.markerset import learn_link_markers
 from jointvision.joint.model import LinkMarker
 
-from .conftest import K_REF, synthetic_markers
+from ..conftest import K_REF, synthetic_markers
 
 
 def _pose(rotvec_deg, position_mm) -> np.ndarray:

@@ -129,8 +129,12 @@ class TestPhidgetServo:
 
     def test_real_library_without_a_device(self):
         pytest.importorskip("Phidget22.Devices.RCServo")
-        # the wait asked of the library is the one given (how long it took is not a unit test's to judge)
-        with pytest.raises(DeviceError, match=r"within 0\.3 s.*libusb"):
+        import ctypes.util
+
+        # with libusb the library waits the time asked for the absent device (how long it took is not a unit
+        # test's to judge); without it the library does not load, and the error names what is missing
+        expected = r"within 0\.3 s.*libusb" if ctypes.util.find_library("usb-1.0") else r"does not load.*libusb"
+        with pytest.raises(DeviceError, match=expected):
             PhidgetServo({1: ServoChannel(0, serial_number=4242)}, attach_timeout_s=0.3)
 
 

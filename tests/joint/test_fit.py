@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from jointvision.joint.fit import HingeFit
 from jointvision.markers.pose import marker_object_points
 
-from .conftest import K_REF
+from ..conftest import K_REF
 
 OBJ = marker_object_points(9.0)
 

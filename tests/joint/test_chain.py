@@ -17,7 +17,7 @@ from jointvision.markers.detect import MarkerDetection
 from jointvision.markers.pose import marker_object_points
 from jointvision.sim.scenes import SIM_MOUNT_ERROR_DEG
 
-from .conftest import K_REF, look, project
+from ..conftest import K_REF, look, project
 
 BASE = JointModel(proximal_id=30, distal_id=42)
 TIP = JointModel(proximal_id=42, distal_id=45)

@@ -18,7 +18,7 @@ from jointvision.pipeline.track import Tracker
 from jointvision.sim.render import Imaging, InstrumentGeometry, look_at, prox_T_dist, render
 from jointvision.sim.scenes import sim_camera
 
-from .test_bad_input import assert_one_line, run
+from ..cli.test_bad_input import assert_one_line, run
 
 #: a view from the +x side, 30 deg off the proximal marker's normal: a y bend turns the distal marker face-on
 #: near +25 deg (it looks at the markers' centre)

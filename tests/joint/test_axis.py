@@ -14,7 +14,7 @@ from jointvision.markers.pose import estimate_marker_pose, marker_object_points
 from jointvision.sim.render import prox_T_dist
 from jointvision.sim.scenes import instrument
 
-from .conftest import K_REF, look, project, synthetic_pair
+from ..conftest import K_REF, look, project, synthetic_pair
 
 TRUE_AXIS = np.array([0.04, 1.0, -0.03]) / np.linalg.norm([0.04, 1.0, -0.03])  # 2.9 deg from y
 ZERO = Rotation.from_rotvec(np.radians([1.5, -1.0, 2.0])).as_matrix()

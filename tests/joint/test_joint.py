@@ -9,7 +9,7 @@ from jointvision.joint import EstimatorSettings, JointEstimator, JointModel, Sta
 from jointvision.joint.setup import fit_hinge
 from jointvision.markers.pose import estimate_marker_pose, marker_object_points
 
-from .conftest import K_REF, look, project, synthetic_cam_t_dist, synthetic_pair
+from ..conftest import K_REF, look, project, synthetic_cam_t_dist, synthetic_pair
 
 
 class TestEstimateMarkerPose:

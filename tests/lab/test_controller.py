@@ -19,7 +19,7 @@ from jointvision.sim.experiment import DESIGNED
 from jointvision.sim.lab import TendonPlant
 from jointvision.validation.control import CONTROL_COLUMNS, step_metrics
 
-from .test_experiments import _complete, _rows
+from .test_experiment import _complete, _rows
 
 DT = 1 / 30
 
