@@ -191,6 +191,24 @@ class Imaging:
     # during the exposure (exposure_s, 0 = off), at the joint's rate given to render().
     exposure_s: float = 0.0
     motion_samples: int = 7
+    # A real camera's image chain (all off by default), in the order a camera applies it after the lens: the
+    # lens's vignetting (``vignetting``: the relative loss of light at the image corner, cos^4-like) and its
+    # blur growing towards the corners (``field_blur_px``: the blur's sigma added in quadrature at the corner,
+    # growing with the squared distance from the centre); on the sensor, signal-dependent noise
+    # (``shot_noise``: variance per grey level of signal, added to ``noise_sigma``^2) on a Bayer mosaic
+    # (``bayer``: RGGB photosites of ``bayer_gains`` each, demosaiced by OpenCV, white-balanced back, then
+    # taken to grey as the camera's luma); the camera's denoising (``denoise``: a bilateral filter's grey-level
+    # sigma, 0 = off) and sharpening (an unsharp mask: ``sharpen_amount`` times the difference to a Gaussian of
+    # ``sharpen_radius_px``, 0 = off: edges overshoot); then the JPEG round trip of a colour camera (with
+    # ``bayer``: 4:2:0 chroma, the luma decoded).
+    vignetting: float = 0.0
+    field_blur_px: float = 0.0
+    shot_noise: float = 0.0
+    bayer: bool = False
+    bayer_gains: tuple[float, float, float] = (0.55, 1.0, 0.75)  # R, G, B photosites' response to white
+    denoise: float = 0.0
+    sharpen_amount: float = 0.0
+    sharpen_radius_px: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -420,6 +438,66 @@ def _light_gain(width: int, height: int, im: Imaging) -> np.ndarray | None:
         fall = (1.0 + a2 * (u[None, :] + v[:, None])) ** -2
         gain = fall if gain is None else gain * fall
     return gain
+
+
+def _radius2(width: int, height: int) -> np.ndarray:
+    """Squared distance of each pixel from the image centre, relative to the corner's (0 at the centre, 1 at the
+    corners), float32 (H, W)."""
+    u = (np.arange(width, dtype=np.float32) - (width - 1) / 2) ** 2
+    v = (np.arange(height, dtype=np.float32) - (height - 1) / 2) ** 2
+    return (u[None, :] + v[:, None]) / float(u.max() + v.max())
+
+
+def _vignette(width: int, height: int, loss: float) -> np.ndarray:
+    """The lens's relative transmission (H, W): 1 at the centre, 1 - ``loss`` at the corners, (1 + a r^2)^-2."""
+    if not 0.0 <= loss < 1.0:
+        raise ValueError(f"vignetting is the relative loss of light at the corner, in [0, 1), got {loss}")
+    a = (1.0 - loss) ** -0.5 - 1.0
+    return (1.0 + a * _radius2(width, height)) ** -2
+
+
+def _field_blur(img: np.ndarray, blur_px: float, field_px: float) -> np.ndarray:
+    """The image blurred more towards the corners: sigma^2 grows by ``field_px``^2 times the squared relative
+    distance from the centre (the lens's blur ``blur_px`` is already in ``img``), blended from the image and
+    its blur at the corner."""
+    corner = cv2.GaussianBlur(img, (0, 0), field_px)
+    w = _radius2(img.shape[1], img.shape[0])
+    return img * (1.0 - w) + corner * w
+
+
+def _sensor_noise(img: np.ndarray, im: Imaging, rng: np.random.Generator) -> np.ndarray:
+    """The sensor's noise (grey levels): read noise ``noise_sigma`` and shot noise, variance ``shot_noise`` per
+    grey level of signal."""
+    var = np.float32(im.noise_sigma**2) + np.float32(im.shot_noise) * np.maximum(img, 0.0)
+    return (rng.standard_normal(img.shape).astype(np.float32) * np.sqrt(var)).astype(np.float32)
+
+
+def _processed(img: np.ndarray, im: Imaging) -> np.ndarray:
+    """The camera's processing of its grey (luma) image, float32: denoising, then sharpening."""
+    if im.denoise > 0:
+        img = cv2.bilateralFilter(np.clip(img, 0, 255).astype(np.float32), 5, float(im.denoise), 1.5)
+    if im.sharpen_amount > 0:
+        img = img + np.float32(im.sharpen_amount) * (img - cv2.GaussianBlur(img, (0, 0), im.sharpen_radius_px))
+    return img
+
+
+def _camera_chain(img: np.ndarray, im: Imaging, rng: np.random.Generator) -> np.ndarray:
+    """A colour camera's chain on the scene's grey light ``img`` (float32): an RGGB mosaic (each photosite
+    ``bayer_gains`` of the light, its own noise), demosaiced, white-balanced, its luma processed
+    (``_processed``); BGR uint8 (H, W, 3)."""
+    h, w = img.shape
+    r, g, b = (np.float32(v) for v in im.bayer_gains)
+    gain = np.empty((h, w), np.float32)
+    gain[0::2, 0::2], gain[0::2, 1::2], gain[1::2, 0::2], gain[1::2, 1::2] = r, g, g, b
+    mosaic = img * gain
+    if im.noise_sigma > 0 or im.shot_noise > 0:
+        mosaic += _sensor_noise(mosaic, im, rng)
+    raw = np.clip(np.rint(mosaic), 0, 255).astype(np.uint8)
+    bgr = cv2.cvtColor(raw, cv2.COLOR_BayerRGGB2BGR).astype(np.float32)
+    bgr /= np.array([b, g, r], np.float32)
+    ycc = cv2.cvtColor(np.clip(np.rint(bgr), 0, 255).astype(np.uint8), cv2.COLOR_BGR2YCrCb).astype(np.float32)
+    ycc[..., 0] = _processed(ycc[..., 0], im)  # a camera denoises and sharpens its luma
+    return cv2.cvtColor(np.clip(np.rint(ycc), 0, 255).astype(np.uint8), cv2.COLOR_YCrCb2BGR)
 
 
 def _outline(geom: InstrumentGeometry, per_edge: int = 8) -> np.ndarray:
@@ -744,14 +822,27 @@ def _expose(
                 lens = lens + light.optics_spec
         if lens is not None:
             img += lens if seen is None else lens * cv2.GaussianBlur(seen, (0, 0), imaging.blur_px)
-    if imaging.noise_sigma > 0:
-        img += rng.normal(0.0, imaging.noise_sigma, img.shape).astype(np.float32)
-    out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    if imaging.field_blur_px > 0:
+        img = _field_blur(img, imaging.blur_px, imaging.field_blur_px)
+    if imaging.vignetting > 0:
+        img *= _vignette(W, H, imaging.vignetting)
+    if imaging.bayer:
+        out = _camera_chain(img, imaging, rng)  # colour: the JPEG subsamples its chroma 4:2:0
+    else:
+        if imaging.noise_sigma > 0 or imaging.shot_noise > 0:
+            img += _sensor_noise(img, imaging, rng)
+        img = _processed(img, imaging)
+        out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     if imaging.jpeg_quality is not None:
-        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(imaging.jpeg_quality)])
+        params = [cv2.IMWRITE_JPEG_QUALITY, int(imaging.jpeg_quality)]
+        if out.ndim == 3:
+            params += [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420]
+        ok, buf = cv2.imencode(".jpg", out, params)
         if not ok:
             raise RuntimeError("JPEG encoding failed")
         out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    elif out.ndim == 3:
+        out = cv2.cvtColor(out, cv2.COLOR_BGR2GRAY)
     if imaging.color:
         out = cv2.cvtColor(out, cv2.COLOR_GRAY2BGR)
     return out

@@ -60,6 +60,13 @@ SCENES = {
         "hd", 1920, 1080, (105.0, 135.0), (15.0, 30.0), Imaging(blur_px=1.0, noise_sigma=2.0),
         "1920x1080, markers about 160 px (105-135 mm)",
     ),
+    "webcam": SceneSpec(
+        "webcam", 640, 480, (160.0, 200.0), (15.0, 30.0), Imaging(
+            blur_px=0.7, noise_sigma=1.0, shot_noise=0.12, bayer=True, denoise=6.0, sharpen_amount=0.8,
+            sharpen_radius_px=1.0, vignetting=0.3, field_blur_px=0.6, jpeg_quality=85),
+        "640x480, markers about 32 px (160-200 mm) through a webcam's chain: Bayer mosaic, shot noise, "
+        "denoising, sharpening (edges overshoot), vignetting, blur growing to the corners, 4:2:0 JPEG 85",
+    ),
 }
 
 
