@@ -76,3 +76,13 @@ def test_help_and_version_load_no_numeric_stack():
 def test_a_command_loads_what_it_uses():
     # the probe is not blind: running a command does load numpy
     assert "numpy" in _loaded("camera-check", "/nonexistent.yaml").split(",")
+
+
+def test_the_light_constants_the_command_line_reads_agree_with_their_modules():
+    # the command line reads the scene names and the default dictionary without loading the renderer or OpenCV
+    from jointvision import markers, sim
+    from jointvision.joint.model import JointModel
+    from jointvision.sim.scenes import SCENES
+
+    assert sim.SCENE_NAMES == tuple(SCENES)
+    assert JointModel().dictionary == markers.DEFAULT_DICTIONARY
