@@ -468,6 +468,8 @@ def _field_blur(img: np.ndarray, blur_px: float, field_px: float) -> np.ndarray:
 def _sensor_noise(img: np.ndarray, im: Imaging, rng: np.random.Generator) -> np.ndarray:
     """The sensor's noise (grey levels): read noise ``noise_sigma`` and shot noise, variance ``shot_noise`` per
     grey level of signal."""
+    if im.shot_noise == 0:
+        return rng.normal(0.0, im.noise_sigma, img.shape).astype(np.float32)
     var = np.float32(im.noise_sigma**2) + np.float32(im.shot_noise) * np.maximum(img, 0.0)
     return (rng.standard_normal(img.shape).astype(np.float32) * np.sqrt(var)).astype(np.float32)
 
