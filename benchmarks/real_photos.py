@@ -182,6 +182,8 @@ def run_bundles(images: dict[str, np.ndarray]) -> dict:
         "flat": bundle_adjust(views, pts, cam, fix_points=True),
         "saddle": bundle_adjust(chess_views, pts, cam),
     }
+    if len(views) >= 4:  # the truth's own precision: the even and the odd views adjusted apart
+        out["halves"] = [bundle_adjust(views[k::2], pts, cam) for k in (0, 1)]
     out["seconds"] = time.perf_counter() - t0
     return out
 
@@ -199,7 +201,7 @@ def print_bundle(ba: dict) -> None:
     pts = ba["pts"]
     n_obs = sum(len(v.point_index) for v in ba["views"])
     print(f"bundle adjustment: {len(ba['views'])} views, {n_obs} corners, {pts.count} free points "
-          f"({ba['seconds']:.1f} s for the four fits)")
+          f"({ba['seconds']:.1f} s for all fits)")
     print(f"{'fit':<44}{'RMS px':>8}{'markers':>9}{'saddles':>9}   camera fx fy cx cy / k1 k2 p1 p2 k3")
     for key, label in (("free", "all corners, camera refined (the truth)"), ("held", "all corners, camera held"),
                        ("flat", "points held flat (nominal), camera refined"),
@@ -223,13 +225,19 @@ def print_bundle(ba: dict) -> None:
     print(f"adjusted sizes: marker sides {np.mean(sides):.3f} mm (nominal {MARKER_MM:g}, spread {np.std(sides):.3f}), "
           f"chessboard squares {np.mean(squares):.3f} mm (nominal {SQUARE_MM:g}, spread {np.std(squares):.3f})")
     print("true relative rotations (rotation angle, deg) and the angles about x, y, z with a zero of identity; "
-          "how much they move with the camera held / from the saddles alone is below")
+          "how much the relative rotation moves with the camera held, and between the even and the odd views adjusted "
+          "apart (deg: the truth's own precision is about the latter over 2)")
     for pair in PAIRS:
         R = relative_truth(free, pts, pair)
         Rh = relative_truth(ba["held"], pts, pair)
         ang = " ".join(f"{a}:{truth_angle_deg(R, v):+6.2f}" for a, v in AXES.items())
+        halves = ""
+        if "halves" in ba:
+            Ra, Rb = (relative_truth(h, pts, pair) for h in ba["halves"])
+            d = Ra @ Rb.T
+            halves = "   halves differ " + " ".join(f"{a}:{truth_angle_deg(d, v):+.3f}" for a, v in AXES.items())
         print(f"  pair {pair[0]:2d}-{pair[1]:<2d} {rotation_angle_deg(R):5.2f}   {ang}   camera held moves it "
-              f"{rotation_angle_deg(R @ Rh.T):.3f}")
+              f"{rotation_angle_deg(R @ Rh.T):.3f}{halves}")
 
 
 def track_board(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) -> dict:
@@ -242,6 +250,7 @@ def track_board(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) ->
         return groups.setdefault(name, Errors([], []))
 
     quality: dict[int, dict[str, int]] = {}
+    flags: dict[str, list[str]] = {}
     for pair in PAIRS:
         R_true = relative_truth(free, pts, pair)
         zero_models = {a: board_model(pair, v).with_zero(R_true, 0.0, 1) for a, v in AXES.items()}
@@ -275,6 +284,9 @@ def track_board(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) ->
                                 e.sigma.append(est.sigma_deg)
                             else:
                                 e.flagged += 1
+                                if key.count(",") == 2:
+                                    flags.setdefault(str(est.status), []).append(
+                                        f"{name[6:9]}:{pair[0]}-{pair[1]}:{a}:{variant.split()[0]}")
             if len(obs) == 2:
                 R_or, R_nv = oracle_and_naive(obs[pair[0]], obs[pair[1]], camera, R_true, MARKER_MM)
                 for a, v_axis in AXES.items():
@@ -282,13 +294,15 @@ def track_board(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) ->
                         err = truth_angle_deg(R @ R_true.T, v_axis)
                         g(f"{key}").err.append(err)
                         g(f"{key}, {a}").err.append(err)
-    return {"groups": groups, "quality": quality}
+    return {"groups": groups, "quality": quality, "flags": flags}
 
 
 def print_tracking(res: dict) -> None:
     groups = res["groups"]
     rank = {"jointvision": 0, "oracle IPPE pair": 1, "naive IPPE (best each)": 2}
     print_errors({k: groups[k] for k in sorted(groups, key=lambda k: (rank[k.split(",")[0]], k))})
+    for status, where in res["flags"].items():
+        print(f"without an angle ({status}): {len(where)} (view:pair:axis:variant) " + " ".join(where))
     q = res["quality"]
     total = sum(sum(v.values()) for v in q.values())
     fb = sum(v.get(QUALITY_FALLBACK, 0) for v in q.values())
