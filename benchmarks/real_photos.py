@@ -24,8 +24,9 @@ Printed:
 
     python benchmarks/real_photos.py [--data /work/shared/data] [--quick] [--camera author|bundle]
 
-``--quick`` uses 5 of the 14 views (a smoke test, about a minute); the full run takes 2-4 minutes on one
-core. Deterministic: no random draws; the same files give the same figures.
+``--quick`` uses 5 of the 14 views (a smoke test, about 10 s); the full run takes about 20 s on a 2-core
+machine once numba's cache holds the edge model's kernels (the first run compiles them: a minute more).
+Deterministic: no random draws; the same files give the same figures.
 """
 
 from __future__ import annotations
