@@ -23,7 +23,9 @@ nav:
   - Lab and devices: lab.md
   - Batch and Dask: batch.md
   - Simulator: simulator.md
-  - Benchmarks: benchmarks.md
+  - Benchmarks:
+      - Benchmarks: benchmarks.md
+      - Accuracy on real photos: real_photos.md
   - Architecture: architecture.md
   - Reference:
       - CLI: reference/cli.md

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.optimize import least_squares
 
 from jointvision.camera.model import CameraModel
 from jointvision.geometry import rotation_angle_deg, swing_twist
@@ -60,7 +61,7 @@ from jointvision.validation.bundle import (
     marker_frame,
 )
 
-DEFAULT_DATA = Path("/work/shared/data")
+DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"  # the shared data beside the clone
 SQUARES, SQUARE_MM, MARKER_MM = (7, 5), 30.0, 21.0
 #: the published calibration of the RealSense colour stream (data README)
 AUTHOR_K = np.array([[898.2901356638941, 0.0, 649.371657737409], [0.0, 901.0697876361766, 362.5268973880825],
@@ -252,6 +253,7 @@ def track_board(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) ->
 
     quality: dict[int, dict[str, int]] = {}
     flags: dict[str, list[str]] = {}
+    units: dict[str, list[float]] = {}
     for pair in PAIRS:
         R_true = relative_truth(free, pts, pair)
         zero_models = {a: board_model(pair, v).with_zero(R_true, 0.0, 1) for a, v in AXES.items()}
@@ -283,6 +285,8 @@ def track_board(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) ->
                             if est.has_angle:
                                 e.err.append(wrap_deg(est.angle_deg - truth))
                                 e.sigma.append(est.sigma_deg)
+                                if key.count(",") == 1:  # the angle's 1-sigma per px of corner noise (deg/px)
+                                    units.setdefault(key, []).append(_sigma_unit_deg(models[a], tracker, est))
                             else:
                                 e.flagged += 1
                                 if key.count(",") == 2:
@@ -295,7 +299,31 @@ def track_board(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) ->
                         err = truth_angle_deg(R @ R_true.T, v_axis)
                         g(f"{key}").err.append(err)
                         g(f"{key}, {a}").err.append(err)
-    return {"groups": groups, "quality": quality, "flags": flags}
+    return {"groups": groups, "quality": quality, "flags": flags, "units": units}
+
+
+def _sigma_unit_deg(model: JointModel, tracker: Tracker, est: object) -> float:
+    """The hinge fit's own 1-sigma of the angle per px of independent corner noise (deg/px) at the estimate."""
+    by_id = {d.marker_id: d for d in est.detections}  # type: ignore[attr-defined]
+    estimator = JointEstimator(model, tracker.estimator.K)
+    return math.degrees(estimator.angle_sigma_unit(est.cam_T_prox, est.cam_T_dist,  # type: ignore[attr-defined]
+                                                   by_id[model.proximal_id].corners_ideal_px,
+                                                   by_id[model.distal_id].corners_ideal_px))
+
+
+def print_bound(tracking: dict, neutral: dict) -> None:
+    """What the corner scatter measured on these photos allows: the hinge fit's 1-sigma per px of corner noise
+    at every estimate times the edge model's measured scatter per coordinate, as an RMS over the estimates,
+    against the RMS error reached."""
+    whole = neutral["jointvision edge model"][0] / math.sqrt(2.0)  # px per coordinate
+    shape = neutral["jointvision edge model"][3]
+    for key, unit in sorted(tracking["units"].items()):
+        err = np.array(tracking["groups"][key].err)
+        reached = math.sqrt(float(np.mean(err**2)))
+        for what, noise in (("all of the scatter", whole), ("its shape part", shape)):
+            bound = noise * math.sqrt(float(np.mean(np.square(unit))))
+            print(f"{key:<30} {what:<19} {noise:.3f} px: bound {bound:6.3f} deg RMS, reached {reached:6.3f} "
+                  f"({reached / bound:.2f} x the bound)")
 
 
 def print_tracking(res: dict) -> None:
@@ -425,6 +453,93 @@ def print_budget(res: dict, ba: dict) -> None:
           "detector that blur and dot gain leave alone reaches here")
 
 
+def neutral_budget(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) -> dict:
+    """Each detector's marker corners against a reference no marker-corner detector made: the views' poses and
+    the camera from the chessboard (saddle) corners alone, each marker corner a 3D point triangulated from
+    that detector's own corners over the views (so neither detector is favoured, as the full adjustment, fitted
+    to OpenCV's corners, favours them). Returns per method the scatter (px RMS of the residuals' length,
+    corrected for the 3 fitted coordinates per point) and, for jointvision, per detection its scatter, blur,
+    side (px) and claimed corner_sigma_px."""
+    pts, saddle = ba["pts"], ba["saddle"]
+    views = {v.name: (k, v) for k, v in enumerate(ba["views"])}
+    ids = sorted(int(i) for i in np.unique(pts.marker_id[pts.kind == MARKER_CORNER]))
+    model = board_model((0, 1), AXES["x"])
+    settings = DetectorSettings(platform_margin=model.platform_margin, roi_tracking=False)
+    dictionary = load_dictionary("DICT_4X4_50")
+    obs: dict[str, dict[tuple[int, int], list]] = {"OpenCV cornerSubPix": {}, "jointvision edge model": {}}
+    by_view: dict[tuple[int, int], dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+    for name, img in images.items():
+        k, v = views[name]
+        found = {d.marker_id: d for d in MarkerDetector(dictionary, ids, camera, settings).detect(img)}
+        for i in ids:
+            where = [np.flatnonzero(v.point_index == p) for p in pts.marker_points(i)]
+            if all(w.size for w in where):
+                for c, w in enumerate(where):
+                    obs["OpenCV cornerSubPix"].setdefault((i, c), []).append((k, v.image_px[w[0]], None))
+            if i in found and found[i].quality == QUALITY_OK:
+                for c in range(4):
+                    obs["jointvision edge model"].setdefault((i, c), []).append((k, found[i].corners_px[c], found[i]))
+    out: dict = {}
+    for method, per_point in obs.items():
+        res, rows = [], []
+        for (i, c), seen in per_point.items():
+            if len(seen) < 4:
+                continue
+            start = ba["free"].points_mm[pts.marker_points(i)[c]]
+            sol = least_squares(lambda p, seen=seen: np.concatenate([saddle.project(k, p[None])[0] - x
+                                                                      for k, x, _ in seen]), start)
+            r = sol.fun.reshape(-1, 2)
+            res.append(r)
+            rows += [(float(np.linalg.norm(rr)), d) for (_, _, d), rr in zip(seen, r, strict=True) if d is not None]
+            for (k, _, _), rr in zip(seen, r, strict=True):
+                by_view.setdefault((i, k), {})[c] = (saddle.project(k, sol.x[None])[0], rr)
+        r = np.concatenate(res)
+        dof = math.sqrt(2 * len(r) / max(2 * len(r) - 3 * len(res), 1))
+        out[method] = (math.sqrt(float(np.mean((r**2).sum(1)))) * dof, len(r), rows, _shape_noise(by_view))
+        by_view.clear()
+    return out
+
+
+def _shape_noise(by_view: dict) -> float:
+    """The part of the corners' scatter that changes a marker's shape in the image (px RMS per coordinate): per
+    marker and view, the scatter left after the 2D similarity (shift, in-plane turn, scale) that best maps the
+    reference corners onto the observed ones. A shift or a scale of all four corners (a view's blur or the
+    black's growth) leaves the marker's orientation alone; its tilt lives in the shape."""
+    res = []
+    for corners in by_view.values():
+        if len(corners) < 4:
+            continue
+        ref = np.array([corners[c][0] for c in range(4)])
+        obs = ref + np.array([corners[c][1] for c in range(4)])
+        a, b = ref - ref.mean(0), obs - obs.mean(0)
+        za, zb = a[:, 0] + 1j * a[:, 1], b[:, 0] + 1j * b[:, 1]
+        s = np.vdot(za, zb) / np.vdot(za, za)  # the least-squares similarity (complex scale and turn)
+        d = zb - s * za
+        res.append(np.concatenate([d.real, d.imag]))
+    r = np.concatenate(res)
+    return math.sqrt(float(np.mean(r**2)) * len(r) / max(len(r) - 4 * len(res), 1))
+
+
+def print_neutral(res: dict, ba: dict) -> None:
+    for method, (rms, n, _, shape) in res.items():
+        print(f"{method:<28}{n:5d} corners, scatter {rms:.3f} px RMS about their triangulated points; its part "
+              f"that changes a marker's shape {shape:.3f} px per coordinate")
+    rows = res["jointvision edge model"][2]
+    err = np.array([e for e, _ in rows])
+    blur = np.array([d.blur_px for _, d in rows])
+    side = np.array([d.side_px for _, d in rows])
+    sig = np.array([d.corner_sigma_px for _, d in rows])
+    print("jointvision's corners by the marker's size and blur (scatter px RMS; the corner_sigma_px it claims):")
+    for name, x, edges in (("side px", side, (0, 40, 60, 80, 1e9)), ("blur px", blur, (0, 0.45, 0.6, 0.8, 1e9))):
+        for lo, hi in itertools.pairwise(edges):
+            s = (x >= lo) & (x < hi)
+            if s.any():
+                print(f"  {name} {lo:g}-{hi:g}: {s.sum():4d} corners, scatter {math.sqrt(np.mean(err[s]**2)):.3f}, "
+                      f"claimed sigma {np.median(sig[s]) * math.sqrt(2):.3f} (both axes)")
+    print(f"(the chessboard corners fit to {ba['saddle'].rms_chess_px:.3f} px in the same views; the claimed "
+          f"corner_sigma_px is {math.sqrt(np.mean(err**2)) / (np.median(sig) * math.sqrt(2)):.1f} times too small)")
+
+
 # -- OpenCV's photos of flat sheets ------------------------------------------------------------------------------
 def _yml_camera(path: Path, w: int, h: int) -> CameraModel:
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
@@ -494,9 +609,16 @@ def main() -> None:
     print(f"\n== relative angles, {len(PAIRS)} pairs x 3 axes, camera: "
           f"{'published intrinsics' if args.camera == 'author' else 'bundle adjustment'} ==")
     print("pairs (proximal-distal): " + ", ".join(f"{p}-{d}" for p, d in PAIRS))
-    print_tracking(track_board(images, ba, camera))
+    tracking = track_board(images, ba, camera)
+    print_tracking(tracking)
     print("\n== per-corner error budget (px), against the bundle adjustment's corners projected in each view ==")
     print_budget(corner_budget(images, ba, camera), ba)
+    print("\n== per-corner scatter against a detector-neutral reference (poses and camera from the chessboard "
+          "corners alone) ==")
+    neutral = neutral_budget(images, ba, camera)
+    print_neutral(neutral, ba)
+    print("\n== the bound these photos' corner noise allows, through the hinge fit's own Jacobian ==")
+    print_bound(tracking, neutral)
     if not args.no_sheets:
         sheets = args.data / "opencv_contrib_aruco"
         cam = _yml_camera(sheets / "tutorial_camera_params.yml", 640, 480)
