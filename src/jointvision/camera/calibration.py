@@ -1,5 +1,5 @@
 """Camera calibration from ChArUco boards (or classic chessboards): view detection and selection, calibration
-with outlier rejection, and a quality report with advice."""
+with outlier rejection, the choice of the distortion model on held-out views, and a quality report with advice."""
 
 from __future__ import annotations
 
@@ -10,11 +10,34 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.stats import wilcoxon
 
-from ..errors import CalibrationError
+from ..errors import CalibrationError, ConfigError
 from .board import BoardSpec
-from .checks import check_camera
+from .checks import check_camera, folds_image
 from .model import CameraModel
+
+#: OpenCV's distortion models by their number of coefficients: (k1 k2 p1 p2 k3), + rational (k4 k5 k6),
+#: + thin prism (s1..s4), + tilted sensor (tx ty)
+DISTORTION_FLAGS = {
+    5: 0,
+    8: cv2.CALIB_RATIONAL_MODEL,
+    12: cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL,
+    14: cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL | cv2.CALIB_TILTED_MODEL,
+}
+#: what ``distortion`` accepts: 'auto' (chosen on held-out views) or a number of coefficients
+DISTORTION_CHOICES = ("auto", "5", "8", "12", "14")
+#: names of the intrinsics in OpenCV's order (calibrateCameraExtended's standard deviations)
+INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4",
+                   "tx", "ty")
+#: fewer views than this: no held-out scoring, 5 terms are kept
+MIN_VIEWS_HELD_OUT = 6
+#: at most this many folds (views are dealt round-robin; fewer views: one view per fold)
+MAX_FOLDS = 8
+#: a richer model must lower the held-out RMS by this share ...
+MIN_GAIN = 0.05
+#: ... and be better on the held-out views than chance explains (one-sided Wilcoxon signed-rank p-value)
+MAX_P_VALUE = 0.05
 
 
 @dataclass
@@ -122,6 +145,159 @@ def coverage_map(views: Iterable[View], size: tuple[int, int], cells: tuple[int,
     return grid
 
 
+def distortion_terms(value: str | int) -> int | None:
+    """The number of distortion coefficients asked for: None for 'auto', else 5, 8, 12 or 14.
+
+    Raises ConfigError for anything else."""
+    text = str(value).strip().lower()
+    if text not in DISTORTION_CHOICES:
+        raise ConfigError(f"distortion must be one of {', '.join(DISTORTION_CHOICES)}, got {value!r}")
+    return None if text == "auto" else int(text)
+
+
+@dataclass
+class ModelScore:
+    """One distortion model on the views: its fit over all of them and its error on held-out views."""
+
+    terms: int
+    fit_rms_px: float = float("nan")  # all views in the fit (before outlier rejection)
+    held_out_rms_px: float = float("nan")  # every view predicted by a fit without it
+    held_out_per_view_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))  # mean squared error, px^2
+    p_value: float = float("nan")  # held-out improvement over the model chosen before this one was tried
+    note: str = ""  # why the model cannot be chosen (empty if it can)
+
+
+@dataclass
+class ModelSelection:
+    """The distortion models tried, and the one used (``chosen``, a number of coefficients)."""
+
+    scores: list[ModelScore]
+    chosen: int
+    forced: bool = False
+    note: str = ""
+
+    def table(self) -> list[str]:
+        """The report's model table: model, fit RMS, held-out RMS, p-value of the gain, chosen."""
+
+        def px(v: float) -> str:
+            return "-" if not math.isfinite(v) else f"{v:.3f}"
+
+        lines = ["distortion model   fit RMS  held-out RMS  p (gain)  chosen"]
+        for sc in self.scores:
+            name = {5: "5 (k1-k3, p1 p2)", 8: "8 (+ rational)", 12: "12 (+ thin prism)", 14: "14 (+ tilt)"}[sc.terms]
+            p = "-" if not math.isfinite(sc.p_value) else f"{sc.p_value:.3f}"
+            mark = ("yes (forced)" if self.forced else "yes") if sc.terms == self.chosen else ""
+            lines.append(f"  {name:<17}{px(sc.fit_rms_px):>7}  {px(sc.held_out_rms_px):>12}  {p:>8}  {mark}"
+                         + (f"  [{sc.note}]" if sc.note else ""))
+        if self.note:
+            lines.append(f"distortion model: {self.note}")
+        return lines
+
+
+def _solve(views: list[View], size: tuple[int, int], flags: int) -> tuple:
+    try:
+        return cv2.calibrateCameraExtended(
+            [v.object_points.astype(np.float32) for v in views], [v.image_points.astype(np.float32) for v in views],
+            size, None, None, flags=flags,
+        )
+    except cv2.error as exc:
+        raise CalibrationError(f"calibration failed ({exc.err}); the views may be too few or too similar") from None
+
+
+def _held_out_sq(view: View, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Squared reprojection errors (px^2) of a view the intrinsics were not fitted to: its pose is solved from
+    its own corners with the intrinsics fixed (planar pose, both solutions tried, then refined)."""
+    obj, img = view.object_points.astype(np.float64), view.image_points.astype(np.float64)
+    best = None
+    try:
+        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, K, dist, flags=cv2.SOLVEPNP_IPPE)
+        for r, t in zip(rvecs[:n], tvecs[:n], strict=True):
+            r, t = cv2.solvePnPRefineLM(obj, img, K, dist, r.copy(), t.copy())
+            sq = np.sum((cv2.projectPoints(obj, r, t, K, dist)[0].reshape(-1, 2) - img) ** 2, axis=1)
+            if best is None or sq.sum() < best.sum():
+                best = sq
+    except cv2.error:
+        pass
+    return best if best is not None and np.all(np.isfinite(best)) else np.full(len(obj), np.inf)
+
+
+def select_distortion(
+    views: list[View], size: tuple[int, int], candidates: tuple[int, ...] = (5, 8, 12, 14), flags: int = 0,
+    max_folds: int = MAX_FOLDS,
+) -> ModelSelection:
+    """Score each distortion model on held-out views and choose the simplest one that richer models do not beat.
+
+    Held-out error (k-fold over views): the views are dealt round-robin into ``min(len(views), max_folds)``
+    folds; each fold's views are predicted by a calibration of the other views (intrinsics and distortion
+    fitted without them). A predicted view's pose is then solved from its own corners with those intrinsics
+    fixed, and its corners reprojected. The pose has the same 6 degrees of freedom under every model, so what
+    differs between the models is only how well intrinsics they did not see describe the lens: terms that fit
+    noise raise this error, terms the lens needs lower it.
+
+    Choice: starting from 5 terms, each richer model in turn replaces the current choice when (1) its held-out
+    RMS is at least ``MIN_GAIN`` (5 %) lower, (2) it is lower on the views more consistently than chance
+    explains: a one-sided Wilcoxon signed-rank test over the views' paired held-out mean squared errors gives
+    p < ``MAX_P_VALUE`` (0.05), and (3) its fit on all views is a valid camera whose distortion does not fold
+    the image. (1) keeps gains too small to matter (a few hundredths of a pixel on a 0.5 px calibration) from
+    adding parameters; (2) keeps a gain carried by one or two views from counting. With fewer than
+    ``MIN_VIEWS_HELD_OUT`` views nothing is held out (a fit without a sixth of 5 views says little) and 5 terms
+    are kept. ``flags`` are further OpenCV calibration flags (the model flags are set here)."""
+    model_bits = DISTORTION_FLAGS[14]
+    flags &= ~model_bits
+    scores = [ModelScore(t) for t in candidates]
+    cams: dict[int, CameraModel] = {}
+    for sc in scores:  # the fit on all views: its RMS, and whether it is a camera at all
+        try:
+            rms, K, dist, *_ = _solve(views, size, flags | DISTORTION_FLAGS[sc.terms])
+            sc.fit_rms_px = float(rms)
+            cams[sc.terms] = CameraModel(K, dist.reshape(-1)[: sc.terms], size[0], size[1])
+            if folds_image(cams[sc.terms]):
+                sc.note = "folds the image"
+        except (CalibrationError, ConfigError) as exc:
+            sc.note = "no valid fit: " + str(exc).split(";")[0].split(":")[0]
+    if len(views) < MIN_VIEWS_HELD_OUT:
+        return ModelSelection(scores, 5, note=f"too few views ({len(views)}) to score the models on held-out views "
+                                             f"(at least {MIN_VIEWS_HELD_OUT}): 5 terms kept")
+    k = min(len(views), max_folds)
+    for sc in scores:
+        per_view = np.full(len(views), np.inf)
+        sums = np.zeros(len(views))
+        counts = np.array([len(v.object_points) for v in views])
+        for f in range(k):
+            test = [i for i in range(len(views)) if i % k == f]
+            train = [v for i, v in enumerate(views) if i % k != f]
+            try:
+                _, K, dist, *_ = _solve(train, size, flags | DISTORTION_FLAGS[sc.terms])
+            except CalibrationError:
+                sc.note = sc.note or "a fold failed to calibrate"
+                continue
+            dist = dist.reshape(-1)[: sc.terms]
+            for i in test:
+                sq = _held_out_sq(views[i], K, dist)
+                sums[i] = float(sq.sum())
+                per_view[i] = sums[i] / counts[i]
+        sc.held_out_per_view_ms = per_view
+        sc.held_out_rms_px = float(math.sqrt(sums.sum() / counts.sum())) if np.all(np.isfinite(per_view)) else math.inf
+    by_terms = {sc.terms: sc for sc in scores}
+    chosen = 5 if 5 in by_terms else candidates[0]
+    for sc in scores:
+        if sc.terms <= chosen:
+            continue
+        cur = by_terms[chosen]
+        d = cur.held_out_per_view_ms - sc.held_out_per_view_ms
+        if np.all(np.isfinite(d)) and np.any(d != 0):
+            sc.p_value = float(wilcoxon(cur.held_out_per_view_ms, sc.held_out_per_view_ms,
+                                        alternative="greater").pvalue)
+        if sc.note or not math.isfinite(sc.held_out_rms_px):
+            continue
+        if sc.held_out_rms_px <= (1.0 - MIN_GAIN) * cur.held_out_rms_px and sc.p_value < MAX_P_VALUE:
+            chosen = sc.terms
+    gain = by_terms[chosen].held_out_rms_px / by_terms[5].held_out_rms_px - 1.0 if 5 in by_terms else 0.0
+    note = (f"{chosen} terms: held-out RMS {-gain:.0%} below 5 terms" if chosen != 5 else
+            f"no richer model lowers the held-out RMS by {MIN_GAIN:.0%} with p < {MAX_P_VALUE}: 5 terms kept")
+    return ModelSelection(scores, chosen, note=note + f" ({k}-fold over {len(views)} views)")
+
+
 @dataclass
 class CalibrationResult:
     camera: CameraModel
@@ -135,6 +311,7 @@ class CalibrationResult:
     dropped_points: int = 0
     verdict: str = ""
     advice: list[str] = field(default_factory=list)
+    selection: ModelSelection | None = None
 
     def report(self, spec: BoardSpec) -> str:
         c = self.camera
@@ -146,10 +323,14 @@ class CalibrationResult:
             f"RMS reprojection error: {self.rms_px:.3f} px",
             f"fx {c.fx:.2f} +- {self.std['fx']:.2f}  fy {c.fy:.2f} +- {self.std['fy']:.2f}  "
             f"cx {c.K[0, 2]:.2f} +- {self.std['cx']:.2f}  cy {c.K[1, 2]:.2f} +- {self.std['cy']:.2f}  (px)",
-            "distortion: " + ", ".join(
+            f"distortion ({c.dist.size} terms): " + ", ".join(
                 f"{n} {v:.4g} +- {self.std.get(n, float('nan')):.2g}"
-                for n, v in zip(("k1", "k2", "p1", "p2", "k3"), c.dist, strict=False)
+                for n, v in zip(INTRINSIC_NAMES[4:], c.dist, strict=False)
             ),
+        ]
+        if self.selection is not None:
+            lines += self.selection.table()
+        lines += [
             f"board tilt across views: {self.tilts_deg.min():.0f}-{self.tilts_deg.max():.0f} deg",
             "per-view RMS (px): " + ", ".join(f"{v.label or i}: {e:.3f}" for i, (v, e) in
                                              enumerate(zip(self.views, self.per_view_px, strict=True))),
@@ -193,26 +374,34 @@ def _verdict(res: CalibrationResult, size: tuple[int, int]) -> None:
 
 def calibrate_views(
     views: list[View], size: tuple[int, int], min_views: int = 4, reject_factor: float = 3.0,
-    flags: int = 0,
+    flags: int = 0, distortion: str | int = "auto",
 ) -> CalibrationResult:
-    """Calibrate from views, drop views whose error is far above the others, and solve again."""
+    """Calibrate from views, drop views whose error is far above the others, and solve again.
+
+    ``distortion``: 'auto' chooses the number of distortion coefficients on held-out views (see
+    ``select_distortion``; 5 with fewer than ``MIN_VIEWS_HELD_OUT`` views), 5, 8, 12 or 14 uses that model (the
+    models are still scored when there are views enough, for the report). ``flags`` are further OpenCV
+    calibration flags; the model flags in them are replaced by the chosen model's."""
+    forced = distortion_terms(distortion)
     if len(views) < min_views:
         raise CalibrationError(
             f"only {len(views)} usable view(s) of the board; at least {min_views} are needed "
             "(take more images with the whole board sharp and in view, tilted in different directions)"
         )
+    flags &= ~DISTORTION_FLAGS[14]
+    selection = select_distortion(views, size, flags=flags)
+    if forced is not None:
+        selection.chosen, selection.forced = forced, True
+        selection.note = f"{forced} terms asked for" + (f"; on held-out views {selection.note}"
+                                                        if len(views) >= MIN_VIEWS_HELD_OUT else "")
+    terms = selection.chosen
+    flags |= DISTORTION_FLAGS[terms]
     rejected: list[tuple[str, float]] = []
     current = list(views)
     dropped_points = 0
 
     def solve(vs: list[View]) -> tuple:
-        try:
-            return cv2.calibrateCameraExtended(
-                [v.object_points.astype(np.float32) for v in vs], [v.image_points.astype(np.float32) for v in vs],
-                size, None, None, flags=flags,
-            )
-        except cv2.error as exc:
-            raise CalibrationError(f"calibration failed ({exc.err}); the views may be too few or too similar") from None
+        return _solve(vs, size, flags)
 
     for _ in range(3):
         rms, K, dist, rvecs, tvecs, std_in, _, per_view = solve(current)
@@ -242,12 +431,15 @@ def calibrate_views(
         rejected += [(current[i].label or str(i), float(per_view[i])) for i in bad]
         current = [v for i, v in enumerate(current) if i not in bad]
     std_in = std_in.reshape(-1)
-    names = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"]
-    std = {n: float(s) for n, s in zip(names, std_in, strict=False)}
+    std = {n: float(s) for n, s in zip(INTRINSIC_NAMES[: 4 + terms], std_in, strict=False)}
     tilts = np.array([math.degrees(math.acos(min(1.0, abs(cv2.Rodrigues(r)[0][2, 2])))) for r in rvecs])
-    cam = CameraModel(K, dist.reshape(-1), size[0], size[1])
+    try:
+        cam = CameraModel(K, dist.reshape(-1)[:terms], size[0], size[1])
+    except ConfigError as exc:
+        raise CalibrationError(f"the {terms}-term distortion model gives no valid camera from these views ({exc}); "
+                               "use fewer terms") from None
     res = CalibrationResult(cam, float(rms), current, per_view, std, rejected, coverage_map(current, size), tilts,
-                            dropped_points=dropped_points)
+                            dropped_points=dropped_points, selection=selection)
     _verdict(res, size)
     return res
 

@@ -38,6 +38,11 @@ def _fold_free(camera: CameraModel, samples: int = 41) -> tuple[bool, str]:
     return True, ""
 
 
+def folds_image(camera: CameraModel) -> bool:
+    """True if the distortion folds the image (is not one-to-one over the frame and a margin around it)."""
+    return not _fold_free(camera)[0]
+
+
 def check_camera(camera: CameraModel) -> list[str]:
     """Warnings (empty if plausible): focal lengths, principal point, and a distortion that folds the image."""
     out = []

@@ -145,8 +145,22 @@ def write_opencv_yaml(camera: CameraModel, path: str | Path) -> None:
     atomic_write(path, write)
 
 
+def ros_distortion_model(camera: CameraModel) -> str | None:
+    """The ROS distortion_model of the camera's distortion: plumb_bob (4-5 terms), rational_polynomial (8), or
+    None for 12 and 14 terms (thin prism, tilted sensor), which no ROS model names."""
+    n = camera.dist.size
+    return "plumb_bob" if n <= 5 else "rational_polynomial" if n == 8 else None
+
+
 def write_ros_yaml(camera: CameraModel, path: str | Path, name: str = "camera") -> None:
-    """Write the camera as a ROS camera_info YAML (plumb_bob for 5 coefficients, rational_polynomial else)."""
+    """Write the camera as a ROS camera_info YAML (plumb_bob for 5 coefficients, rational_polynomial for 8).
+
+    Raises ConfigError for 12 or 14 coefficients: ROS has no distortion model for them."""
+    model = ros_distortion_model(camera)
+    if model is None:
+        raise ConfigError(f"camera file {path}: {camera.dist.size} distortion coefficients (thin prism"
+                          f"{', tilted sensor' if camera.dist.size == 14 else ''}) have no ROS distortion model "
+                          "(plumb_bob has 5, rational_polynomial 8): use the OpenCV camera file")
     d = np.array(camera.dist).reshape(-1)
     if d.size < 5:
         d = np.concatenate([d, np.zeros(5 - d.size)])
@@ -157,7 +171,7 @@ def write_ros_yaml(camera: CameraModel, path: str | Path, name: str = "camera") 
         "image_height": camera.height,
         "camera_name": name,
         "camera_matrix": {"rows": 3, "cols": 3, "data": K.reshape(-1).tolist()},
-        "distortion_model": "plumb_bob" if d.size <= 5 else "rational_polynomial",
+        "distortion_model": model,
         "distortion_coefficients": {"rows": 1, "cols": int(d.size), "data": d.tolist()},
         "rectification_matrix": {"rows": 3, "cols": 3, "data": np.eye(3).reshape(-1).tolist()},
         "projection_matrix": {"rows": 3, "cols": 4, "data": P.reshape(-1).tolist()},
