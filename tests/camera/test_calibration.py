@@ -175,6 +175,8 @@ class TestCalibrateCommand:
         assert np.allclose(cam.K, ros.K) and cam.width == 640
         report = (tmp_path / "out" / "cam_report.txt").read_text()
         assert "RMS reprojection error" in report and "verdict" in report
+        assert "held-out RMS" in report and "too few views (4)" in report  # 5 terms kept: nothing to hold out
+        assert cam.dist.size == 5 and "too few views (4)" in r.output
         assert (tmp_path / "out" / "cam_coverage.png").stat().st_size > 5000
 
     def test_bad_board_nothing_written(self, data_dir, tmp_path):

@@ -187,3 +187,46 @@ def test_tracker_with_a_fourteen_term_camera():
         img = render(cam, GEOMETRIES["y"], pose, angle, Imaging(), rng).image
         est = Tracker(JointModel(), cam).process(img, 0.0)
         assert est.angle_deg == pytest.approx(angle, abs=0.1)  # measured: 0.006, 0.044, 0.030 deg off
+
+
+class TestCalibrateCommand:
+    def test_rendered_thin_prism_lens(self, tmp_path):
+        """Rendered board images through the 12-term lens: 'calibrate' (auto) writes a 12-term camera, and with
+        --ros says why there is no ROS file."""
+        from typer.testing import CliRunner
+
+        from jointvision.camera.board import save_board_spec
+        from jointvision.cli import app
+        from jointvision.sim.board import calibration_views
+
+        views = calibration_views(CameraModel(K, LENS12, *SIZE), BOARD, 10, np.random.default_rng(0),
+                                  distance_mm=(180.0, 320.0), spread=0.9)
+        (tmp_path / "imgs").mkdir()
+        for i, (img, _) in enumerate(views):
+            cv2.imwrite(str(tmp_path / "imgs" / f"{i:02d}.png"), img)
+        save_board_spec(BOARD, tmp_path / "b.toml")
+        r = CliRunner().invoke(app, ["calibrate", str(tmp_path / "imgs"), "--board", str(tmp_path / "b.toml"),
+                                     "--out", str(tmp_path / "cam.json"), "--ros"])
+        assert r.exit_code == 0, r.output
+        cam = load_camera(tmp_path / "cam.json")
+        assert cam.dist.size == 12
+        # measured: s2 0.0199, s4 -0.0155 (the lens: 0.02, -0.015); held-out RMS 0.137 px (5 terms), 0.046 px
+        assert cam.dist[9] == pytest.approx(0.02, abs=0.001) and cam.dist[11] == pytest.approx(-0.015, abs=0.001)
+        report = (tmp_path / "cam_report.txt").read_text()
+        assert "held-out RMS" in report and "ROS camera_info not written" in report
+        assert "ROS camera_info not written" in r.output
+        assert not (tmp_path / "cam_ros.yaml").exists()
+
+    @pytest.mark.parametrize("args,message", [(["--distortion", "14", "--ros"], "no distortion model for 14 terms"),
+                                              (["--distortion", "7"], "auto, 5, 8, 12, 14")])
+    def test_refused_before_reading(self, data_dir, tmp_path, args, message):
+        from typer.testing import CliRunner
+
+        from jointvision.camera.board import save_board_spec
+        from jointvision.cli import app
+
+        save_board_spec(BoardSpec(squares_x=5, squares_y=7, square_mm=40.0, marker_mm=20.0), tmp_path / "b.toml")
+        r = CliRunner().invoke(app, ["calibrate", str(data_dir / "img_0*.jpg"), "--board", str(tmp_path / "b.toml"),
+                                     "--out", str(tmp_path / "cam.yaml"), *args])
+        assert r.exit_code == 2 and message in r.output
+        assert not (tmp_path / "cam.yaml").exists()

@@ -10,8 +10,15 @@ from typing import Any
 import numpy as np
 
 from ..camera.board import BoardSpec, load_board_spec
-from ..camera.calibration import CalibrationResult, View, calibrate_views, collect_views, plot_coverage
-from ..camera.io import check_camera_path, write_opencv_yaml, write_ros_yaml
+from ..camera.calibration import (
+    CalibrationResult,
+    View,
+    calibrate_views,
+    collect_views,
+    distortion_terms,
+    plot_coverage,
+)
+from ..camera.io import check_camera_path, ros_distortion_model, write_opencv_yaml, write_ros_yaml
 from ..errors import ConfigError
 from ..files import Outputs, atomic_write, write_text_atomic
 from ..io.capture import CameraCapture
@@ -64,10 +71,19 @@ def calibrate_camera(
     source_spec: str, spec: BoardSpec, out_path: Path, board_path: Path | None = None, ros: bool = False,
     views: int = 25, frames: int | None = None, overwrite: bool = False,
     on_view: Callable[[int, int | None, list[View], tuple[int, int]], None] | None = None,
+    distortion: str = "auto",
 ) -> CameraCalibration:
     """'jointvision calibrate': board views from an image folder or glob (every image), a video or a live camera
     (only views that add information, until ``views``; Ctrl-C ends a live session and calibrates with the
-    views taken), the camera solved with outlier rejection, and its files written."""
+    views taken), the camera solved with outlier rejection, and its files written.
+
+    ``distortion``: 'auto' (the model chosen on held-out views) or 5, 8, 12 or 14 coefficients. With ``ros``,
+    a forced 12 or 14 is refused before anything is read (ROS names no such model); when 'auto' chooses one,
+    only the OpenCV camera file is written and the report says why."""
+    terms = distortion_terms(distortion)
+    if ros and terms in (12, 14):
+        raise ConfigError(f"--ros: ROS camera_info has no distortion model for {terms} terms (plumb_bob has 5, "
+                          "rational_polynomial 8): use --distortion 5, 8 or auto, or drop --ros")
     paths = camera_output_paths(Path(out_path), ros)
     src: FrameSource = open_source(source_spec)
     inputs: list[Path | None] = [board_path]
@@ -110,10 +126,14 @@ def calibrate_camera(
             raise
     finally:
         src.close()
-    res = calibrate_views(found, size)
+    res = calibrate_views(found, size, distortion=distortion)
     report = res.report(spec)
+    if ros and ros_distortion_model(res.camera) is None:
+        del paths["ros"]
+        report += (f"\nROS camera_info not written: the chosen {res.camera.dist.size}-term distortion has no ROS "
+                   "model (plumb_bob has 5 terms, rational_polynomial 8); use --distortion 8 for a ROS file")
     write_opencv_yaml(res.camera, paths["camera"])
-    if ros:
+    if "ros" in paths:
         write_ros_yaml(res.camera, paths["ros"])
     write_text_atomic(paths["report"], report + "\n")
     atomic_write(paths["coverage"], lambda p: plot_coverage(res, p))

@@ -189,14 +189,18 @@ class ModelSelection:
             mark = ("yes (forced)" if self.forced else "yes") if sc.terms == self.chosen else ""
             lines.append(f"  {name:<17}{px(sc.fit_rms_px):>7}  {px(sc.held_out_rms_px):>12}  {p:>8}  {mark}"
                          + (f"  [{sc.note}]" if sc.note else ""))
+        lines.append("  (fit RMS: all views, before outlier rejection; held-out RMS: each view predicted by a "
+                     "calibration without it; p: paired test of the gain over the model chosen before)")
         if self.note:
             lines.append(f"distortion model: {self.note}")
         return lines
 
 
-def _solve(views: list[View], size: tuple[int, int], flags: int) -> tuple:
+def _solve(views: list[View], size: tuple[int, int], flags: int, extended: bool = True) -> tuple:
+    """OpenCV's calibration of the views; ``extended`` adds the standard deviations and per-view errors."""
+    solve = cv2.calibrateCameraExtended if extended else cv2.calibrateCamera
     try:
-        return cv2.calibrateCameraExtended(
+        return solve(
             [v.object_points.astype(np.float32) for v in views], [v.image_points.astype(np.float32) for v in views],
             size, None, None, flags=flags,
         )
@@ -248,7 +252,7 @@ def select_distortion(
     cams: dict[int, CameraModel] = {}
     for sc in scores:  # the fit on all views: its RMS, and whether it is a camera at all
         try:
-            rms, K, dist, *_ = _solve(views, size, flags | DISTORTION_FLAGS[sc.terms])
+            rms, K, dist, *_ = _solve(views, size, flags | DISTORTION_FLAGS[sc.terms], extended=False)
             sc.fit_rms_px = float(rms)
             cams[sc.terms] = CameraModel(K, dist.reshape(-1)[: sc.terms], size[0], size[1])
             if folds_image(cams[sc.terms]):
@@ -267,7 +271,7 @@ def select_distortion(
             test = [i for i in range(len(views)) if i % k == f]
             train = [v for i, v in enumerate(views) if i % k != f]
             try:
-                _, K, dist, *_ = _solve(train, size, flags | DISTORTION_FLAGS[sc.terms])
+                _, K, dist, *_ = _solve(train, size, flags | DISTORTION_FLAGS[sc.terms], extended=False)
             except CalibrationError:
                 sc.note = sc.note or "a fold failed to calibrate"
                 continue

@@ -106,6 +106,10 @@ def calibrate(
     ] = 25,
     frames: FramesOpt = None,
     overwrite: OverwriteOpt = False,
+    distortion: Annotated[
+        str, typer.Option("--distortion", help="Distortion model: auto (chosen on held-out views), or 5, 8, 12 or "
+                          "14 coefficients (5: k1 k2 p1 p2 k3; 8: + rational; 12: + thin prism; 14: + tilt).")
+    ] = "auto",
 ) -> None:
     """Calibrate the camera from a ChArUco board (or chessboard) in an image folder, glob, video or camera.
 
@@ -113,8 +117,10 @@ def calibrate(
     no blurred or repeated frames) until --views are taken; Ctrl-C ends a live session early and calibrates
     with the views taken. Single corners and views far worse than the others are dropped and the camera
     solved again.
-    The report (RMS, per-view errors, uncertainties, coverage, verdict and advice) is printed and saved
-    beside the camera file."""
+    With --distortion auto the 5, 8, 12 and 14-term distortion models are scored on held-out views (from 6
+    views on) and a richer model is used only when it predicts them clearly better.
+    The report (RMS, per-view errors, uncertainties, the distortion model table, coverage, verdict and advice)
+    is printed and saved beside the camera file."""
     from ..app import calibrate as calibrate_app
     from ..camera.calibration import coverage_map
 
@@ -124,7 +130,8 @@ def calibrate(
             cover = (coverage_map(found, size) > 0).mean() if found else 0.0
             update(seen, f"views {len(found)}, image covered {cover:.0%}")
 
-        res = calibrate_app.calibrate_camera(source, spec, out_path, board, ros, views, frames, overwrite, on_view)
+        res = calibrate_app.calibrate_camera(source, spec, out_path, board, ros, views, frames, overwrite, on_view,
+                                             distortion)
     out.print(res.report)
     out.print("-> " + ", ".join(str(p) for p in res.written))
 
