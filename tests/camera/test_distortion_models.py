@@ -160,6 +160,21 @@ class TestCameraFiles:
         assert back.dist.size == terms
         assert np.allclose(back.dist, cam.dist, rtol=1e-12, atol=0) and np.allclose(back.K, cam.K)
 
+    @pytest.mark.parametrize("terms", [8, 12, 14])
+    def test_camera_check(self, tmp_path, terms):
+        from typer.testing import CliRunner
+
+        from jointvision.cli import app
+
+        write_opencv_yaml(CameraModel(K, DISTS[terms], *SIZE), tmp_path / "cam.yaml")
+        r = CliRunner().invoke(app, ["camera-check", str(tmp_path / "cam.yaml")])
+        assert r.exit_code == 0 and r.output.strip().endswith("ok"), r.output
+        # a rational lens whose denominator reaches zero inside the frame folds it
+        folding = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -3.0, 0.0, 0.0] + [0.0] * (terms - 8))
+        write_opencv_yaml(CameraModel(K, folding, *SIZE), tmp_path / "bad.yaml")
+        r = CliRunner().invoke(app, ["camera-check", str(tmp_path / "bad.yaml")])
+        assert r.exit_code == 1 and "folds" in r.output
+
     def test_ros_rational_round_trip(self, tmp_path):
         write_ros_yaml(CameraModel(K, DISTS[8], *SIZE), tmp_path / "ros.yaml")
         assert "rational_polynomial" in (tmp_path / "ros.yaml").read_text()
