@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..camera.io import ros_distortion_model
 from ..camera.model import CameraModel
 from ..errors import ConfigError
 from ..io.frame import Frame
@@ -221,10 +222,14 @@ class McapSink:
 
     def _calibration(self, t_ns: int, width: int, height: int) -> None:
         cam = self.camera.for_image(width, height)
+        model = ros_distortion_model(cam)
+        if model is None:  # 12 or 14 terms: no model Foxglove knows, so no calibration rather than a wrong one
+            self._calibrated = True
+            return
         msg = self._types["calibration"]()
         self._stamp(msg, t_ns)
         msg.frame_id, msg.width, msg.height = "camera", width, height
-        msg.distortion_model = "rational_polynomial" if cam.dist.size > 5 else "plumb_bob"
+        msg.distortion_model = model
         msg.D.extend(float(v) for v in cam.dist)
         msg.K.extend(float(v) for v in cam.K.reshape(-1))
         msg.R.extend([1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0])
