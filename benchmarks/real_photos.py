@@ -162,9 +162,13 @@ def wrap_deg(a: float) -> float:
 
 
 # -- the board's photos -----------------------------------------------------------------------------------------
+#: the marker side the tracker is told (mm): the board's layout by default, ``--marker-mm`` for the print's
+TRACKED_MM = [MARKER_MM]
+
+
 def board_model(pair: tuple[int, int], axis: tuple[float, float, float]) -> JointModel:
     # each marker sits in a 30 mm white square of the board: its platform
-    return JointModel(dictionary="DICT_4X4_50", proximal_id=pair[0], distal_id=pair[1], marker_mm=MARKER_MM,
+    return JointModel(dictionary="DICT_4X4_50", proximal_id=pair[0], distal_id=pair[1], marker_mm=TRACKED_MM[0],
                       platform_mm=SQUARE_MM, axis=axis)
 
 
@@ -593,7 +597,11 @@ def main() -> None:
                     help="the camera jointvision and the baselines use: the published intrinsics (default) or the "
                     "bundle adjustment's")
     ap.add_argument("--no-sheets", action="store_true", help="leave out OpenCV's photos of flat sheets")
+    ap.add_argument("--marker-mm", type=float, default=MARKER_MM,
+                    help="the marker side jointvision is told, mm (default %(default)s, the board's layout; the "
+                    "bundle adjustment measures the print's: 21.63)")
     args = ap.parse_args()
+    TRACKED_MM[0] = args.marker_mm
     t_start = time.perf_counter()
     folder = args.data / "realsense_charuco"
     files = sorted(folder.glob("calib_*.png"))
@@ -607,7 +615,8 @@ def main() -> None:
     print_bundle(ba)
     camera = author_camera() if args.camera == "author" else ba["free"].camera
     print(f"\n== relative angles, {len(PAIRS)} pairs x 3 axes, camera: "
-          f"{'published intrinsics' if args.camera == 'author' else 'bundle adjustment'} ==")
+          f"{'published intrinsics' if args.camera == 'author' else 'bundle adjustment'}, markers of "
+          f"{args.marker_mm:g} mm in their {SQUARE_MM:g} mm white squares ==")
     print("pairs (proximal-distal): " + ", ".join(f"{p}-{d}" for p, d in PAIRS))
     tracking = track_board(images, ba, camera)
     print_tracking(tracking)

@@ -72,6 +72,7 @@ def sim_views():
 
 
 class TestSimulatedCalibration:
+    @pytest.mark.slow
     def test_recovers_camera(self, sim_views):
         views, size = collect_views([(img, str(i)) for i, (img, _) in enumerate(sim_views)], SIM_BOARD)
         res = calibrate_views(views, size)
@@ -186,6 +187,7 @@ class TestCalibrateCommand:
         assert r.exit_code == 2 and "does not match" in r.output
         assert not (tmp_path / "cam.yaml").exists()
 
+    @pytest.mark.slow
     def test_video_selects_views(self, sim_views, tmp_path):
         path = tmp_path / "board.avi"
         w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (640, 480), isColor=False)

@@ -72,6 +72,9 @@ class TestModelChoice:
         assert "held-out RMS" in report and "12 (+ thin prism)" in report
         assert "distortion (12 terms)" in report or "distortion (14 terms)" in report
 
+    @pytest.mark.slow
+
+    @pytest.mark.slow
     @pytest.mark.parametrize("seed", [0, 1])
     def test_five_term_lens_keeps_five_terms(self, seed):
         sel = select_distortion(synthetic_views(np.array(LENS5), 16, seed), SIZE)
@@ -205,6 +208,7 @@ def test_tracker_with_a_fourteen_term_camera():
 
 
 class TestCalibrateCommand:
+    @pytest.mark.slow
     def test_rendered_thin_prism_lens(self, tmp_path):
         """Rendered board images through the 12-term lens: 'calibrate' (auto) writes a 12-term camera, and with
         --ros says why there is no ROS file."""
