@@ -1,4 +1,4 @@
-"""The workflows: one rule for the hinge, used by the commands, the demo, the experiments and the benchmarks."""
+"""The set-up and the demo: one hinge rule, used by the commands, the demo, the experiments and the benchmarks."""
 
 from __future__ import annotations
 

@@ -38,7 +38,7 @@ from .reports import control_report, report_outputs
 def experiment(kind: str, out_dir: Path, opts: LabOptions,
                settings: DiscreteSettings | ContinuousSettings | None = None, overwrite: bool = False) -> SessionResult:
     """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
-    ``experiments``); its files are checked before any device is opened."""
+    ``lab.experiment``); its files are checked before any device is opened."""
 
     if kind not in ("discrete", "continuous"):
         raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")

@@ -16,7 +16,7 @@ corrected by a PI(D) controller on the filtered vision angle:
   stale) holds the last command and is flagged (``hold_vision``, ``hold_ambiguous``); an angle outside the
   joint limits stops the command from driving further that way (``limit``); no usable vision for
   ``stall_s``, Ctrl-C, a servo controller or camera that fails: the run stops, the servos go to their safe
-  position (the lab runs' ``experiments`` stop) and every log ends at its last complete row.
+  position (the lab runs' ``lab.experiment`` stop) and every log ends at its last complete row.
 
 ``control.csv`` has one row per tick, written as it goes: ``t_s, target_deg, angle_deg`` (filtered vision),
 ``angle_raw_deg, true_angle_deg`` (the simulator's truth), ``servo1_deg, servo2_deg, mode, status``.
@@ -267,9 +267,9 @@ class ControlResult:
 
 
 def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings = ControlSettings()) -> ControlResult:
-    """Drive the joint along ``plan`` on the rig (``experiments.Rig``) into the session folder ``out_dir``:
+    """Drive the joint along ``plan`` on the rig (``lab.rig.Rig``) into the session folder ``out_dir``:
     one tick per camera frame, ``control.csv`` a row per tick (flushed), the session's other files as the lab
-    runs write them; any stop leaves the servos at their safe position (``experiments``)."""
+    runs write them; any stop leaves the servos at their safe position (``lab.experiment``)."""
 
     actuation = ActuationMap(rig.derived, rig.calibrated)
     ctrl = Controller(actuation, settings)

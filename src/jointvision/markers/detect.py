@@ -244,7 +244,7 @@ class MarkerDetector:
                complete: Callable[[], np.ndarray | None] | None = None) -> list[MarkerDetection]:
         """Detect, decode and refine the markers of interest in ``image`` (grey or BGR uint8).
 
-        ``box``: only this region (x0, y0, x1, y1) of ``image`` is decoded (``io.sources.Frame.box``); where the
+        ``box``: only this region (x0, y0, x1, y1) of ``image`` is decoded (``io.frame.Frame.box``); where the
         tracked markers are not all found within it, ``complete()`` gives the whole image (None: it cannot),
         searched as any other frame.
         ``last_timing`` then holds the time the search (``detect_ms``) and the refinement (``refine_ms``) took."""
