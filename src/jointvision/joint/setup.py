@@ -1,5 +1,6 @@
-"""Setting the joint up: the zero offset (joint locked at 0 deg) and the hinge (a motion over the range), each
-measured over many frames, with the rule that decides whether the hinge is used."""
+"""The joint's set-up fitted to measurements: the zero offset from the relative rotations seen with the joint
+locked at 0 deg, the hinge (axis and pin) from a motion over the range, and the rule that decides whether the
+hinge point is used. ``pipeline.setup`` measures them over tracked frames."""
 
 from __future__ import annotations
 
