@@ -21,7 +21,8 @@ from jointvision.io.frame import Frame
 from jointvision.joint import JointModel
 from jointvision.pipeline.setup import calibrate_joint
 from jointvision.pipeline.track import Tracker, apply_filter, track
-from jointvision.sim.render import look_at, render
+from jointvision.sim.instrument import look_at
+from jointvision.sim.render import render
 from jointvision.sim.scenes import GEOMETRIES, SCENES, instrument, random_views, sim_camera, with_imaging
 
 FPS = 30.0

@@ -36,7 +36,7 @@ from jointvision.live.messages import WallClock
 from jointvision.live.publish import UdpPublisher, ZmqPublisher
 from jointvision.live.web import LiveView
 from jointvision.pipeline.track import Tracker, track
-from jointvision.sim.scenes import Motion
+from jointvision.sim.motion import Motion
 from jointvision.sim.source import SimSource
 
 

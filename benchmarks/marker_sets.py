@@ -23,7 +23,8 @@ from jointvision.io.frame import Frame
 from jointvision.joint.model import JointModel, LinkMarker
 from jointvision.pipeline.setup import hinge_model, learn_markers_model, zero_model
 from jointvision.pipeline.track import Tracker
-from jointvision.sim.scenes import SCENES, Motion, instrument, sequence, sim_camera, with_link_markers
+from jointvision.sim.motion import Motion
+from jointvision.sim.scenes import SCENES, instrument, sequence, sim_camera, with_link_markers
 
 HIDE = {"all seen": (), "30 hidden": (30,), "31 hidden": (31,), "42 hidden": (42,), "43 hidden": (43,),
         "first markers only": (31, 43)}

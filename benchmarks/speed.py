@@ -21,7 +21,8 @@ from jointvision.cli import main as cli_main
 from jointvision.io.jpeg import decode_gray, decode_gray_region, decode_gray_top
 from jointvision.joint import JointModel
 from jointvision.pipeline.track import Tracker
-from jointvision.sim.render import Imaging, look_at, render
+from jointvision.sim.instrument import look_at
+from jointvision.sim.render import Imaging, render
 from jointvision.sim.scenes import GEOMETRIES, sim_camera
 
 

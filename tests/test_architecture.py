@@ -86,3 +86,17 @@ def test_the_light_constants_the_command_line_reads_agree_with_their_modules():
 
     assert sim.SCENE_NAMES == tuple(SCENES)
     assert JointModel().dictionary == markers.DEFAULT_DICTIONARY
+
+
+def test_only_the_simulator_loads_the_renderer():
+    # a command on real images or devices needs no renderer: the app modules load it when a simulated source,
+    # rig or camera is asked for ('bench' renders its videos)
+    code = ("import importlib, sys\n"
+            "for m in ('inputs', 'joint', 'track', 'live', 'plan', 'demo', 'calibrate', 'prints', 'reports', 'lab',"
+            " 'batch'):\n"
+            "    importlib.import_module('jointvision.app.' + m)\n"
+            "print('LOADED:' + str('jointvision.sim.render' in sys.modules))\n"
+            "importlib.import_module('jointvision.app.bench')\n"
+            "print('LOADED:' + str('jointvision.sim.render' in sys.modules))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert [line for line in res.stdout.split() if line.startswith("LOADED:")] == ["LOADED:False", "LOADED:True"]

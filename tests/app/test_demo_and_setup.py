@@ -9,7 +9,7 @@ from jointvision.app import demo as demo_app
 from jointvision.joint import JointModel, setup
 from jointvision.joint.setup import PIN_MAX_RMS_MM
 from jointvision.pipeline.setup import calibrate_joint
-from jointvision.sim.scenes import Motion
+from jointvision.sim.motion import Motion
 from jointvision.sim.source import SimSource
 
 

@@ -15,7 +15,8 @@ from jointvision.camera.model import CameraModel
 from jointvision.geometry import rotvec_to_matrix
 from jointvision.joint.model import JointModel, save_joint
 from jointvision.pipeline.track import Tracker
-from jointvision.sim.render import Imaging, InstrumentGeometry, look_at, prox_T_dist, render
+from jointvision.sim.instrument import InstrumentGeometry, look_at, prox_T_dist
+from jointvision.sim.render import Imaging, render
 from jointvision.sim.scenes import sim_camera
 
 from ..cli.test_bad_input import assert_one_line, run

@@ -11,7 +11,7 @@ from jointvision.camera.io import load_camera, write_opencv_yaml, write_ros_yaml
 from jointvision.camera.model import CameraModel
 from jointvision.errors import CalibrationError, ConfigError
 from jointvision.sim.board import board_corners_mm
-from jointvision.sim.render import look_at
+from jointvision.sim.instrument import look_at
 
 K = np.array([[600.0, 0.0, 330.0], [0.0, 602.0, 236.0], [0.0, 0.0, 1.0]])
 SIZE = (640, 480)

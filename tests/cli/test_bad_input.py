@@ -20,7 +20,8 @@ from jointvision.io import sinks
 from jointvision.io.sinks import CsvSink, TrackRow
 from jointvision.joint.status import Status
 from jointvision.sim.experiment import DESIGNED
-from jointvision.sim.scenes import Motion, sequence, sim_camera
+from jointvision.sim.motion import Motion
+from jointvision.sim.scenes import sequence, sim_camera
 from jointvision.tendon.model import save_tendon_joint
 from jointvision.validation.drawn import LinesRecorder, make_server
 

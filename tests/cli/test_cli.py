@@ -10,7 +10,8 @@ from jointvision.cli import app
 from jointvision.errors import SourceError
 from jointvision.io.capture import CameraCapture
 from jointvision.io.sinks import CSV_COLUMNS
-from jointvision.sim.scenes import Motion, sequence, sim_camera
+from jointvision.sim.motion import Motion
+from jointvision.sim.scenes import sequence, sim_camera
 
 runner = CliRunner()
 

@@ -13,7 +13,8 @@ from jointvision.cli import app
 from jointvision.joint import JointModel, load_joint
 from jointvision.pipeline.setup import measure_zero_offset
 from jointvision.pipeline.track import Tracker, track
-from jointvision.sim.scenes import SCENES, Motion, instrument, sequence, sim_camera, with_imaging
+from jointvision.sim.motion import Motion
+from jointvision.sim.scenes import SCENES, instrument, sequence, sim_camera, with_imaging
 from jointvision.sim.source import SimSource
 
 runner = CliRunner()

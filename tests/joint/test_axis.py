@@ -11,7 +11,7 @@ from jointvision.geometry import angle_between_deg
 from jointvision.joint import JointEstimator, JointModel, load_joint, save_joint
 from jointvision.joint.axis import AxisMonitor, RelativeRotation, fit_axis, observe, rotation_covariance
 from jointvision.markers.pose import estimate_marker_pose, marker_object_points
-from jointvision.sim.render import prox_T_dist
+from jointvision.sim.instrument import prox_T_dist
 from jointvision.sim.scenes import instrument
 
 from ..conftest import K_REF, look, project, synthetic_pair

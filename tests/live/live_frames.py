@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from jointvision.io.frame import Frame
 from jointvision.joint.model import load_model
 from jointvision.pipeline.track import Tracker, track
-from jointvision.sim.scenes import Motion
+from jointvision.sim.motion import Motion
 from jointvision.sim.source import SimSource
 
 

@@ -122,7 +122,8 @@ class TestRealImages:
 def hd_pair():
     """Two 1080p frames with large markers (about 280 px), the second shifted out of the first's search
     region."""
-    from jointvision.sim.render import Imaging, look_at, render
+    from jointvision.sim.instrument import look_at
+    from jointvision.sim.render import Imaging, render
     from jointvision.sim.scenes import GEOMETRIES
 
     rng = np.random.default_rng(0)
@@ -150,7 +151,8 @@ class TestFastSearch:
 
     def test_small_markers_not_searched_reduced(self, monkeypatch):
         import jointvision.markers.detect as detect
-        from jointvision.sim.render import Imaging, look_at, render
+        from jointvision.sim.instrument import look_at
+        from jointvision.sim.render import Imaging, render
         from jointvision.sim.scenes import GEOMETRIES
 
         cam = sim_camera(1920, 1080)

@@ -7,7 +7,8 @@ from scipy.special import ndtr
 from jointvision.markers.detect import QUALITY_OK, QUALITY_WEAK_SIDE, DetectorSettings, MarkerDetector
 from jointvision.markers.dictionary import load_dictionary
 from jointvision.markers.edge_model import MarkerLayout, centroid_edges, fit_profiles, refine_corners_model
-from jointvision.sim.render import Imaging, InstrumentGeometry, look_at, render
+from jointvision.sim.instrument import InstrumentGeometry, look_at
+from jointvision.sim.render import Imaging, render
 from jointvision.sim.scenes import sim_camera
 
 P = 32

@@ -20,7 +20,8 @@ from jointvision.io.video import VideoFile, open_video
 from jointvision.joint import JointModel, Status
 from jointvision.pipeline.track import Tracker, track
 from jointvision.sim.camera import SimulatedCapture
-from jointvision.sim.render import Imaging, look_at, render
+from jointvision.sim.instrument import look_at
+from jointvision.sim.render import Imaging, render
 from jointvision.sim.scenes import GEOMETRIES, sim_camera
 
 

@@ -14,8 +14,9 @@ from scipy.special import erf
 
 from jointvision.markers.detect import DetectorSettings, MarkerDetector
 from jointvision.markers.dictionary import load_dictionary
+from jointvision.sim.motion import Motion
 from jointvision.sim.render import Imaging, _camera_chain, _field_blur, _processed, _sensor_noise, _vignette
-from jointvision.sim.scenes import SCENES, Motion, sequence, sim_camera
+from jointvision.sim.scenes import SCENES, sequence, sim_camera
 
 X = np.arange(64, dtype=np.float64)
 

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from jointvision.sim.hard import WRONG_MIN_DEG, WRONG_SIGMAS, HardResult, run_condition
-from jointvision.sim.render import Imaging, InstrumentGeometry, look_at, render
-from jointvision.sim.scenes import SCENES, Motion, sequence, sim_camera, with_imaging
+from jointvision.sim.instrument import InstrumentGeometry, look_at
+from jointvision.sim.motion import Motion
+from jointvision.sim.render import Imaging, render
+from jointvision.sim.scenes import SCENES, sequence, sim_camera, with_imaging
 
 CAM = sim_camera()
 GEOM = InstrumentGeometry()

@@ -13,20 +13,9 @@ from scipy.special import ndtr
 
 from jointvision.camera.model import CameraModel, reference_camera
 from jointvision.markers.pose import marker_object_points as marker_corners
-from jointvision.sim.render import (
-    ChainFrame,
-    Imaging,
-    InstrumentGeometry,
-    SimFrame,
-    SimMarker,
-    held_angles,
-    look_at,
-    marker_poses,
-    prox_T_dist,
-    render,
-    render_chain,
-    smooth_trajectory,
-)
+from jointvision.sim.instrument import InstrumentGeometry, SimMarker, look_at, marker_poses, prox_T_dist
+from jointvision.sim.motion import held_angles, smooth_trajectory
+from jointvision.sim.render import ChainFrame, Imaging, SimFrame, render, render_chain
 from jointvision.sim.scenes import SIM_DISTORTION, sim_camera
 
 CAM = sim_camera()

@@ -28,7 +28,8 @@ from ..joint.model import JointModel
 from ..markers.pose import marker_object_points
 from ..pipeline.track import Tracker, track
 from ..sim.camera import SimulatedCapture
-from ..sim.render import Imaging, look_at, render
+from ..sim.instrument import look_at
+from ..sim.render import Imaging, render
 from ..sim.scenes import GEOMETRIES, sim_camera
 
 RESOLUTIONS = {"4k": (3840, 2160), "1080p": (1920, 1080), "480p": (640, 480)}

@@ -11,7 +11,7 @@ from ..io.sinks import TrackRow
 from ..joint.model import JointModel, save_joint
 from ..pipeline.setup import JointCalibration, calibrate_joint
 from ..pipeline.track import Tracker
-from ..sim.scenes import Motion
+from ..sim.motion import Motion
 from ..sim.source import SimSource
 from ..validation.report import plot_tracking
 from .inputs import sim_axis

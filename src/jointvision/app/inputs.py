@@ -19,7 +19,7 @@ from ..io.sources import open_source
 from ..io.threads import FirstFrames, Paced, threaded
 from ..joint.chain import ChainModel
 from ..joint.model import JointModel
-from ..sim.scenes import Motion
+from ..sim.motion import Motion
 from ..sim.source import SimChainSource, SimSource, scene_spec
 
 #: progress callback: (frames done, frames in all or None, a short text)

@@ -24,15 +24,23 @@ from ..lab.experiment import (
     session_outputs,
 )
 from ..lab.protocols import Plan
-from ..lab.rig import LabOptions, lab_rig
-from ..sim import experiment as sim_experiment
-from ..sim.rig import CONTROL_SIM_PLANT, sim_rig
+from ..lab.rig import LabOptions, Rig, lab_rig
 from ..tendon.actuation import ActuationStep, actuation_sequence, parse_targets
 from ..tendon.fit import load_calibrated
 from ..tendon.model import load_tendon_joint, save_tendon_joint
 from ..validation.report import write_tables_csv
 from .live import LiveOptions, open_live_sinks
 from .reports import control_report, report_outputs
+
+
+def open_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
+    """The rig ``opts`` asks for: the simulated one (``--sim``; its joint and tendon files into ``out_dir``) or the
+    lab's devices. The renderer is loaded for the simulated rig only."""
+    if opts.sim:
+        from ..sim.rig import sim_rig
+
+        return sim_rig(out_dir, opts)
+    return lab_rig(opts)
 
 
 def experiment(kind: str, out_dir: Path, opts: LabOptions,
@@ -44,7 +52,7 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions,
         raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")
     inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
     session_outputs(out_dir, inputs, overwrite, ("joint.toml", "tendon.toml") if opts.sim else ())
-    rig = sim_rig(out_dir, opts) if opts.sim else lab_rig(opts)
+    rig = open_rig(out_dir, opts)
     if kind == "discrete":
         return run_discrete(rig, out_dir, settings or DiscreteSettings())
     return run_continuous(rig, out_dir, settings or ContinuousSettings())
@@ -73,8 +81,10 @@ def control(out_dir: Path, plan: Plan, opts: LabOptions, settings: ControlSettin
         live.check_outputs(live_outputs)
         live_outputs.check()
     if opts.sim:
+        from ..sim.rig import CONTROL_SIM_PLANT  # the renderer, for the simulated rig only
+
         opts = _replace(opts, sim_plant={**CONTROL_SIM_PLANT, **opts.sim_plant})
-    rig = sim_rig(out_dir, opts) if opts.sim else lab_rig(opts)
+    rig = open_rig(out_dir, opts)
     if live is not None and live.any:
         try:
             rig.sinks = open_live_sinks(live, rig.camera, lambda: rig.joint, None, on_message or (lambda _m: None))
@@ -106,7 +116,7 @@ def taut(tendon: Path, opts: LabOptions, settings: TautSettings | None = None) -
     outputs.check()
     joint = load_tendon_joint(tendon)
     opts = _replace(opts, tendon=tendon)
-    rig = sim_rig(None, opts) if opts.sim else lab_rig(opts)
+    rig = open_rig(None, opts)
     rig.derived = joint
     results = run_taut(rig, settings or TautSettings())
     new = {r.motor: r.taut_deg for r in results}
@@ -119,6 +129,7 @@ def taut(tendon: Path, opts: LabOptions, settings: TautSettings | None = None) -
 def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **options: Any) -> Any:
     """'jointvision simulate discrete|continuous': the experiment's files (as a lab records them) in
     ``out_dir``, with the simulated truth beside them."""
+    from ..sim.experiment import simulate_continuous, simulate_discrete  # the renderer, for this command only
 
     names = {"discrete": ["protocol.csv", "vision.csv", "em.csv", "tendon.toml", "truth.csv", "svg"],
              "continuous": ["vision.csv", "em.csv"]}[kind]
@@ -127,8 +138,8 @@ def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **opt
         raise ConfigError(f"{out_dir} holds {', '.join(taken)}: give --overwrite to replace them, or another --out")
     report_outputs(out_dir, [n for n in names if n != "svg"], (), True)
     if kind == "discrete":
-        return sim_experiment.simulate_discrete(out_dir, **options)
-    return sim_experiment.simulate_continuous(out_dir, **options)
+        return simulate_discrete(out_dir, **options)
+    return simulate_continuous(out_dir, **options)
 
 
 def record_em_file(out_path: Path, duration_s: float = 30.0, serial_port: str | None = None, rate_hz: float = 40.0,

@@ -28,8 +28,7 @@ from ..geometry import apply_transform
 from ..joint.estimator import JointEstimator
 from ..joint.model import JointModel, load_model
 from ..markers.pose import marker_object_points
-from ..sim.render import InstrumentGeometry, look_at, prox_T_dist
-from ..sim.scenes import sim_camera
+from ..sim.instrument import InstrumentGeometry, look_at, prox_T_dist
 
 #: a marker is counted visible when every corner is at least this far inside the image, px
 MARGIN_PX = 5.0
@@ -342,6 +341,8 @@ def plan_setup(
         notes += [f"{camera_path}: {w}" for w in check_camera(camera)]
         camera_note = f"camera {camera_path}"
     else:
+        from ..sim.scenes import sim_camera  # the renderer's camera, only without --camera
+
         camera = sim_camera()
         camera_note = "camera: the simulator's (sim.scenes.sim_camera, 640x480, fx 748 px); give --camera for yours"
     if camera.width == 0:

@@ -98,7 +98,7 @@ def zero(
     from ..app import inputs as inputs_app
     from ..app import joint as joint_app
     from ..joint.model import load_model
-    from ..sim.scenes import Motion
+    from ..sim.motion import Motion
 
     model, notes = load_model(joint, dictionary=dictionary, proximal_id=proximal_id, distal_id=distal_id,
                                         marker_mm=marker_mm, axis=axis, platform_mm=platform_mm)
@@ -152,7 +152,7 @@ def hinge(
     from ..app import joint as joint_app
     from ..joint.model import load_model
     from ..pipeline.setup import pin_refused_note
-    from ..sim.scenes import Motion
+    from ..sim.motion import Motion
 
     model, _ = load_model(joint)
     sim = inputs_app.SimOptions(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2), "near",
@@ -206,7 +206,7 @@ def learn_markers(
     from ..app import joint as joint_app
     from ..joint.markerset import describe as describe_marker_set
     from ..joint.model import load_model
-    from ..sim.scenes import Motion
+    from ..sim.motion import Motion
 
     model, _ = load_model(joint)
     sim = inputs_app.SimOptions(Motion(kind="smooth", duration_s=4.0, amplitude_deg=30.0), "near", sim_seed,
@@ -308,7 +308,7 @@ def track_cmd(
     from ..app import inputs as inputs_app
     from ..app import live as live_app
     from ..app import track as track_app
-    from ..sim.scenes import Motion
+    from ..sim.motion import Motion
 
     sim = inputs_app.SimOptions(Motion(kind=sim_motion, duration_s=sim_duration_s), sim_scene, sim_seed,
                                 inputs_app.parse_hidden(sim_hide or []), condition=sim_condition)

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..camera.board import BoardSpec
 from ..camera.model import CameraModel
-from .render import look_at
+from .instrument import look_at
 
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
 

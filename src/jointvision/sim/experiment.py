@@ -24,7 +24,8 @@ from ..pipeline.setup import calibrate_joint
 from ..pipeline.track import Tracker, track
 from ..tendon.model import Command, Servo, TendonGeometry, TendonJoint, save_tendon_joint
 from ..validation.em import ToolTrack, write_em_log
-from .render import look_at, render
+from .instrument import look_at
+from .render import render
 from .scenes import SCENES, instrument, sim_camera
 
 #: the model as designed, and the joint as built (longer proximal edge, wider tube, a stretchier tendon)

@@ -17,8 +17,9 @@ from ..joint.model import JointModel
 from ..joint.status import Status
 from ..markers.detect import QUALITY_OK
 from ..pipeline.track import Tracker, track
-from .render import prox_T_dist
-from .scenes import SCENES, Motion, instrument, with_imaging
+from .instrument import prox_T_dist
+from .motion import Motion
+from .scenes import SCENES, instrument, with_imaging
 from .source import SimSource
 
 #: a frame with an angle is wrong when its error exceeds this many of its sigma_deg ...

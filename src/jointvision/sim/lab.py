@@ -26,7 +26,8 @@ from ..errors import SourceError
 from ..io.frame import Frame
 from ..tendon.model import TendonJoint, f_deg, g_deg
 from .experiment import AS_BUILT, DESIGNED
-from .render import Imaging, look_at, render
+from .instrument import look_at
+from .render import Imaging, render
 from .scenes import instrument, sim_camera
 
 #: friction play of the simulated pin joint, deg

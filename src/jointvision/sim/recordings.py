@@ -10,8 +10,9 @@ import cv2
 import numpy as np
 
 from ..camera.io import write_opencv_yaml
+from .motion import Motion
 from .render import Imaging
-from .scenes import SCENES, Motion, SceneSpec, sequence, sim_camera
+from .scenes import SCENES, SceneSpec, sequence, sim_camera
 
 
 def small_scene(width: int = 320, height: int = 240, supersample: int = 2) -> SceneSpec:

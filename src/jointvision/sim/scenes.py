@@ -8,21 +8,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..camera.model import CameraModel, reference_camera
-from ..errors import ConfigError
-from ..files import check_integer, check_number
 from ..geometry import make_transform
-from .render import (
-    ChainFrame,
-    Imaging,
-    InstrumentGeometry,
-    SimFrame,
-    SimMarker,
-    held_angles,
-    look_at,
-    render,
-    render_chain,
-    smooth_trajectory,
-)
+from .instrument import InstrumentGeometry, SimMarker, look_at
+from .motion import Motion
+from .render import ChainFrame, Imaging, SimFrame, render, render_chain
 
 #: hinge geometries: an out-of-plane axis (the markers turn in their own plane) and an in-plane axis
 GEOMETRIES = {
@@ -126,50 +115,6 @@ def random_views(
             rng.uniform(-20.0, 20.0), target,
         )
         yield render(cam, geom, cam_T_prox, float(rng.uniform(*angle_range_deg)), spec.imaging, rng)
-
-
-MOTIONS = ("smooth", "sweep")
-#: longest simulated motion, s (an hour of frames at 30 fps)
-MAX_SIM_DURATION_S = 3600.0
-
-
-@dataclass(frozen=True)
-class Motion:
-    """A sequence for the ``sim`` source: held angles (a sweep) or a smooth trajectory."""
-
-    kind: str = "smooth"  # "smooth" or "sweep"
-    fps: float = 30.0
-    duration_s: float = 8.0
-    amplitude_deg: float = 40.0
-    period_s: float = 4.0
-    step_deg: float = 10.0
-    frames_per_angle: int = 5
-
-    def __post_init__(self) -> None:
-        if self.kind not in MOTIONS:
-            raise ConfigError(f"the simulated motion must be one of {', '.join(MOTIONS)}, got {self.kind!r}")
-        check_number(self.fps, "simulated frame rate", lo=0.0, lo_open=True, hi=1000.0)
-        check_number(self.duration_s, "--sim-duration-s", lo=0.0, lo_open=True, hi=MAX_SIM_DURATION_S)
-        check_number(self.amplitude_deg, "simulated amplitude (deg)", lo=0.0, hi=170.0)
-        check_number(self.period_s, "simulated period (s)", lo=0.0, lo_open=True, hi=3600.0)
-        check_number(self.step_deg, "simulated angle step (deg)", lo=0.0, lo_open=True, hi=180.0)
-        check_integer(self.frames_per_angle, "simulated frames per angle", lo=1, hi=10_000)
-
-    def angles(self) -> tuple[np.ndarray, np.ndarray]:
-        """(t_s, angle_deg) of every frame."""
-        if self.kind == "sweep":
-            targets = np.arange(-self.amplitude_deg, self.amplitude_deg + 1e-9, self.step_deg)
-            a = held_angles(targets, self.frames_per_angle)
-            return np.arange(a.size) / self.fps, a
-        return smooth_trajectory(self.duration_s, self.fps, self.amplitude_deg, self.period_s)
-
-    def rates_deg_s(self) -> np.ndarray:
-        """The joint's angular rate at every frame, deg/s (a sweep holds its angles: 0)."""
-        t_s, _ = self.angles()
-        if self.kind == "sweep":
-            return np.zeros_like(t_s)
-        w = 2.0 * np.pi / self.period_s
-        return self.amplitude_deg * w * np.cos(w * t_s)
 
 
 def sequence(

@@ -42,7 +42,8 @@ class SimSource:
         ``link_markers``: the ids of further markers on the proximal and the distal link (at
         ``sim.scenes.link_marker_place``); ``tour``: the camera goes around the instrument; ``ids``: the
         proximal and distal markers' ids."""
-        from .scenes import Motion, instrument, sim_camera, with_link_markers
+        from .motion import Motion
+        from .scenes import instrument, sim_camera, with_link_markers
 
         scene = scene_spec(scene)
         if axis not in ("y", "z"):
@@ -82,7 +83,8 @@ class SimChainSource:
 
     def __init__(self, ids: tuple[int, ...], motion: object | None = None, scene: object = "near", seed: int = 0,
                  occlude: dict[int, tuple[float, float]] | None = None) -> None:
-        from .scenes import Motion, instrument, sim_camera
+        from .motion import Motion
+        from .scenes import instrument, sim_camera
 
         scene = scene_spec(scene)
         self.motion = motion if motion is not None else Motion()
