@@ -1,6 +1,6 @@
 """Start-up: the time of 'jointvision --help', '--version' and every 'COMMAND --help' next to the time of
 'python -c "import typer"' on the same machine (the target: within 2x), the median of --repeats runs each,
-the runs of the commands interleaved with the reference's.
+each run of a command beside a run of the reference; the reference's median is pooled over all its runs.
 
     python benchmarks/startup.py [--repeats 7]
 """
@@ -37,17 +37,21 @@ def main() -> None:
         else:
             commands.append([name, "--help"])
     ref_cmd = [sys.executable, "-c", "import typer"]
-    print(f"{'command':<36} {'median s':>9} {'typer s':>8} {'ratio':>6}")
-    worst = 0.0
+    times: dict[str, float] = {}
+    refs: list[float] = []
     for c in commands:
-        ts, refs = [], []
-        for _ in range(args.repeats):
+        ts = []
+        for _ in range(args.repeats):  # interleaved: the machine's load reaches both alike
             refs.append(_time(ref_cmd))
             ts.append(_time([sys.executable, "-m", "jointvision", *c]))
-        t, ref = statistics.median(ts), statistics.median(refs)
-        worst = max(worst, t / ref)
-        print(f"{' '.join(c):<36} {t:9.3f} {ref:8.3f} {t / ref:6.2f}")
-    print(f"largest ratio: {worst:.2f} (target <= 2)")
+        times[" ".join(c)] = statistics.median(ts)
+    ref = statistics.median(refs)  # pooled over every run: steadier than per command
+    print(f"python -c 'import typer': median {ref:.3f} s over {len(refs)} runs")
+    print(f"{'command':<36} {'median s':>9} {'ratio':>6}")
+    for name, t in times.items():
+        print(f"{name:<36} {t:9.3f} {t / ref:6.2f}")
+    ratios = sorted(t / ref for t in times.values())
+    print(f"ratio: median {statistics.median(ratios):.2f}, largest {ratios[-1]:.2f} (target <= 2)")
 
 
 if __name__ == "__main__":

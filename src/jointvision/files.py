@@ -7,12 +7,10 @@ its fields through :class:`Fields`, so that a wrong field is reported as ``file:
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import reprlib
 import tempfile
-import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -33,6 +31,8 @@ def shown(value: Any) -> str:
 
 def read_toml(path: str | Path, what: str, hint: str = "") -> dict[str, Any]:
     """The contents of a TOML file; ConfigError naming ``what`` when it is missing or not valid TOML."""
+    import tomllib  # the command line's help imports this module: the TOML reader loads when a file is read
+
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{what} {path} does not exist{hint}")
@@ -245,6 +245,8 @@ def check_writable(path: Path) -> None:
 
 def read_csv_rows(path: Path, what: str, columns: Sequence[str]) -> list[dict[str, str]]:
     """The rows of a CSV file that must have ``columns`` (ConfigError naming ``what`` otherwise)."""
+    import csv
+
     try:
         with path.open(newline="", encoding="utf-8") as fh:
             rows = list(csv.DictReader(fh))

@@ -7,8 +7,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import tomli_w
-
 from ..errors import ConfigError
 from ..files import Fields, read_toml, write_text_atomic
 
@@ -106,6 +104,8 @@ def board_y_down(board: cv2.aruco.CharucoBoard) -> bool:
 
 
 def save_board_spec(spec: BoardSpec, path: str | Path) -> None:
+    import tomli_w  # loaded where a board file is written (the command line reads this module's defaults)
+
     write_text_atomic(path, "# jointvision calibration board (lengths in mm)\n" + tomli_w.dumps(asdict(spec)))
 
 

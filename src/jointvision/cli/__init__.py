@@ -1,7 +1,6 @@
 """Command-line interface: each command parses its options, calls one workflow and prints. Errors in the input
 become one line and exit code 2 (usage errors included), never a traceback."""
 
-from __future__ import annotations
 
 import inspect
 import sys

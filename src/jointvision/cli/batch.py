@@ -1,6 +1,5 @@
 """The batch command: many recordings tracked with one command, on every core or on a Dask cluster."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import Annotated

@@ -1,6 +1,5 @@
 """The speed benchmark: jointvision against OpenCV merely reading the same video."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import Annotated

@@ -1,6 +1,5 @@
 """Commands for the camera: print a board and markers, calibrate, check a camera file."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import Annotated

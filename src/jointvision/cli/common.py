@@ -1,6 +1,5 @@
 """What every command shares: the consoles, the error wrapper, option types and progress bars."""
 
-from __future__ import annotations
 
 import functools
 import sys

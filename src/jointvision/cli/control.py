@@ -1,6 +1,5 @@
 """'jointvision control': the joint driven to desired angles in closed loop through the camera."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import Annotated

@@ -1,6 +1,5 @@
 """Commands that measure the joint: zero, hinge, track and the demo."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -224,7 +223,7 @@ def learn_markers(
     out.print(f"-> {target}")
 
 
-def axis_summary(model: JointModel) -> str:
+def axis_summary(model: "JointModel") -> str:
     """The axis the angle is measured about, against the nominal one."""
     import numpy as np
 
@@ -327,13 +326,13 @@ def track_cmd(
     rate = track_app.FrameRate()
     total: list[int | None] = [None]
 
-    def opened(inp: inputs_app.Input, notes: list[str]) -> None:
+    def opened(inp: "inputs_app.Input", notes: list[str]) -> None:
         warn(notes)
         show_granted(inp.granted)
         total[0] = inputs_app.count_frames(inp.source)
 
     with progress_bar("track", None) as update:
-        def on_row(row: TrackRow) -> None:
+        def on_row(row: "TrackRow") -> None:
             rate.add(row)
             fps_text = f"{rate.fps:5.1f}" if rate.fps is not None else "    -"
             if out_path is not None:
@@ -356,9 +355,9 @@ def track_cmd(
         out.print(f"{counts.frames} frames, {counts.angles} with an angle -> {out_path}")
 
 
-def _track_chain(source: str, chain_path: Path, camera: Path | None, fps: float | None, sim: inputs_app.SimOptions,
+def _track_chain(source: str, chain_path: Path, camera: Path | None, fps: float | None, sim: "inputs_app.SimOptions",
                  frames: int | None, out_path: Path | None, overwrite: bool, angle_filter: str, realtime: bool,
-                 settings: CameraSettings | None) -> None:
+                 settings: "CameraSettings | None") -> None:
     """'track --chain': every joint's angle per frame, to the CSV (with a progress bar) or one line per frame."""
     from ..app import inputs as inputs_app
     from ..app import track as track_app
@@ -366,18 +365,18 @@ def _track_chain(source: str, chain_path: Path, camera: Path | None, fps: float 
     names: list[str] = []
     total: list[int | None] = [None]
 
-    def opened(inp: inputs_app.Input, chain: ChainModel) -> None:
+    def opened(inp: "inputs_app.Input", chain: "ChainModel") -> None:
         warn(inp.notes)
         show_granted(inp.granted)
         names.extend(chain.names)
         total[0] = inputs_app.count_frames(inp.source)
 
-    def text(rows: list[TrackRow]) -> str:
+    def text(rows: "list[TrackRow]") -> str:
         return "  ".join(f"{n} " + (f"{r.angle_deg:7.2f} deg" if r.has_angle else f"{r.status}")
                          for n, r in zip(names, rows, strict=True))
 
     with progress_bar("track", None) as update:
-        def on_rows(rows: list[TrackRow]) -> None:
+        def on_rows(rows: "list[TrackRow]") -> None:
             if out_path is not None:
                 update(rows[0].frame + 1, text(rows), total[0])
             else:

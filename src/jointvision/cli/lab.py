@@ -1,6 +1,5 @@
 """Commands of the validation experiments: analyze, simulate, record-em, actuate, measure-lines."""
 
-from __future__ import annotations
 
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -43,7 +42,7 @@ ExperimentDirOpt = Annotated[Path, typer.Option("--out", help="Folder for the ex
 PdfOpt = Annotated[bool, typer.Option("--pdf", help="Also write report.pdf.")]
 
 
-def _em_args(em_tools: str, em_axis: str) -> tuple[tuple[str, str], np.ndarray | None]:
+def _em_args(em_tools: str, em_axis: str) -> "tuple[tuple[str, str], np.ndarray | None]":
     from ..geometry import parse_axis
 
     tools = tuple(t.strip() for t in em_tools.split(","))
@@ -191,7 +190,7 @@ SimSupersampleOpt = Annotated[int, typer.Option("--sim-supersample", help="--sim
 
 def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None, tendon: Path | None,
                  calibrated: Path | None, servos: Path | None, serial_port: str | None, no_em: bool,
-                 sim_resolution: str, seed: int, supersample: int) -> LabOptions:
+                 sim_resolution: str, seed: int, supersample: int) -> "LabOptions":
     from ..lab.rig import LabOptions
 
     return LabOptions(sim, source, camera, joint, tendon, calibrated, servos, serial_port, not no_em,

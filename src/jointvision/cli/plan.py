@@ -1,6 +1,5 @@
 """'jointvision plan': the angle's predicted precision over the joint's range, before anything is recorded."""
 
-from __future__ import annotations
 
 import math
 from pathlib import Path
