@@ -12,6 +12,7 @@ import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 
 def _time(args: list[str]) -> float:
@@ -37,13 +38,16 @@ def main() -> None:
         else:
             commands.append([name, "--help"])
     ref_cmd = [sys.executable, "-c", "import typer"]
+    # the command users type: the console script beside this interpreter (else python -m jointvision)
+    script = Path(sys.executable).with_name("jointvision")
+    entry = [str(script)] if script.is_file() else [sys.executable, "-m", "jointvision"]
     times: dict[str, float] = {}
     refs: list[float] = []
     for c in commands:
         ts = []
         for _ in range(args.repeats):  # interleaved: the machine's load reaches both alike
             refs.append(_time(ref_cmd))
-            ts.append(_time([sys.executable, "-m", "jointvision", *c]))
+            ts.append(_time([*entry, *c]))
         times[" ".join(c)] = statistics.median(ts)
     ref = statistics.median(refs)  # pooled over every run: steadier than per command
     print(f"python -c 'import typer': median {ref:.3f} s over {len(refs)} runs")
