@@ -42,21 +42,23 @@ class TestFitAxis:
             errs.append(angle_between_deg(fit.axis, TRUE_AXIS))
             sigmas.append(fit.sigma_deg)
             # the angles are those of the sweep about the true axis
-            assert fit.tilt_deg == pytest.approx(angle_between_deg(TRUE_AXIS, [0.0, 1.0, 0.0]), abs=0.2)
+            assert fit.tilt_deg == pytest.approx(angle_between_deg(TRUE_AXIS, [0.0, 1.0, 0.0]),
+                                                 abs=0.1)  # measured up to 0.048
         rms = math.sqrt(np.mean(np.square(errs)))
-        assert rms < 0.06  # measured 0.029 deg
+        assert rms < 0.06  # measured 0.027 deg
         # sigma is the largest semi-axis of the 2-d uncertainty, the RMS error its radial spread
-        assert 0.5 < rms / np.mean(sigmas) < 2.5
+        assert 0.5 < rms / np.mean(sigmas) < 2.5  # measured 1.27
 
     def test_angles_and_residuals(self):
         rng = np.random.default_rng(5)
         rots = _sweep(rng, n=20, noise_deg=0.0)
         fit = fit_axis(rots, ZERO, np.array([0.0, 1.0, 0.0]))
-        assert angle_between_deg(fit.axis, TRUE_AXIS) < 1e-6
+        # noise-free: exact to rounding (measured 0, 7e-15, 5e-15 deg; 1e-12 leaves room for other platforms)
+        assert angle_between_deg(fit.axis, TRUE_AXIS) < 1e-12
         for r, a in zip(rots, fit.angles_deg, strict=True):
             expected = Rotation.from_matrix(r.prox_R_dist @ ZERO.T).as_rotvec() @ TRUE_AXIS
-            assert a == pytest.approx(math.degrees(expected), abs=1e-6)
-        assert np.abs(fit.residual_deg).max() < 1e-6
+            assert a == pytest.approx(math.degrees(expected), abs=1e-12)
+        assert np.abs(fit.residual_deg).max() < 1e-12
 
     def test_outliers_are_left_out(self):
         rng = np.random.default_rng(8)
@@ -65,7 +67,7 @@ class TestFitAxis:
             rots[k] = RelativeRotation(Rotation.from_rotvec([0.5, 0.2, 0.1]).as_matrix() @ rots[k].prox_R_dist,
                                        rots[k].cov)
         fit = fit_axis(rots, ZERO, np.array([0.0, 1.0, 0.0]))
-        assert angle_between_deg(fit.axis, TRUE_AXIS) < 0.1
+        assert angle_between_deg(fit.axis, TRUE_AXIS) < 0.1  # measured 0.051
         assert np.isnan(fit.angles_deg[[3, 17]]).all()
         assert fit.frames_used >= 36
 
@@ -73,9 +75,9 @@ class TestFitAxis:
         rng = np.random.default_rng(9)
         rots = _sweep(rng)
         far = Rotation.from_rotvec([math.radians(25.0), 0.0, 0.0]).apply([0.0, 1.0, 0.0])
-        assert angle_between_deg(fit_axis(rots, ZERO, far).axis, TRUE_AXIS) < 0.1
+        assert angle_between_deg(fit_axis(rots, ZERO, far).axis, TRUE_AXIS) < 0.025  # measured 0.012
         flipped = fit_axis(rots, ZERO, np.array([0.0, -1.0, 0.0]))
-        assert angle_between_deg(flipped.axis, -TRUE_AXIS) < 0.1
+        assert angle_between_deg(flipped.axis, -TRUE_AXIS) < 0.025  # measured 0.012
         assert np.nanmean(flipped.angles_deg * fit_axis(rots, ZERO, far).angles_deg) < 0
 
     def test_needs_motion(self):
@@ -140,16 +142,16 @@ class TestObservations:
             errs.append(Rotation.from_matrix(Rs @ R.T).as_rotvec())  # left perturbation, camera frame
         emp = np.cov(np.array(errs).T)
         pred = rotation_covariance(R, t, 9.0, K_REF) * sigma_px**2
-        # each direction's variance within 30 %
+        # each direction's variance within 25 % (measured -11 %, -3 %, +3 %)
         for v in np.linalg.eigh(pred)[1].T:
-            assert v @ emp @ v == pytest.approx(v @ pred @ v, rel=0.3)
+            assert v @ emp @ v == pytest.approx(v @ pred @ v, rel=0.25)
 
     def test_observe_exact(self):
         dets = synthetic_pair(25.0, axis=tuple(TRUE_AXIS), zero_R=ZERO)
         est = JointEstimator(JointModel(), K_REF).estimate(dets)
         obs = observe(est, 9.0, K_REF, 30, 42)
         truth = Rotation.from_rotvec(TRUE_AXIS * math.radians(25.0)).as_matrix() @ ZERO
-        assert np.abs(obs.prox_R_dist - truth).max() < 1e-6
+        assert np.abs(obs.prox_R_dist - truth).max() < 1e-12  # measured 4e-14
         assert np.all(np.linalg.eigvalsh(obs.cov) > 0)
 
 
@@ -174,7 +176,7 @@ class TestAxisMonitor:
         warnings, mon = _monitor_sequence(tilted, 0.03, 120.0)
         assert len(warnings) == 1
         assert "tilted about 2.0 deg" in warnings[0] and "jointvision hinge" in warnings[0]
-        assert angle_between_deg(mon.last_fit.axis, tilted) < 0.05  # measured 0.018 deg
+        assert angle_between_deg(mon.last_fit.axis, tilted) < 0.04  # measured 0.018 deg
 
     @pytest.mark.parametrize("noise_px,distance_mm", [(0.03, 120.0), (0.25, 180.0)])
     def test_silent_when_aligned(self, noise_px, distance_mm):
@@ -191,7 +193,7 @@ class TestSimulatedTilt:
     def test_true_axis(self, axis, direction, expected):
         geom = instrument(axis, axis_tilt_deg=3.0, axis_tilt_direction_deg=direction)
         nominal = np.asarray(geom.hinge_axis, float)
-        assert angle_between_deg(geom.true_axis, nominal) == pytest.approx(3.0, abs=1e-9)
+        assert angle_between_deg(geom.true_axis, nominal) == pytest.approx(3.0, abs=1e-12)  # measured 4e-14
         # tilted towards the named direction
         assert (geom.true_axis - nominal) @ np.asarray(expected) > 0.05
         zero = prox_T_dist(geom, 0.0)[:3, :3]
@@ -240,9 +242,10 @@ class TestJointFile:
         dets = synthetic_pair(25.0, axis=tuple(TRUE_AXIS), noise_px=0.0)
         nominal = JointEstimator(JointModel(), K_REF).estimate(dets)
         calibrated = JointEstimator(JointModel().with_axis(TRUE_AXIS, 0.03, 40), K_REF).estimate(dets)
-        assert calibrated.angle_deg == pytest.approx(25.0, abs=1e-4)
-        assert calibrated.swing_deg < 1e-3 < nominal.swing_deg
-        assert calibrated.reproj_px < 1e-4 < nominal.reproj_px
+        # noise-free: measured 1.3e-12 deg, swing 0, 1e-13 px (nominal: swing 1.24 deg, 0.19 px)
+        assert calibrated.angle_deg == pytest.approx(25.0, abs=1e-10)
+        assert calibrated.swing_deg < 1e-10 and nominal.swing_deg > 1e-3
+        assert calibrated.reproj_px < 1e-10 and nominal.reproj_px > 1e-4
 
     def test_opposite_axis_refused(self):
         with pytest.raises(ConfigError, match="points away"):
