@@ -85,7 +85,7 @@ class TestChainEstimator:
         ests = ChainEstimator(CHAIN, K_REF).estimate(chain_detections(angles))
         assert [e.status for e in ests] == [Status.OK, Status.OK]
         for e, a in zip(ests, angles, strict=True):
-            assert e.angle_deg == pytest.approx(a, abs=1e-4)
+            assert e.angle_deg == pytest.approx(a, abs=1e-9)  # noise-free: measured up to 4e-13
 
     def test_middle_link_hidden(self):
         # the middle link is the distal one of the base joint and the moving proximal one of the tip joint:
@@ -99,8 +99,9 @@ class TestChainEstimator:
         est = ChainEstimator(CHAIN, K_REF)
         est.estimate(chain_detections((10.0, 5.0)), 0.0)
         ests = est.estimate(chain_detections((12.0, 5.0), hide=(30,)), 0.033)
-        assert ests[0].status == Status.HELD_PROXIMAL and ests[0].angle_deg == pytest.approx(12.0, abs=1e-3)
-        assert ests[1].status == Status.OK and ests[1].angle_deg == pytest.approx(5.0, abs=1e-4)
+        # noise-free: measured 1.9e-11 and 3.4e-12 deg
+        assert ests[0].status == Status.HELD_PROXIMAL and ests[0].angle_deg == pytest.approx(12.0, abs=1e-9)
+        assert ests[1].status == Status.OK and ests[1].angle_deg == pytest.approx(5.0, abs=1e-9)
 
 
 def test_chain_csv(tmp_path):
@@ -138,7 +139,7 @@ def test_track_sim_chain(tmp_path):
     assert len(rows) == 30
     for name in ("base", "tip"):
         err = np.array([float(r[f"{name}_angle_deg"]) - float(r[f"{name}_true_angle_deg"]) for r in rows])
-        assert np.abs(err).max() < 1.0, name  # the rotation-only model; measured 0.45 (base), 0.27 (tip)
+        assert np.abs(err).max() < 0.8, name  # the rotation-only model; measured 0.34 (base), 0.37 (tip)
     # the joints move out of step
     assert abs(float(rows[10]["base_true_angle_deg"]) - float(rows[10]["tip_true_angle_deg"])) > 5.0
 

@@ -70,7 +70,8 @@ def test_jacobian_matches_finite_differences(pinned, free_prox):
         rp, _ = fit.residuals(*_moved(start, k, h, free_prox), mp, md)
         rm, _ = fit.residuals(*_moved(start, k, -h, free_prox), mp, md)
         numeric = (rp - rm)[0] / (2 * h)
-        np.testing.assert_allclose(J[0, :, k], numeric, rtol=1e-6, atol=1e-4 * np.abs(numeric).max())
+        # measured: at most 6.1e-8 of the column's largest entry apart
+        np.testing.assert_allclose(J[0, :, k], numeric, rtol=1e-6, atol=1.5e-7 * np.abs(numeric).max())
 
 
 @pytest.mark.parametrize("seed", [2, 3, 4])
@@ -89,6 +90,7 @@ def test_minimum_matches_scipy_least_squares(seed, pinned):
                          [] if pinned else start[3][0]])
     ref = least_squares(residual, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
     # the fit stops once a step gains less than 1e-7 of the cost: within about 2e-6 rad of the minimum
+    # measured over the six cases: cost 6.5e-9 relative, theta 1.7e-6 rad, tp 7.3e-5 mm, var 2.5e-5 relative
     assert cost[0] == pytest.approx(2 * ref.cost, rel=1.5e-8)
     assert theta[0] == pytest.approx((ref.x[6] + np.pi) % (2 * np.pi) - np.pi, abs=4e-6)
     np.testing.assert_allclose(tp[0], ref.x[3:6], atol=1.5e-4)

@@ -78,8 +78,9 @@ class TestEstimatorWithMarkerSets:
         dets = synthetic_markers(angle, MARKERS, hide=hide)
         est = JointEstimator(SETS, K_REF).estimate(dets)
         assert est.status == Status.OK
-        assert est.angle_deg == pytest.approx(angle, abs=1e-4)
-        assert est.reproj_px < 1e-4
+        # noise-free: measured up to 5.2e-11 deg, 3.5e-12 px
+        assert est.angle_deg == pytest.approx(angle, abs=1e-9)
+        assert est.reproj_px < 1e-9
         assert sorted(p.marker_id for p in est.poses) == sorted(set(MARKERS) - set(hide))
         assert est.markers_used == tuple(i for i in (30, 31, 42, 43) if i not in hide)
 
@@ -93,7 +94,7 @@ class TestEstimatorWithMarkerSets:
                 if d.marker_id == 31 else d for d in dets]
         est = JointEstimator(SETS, K_REF).estimate(dets)
         assert est.markers_used == (30, 42, 43)
-        assert est.angle_deg == pytest.approx(15.0, abs=1e-4)
+        assert est.angle_deg == pytest.approx(15.0, abs=1e-9)  # measured 5e-12
         # with the link's other marker hidden, the unrefined one is all there is, and is used
         alone = JointEstimator(SETS, K_REF).estimate([d for d in dets if d.marker_id != 30])
         assert alone.markers_used == (31, 42, 43) and alone.has_angle
@@ -130,11 +131,11 @@ class TestEstimatorWithMarkerSets:
         assert not np.isnan(sets).any()
         assert np.max(sets) < 1.6  # measured 1.21
         assert np.sum(single > 2.0) >= 4  # measured 6, up to 2.9 deg
-        assert np.sqrt(np.mean(sets**2)) < 0.6 * np.sqrt(np.nanmean(single**2))
+        assert np.sqrt(np.mean(sets**2)) < 0.6 * np.sqrt(np.nanmean(single**2))  # measured 0.40x
 
     def test_one_marker_hidden_in_a_sequence(self):
         # the joint swinging +-30 deg, corner noise 0.1 px, the hinge point known; any one marker hidden costs
-        # at most about 1.6x the RMS error of all four seen (measured 1.15-1.59x at this view)
+        # at most about 1.6x the RMS error of all four seen (measured 1.23-1.52x at this view)
         model = SETS.with_hinge(np.array([8.0, 0.0, -3.0]), np.array([16.0, 0.0, 0.0]), 0.0)
         rms = {}
         for hide in [(), (30,), (31,), (42,), (43,)]:
@@ -171,9 +172,9 @@ class TestLearnLinkMarkers:
             m = learned[i]
             err_deg = rotation_angle_deg(m.link_T_marker[:3, :3].T @ T[:3, :3])
             err_mm = float(np.linalg.norm(m.link_T_marker[:3, 3] - T[:3, 3]))
-            assert err_deg < 0.1 and err_mm < 0.02  # measured 0.045 deg, 0.009 mm
+            assert err_deg < 0.06 and err_mm < 0.02  # measured 0.029 deg, 0.013 mm (marker 31)
             assert err_deg < 4 * m.sigma_deg + 0.01 and err_mm < 4 * m.sigma_mm + 0.005
-            assert 0.07 < m.rms_px < 0.15  # the corners' noise, 0.1 px
+            assert 0.07 < m.rms_px < 0.15  # the corners' noise, 0.1 px; measured 0.113, 0.114
             assert m.frames == 100
         applied = cal.apply(model)
         assert all(e.known and e.fit_frames == 100 for e in applied.proximal_markers + applied.distal_markers)
@@ -191,9 +192,9 @@ class TestLearnLinkMarkers:
         m = cal.markers[0]
         assert cal.frames_dropped == 5
         assert m.frames == 55
-        # as if the five frames had not been there (0.17 deg from the truth, 2.5 sigma, with or without them)
-        assert rotation_angle_deg(m.link_T_marker[:3, :3].T @ clean.link_T_marker[:3, :3]) < 0.02
-        assert np.linalg.norm(m.link_T_marker[:3, 3] - clean.link_T_marker[:3, 3]) < 0.005
+        # as if the five frames had not been there (0.17 deg from the truth, 2.4 sigma, with or without them)
+        assert rotation_angle_deg(m.link_T_marker[:3, :3].T @ clean.link_T_marker[:3, :3]) < 0.02  # measured 0.017
+        assert np.linalg.norm(m.link_T_marker[:3, 3] - clean.link_T_marker[:3, 3]) < 0.0045  # measured 0.0020
         assert rotation_angle_deg(m.link_T_marker[:3, :3].T @ T31[:3, :3]) < 4 * m.sigma_deg
 
     def test_known_poses_kept_unless_relearned(self):
@@ -205,7 +206,7 @@ class TestLearnLinkMarkers:
         assert [m.marker_id for m in cal.markers] == [43]
         again = learn_link_markers(model, K_REF, frames, relearn=True)
         m31 = next(m for m in again.markers if m.marker_id == 31)
-        assert rotation_angle_deg(m31.link_T_marker[:3, :3].T @ T31[:3, :3]) < 0.15
+        assert rotation_angle_deg(m31.link_T_marker[:3, :3].T @ T31[:3, :3]) < 0.11  # measured 0.053
 
     def test_too_few_frames(self):
         rng = np.random.default_rng(4)
