@@ -63,9 +63,10 @@ def test_zero_and_monotone(geom: TendonGeometry) -> None:
     dg = np.linspace(0.0, geom.g_max_dl_mm, 20001)
     assert np.all(np.diff(f_deg(geom, df)) > 0.0)
     assert np.all(np.diff(g_deg(geom, dg)) > 0.0)
-    # range ends
-    assert f_deg(geom, geom.f_max_dl_mm) == pytest.approx(180.0 - math.degrees(geom.alpha_rad + geom.beta_rad))
-    assert g_deg(geom, geom.g_max_dl_mm) == pytest.approx(math.degrees(geom.alpha_rad + geom.beta_rad))
+    # range ends (measured 1.4e-14 deg apart)
+    assert f_deg(geom, geom.f_max_dl_mm) == pytest.approx(180.0 - math.degrees(geom.alpha_rad + geom.beta_rad),
+                                                          abs=1e-12)
+    assert g_deg(geom, geom.g_max_dl_mm) == pytest.approx(math.degrees(geom.alpha_rad + geom.beta_rad), abs=1e-12)
 
 
 @pytest.mark.parametrize("geom", GEOMETRIES, ids=IDS)
@@ -75,24 +76,26 @@ def test_matches_arccos_formulas(geom: TendonGeometry) -> None:
     alpha, beta = geom.alpha_rad, geom.beta_rad
     d = np.linspace(0.0, geom.f_max_dl_mm, 101)[1:-1]
     gamma = np.arccos((a**2 + b**2 - (l_ - d) ** 2) / (2 * a * b))
-    np.testing.assert_allclose(f_deg(geom, d), np.degrees(np.pi - (alpha + beta + gamma)), atol=1e-6)
+    # measured up to 2.1e-13 (f) and 6.3e-13 deg (g): rounding, the arccos's near its ends
+    np.testing.assert_allclose(f_deg(geom, d), np.degrees(np.pi - (alpha + beta + gamma)), atol=1e-11)
     d = np.linspace(0.0, geom.g_max_dl_mm, 101)[1:-1]
     gamma = np.arccos((a**2 + b**2 - (l_ + d) ** 2) / (2 * a * b))
     psi = np.pi - (alpha + gamma)
-    np.testing.assert_allclose(g_deg(geom, d), np.degrees(beta - psi), atol=1e-6)
+    np.testing.assert_allclose(g_deg(geom, d), np.degrees(beta - psi), atol=1e-11)
 
 
 @pytest.mark.parametrize("geom", GEOMETRIES, ids=IDS)
 def test_inverse_round_trip(geom: TendonGeometry) -> None:
+    # measured: up to 1.4e-11 (f) and 2.2e-11 deg (g) on the angle, 3.6e-16 l on dL
     a = np.linspace(0.0, geom.f_max_angle_deg, 20001)
-    np.testing.assert_allclose(f_deg(geom, f_inverse_mm(geom, a)), a, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(f_deg(geom, f_inverse_mm(geom, a)), a, rtol=0, atol=1e-10)
     a = np.linspace(0.0, geom.g_max_angle_deg, 20001)
-    np.testing.assert_allclose(g_deg(geom, g_inverse_mm(geom, a)), a, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(g_deg(geom, g_inverse_mm(geom, a)), a, rtol=0, atol=1e-10)
     # and the other way round on dL
     d = np.linspace(0.0, geom.f_max_dl_mm, 2001)
-    np.testing.assert_allclose(f_inverse_mm(geom, f_deg(geom, d)), d, rtol=0, atol=1e-9 * geom.l)
+    np.testing.assert_allclose(f_inverse_mm(geom, f_deg(geom, d)), d, rtol=0, atol=1e-13 * geom.l)
     d = np.linspace(0.0, geom.g_max_dl_mm, 2001)
-    np.testing.assert_allclose(g_inverse_mm(geom, g_deg(geom, d)), d, rtol=0, atol=1e-9 * geom.l)
+    np.testing.assert_allclose(g_inverse_mm(geom, g_deg(geom, d)), d, rtol=0, atol=1e-13 * geom.l)
     # negative angles use the magnitude; scalars stay scalars
     assert f_inverse_mm(geom, -10.0) == f_inverse_mm(geom, 10.0)
     assert isinstance(f_deg(geom, 0.1), float)
@@ -117,6 +120,7 @@ def test_against_rotated_points(geom: TendonGeometry) -> None:
         th = math.radians(theta_deg)
         chord_in = float(np.linalg.norm(_rot(th, dp_in) - e_in))
         chord_out = float(np.linalg.norm(_rot(th, dp_out) - e_out))
+        # measured up to 5.6e-15 mm
         assert f_inverse_mm(geom, theta_deg) == pytest.approx(geom.l - chord_in, abs=1e-12)
         assert g_inverse_mm(geom, theta_deg) == pytest.approx(chord_out - geom.l, abs=1e-12)
         # by symmetry, a negative rotation swaps the roles of the two tendons
@@ -172,9 +176,9 @@ def test_sign_convention(joint: TendonJoint) -> None:
 def test_out_and_back_continuity(joint: TendonJoint) -> None:
     target = 35.0
     s1_end, s2_end = joint.servo_deg(target)
-    # turnaround: motor 2 (out) and motor 1 (back) agree
-    assert joint.angle_deg(2, s2_end, "out") == pytest.approx(target, abs=1e-9)
-    assert joint.angle_deg(1, s1_end, "back") == pytest.approx(target, abs=1e-9)
+    # turnaround: motor 2 (out) and motor 1 (back) agree (measured to 1.4e-14 deg; 3.6e-14 below)
+    assert joint.angle_deg(2, s2_end, "out") == pytest.approx(target, abs=1e-12)
+    assert joint.angle_deg(1, s1_end, "back") == pytest.approx(target, abs=1e-12)
     # mean -> +35 with motor 2 pulling
     s2 = np.linspace(joint.motor2.taut_deg, s2_end, 400)
     out = np.array([joint.angle_deg(2, s, "out") for s in s2])
@@ -183,20 +187,20 @@ def test_out_and_back_continuity(joint: TendonJoint) -> None:
     back = np.array([joint.angle_deg(1, s, "back") for s in s1])
     traj = np.concatenate([out, back])
     assert traj[0] == 0.0 and traj[-1] == 0.0
-    assert out[-1] == pytest.approx(back[0], abs=1e-9)
+    assert out[-1] == pytest.approx(back[0], abs=1e-12)
     assert np.all(np.diff(out) > 0) and np.all(np.diff(back) < 0)
-    assert np.max(np.abs(np.diff(traj))) < 0.5  # no jump anywhere (uniform step ~35/400 deg)
+    assert np.max(np.abs(np.diff(traj))) < 0.35  # no jump anywhere (uniform step ~35/400 deg; measured 0.16)
     # the other motor, commanded by servo_deg, keeps its tendon taut along the whole path
     for theta in out[1:]:
         c1, c2 = joint.servo_deg(theta)
-        assert joint.angle_deg(1, c1, "back") == pytest.approx(theta, abs=1e-9)
-        assert joint.angle_deg(2, c2, "out") == pytest.approx(theta, abs=1e-9)
+        assert joint.angle_deg(1, c1, "back") == pytest.approx(theta, abs=1e-12)
+        assert joint.angle_deg(2, c2, "out") == pytest.approx(theta, abs=1e-12)
 
 
 def test_mirror_negative(joint: TendonJoint) -> None:
     s1, s2 = joint.servo_deg(-30.0)
-    assert joint.angle_deg(1, s1, "out") == pytest.approx(-30.0, abs=1e-9)
-    assert joint.angle_deg(2, s2, "back") == pytest.approx(-30.0, abs=1e-9)
+    assert joint.angle_deg(1, s1, "out") == pytest.approx(-30.0, abs=1e-12)  # measured 7e-15
+    assert joint.angle_deg(2, s2, "back") == pytest.approx(-30.0, abs=1e-12)
 
 
 def test_joint_errors(joint: TendonJoint) -> None:
@@ -274,7 +278,7 @@ def test_fit_against_linregress() -> None:
     assert fit.slope == pytest.approx(ref.slope, rel=1e-12)
     assert fit.intercept == pytest.approx(ref.intercept, rel=1e-12)
     assert fit.r2 == pytest.approx(ref.rvalue**2, rel=1e-12)
-    assert fit.slope_se == pytest.approx(ref.stderr, rel=1e-12)
+    assert fit.slope_se == pytest.approx(ref.stderr, rel=1e-12)  # measured 7.6e-13
     assert fit.intercept_se == pytest.approx(ref.intercept_stderr, rel=1e-12)
     assert fit.n == 15 and fit.x_name == "dl_mm" and fit.y_name == "angle_deg"
 
@@ -310,7 +314,7 @@ def test_confidence_band_coverage() -> None:
         fit = fit_line(x, slope * x + intercept + rng.normal(0.0, sigma, x.size))
         lo, hi = fit.confidence_band(x0)
         hits += bool(lo <= truth <= hi)
-    assert 0.93 <= hits / n_sets <= 0.97
+    assert 0.93 <= hits / n_sets <= 0.97  # measured 0.965
 
 
 def test_fit_errors() -> None:
