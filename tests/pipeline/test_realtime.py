@@ -58,7 +58,8 @@ def test_fast_readers_give_what_opencv_gives(videos, codec, kind):
         assert a.t_s == pytest.approx(i / 30.0, abs=1e-6)
         # the same pixels up to the decoders' rounding (OpenCV goes through colour and back; the luma of
         # limited-range video is expanded to 0-255 as OpenCV's conversion does)
-        assert np.abs(a.image.astype(int) - b).mean() < 2.0  # measured: 0.6 (MJPEG), 1.5 (H.264)
+        # measured: 0.022 (MJPEG), 1.52 (H.264)
+        assert np.abs(a.image.astype(int) - b).mean() < {"mjpeg": 0.05, "h264": 2.0}[codec]
         assert np.isfinite(a.decode_ms)
 
 
@@ -168,7 +169,7 @@ def test_mjpeg_decoded_on_several_threads_comes_in_order(tmp_path):
     frames = runs[3]
     assert [f.index for f in frames] == list(range(9)) and "corrupt" in frames[4].error
     means = [float(f.image.mean()) for f in frames if f.image is not None]
-    assert np.allclose(means, levels[:4] + levels[5:], atol=1.5)  # each frame its own level (noise 3)
+    assert np.allclose(means, levels[:4] + levels[5:], atol=1.2)  # each its own level (noise 3); measured 0.59
 
 
 def _numbered(n, fail_at=None):
