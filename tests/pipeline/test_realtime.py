@@ -58,8 +58,8 @@ def test_fast_readers_give_what_opencv_gives(videos, codec, kind):
         assert a.t_s == pytest.approx(i / 30.0, abs=1e-6)
         # the same pixels up to the decoders' rounding (OpenCV goes through colour and back; the luma of
         # limited-range video is expanded to 0-255 as OpenCV's conversion does)
-        # measured: 0.022 (MJPEG), 1.52 (H.264)
-        assert np.abs(a.image.astype(int) - b).mean() < {"mjpeg": 0.05, "h264": 2.0}[codec]
+        # measured: 0.022 (MJPEG; 0.6 with an earlier OpenCV, whose JPEG decoder rounds differently), 1.52 (H.264)
+        assert np.abs(a.image.astype(int) - b).mean() < {"mjpeg": 1.0, "h264": 2.0}[codec]
         assert np.isfinite(a.decode_ms)
 
 
