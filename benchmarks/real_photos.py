@@ -46,7 +46,7 @@ from jointvision.camera.model import CameraModel
 from jointvision.geometry import rotation_angle_deg, swing_twist
 from jointvision.joint.estimator import JointEstimator
 from jointvision.joint.model import JointModel
-from jointvision.markers.detect import QUALITY_FALLBACK, QUALITY_OK, DetectorSettings, MarkerDetector
+from jointvision.markers.detect import QUALITY_FALLBACK, QUALITY_OK, DetectorSettings, MarkerDetection, MarkerDetector
 from jointvision.markers.dictionary import load_dictionary
 from jointvision.pipeline.track import Tracker
 from jointvision.validation.bundle import (
@@ -395,9 +395,11 @@ def corner_budget(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) 
     # records: (method, reference) -> list of (marker, view, corner errors (4, 2), side offsets (4,))
     rec: dict[tuple[str, str], list] = {}
     edge_quality: dict[str, int] = {}
+    detections: dict[str, dict[int, MarkerDetection]] = {}
     for name, img in images.items():
         k, v = views[name]
-        found = {d.marker_id: d for d in MarkerDetector(dictionary, ids, camera, settings).detect(img)}
+        found = detections[name] = {d.marker_id: d for d in MarkerDetector(dictionary, ids, camera,
+                                                                           settings).detect(img)}
         for i in ids:
             idx = pts.marker_points(i)
             where = [np.flatnonzero(v.point_index == p) for p in idx]
@@ -417,7 +419,7 @@ def corner_budget(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) 
                 for rname, ref in refs.items():
                     scale = np.mean(np.linalg.norm(np.diff(ref[[0, 1, 2, 3, 0]], axis=0), axis=1)) / MARKER_MM
                     rec.setdefault((mname, rname), []).append((i, k, c - ref, _side_offsets(c, ref), scale))
-    return {"records": rec, "edge_quality": edge_quality}
+    return {"records": rec, "edge_quality": edge_quality, "detections": detections}
 
 
 def print_budget(res: dict, ba: dict) -> None:
@@ -457,24 +459,20 @@ def print_budget(res: dict, ba: dict) -> None:
           "detector that blur and dot gain leave alone reaches here")
 
 
-def neutral_budget(images: dict[str, np.ndarray], ba: dict, camera: CameraModel) -> dict:
+def neutral_budget(budget: dict, ba: dict) -> dict:
     """Each detector's marker corners against a reference no marker-corner detector made: the views' poses and
     the camera from the chessboard (saddle) corners alone, each marker corner a 3D point triangulated from
     that detector's own corners over the views (so neither detector is favoured, as the full adjustment, fitted
     to OpenCV's corners, favours them). Returns per method the scatter (px RMS of the residuals' length,
     corrected for the 3 fitted coordinates per point) and, for jointvision, per detection its scatter, blur,
-    side (px) and claimed corner_sigma_px."""
+    side (px) and claimed corner_sigma_px. ``budget``: ``corner_budget``'s result (its detections are reused)."""
     pts, saddle = ba["pts"], ba["saddle"]
     views = {v.name: (k, v) for k, v in enumerate(ba["views"])}
     ids = sorted(int(i) for i in np.unique(pts.marker_id[pts.kind == MARKER_CORNER]))
-    model = board_model((0, 1), AXES["x"])
-    settings = DetectorSettings(platform_margin=model.platform_margin, roi_tracking=False)
-    dictionary = load_dictionary("DICT_4X4_50")
     obs: dict[str, dict[tuple[int, int], list]] = {"OpenCV cornerSubPix": {}, "jointvision edge model": {}}
     by_view: dict[tuple[int, int], dict[int, tuple[np.ndarray, np.ndarray]]] = {}
-    for name, img in images.items():
+    for name, found in budget["detections"].items():
         k, v = views[name]
-        found = {d.marker_id: d for d in MarkerDetector(dictionary, ids, camera, settings).detect(img)}
         for i in ids:
             where = [np.flatnonzero(v.point_index == p) for p in pts.marker_points(i)]
             if all(w.size for w in where):
@@ -621,10 +619,11 @@ def main() -> None:
     tracking = track_board(images, ba, camera)
     print_tracking(tracking)
     print("\n== per-corner error budget (px), against the bundle adjustment's corners projected in each view ==")
-    print_budget(corner_budget(images, ba, camera), ba)
+    budget = corner_budget(images, ba, camera)
+    print_budget(budget, ba)
     print("\n== per-corner scatter against a detector-neutral reference (poses and camera from the chessboard "
           "corners alone) ==")
-    neutral = neutral_budget(images, ba, camera)
+    neutral = neutral_budget(budget, ba)
     print_neutral(neutral, ba)
     print("\n== the bound these photos' corner noise allows, through the hinge fit's own Jacobian ==")
     print_bound(tracking, neutral)
