@@ -30,10 +30,6 @@ Progress = Callable[[int, int | None, str], None]
 LIVE_FRAMES = 60
 
 
-def report_progress(progress: Progress | None, done: int, total: int | None, info: str) -> None:
-    if progress is not None:
-        progress(done, total, info)
-
 
 def count_frames(source: object) -> int | None:
     n = len(source) if hasattr(source, "__len__") else 0  # type: ignore[arg-type]
