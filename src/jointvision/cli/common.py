@@ -65,6 +65,9 @@ def cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from .. import stopping
+
+        restore = stopping.install()
         try:
             quiet_libraries()
             return fn(*args, **kwargs)
@@ -80,16 +83,29 @@ def cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
         except MemoryError:
             err.print("error: out of memory (is an input far larger than it should be?)")
             raise typer.Exit(2) from None
-        except KeyboardInterrupt:
-            err.print("interrupted; everything written so far is kept")
-            raise typer.Exit(130) from None
+        except KeyboardInterrupt as exc:
+            raise typer.Exit(interrupted(exc)) from None
         except (typer.Exit, typer.Abort):
             raise
         except Exception as exc:  # a bug: still one line, and what was written so far stays
+            cause = exc.__cause__ or exc.__context__
+            if isinstance(exc, SystemError) and isinstance(cause, KeyboardInterrupt):  # inside a compiled kernel
+                raise typer.Exit(interrupted(cause)) from None
             err.print(f"internal error: {type(exc).__name__}: {one_line(str(exc))}")
             raise typer.Exit(3) from None
+        finally:
+            restore()
 
     return wrapper
+
+
+def interrupted(exc: KeyboardInterrupt) -> int:
+    """Say that a signal (Ctrl-C, SIGTERM, SIGHUP) ended the command; returns the exit code (128 + its number)."""
+    from ..stopping import Stopped
+
+    name = f" by {exc.name}" if isinstance(exc, Stopped) else ""
+    err.print(f"interrupted{name}; everything written so far is kept")
+    return exc.exit_code if isinstance(exc, Stopped) else 130
 
 
 def warn(notes: list[str]) -> None:

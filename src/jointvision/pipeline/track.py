@@ -10,6 +10,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .. import stopping
 from ..camera.model import CameraModel
 from ..errors import ConfigError
 from ..filters import FilterOutput
@@ -181,11 +182,23 @@ def track(
     frames the tracked markers need (``Frame.box``; the frames yielded are then not whole images): for runs
     where nothing else looks at the images.
 
-    A frame whose size does not fit the camera (a resolution change mid-stream) is flagged ``bad_frame``."""
+    A frame whose size does not fit the camera (a resolution change mid-stream) is flagged ``bad_frame``.
+
+    A stop signal (``stopping``) that arrives while a frame is processed or its row is consumed is raised
+    between frames, as ``stopping.Stopped``."""
+    with stopping.checked():
+        yield from _track(source, tracker, now, angle_filter, on_warning, partial_decode)
+
+
+def _track(
+    source: Iterable[Frame], tracker: Tracker, now: Callable[[], float], angle_filter: AngleFilter | None,
+    on_warning: Callable[[str], None] | None, partial_decode: bool,
+) -> Iterator[tuple[Frame, JointEstimate | None, TrackRow]]:
     target = decode_box_target(source) if partial_decode else None
     lead = getattr(target, "decode_lead_frames", DECODE_LEAD_FRAMES)
     backoff = 0
     for frame in source:
+        stopping.check()
         t0 = now()
         partial = frame.box is not None
         est = _process(tracker, frame)
@@ -253,9 +266,17 @@ def track_chain(
     angle_filters: list[AngleFilter] | None = None,
 ) -> Iterator[tuple[Frame, list[JointEstimate] | None, list[TrackRow]]]:
     """``track`` for a chain: yields (frame, every joint's estimate or None, every joint's row); each joint's
-    angle through its own filter when ``angle_filters`` are given (one per joint)."""
+    angle through its own filter when ``angle_filters`` are given (one per joint); stop signals as in ``track``."""
+    with stopping.checked():
+        yield from _track_chain(source, tracker, now, angle_filters)
+
+
+def _track_chain(
+    source: Iterable[Frame], tracker: ChainTracker, now: Callable[[], float], angle_filters: list[AngleFilter] | None,
+) -> Iterator[tuple[Frame, list[JointEstimate] | None, list[TrackRow]]]:
     chain = tracker.chain
     for frame in source:
+        stopping.check()
         t0 = now()
         ests = _process(tracker, frame)
         rows = []
