@@ -143,6 +143,39 @@ class TestJointEstimator:
         assert large / plain == pytest.approx(math.sqrt(pooled(0.1)) / s.corner_sigma_floor_px, rel=1e-6)
         assert large / small == pytest.approx(math.sqrt(pooled(0.1) / pooled(0.01)), rel=1e-6)
 
+    def test_ambiguity_weighs_the_rival_with_the_claimed_corner_noise(self):
+        """The rival pose pairing is weighed with the corner noise that sigma_deg states, not with the best fit's
+        residual alone: on real images the edge fits' noise is several times the residual (the poses absorb
+        much of it), and a rival that only the too small residual rules out is flagged. Where the corners carry
+        no noise of their own, the residual with its floor, as before."""
+        from dataclasses import replace
+
+        dets = synthetic_pair(5.0, noise_px=0.02, rng=np.random.default_rng(4), distance_mm=190, oblique_deg=6,
+                              azimuth_deg=30)
+        est = JointEstimator(JointModel(), K_REF)
+        plain = est.estimate(dets)
+        claimed = {c: est.estimate([replace(d, corner_sigma_px=c) for d in dets]) for c in (0.1, 0.2)}
+        assert plain.status == Status.OK and 0 < plain.ambiguity < 1e-5  # measured 1.0e-7
+        s = est.settings
+        dof = 16 - 10
+        r2 = s.residual_scale**2 * plain.reproj_px**2 * 8 / dof
+
+        def logit(p):
+            return math.log((1 - p) / p)
+
+        def pooled(corner_px):
+            return max((dof * r2 + s.edge_dof * s.edge_scale**2 * corner_px**2) / (dof + s.edge_dof),
+                       s.corner_sigma_floor_px**2)
+
+        # the log-odds of the rival scale with 1 / the variance weighing it (delta / (2 sigma^2))
+        assert logit(claimed[0.1].ambiguity) / logit(plain.ambiguity) == pytest.approx(
+            s.corner_sigma_floor_px**2 / pooled(0.1), rel=1e-3)
+        assert logit(claimed[0.2].ambiguity) / logit(claimed[0.1].ambiguity) == pytest.approx(
+            pooled(0.1) / pooled(0.2), rel=1e-3)
+        # decisive with 0.1 px of corner noise (measured p 0.0065), not with 0.2 (0.20)
+        assert claimed[0.1].status == Status.OK and claimed[0.2].status == Status.AMBIGUOUS
+        assert not claimed[0.2].has_angle and claimed[0.1].angle_deg == pytest.approx(plain.angle_deg, abs=1e-9)
+
     def test_blur_bias_in_sigma(self):
         # a blurred marker's corners carry a systematic error of blur_bias_px * blur^2 px, in quadrature
         from dataclasses import replace

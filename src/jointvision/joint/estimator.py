@@ -190,12 +190,12 @@ class JointEstimator:
         ]
 
     def _decide(
-        self, cands: list[_Candidate], dof: int, t_s: float | None
+        self, cands: list[_Candidate], dof: int, t_s: float | None, dets: list[MarkerDetection]
     ) -> tuple[_Candidate, float, float]:
         """Choose among candidates: returns (best, probability of the alternative, alternative angle)."""
         s = self.settings
         best_cost = min(c.cost for c in cands)
-        sigma2 = max(best_cost / max(dof, 1), s.corner_sigma_floor_px**2)
+        sigma2 = max(self._corner_var(best_cost, dof, dets), s.corner_sigma_floor_px**2)
         prior = self._prior(t_s)
         for c in cands:
             c.score = c.cost / sigma2
@@ -328,7 +328,7 @@ class JointEstimator:
                           weights)
         n_points = len(vp.img) + len(vd.img)
         dof = 2 * n_points - self._cols_pair
-        best, p_alt, alt_deg = self._decide(cands, dof, t_s)
+        best, p_alt, alt_deg = self._decide(cands, dof, t_s, scale_dets)
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
         sigma2 = self._corner_var(best.cost, dof, scale_dets)
@@ -374,7 +374,7 @@ class JointEstimator:
             return JointEstimate(float("nan"), Status.MISSING_PROXIMAL)
         cands = self._fit([(held[0], sol) for sol in vd.starts], None, vd.img, None, vd.obj)
         dof = 2 * len(vd.img) - self._cols_held
-        best, p_alt, alt_deg = self._decide(cands, dof, t_s)
+        best, p_alt, alt_deg = self._decide(cands, dof, t_s, vd.dets)
         Rp, tp, td = best.x
         Rd = self._fitter.rotations(Rp, best.theta)
         ambiguous = p_alt > s.ambiguity_threshold
