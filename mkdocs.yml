@@ -19,6 +19,7 @@ nav:
   - Method: method.md
   - Tendon kinematics: kinematics.md
   - Real time: realtime.md
+  - Camera latency: latency.md
   - Live outputs: live.md
   - Lab and devices: lab.md
   - Batch and Dask: batch.md

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from .. import __version__
-from . import batch, bench, camera, control, joint, lab, plan
+from . import batch, bench, camera, control, joint, lab, latency, plan
 from .common import err, one_line, out
 
 app = typer.Typer(
@@ -42,6 +42,7 @@ control.register(app)
 bench.register(app)
 batch.register(app)
 plan.register(app)
+latency.register(app)
 
 
 def _reflow_help(t: typer.Typer) -> None:
