@@ -60,6 +60,7 @@ class Input:
     notes: list[str] = field(default_factory=list)
     kind: str = "files"  # "files", "video", "camera" or "sim"
     granted: dict[str, object] = field(default_factory=dict)  # a live camera's actual settings
+    known_model: JointModel | None = None  # the simulated scene's own zero and hinge (``SimSource.known_joint``)
 
     @property
     def is_sim(self) -> bool:
@@ -121,6 +122,7 @@ def open_input(
     files: list[Path] = []
     notes: list[str] = []
     check_fps(fps)
+    known = None
     if spec.strip().lower() == "sim" and chain is not None:
         sim = sim or SimOptions()
         ids = (chain.joints[0].proximal_id, *(j.distal_id for j in chain.joints))
@@ -132,6 +134,7 @@ def open_input(
         src = SimSource(sim.motion, sim_axis(model), scene, sim.seed, sim.occlude, pan_mm_s=pan,
                         link_markers=sim_link_markers(model), tour=sim.tour,
                         ids=(model.proximal_id, model.distal_id))
+        known = src.known_joint(model)
         cam = load_camera(camera_path) if camera_path is not None else src.camera  # type: ignore[attr-defined]
     else:
         if camera_path is None:
@@ -156,7 +159,7 @@ def open_input(
         src = Paced(src)
     if frames is not None:
         src = FirstFrames(src, frames)
-    return Input(src, cam, files, notes, kind, granted)
+    return Input(src, cam, files, notes, kind, granted, known)
 
 
 def existing_files(names: Iterable[str]) -> list[Path]:

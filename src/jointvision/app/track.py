@@ -217,6 +217,9 @@ def read_track_csv(path: Path) -> list[dict[str, str]]:
 #: the warning of a real source tracked without a joint file
 NO_JOINT_NOTE = ("no joint file: the zero offset is taken as 0 (markers glued square); measure it with "
                  "'jointvision zero'")
+#: the note of the simulator tracked without a joint file
+SIM_JOINT_NOTE = ("no joint file: using the simulated instrument's own zero offset and hinge (known to the "
+                  "simulator; a real source needs 'jointvision zero' and 'hinge')")
 
 
 @dataclass
@@ -279,11 +282,18 @@ def track_source(
     inp = open_input(source, model, camera_path, fps, sim, frames, camera_settings=camera_settings,
                      realtime=realtime)
     notes += inp.notes + ([NO_JOINT_NOTE] if joint_path is None and not inp.is_sim else [])
+    sim_note = joint_path is None and inp.known_model is not None
+    if sim_note:  # said with the first row (on_warning), so that a bad option's error stays the only line
+        model = inp.known_model
+        if on_warning is None:
+            notes.append(SIM_JOINT_NOTE)
     if on_open is not None:
         on_open(inp, notes)
     counts = TrackCounts()
 
     def row_seen(row: TrackRow) -> None:
+        if sim_note and counts.frames == 0 and on_warning is not None:
+            on_warning(SIM_JOINT_NOTE)
         counts.add(row)
         if on_row is not None:
             on_row(row)

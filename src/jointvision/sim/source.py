@@ -12,8 +12,22 @@ from typing import TYPE_CHECKING
 from ..errors import SourceError
 
 if TYPE_CHECKING:
-    pass
+    from ..joint.model import JointModel
+    from .instrument import InstrumentGeometry
 from ..io.frame import Frame
+
+
+def known_joint(geometry: InstrumentGeometry, model: JointModel) -> JointModel:
+    """``model`` with the true zero offset, hinge axis and hinge point of the simulated ``geometry`` (see
+    ``SimSource.known_joint``); its markers, dictionary and limits are kept."""
+    import numpy as np
+
+    from .instrument import prox_T_dist
+
+    rest = prox_T_dist(geometry, 0.0)
+    point = geometry.prox_R_link @ np.asarray(geometry.hinge_point_mm, dtype=np.float64)
+    known = model.without_calibration().with_zero(rest[:3, :3], 0.0, 0)
+    return known.with_axis(geometry.true_axis, 0.0, 0).with_hinge(point, rest[:3, 3], 0.0)
 
 
 def scene_spec(scene: object) -> object:
@@ -60,6 +74,12 @@ class SimSource:
 
     def __len__(self) -> int:
         return self._n
+
+    def known_joint(self, model: JointModel) -> JointModel:
+        """``model`` with what the simulated scene knows of its joint: the zero offset (the distal marker's
+        placement error), the hinge axis and a point of it, in the proximal marker's frame, as 'zero' and 'hinge'
+        would measure them without error."""
+        return known_joint(self.geometry, model)
 
     def __iter__(self) -> Iterator[Frame]:
         from .scenes import sequence
