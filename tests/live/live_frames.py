@@ -18,10 +18,11 @@ from jointvision.sim.source import SimSource
 @functools.lru_cache(maxsize=4)
 def sim_track(amplitude_deg: float = 30.0, step_deg: float = 10.0) -> tuple:
     """(frames, estimates, rows, camera, model) of a sweep of the near scene over +-``amplitude_deg`` (one frame
-    per angle; 7 frames by default, the first four with an angle, the rest ambiguous for lack of a zero)."""
-    model, _ = load_model(None)
+    per angle; 7 frames by default), tracked with the simulated instrument's own zero and hinge: every frame has
+    its angle."""
     motion = Motion(kind="sweep", amplitude_deg=amplitude_deg, step_deg=step_deg, frames_per_angle=1)
     src = SimSource(motion, "y", "near", 3)
+    model = src.known_joint(load_model(None)[0])
     tracker = Tracker(model, src.camera)
     out = list(track(src, tracker))
     return [f for f, _, _ in out], [e for _, e, _ in out], [r for _, _, r in out], src.camera, model
