@@ -25,7 +25,8 @@ from ..pipeline.track import Tracker
 class LiveOptions:
     """The live outputs of 'track' (``jointvision.live``): the web view (``serve`` on ``host``:``port``, its
     recordings and zeros in ``record_dir``), ZeroMQ (``publish``: an endpoint) and UDP (``udp``: HOST:PORT)
-    streams, an MCAP log and a ROS 2 bag. ``joint_name`` names the joint in the JointState messages."""
+    streams, an MCAP log, a ROS 2 bag and an OpenIGTLink server (``igtl``: [HOST:]PORT, for 3D Slicer).
+    ``joint_name`` names the joint in the JointState messages."""
 
     serve: bool = False
     host: str = "127.0.0.1"
@@ -37,10 +38,11 @@ class LiveOptions:
     record_dir: Path = Path("recordings")
     joint_name: str = "joint"
     overwrite: bool = False
+    igtl: str | None = None
 
     @property
     def any(self) -> bool:
-        return bool(self.serve or self.publish or self.udp or self.mcap or self.rosbag)
+        return bool(self.serve or self.publish or self.udp or self.mcap or self.rosbag or self.igtl)
 
     def check_outputs(self, outputs: Outputs) -> None:
         """Add the files to ``outputs`` and check what ``Outputs`` cannot (a bag is a folder)."""
@@ -80,6 +82,10 @@ def open_live_sinks(live: LiveOptions, camera: CameraModel, model_of: Callable[[
             from ..live.publish import UdpPublisher
 
             sinks.append(UdpPublisher(live.udp, live.joint_name, say, clock))
+        if live.igtl:
+            from ..live.igtl import IgtlServer
+
+            sinks.append(IgtlServer(live.igtl, model_of(), live.joint_name, say, clock))
         if live.mcap is not None:
             from ..live.logs import McapSink
 

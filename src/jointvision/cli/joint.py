@@ -290,6 +290,9 @@ def track_cmd(
     rosbag: Annotated[Path | None, typer.Option(
         "--rosbag", help="Write a ROS 2 bag folder with /joint_states (sensor_msgs/msg/JointState; "
                          "jointvision[live]).")] = None,
+    igtl: Annotated[str | None, typer.Option(
+        "--igtl", help="Serve OpenIGTLink on [HOST:]PORT (18944: 3D Slicer's default): the marker and hinge "
+                       "poses as TRANSFORM, mm, the angle as STRING (jointvision[live]).")] = None,
     joint_name: Annotated[str, typer.Option(
         "--joint-name", help="Name of the joint in the JointState messages.")] = "joint",
     realtime: Annotated[bool, typer.Option(
@@ -301,9 +304,9 @@ def track_cmd(
 ) -> None:
     """Track the joint angle in SOURCE; write a CSV with --out, else print a line per frame (angle, status,
     frame rate and latency). With --filter, angle_deg and sigma_deg are the filtered ones and the per-frame
-    angle is in angle_raw_deg. --serve, --publish, --udp, --mcap and --rosbag send the estimates to a live web
-    view, controllers and standard logs as they are made; none of them slows the estimator (what cannot keep up
-    is dropped and counted)."""
+    angle is in angle_raw_deg. --serve, --publish, --udp, --mcap, --rosbag and --igtl send the estimates to a
+    live web view, controllers, standard logs and 3D Slicer as they are made; none of them slows the estimator
+    (what cannot keep up is dropped and counted)."""
     from ..app import inputs as inputs_app
     from ..app import live as live_app
     from ..app import track as track_app
@@ -316,12 +319,13 @@ def track_cmd(
         track_app.check_chain_options(**{"--joint": joint, "--dictionary": dictionary, "--proximal-id": proximal_id,
                                          "--distal-id": distal_id, "--marker-mm": marker_mm, "--axis": axis,
                                          "--platform-mm": platform_mm, "--serve": serve, "--publish": publish,
-                                         "--udp": udp, "--mcap": mcap, "--rosbag": rosbag})
+                                         "--udp": udp, "--mcap": mcap, "--rosbag": rosbag, "--igtl": igtl})
         _track_chain(source, chain, camera, fps, sim, frames, out_path, overwrite, angle_filter, realtime, settings)
         return
     overrides = {"dictionary": dictionary, "proximal_id": proximal_id, "distal_id": distal_id,
                  "marker_mm": marker_mm, "axis": axis, "platform_mm": platform_mm}
-    live = live_app.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite)
+    live = live_app.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite,
+                                igtl)
     report = LiveReport()
     rate = track_app.FrameRate()
     total: list[int | None] = [None]
