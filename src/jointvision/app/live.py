@@ -25,7 +25,8 @@ from ..pipeline.track import Tracker
 class LiveOptions:
     """The live outputs of 'track' (``jointvision.live``): the web view (``serve`` on ``host``:``port``, its
     recordings and zeros in ``record_dir``), ZeroMQ (``publish``: an endpoint) and UDP (``udp``: HOST:PORT)
-    streams, an MCAP log, a ROS 2 bag and an OpenIGTLink server (``igtl``: [HOST:]PORT, for 3D Slicer).
+    streams, an MCAP log, a ROS 2 bag, an OpenIGTLink server (``igtl``: [HOST:]PORT, for 3D Slicer) and a
+    Foxglove WebSocket server (``foxglove``: [HOST:]PORT, the MCAP's channels live).
     ``joint_name`` names the joint in the JointState messages."""
 
     serve: bool = False
@@ -39,10 +40,12 @@ class LiveOptions:
     joint_name: str = "joint"
     overwrite: bool = False
     igtl: str | None = None
+    foxglove: str | None = None
 
     @property
     def any(self) -> bool:
-        return bool(self.serve or self.publish or self.udp or self.mcap or self.rosbag or self.igtl)
+        return bool(self.serve or self.publish or self.udp or self.mcap or self.rosbag or self.igtl
+                    or self.foxglove)
 
     def check_outputs(self, outputs: Outputs) -> None:
         """Add the files to ``outputs`` and check what ``Outputs`` cannot (a bag is a folder)."""
@@ -86,6 +89,10 @@ def open_live_sinks(live: LiveOptions, camera: CameraModel, model_of: Callable[[
             from ..live.igtl import IgtlServer
 
             sinks.append(IgtlServer(live.igtl, model_of(), live.joint_name, say, clock))
+        if live.foxglove:
+            from ..live.foxglove_ws import FoxgloveServer
+
+            sinks.append(FoxgloveServer(live.foxglove, camera, model_of(), live.joint_name, say, clock))
         if live.mcap is not None:
             from ..live.logs import McapSink
 

@@ -293,6 +293,9 @@ def track_cmd(
     igtl: Annotated[str | None, typer.Option(
         "--igtl", help="Serve OpenIGTLink on [HOST:]PORT (18944: 3D Slicer's default): the marker and hinge "
                        "poses as TRANSFORM, mm, the angle as STRING (jointvision[live]).")] = None,
+    foxglove: Annotated[str | None, typer.Option(
+        "--foxglove", help="Serve the MCAP's channels live over the Foxglove WebSocket protocol on [HOST:]PORT "
+                           "(8765: the Foxglove app's default; jointvision[live]).")] = None,
     joint_name: Annotated[str, typer.Option(
         "--joint-name", help="Name of the joint in the JointState messages.")] = "joint",
     realtime: Annotated[bool, typer.Option(
@@ -304,9 +307,9 @@ def track_cmd(
 ) -> None:
     """Track the joint angle in SOURCE; write a CSV with --out, else print a line per frame (angle, status,
     frame rate and latency). With --filter, angle_deg and sigma_deg are the filtered ones and the per-frame
-    angle is in angle_raw_deg. --serve, --publish, --udp, --mcap, --rosbag and --igtl send the estimates to a
-    live web view, controllers, standard logs and 3D Slicer as they are made; none of them slows the estimator
-    (what cannot keep up is dropped and counted)."""
+    angle is in angle_raw_deg. --serve, --publish, --udp, --mcap, --rosbag, --igtl and --foxglove send the
+    estimates to a live web view, controllers, standard logs, 3D Slicer and Foxglove as they are made; none of
+    them slows the estimator (what cannot keep up is dropped and counted)."""
     from ..app import inputs as inputs_app
     from ..app import live as live_app
     from ..app import track as track_app
@@ -319,13 +322,14 @@ def track_cmd(
         track_app.check_chain_options(**{"--joint": joint, "--dictionary": dictionary, "--proximal-id": proximal_id,
                                          "--distal-id": distal_id, "--marker-mm": marker_mm, "--axis": axis,
                                          "--platform-mm": platform_mm, "--serve": serve, "--publish": publish,
-                                         "--udp": udp, "--mcap": mcap, "--rosbag": rosbag, "--igtl": igtl})
+                                         "--udp": udp, "--mcap": mcap, "--rosbag": rosbag, "--igtl": igtl,
+                                         "--foxglove": foxglove})
         _track_chain(source, chain, camera, fps, sim, frames, out_path, overwrite, angle_filter, realtime, settings)
         return
     overrides = {"dictionary": dictionary, "proximal_id": proximal_id, "distal_id": distal_id,
                  "marker_mm": marker_mm, "axis": axis, "platform_mm": platform_mm}
     live = live_app.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite,
-                                igtl)
+                                igtl, foxglove)
     report = LiveReport()
     rate = track_app.FrameRate()
     total: list[int | None] = [None]

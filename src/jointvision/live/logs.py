@@ -124,13 +124,7 @@ class McapSink:
         self.stats = SinkStats("mcap")
         self.images_dropped = 0
         self.format = JointStateFormatter(joint_name, clock=clock)
-        try:
-            self._fh = self.path.open("wb")
-        except OSError as exc:
-            raise ConfigError(f"cannot write {self.path}: {exc.strerror}") from None
-        w = mcap_writer.Writer(self._fh, chunk_size=512 * 1024,
-                               compression=mcap_writer.CompressionType.NONE)
-        w.start(profile="", library="jointvision")
+        w = self._open_writer(mcap_writer)
         self._w = w
         self._types = {"image": CompressedImage, "calibration": CameraCalibration, "tf": FrameTransform}
         self._channels = {}
@@ -148,6 +142,17 @@ class McapSink:
         self._pending_images = 0
         self._pending_lock = threading.Lock()
         self._worker: Worker[_Item] = Worker("mcap", self._handle, MAX_PENDING)
+
+    def _open_writer(self, mcap_writer: object) -> object:
+        """The MCAP writer, started (``FoxgloveServer`` gives one that writes to its clients instead)."""
+        try:
+            self._fh = self.path.open("wb")
+        except OSError as exc:
+            raise ConfigError(f"cannot write {self.path}: {exc.strerror}") from None
+        w = mcap_writer.Writer(self._fh, chunk_size=512 * 1024,  # type: ignore[attr-defined]
+                               compression=mcap_writer.CompressionType.NONE)  # type: ignore[attr-defined]
+        w.start(profile="", library="jointvision")
+        return w
 
     @property
     def where(self) -> str:
