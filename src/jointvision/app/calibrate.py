@@ -19,6 +19,7 @@ from ..camera.calibration import (
     plot_coverage,
 )
 from ..camera.io import check_camera_path, ros_distortion_model, write_opencv_yaml, write_ros_yaml
+from ..camera.model import CameraModel
 from ..errors import ConfigError
 from ..files import Outputs, atomic_write, write_text_atomic
 from ..io.capture import CameraCapture
@@ -30,8 +31,10 @@ from .inputs import count_frames
 
 
 # ----------------------------------------------------------------------------------------------- camera
-def board_spec_from_options(board: Path | None, chessboard: str | None, square_mm: float | None) -> BoardSpec:
-    """The board of 'calibrate': a board file, or a chessboard given by its inner corners and square size."""
+def board_spec_from_options(board: Path | None, chessboard: str | None, square_mm: float | None,
+                            source: str = "") -> BoardSpec:
+    """The board of 'calibrate': a board file, or a chessboard given by its inner corners and square size; for
+    the simulated camera (``source`` 'sim') the package's default board when neither is given."""
 
     if board is not None and chessboard is not None:
         raise ConfigError("give either --board or --chessboard, not both")
@@ -43,6 +46,10 @@ def board_spec_from_options(board: Path | None, chessboard: str | None, square_m
         if square_mm is None:
             raise ConfigError("--chessboard needs --square-mm (the side of one square)")
         return BoardSpec(kind="chessboard", squares_x=nx, squares_y=ny, square_mm=square_mm)
+    if board is None and is_sim(source):
+        if square_mm is not None:
+            raise ConfigError("--square-mm is for --chessboard")
+        return BoardSpec()
     if board is None:
         raise ConfigError("give the board: --board board.toml (from 'jointvision board') or --chessboard 9x6")
     if square_mm is not None:
@@ -50,11 +57,27 @@ def board_spec_from_options(board: Path | None, chessboard: str | None, square_m
     return load_board_spec(board)
 
 
+def is_sim(source: str) -> bool:
+    return source.strip().lower() == "sim"
+
+
 @dataclass
 class CameraCalibration:
+    """What 'calibrate' found and wrote; ``truth`` is the simulated camera when SOURCE was 'sim'."""
+
     result: CalibrationResult
     report: str
     written: list[Path]
+    truth: CameraModel | None = None
+
+
+def truth_report(camera: CameraModel, truth: CameraModel) -> str:
+    """The calibrated camera against the true one: focal lengths in %, principal point in px."""
+    return ("against the true (simulated) camera: "
+            f"fx {camera.fx:.2f} px ({100 * (camera.fx / truth.fx - 1):+.3f} %), "
+            f"fy {camera.fy:.2f} px ({100 * (camera.fy / truth.fy - 1):+.3f} %), "
+            f"cx {camera.K[0, 2] - truth.K[0, 2]:+.2f} px, cy {camera.K[1, 2] - truth.K[1, 2]:+.2f} px "
+            f"(true fx {truth.fx:.2f}, fy {truth.fy:.2f}, cx {truth.K[0, 2]:.2f}, cy {truth.K[1, 2]:.2f} px)")
 
 
 def camera_output_paths(out_path: Path, ros: bool) -> dict[str, Path]:
@@ -85,6 +108,9 @@ def calibrate_camera(
         raise ConfigError(f"--ros: ROS camera_info has no distortion model for {terms} terms (plumb_bob has 5, "
                           "rational_polynomial 8): use --distortion 5, 8 or auto, or drop --ros")
     paths = camera_output_paths(Path(out_path), ros)
+    if is_sim(source_spec):
+        return calibrate_sim(spec, paths, board_path, views if frames is None else min(views, frames), overwrite,
+                             on_view, distortion)
     src: FrameSource = open_source(source_spec)
     inputs: list[Path | None] = [board_path]
     if isinstance(src, ImageFiles):
@@ -126,8 +152,39 @@ def calibrate_camera(
             raise
     finally:
         src.close()
-    res = calibrate_views(found, size, distortion=distortion)
+    return write_calibration(calibrate_views(found, size, distortion=distortion), spec, paths, ros)
+
+
+def calibrate_sim(
+    spec: BoardSpec, paths: dict[str, Path], board_path: Path | None, n: int, overwrite: bool,
+    on_view: Callable[[int, int | None, list[View], tuple[int, int]], None] | None, distortion: str,
+) -> CameraCalibration:
+    """'calibrate sim': ``n`` views of the board rendered through the simulated camera (``sim.board.
+    board_sequence``), calibrated as images are, the result compared with the true camera."""
+    from ..sim.board import board_sequence
+    from ..sim.scenes import sim_camera
+
+    outputs = Outputs([board_path], overwrite)
+    for p in paths.values():
+        outputs.add(p)
+    outputs.check()
+    truth = sim_camera()
+
+    def seen(k: int, found: list[View], size: tuple[int, int], _kept: bool) -> None:
+        if on_view is not None:
+            on_view(k, n, found, size)
+
+    found, size = collect_views(board_sequence(spec, n, camera=truth), spec, on_view=seen)
+    return write_calibration(calibrate_views(found, size, distortion=distortion), spec, paths, "ros" in paths,
+                             truth)
+
+
+def write_calibration(res: CalibrationResult, spec: BoardSpec, paths: dict[str, Path], ros: bool,
+                      truth: CameraModel | None = None) -> CameraCalibration:
+    """The camera file (and the ROS one), the report and the coverage plot written for ``res``."""
     report = res.report(spec)
+    if truth is not None:
+        report += "\n" + truth_report(res.camera, truth)
     if ros and ros_distortion_model(res.camera) is None:
         del paths["ros"]
         report += (f"\nROS camera_info not written: the chosen {res.camera.dist.size}-term distortion has no ROS "
@@ -137,4 +194,4 @@ def calibrate_camera(
         write_ros_yaml(res.camera, paths["ros"])
     write_text_atomic(paths["report"], report + "\n")
     atomic_write(paths["coverage"], lambda p: plot_coverage(res, p))
-    return CameraCalibration(res, report, list(paths.values()))
+    return CameraCalibration(res, report, list(paths.values()), truth)

@@ -8,7 +8,7 @@ import typer
 
 from ..camera.board import BoardSpec
 from ..errors import ConfigError
-from .common import DictOpt, FramesOpt, OverwriteOpt, PageOpt, SourceArg, cli_errors, err, out, progress_bar
+from .common import DictOpt, OverwriteOpt, PageOpt, SourceArg, cli_errors, err, out, progress_bar
 
 _BOARD = BoardSpec()
 
@@ -100,10 +100,11 @@ def calibrate(
     square_mm: Annotated[float | None, typer.Option("--square-mm", help="Chessboard square side, mm.")] = None,
     ros: Annotated[bool, typer.Option("--ros", help="Also write ROS camera_info YAML (<out>_ros.yaml).")] = False,
     views: Annotated[
-        int, typer.Option("--views", help="Live camera or video: stop after this many informative views.", min=4,
-                          max=500)
+        int, typer.Option("--views", help="Live camera or video: stop after this many informative views; 'sim': "
+                          "the views rendered.", min=4, max=500)
     ] = 25,
-    frames: FramesOpt = None,
+    frames: Annotated[int | None, typer.Option(
+        "--frames", help="Read only the first N frames or images of SOURCE.", min=1)] = None,
     overwrite: OverwriteOpt = False,
     distortion: Annotated[
         str, typer.Option("--distortion", help="Distortion model: auto (chosen on held-out views), or 5, 8, 12 or "
@@ -111,6 +112,9 @@ def calibrate(
     ] = "auto",
 ) -> None:
     """Calibrate the camera from a ChArUco board (or chessboard) in an image folder, glob, video or camera.
+
+    SOURCE 'sim' renders --views views of the board (the --board file, --chessboard, or the default board)
+    through the simulated camera, calibrates from them and reports the error against the true camera.
 
     From a video or a live camera only views that add information are kept (new positions, sizes and tilts;
     no blurred or repeated frames) until --views are taken; Ctrl-C ends a live session early and calibrates
@@ -123,11 +127,11 @@ def calibrate(
     from ..app import calibrate as calibrate_app
     from ..camera.calibration import coverage_map
 
-    spec = calibrate_app.board_spec_from_options(board, chessboard, square_mm)
+    spec = calibrate_app.board_spec_from_options(board, chessboard, square_mm, source)
     with progress_bar("calibrate", None) as update:
         def on_view(seen: int, total: int | None, found: list, size: tuple[int, int]) -> None:
             cover = (coverage_map(found, size) > 0).mean() if found else 0.0
-            update(seen, f"views {len(found)}, image covered {cover:.0%}")
+            update(seen, f"views {len(found)}, image covered {cover:.0%}", total)
 
         res = calibrate_app.calibrate_camera(source, spec, out_path, board, ros, views, frames, overwrite, on_view,
                                              distortion)
