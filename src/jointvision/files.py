@@ -157,10 +157,31 @@ class Fields:
         return None if key not in self.data else self.numbers(key, n, **limits)
 
 
+def current_umask() -> int:
+    """The process's file-mode creation mask (read from /proc where it can be, without changing it)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def give_default_mode(path: str | Path) -> None:
+    """Give ``path`` the mode a newly created file gets (0666 less the umask: 0644 under 022), as a private
+    temporary file (mode 0600) must be given before it is renamed into place."""
+    os.chmod(path, 0o666 & ~current_umask())
+
+
 def atomic_write(path: str | Path, writer: Callable[[Path], None]) -> None:
     """Write ``path`` through a temporary file in the same folder, renamed into place when complete, so that a
     failure leaves the old file (or none) and never a half-written one. ``writer(tmp)`` writes the file; the
-    temporary name keeps the suffix (OpenCV picks the format from it)."""
+    temporary name keeps the suffix (OpenCV picks the format from it). The file gets the mode the umask gives
+    a new file (0644 under 022), not the temporary file's private 0600."""
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -171,6 +192,7 @@ def atomic_write(path: str | Path, writer: Callable[[Path], None]) -> None:
     tmp = Path(name)
     try:
         writer(tmp)
+        give_default_mode(tmp)
         os.replace(tmp, path)
     except OSError as exc:
         raise ConfigError(f"cannot write {path}: {exc.strerror}") from None

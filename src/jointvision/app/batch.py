@@ -36,7 +36,7 @@ from typing import Any
 from .. import __version__
 from ..camera.io import load_camera
 from ..errors import ConfigError, JointVisionError, SourceError
-from ..files import Fields, Outputs, atomic_write, check_integer, check_number, read_toml, shown
+from ..files import Fields, Outputs, atomic_write, check_integer, check_number, give_default_mode, read_toml, shown
 from ..filters import FILTERS, make_filter
 from ..io.frame import check_fps
 from ..io.images import IMAGE_SUFFIXES, ImageFiles, natural_key
@@ -630,7 +630,7 @@ def run_task(task: Task, on_frames: Callable[[int], None] | None = None) -> Resu
         finally:
             inp.source.close()
         elapsed = time.perf_counter() - t0
-        os.chmod(tmp, 0o644)  # as 'track' writes it (the temporary file was private)
+        give_default_mode(tmp)  # as 'track' writes it (the temporary file was private)
         os.replace(tmp, task.csv_path)
         tmp = None
         res = Result(rec.name, "done", state["frames"], state["measured"],

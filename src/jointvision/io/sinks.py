@@ -128,7 +128,7 @@ class _RowFile:
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)  # less the umask
         except OSError as exc:
             raise ConfigError(f"cannot write {self.path}: {exc.strerror}") from None
         self._size = 0
