@@ -7,13 +7,17 @@ its fields through :class:`Fields`, so that a wrong field is reported as ``file:
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 import os
 import reprlib
+import shutil
 import tempfile
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from .errors import ConfigError
 
@@ -40,6 +44,8 @@ def read_toml(path: str | Path, what: str, hint: str = "") -> dict[str, Any]:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: arrays or tables nested too deeply to be a {what}") from None
     except OSError as exc:
         raise ConfigError(f"{what} {path} cannot be read: {exc.strerror}") from None
 
@@ -240,8 +246,13 @@ class Outputs:
         return p
 
     def check(self) -> None:
-        """ConfigError for the first output that would destroy an input, replace a file or fail to be written."""
-        for p in self.paths:
+        """ConfigError for the first output that would destroy an input or another output, replace a file or fail
+        to be written."""
+        for i, p in enumerate(self.paths):
+            for q in self.paths[:i]:
+                if _same_file(p, q):
+                    both = f"output {p} is given twice" if str(p) == str(q) else f"outputs {q} and {p} are one file"
+                    raise ConfigError(f"{both}: give each output its own file")
             if p.is_dir():
                 raise ConfigError(f"output {p} is a folder: give a file name")
             if p not in self._in_place:
@@ -296,3 +307,111 @@ def claim_folder(folder: Path, stamp: str, names: Sequence[str], overwrite: bool
             raise ConfigError(f"{folder} holds {', '.join(taken)} not written by this command: give another folder "
                               "or --overwrite")
     write_text_atomic(folder / stamp, "written by jointvision; its files here may be replaced by the next run\n")
+
+
+#: the file a run keeps in an output folder while it writes there (its process id inside)
+LOCK_NAME = ".jointvision.lock"
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _lock_owner(lock: Path) -> int | None:
+    """The process id in a lock file, or None when it is unreadable or that process has ended."""
+    try:
+        pid = int(lock.read_text(encoding="ascii").split()[0])
+        os.kill(pid, 0)
+    except (OSError, ValueError, IndexError):
+        return None
+    return pid
+
+
+@contextmanager
+def folder_claim(folder: str | Path) -> Iterator[Path]:
+    """The output folder ``folder`` taken by this run while the block lasts (``LOCK_NAME`` created exclusively):
+    a second run on it meanwhile gets a ConfigError instead of writing between or over this one's files. A lock
+    left by a run that ended without removing it (its process gone) is taken over."""
+    folder = Path(folder)
+    created = not folder.exists()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot write the folder {folder}: {exc.strerror}") from None
+    lock = folder / LOCK_NAME
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            pid = _lock_owner(lock)
+            if pid is not None:
+                raise ConfigError(f"{folder} is being written by another run (process {pid}): wait for it to end, "
+                                  "or give another folder") from None
+            lock.unlink(missing_ok=True)  # left by a run that is gone
+            continue
+        except OSError as exc:
+            raise ConfigError(f"cannot write the folder {folder}: {exc.strerror}") from None
+        break
+    else:
+        raise ConfigError(f"{folder} is being written by another run: wait for it to end, or give another folder")
+    try:
+        os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+    finally:
+        os.close(fd)
+    try:
+        yield folder
+    finally:
+        lock.unlink(missing_ok=True)
+        if created:
+            _remove_if_empty(folder)
+
+
+def _remove_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()  # only an empty folder: a failed first run leaves none behind
+    except OSError:
+        pass
+
+
+def claims_folder(param: str) -> Callable[[_F], _F]:
+    """A function that writes into the folder its argument ``param`` names, run under ``folder_claim``."""
+
+    def wrap(fn: _F) -> _F:
+        sig = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def run(*args: Any, **kwargs: Any) -> Any:
+            with folder_claim(sig.bind(*args, **kwargs).arguments[param]):
+                return fn(*args, **kwargs)
+
+        return run  # type: ignore[return-value]
+
+    return wrap
+
+
+@contextmanager
+def staged_folder(folder: str | Path) -> Iterator[Path]:
+    """A temporary folder inside ``folder`` to write a command's files into; when the block ends well they are
+    moved into ``folder`` (replacing those of the same name), when it fails (a full disk, an error, Ctrl-C) they
+    are removed, so that the folder never holds a part of the outputs. An OSError becomes a ConfigError."""
+    folder = Path(folder)
+    created = not folder.exists()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=".jointvision-partial-", dir=folder))
+    except OSError as exc:
+        raise ConfigError(f"cannot write the folder {folder}: {exc.strerror}") from None
+    try:
+        try:
+            yield stage
+            for entry in sorted(stage.iterdir()):
+                dest = folder / entry.name
+                if dest.is_dir() and not dest.is_symlink():
+                    shutil.rmtree(dest)
+                os.replace(entry, dest)
+        except OSError as exc:
+            name = str(exc.filename or "")
+            what = folder / Path(name).relative_to(stage) if name.startswith(str(stage)) else name
+            raise ConfigError(f"cannot write {what or f'the files of {folder}'}: {exc.strerror or exc} (nothing "
+                              "was kept)") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+        if created:
+            _remove_if_empty(folder)

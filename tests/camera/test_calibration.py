@@ -254,5 +254,5 @@ class TestCalibrateBadInput:
         write_opencv_yaml(CameraModel(K, np.array([1.90, -2.39, 2.05, -1.47, -1.15]), 640, 480), tmp_path / "c.yaml")
         cv2.imwrite(str(tmp_path / "a.png"), np.full((480, 640), 128, np.uint8))
         r = runner.invoke(app, ["track", str(tmp_path / "a.png"), "--camera", str(tmp_path / "c.yaml")])
-        assert r.exit_code == 0
+        assert r.exit_code == 2 and "no marker" in r.output  # a blank image: the warning comes first all the same
         assert "warning" in r.output and "folds" in r.output

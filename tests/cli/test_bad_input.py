@@ -484,3 +484,126 @@ class TestHostileInputs:
         code, _, err = run(capsys, "demo", "--out-dir", tmp_path, "--duration-s", "0.5")
         assert_one_line(code, err, "not written by this command")
         assert (tmp_path / "angles.csv").read_text() == "my measurements\n"
+
+
+def assert_error_line(code, err, message):
+    """Exit 2 and one line ``error: ...`` naming ``message`` (a progress bar or a warning may precede it)."""
+    assert code == 2, err
+    assert "internal error" not in err and "Traceback" not in err
+    errors = [line for line in err.strip().splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and message in errors[0], err
+
+
+@pytest.fixture(scope="module")
+def hostile(tmp_path_factory, lab):
+    """Files a new user may hand the commands by mistake."""
+    from jointvision.joint.model import JointModel, save_joint
+
+    root = tmp_path_factory.mktemp("hostile")
+    (root / "deep.toml").write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
+    (root / "late.csv").write_text("t_s,angle_deg\n0,0\n1e9,10\n")
+    (root / "huge.csv").write_text("t_s,angle_deg\n0,0\n2,1e300\n")
+    save_joint(JointModel(proximal_id=30, distal_id=42), root / "a.toml")
+    save_joint(JointModel(proximal_id=42, distal_id=45), root / "b.toml")
+    (root / "chain.toml").write_text('[[joints]]\nname = "a"\nfile = "a.toml"\n'
+                                     '[[joints]]\nname = "a_alt"\nfile = "b.toml"\n')
+    save_tendon_joint(DESIGNED, root / "tendon.toml")
+    text = (root / "tendon.toml").read_text()
+    (root / "taut.toml").write_text(text.replace("taut_deg = ", "taut_deg = -500.0 #", 1))
+    assert main(["track", "sim", "--frames", "4", "--out", str(root / "t.csv")]) == 0
+    with open(root / "t.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for name, column, value in (("sigma.csv", "sigma_deg", "-1"), ("wide.csv", "sigma_deg", "1e308"),
+                                ("angle.csv", "angle_deg", "1e308")):
+        with open(root / name, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows([{**r, column: value} if k == 2 else r for k, r in enumerate(rows)])
+    (root / "text.png").write_text("not an image\n")
+    cv2.imwrite(str(root / "side.png"), np.full((100, 120), 200, np.uint8))
+    (root / "manifest.csv").write_text("source,camera,joint\nimgs\n")
+    cam = (lab / "camera.yaml").read_text()
+    (root / "cam0.yaml").write_text(cam.replace("image_width: 640", "image_width: 0").replace(
+        "image_height: 480", "image_height: 0"))
+    (root / "blank").mkdir()
+    for i in range(2):
+        cv2.imwrite(str(root / "blank" / f"b{i}.png"), np.full((480, 640), 128, np.uint8))
+    return root
+
+
+#: (argument list with {h} for the hostile files' folder and {lab} for the lab's, the message's words)
+HOSTILE = [
+    (["track", "sim", "--frames", "2", "--joint", "{h}/deep.toml"], "nested too deeply"),
+    (["control", "--sim", "--trajectory", "{h}/late.csv", "--out", "{tmp}/s"], "beyond 3600 s"),
+    (["control", "--sim", "--trajectory", "{h}/huge.csv", "--out", "{tmp}/s"], "outside +-180 deg"),
+    (["control", "--sim", "--targets", "10,1e300", "--out", "{tmp}/s"], "must be <= 180"),
+    (["track", "sim", "--frames", "2", "--out", "{tmp}/x.dat", "--mcap", "{tmp}/x.dat"], "given twice"),
+    (["track", "sim", "--frames", "2", "--chain", "{h}/chain.toml", "--out", "{tmp}/c.csv"], "starts with a_"),
+    (["actuate", "10", "--tendon", "{h}/taut.toml"], "taut_deg must be a servo angle within +-360"),
+    (["smooth", "{h}/sigma.csv", "--out", "{tmp}/s.csv"], "sigma_deg -1 is not"),
+    (["smooth", "{h}/wide.csv", "--out", "{tmp}/s.csv"], "sigma_deg 1e308 is not"),
+    (["smooth", "{h}/angle.csv", "--out", "{tmp}/s.csv"], "angle_deg 1e308 is not an angle"),
+    (["experiment", "discrete", "--sim", "--tendon", "{h}/nope.toml", "--out", "{tmp}/e"], "--tendon: for a lab run"),
+    (["measure-lines", "{h}/text.png", "--points", "1,1,50,50,1,1,50,10", "--out", "{tmp}/l.csv"],
+     "cannot be read as an image"),
+    (["measure-lines", "{h}/side.png", "--points", "1,1,1e9,50,1,1,50,10", "--out", "{tmp}/l.csv"],
+     "outside the image (120x100 px)"),
+    (["markers", "--ids", "30,30", "--out", "{tmp}/m.pdf"], "30 given twice"),
+    (["track", "sim", "--frames", "2", "--sim-hide", "99:0-1", "--out", "{tmp}/h.csv"],
+     "99 not in the simulated scene"),
+    (["batch", "{h}/manifest.csv", "--out", "{tmp}/b"], "has 1 cells, the header 3"),
+    (["camera-check", "{h}/cam0.yaml"], "'image_width' must be 1-100000 px"),
+    (["track", "{lab}/imgs", "--camera", "{lab}/camera.yaml", "--dictionary", "DICT_5X5_50", "--out", "{tmp}/w.csv"],
+     "no marker 30 or 42 of DICT_5X5_50 was found in any of the"),
+    (["track", "{h}/blank", "--camera", "{lab}/camera.yaml", "--out", "{tmp}/b.csv"],
+     "no marker 30 or 42 of DICT_4X4_50 was found in any of the 2 frames"),
+]
+
+
+class TestFirstHourInputs:
+    @pytest.mark.parametrize(("argv", "message"), HOSTILE, ids=[f"{a[0]}-{m[:24]}" for a, m in HOSTILE])
+    def test_one_line_and_exit_2(self, hostile, lab, tmp_path, capsys, argv, message):
+        before = {p: p.read_bytes() for p in hostile.rglob("*") if p.is_file()}
+        code, _, err = run(capsys, *(a.format(h=hostile, lab=lab, tmp=tmp_path) for a in argv))
+        assert_error_line(code, err, message)
+        assert {p: p.read_bytes() for p in hostile.rglob("*") if p.is_file()} == before
+        # nothing half-written: only a track's complete CSV of missing_both frames may be left
+        left = [p.name for p in tmp_path.rglob("*") if p.is_file()]
+        assert left == [] or (message.startswith("no marker") and left in (["w.csv"], ["b.csv"])), left
+
+    def test_a_full_disk_leaves_no_partial_outputs(self, tmp_path, capsys, monkeypatch):
+        import errno
+
+        from jointvision.sim import experiment as sim_experiment
+
+        def full(*_args, **_kwargs):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        monkeypatch.setattr(sim_experiment, "write_em_log", full)  # after protocol.csv, svg/ and vision.csv
+        code, _, err = run(capsys, "simulate", "discrete", "--out", tmp_path / "sim", "--step-deg", "20",
+                           "--readings", "2")
+        assert_error_line(code, err, "No space left on device")
+        assert not (tmp_path / "sim").exists()
+        (tmp_path / "old").mkdir()
+        (tmp_path / "old" / "notes.txt").write_text("mine\n")
+        code, _, err = run(capsys, "simulate", "discrete", "--out", tmp_path / "old", "--step-deg", "20",
+                           "--readings", "2")
+        assert_error_line(code, err, "No space left on device")
+        assert sorted(p.name for p in (tmp_path / "old").iterdir()) == ["notes.txt"]
+
+    def test_a_folder_being_written_is_not_taken_twice(self, tmp_path, capsys):
+        from jointvision.files import LOCK_NAME, folder_claim
+
+        out = tmp_path / "R"
+        out.mkdir()
+        (out / LOCK_NAME).write_text(f"{os.getppid()}\n")  # a run that is still going
+        code, _, err = run(capsys, "simulate", "continuous", "--out", out, "--duration-s", "1")
+        assert_error_line(code, err, f"being written by another run (process {os.getppid()})")
+        assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]
+        with pytest.raises(ConfigError, match="another run"), folder_claim(tmp_path / "S"), folder_claim(
+                tmp_path / "S"):
+            pass
+        (out / LOCK_NAME).write_text("999999999\n")  # left by a run that has ended
+        with folder_claim(out):
+            assert (out / LOCK_NAME).read_text().split()[0] == str(os.getpid())
+        assert not (out / LOCK_NAME).exists()

@@ -116,7 +116,9 @@ def test_overrides_and_wrong_dictionary(scene, tmp_path):
     r = runner.invoke(app, ["track", str(root / "move"), "--camera", str(root / "camera.yaml"), "--dictionary",
                             "DICT_ARUCO_ORIGINAL", "--proximal-id", "860", "--distal-id", "759", "--marker-mm",
                             "14.5", "--axis", "z", "--out", str(tmp_path / "a.csv")])
-    assert r.exit_code == 0, r.output
+    # no frame showed a marker: said, and exit 2; the CSV still records every frame
+    assert r.exit_code == 2, r.output
+    assert "no marker 860 or 759 of DICT_ARUCO_ORIGINAL was found in any of the 5 frames" in r.output
     rows = _read(tmp_path / "a.csv")
     assert rows and all(x["status"] == "missing_both" and x["angle_deg"] == "" for x in rows)
 

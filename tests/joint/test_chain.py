@@ -58,6 +58,7 @@ class TestChainModel:
         (("a",), (BASE,), "two or more joints"),
         (("a", "b"), (BASE, JointModel(proximal_id=43, distal_id=45)), "same markers"),
         (("a", "a"), (BASE, TIP), "must differ"),
+        (("a", "a_alt"), (BASE, TIP), "starts with a_"),
         (("a", "tip-2"), (BASE, TIP), "letters, digits"),
         (("a", "b"), (BASE, JointModel(proximal_id=42, distal_id=45, marker_mm=8.0)), "two sizes"),
         (("a", "b", "c"), (BASE, TIP, JointModel(proximal_id=45, distal_id=30)), "neighbouring"),

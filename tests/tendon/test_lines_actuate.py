@@ -27,7 +27,7 @@ def test_lines_angle():
 @pytest.fixture
 def image(tmp_path):
     path = tmp_path / "side.png"
-    cv2.imwrite(str(path), np.full((40, 60), 200, np.uint8))
+    cv2.imwrite(str(path), np.full((150, 200), 200, np.uint8))  # every point on the image
     return path
 
 

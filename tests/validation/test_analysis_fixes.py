@@ -237,7 +237,7 @@ class TestDrawnLines:
         import cv2
 
         for r in rows:
-            cv2.imwrite(str(tmp_path / r["svg"]), np.full((8, 8), 200, np.uint8))
+            cv2.imwrite(str(tmp_path / r["svg"]), np.full((160, 160), 200, np.uint8))
             a = math.radians(float(r["target_deg"]) + 0.5)
             pts = f"0,100,50,100,50,100,{50 + 40 * math.cos(a):.4f},{100 - 40 * math.sin(a):.4f}"
             res = runner.invoke(app, ["measure-lines", str(tmp_path / r["svg"]), "--points", pts, "--out",

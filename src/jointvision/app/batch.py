@@ -229,8 +229,9 @@ def _read_csv_manifest(path: Path, camera: Path | None, joint: Path | None,
     recs = []
     for n, row in rows[1:]:
         where = f"{path}: row {n}"
-        if len(row) > len(names):
-            raise ConfigError(f"{where} has {len(row)} cells, the header {len(names)}")
+        if len(row) != len(names):
+            raise ConfigError(f"{where} has {len(row)} cells, the header {len(names)} (an empty cell still takes "
+                              "its comma)")
         values: dict[str, Any] = {}
         for h, cell in zip(names, row, strict=False):
             cell = cell.strip()

@@ -104,6 +104,14 @@ def parse_hidden(specs: Sequence[str]) -> dict[int, tuple[float, float]] | None:
     return hidden or None
 
 
+def check_hidden(hidden: dict[int, tuple[float, float]] | None, scene_ids: Sequence[int]) -> None:
+    """ConfigError when ``--sim-hide`` names a marker the simulated scene does not show."""
+    absent = sorted(set(hidden or {}) - set(scene_ids))
+    if absent:
+        raise ConfigError(f"--sim-hide: marker(s) {', '.join(map(str, absent))} not in the simulated scene (its "
+                          f"markers: {', '.join(map(str, scene_ids))})")
+
+
 def sim_link_markers(model: JointModel) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """The ids of the further markers the simulated instrument carries for ``model`` (its marker sets)."""
     return (tuple(e.marker_id for e in model.proximal_markers), tuple(e.marker_id for e in model.distal_markers))
@@ -126,11 +134,13 @@ def open_input(
     if spec.strip().lower() == "sim" and chain is not None:
         sim = sim or SimOptions()
         ids = (chain.joints[0].proximal_id, *(j.distal_id for j in chain.joints))
+        check_hidden(sim.occlude, ids)
         src: FrameSource = SimChainSource(ids, sim.motion, sim.scene, sim.seed, sim.occlude)
         cam = load_camera(camera_path) if camera_path is not None else src.camera  # type: ignore[attr-defined]
     elif spec.strip().lower() == "sim":
         sim = sim or SimOptions()
         scene, pan = sim_scene(sim)
+        check_hidden(sim.occlude, (model.proximal_id, model.distal_id, *sum(sim_link_markers(model), ())))
         src = SimSource(sim.motion, sim_axis(model), scene, sim.seed, sim.occlude, pan_mm_s=pan,
                         link_markers=sim_link_markers(model), tour=sim.tour,
                         ids=(model.proximal_id, model.distal_id))

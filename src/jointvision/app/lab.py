@@ -9,7 +9,7 @@ from typing import Any
 from ..devices.clock import HostClock
 from ..devices.ndi import AuroraTracker, record_em
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write, check_number
+from ..files import Outputs, atomic_write, check_number, claims_folder, folder_claim, staged_folder
 from ..io.frame import FrameSink
 from ..lab.controller import ControlResult, ControlSettings, run_control
 from ..lab.experiment import (
@@ -24,7 +24,7 @@ from ..lab.experiment import (
     session_outputs,
 )
 from ..lab.protocols import Plan
-from ..lab.rig import LabOptions, Rig, lab_rig
+from ..lab.rig import LabOptions, Rig, check_sim_options, lab_rig
 from ..tendon.actuation import ActuationStep, actuation_sequence, parse_targets
 from ..tendon.fit import load_calibrated
 from ..tendon.model import load_tendon_joint, save_tendon_joint
@@ -43,6 +43,7 @@ def open_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
     return lab_rig(opts)
 
 
+@claims_folder("out_dir")
 def experiment(kind: str, out_dir: Path, opts: LabOptions,
                settings: DiscreteSettings | ContinuousSettings | None = None, overwrite: bool = False) -> SessionResult:
     """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
@@ -50,6 +51,7 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions,
 
     if kind not in ("discrete", "continuous"):
         raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")
+    check_sim_options(opts)
     inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
     session_outputs(out_dir, inputs, overwrite, ("joint.toml", "tendon.toml") if opts.sim else ())
     rig = open_rig(out_dir, opts)
@@ -58,6 +60,7 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions,
     return run_continuous(rig, out_dir, settings or ContinuousSettings())
 
 
+@claims_folder("out_dir")
 def control(out_dir: Path, plan: Plan, opts: LabOptions, settings: ControlSettings | None = None,
             overwrite: bool = False,
             report: bool = True, live: LiveOptions | None = None,
@@ -73,6 +76,7 @@ def control(out_dir: Path, plan: Plan, opts: LabOptions, settings: ControlSettin
 
     settings = settings or ControlSettings()
     inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
+    check_sim_options(opts)
     extra = ("control.csv", "joint.toml", "tendon.toml") if opts.sim else ("control.csv",)
     report_names = ("report/report.html", "report/steps.csv") if report else ()
     session_outputs(out_dir, inputs, overwrite, (*extra, *report_names))
@@ -111,6 +115,7 @@ def taut(tendon: Path, opts: LabOptions, settings: TautSettings | None = None) -
     from dataclasses import replace as _replace
 
 
+    check_sim_options(opts, ("tendon",))
     outputs = Outputs([opts.camera, opts.joint, opts.servos])
     outputs.add(tendon, in_place=True)
     outputs.check()
@@ -133,13 +138,16 @@ def simulate_experiment(kind: str, out_dir: Path, overwrite: bool = False, **opt
 
     names = {"discrete": ["protocol.csv", "vision.csv", "em.csv", "tendon.toml", "truth.csv", "svg"],
              "continuous": ["vision.csv", "em.csv"]}[kind]
-    if not overwrite and out_dir.is_dir() and any((out_dir / n).exists() for n in names):
-        taken = [n for n in names if (out_dir / n).exists()]
-        raise ConfigError(f"{out_dir} holds {', '.join(taken)}: give --overwrite to replace them, or another --out")
-    report_outputs(out_dir, [n for n in names if n != "svg"], (), True)
-    if kind == "discrete":
-        return simulate_discrete(out_dir, **options)
-    return simulate_continuous(out_dir, **options)
+    with folder_claim(out_dir):  # one run at a time
+        if not overwrite and any((out_dir / n).exists() for n in names):
+            taken = [n for n in names if (out_dir / n).exists()]
+            raise ConfigError(f"{out_dir} holds {', '.join(taken)}: give --overwrite to replace them, or another "
+                              "--out")
+        report_outputs(out_dir, [n for n in names if n != "svg"], (), True)
+        with staged_folder(out_dir) as stage:  # all the files, or none (a full disk, an error, Ctrl-C)
+            if kind == "discrete":
+                return simulate_discrete(stage, **options)
+            return simulate_continuous(stage, **options)
 
 
 def record_em_file(out_path: Path, duration_s: float = 30.0, serial_port: str | None = None, rate_hz: float = 40.0,

@@ -50,6 +50,10 @@ def marker_files(dictionary: str, ids: Sequence[int], marker_mm: float, platform
     d = load_dictionary(dictionary)
     for i in ids:
         d.check_id(i)
+    twice = sorted({i for i in ids if list(ids).count(i) > 1})
+    if twice:
+        raise ConfigError(f"--ids: marker(s) {', '.join(map(str, twice))} given twice; each id is printed once "
+                          "(two markers of one id in view cannot be told apart)")
     check_file_name(out_path)
     pdf = out_path.with_suffix(".pdf")
     pngs = {i: Path(f"{out_path.with_suffix('')}_id{i}.png") for i in ids}

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write, check_number
+from ..files import Outputs, atomic_write, check_number, claims_folder
 from ..lab.experiment import read_session
 from ..lab.protocols import Plan
 from ..tendon.fit import save_calibrated
@@ -58,6 +58,7 @@ def fit_rows(fits_by_reference: dict[str, dict]) -> list[dict[str, object]]:
             for ref, fits in fits_by_reference.items() for (m, d), f in sorted(fits.items())]
 
 
+@claims_folder("out_dir")
 def discrete_report(
     protocol: Path, vision: Path, out_dir: Path, em: Path | None = None, em_tools: tuple[str, str] = ("1", "2"),
     em_axis: np.ndarray | None = None, tendon: Path | None = None, svg_dir: Path | None = None, gold: str = "em",
@@ -93,6 +94,7 @@ def discrete_report(
     return res
 
 
+@claims_folder("out_dir")
 def continuous_report(
     vision: Path, em: Path, out_dir: Path, em_tools: tuple[str, str] = ("1", "2"), em_axis: np.ndarray | None = None,
     zero_s: float = 0.5, max_lag_s: float = 3.0, pdf: bool = False, overwrite: bool = False,

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, MeasurementError
 from ..files import Outputs, atomic_write, check_number
 from ..filters import gaussian_smooth, make_filter, rts_smooth
 from ..io.capture import CameraSettings
@@ -18,6 +18,7 @@ from ..io.frame import FrameSink, FrameSource
 from ..io.sinks import FILTER_COLUMNS, MARKER_SET_COLUMNS, ChainCsvSink, CsvSink, TrackRow
 from ..joint.chain import ChainModel, load_chain
 from ..joint.model import JointModel, load_model
+from ..joint.status import Status
 from ..markers.dictionary import load_dictionary
 from ..pipeline.track import ChainTracker, FirstFrameChecked, Tracker, track, track_chain
 from .inputs import Input, SimOptions, open_input
@@ -181,8 +182,17 @@ def smooth_file(csv_path: Path, out_path: Path, method: str = "rts", width_s: fl
     t = col("t_s")
     if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
         raise ConfigError(f"{csv_path}: column t_s must hold increasing time stamps")
+    angle, sigma = col(raw), col("sigma_deg")
+    for name, values, ok in ((raw, angle, np.abs(angle) <= 360.0),
+                             ("sigma_deg", sigma, (sigma > 0) & (sigma <= 360.0))):
+        bad = np.flatnonzero(~np.isnan(values) & ~ok)
+        if bad.size:
+            k = int(bad[0])
+            what = "an angle within +-360 deg" if name == raw else "a 1-sigma > 0 and <= 360 deg"
+            raise ConfigError(f"{csv_path} line {k + 2}: {name} {rows[k][name]} is not {what} "
+                              f"({bad.size} row(s) like it)")
     fn = rts_smooth if method == "rts" else gaussian_smooth
-    res = fn(t, col(raw), col("sigma_deg")) if method == "rts" else fn(t, col(raw), col("sigma_deg"), width_s)
+    res = fn(t, angle, sigma) if method == "rts" else fn(t, angle, sigma, width_s)
     fields = list(rows[0]) + [c for c in ("angle_smoothed_deg", "sigma_smoothed_deg") if c not in rows[0]]
 
     def write(p: Path) -> None:
@@ -231,10 +241,13 @@ class TrackCounts:
     angles: int = 0
     bad: int = 0
     first_bad: TrackRow | None = None
+    with_marker: int = 0  # frames in which either marker was found
 
     def add(self, row: TrackRow) -> None:
         self.frames += 1
         self.angles += row.has_angle
+        status = row.status_raw or row.status
+        self.with_marker += status not in (Status.MISSING_BOTH, Status.BAD_FRAME)
         if row.status == "bad_frame":
             self.bad += 1
             self.first_bad = self.first_bad or row
@@ -300,7 +313,19 @@ def track_source(
 
     track_file(inp, model, out_path, joint_path, overwrite, row_seen, angle_filter, on_warning=on_warning,
                live=live, on_live=on_live, on_message=on_message, keep_rows=False)
+    if counts.frames and not counts.with_marker:
+        raise MeasurementError(no_marker_message(model, counts, out_path))
     return counts
+
+
+def no_marker_message(model: JointModel, counts: TrackCounts, out_path: Path | None) -> str:
+    """What a track in which no frame showed either marker says (and exits non-zero with)."""
+    if counts.bad == counts.frames:
+        return f"none of the {counts.frames} frames could be processed (first: {counts.first_bad.error})"
+    written = f" ({out_path} has every frame as missing_both)" if out_path is not None else ""
+    return (f"no marker {model.proximal_id} or {model.distal_id} of {model.dictionary} was found in any of the "
+            f"{counts.frames} frames{written}: are the markers in view, and is {model.dictionary} their dictionary "
+            "(--dictionary, or the joint file's)?")
 
 
 def check_chain_options(**given: object) -> None:

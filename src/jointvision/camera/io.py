@@ -60,6 +60,10 @@ def _read_filestorage(path: Path) -> CameraModel:
         fs.release()
     if (w is None) != (h is None):
         raise ConfigError(f"{path}: give both image_width and image_height, or neither")
+    for name, v in (("image_width", w), ("image_height", h)):
+        if v is not None and not 1 <= v <= 100_000:
+            raise ConfigError(f"{path}: field '{name}' must be 1-100000 px, got {v} (leave both out when the "
+                              "size is not known)")
     # without image_width/image_height the camera is taken to be used at its calibrated resolution
     try:
         return CameraModel(K, np.zeros(5) if dist is None else dist.reshape(-1), w or 0, h or 0)
@@ -112,6 +116,8 @@ def load_camera(path: str | Path) -> CameraModel:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: lists or mappings nested too deeply to be a camera file") from None
     if isinstance(data, dict) and "camera_matrix" in data:
         return _read_ros(data, path)
     raise ConfigError(
@@ -134,8 +140,9 @@ def write_opencv_yaml(camera: CameraModel, path: str | Path) -> None:
     def write(tmp: Path) -> None:
         try:
             fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
-            fs.write("image_width", camera.width)
-            fs.write("image_height", camera.height)
+            if camera.width and camera.height:  # a camera without its image size is written without it
+                fs.write("image_width", camera.width)
+                fs.write("image_height", camera.height)
             fs.write("camera_matrix", np.array(camera.K))
             fs.write("distortion_coefficients", np.array(camera.dist).reshape(1, -1))
             fs.release()

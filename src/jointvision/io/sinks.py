@@ -185,7 +185,11 @@ CHAIN_FRAME_COLUMNS = (["frame", "file", "t_s"], ["proc_ms", "error", "capture_t
 def chain_columns(names: list[str], joint_columns: list[str]) -> list[str]:
     """The header of a chain's CSV: the frame's columns, then one group of ``joint_columns`` per joint."""
     first, last = CHAIN_FRAME_COLUMNS
-    return first + [f"{n}_{c}" for n in names for c in joint_columns] + last
+    columns = first + [f"{n}_{c}" for n in names for c in joint_columns] + last
+    twice = sorted({c for c in columns if columns.count(c) > 1})
+    if twice:
+        raise ConfigError(f"the chain's CSV would have the column(s) {', '.join(twice)} twice: rename the joints")
+    return columns
 
 
 class ChainCsvSink(_RowFile):

@@ -48,6 +48,11 @@ class ChainModel:
                                   "starts the joint's CSV column names")
         if len(set(self.names)) != len(self.names):
             raise ConfigError(f"joint names must differ, got {', '.join(self.names)}")
+        for a in self.names:
+            for b in self.names:
+                if b.startswith(a + "_"):
+                    raise ConfigError(f"joint names {a} and {b}: {b} starts with {a}_, so their CSV columns can "
+                                      f"coincide ({b}_angle_deg is also {a}'s alt_angle_deg column): rename one")
         first = self.joints[0]
         for k, (a, b) in enumerate(zip(self.joints, self.joints[1:], strict=False)):
             na, nb = self.names[k], self.names[k + 1]

@@ -66,9 +66,17 @@ class Plan:
         return list(zip(self.times_s, ends, self.targets_deg, strict=True))
 
 
+#: the longest trajectory a run follows (as --hold-s is capped at an hour), s
+MAX_TRAJECTORY_S = 3600.0
+#: the largest target angle a plan takes (a joint turns less than half a turn either way), deg
+MAX_TARGET_DEG = 180.0
+
+
 def targets_plan(targets_deg: Sequence[float], hold_s: float, mode: str = "targets", start_s: float = 0.0) -> Plan:
     """Each target held ``hold_s``, after ``start_s`` at 0 deg."""
     check_number(hold_s, "--hold-s", lo=0.0, lo_open=True, hi=1e5)
+    for a in targets_deg:
+        check_number(a, "a target angle (deg)", lo=-MAX_TARGET_DEG, hi=MAX_TARGET_DEG)
     times = [k * hold_s + start_s for k in range(len(targets_deg))]
     targets = list(targets_deg)
     if start_s > 0:
@@ -88,6 +96,11 @@ def trajectory_plan(path: str | Path) -> Plan:
             raise ConfigError(f"{path} line {n}: t_s and angle_deg must be numbers") from None
         if not (math.isfinite(t) and math.isfinite(a)) or (times and t <= times[-1]) or t < 0:
             raise ConfigError(f"{path} line {n}: times must be finite, >= 0 and increasing, angles finite")
+        if t > MAX_TRAJECTORY_S:
+            raise ConfigError(f"{path} line {n}: t_s {row['t_s']} is beyond {MAX_TRAJECTORY_S:g} s (an hour, as "
+                              "--hold-s): split a longer run")
+        if abs(a) > MAX_TARGET_DEG:
+            raise ConfigError(f"{path} line {n}: angle_deg {row['angle_deg']} is outside +-{MAX_TARGET_DEG:g} deg")
         times.append(t)
         angles.append(a)
     return Plan("trajectory", tuple(times), tuple(angles), times[-1], interpolate=True)

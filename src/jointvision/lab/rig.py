@@ -80,6 +80,18 @@ class LabOptions:
     sim_plant: dict[str, Any] = field(default_factory=dict)  # sim.lab.sim_lab's plant and camera options
 
 
+def check_sim_options(opts: LabOptions, allowed: tuple[str, ...] = ()) -> None:
+    """ConfigError when ``--sim`` is given with a lab device's file or port (other than ``allowed``): the
+    simulated rig builds its own camera, joint and tendon model and would ignore them."""
+    if not opts.sim:
+        return
+    given = [f"--{name.replace('_', '-')}" for name in ("camera", "joint", "tendon", "servos", "serial_port")
+             if name not in allowed and getattr(opts, name) is not None]
+    if given:
+        raise ConfigError(f"{', '.join(given)}: for a lab run; --sim builds its own camera, joint and tendon model "
+                          "(drop them, or drop --sim)")
+
+
 def lab_rig(opts: LabOptions) -> Rig:
 
     missing = [n for n, v in (("--camera", opts.camera), ("--joint", opts.joint), ("--tendon", opts.tendon),

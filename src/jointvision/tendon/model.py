@@ -308,6 +308,10 @@ def g_inverse_mm(geom: TendonGeometry, angle_deg: ArrayLike) -> FloatOrArray:
 # --------------------------------------------------------------------------------------------------------------------
 
 
+#: the largest servo angle a tendon file may name: one turn either way, deg
+MAX_SERVO_DEG = 360.0
+
+
 @dataclass(frozen=True)
 class Servo:
     """One motor: tendon change dL = r * phi (phi in rad, measured from ``taut_deg``).
@@ -323,6 +327,9 @@ class Servo:
         _check_positive_finite("moment_arm_mm", self.moment_arm_mm, "mm")
         if not math.isfinite(float(self.taut_deg)):
             raise ConfigError(f"taut_deg must be a finite angle in deg, got {self.taut_deg!r}")
+        if abs(float(self.taut_deg)) > MAX_SERVO_DEG:
+            raise ConfigError(f"taut_deg must be a servo angle within +-{MAX_SERVO_DEG:g} deg (one turn), got "
+                              f"{self.taut_deg!r}")
 
     def pulled_mm(self, servo_deg: float) -> float:
         """Signed tendon change r * (servo - taut) in mm: > 0 pulled in, < 0 paid out."""

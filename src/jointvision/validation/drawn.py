@@ -78,6 +78,19 @@ def read_lines_csv(path: str | Path) -> dict[str, float]:
     return out
 
 
+def image_size_px(path: Path) -> tuple[int, int]:
+    """(width, height) of a PNG or JPEG image, px; ConfigError when the file is not one."""
+    import cv2
+
+    try:
+        img = cv2.imdecode(np.fromfile(path, np.uint8), cv2.IMREAD_UNCHANGED)
+    except (OSError, ValueError):
+        img = None
+    if img is None:
+        raise ConfigError(f"image {path} cannot be read as an image (is it a PNG or JPEG?)")
+    return int(img.shape[1]), int(img.shape[0])
+
+
 class LinesRecorder:
     """Appends each measurement (time, image, points, angle) to a CSV, flushed at once."""
 
@@ -87,6 +100,7 @@ class LinesRecorder:
         self.image = Path(image)
         if not self.image.is_file():
             raise ConfigError(f"image {self.image} does not exist")
+        self.width_px, self.height_px = image_size_px(self.image)
         self.out_path = Path(out_path)
         if self.out_path.exists() and self.out_path.resolve() == self.image.resolve():
             raise ConfigError(f"output {self.out_path} is the image: choose another --out")
@@ -98,7 +112,13 @@ class LinesRecorder:
         check_writable(self.out_path)
 
     def record(self, points: Sequence[float]) -> float:
+        """The angle of the two lines ``points`` (x1,y1,...,x4,y4 px, each point on the image), appended."""
         angle = lines_angle_deg(points)
+        for k in range(4):
+            x, y = points[2 * k], points[2 * k + 1]
+            if not (0 <= x <= self.width_px and 0 <= y <= self.height_px):
+                raise ConfigError(f"point {k + 1} ({x:g}, {y:g}) px is outside the image ({self.width_px}x"
+                                  f"{self.height_px} px)")
         new = not self.out_path.exists() or self.out_path.stat().st_size == 0
         with self.out_path.open("a", newline="", encoding="utf-8") as fh:
             w = csv.writer(fh)
