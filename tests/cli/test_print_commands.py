@@ -64,7 +64,10 @@ def test_markers(tmp_path):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["board", "--squares-x", "30"], "use fewer or smaller squares"),
+    (["board", "--squares-x", "30"], "use --page A2 (the smallest that fits)"),
+    (["board", "--squares-x", "30", "--square-mm", "100", "--marker-mm", "50"], "fewer or smaller squares"),
+    (["board", "--page", "5x5"], "10-5000 mm"),
+    (["board", "--page", "B7"], "unknown page size 'B7'"),
     (["board", "--dictionary", "DICT_4X4_50", "--squares-x", "12", "--squares-y", "10"], "needs 60 markers"),
     (["board", "--marker-mm", "20"], "smaller than the square"),
     (["markers", "--ids", "30,77"], "not in DICT_4X4_50"),
@@ -76,3 +79,41 @@ def test_bad_print_requests(tmp_path, args, message):
     assert r.exit_code == 2, r.output
     assert message in r.output
     assert not list(tmp_path.iterdir())  # nothing half-written
+
+
+OPENCV_BOARD = ["--squares-x", "5", "--squares-y", "7", "--square-mm", "40", "--marker-mm", "20"]  # its tutorial's
+
+
+def _page_mm(pdf_path):
+    with pdfplumber.open(str(pdf_path)) as pdf:
+        page = pdf.pages[0]
+        return round(float(page.width) * 25.4 / 72, 1), round(float(page.height) * 25.4 / 72, 1)
+
+
+class TestAnyBoard:
+    def test_a_board_larger_than_a4_names_the_page_it_fits(self, tmp_path):
+        r = runner.invoke(app, ["board", *OPENCV_BOARD, "--out", str(tmp_path / "b.pdf")])
+        assert r.exit_code == 2 and "use --page A3 (the smallest that fits)" in r.output
+        assert not list(tmp_path.iterdir())
+        r = runner.invoke(app, ["board", *OPENCV_BOARD, "--page", "A3", "--dpi", "72", "--out",
+                                str(tmp_path / "b.pdf")])
+        assert r.exit_code == 0, r.output
+        assert _page_mm(tmp_path / "b.pdf") == (297.0, 420.0)
+        spec = load_board_spec(tmp_path / "b.toml")
+        assert (spec.squares_x, spec.squares_y, spec.square_mm, spec.marker_mm) == (5, 7, 40.0, 20.0)
+
+    def test_no_page_writes_the_board_file_alone(self, tmp_path):
+        r = runner.invoke(app, ["board", *OPENCV_BOARD, "--page", "none", "--out", str(tmp_path / "cv.pdf")])
+        assert r.exit_code == 0, r.output
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["cv.toml"]
+        spec = load_board_spec(tmp_path / "cv.toml")
+        assert (spec.squares_x, spec.squares_y, spec.square_mm, spec.marker_mm, spec.dictionary) == (
+            5, 7, 40.0, 20.0, "DICT_6X6_250")
+
+    @pytest.mark.parametrize(("page", "size_mm"), [("Letter", (279.4, 215.9)), ("300x250", (300.0, 250.0))])
+    def test_turned_and_custom_pages(self, tmp_path, page, size_mm):
+        # 14 x 8 squares of 15.6 mm (218.4 mm wide) fit Letter only turned
+        r = runner.invoke(app, ["board", "--squares-x", "14", "--page", page, "--dpi", "72", "--out",
+                                str(tmp_path / "b.pdf")])
+        assert r.exit_code == 0, r.output
+        assert _page_mm(tmp_path / "b.pdf") == size_mm

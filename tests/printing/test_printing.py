@@ -140,10 +140,13 @@ def test_pdf_text_escaping(tmp_path: Path) -> None:
 def test_letter_page_and_too_big() -> None:
     page = P.board_page(BOARD, page="Letter")
     assert (page.width_mm, page.height_mm) == (215.9, 279.4)
-    with pytest.raises(ConfigError, match="does not fit|margins"):
-        P.board_page(_spec(14, 8))  # 218.4 mm wide
+    with pytest.raises(ConfigError, match="margins"):
+        P.board_page(_spec(14, 20))  # 218.4 x 312 mm: A3 is the smallest that fits
+    turned = P.board_page(_spec(14, 8))  # 218.4 mm wide: A4 turned
+    assert (turned.width_mm, turned.height_mm) == (297.0, 210.0)
+    assert P.board_page(BOARD, page="A3").width_mm == 297.0
     with pytest.raises(ConfigError, match="unknown page size"):
-        P.board_page(BOARD, page="A3")
+        P.board_page(BOARD, page="B7")
 
 
 # ------------------------------------------------------------------------------------------------- board layout

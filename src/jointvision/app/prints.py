@@ -21,19 +21,32 @@ def check_file_name(path: Path) -> None:
         raise ConfigError(f"output {str(path)!r} is not a file name: give a file, e.g. --out board.pdf")
 
 
+#: ``board --page none``: the board file alone, for a board printed elsewhere
+NO_PAGE = "none"
+
+
 def board_files(spec: BoardSpec, out_path: Path, page: str = "A4", dpi: int = 300,
                 overwrite: bool = False) -> list[Path]:
-    """'jointvision board': the board as vector PDF (exact mm, scale bar, parameters), SVG, PNG at ``dpi`` and
-    the board file (TOML) that 'calibrate --board' reads."""
+    """'jointvision board': the board as vector PDF (exact mm, scale bar, parameters) on ``page`` (a named
+    page, 'WIDTHxHEIGHT' mm; turned when the board fits only so), SVG, PNG at ``dpi`` and the board file
+    (TOML) that 'calibrate --board' reads. ``page`` 'none': the board file alone (``out_path`` with the
+    suffix .toml), describing a board the user already has."""
 
     check_file_name(out_path)
     stem = out_path.with_suffix("")
+    if page.strip().lower() == NO_PAGE:
+        toml = Path(f"{stem}.toml")
+        outputs = Outputs(existing_files([spec.dictionary]), overwrite)
+        outputs.add(toml)
+        outputs.check()
+        save_board_spec(spec, toml)
+        return [toml]
     paths = [out_path.with_suffix(".pdf"), Path(f"{stem}.svg"), Path(f"{stem}.png"), Path(f"{stem}.toml")]
     outputs = Outputs(existing_files([spec.dictionary]), overwrite)
     for p in paths:
         outputs.add(p)
+    drawing = board_page(spec, page)  # a board too large for the page is said before anything is checked
     outputs.check()
-    drawing = board_page(spec, page)
     image = Drawing(spec.squares_x * spec.square_mm, spec.squares_y * spec.square_mm, charuco_rects(spec)).render(dpi)
     write_pdf(paths[0], [drawing])
     write_text_atomic(paths[1], svg_string(drawing))

@@ -36,12 +36,17 @@ def board(
     legacy: Annotated[
         bool, typer.Option("--legacy", help="OpenCV's legacy ChArUco pattern (boards before 4.6).")
     ] = False,
-    page: PageOpt = "A4",
+    page: Annotated[str, typer.Option("--page", help="Paper: A5, A4, Letter, Legal, A3, Tabloid, A2, A1, A0 or "
+                                      "WIDTHxHEIGHT in mm (turned when the board fits only so); 'none': the "
+                                      "board file alone, for a board printed elsewhere.")] = "A4",
     dpi: DpiOpt = 300,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Write a ChArUco calibration board: vector PDF at exact millimetres (with a scale bar and the board's
-    parameters), SVG, PNG at --dpi, and the board file (TOML) that 'calibrate --board' reads."""
+    parameters), SVG, PNG at --dpi, and the board file (TOML) that 'calibrate --board' reads.
+
+    To describe a board you already have (e.g. OpenCV's tutorial board, 5 x 7 squares of 40 mm with 20 mm
+    markers of DICT_6X6_250), give its parameters and --page none: only the board file is written."""
     from ..app import prints as prints_app
     from ..camera.board import BoardSpec
     from ..markers.dictionary import load_dictionary
@@ -50,6 +55,9 @@ def board(
                      dictionary=load_dictionary(dictionary).spec, legacy=legacy)
     spec.charuco_board()  # checks that the dictionary has enough markers
     paths = prints_app.board_files(spec, out_path, page, dpi, overwrite)
+    if page.strip().lower() == prints_app.NO_PAGE:
+        out.print(f"{spec.describe()}: board file only -> {paths[0]} (for 'calibrate --board')")
+        return
     out.print(f"{spec.describe()} on {page} -> " + ", ".join(str(p) for p in paths))
     out.print("print at 100 % (no fit to page) and check the 50 mm scale bar with a ruler")
 

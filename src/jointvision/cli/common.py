@@ -222,7 +222,8 @@ AutofocusOpt = Annotated[
     bool | None, typer.Option("--autofocus/--no-autofocus", help="Live camera: autofocus on or off.")
 ]
 OverwriteOpt = Annotated[bool, typer.Option("--overwrite", help="Replace output files that exist.")]
-PageOpt = Annotated[str, typer.Option("--page", help="Paper: A4 or Letter.")]
+PageOpt = Annotated[str, typer.Option("--page", help="Paper: A5, A4, Letter, Legal, A3, Tabloid, A2, A1, A0 or "
+                                       "WIDTHxHEIGHT in mm.")]
 
 
 class LiveReport:

@@ -19,9 +19,18 @@ PT_PER_MM = 72.0 / 25.4
 MM_PER_INCH = 25.4
 
 PAGE_SIZES_MM: dict[str, tuple[float, float]] = {
+    "A5": (148.0, 210.0),
     "A4": (210.0, 297.0),
     "LETTER": (215.9, 279.4),
+    "LEGAL": (215.9, 355.6),
+    "A3": (297.0, 420.0),
+    "TABLOID": (279.4, 431.8),
+    "A2": (420.0, 594.0),
+    "A1": (594.0, 841.0),
+    "A0": (841.0, 1189.0),
 }
+#: the page names as the command line spells them
+PAGE_NAMES = ("A5", "A4", "Letter", "Legal", "A3", "Tabloid", "A2", "A1", "A0")
 
 PAGE_MARGIN_MM = 10.0
 
@@ -105,15 +114,22 @@ def fmt(v: float) -> str:
 
 
 def page_size_mm(page: str | tuple[float, float]) -> tuple[float, float]:
-    """(width, height) of "A4", "Letter" (case-insensitive) or an explicit (width_mm, height_mm)."""
+    """(width, height) of a named page (``PAGE_NAMES``, case-insensitive), of 'WIDTHxHEIGHT' in mm (e.g.
+    '300x400') or of an explicit (width_mm, height_mm)."""
     if isinstance(page, str):
         key = page.strip().upper()
-        if key not in PAGE_SIZES_MM:
-            raise ConfigError(f"unknown page size {page!r}: use 'A4', 'Letter' or (width_mm, height_mm)")
-        return PAGE_SIZES_MM[key]
-    w, h = (float(v) for v in page)
-    if w <= 0 or h <= 0:
-        raise ConfigError(f"page size must be positive, got {w} x {h} mm")
+        if key in PAGE_SIZES_MM:
+            return PAGE_SIZES_MM[key]
+        parts = key.replace("MM", "").split("X")
+        try:
+            w, h = (float(v) for v in parts)
+        except ValueError:
+            raise ConfigError(f"unknown page size {page!r}: use {', '.join(PAGE_NAMES)} or WIDTHxHEIGHT in mm "
+                              "(e.g. 300x400)") from None
+    else:
+        w, h = (float(v) for v in page)
+    if not (math.isfinite(w) and math.isfinite(h) and 10.0 <= w <= 5000.0 and 10.0 <= h <= 5000.0):
+        raise ConfigError(f"page size must be 10-5000 mm each way, got {w:g} x {h:g} mm")
     return w, h
 
 
@@ -229,30 +245,62 @@ def scale_bar(x_mm: float, y_mm: float) -> tuple[list[Rect], list[Text]]:
 SCALE_BAR_BLOCK_MM = SCALE_TICK_HEIGHT_MM + 5.0  # ticks plus label
 
 
+_BOARD_INFO_LINES = 3
+_BOARD_GAP_MM, _BOARD_LINE_MM = 6.0, 4.5
+
+
+def board_block_mm(spec: BoardSpec) -> tuple[float, float]:
+    """The width and height a board page's content takes: the board, then the scale bar and the parameters."""
+    below_mm = _BOARD_GAP_MM + SCALE_BAR_BLOCK_MM + 2.0 + _BOARD_LINE_MM * _BOARD_INFO_LINES
+    return spec.squares_x * spec.square_mm, spec.squares_y * spec.square_mm + below_mm
+
+
+def page_fits(spec: BoardSpec, page_w: float, page_h: float) -> bool:
+    """Whether the board page's content fits ``page_w`` x ``page_h`` mm inside the margins."""
+    w, h = board_block_mm(spec)
+    return w <= page_w - 2 * PAGE_MARGIN_MM and h <= page_h - 2 * PAGE_MARGIN_MM
+
+
+def smallest_page(spec: BoardSpec) -> str | None:
+    """The smallest named page the board fits, upright or turned (None when it needs more than A0)."""
+    for name in PAGE_NAMES:
+        w, h = PAGE_SIZES_MM[name.upper()]
+        if page_fits(spec, w, h) or page_fits(spec, h, w):
+            return name
+    return None
+
+
 def board_page(spec: BoardSpec | None = None, page: str | tuple[float, float] = "A4") -> Drawing:
     """A page with the ChArUco board centred horizontally and, together with the scale bar and the board's
-    parameters printed below it, centred vertically. Raises ValueError if that does not fit inside 10 mm margins."""
+    parameters printed below it, centred vertically; the page is turned (landscape) when the board fits only
+    so. ConfigError naming the smallest page that fits when it does not fit inside 10 mm margins."""
     spec = spec or BoardSpec()
     squares_x, squares_y, square_mm, marker_mm = spec.squares_x, spec.squares_y, spec.square_mm, spec.marker_mm
     legacy, dictionary_name = spec.legacy, spec.dictionary
     page_w, page_h = page_size_mm(page)
     board_w, board_h = squares_x * square_mm, squares_y * square_mm
-    text_mm, line_mm = 3.0, 4.5
+    text_mm, line_mm = 3.0, _BOARD_LINE_MM
     info = [
         f"ChArUco board: {squares_x} x {squares_y} squares, legacy pattern {'yes' if legacy else 'no'}",
         f"square {fmt(square_mm)} mm, marker {fmt(marker_mm)} mm, dictionary {dictionary_name}",
         "Print at 100 % (actual size, no fit-to-page), then measure the scale bar.",
     ]
-    gap_mm = 6.0
-    below_mm = gap_mm + SCALE_BAR_BLOCK_MM + 2.0 + line_mm * len(info)
+    gap_mm = _BOARD_GAP_MM
+    below_mm = board_block_mm(spec)[1] - board_h
+    if not page_fits(spec, page_w, page_h) and page_fits(spec, page_h, page_w):
+        page_w, page_h = page_h, page_w  # landscape
     avail_w, avail_h = page_w - 2 * PAGE_MARGIN_MM, page_h - 2 * PAGE_MARGIN_MM
     page_name = page if isinstance(page, str) else "page"
-    if board_w > avail_w or board_h + below_mm > avail_h:
+    if not page_fits(spec, page_w, page_h):
+        fits = smallest_page(spec)
+        advice = (f"use --page {fits} (the smallest that fits), a larger --page WIDTHxHEIGHT" if fits else
+                  "use a --page WIDTHxHEIGHT large enough, fewer or smaller squares")
         raise ConfigError(
             f"a {squares_x} x {squares_y} board of {fmt(square_mm)} mm squares is {fmt(board_w)} x {fmt(board_h)} mm"
             f" and needs {fmt(below_mm)} mm below it for the scale bar and labels; {page_name} "
             f"({fmt(page_w)} x {fmt(page_h)} mm) with {fmt(PAGE_MARGIN_MM)} mm margins leaves "
-            f"{fmt(avail_w)} x {fmt(avail_h)} mm: use fewer or smaller squares"
+            f"{fmt(avail_w)} x {fmt(avail_h)} mm: {advice}, or --page none for the board file alone (a board "
+            "printed elsewhere)"
         )
     x0 = (page_w - board_w) / 2.0
     y0 = (page_h - board_h - below_mm) / 2.0
