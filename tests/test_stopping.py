@@ -99,3 +99,18 @@ def test_sigterm_ends_a_tracking_run_with_every_row_whole(tmp_path: Path):
     lines = out.read_text().splitlines()
     header = lines[0].split(",")
     assert len(lines) > 5 and all(len(line.split(",")) == len(header) for line in lines[1:])
+
+
+class TestShielded:
+    def test_signals_are_collected_and_the_third_raises_at_once(self, handlers):
+        with stopping.checked():
+            _send(signal.SIGTERM)  # waiting for the loop's next check when the stop begins
+            with stopping.shielded() as got:
+                assert got == [signal.SIGTERM] and stopping.pending() is None
+                _send(signal.SIGINT)
+                assert got == [signal.SIGTERM, signal.SIGINT]
+                with pytest.raises(Stopped) as info:
+                    _send(signal.SIGHUP)
+                assert info.value.signum == signal.SIGHUP
+            stopping.check()  # nothing left waiting
+        assert stopping.name(signal.SIGTERM) == "SIGTERM"

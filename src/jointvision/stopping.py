@@ -6,6 +6,10 @@ that arrives there is only recorded, and :func:`check` raises it at the next ste
 message or device command is cut in half and no compiled kernel is interrupted. A second signal while the
 first waits is raised at once (a loop that no longer checks can still be stopped).
 
+A stop that must run to its end (a lab run sending its servos to their safe position) runs inside
+:func:`shielded`: the signals that arrive there are collected, not raised, so that the stop is never cut in
+half; only a third one is raised at once (a stop that hangs can still be ended).
+
 :func:`install` sets the handlers; the command line does it for every command.
 """
 
@@ -34,10 +38,18 @@ class Stopped(KeyboardInterrupt):
 
 _pending: int | None = None
 _depth = 0
+_shield: list[int] | None = None
+#: signals a shielded block collects before the next one is raised at once
+SHIELD_LIMIT = 2
 
 
 def _handler(signum: int, _frame: object) -> None:
     global _pending
+    if _shield is not None:
+        if len(_shield) < SHIELD_LIMIT:
+            _shield.append(signum)
+            return
+        raise Stopped(signum)
     if _depth > 0 and _pending is None:
         _pending = signum
         return
@@ -67,6 +79,40 @@ def checked() -> Iterator[None]:
         yield
     finally:
         _depth -= 1
+
+
+@contextmanager
+def shielded() -> Iterator[list[int]]:
+    """Within this block signals are collected in the list it yields (a signal already waiting for
+    :func:`check` first), not raised; once it holds ``SHIELD_LIMIT`` the next signal is raised at once."""
+    global _shield, _pending
+    outer = _shield
+    _shield = [] if outer is None else outer
+    if _pending is not None:
+        _shield.append(_pending)
+        _pending = None
+    try:
+        yield _shield
+    finally:
+        _shield = outer
+
+
+def signal_in(exc: BaseException) -> KeyboardInterrupt | None:
+    """The signal (``KeyboardInterrupt``) behind ``exc``: ``exc`` itself, or one in its chain of causes (a
+    signal inside a compiled kernel surfaces as a ``SystemError`` caused by it, possibly wrapped again)."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
+
+
+def name(signum: int) -> str:
+    """A signal's name: ``SIGTERM``."""
+    return signal.Signals(signum).name
 
 
 def install() -> Callable[[], None]:

@@ -70,10 +70,27 @@ class _FakePhidget:
                 self.engaged = False
                 outer.made.append(self)
 
+            moving = False
+
             def __getattr__(self, name):
-                if name.startswith("set"):
+                if name.startswith("set") or name in ("enableFailsafe", "resetFailsafe"):
                     return lambda *a: self.calls.append((name, *a))
                 raise AttributeError(name)
+
+            def setOnAttachHandler(self, h):  # noqa: N802
+                self.on_attach = h
+
+            def setOnDetachHandler(self, h):  # noqa: N802
+                self.on_detach = h
+
+            def setOnTargetPositionReachedHandler(self, h):  # noqa: N802
+                self.on_reached = h
+
+            def getIsMoving(self):  # noqa: N802
+                return self.moving
+
+            def getMinFailsafeTime(self):  # noqa: N802
+                return 500
 
             def openWaitForAttachment(self, ms):  # noqa: N802
                 self.calls.append(("open", ms))
@@ -114,6 +131,52 @@ class TestPhidgetServo:
             s.set_target_deg(1, 20.0)
         s.close()
         assert ("close",) in fake.made[1].calls
+
+    def test_a_detach_is_noticed_and_an_attach_applies_the_settings_again(self):
+        fake = _FakePhidget()
+        s = PhidgetServo(self.CHANNELS, 0.5, module=fake.module())
+        rc = fake.made[0]
+        s.check()
+        rc.on_detach(rc)  # the library's thread: the controller unplugged
+        with pytest.raises(DeviceError, match="motor 1 was detached"):
+            s.check()
+        with pytest.raises(DeviceError, match="detached"):
+            s.set_target_deg(1, 95.0)
+        assert not s.wait_attached(0.0)
+        before = rc.calls.count(("setVelocityLimit", 200.0))
+        rc.on_attach(rc)  # back, reset: its limits, pulse widths, velocity and acceleration set again
+        assert rc.calls.count(("setVelocityLimit", 200.0)) == before + 1 and ("setMinPulseWidth", 1000.0) in rc.calls
+        assert s.wait_attached(0.0)
+        s.check()
+        s.set_target_deg(1, 95.0)
+
+    def test_motion_reported_by_the_controller_and_disengaged(self):
+        fake = _FakePhidget()
+        s = PhidgetServo(self.CHANNELS, 0.5, module=fake.module())
+        rc = fake.made[0]
+        rc.moving = True
+        s.set_target_deg(1, 95.0)
+        assert s.is_moving(1)
+        rc.on_reached(rc, 95.0)  # TargetPositionReached: the pulse width is at its target
+        assert not s.is_moving(1)
+        s.disengage()
+        assert not rc.engaged and not fake.made[1].engaged
+
+    def test_failsafe_and_its_heartbeat(self):
+        fake = _FakePhidget()
+        t = [0.0]
+        channels = {1: ServoChannel(0, failsafe_ms=300), 2: ServoChannel(1, failsafe_ms=900)}
+        s = PhidgetServo(channels, 0.5, module=fake.module(), monotonic=lambda: t[0])
+        assert not any(c[0] == "enableFailsafe" for c in fake.made[0].calls)  # not before a run is live
+        s.start_failsafe()
+        # at least the controller's minimum (500 ms here)
+        assert ("enableFailsafe", 500) in fake.made[0].calls and ("enableFailsafe", 900) in fake.made[1].calls
+        t[0] = 0.05
+        s.check()
+        assert ("resetFailsafe",) not in fake.made[0].calls
+        t[0] = 0.11  # a third of the shortest failsafe time passed: the timers are reset
+        s.check()
+        assert fake.made[0].calls.count(("resetFailsafe",)) == 1 and ("resetFailsafe",) in fake.made[1].calls
 
     def test_no_device_fails_in_bounded_time_naming_libusb(self):
         fake = _FakePhidget(attached=False)

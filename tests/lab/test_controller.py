@@ -224,17 +224,17 @@ class TestSimulatedLoop:
 
 
 @pytest.mark.parametrize("fault,error,safe", [
-    ({"camera_fail_at_s": 1.0}, SourceError, True),
-    ({"servo_fail_after": 30}, DeviceError, False),
+    ({"camera_fail_at_s": 1.0}, SourceError, "confirmed"),
+    ({"servo_fail_after": 30}, DeviceError, "failed"),
 ])
 def test_device_failure_mid_run(tmp_path, fault, error, safe):
     out = tmp_path / "s"
     with pytest.raises(error, match="the run stopped"):
         lab_app.control(out, targets_plan([10.0], 3.0), LabOptions(**SMALL, sim_faults=fault))
     doc = tomllib.loads((out / "session.toml").read_text())
-    assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] is safe
+    assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] == safe
     assert _complete(out / "control.csv") and _complete(out / "commands.csv")
-    if safe:
+    if safe == "confirmed":
         assert [(c["step"], float(c["servo_deg"])) for c in _rows(out / "commands.csv")[-2:]] == [
             ("safe", 90.0), ("safe", 90.0)]
 
@@ -256,7 +256,8 @@ def test_ctrl_c_sends_the_servos_safe(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         lab_app.control(out, targets_plan([10.0], 3.0), LabOptions(**SMALL))
     doc = tomllib.loads((out / "session.toml").read_text())
-    assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] is True
+    assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] == "confirmed"
+    assert doc["result"]["stop_reason"] == "SIGINT"
     assert len(_rows(out / "control.csv")) == 19 and _complete(out / "control.csv")
     assert [c["step"] for c in _rows(out / "commands.csv")[-2:]] == ["safe", "safe"]
 

@@ -43,7 +43,8 @@ class TestDiscreteRun:
     def test_session_folder(self, session):
         out, res = session
         doc = tomllib.loads((out / "session.toml").read_text())
-        assert doc["result"]["status"] == "complete" and doc["result"]["servos_safe"]
+        assert doc["result"]["status"] == "complete" and doc["result"]["servos_safe"] == "confirmed"
+        assert doc["result"]["stop_reason"] == "done" and doc["result"]["servos_final_deg"] == [90.0, 90.0]
         assert doc["settings"]["readings"] == 3 and doc["files"]["tendon"] == "tendon.toml"
         assert doc["devices"]["tracker"]["kind"] == "simulated" and "wall_start" in doc["clock"]
         protocol = _rows(out / "protocol.csv")
@@ -95,9 +96,9 @@ class TestDiscreteRun:
 
 
 @pytest.mark.parametrize("fault,error,safe", [
-    ({"tracker_fail_at_s": 1.6}, DeviceError, True),
-    ({"camera_fail_at_s": 1.6}, SourceError, True),
-    ({"servo_fail_after": 7}, DeviceError, False),
+    ({"tracker_fail_at_s": 1.6}, DeviceError, "confirmed"),
+    ({"camera_fail_at_s": 1.6}, SourceError, "confirmed"),
+    ({"servo_fail_after": 7}, DeviceError, "failed"),
 ])
 def test_unplugged_mid_run(tmp_path, fault, error, safe):
     out = tmp_path / "s"
@@ -105,17 +106,19 @@ def test_unplugged_mid_run(tmp_path, fault, error, safe):
     with pytest.raises(error, match="the run stopped at step") as exc:
         lab_app.experiment("discrete", out, opts, FEW)
     doc = tomllib.loads((out / "session.toml").read_text())
-    assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] is safe
+    assert doc["result"]["status"] == "stopped" and doc["result"]["servos_safe"] == safe
+    assert doc["result"]["stop_reason"] == "device-lost" and doc["result"]["servos_position"] == "safe"
     assert "unplugged" in doc["result"]["reason"] and 0 < doc["result"]["stopped_at_step"] < 13
     for name in ("vision.csv", "em.csv", "commands.csv", "protocol.csv"):
         assert _complete(out / name), name
     commands = _rows(out / "commands.csv")
-    if safe:  # the servos went to the safe position: the tendons just taut at 0 deg
+    if safe == "confirmed":  # the servos went to the safe position (the tendons just taut at 0 deg), confirmed
         assert [(c["step"], c["motor"], float(c["servo_deg"])) for c in commands[-2:]] == [
             ("safe", "1", 90.0), ("safe", "2", 90.0)]
-        assert "sent to their safe position" in str(exc.value)
+        assert doc["result"]["servos_final_deg"] == [90.0, 90.0]
+        assert "at their safe position, confirmed" in str(exc.value)
     else:
-        assert "could not be sent to its safe position" in str(exc.value)
+        assert "could not be sent to their safe position" in str(exc.value) and commands[-1]["step"] != "safe"
     assert len(_rows(out / "protocol.csv")) == doc["result"]["holds"] >= 2
 
 
@@ -151,3 +154,64 @@ def test_taut_finds_where_each_tendon_becomes_taut(tmp_path):
     assert joint.motor1.taut_deg == pytest.approx(90.0, abs=0.25)
     assert joint.motor2.taut_deg == pytest.approx(90.0, abs=0.25)
     assert [r.motor for r in res] == [1, 2] and joint.geometry == DESIGNED.geometry
+
+
+def test_the_stop_waits_for_the_servos_at_their_velocity_limit(tmp_path):
+    from jointvision.lab.experiment import run_discrete
+    from jointvision.sim.rig import sim_rig
+
+    out = tmp_path / "s"
+    out.mkdir()
+    # slow servos (20 deg/s): at 1.6 s, when the camera is unplugged, they are on their way to a hold
+    rig = sim_rig(out, LabOptions(**SMALL, sim_plant={"servo_velocity_deg_s": 20.0},
+                                  sim_faults={"camera_fail_at_s": 1.6}))
+    servos, real = rig.servos, rig.servos.set_target_deg
+    sent = []
+
+    def spy(motor, deg):  # where each servo truly is when it is sent a target
+        sent.append((motor, servos.true_deg(motor), deg))
+        real(motor, deg)
+
+    servos.set_target_deg = spy
+    with pytest.raises(SourceError, match="at their safe position, confirmed by the controller"):
+        run_discrete(rig, out, FEW)
+    safe = rig.safe_deg
+    assert [(m, d) for m, _, d in sent[-2:]] == [(1, safe[0]), (2, safe[1])]
+    travel_s = max(abs(here - d) for _, here, d in sent[-2:]) / 20.0
+    assert travel_s > 0.2
+    doc = tomllib.loads((out / "session.toml").read_text())["result"]
+    # the stop ended when the servos were there (polled every 10 ms), well within the travel time + 1 s
+    assert travel_s <= doc["stop_took_s"] <= travel_s + 0.02
+    assert doc["servos_safe"] == "confirmed" and doc["servos_final_deg"] == list(safe)
+    assert [servos.true_deg(1), servos.true_deg(2)] == list(safe) and not any(servos.engaged.values())
+    assert doc["ended_s"] == pytest.approx(doc["stopped_s"] + doc["stop_took_s"], abs=1e-6)
+
+
+def test_a_signal_inside_a_compiled_kernel_is_the_signal(tmp_path, monkeypatch):
+    import signal
+
+    from jointvision import stopping
+    from jointvision.pipeline.track import Tracker
+
+    real, calls = Tracker.process, {"n": 0}
+
+    def process(self, *a, **k):  # a signal inside a numba kernel surfaces as a SystemError caused by it
+        calls["n"] += 1
+        if calls["n"] == 12:
+            try:
+                raise stopping.Stopped(signal.SIGTERM)
+            except stopping.Stopped as sig:
+                raise SystemError("CPUDispatcher(...) returned a result with an exception set") from sig
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Tracker, "process", process)
+    out = tmp_path / "s"
+    with pytest.raises(stopping.Stopped) as exc:
+        lab_app.experiment("discrete", out, LabOptions(**SMALL), FEW)
+    assert exc.value.name == "SIGTERM" and "confirmed by the controller" in exc.value.detail
+    doc = tomllib.loads((out / "session.toml").read_text())["result"]
+    assert doc["stop_reason"] == "SIGTERM" and doc["servos_safe"] == "confirmed"
+    wrapped = RuntimeError("outer")
+    wrapped.__context__ = SystemError("inner")
+    wrapped.__context__.__cause__ = KeyboardInterrupt()
+    assert isinstance(stopping.signal_in(wrapped), KeyboardInterrupt) and stopping.signal_in(ValueError()) is None

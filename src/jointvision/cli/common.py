@@ -88,8 +88,8 @@ def cli_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
         except (typer.Exit, typer.Abort):
             raise
         except Exception as exc:  # a bug: still one line, and what was written so far stays
-            cause = exc.__cause__ or exc.__context__
-            if isinstance(exc, SystemError) and isinstance(cause, KeyboardInterrupt):  # inside a compiled kernel
+            cause = stopping.signal_in(exc)
+            if cause is not None:  # a signal inside a compiled kernel: a SystemError caused by it
                 raise typer.Exit(interrupted(cause)) from None
             err.print(f"internal error: {type(exc).__name__}: {one_line(str(exc))}")
             raise typer.Exit(3) from None
@@ -104,7 +104,8 @@ def interrupted(exc: KeyboardInterrupt) -> int:
     from ..stopping import Stopped
 
     name = f" by {exc.name}" if isinstance(exc, Stopped) else ""
-    err.print(f"interrupted{name}; everything written so far is kept")
+    detail = getattr(exc, "detail", "")  # what the command did to stop (a lab run: where its servos are)
+    err.print(one_line(f"interrupted{name}; {detail + '; ' if detail else ''}everything written so far is kept"))
     return exc.exit_code if isinstance(exc, Stopped) else 130
 
 

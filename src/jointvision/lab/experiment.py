@@ -11,9 +11,12 @@ records the EM sensor, every recorder stamping with the same monotonic host cloc
 * ``protocol.csv``: one row per hold as it ends (the discrete protocol, with its hold times), or the rest
   holds of the continuous sweep.
 
-A device that fails mid-run (unplugged) stops the run: the servos are sent to their safe position (the
-tendons just taut at 0 deg), every file is closed at its last complete row, ``session.toml`` says where the
-run stopped, and a DeviceError (or SourceError) names the device.
+Every way a run ends (done, an error, a device lost, the vision lost, Ctrl-C, SIGTERM, SIGHUP) goes through one
+stop (``lab.safety``): the servos to their safe position (the tendons just taut at 0 deg; on vision loss,
+by default, held where they were) at their velocity limit, confirmed from the device, then disengaged; every
+file is closed at its last complete row and ``session.toml`` says why, when, where the servos ended and whether
+the device confirmed it. The run's loop runs inside ``stopping.checked()`` and calls ``stopping.check()`` at
+every frame: a signal ends the run between two frames, never inside a device call or a compiled kernel.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from .. import __version__
+from .. import __version__, stopping
 from ..devices.ndi import EM_COLUMNS, EmLog, ReferenceTracker
 from ..errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
 from ..files import Fields, Outputs, read_toml, write_text_atomic
@@ -41,6 +44,7 @@ from ..tendon.actuation import actuation_sequence
 from ..tendon.model import TendonJoint, f_inverse_mm, g_inverse_mm
 from .protocols import discretized_protocol, sweep_deg
 from .rig import Rig
+from .safety import StopOutcome, StopSettings, VisionLost, stop_reason, stop_servos
 
 SESSION_FILES = ("session.toml", "vision.csv", "em.csv", "commands.csv", "protocol.csv")
 COMMAND_COLUMNS = ["t_s", "step", "motor", "servo_deg", "target_deg"]
@@ -85,6 +89,7 @@ class SessionResult:
     frames: int
     em_samples: int
     notes: list[str] = field(default_factory=list)
+    stop: StopOutcome | None = None
 
 
 class EmRecorder:
@@ -159,15 +164,17 @@ def _versions() -> dict[str, str]:
 class _Session:
     """The open files of a run and the steps every kind of run shares."""
 
-    def __init__(self, kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any]) -> None:
+    def __init__(self, kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
+                 stop: StopSettings = StopSettings()) -> None:
         self.kind, self.rig, self.out_dir = kind, rig, Path(out_dir)
         self.now = rig.clock.now
+        self.stop = stop
         self.doc: dict[str, Any] = {
             "format": SESSION_FORMAT, "version": 1, "kind": kind,
             "clock": {"what": "host monotonic clock, s since the session started",
                       "wall_start": rig.clock.wall_start_iso()},
-            "devices": rig.describe, "settings": settings, "files": rig.files, "versions": _versions(),
-            "result": {"status": "running"},
+            "devices": rig.describe, "settings": {**settings, "stop": vars(stop)}, "files": rig.files,
+            "versions": _versions(), "result": {"status": "running"},
         }
         self.write_session()
         self.vision = CsvSink(self.out_dir / "vision.csv", list(rig.extra_columns))
@@ -189,22 +196,37 @@ class _Session:
         self.ticker: Callable[[float], None] | None = None
         self.tick_hz = 100.0
         self.next_tick_s = 0.0
+        self.last_command: dict[int, float] = {}  # the servo targets last sent (held on vision loss)
+        self.last_vision_s: float | None = None  # when the last frame with an angle came
+        self._prev_image: Any = None
+        self._frozen_since: float | None = None
 
     def write_session(self) -> None:
         write_text_atomic(self.out_dir / "session.toml", tomli_w.dumps(_clean(self.doc)))
 
     def start(self) -> None:
+        start_failsafe = getattr(self.rig.servos, "start_failsafe", None)
+        if start_failsafe is not None:
+            start_failsafe()
         if self.em is not None:
             self.em.start()
 
     def command(self, s1: float, s2: float, target_deg: float) -> None:
         for motor, deg in ((1, s1), (2, s2)):
             self.rig.servos.set_target_deg(motor, deg)
+            self.last_command[motor] = float(deg)
             self.commands.write({"t_s": self.now(), "step": self.step, "motor": motor, "servo_deg": float(deg),
                                  "target_deg": float(target_deg)})
 
     def frame(self) -> tuple[Frame, float | None]:
-        """The next camera frame, tracked and written; returns it with its angle (None when it has none)."""
+        """The next camera frame, tracked and written; returns it with its angle (None when it has none). Each
+        frame is a step of the run: a signal that came meanwhile stops it here (``stopping.check``), as a servo
+        controller that detached, an EM tracker that failed, a camera whose picture froze, or the vision lost
+        for longer than the stop settings' ``vision_timeout_s``."""
+        stopping.check()
+        servo_check = getattr(self.rig.servos, "check", None)
+        if servo_check is not None:
+            servo_check()  # a detach stops the run within one frame; the failsafe's heartbeat
         if self.em is not None:
             self.em.check()
         if self.rig.next_frame_s is not None:
@@ -218,6 +240,7 @@ class _Session:
         if frame.image is None and "stopped delivering" in frame.error:
             raise SourceError(frame.error)
         frame = replace(frame, t_s=frame.arrival_s)  # the session clock
+        self._check_frozen(frame)
         t0 = time.perf_counter()
         est = self.tracker.process(frame.image, frame.t_s) if frame.image is not None else None
         row = row_for(frame, est, (time.perf_counter() - t0) * 1e3, self.rig.joint, self.now())
@@ -228,7 +251,30 @@ class _Session:
         for s in self.rig.sinks:
             s.put(frame, est, row)
         self.frames += 1
+        seen = row.angle_raw_deg if self.angle_filter is not None else row.angle_deg
+        t = frame.t_s
+        if seen is not None or self.last_vision_s is None:
+            self.last_vision_s = t
+        elif t - self.last_vision_s > self.stop.vision_timeout_s:
+            raise VisionLost(f"the vision has had no usable angle for {t - self.last_vision_s:.2f} s (more than "
+                             f"{self.stop.vision_timeout_s:g} s): the markers hidden or out of view")
         return frame, row.angle_deg
+
+    def _check_frozen(self, frame: Frame) -> None:
+        """A camera whose picture stopped changing (a driver re-delivering its last buffer): a sensor's noise
+        makes two real frames differ, so identical pictures (not of one grey: a covered lens) for
+        ``camera_freeze_s`` are a camera lost."""
+        img, prev = frame.image, self._prev_image
+        self._prev_image = img
+        if img is None or prev is None or img.shape != prev.shape or not np.array_equal(img, prev) or (
+                img.max() == img.min()):
+            self._frozen_since = None
+            return
+        if self._frozen_since is None:
+            self._frozen_since = frame.t_s
+        elif frame.t_s - self._frozen_since >= self.stop.camera_freeze_s:
+            raise SourceError(f"the camera's picture has not changed for {frame.t_s - self._frozen_since:.2f} s: "
+                              "the camera froze")
 
     def advance(self, until_s: float) -> None:
         """Simulated time: the events due before ``until_s`` in their order: the EM sensor's frames and the
@@ -251,47 +297,60 @@ class _Session:
         while self.now() < end:
             self.frame()
 
-    def finish(self, error: BaseException | None) -> list[str]:
-        """Servos to the safe position, devices stopped, files closed, session.toml updated; returns notes."""
-        notes = []
-        s1, s2 = self.rig.safe_deg
-        safe_ok = True
-        for motor, deg in ((1, s1), (2, s2)):
-            try:
-                self.rig.servos.set_target_deg(motor, deg)
-                self.commands.write({"t_s": self.now(), "step": "safe", "motor": motor, "servo_deg": deg,
-                                     "target_deg": 0.0})
-            except (JointVisionError, OSError) as exc:
-                safe_ok = False
-                notes.append(f"motor {motor} could not be sent to its safe position {deg:.2f} deg: {exc}")
-        if self.em is not None:
-            self.em.stop()
-        for log in (self.vision, self.commands, self.protocol):
-            log.close()
-        for s in self.rig.sinks:
-            try:
-                s.close()
-            except (JointVisionError, OSError) as exc:
-                notes.append(f"a live output could not finish: {exc}")
-        try:
-            self.rig.servos.close()
-        except (JointVisionError, OSError):
-            pass
-        try:
-            self.rig.close()
-        except (JointVisionError, OSError):
-            pass
-        res: dict[str, Any] = {"status": "complete" if error is None else "stopped", "holds": self.holds,
-                               "frames": self.frames, "em_samples": self.em.log.samples if self.em else 0,
-                               "ended_s": self.now(), "servos_safe": safe_ok}
-        if error is not None:
-            res["stopped_at_step"] = self.step
-            res["reason"] = str(error) or type(error).__name__
-        if notes:
-            res["notes"] = notes
-        self.doc["result"] = res
-        self.write_session()
-        return notes
+    def finish(self, error: BaseException | None) -> StopOutcome:
+        """The one stop (``lab.safety``): the servos to their safe position (held where they were on vision loss
+        with the ``hold`` policy), confirmed from the device, disengaged; devices stopped, files closed,
+        session.toml updated. It runs inside ``stopping.shielded()``: a signal meanwhile only ends the wait for
+        the confirmation, and is recorded (``signal_while_stopping``)."""
+        with stopping.shielded() as signals:
+            held = isinstance(error, VisionLost) and self.stop.vision_loss == "hold" and len(self.last_command) == 2
+            s1, s2 = self.rig.safe_deg
+            target = dict(self.last_command) if held else {1: s1, 2: s2}
+            t_stop = self.now()
+            outcome = stop_servos(self.rig.servos, target, self.now, self.rig.clock.sleep, self.stop,
+                                  "held" if held else "safe", signals)
+            notes = list(outcome.notes)
+
+            def attempt(what: str, fn: Callable[[], Any]) -> None:
+                try:
+                    fn()
+                except (JointVisionError, OSError) as exc:
+                    notes.append(f"{what}: {exc}")
+
+            for motor, deg in sorted(target.items()):
+                if not any(n.startswith(f"motor {motor} could not") for n in outcome.notes):
+                    row = {"t_s": t_stop, "step": "hold" if held else "safe", "motor": motor, "servo_deg": deg,
+                           "target_deg": "" if held else 0.0}
+                    attempt("commands.csv could not take the stop's command", lambda r=row: self.commands.write(r))
+            if self.em is not None:
+                attempt("the EM recording could not finish", self.em.stop)
+            for log in (self.vision, self.commands, self.protocol):
+                attempt(f"{log.path.name} could not be closed", log.close)
+            for sink in self.rig.sinks:
+                attempt("a live output could not finish", sink.close)
+            for close in (self.rig.servos.close, self.rig.close):
+                attempt("a device could not be closed", close)
+            outcome.signal = outcome.signal or (stopping.name(signals[0]) if signals else None)
+            outcome.notes = notes
+            res: dict[str, Any] = {"status": "complete" if error is None else "stopped",
+                                   "stop_reason": stop_reason(error), "stopped_s": t_stop,
+                                   "stopped_wall": _wall_iso(self.rig.clock, t_stop), "holds": self.holds,
+                                   "frames": self.frames, "em_samples": self.em.log.samples if self.em else 0,
+                                   "ended_s": self.now(), **outcome.as_doc()}
+            if error is not None:
+                res["stopped_at_step"] = self.step
+                res["reason"] = str(error) or type(error).__name__
+            if notes:
+                res["notes"] = notes
+            self.doc["result"] = res
+            self.write_session()
+        return outcome
+
+
+def _wall_iso(clock: Any, t_s: float) -> str:
+    """The wall time (ISO 8601 UTC) of ``t_s`` on the session clock."""
+    wall = float(getattr(clock, "wall_start_s", 0.0)) + float(t_s)
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(wall)) + f".{int(wall % 1 * 1000):03d}Z"
 
 
 def _clean(v: Any) -> Any:
@@ -306,32 +365,49 @@ def _clean(v: Any) -> Any:
 
 
 def run_session(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
-         body: Callable[[_Session], None]) -> SessionResult:
-    session = _Session(kind, rig, out_dir, settings)
-    error: BaseException | None = None
-    try:
-        session.start()
-        body(session)
-    except (JointVisionError, KeyboardInterrupt) as exc:
-        error = exc
-    except Exception as exc:
-        error = exc
-    notes = session.finish(error)
+                body: Callable[[_Session], None], stop: StopSettings = StopSettings()) -> SessionResult:
+    """Run ``body`` on a new session and stop it, however it ends, with the one stop (``_Session.finish``).
+    The whole run is inside ``stopping.checked()``: a signal is raised at the next frame (``stopping.check``),
+    the stop runs (signals meanwhile collected, see ``finish``), and the signal's ``Stopped`` is raised again
+    with ``detail`` saying how the stop went."""
+    with stopping.checked():
+        error: BaseException | None = None
+        try:
+            session = _Session(kind, rig, out_dir, settings, stop)
+        except BaseException:
+            for close in (rig.servos.close, rig.close):
+                try:
+                    close()
+                except (JointVisionError, OSError):
+                    pass
+            raise
+        try:
+            stopping.check()  # a signal while the devices opened
+            session.start()
+            body(session)
+        except BaseException as exc:  # noqa: BLE001 - every way a run ends goes through the one stop
+            error = stopping.signal_in(exc) or exc  # a signal inside a compiled kernel is the signal
+        outcome = session.finish(error)
     em_samples = session.em.log.samples if session.em else 0
-    if error is not None:
-        if isinstance(error, KeyboardInterrupt):
-            raise error
-        safe = "the servos were sent to their safe position" if not notes else "; ".join(notes)
-        message = (f"the run stopped at step {session.step} ({error}); {safe}; the files in {out_dir} end at their "
-                   "last complete row")
-        if isinstance(error, SourceError):
-            raise SourceError(message) from None
-        if isinstance(error, ConfigError):
-            raise ConfigError(message) from None
-        if isinstance(error, JointVisionError):
-            raise DeviceError(message) from None
+    if error is None:
+        notes = list(outcome.notes)
+        if outcome.signal:
+            notes.append(f"{outcome.signal} came while the finished run stopped: {outcome.sentence()}")
+        return SessionResult(Path(out_dir), session.holds, session.frames, em_samples, notes, outcome)
+    where = f"the run stopped at step {session.step}"
+    if isinstance(error, KeyboardInterrupt):
+        error.detail = f"{where}; {outcome.sentence()}"  # type: ignore[attr-defined]
         raise error
-    return SessionResult(Path(out_dir), session.holds, session.frames, em_samples, notes)
+    message = (f"{where} ({error}); {outcome.sentence()}; the files in {out_dir} end at their last complete row")
+    if isinstance(error, SourceError):
+        raise SourceError(message) from None
+    if isinstance(error, VisionLost):
+        raise VisionLost(message) from None
+    if isinstance(error, ConfigError):
+        raise ConfigError(message) from None
+    if isinstance(error, JointVisionError):
+        raise DeviceError(message) from None
+    raise error
 
 
 def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteSettings()) -> SessionResult:

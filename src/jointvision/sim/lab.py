@@ -56,7 +56,7 @@ class TendonPlant:
         self._angle_deg = 0.0  # where it is (after the play)
         self._dynamic = self.tau_s > 0 or self.backlash_deg > 0
         self._t = float(servos.now())  # the plant's state is at this time of the servos' clock
-        self._horn = {1: servos.position_deg(1), 2: servos.position_deg(2)}  # the tendon side of the backlash
+        self._horn = {1: servos.true_deg(1), 2: servos.true_deg(2)}  # the tendon side of the backlash
 
     def _limits(self, s1: float, s2: float) -> tuple[float, float]:
         g = self.built.geometry
@@ -86,7 +86,7 @@ class TendonPlant:
     def angle_deg(self, t: float | None = None) -> float:
         with self._lock:
             if not self._dynamic:
-                return self._settle(self.servos.position_deg(1, t), self.servos.position_deg(2, t), None)
+                return self._settle(self.servos.true_deg(1, t), self.servos.true_deg(2, t), None)
             t = self.servos.now() if t is None else float(t)
             if t <= self._t:
                 return self._angle_deg
@@ -94,7 +94,7 @@ class TendonPlant:
             dt = (t - self._t) / n
             for k in range(1, n + 1):
                 tk = self._t + k * dt
-                self._settle(self.servos.position_deg(1, tk), self.servos.position_deg(2, tk), dt)
+                self._settle(self.servos.true_deg(1, tk), self.servos.true_deg(2, tk), dt)
             self._t = t
             return self._angle_deg
 
