@@ -215,3 +215,35 @@ def test_a_signal_inside_a_compiled_kernel_is_the_signal(tmp_path, monkeypatch):
     wrapped.__context__ = SystemError("inner")
     wrapped.__context__.__cause__ = KeyboardInterrupt()
     assert isinstance(stopping.signal_in(wrapped), KeyboardInterrupt) and stopping.signal_in(ValueError()) is None
+
+
+@pytest.mark.parametrize("policy", ["hold", "safe"])
+def test_vision_loss_policy(tmp_path, policy):
+    from jointvision.lab.safety import StopSettings, VisionLost
+
+    out = tmp_path / "s"
+    # the markers hidden from 1.2 s on: no usable angle for 1 s (the timeout) stops the run
+    opts = LabOptions(**SMALL, sim_plant={"dropouts_s": ((1.2, 100.0),)},
+                      stop=StopSettings(vision_loss=policy, vision_timeout_s=1.0))
+    with pytest.raises(VisionLost, match="no usable angle for 1.0"):
+        lab_app.experiment("discrete", out, opts, FEW)
+    doc = tomllib.loads((out / "session.toml").read_text())
+    res = doc["result"]
+    assert res["stop_reason"] == "vision-lost" and res["servos_safe"] == "confirmed"
+    assert doc["settings"]["stop"]["vision_loss"] == policy
+    commands = _rows(out / "commands.csv")
+    last = {c["motor"]: float(c["servo_deg"]) for c in commands if c["step"] not in ("hold", "safe")}
+    held = [last["1"], last["2"]]
+    assert held != [90.0, 90.0]  # the run was away from 0 deg when the vision went
+    if policy == "hold":  # left where they were last sent, recorded as such
+        # (commands.csv keeps 6 significant digits)
+        assert res["servos_position"] == "held" and res["servos_final_deg"] == pytest.approx(held, abs=1e-4)
+        assert [c["step"] for c in commands[-2:]] == ["hold", "hold"]
+    else:
+        assert res["servos_position"] == "safe" and res["servos_final_deg"] == [90.0, 90.0]
+        assert [c["step"] for c in commands[-2:]] == ["safe", "safe"]
+
+
+def test_vision_loss_options_are_checked():
+    r = runner.invoke(app, ["experiment", "discrete", "--sim", "--out", "x", "--vision-loss", "drop"])
+    assert r.exit_code == 2 and "--vision-loss is hold or safe, not 'drop'" in r.output

@@ -96,7 +96,8 @@ def control(out_dir: Path, plan: Plan, opts: LabOptions, settings: ControlSettin
             on_live(rig.sinks)
     lo, hi = rig.joint.limits_deg
     lim = rig.derived.limit_deg
-    settings = _replace(settings, joint_limits_deg=(max(lo, -lim, settings.joint_limits_deg[0]),
+    settings = _replace(settings, stall_s=opts.stop.vision_timeout_s,  # the run's vision-loss timeout
+                        joint_limits_deg=(max(lo, -lim, settings.joint_limits_deg[0]),
                                                     min(hi, lim, settings.joint_limits_deg[1])))
     res = run_control(rig, out_dir, plan, settings)
     if report:

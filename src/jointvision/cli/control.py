@@ -18,6 +18,8 @@ from .lab import (
     SimSupersampleOpt,
     SourceOpt,
     TendonFileOpt,
+    VisionLossOpt,
+    VisionTimeoutOpt,
     lab_options,
 )
 
@@ -57,6 +59,8 @@ def control_cmd(
     servos: ServosOpt = None,
     serial_port: SerialOpt = None,
     no_em: NoEmOpt = False,
+    vision_loss: VisionLossOpt = "hold",
+    vision_timeout_s: VisionTimeoutOpt = 2.0,
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
     seed: SimSeedOpt = 0,
@@ -77,8 +81,9 @@ def control_cmd(
     """Drive the joint to desired angles: each camera frame the target is fed forward through the calibrated
     (or derived) tendon model and corrected by a PI controller on the filtered vision angle, within the servos'
     range and rate; frames without a usable angle hold the last command, an angle outside the joint's limits
-    is driven no further, and any stop (Ctrl-C, a device failing, no usable vision for 2 s) sends the servos
-    to their safe position."""
+    is driven no further; a stop (Ctrl-C, SIGTERM, a device failing) sends the servos to their safe position,
+    confirmed by the controller; a vision loss (no usable angle for --vision-timeout-s) stops the run with the
+    servos held where they are (--vision-loss hold) or at their safe position (--vision-loss safe)."""
     from ..app import lab as lab_app
     from ..app import live as live_app
     from ..lab.controller import ControlSettings, make_plan
@@ -87,7 +92,7 @@ def control_cmd(
     plan = make_plan(to, targets, trajectory, protocol, hold_s)
     settings = ControlSettings(kp=kp, ki_per_s=ki, kd_s=kd, servo_rate_deg_s=servo_rate_deg_s, open_loop=open_loop)
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
-                        seed, sim_supersample)
+                       seed, sim_supersample, vision_loss, vision_timeout_s)
     live = live_app.LiveOptions(serve, host, port, publish, udp)
     report = LiveReport()
     res = lab_app.control(out_dir, plan, opts, settings, overwrite, live=live, on_live=report.on_live,

@@ -184,17 +184,25 @@ ServosOpt = Annotated[Path | None, typer.Option("--servos", help="Servo file (TO
 SerialOpt = Annotated[str | None, typer.Option("--serial-port", help="The Aurora's serial port.")]
 NoEmOpt = Annotated[bool, typer.Option("--no-em", help="No EM sensor.")]
 SimResOpt = Annotated[str, typer.Option("--sim-resolution", help="--sim: the camera's WIDTHxHEIGHT.")]
+VisionLossOpt = Annotated[str, typer.Option(
+    "--vision-loss", help="When the vision is lost (no usable angle for --vision-timeout-s) the run stops and "
+    "the servos are held where they are ('hold'), or sent to their safe position without vision ('safe').")]
+VisionTimeoutOpt = Annotated[float, typer.Option("--vision-timeout-s", help="How long without a usable angle "
+                                                 "is a vision loss, s.")]
 SimSupersampleOpt = Annotated[int, typer.Option("--sim-supersample", help="--sim: subsamples per pixel and axis of "
                                                 "the renderer (1: fastest).", min=1, max=8)]
 
 
 def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None, tendon: Path | None,
                  calibrated: Path | None, servos: Path | None, serial_port: str | None, no_em: bool,
-                 sim_resolution: str, seed: int, supersample: int) -> "LabOptions":
+                 sim_resolution: str, seed: int, supersample: int, vision_loss: str = "hold",
+                 vision_timeout_s: float = 2.0) -> "LabOptions":
     from ..lab.rig import LabOptions
+    from ..lab.safety import StopSettings
 
     return LabOptions(sim, source, camera, joint, tendon, calibrated, servos, serial_port, not no_em,
-                                _resolution(sim_resolution), seed, sim_supersample=supersample)
+                      _resolution(sim_resolution), seed, sim_supersample=supersample,
+                      stop=StopSettings(vision_loss, vision_timeout_s))
 
 
 def _session_printed(res: object, out_dir: Path, kind: str) -> None:
@@ -224,6 +232,8 @@ def experiment_discrete_cmd(
     settle_s: Annotated[float, typer.Option("--settle-s", help="Wait after each command before the readings.")] = 0.5,
     max_hold_s: Annotated[float, typer.Option("--max-hold-s", help="Longest hold (a hold short of readings is "
                                               "warned by 'analyze').")] = 10.0,
+    vision_loss: VisionLossOpt = "hold",
+    vision_timeout_s: VisionTimeoutOpt = 2.0,
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
     seed: SimSeedOpt = 0,
@@ -240,7 +250,7 @@ def experiment_discrete_cmd(
     check_number(settle_s, "--settle-s", lo=0.0, hi=60.0)
     check_number(max_hold_s, "--max-hold-s", lo=0.1, hi=3600.0)
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
-                        seed, sim_supersample)
+                       seed, sim_supersample, vision_loss, vision_timeout_s)
     res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
                                                                            max_hold_s), overwrite)
     _session_printed(res, out_dir, "discrete")
@@ -262,6 +272,8 @@ def experiment_continuous_cmd(
     period_s: Annotated[float, typer.Option("--period-s", help="Length of one cycle of the sweep, s.")] = 8.0,
     cycles: Annotated[int, typer.Option("--cycles", help="Cycles of the sweep.", min=1, max=100)] = 2,
     rest_s: Annotated[float, typer.Option("--rest-s", help="Rest at 0 deg before and after (the EM's zero).")] = 1.5,
+    vision_loss: VisionLossOpt = "hold",
+    vision_timeout_s: VisionTimeoutOpt = 2.0,
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
     seed: SimSeedOpt = 0,
@@ -277,7 +289,7 @@ def experiment_continuous_cmd(
     check_number(period_s, "--period-s", lo=0.5, hi=3600.0)
     check_number(rest_s, "--rest-s", lo=0.6, hi=600.0)
     opts = lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
-                        sim_supersample)
+                       sim_supersample, vision_loss, vision_timeout_s)
     res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
                                                                                rest_s), overwrite)
     _session_printed(res, out_dir, "continuous")

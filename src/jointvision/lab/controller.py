@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError, MeasurementError
+from ..errors import ConfigError
 from ..files import check_number
 from ..filters import AngleKalman, FilterSettings
 from ..io.sinks import RowLog
@@ -42,6 +42,7 @@ from ..validation.control import CONTROL_COLUMNS, StepMetrics
 from .experiment import ContinuousSettings, DiscreteSettings, run_session
 from .protocols import Plan, sweep_plan, targets_plan, trajectory_plan
 from .rig import Rig
+from .safety import VisionLost
 
 
 # ------------------------------------------------------------------------------------------------ settings
@@ -171,7 +172,7 @@ class Controller:
         if not s.open_loop:
             if not vision.fresh or vision.angle_deg is None:
                 if t_s - self._last_fresh_s > s.stall_s:
-                    raise MeasurementError(f"the vision has had no usable angle for {t_s - self._last_fresh_s:.2f} s "
+                    raise VisionLost(f"the vision has had no usable angle for {t_s - self._last_fresh_s:.2f} s "
                                            f"(more than {s.stall_s:g} s): the camera stalled or lost the markers")
                 status = "hold_ambiguous" if vision.ambiguous else "hold_vision"
                 return self._output(self._servo_hold(), self._u, ref, status)

@@ -365,7 +365,7 @@ def _clean(v: Any) -> Any:
 
 
 def run_session(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
-                body: Callable[[_Session], None], stop: StopSettings = StopSettings()) -> SessionResult:
+                body: Callable[[_Session], None], stop: StopSettings | None = None) -> SessionResult:
     """Run ``body`` on a new session and stop it, however it ends, with the one stop (``_Session.finish``).
     The whole run is inside ``stopping.checked()``: a signal is raised at the next frame (``stopping.check``),
     the stop runs (signals meanwhile collected, see ``finish``), and the signal's ``Stopped`` is raised again
@@ -373,7 +373,7 @@ def run_session(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
     with stopping.checked():
         error: BaseException | None = None
         try:
-            session = _Session(kind, rig, out_dir, settings, stop)
+            session = _Session(kind, rig, out_dir, settings, stop or rig.stop)
         except BaseException:
             for close in (rig.servos.close, rig.close):
                 try:

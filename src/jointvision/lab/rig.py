@@ -20,6 +20,7 @@ from ..io.threads import threaded
 from ..joint.model import JointModel, load_model
 from ..tendon.fit import CalibratedModel, load_calibrated
 from ..tendon.model import TendonJoint, load_tendon_joint
+from .safety import StopSettings
 
 
 @dataclass
@@ -44,6 +45,7 @@ class Rig:
     close: Callable[[], None] = lambda: None
     next_frame_s: Callable[[], float] | None = None  # a simulated camera: when its next frame comes
     sinks: list[FrameSink] = field(default_factory=list)  # live outputs: each frame handed on
+    stop: StopSettings = field(default_factory=StopSettings)  # how a run on it stops (lab.safety)
 
     @property
     def safe_deg(self) -> tuple[float, float]:
@@ -59,7 +61,8 @@ class LabOptions:
     hysteresis; in simulated time unless ``simulated_time`` is False: the run takes what rendering and
     tracking take, whatever the machine's load), or the lab's: a camera index (``source``) with its ``camera``
     file and the ``joint`` file, the servos of ``servos`` (Phidget), the Aurora on ``serial_port``
-    (``em=False``: none), the derived model ``tendon`` and optionally the ``calibrated`` one."""
+    (``em=False``: none), the derived model ``tendon`` and optionally the ``calibrated`` one. ``stop``: how a
+    run stops (``lab.safety.StopSettings``: the vision-loss policy and timeout, the confirmation's margin)."""
 
     sim: bool = False
     source: str = "0"
@@ -78,6 +81,7 @@ class LabOptions:
     sim_supersample: int = 4
     sim_fps: float = 30.0
     sim_plant: dict[str, Any] = field(default_factory=dict)  # sim.lab.sim_lab's plant and camera options
+    stop: StopSettings = field(default_factory=StopSettings)
 
 
 def lab_rig(opts: LabOptions) -> Rig:
@@ -115,4 +119,5 @@ def lab_rig(opts: LabOptions) -> Rig:
                 "tracker": {"kind": "NDI Aurora" if opts.em else "none", "serial_port": opts.serial_port or "auto"}}
     files = {k: str(v) for k, v in (("camera", opts.camera), ("joint", opts.joint), ("tendon", opts.tendon),
                                     ("calibrated", opts.calibrated), ("servos", opts.servos)) if v is not None}
-    return Rig(clock, servos, iter(source), tracker, derived, joint, camera, calibrated, describe, files, (), close)
+    return Rig(clock, servos, iter(source), tracker, derived, joint, camera, calibrated, describe, files, (), close,
+               stop=opts.stop)

@@ -46,7 +46,7 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
         calibrated = load_calibrated(opts.calibrated)
         files["calibrated"] = str(opts.calibrated)
     return Rig(clock, lab.servos, iter(lab.camera), lab.tracker, lab.derived, model, lab.camera.camera, calibrated,
-               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s)
+               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s, stop=opts.stop)
 
 
 #: the simulated plant of 'jointvision control --sim': servos of 300 deg/s with a 0.1 deg dead band, tendons that
