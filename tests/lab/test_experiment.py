@@ -70,7 +70,7 @@ class TestDiscreteRun:
         err = {e["method"]: e for e in _rows(tmp_path / "rep" / "errors.csv")}
         # the derived model misses the joint as built; the calibrated model fits it
         assert float(err["tendon kinematic model"]["rms_error_deg"]) > 2.0
-        assert float(err["calibrated model"]["rms_error_deg"]) < 1.0
+        assert float(err["calibrated model (fit)"]["rms_error_deg"]) < 1.0
         steps = {int(s["step"]): s for s in _rows(tmp_path / "rep" / "steps.csv")}
         vision = _rows(out / "vision.csv")
         for p in _rows(out / "protocol.csv"):

@@ -248,3 +248,23 @@ class TestDrawnLines:
         err = {e["method"]: e for e in res.errors}
         assert err["drawn lines"]["mean_error_deg"] == pytest.approx(0.5, abs=0.05)
         assert err["drawn lines"]["n"] == len(rows) - 1
+
+
+def test_leave_one_hold_out_predicts_each_hold_from_the_others():
+    from jointvision.validation.experiments import leave_one_hold_out
+
+    rng = np.random.default_rng(3)
+    dl = np.array([0.2, 0.5, 0.9, 1.3, 1.6, 0.3, 0.7, 1.1])
+    steps = [{"motor": 2, "direction": "out", "dl_mm": d} for d in dl[:5]] + [
+        {"motor": 1, "direction": "back", "dl_mm": -d} for d in dl[5:]] + [{"motor": 0, "direction": "zero",
+                                                                             "dl_mm": 0.0}]
+    y = np.array([20 * d + rng.normal(0, 0.5) for d in dl[:5]] + [-15 * d for d in dl[5:]] + [0.0])
+    got = leave_one_hold_out(steps, y)
+    for i in range(5):  # an independent fit without hold i (numpy's least squares)
+        others = [j for j in range(5) if j != i]
+        slope, icpt = np.polyfit(dl[others], y[others], 1)
+        assert got[i] == pytest.approx(slope * dl[i] + icpt, abs=1e-9)
+    # the fit to all holds predicts each of them better than the holds' own leave-one-out lines
+    fit_all = np.polyval(np.polyfit(dl[:5], y[:5], 1), dl[:5])
+    assert np.sqrt(np.mean((fit_all - y[:5]) ** 2)) < np.sqrt(np.mean((got[:5] - y[:5]) ** 2))
+    assert np.isnan(got[5:]).all()  # 2 other holds only: no line; the zero hold: no regime

@@ -34,7 +34,13 @@ def test_discrete_experiment(discrete, tmp_path):
     rms = {k: float(v["rms_error_deg"]) for k, v in err.items()}
     # the derived model shows the as-built joint's bias; the calibrated model removes most of it
     assert rms["tendon kinematic model"] > 2.0
-    assert rms["calibrated model"] < 0.25 * rms["tendon kinematic model"]
+    assert rms["calibrated model (fit)"] < 0.25 * rms["tendon kinematic model"]
+    # scored on holds its line has not seen it does worse than on its own holds, still far better than the
+    # derived model
+    assert rms["calibrated model (fit)"] < rms["calibrated model (leave-one-hold-out)"] < 0.5 * rms[
+        "tendon kinematic model"]
+    assert err["calibrated model (fit)"]["scored_on"].startswith("the holds it was fitted to")
+    assert abs(float(err["calibrated model (fit)"]["mean_error_deg"])) < 1e-9  # a least-squares fit: 0 by construction
     # vision agrees with the EM sensor at the EM sensor's own accuracy level
     assert rms["vision (per reading)"] < 0.3
     assert 0.2 < rms["vector graphics"] < 2.0

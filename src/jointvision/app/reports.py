@@ -16,6 +16,8 @@ from ..tendon.fit import save_calibrated
 from ..tendon.model import load_tendon_joint
 from ..validation.control import StepMetrics, plot_control, read_control_csv, step_metrics
 from ..validation.experiments import (
+    CALIBRATED_FIT,
+    CALIBRATED_HELD_OUT,
     ContinuousResult,
     DiscreteResult,
     analyze_continuous,
@@ -75,6 +77,10 @@ def discrete_report(
     res = analyze_discrete(protocol, vision, em, em_tools, em_axis, model, svg_dir, gold, readings_per_hold, lines)
     fits = fit_rows({**({} if gold in res.fits_by_reference else {gold: res.fits}), **res.fits_by_reference})
     notes = [f"<p>warning: {n}</p>" for n in res.notes]
+    notes.append(f"<p>{CALIBRATED_FIT}: scored on the holds it was fitted to, a fit and not a validation (its "
+                 f"mean error is 0 by construction). {CALIBRATED_HELD_OUT}: each hold predicted by the line "
+                 "fitted to the other holds of its motor and direction (at least 3), a validation on holds the "
+                 "line has not seen. <code>scored_on</code> says which.</p>")
     sections = [
         (f"Errors against the gold standard ({gold}); the zero hold (the EM's reference) left out",
          [*notes, res.errors]),

@@ -113,8 +113,11 @@ def analyze_discrete_cmd(
                                         overwrite, readings, lines)
     warn(res.notes)
     for e in res.errors:
-        out.print(f"{e['method']:<26} RMS {e['rms_error_deg']:7.3f}  max {e['abs_max_error_deg']:7.3f}  "
+        out.print(f"{e['method']:<38} RMS {e['rms_error_deg']:7.3f}  max {e['abs_max_error_deg']:7.3f}  "
                   f"mean {e['mean_error_deg']:+7.3f}  std {e['std_error_deg']:6.3f} deg  (n {e['n']})")
+    for e in res.errors:
+        if e.get("scored_on", "every hold") != "every hold":
+            out.print(f"{e['method']}: scored on {e['scored_on']}")
     out.print(f"-> {out_dir / 'report.html'}, tables and calibrated.toml in {out_dir}")
 
 

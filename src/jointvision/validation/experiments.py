@@ -103,7 +103,9 @@ def read_vision(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 @dataclass
 class DiscreteResult:
     """``steps``: one row per hold; ``errors``: the error table (the zero hold left out: it is the EM's
-    reference); ``precision``: one row per hold (the spread of its readings); ``hysteresis``: one row per
+    reference; the calibrated model twice: ``CALIBRATED_FIT`` on the holds it was fitted to, and
+    ``CALIBRATED_HELD_OUT`` on each hold left out of its fit; ``scored_on`` says which);
+    ``precision``: one row per hold (the spread of its readings); ``hysteresis``: one row per
     target visited more than once (the difference between the visits); ``fits``: the calibrated model fitted
     to the gold standard; ``fits_by_reference``: fitted to each reference (EM, vision) as the reference work
     does."""
@@ -161,6 +163,29 @@ def fit_regimes(steps: list[dict[str, object]], values: np.ndarray) -> dict[tupl
         if len(sel) >= 3 and np.ptp(x) > 0:
             fits[key] = fit_line(x, np.array([values[i] for i in sel]))
     return fits
+
+
+#: the error table's names of the calibrated model: scored on the holds it was fitted to (a fit, not a
+#: validation), and scored on each hold with the line fitted to the other holds of its regime (a validation)
+CALIBRATED_FIT = "calibrated model (fit)"
+CALIBRATED_HELD_OUT = "calibrated model (leave-one-hold-out)"
+
+
+def leave_one_hold_out(steps: list[dict[str, object]], values: np.ndarray) -> np.ndarray:
+    """Per step, the calibrated model's angle from the line of its (motor, direction) fitted to ``values`` of
+    the other holds of that regime, the step itself left out: a prediction of a hold the line has not seen.
+    NaN where fewer than 3 other holds remain (or the zero hold, which no regime holds)."""
+    out = np.full(len(steps), math.nan)
+    for i, s in enumerate(steps):
+        key = (s["motor"], s["direction"])
+        if s["direction"] not in ("out", "back"):
+            continue
+        sel = [j for j, t in enumerate(steps) if j != i and (t["motor"], t["direction"]) == key
+               and math.isfinite(values[j])]
+        x = np.array([float(steps[j]["dl_mm"]) for j in sel])
+        if len(sel) >= 3 and np.ptp(x) > 0:
+            out[i] = float(fit_line(x, np.array([values[j] for j in sel])).predict(float(s["dl_mm"])))
+    return out
 
 
 def hysteresis_table(steps: list[dict[str, object]]) -> list[dict[str, object]]:
@@ -279,9 +304,12 @@ def analyze_discrete(
     for name, col in (("em", "em_mean_deg"), ("vision", "vision_mean_deg")):
         if col in steps[0]:
             by_ref[name] = fit_regimes(steps, np.array([s[col] for s in steps], float))
-    for s, g in zip(steps, gold_v, strict=True):
+    # scored honestly: each hold predicted by the line fitted to the other holds of its regime
+    held_out = leave_one_hold_out(steps, gold_v)
+    for s, g, h in zip(steps, gold_v, held_out, strict=True):
         key = (int(s["motor"]), str(s["direction"]))
         s["calibrated_deg"] = float(fits[key].predict(float(s["dl_mm"]))) if key in fits else math.nan
+        s["calibrated_held_out_deg"] = float(h)
         s["gold_deg"] = float(g)
     # the zero hold is the EM's reference (its error is 0 by construction): out of the error tables
     scored = np.array([s["direction"] != "zero" for s in steps])
@@ -303,16 +331,20 @@ def analyze_discrete(
     if tendon is not None and gold != "model":
         methods["tendon kinematic model"] = (col("model_deg"), g_s)
     if fits:
-        methods["calibrated model"] = (col("calibrated_deg"), g_s)
+        methods[CALIBRATED_FIT] = (col("calibrated_deg"), g_s)
+        methods[CALIBRATED_HELD_OUT] = (col("calibrated_held_out_deg"), g_s)
     if "svg_deg" in steps[0] and gold != "svg":
         methods["vector graphics"] = (col("svg_deg"), g_s)
     if "lines_deg" in steps[0] and gold != "lines":
         methods["drawn lines"] = (col("lines_deg"), g_s)
     if gold == "vision":
         methods.pop("vision (mean per angle)")
+    scored_on = {CALIBRATED_FIT: "the holds it was fitted to (a fit, not a validation)",
+                 CALIBRATED_HELD_OUT: "each hold, by the line fitted to the other holds of its regime"}
     for name, (m, g) in methods.items():
         if np.isfinite(m - g).any():
-            errors.append({"method": name, "gold": gold, **error_stats(m, g)})
+            errors.append({"method": name, "gold": gold, **error_stats(m, g),
+                           "scored_on": scored_on.get(name, "every hold")})
     per_hold = precision_by_hold(np.array([r["step"] for r in readings]), np.array([r["vision_deg"] for r in readings]))
     by_step = {int(s["step"]): s for s in steps}
     precision = [{"step": r["hold"], "target_deg": by_step[int(r["hold"])]["target_deg"],
@@ -502,7 +534,7 @@ def plot_discrete(result: DiscreteResult) -> list[bytes]:
     fig, ax = plt.subplots(figsize=(9, 5))
     for col, label, style in (("vision_mean_deg", "vision", "o"), ("em_mean_deg", "EM sensor", "s"),
                               ("model_deg", "tendon kinematic model", "^"), ("svg_deg", "vector graphics", "x"),
-                              ("lines_deg", "drawn lines", "d"), ("calibrated_deg", "calibrated model", "+")):
+                              ("lines_deg", "drawn lines", "d"), ("calibrated_deg", "calibrated model (fit)", "+")):
         if col in s[0]:
             ax.plot(x, [st[col] for st in s], style, ms=5, label=label, mfc="none")
     ax.set_xlabel("|dL| of the pulling motor (mm), signed by the side of the bend")
