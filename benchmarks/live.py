@@ -32,7 +32,7 @@ import numpy as np
 from jointvision.io.frame import Frame
 from jointvision.joint.model import load_model
 from jointvision.live.logs import McapSink, RosbagSink
-from jointvision.live.messages import WallClock
+from jointvision.live.messages import SessionClock
 from jointvision.live.publish import UdpPublisher, ZmqPublisher
 from jointvision.live.web import LiveView
 from jointvision.pipeline.track import Tracker, track
@@ -92,7 +92,7 @@ def sim_frames(n: int) -> tuple[list, list, list, object, object]:
 def streaming_cost(frames: list, ests: list, rows: list, camera, model, n: int, folder: Path) -> None:
     import zmq
 
-    clock = WallClock()
+    clock = SessionClock()
     endpoint = f"tcp://127.0.0.1:{free_port()}"
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))

@@ -43,6 +43,7 @@ def test_track_streams_and_logs(tmp_path, capsys):
     (["--publish", "localhost:5556"], "give a ZeroMQ endpoint"),
     (["--port", "70000", "--serve"], "--port"),
     (["--serve", "--host", "192.0.2.1"], "--host '192.0.2.1': not an address of this computer"),
+    (["--camera-latency-ms", "-5"], "--camera-latency-ms must be"),
 ])
 def test_bad_live_options(args, message, capsys, tmp_path):
     code = main(["track", "sim", "--sim-duration-s", "0.1", "--record-dir", str(tmp_path / "rec"), *args])
@@ -72,6 +73,27 @@ class TestPaced:
             clock[0] += s
 
         frames = [Frame(None, t, i) for i, t in enumerate([0.0, 0.1, 0.15, 0.15, 0.5])]
-        out = list(Paced(frames, lambda: clock[0], sleep))
+        paced = Paced(frames, lambda: clock[0], sleep)
+        out = list(paced)
         assert [round(f.arrival_s - 100.0, 9) for f in out] == [0.0, 0.1, 0.15, 0.15, 0.5]
-        assert slept == [0.1, 0.05, 0.35]
+        assert slept == [0.1, 0.05, 0.35] and paced.dropped_total == 0
+
+    def test_a_slow_consumer_gets_the_newest_frame(self):
+        """30 frames at 10 fps, 0.25 s of work per frame: as from a camera, every frame taken is the newest one
+        out, the others are dropped and counted, and the whole takes the source's 2.9 s."""
+        clock = [0.0]
+
+        def sleep(s):
+            clock[0] += s
+
+        frames = [Frame(None, i / 10, i) for i in range(30)]
+        taken = []
+        paced = Paced(frames, lambda: clock[0], sleep)
+        for f in paced:
+            taken.append((f.index, round(f.arrival_s, 9), round(clock[0], 9), f.dropped))
+            clock[0] += 0.25
+        for index, arrival, now, _ in taken:
+            assert arrival == pytest.approx(index / 10) and now - arrival < 0.1 + 1e-9  # the newest one out
+        assert taken[-1][0] == 29 and clock[0] - 0.25 <= 2.9 + 0.1  # within a frame of the source's length
+        assert sum(d for *_, d in taken) + len(taken) == 30 == paced.dropped_total + len(taken)
+        assert 10 <= len(taken) <= 13

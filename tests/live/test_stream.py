@@ -13,7 +13,7 @@ import pytest
 from jointvision.errors import ConfigError
 from jointvision.io.sinks import TrackRow
 from jointvision.joint.status import Status
-from jointvision.live.messages import JointStateFormatter, WallClock, flags_of
+from jointvision.live.messages import JointStateFormatter, SessionClock, flags_of
 from jointvision.live.publish import UdpPublisher, ZmqPublisher, parse_host_port
 from jointvision.live.queues import DropQueue, LatestSlot
 
@@ -33,9 +33,9 @@ def free_port(kind=socket.SOCK_STREAM) -> int:
 
 class TestJointStateFormatter:
     def test_units_and_shape(self):
-        f = JointStateFormatter("elbow", clock=WallClock(lambda: 1000.25, lambda: 0.0))
+        f = JointStateFormatter("elbow", clock=SessionClock(wall=lambda: 1000.25, mono=lambda: 0.0))
         a, b = rows(2)
-        a.capture_time_s, b.capture_time_s = 1.0, 1.0 + 1 / 30
+        a.capture_time_s, b.capture_time_s = 1.0, 1.9  # read late: the stamps are the frames' own times
         m0, m1 = f.message(a), f.message(b)
         assert m1["name"] == ["elbow"]
         assert m1["position"][0] == pytest.approx(math.radians(13.0), abs=1e-12)
@@ -47,6 +47,19 @@ class TestJointStateFormatter:
         assert m1["stamp"] == pytest.approx(1001.25 + 1 / 30)
         assert m1["header"]["stamp"] == {"sec": 1001, "nanosec": pytest.approx(283333333, abs=2)}
         assert m1["valid"] and m1["flags"] == []
+
+    def test_a_live_camera_at_its_capture_time_less_its_latency(self):
+        clock = SessionClock(live=True, latency_s=0.05, wall=lambda: 1000.25, mono=lambda: 0.0)
+        f = JointStateFormatter(clock=clock)
+        a, b = rows(2)
+        a.capture_time_s, b.capture_time_s, b.t_s = 1.0, 1.04, 0.04
+        a.ready_time_s = 1.02
+        m0, m1 = f.message(a), f.message(b)
+        assert m0["stamp"] == pytest.approx(1001.25 - 0.05) and m1["stamp"] == pytest.approx(1001.29 - 0.05)
+        assert m1["velocity"][0] == pytest.approx(math.radians(3.0 / 0.04))
+        assert m0["processed_time_s"] == pytest.approx(1001.27) and m1["processed_time_s"] is None
+        with pytest.raises(ValueError):
+            SessionClock(latency_s=-1.0)
 
     def test_no_angle(self):
         row = TrackRow(frame=3, t_s=0.1, status=Status.MISSING_DISTAL)

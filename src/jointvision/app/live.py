@@ -8,10 +8,11 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..camera.model import CameraModel
 from ..errors import ConfigError
-from ..files import Outputs, check_writable
+from ..files import Outputs, check_number, check_writable
 from ..io.frame import Frame, FrameSink
 from ..io.sinks import CsvSink, TrackRow
 from ..joint.model import JointModel, save_joint
@@ -19,13 +20,18 @@ from ..joint.setup import ZeroResult
 from ..pipeline.setup import zero_model
 from ..pipeline.track import Tracker
 
+if TYPE_CHECKING:
+    from ..live.messages import SessionClock
+
 
 # ----------------------------------------------------------------------------------------- live outputs
 @dataclass
 class LiveOptions:
     """The live outputs of 'track' (``jointvision.live``): the web view (``serve`` on ``host``:``port``, its
     recordings and zeros in ``record_dir``), ZeroMQ (``publish``: an endpoint) and UDP (``udp``: HOST:PORT)
-    streams, an MCAP log and a ROS 2 bag. ``joint_name`` names the joint in the JointState messages."""
+    streams, an MCAP log and a ROS 2 bag. ``joint_name`` names the joint in the JointState messages.
+    ``camera_latency_ms``: a live camera's measured delay from exposure to delivery; its frames are stamped that
+    much before they arrived."""
 
     serve: bool = False
     host: str = "127.0.0.1"
@@ -37,6 +43,7 @@ class LiveOptions:
     record_dir: Path = Path("recordings")
     joint_name: str = "joint"
     overwrite: bool = False
+    camera_latency_ms: float = 0.0
 
     @property
     def any(self) -> bool:
@@ -61,15 +68,31 @@ class LiveOptions:
             check_writable(Path(self.record_dir) / "track.csv")
         if not (0 <= self.port < 65536):
             raise ConfigError(f"--port {self.port}: give a port number 1-65535")
+        check_number(self.camera_latency_ms, "--camera-latency-ms", lo=0.0, hi=MAX_CAMERA_LATENCY_MS)
+
+
+#: the longest camera latency taken (ms)
+MAX_CAMERA_LATENCY_MS = 5000.0
+
+
+def session_clock(live_camera: bool, latency_ms: float = 0.0) -> SessionClock:
+    """The clock of a session's live outputs (``live.messages.SessionClock``): a live camera's frames at their
+    capture time less the camera's measured latency (``--camera-latency-ms``), files and the simulator at their
+    own time stamps."""
+    from ..live.messages import SessionClock
+
+    check_number(latency_ms, "--camera-latency-ms", lo=0.0, hi=MAX_CAMERA_LATENCY_MS)
+    return SessionClock(live_camera, latency_ms * 1e-3 if live_camera else 0.0)
 
 
 def open_live_sinks(live: LiveOptions, camera: CameraModel, model_of: Callable[[], JointModel],
-                    actions: LiveActions | None, say: Callable[[str], None]) -> list[FrameSink]:
+                    actions: LiveActions | None, say: Callable[[str], None],
+                    clock: SessionClock | None = None) -> list[FrameSink]:
     """The sinks ``live`` asks for, streams first; ConfigError (and none left open) when one cannot be opened
-    (a missing extra, a bad address); an address in use is a message and the others go on."""
-    from ..live.messages import WallClock
-
-    clock = WallClock()
+    (a missing extra, a bad address); an address in use is a message and the others go on. ``clock`` stamps
+    every message with its frame's own time (``session_clock``; default: a file's or the simulator's)."""
+    if clock is None:
+        clock = session_clock(False)
     sinks: list[FrameSink] = []
     try:
         if live.publish:
@@ -91,7 +114,7 @@ def open_live_sinks(live: LiveOptions, camera: CameraModel, model_of: Callable[[
         if live.serve:
             from ..live.web import LiveView
 
-            sinks.append(LiveView(camera, model_of, live.host, live.port, actions, say))
+            sinks.append(LiveView(camera, model_of, live.host, live.port, actions, say, clock=clock))
     except BaseException:
         close_sinks(sinks)
         raise

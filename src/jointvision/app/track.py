@@ -21,7 +21,7 @@ from ..joint.model import JointModel, load_model
 from ..markers.dictionary import load_dictionary
 from ..pipeline.track import ChainTracker, FirstFrameChecked, Tracker, track, track_chain
 from .inputs import Input, SimOptions, open_input
-from .live import LiveActions, LiveOptions, close_sinks, open_live_sinks
+from .live import LiveActions, LiveOptions, close_sinks, open_live_sinks, session_clock
 
 
 # --------------------------------------------------------------------------------------------- tracking
@@ -100,7 +100,8 @@ def track_file(
     say = on_message or (lambda _m: None)
     actions = LiveActions(live.record_dir, say) if live.serve else None
     try:
-        sinks = open_live_sinks(live, inp.camera, lambda: tracker.model, actions, say)
+        sinks = open_live_sinks(live, inp.camera, lambda: tracker.model, actions, say,
+                                session_clock(inp.kind == "camera", live.camera_latency_ms))
     except BaseException:
         inp.source.close()
         raise
@@ -222,16 +223,19 @@ NO_JOINT_NOTE = ("no joint file: the zero offset is taken as 0 (markers glued sq
 @dataclass
 class TrackCounts:
     """What a track saw, counted row by row (a session of hours keeps no rows): frames, frames with an angle,
-    frames that could not be processed (``bad_frame``) and the first of those."""
+    frames that could not be processed (``bad_frame``) and the first of those, frames a live camera (or
+    ``--realtime``) delivered while the estimator was busy and that were dropped (``dropped``)."""
 
     frames: int = 0
     angles: int = 0
     bad: int = 0
     first_bad: TrackRow | None = None
+    dropped: int = 0
 
     def add(self, row: TrackRow) -> None:
         self.frames += 1
         self.angles += row.has_angle
+        self.dropped += int(row.dropped_frames or 0)
         if row.status == "bad_frame":
             self.bad += 1
             self.first_bad = self.first_bad or row

@@ -292,6 +292,9 @@ def track_cmd(
                          "jointvision[live]).")] = None,
     joint_name: Annotated[str, typer.Option(
         "--joint-name", help="Name of the joint in the JointState messages.")] = "joint",
+    camera_latency_ms: Annotated[float, typer.Option(
+        "--camera-latency-ms", help="Live camera: its measured delay from exposure to delivery, ms; the live "
+                                    "outputs stamp each frame that much before it arrived.")] = 0.0,
     realtime: Annotated[bool, typer.Option(
         "--realtime", help="Play a video, image folder or 'sim' at the pace of its time stamps, as a camera "
                            "would deliver it (for --serve and the streams).")] = False,
@@ -321,7 +324,8 @@ def track_cmd(
         return
     overrides = {"dictionary": dictionary, "proximal_id": proximal_id, "distal_id": distal_id,
                  "marker_mm": marker_mm, "axis": axis, "platform_mm": platform_mm}
-    live = live_app.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite)
+    live = live_app.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite,
+                                camera_latency_ms)
     report = LiveReport()
     rate = track_app.FrameRate()
     total: list[int | None] = [None]
@@ -351,6 +355,8 @@ def track_cmd(
     report.summary()
     if counts.bad_note:
         warn([counts.bad_note])
+    if counts.dropped:
+        err.print(f"{counts.dropped} frames dropped while the estimator was busy (as a camera drops them)")
     if out_path is not None:
         out.print(f"{counts.frames} frames, {counts.angles} with an angle -> {out_path}")
 

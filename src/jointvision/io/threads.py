@@ -186,25 +186,51 @@ class FirstFrames:
 
 class Paced:
     """The frames of a recording or the simulator at the pace of their time stamps (``track --realtime``), as a
-    camera would deliver them: each frame is released ``t_s`` after the first one and stamped then
-    (``arrival_s``). ``now`` and ``sleep`` are injectable clocks."""
+    camera at that rate would deliver them: each frame is out ``t_s`` after the first one and stamped then
+    (``arrival_s``); when the consumer asks for a frame and a newer one is out already, the older ones are
+    dropped as a camera's driver drops them, counted in the frame delivered (``Frame.dropped``) and in
+    ``dropped_total``. A frame that could not be read (``error``) is never dropped. ``now`` and ``sleep`` are
+    injectable clocks."""
 
     def __init__(self, source: FrameSource, now: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep) -> None:
         self.source, self.now, self.sleep = source, now, sleep
+        self.dropped_total = 0
 
     def __len__(self) -> int:
         return len(self.source) if hasattr(self.source, "__len__") else 0  # type: ignore[arg-type]
 
     def __iter__(self) -> Iterator[Frame]:
+        frames = iter(self.source)
         start: tuple[float, float] | None = None
-        for frame in self.source:
+
+        def due(frame: Frame) -> float:
+            nonlocal start
             if start is None:
                 start = (self.now(), frame.t_s)
-            wait = start[0] + (frame.t_s - start[1]) - self.now()
+            return start[0] + (frame.t_s - start[1])
+
+        pending: Frame | None = None  # read to see whether it was out already, not delivered yet
+        while True:
+            frame = pending if pending is not None else next(frames, None)
+            pending = None
+            if frame is None:
+                return
+            asked = self.now()  # the consumer asks for a frame: the newest one out is delivered
+            while due(frame) < asked and not frame.error:
+                later = next(frames, None)
+                if later is None:
+                    break
+                if due(later) > asked:
+                    pending = later
+                    break
+                later.dropped += frame.dropped + 1
+                self.dropped_total += 1
+                frame = later
+            wait = due(frame) - self.now()
             if wait > 0:
                 self.sleep(wait)
-            frame.arrival_s = self.now()
+            frame.arrival_s = due(frame)
             yield frame
 
     def close(self) -> None:

@@ -1,7 +1,7 @@
 """Standard robotics logs of a track: MCAP with Foxglove schemas (``--mcap run.mcap``) and a ROS 2 bag of
 ``sensor_msgs/msg/JointState`` (``--rosbag run_bag``).
 
-MCAP topics (log time = the frame's capture time, Unix ns):
+MCAP topics (log time = the frame's own time on the session clock, ``messages.SessionClock``, Unix ns):
 
 - ``/camera/image``: ``foxglove.CompressedImage`` (protobuf), the frame as JPEG;
 - ``/camera/calibration``: ``foxglove.CameraCalibration`` (protobuf), the camera, once;
@@ -37,7 +37,7 @@ from ..io.sinks import TrackRow
 from ..joint.estimator import JointEstimate
 from ..joint.model import JointModel
 from . import require
-from .messages import JointStateFormatter, WallClock
+from .messages import JointStateFormatter, SessionClock
 from .publish import encode
 from .queues import SinkStats, Worker
 
@@ -70,6 +70,7 @@ ANGLE_SCHEMA = {
         "sigma_deg": {"type": ["number", "null"]},
         "rate_deg_s": {"type": ["number", "null"]},
         "latency_ms": {"type": ["number", "null"]},
+        "processed_time_s": {"type": ["number", "null"]},
     },
 }
 
@@ -108,7 +109,7 @@ class McapSink:
     """``--mcap PATH``: the track as an MCAP file that opens in Foxglove (see the module's table)."""
 
     def __init__(self, path: str | Path, camera: CameraModel, model: JointModel, joint_name: str = "joint",
-                 clock: WallClock | None = None) -> None:
+                 clock: SessionClock | None = None) -> None:
         mcap_writer = require("mcap.writer", "--mcap")
         require("mcap_protobuf", "--mcap")
         require("foxglove_schemas_protobuf", "--mcap")
@@ -270,7 +271,7 @@ class RosbagSink:
     topic = "/joint_states"
 
     def __init__(self, path: str | Path, joint_name: str = "joint", overwrite: bool = False,
-                 clock: WallClock | None = None) -> None:
+                 clock: SessionClock | None = None) -> None:
         rosbag2 = require("rosbags.rosbag2", "--rosbag")
         typesys = require("rosbags.typesys", "--rosbag")
         self.path = Path(path)

@@ -19,7 +19,7 @@ from ..io.frame import Frame
 from ..io.sinks import TrackRow
 from ..joint.estimator import JointEstimate
 from . import require
-from .messages import JointStateFormatter, WallClock
+from .messages import JointStateFormatter, SessionClock
 from .queues import SinkStats
 
 #: messages a ZeroMQ subscriber may have queued before new ones are dropped (about 3 s at 30 fps)
@@ -43,7 +43,7 @@ class ZmqPublisher:
     sending one JSON message per frame. Subscribers connect with a SUB socket and subscribe to ``b""``."""
 
     def __init__(self, endpoint: str, joint_name: str = "joint", say: Say = _quiet,
-                 clock: WallClock | None = None) -> None:
+                 clock: SessionClock | None = None) -> None:
         zmq = require("zmq", "--publish")
         self._zmq = zmq
         if not endpoint.startswith(("tcp://", "ipc://")):
@@ -125,7 +125,7 @@ class UdpPublisher:
     with their UDP receive blocks). The socket never waits: a datagram the system cannot take is dropped."""
 
     def __init__(self, target: str, joint_name: str = "joint", say: Say = _quiet,
-                 clock: WallClock | None = None) -> None:
+                 clock: SessionClock | None = None) -> None:
         host, port = parse_host_port(target, "--udp")
         try:
             infos = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)

@@ -44,7 +44,7 @@ from ..io.frame import Frame
 from ..io.sinks import TrackRow
 from ..joint.estimator import JointEstimate
 from ..joint.model import JointModel
-from .messages import flags_of
+from .messages import SessionClock, flags_of
 from .overlay import draw_overlay, to_jpeg
 from .queues import LatestSlot, SinkStats
 
@@ -74,10 +74,11 @@ def _finite(v: float | None) -> float | None:
     return float(v) if v is not None and math.isfinite(v) else None
 
 
-def row_json(row: TrackRow, fps: float | None) -> dict:
-    """What the page and ``/api/latest`` get for a row."""
+def row_json(row: TrackRow, fps: float | None, stamp: float | None = None) -> dict:
+    """What the page and ``/api/latest`` get for a row (``stamp``: the frame's time on the session clock)."""
     return {
         "t_s": row.t_s,
+        "stamp": stamp,
         "frame": row.frame,
         "angle_deg": _finite(row.angle_deg) if row.has_angle else None,
         "status": str(row.status),
@@ -118,12 +119,14 @@ class LiveView:
 
     def __init__(self, camera: CameraModel, model_of: Callable[[], JointModel], host: str = "127.0.0.1",
                  port: int = 8080, actions: LiveActions | None = None, say: Say | None = None,
-                 max_fps: float = 30.0, max_width: int = 960, now: Callable[[], float] = time.monotonic) -> None:
+                 max_fps: float = 30.0, max_width: int = 960, now: Callable[[], float] = time.monotonic,
+                 clock: SessionClock | None = None) -> None:
         if not 0 <= port < 65536:
             raise ConfigError(f"--port {port}: give a port number 1-65535")
         self.camera, self.model_of, self.actions = camera, model_of, actions
         self.say = say or (lambda _m: None)
         self.max_fps, self.max_width, self.now = max_fps, max_width, now
+        self.clock = clock
         self.stats = SinkStats("live view")
         self._frames: LatestSlot[tuple[np.ndarray, JointEstimate | None, TrackRow]] = LatestSlot()
         self._rows: deque[tuple[int, dict]] = deque(maxlen=ROW_RING)
@@ -189,7 +192,7 @@ class LiveView:
             self._times.popleft()
         span = self._times[-1] - self._times[0]
         fps = (len(self._times) - 1) / span if span > 0 else None
-        item = row_json(row, fps)
+        item = row_json(row, fps, self.clock.stamp(row) if self.clock is not None else None)
         with self._row_cond:
             self._row_seq += 1
             self._rows.append((self._row_seq, item))
