@@ -72,7 +72,7 @@ class TestPaced:
             slept.append(round(s, 9))
             clock[0] += s
 
-        frames = [Frame(None, t, i) for i, t in enumerate([0.0, 0.1, 0.15, 0.15, 0.5])]
+        frames = [Frame(None, t, i, arrival_s=0.0) for i, t in enumerate([0.0, 0.1, 0.15, 0.15, 0.5])]
         paced = Paced(frames, lambda: clock[0], sleep)
         out = list(paced)
         assert [round(f.arrival_s - 100.0, 9) for f in out] == [0.0, 0.1, 0.15, 0.15, 0.5]
@@ -86,7 +86,7 @@ class TestPaced:
         def sleep(s):
             clock[0] += s
 
-        frames = [Frame(None, i / 10, i) for i in range(30)]
+        frames = [Frame(None, i / 10, i, arrival_s=0.0) for i in range(30)]
         taken = []
         paced = Paced(frames, lambda: clock[0], sleep)
         for f in paced:
@@ -97,3 +97,22 @@ class TestPaced:
         assert taken[-1][0] == 29 and clock[0] - 0.25 <= 2.9 + 0.1  # within a frame of the source's length
         assert sum(d for *_, d in taken) + len(taken) == 30 == paced.dropped_total + len(taken)
         assert 10 <= len(taken) <= 13
+
+    def test_a_slow_source_is_late_never_dropped_from(self):
+        """A source that takes 0.25 s to make each 0.1 s frame (the simulator's renderer on a busy machine):
+        nothing is read ahead, so nothing is dropped; each frame is out when made."""
+        clock = [0.0]
+
+        class Slow:
+            def __iter__(self):
+                for i in range(10):
+                    clock[0] += 0.25
+                    yield Frame(None, i / 10, i, arrival_s=clock[0])
+
+            def ready(self):
+                return False
+
+        paced = Paced(Slow(), lambda: clock[0], lambda s: clock.__setitem__(0, clock[0] + s))
+        out = [(f.index, f.arrival_s) for f in paced]
+        assert [i for i, _ in out] == list(range(10)) and paced.dropped_total == 0
+        assert [a for _, a in out] == pytest.approx([0.25 * (i + 1) for i in range(10)])

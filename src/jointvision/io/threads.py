@@ -71,6 +71,10 @@ class Prefetch:
         finally:
             self._halt()
 
+    def ready(self) -> bool:
+        """Whether the next frame (or the end) is read already: taking it does not wait."""
+        return not self._queue.empty()
+
     def _halt(self) -> None:
         self._stop = True
         thread = self._thread
@@ -186,10 +190,12 @@ class FirstFrames:
 
 class Paced:
     """The frames of a recording or the simulator at the pace of their time stamps (``track --realtime``), as a
-    camera at that rate would deliver them: each frame is out ``t_s`` after the first one and stamped then
-    (``arrival_s``); when the consumer asks for a frame and a newer one is out already, the older ones are
-    dropped as a camera's driver drops them, counted in the frame delivered (``Frame.dropped``) and in
-    ``dropped_total``. A frame that could not be read (``error``) is never dropped. ``now`` and ``sleep`` are
+    camera at that rate would deliver them: each frame is out ``t_s`` after the first one (or when the source
+    made it, if that was later) and stamped then (``arrival_s``). When the consumer asks for a frame and a newer
+    one is out and read already (``ready()`` of the source, e.g. ``Prefetch``; a source without it always is),
+    the older ones are dropped as a camera's driver drops them, counted in the frame delivered
+    (``Frame.dropped``) and in ``dropped_total``; a source slower than its time stamps is never dropped from,
+    only late. A frame that could not be read (``error``) is never dropped. ``now`` and ``sleep`` are
     injectable clocks."""
 
     def __init__(self, source: FrameSource, now: Callable[[], float] = time.monotonic,
@@ -202,6 +208,7 @@ class Paced:
 
     def __iter__(self) -> Iterator[Frame]:
         frames = iter(self.source)
+        ready: Callable[[], bool] = getattr(self.source, "ready", lambda: True)
         start: tuple[float, float] | None = None
 
         def due(frame: Frame) -> float:
@@ -217,7 +224,7 @@ class Paced:
             if frame is None:
                 return
             asked = self.now()  # the consumer asks for a frame: the newest one out is delivered
-            while due(frame) < asked and not frame.error:
+            while due(frame) < asked and not frame.error and ready():
                 later = next(frames, None)
                 if later is None:
                     break
@@ -230,7 +237,7 @@ class Paced:
             wait = due(frame) - self.now()
             if wait > 0:
                 self.sleep(wait)
-            frame.arrival_s = due(frame)
+            frame.arrival_s = max(due(frame), frame.arrival_s)
             yield frame
 
     def close(self) -> None:
