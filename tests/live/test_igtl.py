@@ -69,9 +69,10 @@ def test_pyigtl_client_receives_every_frame_at_the_frame_rate(server):
         assert time.monotonic() - sent < 1.0
         status = [m for m in log if m.device_name == "JointStatus"]
         assert [m.string for m in status] == [str(rows[i % len(rows)].status) for i in range(n)]
-        # time stamped with the frame's capture time (wall clock), not the sending time
-        np.testing.assert_allclose([m.timestamp for m in status],
-                                   [srv.format.clock(rows[i % len(rows)].capture_time_s) for i in range(n)], atol=1e-3)
+        # time stamped with the frame's own time (the simulator's t_s on the session clock), not the sending time
+        stamps = np.array([m.timestamp for m in status])
+        t_s = np.array([rows[i % len(rows)].t_s for i in range(n)])
+        np.testing.assert_allclose(stamps - stamps[0], t_s - t_s[0], atol=1e-6)
         angles = [m for m in log if m.device_name == "JointAngleDeg"]
         with_angle = [rows[i % len(rows)] for i in range(n) if rows[i % len(rows)].has_angle]
         assert len(angles) == len(with_angle) > 0

@@ -17,7 +17,7 @@ from ..errors import ConfigError
 from ..joint.model import JointModel
 from . import require
 from .logs import McapSink
-from .messages import WallClock
+from .messages import SessionClock
 from .queues import SinkStats
 
 #: Foxglove's default WebSocket port
@@ -89,7 +89,7 @@ class FoxgloveServer(McapSink):
     with the MCAP's channels (see ``logs``)."""
 
     def __init__(self, target: str | tuple[str, int], camera: CameraModel, model: JointModel,
-                 joint_name: str = "joint", say: Say | None = None, clock: WallClock | None = None) -> None:
+                 joint_name: str = "joint", say: Say | None = None, clock: SessionClock | None = None) -> None:
         self._fg = require("foxglove", "--foxglove")
         self._target = parse_foxglove_target(target) if isinstance(target, str) else target
         super().__init__(f"foxglove://{self._target[0]}:{self._target[1]}", camera, model, joint_name, clock)

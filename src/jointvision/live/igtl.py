@@ -1,7 +1,7 @@
 """``--igtl [HOST:]PORT``: the track as OpenIGTLink messages, for 3D Slicer (OpenIGTLinkIF) and PLUS clients.
 
 A TCP server (127.0.0.1 unless a host is given) sends every client, for each frame (header version 1, the
-frame's capture time on the wall clock as the messages' time stamp):
+frame's own time on the session clock, ``messages.SessionClock``, as the messages' time stamp):
 
 - ``TRANSFORM`` ``ProximalToCamera`` and ``DistalToCamera``: the fitted marker poses in the camera
   frame (OpenCV's: x right, y down, z forward), mm, only for a marker whose pose the frame gave;
@@ -34,7 +34,7 @@ from ..joint.estimator import JointEstimate
 from ..joint.model import JointModel
 from . import require
 from .logs import hinge_T
-from .messages import JointStateFormatter, WallClock
+from .messages import JointStateFormatter, SessionClock
 from .queues import SinkStats
 
 #: frames a client may have waiting before its oldest are dropped (about 3 s at 30 fps)
@@ -114,7 +114,7 @@ class IgtlServer:
     number picks a free one, for tests)."""
 
     def __init__(self, target: str | tuple[str, int], model: JointModel, joint_name: str = "joint",
-                 say: Say = _quiet, clock: WallClock | None = None) -> None:
+                 say: Say = _quiet, clock: SessionClock | None = None) -> None:
         self._igtl = require("pyigtl", "--igtl")
         host, port = parse_igtl_target(target) if isinstance(target, str) else target
         self.model = model
@@ -173,7 +173,7 @@ class IgtlServer:
         client.close()
 
     def messages(self, est: JointEstimate | None, row: TrackRow) -> list[object]:
-        """The frame's OpenIGTLink messages (pyigtl objects), time stamped with the frame's capture time."""
+        """The frame's OpenIGTLink messages (pyigtl objects), time stamped with the frame's own time."""
         igtl = self._igtl
         stamp = float(self.format.message(row)["stamp"])
         out: list[object] = []
