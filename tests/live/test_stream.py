@@ -11,11 +11,14 @@ import time
 import pytest
 
 from jointvision.errors import ConfigError
+from jointvision.io.frame import Frame
 from jointvision.io.sinks import TrackRow
+from jointvision.joint.model import load_model
 from jointvision.joint.status import Status
 from jointvision.live.messages import JointStateFormatter, SessionClock, flags_of
 from jointvision.live.publish import UdpPublisher, ZmqPublisher, parse_host_port
 from jointvision.live.queues import DropQueue, LatestSlot
+from jointvision.pipeline.track import row_for
 
 zmq = pytest.importorskip("zmq")
 
@@ -48,18 +51,20 @@ class TestJointStateFormatter:
         assert m1["header"]["stamp"] == {"sec": 1001, "nanosec": pytest.approx(283333333, abs=2)}
         assert m1["valid"] and m1["flags"] == []
 
-    def test_a_live_camera_at_its_capture_time_less_its_latency(self):
-        clock = SessionClock(live=True, latency_s=0.05, wall=lambda: 1000.25, mono=lambda: 0.0)
+    def test_a_live_camera_at_its_exposure(self):
+        # the rows of a camera with a measured latency of 50 ms: arrived at 1.0 and 1.04 s, exposed 50 ms before
+        frames = [Frame(None, t, k, arrival_s=t, latency_s=0.05) for k, t in enumerate((1.0, 1.04))]
+        a, b = (row_for(fr, None, 1.0, load_model(None)[0], ready_s=fr.arrival_s + 0.02) for fr in frames)
+        assert (a.capture_time_s, a.arrival_time_s) == (pytest.approx(0.95), 1.0)
+        assert a.latency_ms == pytest.approx(70.0)  # from the exposure to the angle ready
+        a.status = b.status = Status.OK
+        a.angle_deg, b.angle_deg = 1.0, 4.0
+        clock = SessionClock(live=True, wall=lambda: 1000.25, mono=lambda: 0.0)
         f = JointStateFormatter(clock=clock)
-        a, b = rows(2)
-        a.capture_time_s, b.capture_time_s, b.t_s = 1.0, 1.04, 0.04
-        a.ready_time_s = 1.02
         m0, m1 = f.message(a), f.message(b)
         assert m0["stamp"] == pytest.approx(1001.25 - 0.05) and m1["stamp"] == pytest.approx(1001.29 - 0.05)
         assert m1["velocity"][0] == pytest.approx(math.radians(3.0 / 0.04))
-        assert m0["processed_time_s"] == pytest.approx(1001.27) and m1["processed_time_s"] is None
-        with pytest.raises(ValueError):
-            SessionClock(latency_s=-1.0)
+        assert m0["processed_time_s"] == pytest.approx(1001.27)
 
     def test_no_angle(self):
         row = TrackRow(frame=3, t_s=0.1, status=Status.MISSING_DISTAL)

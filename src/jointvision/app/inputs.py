@@ -121,12 +121,15 @@ def open_input(
     spec: str, model: JointModel, camera_path: Path | None = None, fps: float | None = None,
     sim: SimOptions | None = None, frames: int | None = None, live_frames: int | None = None,
     camera_settings: CameraSettings | None = None, realtime: bool = False, chain: ChainModel | None = None,
+    camera_latency_s: float = 0.0,
 ) -> Input:
     """Open SOURCE and its camera. ``frames`` keeps the first N frames (``live_frames`` for a live camera when
     ``frames`` is not given). The camera file is checked (its warnings are in ``notes``). The source is read on
     a thread of its own: every frame in order from files, the newest frame from a live camera. ``realtime``
     releases the frames of files and the simulator at the pace of their time stamps, as a camera would. With
-    ``chain`` the simulator shows that chain of joints (``model`` is then its first joint)."""
+    ``chain`` the simulator shows that chain of joints (``model`` is then its first joint).
+    ``camera_latency_s``: a live camera's measured latency ('jointvision latency'): its frames' exposure times
+    are their arrival less it."""
     files: list[Path] = []
     notes: list[str] = []
     check_fps(fps)
@@ -151,7 +154,7 @@ def open_input(
             raise ConfigError("--camera is required for real images: give the camera's calibration file")
         cam = load_camera(camera_path)
         notes += [f"{camera_path}: {w}" for w in check_camera(cam)]
-        src = open_source(spec, fps, camera_settings)
+        src = open_source(spec, fps, camera_settings, camera_latency_s)
     if camera_path is not None:
         files.append(Path(camera_path))
     files += existing_files([model.dictionary])

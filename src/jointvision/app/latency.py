@@ -22,8 +22,8 @@ import tomli_w
 from .. import stopping
 from ..camera.latency import Flip, LatencyResult, flash_schedule, frame_level, measure_latency
 from ..errors import ConfigError, SourceError
-from ..files import Outputs, atomic_write, check_integer, check_number, write_text_atomic
-from ..io.capture import CameraSettings
+from ..files import Fields, Outputs, atomic_write, check_integer, check_number, read_toml, write_text_atomic
+from ..io.capture import MAX_LATENCY_S, CameraSettings
 
 #: the per-flip table's columns
 COLUMNS = ("flip", "flip_time_s", "bright", "frame", "frame_time_s", "delay_s")
@@ -170,6 +170,12 @@ def write_latency(run: LatencyRun, settings: LatencySettings, out: Path, table: 
                                 "" if d.frame < 0 else f"{d.delay_s:.6f}"])
 
         atomic_write(table, write)
+
+
+def load_latency(path: str | Path) -> float:
+    """The camera's latency (s) from a latency file written by 'jointvision latency' (its ``latency_s``)."""
+    f = Fields(read_toml(path, "latency file", " (write one with 'jointvision latency')"), path)
+    return f.number("latency_s", lo=0.0, hi=MAX_LATENCY_S)
 
 
 def measure(spec: str, out: Path | None = Path("latency.toml"), settings: LatencySettings | None = None,

@@ -79,14 +79,13 @@ class LiveOptions:
 MAX_CAMERA_LATENCY_MS = 5000.0
 
 
-def session_clock(live_camera: bool, latency_ms: float = 0.0) -> SessionClock:
+def session_clock(live_camera: bool) -> SessionClock:
     """The clock of a session's live outputs (``live.messages.SessionClock``): a live camera's frames at their
-    capture time less the camera's measured latency (``--camera-latency-ms``), files and the simulator at their
-    own time stamps."""
+    exposure (their rows' ``capture_time_s``: the arrival less the camera's measured latency,
+    ``--camera-latency-ms`` or ``--latency``), files and the simulator at their own time stamps."""
     from ..live.messages import SessionClock
 
-    check_number(latency_ms, "--camera-latency-ms", lo=0.0, hi=MAX_CAMERA_LATENCY_MS)
-    return SessionClock(live_camera, latency_ms * 1e-3 if live_camera else 0.0)
+    return SessionClock(live_camera)
 
 
 def open_live_sinks(live: LiveOptions, camera: CameraModel, model_of: Callable[[], JointModel],

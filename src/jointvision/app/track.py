@@ -94,6 +94,8 @@ def track_file(
         live.check_outputs(outputs)
     outputs.check()
     extra = ["true_angle_deg"] if inp.is_sim else []
+    if inp.kind == "camera" and live is not None and live.camera_latency_ms > 0:
+        extra.append("arrival_time_s")  # capture_time_s is the exposure, this the arrival
     tracker = Tracker(model, inp.camera)
     if live is None or not live.any:
         return run_track(inp.source, tracker, out_path, extra, on_row, keep_rows, angle_filter=angle_filter,
@@ -102,7 +104,7 @@ def track_file(
     actions = LiveActions(live.record_dir, say) if live.serve else None
     try:
         sinks = open_live_sinks(live, inp.camera, lambda: tracker.model, actions, say,
-                                session_clock(inp.kind == "camera", live.camera_latency_ms))
+                                session_clock(inp.kind == "camera"))
     except BaseException:
         inp.source.close()
         raise
@@ -296,8 +298,12 @@ def track_source(
     opened input and the warnings found so far (the joint file's, the camera file's, a real source without a
     joint file) before the first frame; returns what was counted."""
     model, notes = load_model(joint_path, **(overrides or {}))
+    latency_s = 0.0 if live is None else live.camera_latency_ms * 1e-3
     inp = open_input(source, model, camera_path, fps, sim, frames, camera_settings=camera_settings,
-                     realtime=realtime)
+                     realtime=realtime, camera_latency_s=latency_s)
+    if latency_s > 0 and inp.kind != "camera":
+        notes.append(f"a camera latency ({latency_s * 1e3:g} ms) is for a live camera: {source} is not one, its "
+                     "time stamps are kept")
     notes += inp.notes + ([NO_JOINT_NOTE] if joint_path is None and not inp.is_sim else [])
     sim_note = joint_path is None and inp.known_model is not None
     if sim_note:  # said with the first row (on_warning), so that a bad option's error stays the only line

@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from ..errors import ConfigError
 from .common import (
     AutofocusOpt,
     AxisOpt,
@@ -299,8 +300,12 @@ def track_cmd(
     joint_name: Annotated[str, typer.Option(
         "--joint-name", help="Name of the joint in the JointState messages.")] = "joint",
     camera_latency_ms: Annotated[float, typer.Option(
-        "--camera-latency-ms", help="Live camera: its measured delay from exposure to delivery, ms; the live "
-                                    "outputs stamp each frame that much before it arrived.")] = 0.0,
+        "--camera-latency-ms", help="Live camera: its measured delay from exposure to delivery, ms; each frame is "
+                                    "stamped that much before it arrived (capture_time_s; the arrival in "
+                                    "arrival_time_s), in the CSV and the live outputs.")] = 0.0,
+    latency_file: Annotated[Path | None, typer.Option(
+        "--latency", help="Live camera: the latency file 'jointvision latency' wrote (its latency_s), instead of "
+                          "--camera-latency-ms.")] = None,
     realtime: Annotated[bool, typer.Option(
         "--realtime", help="Play a video, image folder or 'sim' at the pace of its time stamps, as a camera "
                            "would deliver it (for --serve and the streams).")] = False,
@@ -331,6 +336,12 @@ def track_cmd(
         return
     overrides = {"dictionary": dictionary, "proximal_id": proximal_id, "distal_id": distal_id,
                  "marker_mm": marker_mm, "axis": axis, "platform_mm": platform_mm}
+    if latency_file is not None:
+        from ..app.latency import load_latency
+
+        if camera_latency_ms:
+            raise ConfigError("give --latency or --camera-latency-ms, not both")
+        camera_latency_ms = load_latency(latency_file) * 1e3
     live = live_app.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite,
                                 igtl, foxglove, camera_latency_ms)
     report = LiveReport()

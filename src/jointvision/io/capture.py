@@ -21,6 +21,8 @@ from .jpeg import decode_gray_region
 
 #: largest camera index accepted (OpenCV's VideoCapture takes a C int; V4L2 numbers devices from 0)
 MAX_CAMERA_INDEX = 1023
+#: the largest camera latency accepted, s
+MAX_LATENCY_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -86,14 +88,18 @@ class CameraCapture:
     With MJPG the frames are taken as the camera sends them (``CAP_PROP_CONVERT_RGB`` off) and decoded straight
     to grey with libjpeg-turbo; with ``decode_later`` they come undecoded (``Frame.compressed``), for
     ``decode`` once they are wanted (``Latest`` decodes only the frames it hands on). ``now`` is the clock
-    frames are stamped with (host monotonic by default)."""
+    frames are stamped with (host monotonic by default); ``latency_s`` the camera's measured delay from exposure
+    to delivery ('jointvision latency'), carried by every frame (``Frame.latency_s``)."""
 
     def __init__(
         self, index: int, settings: CameraSettings | None = None, now: Callable[[], float] = time.monotonic,
         capture_factory: Callable[[int], object] | None = None, max_failures: int = 30,
-        max_frames: int | None = None,
+        max_frames: int | None = None, latency_s: float = 0.0,
     ) -> None:
+        if not (math.isfinite(latency_s) and 0.0 <= latency_s <= MAX_LATENCY_S):
+            raise ConfigError(f"a camera latency must be 0-{MAX_LATENCY_S:g} s, got {latency_s}")
         self.index = index
+        self.latency_s = float(latency_s)
         self.settings = settings or CameraSettings()
         self.now = now
         self.max_failures = max_failures
@@ -174,12 +180,12 @@ class CameraCapture:
                 continue
             failures = 0
             if img.ndim == 1 or (img.ndim == 2 and min(img.shape) == 1):  # a compressed frame (MJPG)
-                frame = Frame(None, arrival - t0, i, "", arrival_s=arrival, read_ms=(r1 - r0) * 1e3,
-                              compressed=img.reshape(-1))
+                frame = Frame(None, arrival - t0, i, "", arrival_s=arrival, latency_s=self.latency_s,
+                              read_ms=(r1 - r0) * 1e3, compressed=img.reshape(-1))
                 yield frame if self.decode_later else self.decode(frame)
             else:
-                yield Frame(to_gray8(img), arrival - t0, i, "", arrival_s=arrival, read_ms=(r1 - r0) * 1e3,
-                            decode_ms=(time.perf_counter() - r1) * 1e3)
+                yield Frame(to_gray8(img), arrival - t0, i, "", arrival_s=arrival, latency_s=self.latency_s,
+                            read_ms=(r1 - r0) * 1e3, decode_ms=(time.perf_counter() - r1) * 1e3)
             i += 1
 
     def close(self) -> None:

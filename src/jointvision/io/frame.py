@@ -27,6 +27,8 @@ class Frame:
     """One image with its time stamp (seconds), 0-based index in source order, and file path if any.
 
     ``arrival_s``: when the frame was captured or read, on the host's monotonic clock (``time.monotonic``);
+    ``latency_s``: a live camera's measured delay from exposure to ``arrival_s`` ('jointvision latency'), 0 when
+    not known: the frame was exposed at ``exposure_s``;
     ``read_ms``/``decode_ms``: the time its reading and decoding took; ``dropped``: frames of a live camera
     skipped before this one because processing was busy; ``compressed``: a live camera's JPEG not decoded
     yet (``image`` None until ``CameraCapture.decode``).
@@ -42,6 +44,7 @@ class Frame:
     truth_deg: float | None = None  # known true angle (simulated sources)
     truth_chain_deg: tuple[float, ...] | None = None  # a simulated chain: every joint's true angle
     arrival_s: float = field(default_factory=time.monotonic)
+    latency_s: float = 0.0
     read_ms: float = float("nan")
     decode_ms: float = float("nan")
     dropped: int = 0
@@ -49,6 +52,11 @@ class Frame:
     box: Box | None = None
     jpeg: bytes | bytearray | np.ndarray | None = field(default=None, repr=False)  # what ``complete`` decodes
     plane: LumaPlane | None = field(default=None, repr=False)  # or the video frame's plane it takes the rest from
+
+    @property
+    def exposure_s(self) -> float:
+        """When the frame was exposed (host monotonic clock): its arrival less the camera's latency."""
+        return self.arrival_s - self.latency_s
 
     def complete(self) -> np.ndarray | None:
         """The whole image: the frame's JPEG decoded again in full when only a region of it was (``box``), or the

@@ -46,9 +46,9 @@ CSV_COLUMNS = [
 #: columns of a filtered track (``--filter``)
 FILTER_COLUMNS = ["angle_raw_deg", "status_raw", "rate_deg_s", "filter"]
 #: time stamps, written with microseconds whatever their size
-TIME_COLUMNS = {"t_s", "capture_time_s", "ready_time_s"}
+TIME_COLUMNS = {"t_s", "capture_time_s", "ready_time_s", "arrival_time_s"}
 #: columns written only when the source knows them
-OPTIONAL_COLUMNS = ["true_angle_deg"]
+OPTIONAL_COLUMNS = ["true_angle_deg", "arrival_time_s"]
 #: columns of a joint with several markers on a link
 MARKER_SET_COLUMNS = ["markers_used"]
 
@@ -73,10 +73,11 @@ class TrackRow:
     distal_side_px: float | None = None
     proc_ms: float = _NAN
     error: str = ""
-    capture_time_s: float = _NAN  # host monotonic clock, when the frame was captured or read
+    capture_time_s: float = _NAN  # host monotonic clock, when the frame was exposed (arrival less the latency)
     ready_time_s: float = _NAN  # host monotonic clock, when its angle was ready
     latency_ms: float = _NAN
     dropped_frames: int = 0
+    arrival_time_s: float = _NAN  # host monotonic clock, when the frame arrived (a live camera with a latency)
     blur_px: float | None = None  # the markers' edge blur (Gaussian sigma) as the edge model estimates it, px
     edge_quality: str = ""  # ok, or which marker's corners are weak or unrefined
     angle_raw_deg: float | None = None  # filtered tracks: the per-frame angle

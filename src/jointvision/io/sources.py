@@ -20,12 +20,14 @@ from .images import IMAGE_SUFFIXES, ImageFiles
 from .video import open_video
 
 
-def open_source(spec: str, fps: float | None = None, camera: CameraSettings | None = None) -> FrameSource:
+def open_source(spec: str, fps: float | None = None, camera: CameraSettings | None = None,
+                latency_s: float = 0.0) -> FrameSource:
     """Open SOURCE: an integer camera index, a video file, a folder of images or a glob (the simulated
     instrument, ``sim``, is opened by ``jointvision.sim.source``).
 
     ``fps`` is the frame rate of an image sequence (its time stamps), or the rate asked of a camera; video
-    files are read by the fastest reader for their codec (``io.decode.open_video``)."""
+    files are read by the fastest reader for their codec (``io.decode.open_video``). ``latency_s``: a camera's
+    measured latency, carried by its frames (``Frame.latency_s``)."""
 
     s = str(spec).strip()
     fps = check_fps(fps)
@@ -39,7 +41,7 @@ def open_source(spec: str, fps: float | None = None, camera: CameraSettings | No
         if fps is not None and settings.fps is None:
             settings = CameraSettings(settings.resolution, fps, settings.fourcc, settings.exposure,
                                       settings.autofocus)
-        return CameraCapture(index, settings)
+        return CameraCapture(index, settings, latency_s=latency_s)
     p = Path(s)
     if p.is_dir():
         return ImageFiles.from_spec(s, fps)

@@ -9,8 +9,9 @@
 ``position`` is in rad and ``velocity`` in rad/s (as JointState demands), ``sigma`` the 1-sigma of the position
 in rad; ``null`` where the frame gave no angle (``valid`` false, ``status`` and ``flags`` say why). ``stamp`` (and
 ``header.stamp``) is the frame's own time on the session clock (``SessionClock``, Unix time, s): a live camera's
-capture time less its latency, a video's presentation time, a simulated frame's time; ``t_s`` the source's time
-stamp as in the CSV. The velocity is on the same time base. Processing time has fields of its own:
+exposure (its arrival less its measured latency), a video's presentation time, a simulated frame's time; ``t_s``
+the source's time stamp as in the CSV. The velocity is on the same time base. Processing time has fields of its
+own:
 ``processed_time_s`` when the angle was ready, ``sent_time_s`` when the message left (wall clock, Unix s), for
 measuring the estimator's and the transport's latency.
 """
@@ -54,19 +55,16 @@ class SessionClock:
     """The time stamps of a session's live outputs: each frame's own time as Unix time (s), one clock for every
     sink.
 
-    - a live camera (``live``): its capture time (``TrackRow.capture_time_s``, host monotonic) on the wall clock,
-      less the camera's ``latency_s`` (the time from exposure to delivery, from the camera file; 0 when not
-      measured);
+    - a live camera (``live``): its exposure (``TrackRow.capture_time_s``, host monotonic: the arrival less the
+      camera's measured latency, ``Frame.latency_s``; the arrival when none was measured) on the wall clock;
     - a video, an image folder, the simulator: the frame's own time ``t_s`` from the moment the session's first
       frame was read, so that a log lasts as long as its source, however fast or slow it was processed.
 
     ``wall`` and ``mono`` are the clocks (injectable); their offset is read once."""
 
-    def __init__(self, live: bool = False, latency_s: float = 0.0, wall: Callable[[], float] = time.time,
+    def __init__(self, live: bool = False, wall: Callable[[], float] = time.time,
                  mono: Callable[[], float] = time.monotonic) -> None:
-        if not (math.isfinite(latency_s) and 0.0 <= latency_s < 10.0):
-            raise ValueError(f"a camera latency of {latency_s!r} s")
-        self.live, self.latency_s = live, float(latency_s)
+        self.live = live
         self.wall = wall
         self.offset_s = wall() - mono()
         self._epoch_s: float | None = None  # files and the simulator: the Unix time of t_s = 0
@@ -79,7 +77,7 @@ class SessionClock:
     def stamp(self, row: TrackRow) -> float:
         """The frame's own time on the session clock, Unix s."""
         if self.live and math.isfinite(row.capture_time_s):
-            return self.unix(row.capture_time_s) - self.latency_s
+            return self.unix(row.capture_time_s)
         if not math.isfinite(row.t_s):
             return self.unix(row.capture_time_s)
         with self._lock:

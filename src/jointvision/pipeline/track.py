@@ -103,10 +103,12 @@ class Tracker:
 def row_for(frame: Frame, est: JointEstimate | None, proc_ms: float, model: JointModel,
             ready_s: float = float("nan")) -> TrackRow:
     """The CSV row of a frame: its estimate, or a ``bad_frame`` row with the reason. ``ready_s``: when the
-    angle was ready (host monotonic clock, as ``Frame.arrival_s``)."""
+    angle was ready (host monotonic clock, as ``Frame.arrival_s``). The row's ``capture_time_s`` is the frame's
+    exposure (its arrival less a live camera's measured latency), ``arrival_time_s`` its arrival."""
     row = TrackRow(frame=frame.index, t_s=frame.t_s, status=Status.BAD_FRAME, file=frame.file, proc_ms=proc_ms,
-                   true_angle_deg=frame.truth_deg, capture_time_s=frame.arrival_s, ready_time_s=ready_s,
-                   latency_ms=(ready_s - frame.arrival_s) * 1e3, dropped_frames=frame.dropped)
+                   true_angle_deg=frame.truth_deg, capture_time_s=frame.exposure_s, ready_time_s=ready_s,
+                   latency_ms=(ready_s - frame.exposure_s) * 1e3, dropped_frames=frame.dropped,
+                   arrival_time_s=frame.arrival_s)
     if est is None:
         row.error = frame.error
         return row
@@ -214,7 +216,7 @@ def _track(
         if angle_filter is not None:
             row = apply_filter(row, angle_filter)
         t1 = now()
-        row.proc_ms, row.ready_time_s, row.latency_ms = (t1 - t0) * 1e3, t1, (t1 - frame.arrival_s) * 1e3
+        row.proc_ms, row.ready_time_s, row.latency_ms = (t1 - t0) * 1e3, t1, (t1 - frame.exposure_s) * 1e3
         yield frame, est, row
     if target is not None:
         target.decode_box = None  # type: ignore[attr-defined]
@@ -288,7 +290,7 @@ def _track_chain(
             rows.append(row)
         t1 = now()
         for row in rows:
-            row.proc_ms, row.ready_time_s, row.latency_ms = (t1 - t0) * 1e3, t1, (t1 - frame.arrival_s) * 1e3
+            row.proc_ms, row.ready_time_s, row.latency_ms = (t1 - t0) * 1e3, t1, (t1 - frame.exposure_s) * 1e3
         yield frame, ests, rows
 
 
