@@ -99,11 +99,12 @@ def flash_schedule(count: int, min_interval_s: float = 0.5, max_interval_s: floa
 
 
 def frame_level(image: np.ndarray) -> float:
-    """A frame's level: the mean of its pixels (grey, 0-255), on a subsampled grid (every 4th pixel)."""
+    """A frame's level: the mean of its pixels (grey, 0-255), every row and every 4th column (rows skipped would
+    move the level's moment off the middle row under a rolling shutter)."""
     a = np.asarray(image)
     if a.ndim == 3:
         a = a.mean(axis=2)
-    return float(a[::4, ::4].mean())
+    return float(a[:, ::4].mean())
 
 
 def levels_threshold(levels: np.ndarray) -> tuple[float, float, float]:
