@@ -17,7 +17,7 @@ from jointvision.lab.protocols import targets_plan, trajectory_plan
 from jointvision.lab.rig import LabOptions
 from jointvision.sim.experiment import DESIGNED
 from jointvision.sim.lab import TendonPlant
-from jointvision.validation.control import CONTROL_COLUMNS, step_metrics
+from jointvision.validation.control import CONTROL_COLUMNS, step_metrics, tracking_errors
 
 from .test_experiment import _complete, _rows
 
@@ -145,8 +145,30 @@ class TestStepMetrics:
         t10, t90 = -tau * math.log(1 - 1.9 / 20), -tau * math.log(1 - 17.9 / 20)
         assert m.rise_s == pytest.approx(t90 - t10, abs=2e-3)
         assert m.settling_s == pytest.approx(tau * math.log(20 / 0.6), abs=2e-3)  # |20.1 - 20 e - 20| < 0.5
-        assert m.overshoot_deg == pytest.approx(0.1, abs=1e-4)
+        # a steady offset is no overshoot: a first-order lag never passes its final value
+        assert m.overshoot_deg == pytest.approx(0.0, abs=1e-4)
         assert m.steady_error_deg == pytest.approx(0.1, abs=1e-4)
+
+    def test_overshoot_against_the_final_value(self):
+        t = np.arange(0, 4, 0.0005)
+        zeta, wn = 0.3, 12.0
+        wd = wn * math.sqrt(1 - zeta ** 2)
+        unit = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta ** 2) * np.sin(wd * t))
+        y = 19.0 * unit  # settles 1 deg short of the 20 deg target
+        (m,) = step_metrics(t, y, [(0.0, 4.0, 20.0)])
+        # a second-order system's peak passes its final value by exp(-zeta pi / sqrt(1 - zeta^2)) of the step
+        assert m.overshoot_deg == pytest.approx(19.0 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2)),
+                                                rel=1e-3)
+        assert m.steady_error_deg == pytest.approx(-1.0, abs=1e-3)
+
+    def test_tracking_split_into_steps_and_holds(self):
+        t = np.arange(0, 2, 0.01)
+        y = np.where(t < 0.5, 0.0, 10.0) + 0.2  # 0.5 s away from the target, then 0.2 deg off
+        metrics = step_metrics(t, y, [(0.0, 2.0, 10.0)])
+        e = tracking_errors(t, y, np.full(t.shape, 10.0), [(0.0, 2.0, 10.0)], metrics)
+        assert metrics[0].settling_s == pytest.approx(0.5)
+        assert e["tracking_rms_steps_deg"] == pytest.approx(9.8) and e["tracking_rms_holds_deg"] == pytest.approx(0.2)
+        assert e["tracking_rms_deg"] == pytest.approx(math.sqrt((50 * 9.8 ** 2 + 150 * 0.2 ** 2) / 200))
 
     def test_never_settling_is_nan(self):
         t = np.linspace(0, 1, 50)
@@ -216,6 +238,24 @@ class TestSimulatedLoop:
         assert max(truth) - min(truth) < 0.5
         assert all(r["angle_raw_deg"] == "" for r in held) and float(held[0]["t_s"]) - t0 > 1.0
 
+    def test_with_an_em_sensor_the_steps_are_scored_against_it_and_vision(self, tmp_path):
+        out = tmp_path / "s"
+        res = lab_app.control(out, targets_plan([15.0, -10.0], 1.5), LabOptions(**{**SMALL, "em": True}))
+        zero = _rows(out / "protocol.csv")
+        assert [r["direction"] for r in zero] == ["zero"]  # the EM's zero: a 0.5 s rest at 0 deg first
+        assert float(zero[0]["t_end_s"]) - float(zero[0]["t_start_s"]) >= 0.45
+        rows = _rows(out / "report" / "steps.csv")
+        against = ["true angle (simulator)", "EM sensor", "vision (filtered)"]
+        assert [r["against"] for r in rows] == against * 2
+        by = {(r["against"], r["step"]): r for r in rows}
+        for step in ("0", "1"):
+            truth, em = by[(against[0], step)], by[(against[1], step)]
+            # the EM sensor (0.3 deg RMS a sample, zeroed on its own rest) sees the truth's steady error
+            assert abs(float(em["steady_error_deg"]) - float(truth["steady_error_deg"])) < 0.3
+        assert [m.step for m in res.metrics] == [0, 1]  # the truth's, the first reference
+        html = (out / "report" / "report.html").read_text()
+        assert "while holding it" in html and "EM sensor" in html
+
     def test_open_loop_shows_the_models_bias(self, tmp_path):
         res = lab_app.control(tmp_path / "s", targets_plan([30.0], 1.0), LabOptions(**SMALL),
                                 ControlSettings(open_loop=True))
@@ -280,7 +320,8 @@ class TestCli:
         assert r.exit_code == 0, r.output
         assert "-5.0 deg: rise" in r.output and "5.0 deg: rise" in r.output
         steps = _rows(out / "report" / "steps.csv")
-        assert [float(s["target_deg"]) for s in steps] == [-5.0, 5.0]
+        assert [(float(s["target_deg"]), s["against"]) for s in steps] == [
+            (t, a) for t in (-5.0, 5.0) for a in ("true angle (simulator)", "vision (filtered)")]
 
     def test_streams_every_frame(self, tmp_path):
         """--udp (as --publish and --serve): each tracked frame of the run goes to the live outputs."""

@@ -14,7 +14,8 @@ from ..lab.experiment import read_session
 from ..lab.protocols import Plan
 from ..tendon.fit import save_calibrated
 from ..tendon.model import load_tendon_joint
-from ..validation.control import StepMetrics, plot_control, read_control_csv, step_metrics
+from ..validation.control import StepMetrics, plot_control, read_control_csv, step_metrics, tracking_errors
+from ..validation.em import em_joint_angles, read_em_csv
 from ..validation.experiments import (
     CALIBRATED_FIT,
     CALIBRATED_HELD_OUT,
@@ -125,29 +126,68 @@ def continuous_report(
     return res
 
 
+def _control_em(session: Path, t_vision: np.ndarray, vision_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The EM joint angle of a control session (tools 1 and 2, the hinge axis from the motion, its sign from
+    vision), zeroed on the rest at 0 deg the run began with (``protocol.csv``'s zero hold); None without an EM
+    recording or that rest."""
+    em_path, proto = session / "em.csv", session / "protocol.csv"
+    try:
+        rows = read_protocol(proto) if proto.is_file() else []
+        zero = next((p for p in rows if p["direction"] == "zero"), None)
+        if zero is None or not em_path.is_file():
+            return None
+        rec = read_em_csv(em_path)
+    except ConfigError:  # no EM rows (the header only), no protocol rows
+        return None
+    mask = (rec.t_s >= zero["t_start_s"]) & (rec.t_s < zero["t_end_s"])
+    if not mask.any():
+        return None
+    em = em_joint_angles(rec, "1", "2", axis=None, zero_mask=mask, sign_reference=(t_vision, vision_deg))
+    return em.t_s, em.angle_deg
+
+
 def control_report(session: Path, plan: Plan) -> list[StepMetrics]:
-    """The report of a control session: the step-response metrics of each held step (against the true angle on
-    the simulator, the filtered vision angle otherwise) in ``report/steps.csv`` and ``report/report.html`` with
-    the plots."""
+    """The report of a control session: the step-response metrics of each held step against every reference
+    the session has, side by side: the true angle (the simulator), the EM sensor (when recorded: zeroed on the
+    run's first rest at 0 deg) and the filtered vision angle (the controller's own feedback); the tracking error
+    over the run, while moving to a new target and while holding it; ``report/steps.csv`` (a row per step and
+    reference, ``against`` says which) and ``report/report.html`` with the plots. Returns the metrics against
+    the first reference: the truth, else the EM sensor, else vision."""
 
     cols = read_control_csv(session / "control.csv")
-    truth = np.isfinite(cols["true_angle_deg"]).any()
-    angle = cols["true_angle_deg"] if truth else cols["angle_deg"]
-    t0 = cols["t_s"][0] if len(cols["t_s"]) else 0.0
+    t = cols["t_s"]
+    t0 = t[0] if len(t) else 0.0
     steps = [(a + t0, b + t0, target) for a, b, target in plan.steps]
-    metrics = step_metrics(cols["t_s"], angle, steps)
-    rows = [m.as_row() for m in metrics]
+    refs: list[tuple[str, np.ndarray, np.ndarray]] = []
+    truth = np.isfinite(cols["true_angle_deg"]).any()
+    if truth:
+        refs.append(("true angle (simulator)", t, cols["true_angle_deg"]))
+    em = _control_em(session, t, cols["angle_deg"])
+    if em is not None:
+        refs.append(("EM sensor", *em))
+    refs.append(("vision (filtered)", t, cols["angle_deg"]))
+    per_ref: dict[str, list[StepMetrics]] = {}
+    tracking = []
+    for name, tr, yr in refs:
+        per_ref[name] = step_metrics(tr, yr, steps)
+        k = np.clip(np.searchsorted(t, tr, side="right") - 1, 0, max(len(t) - 1, 0))
+        target = np.where(tr >= t0, cols["target_deg"][k], np.nan) if len(t) else np.full(tr.shape, np.nan)
+        tracking.append({"against": name, **tracking_errors(tr, yr, target, steps, per_ref[name])})
+    rows = [{"against": name, **m.as_row()} for k in range(len(steps)) for name, ms in per_ref.items()
+            for m in ms if m.step == k]
     vision_err = cols["angle_deg"] - cols["true_angle_deg"]
-    summary = [{"ticks": len(cols["t_s"]), "held_ticks": int(np.char.startswith(cols["status"].astype(str),
-                                                                                 "hold").sum()),
-                "measured_against": "true angle (simulator)" if truth else "filtered vision angle",
-                "tracking_rms_deg": float(np.sqrt(np.nanmean((angle - cols["target_deg"]) ** 2))),
+    summary = [{"ticks": len(t), "held_ticks": int(np.char.startswith(cols["status"].astype(str), "hold").sum()),
+                "measured_against": refs[0][0],
                 "vision_rms_vs_truth_deg": float(np.sqrt(np.nanmean(vision_err ** 2))) if truth else None}]
     fig = plot_control(cols, f"jointvision control: {plan.mode}")
     write_report(session / "report", "Closed-loop control of the joint",
-                  [("Run", [summary]), ("Step response (settling band 0.5 deg)", [rows]),
-                   ("Plots", [figure_png(fig)])], {"steps": rows}, False)
-    return metrics
+                 [("Run", [summary]),
+                  ("Tracking error (angle - target, RMS): over the run, while moving to a new target (until it "
+                   "settled), while holding it", [tracking]),
+                  ("Step response (settling band 0.5 deg; overshoot past the final value) against each reference",
+                   [rows]),
+                  ("Plots", [figure_png(fig)])], {"steps": rows}, False)
+    return per_ref[refs[0][0]]
 
 
 def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: bool = False, overwrite: bool = False,

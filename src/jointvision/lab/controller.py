@@ -62,9 +62,10 @@ class ControlSettings:
     joint_limits_deg: tuple[float, float] = (-45.0, 45.0)
     stall_s: float = 2.0
     open_loop: bool = False
+    em_zero_s: float = 0.5  # with an EM sensor: the rest at 0 deg before the plan (the EM's zero)
 
     def __post_init__(self) -> None:
-        for name in ("kp", "ki_per_s", "kd_s", "reference_tau_s", "vision_delay_s"):
+        for name in ("kp", "ki_per_s", "kd_s", "reference_tau_s", "vision_delay_s", "em_zero_s"):
             check_number(getattr(self, name), name, lo=0.0, hi=1e4)
         for name in ("integral_limit_deg", "max_correction_deg", "servo_rate_deg_s", "stall_s"):
             check_number(getattr(self, name), name, lo=0.0, lo_open=True, hi=1e5)
@@ -282,6 +283,13 @@ def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings =
         try:
             safe = rig.safe_deg
             s.command(*safe, 0.0)
+            if rig.tracker is not None and settings.em_zero_s > 0:  # the EM's zero: a rest at 0 deg first
+                t_rest = s.now()
+                s.wait(settings.em_zero_s)
+                s.protocol.write({"step": 0, "target_deg": 0.0, "motor": 0, "direction": "zero",
+                                  "servo1_deg": safe[0], "servo2_deg": safe[1], "dl1_mm": 0.0, "dl2_mm": 0.0,
+                                  "dl_mm": 0.0, "t_start_s": t_rest, "t_end_s": s.now(), "svg": ""})
+                s.holds += 1
             ctrl.reset(safe, 0.0, s.now())
             t0: float | None = None
             while True:

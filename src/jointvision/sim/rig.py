@@ -33,7 +33,8 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
         save_tendon_joint(lab.derived, out_dir / "tendon.toml")
     describe = {"camera": {"kind": "simulated", "resolution": [w, h], "fps": lab.camera.fps},
                 "servos": {"kind": "simulated", "velocity_deg_s": lab.servos.velocity_deg_s},
-                "tracker": {"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg},
+                "tracker": ({"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg}
+                            if opts.em else {"kind": "none"}),
                 "plant": {"l1_mm": lab.plant.built.geometry.l1_mm, "l2_mm": lab.plant.built.geometry.l2_mm,
                           "diameter_mm": lab.plant.built.geometry.diameter_mm,
                           "moment_arm1_mm": lab.plant.built.motor1.moment_arm_mm,
@@ -45,7 +46,8 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
     if opts.calibrated is not None:
         calibrated = load_calibrated(opts.calibrated)
         files["calibrated"] = str(opts.calibrated)
-    return Rig(clock, lab.servos, iter(lab.camera), lab.tracker, lab.derived, model, lab.camera.camera, calibrated,
+    tracker = lab.tracker if opts.em else None
+    return Rig(clock, lab.servos, iter(lab.camera), tracker, lab.derived, model, lab.camera.camera, calibrated,
                describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s, stop=opts.stop)
 
 

@@ -24,9 +24,10 @@ SETTLE_BAND_DEG = 0.5
 
 @dataclass(frozen=True)
 class StepMetrics:
-    """One held step: rise time (10 -> 90 % of the step, s), overshoot past the target (deg, >= 0), settling
-    time (from the step until the angle stays within ``SETTLE_BAND_DEG``, s; NaN if it never does) and the
-    steady-state error (mean of angle - target over the last ``tail_s`` of the hold, deg)."""
+    """One held step: rise time (10 -> 90 % of the step, s), overshoot past the final value (the mean over the
+    last ``tail_s`` of the hold: a steady offset is no overshoot; deg, >= 0; NaN for a step of no size), settling
+    time (from the step until the angle stays within ``SETTLE_BAND_DEG`` of the target, s; NaN if it never
+    does) and the steady-state error (mean of angle - target over the last ``tail_s`` of the hold, deg)."""
 
     step: int
     t_start_s: float
@@ -57,13 +58,15 @@ def step_metrics(t_s: np.ndarray, angle_deg: np.ndarray, steps: Sequence[tuple[f
         t, y = t_s[m] - a, angle_deg[m]
         size = target - prev
         nan = float("nan")
+        tail = t >= (b - a) - tail_s
+        final = float(np.mean(y[tail])) if tail.any() else float(y[-1])
         if abs(size) > 1e-9:
             frac = (y - prev) / size
             i10, i90 = np.flatnonzero(frac >= 0.1), np.flatnonzero(frac >= 0.9)
             rise = float(t[i90[0]] - t[i10[0]]) if len(i10) and len(i90) else nan
-            overshoot = max(float(np.max((y - target) * np.sign(size))), 0.0)
+            overshoot = max(float(np.max((y - final) * np.sign(size))), 0.0)
         else:
-            rise, overshoot = nan, max(float(np.max(np.abs(y - target))), 0.0)
+            rise, overshoot = nan, nan
         outside = np.flatnonzero(np.abs(y - target) > band_deg)
         if not len(outside):
             settling = 0.0
@@ -71,13 +74,36 @@ def step_metrics(t_s: np.ndarray, angle_deg: np.ndarray, steps: Sequence[tuple[f
             settling = nan
         else:
             settling = float(t[outside[-1] + 1])
-        tail = t >= (b - a) - tail_s
         steady = float(np.mean(y[tail] - target)) if tail.any() else nan
         settled = t >= settling if math.isfinite(settling) else np.zeros_like(t, bool)
         hold_move = float(np.ptp(y[settled])) if settled.sum() > 1 else nan
         out.append(StepMetrics(k, a, prev, target, rise, overshoot, settling, steady, hold_move))
         prev = target
     return out
+
+
+def tracking_errors(t_s: np.ndarray, angle_deg: np.ndarray, target_deg: np.ndarray,
+                    steps: Sequence[tuple[float, float, float]], metrics: Sequence[StepMetrics]) -> dict[str, float]:
+    """The RMS of angle - target (deg) over the run (``tracking_rms_deg``), and split: while the joint moves to
+    a new target (``tracking_rms_steps_deg``: from each step's start until it settled, the whole step if it never
+    did) and while it holds it (``tracking_rms_holds_deg``: from settling to the step's end); NaN where a part
+    has no sample (a trajectory or sweep has no steps: both NaN)."""
+    t_s, e = np.asarray(t_s, float), np.asarray(angle_deg, float) - np.asarray(target_deg, float)
+    ok = np.isfinite(e)
+    settled = {m.t_start_s: m.settling_s for m in metrics}
+    moving, holding = np.zeros(t_s.shape, bool), np.zeros(t_s.shape, bool)
+    for a, b, _ in steps:
+        s = settled.get(a, math.nan)
+        split = a + s if math.isfinite(s) else b
+        moving |= (t_s >= a) & (t_s < split)
+        holding |= (t_s >= split) & (t_s < b)
+
+    def rms(m: np.ndarray) -> float:
+        m = m & ok
+        return float(np.sqrt(np.mean(e[m] ** 2))) if m.any() else math.nan
+
+    return {"tracking_rms_deg": rms(np.ones(t_s.shape, bool)), "tracking_rms_steps_deg": rms(moving),
+            "tracking_rms_holds_deg": rms(holding)}
 
 
 def read_control_csv(path: str | Path) -> dict[str, np.ndarray]:
