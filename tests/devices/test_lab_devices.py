@@ -190,6 +190,15 @@ class TestPhidgetServo:
         with pytest.raises(DeviceError, match=r"jointvision\[hardware\].*libusb"):
             PhidgetServo(self.CHANNELS)
 
+    def test_native_library_missing_at_the_first_channel(self):
+        fake = _FakePhidget()
+
+        def no_library():
+            raise OSError("libusb-1.0.so.0: cannot open shared object file: No such file or directory")
+
+        with pytest.raises(DeviceError, match=r"does not load \(libusb-1.0.so.0: cannot open.*apt-get install"):
+            PhidgetServo(self.CHANNELS, 0.5, module=(no_library, fake.Exc, fake.Codes))
+
     def test_real_library_without_a_device(self):
         pytest.importorskip("Phidget22.Devices.RCServo")
         import ctypes.util

@@ -301,6 +301,9 @@ class PhidgetServo:
         except phidget_exception as exc:
             self.close()
             raise DeviceError(f"the Phidget servo controller refused its set-up: {_details(exc)}") from None
+        except OSError as exc:  # the native library (libphidget22, libusb) loads at the first channel made
+            self.close()
+            raise DeviceError(f"the Phidget library does not load ({exc}): {LIBUSB_HINT}") from None
 
     # --------------------------------------------------------------------------------------- handlers
     def _configure(self, motor: int) -> None:
