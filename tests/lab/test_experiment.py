@@ -247,3 +247,51 @@ def test_vision_loss_policy(tmp_path, policy):
 def test_vision_loss_options_are_checked():
     r = runner.invoke(app, ["experiment", "discrete", "--sim", "--out", "x", "--vision-loss", "drop"])
     assert r.exit_code == 2 and "--vision-loss is hold or safe, not 'drop'" in r.output
+
+
+def test_em_recorder_one_row_per_new_frame_and_its_watchdog(tmp_path):
+    from jointvision.lab.experiment import EmRecorder
+
+    seen = np.array([[1.0, 0, 0, 0, 0, 0, 0]])
+    gone = np.array([[np.nan] * 7])
+
+    def frame(n, tools=(seen, seen)):
+        return ["1", "2"], [0.0, 0.0], [n, n], list(tools), [0.1, 0.1]
+
+    rec = EmRecorder(object(), tmp_path / "em.csv", lambda: 0.0, watchdog_frames=3)
+    for n in (5, 5, 6, 7, 7):  # frames read twice are written once
+        rec.take(frame(n), 0.0)
+    assert rec.log.samples == 3 and rec.reads == 5
+    rec.take(frame(8, (gone, gone)), 0.0)
+    rec.take(frame(9, (gone, gone)), 0.0)
+    with pytest.raises(DeviceError, match="seen neither tool 1 nor 2 for 3 frames"):
+        rec.take(frame(10, (gone, gone)), 0.0)
+    rec = EmRecorder(object(), tmp_path / "em2.csv", lambda: 0.0, watchdog_frames=3)
+    rec.take(frame(1), 0.0)
+    rec.take(frame(1), 0.0)
+    rec.take(frame(1), 0.0)
+    with pytest.raises(DeviceError, match="has not advanced for 3 reads"):
+        rec.take(frame(1), 0.0)
+    rec.log.close()
+
+
+def test_em_recorder_is_paced_at_the_frame_rate(tmp_path):
+    import time
+
+    from jointvision.lab.experiment import EmRecorder
+
+    class Instant:  # answers at once, a new frame each time (a busy loop would read thousands per second)
+        rate_hz = 40.0
+        n = 0
+
+        def get_frame(self):
+            self.n += 1
+            q = np.array([[1.0, 0, 0, 0, 0, 0, 0]])
+            return ["1", "2"], [0.0, 0.0], [self.n, self.n], [q, q], [0.1, 0.1]
+
+    trk = Instant()
+    rec = EmRecorder(trk, tmp_path / "em.csv", time.monotonic)
+    rec.start()
+    time.sleep(0.5)
+    rec.stop()
+    assert 15 <= rec.reads <= 22 and rec.log.samples == rec.reads  # 40 Hz for 0.5 s: 20

@@ -200,6 +200,8 @@ def session_discrete_report(session: Path, out_dir: Path | None = None, pdf: boo
         raise ConfigError(f"{session} holds a {f.kind} run: use 'analyze {f.kind}'")
     options.setdefault("tendon", f.tendon)
     options.setdefault("readings_per_hold", f.readings)
+    if options.get("em_tools") is None:  # not given: the tools the session recorded with
+        options["em_tools"] = f.em_tools
     return discrete_report(f.protocol, f.vision, out_dir or session / "report", f.em, pdf=pdf, overwrite=overwrite,
                            inputs=[f.session], **options)
 
@@ -215,5 +217,7 @@ def session_continuous_report(session: Path, out_dir: Path | None = None, pdf: b
     zero = next((p for p in read_protocol(f.protocol) if p["direction"] == "zero"), None) if f.protocol.is_file() \
         else None
     window = (float(zero["t_start_s"]), float(zero["t_end_s"])) if zero is not None else None
+    if options.get("em_tools") is None:  # not given: the tools the session recorded with
+        options["em_tools"] = f.em_tools
     return continuous_report(f.vision, f.em, out_dir or session / "report", pdf=pdf, overwrite=overwrite,
                              inputs=[f.session, f.protocol], zero_window_s=window, **options)

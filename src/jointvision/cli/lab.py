@@ -32,7 +32,8 @@ def register(app: typer.Typer) -> None:
 
 
 EmOpt = Annotated[Path | None, typer.Option("--em", help="EM recording (NDI export CSV or jointvision EM log).")]
-EmToolsOpt = Annotated[str, typer.Option("--em-tools", help="EM tools: proximal,distal (ports or names).")]
+EmToolsOpt = Annotated[str, typer.Option("--em-tools", help="EM tools: proximal,distal (ports or names); "
+                                         "default 1,2, or the session's.")]
 EmAxisOpt = Annotated[
     str, typer.Option("--em-axis", help="Hinge axis in the proximal EM sensor's frame, or 'auto' (from the motion).")
 ]
@@ -42,16 +43,22 @@ ExperimentDirOpt = Annotated[Path, typer.Option("--out", help="Folder for the ex
 PdfOpt = Annotated[bool, typer.Option("--pdf", help="Also write report.pdf.")]
 
 
-def _em_args(em_tools: str, em_axis: str) -> "tuple[tuple[str, str], np.ndarray | None]":
-    from ..geometry import parse_axis
-
+def _tools(em_tools: str) -> tuple[str, str]:
     tools = tuple(t.strip() for t in em_tools.split(","))
     if len(tools) != 2 or not all(tools):
         raise ConfigError(f"--em-tools wants two tools, proximal,distal, not {em_tools!r}")
+    return tools[0], tools[1]
+
+
+def _em_args(em_tools: str, em_axis: str) -> "tuple[tuple[str, str] | None, np.ndarray | None]":
+    """The tools (None when not given: the session's, or 1,2) and the axis (None: from the motion)."""
+    from ..geometry import parse_axis
+
+    tools = _tools(em_tools) if em_tools.strip() else None
     if em_axis.strip().lower() == "auto":
-        return (tools[0], tools[1]), None
+        return tools, None
     try:
-        return (tools[0], tools[1]), parse_axis(em_axis)
+        return tools, parse_axis(em_axis)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 
@@ -77,7 +84,7 @@ def analyze_discrete_cmd(
     vision: Annotated[Path | None, typer.Option("--vision", help="CSV written by 'jointvision track'.")] = None,
     out_dir: ReportOpt = None,
     em: EmOpt = None,
-    em_tools: EmToolsOpt = "1,2",
+    em_tools: EmToolsOpt = "",
     em_axis: EmAxisOpt = "auto",
     tendon: Annotated[Path | None, typer.Option("--tendon", help="Derived tendon model (TOML).")] = None,
     svg_dir: Annotated[
@@ -109,8 +116,8 @@ def analyze_discrete_cmd(
                                                 svg_dir=svg_dir, gold=gold, lines=lines, **options)
     else:
         out_dir = out_dir or Path("report")
-        res = reports_app.discrete_report(protocol, vision, out_dir, em, tools, axis, tendon, svg_dir, gold, pdf,
-                                        overwrite, readings, lines)
+        res = reports_app.discrete_report(protocol, vision, out_dir, em, tools or ("1", "2"), axis, tendon, svg_dir,
+                                          gold, pdf, overwrite, readings, lines)
     warn(res.notes)
     for e in res.errors:
         out.print(f"{e['method']:<38} RMS {e['rms_error_deg']:7.3f}  max {e['abs_max_error_deg']:7.3f}  "
@@ -128,7 +135,7 @@ def analyze_continuous_cmd(
     vision: Annotated[Path | None, typer.Option("--vision", help="CSV written by 'jointvision track'.")] = None,
     em: EmOpt = None,
     out_dir: ReportOpt = None,
-    em_tools: EmToolsOpt = "1,2",
+    em_tools: EmToolsOpt = "",
     em_axis: EmAxisOpt = "auto",
     zero_s: Annotated[float, typer.Option("--zero-s", help="EM zero: the first seconds, joint at 0 deg (a session: "
                                           "its rest hold).")] = 0.5,
@@ -150,7 +157,8 @@ def analyze_continuous_cmd(
                                                   zero_s=zero_s, max_lag_s=max_lag_s)
     else:
         out_dir = out_dir or Path("report")
-        res = reports_app.continuous_report(vision, em, out_dir, tools, axis, zero_s, max_lag_s, pdf, overwrite)
+        res = reports_app.continuous_report(vision, em, out_dir, tools or ("1", "2"), axis, zero_s, max_lag_s, pdf,
+                                            overwrite)
     warn(res.notes)
     out.print(f"EM lags vision by {res.lag_s * 1000:+.1f} ms (correlation {res.correlation:.4f}); after alignment "
               f"RMS {res.stats_aligned['rms_error_deg']:.3f} deg, max {res.stats_aligned['abs_max_error_deg']:.3f} "
@@ -190,6 +198,10 @@ SimResOpt = Annotated[str, typer.Option("--sim-resolution", help="--sim: the cam
 VisionLossOpt = Annotated[str, typer.Option(
     "--vision-loss", help="When the vision is lost (no usable angle for --vision-timeout-s) the run stops and "
     "the servos are held where they are ('hold'), or sent to their safe position without vision ('safe').")]
+SimFaultOpt = Annotated[list[str] | None, typer.Option(
+    "--sim-fault", help="--sim: inject a fault (repeatable): vision-loss@T:DURATION, servo-detach@T[:DURATION], "
+    "em-freeze@T, camera-freeze@T (T: s on the session clock).")]
+RunEmToolsOpt = Annotated[str, typer.Option("--em-tools", help="The EM tools (ports or names): proximal,distal.")]
 VisionTimeoutOpt = Annotated[float, typer.Option("--vision-timeout-s", help="How long without a usable angle "
                                                  "is a vision loss, s.")]
 SimSupersampleOpt = Annotated[int, typer.Option("--sim-supersample", help="--sim: subsamples per pixel and axis of "
@@ -199,13 +211,21 @@ SimSupersampleOpt = Annotated[int, typer.Option("--sim-supersample", help="--sim
 def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None, tendon: Path | None,
                  calibrated: Path | None, servos: Path | None, serial_port: str | None, no_em: bool,
                  sim_resolution: str, seed: int, supersample: int, vision_loss: str = "hold",
-                 vision_timeout_s: float = 2.0) -> "LabOptions":
+                 vision_timeout_s: float = 2.0, sim_fault: list[str] | None = None,
+                 em_tools: str = "1,2") -> "LabOptions":
     from ..lab.rig import LabOptions
     from ..lab.safety import StopSettings
 
+    faults: dict = {}
+    if sim_fault:
+        if not sim:
+            raise ConfigError("--sim-fault is for the simulated rig (--sim)")
+        from ..sim.faults import parse_sim_faults
+
+        faults = parse_sim_faults(sim_fault)
     return LabOptions(sim, source, camera, joint, tendon, calibrated, servos, serial_port, not no_em,
-                      _resolution(sim_resolution), seed, sim_supersample=supersample,
-                      stop=StopSettings(vision_loss, vision_timeout_s))
+                      _resolution(sim_resolution), seed, sim_supersample=supersample, sim_faults=faults,
+                      stop=StopSettings(vision_loss, vision_timeout_s), em_tools=_tools(em_tools))
 
 
 def _session_printed(res: object, out_dir: Path, kind: str) -> None:
@@ -237,6 +257,8 @@ def experiment_discrete_cmd(
                                               "warned by 'analyze').")] = 10.0,
     vision_loss: VisionLossOpt = "hold",
     vision_timeout_s: VisionTimeoutOpt = 2.0,
+    em_tools: RunEmToolsOpt = "1,2",
+    sim_fault: SimFaultOpt = None,
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
     seed: SimSeedOpt = 0,
@@ -253,7 +275,7 @@ def experiment_discrete_cmd(
     check_number(settle_s, "--settle-s", lo=0.0, hi=60.0)
     check_number(max_hold_s, "--max-hold-s", lo=0.1, hi=3600.0)
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
-                       seed, sim_supersample, vision_loss, vision_timeout_s)
+                       seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools)
     res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
                                                                            max_hold_s), overwrite)
     _session_printed(res, out_dir, "discrete")
@@ -277,6 +299,8 @@ def experiment_continuous_cmd(
     rest_s: Annotated[float, typer.Option("--rest-s", help="Rest at 0 deg before and after (the EM's zero).")] = 1.5,
     vision_loss: VisionLossOpt = "hold",
     vision_timeout_s: VisionTimeoutOpt = 2.0,
+    em_tools: RunEmToolsOpt = "1,2",
+    sim_fault: SimFaultOpt = None,
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
     seed: SimSeedOpt = 0,
@@ -292,7 +316,7 @@ def experiment_continuous_cmd(
     check_number(period_s, "--period-s", lo=0.5, hi=3600.0)
     check_number(rest_s, "--rest-s", lo=0.6, hi=600.0)
     opts = lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
-                       sim_supersample, vision_loss, vision_timeout_s)
+                       sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools)
     res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
                                                                                rest_s), overwrite)
     _session_printed(res, out_dir, "continuous")

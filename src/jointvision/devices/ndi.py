@@ -110,14 +110,17 @@ class SimulatedTracker:
     ``get_frame`` waits (``sleep``) for the next one; a frame nobody read before the next was measured is gone,
     as on the device, unless ``catch_up`` (every frame in turn: for a run in simulated time, where
     ``next_ready_s`` tells when the next is ready). ``fail_after`` frames, or from ``fail_at_s`` on, it raises
-    DeviceError as an unplugged cable does."""
+    DeviceError as an unplugged cable does; from ``freeze_at_s`` on it delivers its last frame again (frozen:
+    the frame number stops advancing)."""
 
     def __init__(self, angle_deg: Callable[[float], float], axis: Sequence[float] = (0.0, 1.0, 0.0),
                  now: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
                  rate_hz: float = AURORA_FRAME_RATE_HZ, noise_deg: float = 0.0, seed: int = 0,
                  latency_s: Callable[[int], float] | None = None, delay_s: float = 0.0,
                  fail_after: int | None = None, fail_at_s: float | None = None, first_frame: int = 1000,
-                 catch_up: bool = False) -> None:
+                 catch_up: bool = False, freeze_at_s: float | None = None) -> None:
+        self.freeze_at_s = freeze_at_s
+        self._last: Frame | None = None
         self.angle_deg, self.axis = angle_deg, np.asarray(axis, float)
         self.now, self.sleep, self.rate_hz = now, sleep, float(rate_hz)
         self.noise_deg, self.rng = float(noise_deg), np.random.default_rng(seed)
@@ -142,6 +145,13 @@ class SimulatedTracker:
         if (self.fail_after is not None and self.k >= self.fail_after) or (
                 self.fail_at_s is not None and self.now() >= self.fail_at_s):
             raise DeviceError("the EM tracker was unplugged")
+        if self.freeze_at_s is not None and self.now() >= self.freeze_at_s and self._last is not None:
+            t0 = self._start()  # frozen: the last frame again, at the device's pace
+            ready = t0 + self.k / self.rate_hz + self.latency_s(self.k)
+            if ready > self.now():
+                self.sleep(ready - self.now())
+            self.k += 1
+            return self._last
         # the newest frame measured by now (frames nobody read in time are gone, as on the device)
         t0 = self._start()
         k = self.k if self.catch_up else max(self.k, int(math.floor((self.now() - t0) * self.rate_hz)))
@@ -158,7 +168,8 @@ class SimulatedTracker:
         tracking = [np.array([[1.0, 0, 0, 0, 0, 0, 0]]), np.array([[*q_d, 16.0, 0, 0]])]
         frame = self.first_frame + k
         stamp = self.now() + 1.7e9  # the library stamps with the wall clock when it reads
-        return ["1", "2"], [stamp, stamp], [frame, frame], tracking, [0.1, 0.1]
+        self._last = (["1", "2"], [stamp, stamp], [frame, frame], tracking, [0.1, 0.1])
+        return self._last
 
     def close(self) -> None:
         pass

@@ -167,8 +167,10 @@ class FakeServo:
     def _answer(self) -> float:
         t = self.now()
         self._sync(t)
-        if not self.attached:
+        if self.fail_after is not None and len(self.commands) >= self.fail_after:
             raise DeviceError("the servo controller was unplugged")
+        if not self.attached:
+            raise DeviceError("the servo controller detached (unplugged, or its power lost)")
         return t
 
     def _motion(self, motor: int, t: float) -> float:

@@ -34,7 +34,7 @@ import numpy as np
 import tomli_w
 
 from .. import __version__, stopping
-from ..devices.ndi import EM_COLUMNS, EmLog, ReferenceTracker
+from ..devices.ndi import AURORA_FRAME_RATE_HZ, EM_COLUMNS, EmLog, ReferenceTracker
 from ..errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
 from ..files import Fields, Outputs, read_toml, write_text_atomic
 from ..io.frame import Frame
@@ -93,16 +93,26 @@ class SessionResult:
 
 
 class EmRecorder:
-    """Records the tracker into ``em.csv`` on a thread of its own (the tracker's reads block for its frame
-    rate); an error of the device is kept in ``error`` for the run to see, the rows so far stay. On a
-    virtual clock (a simulated run in simulated time) there is no thread: the run calls ``read_one`` when
-    ``next_ready_s`` comes, in turn with its other events."""
+    """Records the tracker into ``em.csv`` on a thread of its own, paced at the device's frame rate (the
+    tracker's ``rate_hz``, else the Aurora's 40 Hz): one row per tool of each new frame number (a frame read
+    twice is written once). A watchdog stops the run when the frame number has not advanced, or neither of
+    ``tools`` was seen, for ``watchdog_frames`` reads in a row (a frozen or unplugged Aurora returns repeated
+    frames or missing tools, not an error). An error of the device is kept in ``error`` for the run to see
+    (``check``), the rows so far stay. On a virtual clock (a simulated run in simulated time) there is no
+    thread: the run calls ``read_one`` when ``next_ready_s`` comes, in turn with its other events."""
 
     def __init__(self, tracker: ReferenceTracker, path: Path, now: Callable[[], float],
-                 sleep: Callable[[float], None] | None = None) -> None:
+                 sleep: Callable[[float], None] | None = None, tools: tuple[str, str] = ("1", "2"),
+                 watchdog_frames: int = 10) -> None:
         self.tracker, self.now, self.sleep = tracker, now, sleep
-        self.log = EmLog(path)
+        self.rate_hz = float(getattr(tracker, "rate_hz", AURORA_FRAME_RATE_HZ))
+        self.log = EmLog(path, self.rate_hz)
+        self.tools, self.watchdog_frames = tuple(str(t) for t in tools), int(watchdog_frames)
         self.error: BaseException | None = None
+        self.reads = 0
+        self._last_frame = -math.inf
+        self._stale = 0
+        self._missing = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -119,13 +129,45 @@ class EmRecorder:
     def read_one(self) -> None:
         """Virtual clock: read the next frame at its time."""
         self.sleep(self.next_ready_s() - self.now())
-        self.log.write(self.tracker.get_frame(), self.now())
+        self.take(self.tracker.get_frame(), self.now())
+
+    def take(self, data: Any, read_time_s: float) -> None:
+        """One read: written if its frame number is new; the watchdog counts the reads that bring nothing."""
+        self.reads += 1
+        ports, frames, tracking = list(data[0]), list(data[2]), list(data[3])
+        numbers = [float(f) for f in frames if f is not None and math.isfinite(float(f))]
+        frame = max(numbers) if numbers else math.nan
+        seen = {str(p) for p, tr in zip(ports, tracking, strict=False)
+                if np.asarray(tr, float).size == 7 and np.all(np.isfinite(np.asarray(tr, float)))}
+        new = not math.isfinite(frame) or frame > self._last_frame
+        if new:
+            self._stale = 0
+            if math.isfinite(frame):
+                self._last_frame = frame
+            self.log.write(data, read_time_s)
+        else:
+            self._stale += 1
+        self._missing = self._missing + 1 if not seen.intersection(self.tools) else 0
+        n = self.watchdog_frames
+        if self._stale >= n:
+            raise DeviceError(f"the EM tracker's frame number has not advanced for {self._stale} reads (frozen, or "
+                              "its cable pulled)")
+        if self._missing >= n:
+            raise DeviceError(f"the EM tracker has seen neither tool {' nor '.join(self.tools)} for {self._missing} "
+                              "frames (a sensor unplugged, or out of the field)")
 
     def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        due = self.now()
         try:
             while not self._stop.is_set():
-                data = self.tracker.get_frame()
-                self.log.write(data, self.now())
+                self.take(self.tracker.get_frame(), self.now())
+                due += period
+                wait = due - self.now()
+                if wait > 0:
+                    self._stop.wait(wait)  # paced at the device's rate (not polled without pause)
+                else:
+                    due = self.now()
         except JointVisionError as exc:
             self.error = exc
         except Exception as exc:  # noqa: BLE001 - a driver's own exception: the run stops on it all the same
@@ -173,7 +215,8 @@ class _Session:
             "format": SESSION_FORMAT, "version": 1, "kind": kind,
             "clock": {"what": "host monotonic clock, s since the session started",
                       "wall_start": rig.clock.wall_start_iso()},
-            "devices": rig.describe, "settings": {**settings, "stop": vars(stop)}, "files": rig.files,
+            "devices": rig.describe, "settings": {**settings, "em_tools": list(rig.em_tools), "stop": vars(stop)},
+            "files": rig.files,
             "versions": _versions(), "result": {"status": "running"},
         }
         self.write_session()
@@ -181,8 +224,8 @@ class _Session:
         self.commands = RowLog(self.out_dir / "commands.csv", COMMAND_COLUMNS)
         self.protocol = RowLog(self.out_dir / "protocol.csv", PROTOCOL_COLUMNS)
         virtual = getattr(rig.clock, "virtual", False)
-        self.em = (EmRecorder(rig.tracker, self.out_dir / "em.csv", self.now, rig.clock.sleep if virtual else None)
-                   if rig.tracker is not None else None)
+        self.em = (EmRecorder(rig.tracker, self.out_dir / "em.csv", self.now, rig.clock.sleep if virtual else None,
+                              rig.em_tools, stop.em_watchdog_frames) if rig.tracker is not None else None)
         if self.em is None:
             RowLog(self.out_dir / "em.csv", EM_COLUMNS).close()  # no EM sensor: the EM log's header only
         self.tracker = Tracker(rig.joint, rig.camera, watch_axis=False)
@@ -509,6 +552,7 @@ class SessionFiles:
     tendon: Path | None
     readings: int | None
     session: Path
+    em_tools: tuple[str, str] = ("1", "2")
 
 
 def read_session(folder: str | Path) -> SessionFiles:
@@ -525,12 +569,16 @@ def read_session(folder: str | Path) -> SessionFiles:
     files = f.table("files")
     tendon = files.string("tendon", "")
     em = folder / "em.csv"
-    readings = f.table("settings").integer("readings", None, lo=1)
+    settings = f.table("settings")
+    readings = settings.integer("readings", None, lo=1)
+    tools = settings.data.get("em_tools", ["1", "2"])
+    if not (isinstance(tools, list) and len(tools) == 2 and all(isinstance(t, str) and t for t in tools)):
+        raise ConfigError(f"{path}: settings.em_tools must be two tool names, proximal and distal")
     tendon_path = None
     if tendon:
         tendon_path = Path(tendon) if Path(tendon).is_absolute() else folder / tendon
     return SessionFiles(kind, folder / "protocol.csv", folder / "vision.csv", em if _has_rows(em) else None,
-                        tendon_path, readings, path)
+                        tendon_path, readings, path, (tools[0], tools[1]))
 
 
 def _has_rows(path: Path) -> bool:

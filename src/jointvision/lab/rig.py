@@ -46,6 +46,7 @@ class Rig:
     next_frame_s: Callable[[], float] | None = None  # a simulated camera: when its next frame comes
     sinks: list[FrameSink] = field(default_factory=list)  # live outputs: each frame handed on
     stop: StopSettings = field(default_factory=StopSettings)  # how a run on it stops (lab.safety)
+    em_tools: tuple[str, str] = ("1", "2")  # the EM tools (ports): proximal, distal
 
     @property
     def safe_deg(self) -> tuple[float, float]:
@@ -62,7 +63,9 @@ class LabOptions:
     tracking take, whatever the machine's load), or the lab's: a camera index (``source``) with its ``camera``
     file and the ``joint`` file, the servos of ``servos`` (Phidget), the Aurora on ``serial_port``
     (``em=False``: none), the derived model ``tendon`` and optionally the ``calibrated`` one. ``stop``: how a
-    run stops (``lab.safety.StopSettings``: the vision-loss policy and timeout, the confirmation's margin)."""
+    run stops (``lab.safety.StopSettings``: the vision-loss policy and timeout, the confirmation's margin).
+    ``em_tools``: the EM tools (ports or names), proximal and distal, that the EM watchdog and the analysis
+    use."""
 
     sim: bool = False
     source: str = "0"
@@ -82,6 +85,7 @@ class LabOptions:
     sim_fps: float = 30.0
     sim_plant: dict[str, Any] = field(default_factory=dict)  # sim.lab.sim_lab's plant and camera options
     stop: StopSettings = field(default_factory=StopSettings)
+    em_tools: tuple[str, str] = ("1", "2")
 
 
 def lab_rig(opts: LabOptions) -> Rig:
@@ -120,4 +124,4 @@ def lab_rig(opts: LabOptions) -> Rig:
     files = {k: str(v) for k, v in (("camera", opts.camera), ("joint", opts.joint), ("tendon", opts.tendon),
                                     ("calibrated", opts.calibrated), ("servos", opts.servos)) if v is not None}
     return Rig(clock, servos, iter(source), tracker, derived, joint, camera, calibrated, describe, files, (), close,
-               stop=opts.stop)
+               stop=opts.stop, em_tools=opts.em_tools)

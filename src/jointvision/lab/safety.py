@@ -45,7 +45,8 @@ class StopSettings:
     for the device's confirmation lasts the travel at the velocity limit plus ``margin_s``; a servo within
     ``tolerance_deg`` of its target and not moving has reached it; a controller that detached is waited for
     ``attach_timeout_s`` before the stop gives up on it. A camera whose picture has not changed for
-    ``camera_freeze_s`` is a camera lost (the servos to their safe position)."""
+    ``camera_freeze_s`` is a camera lost (the servos to their safe position), as an EM tracker whose frame
+    number has not advanced (or that has seen neither tool) for ``em_watchdog_frames`` reads."""
 
     vision_loss: str = "hold"
     vision_timeout_s: float = 2.0
@@ -54,6 +55,7 @@ class StopSettings:
     tolerance_deg: float = 0.5
     attach_timeout_s: float = 2.0
     poll_s: float = 0.01
+    em_watchdog_frames: int = 10
 
     def __post_init__(self) -> None:
         if self.vision_loss not in VISION_LOSS_POLICIES:

@@ -115,13 +115,18 @@ class RenderedCamera:
     moment; ``Frame.t_s`` and ``arrival_s`` are the capture time on ``now``, ``truth_deg`` the true angle.
     From ``fail_at_s`` on it fails as an unplugged camera does (SourceError). ``latency_s``: a frame is
     delivered that long after its capture (``arrival_s``; the read returns then); ``dropouts_s``: (start, end)
-    spans of capture time in which the markers are hidden (a blank image: the vision has no angle)."""
+    spans of capture time in which the markers are hidden (a blank image: the vision has no angle);
+    ``freeze_at_s``: from then on it delivers its last picture again at every frame (a driver re-delivering a
+    stale buffer), with new time stamps."""
 
     def __init__(self, angle_deg: Callable[[float], float], axis: str = "y", view: SimView = SimView(),
                  fps: float = 30.0, now: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, seed: int = 0, fail_at_s: float | None = None,
-                 latency_s: float = 0.0, dropouts_s: tuple[tuple[float, float], ...] = ()) -> None:
+                 latency_s: float = 0.0, dropouts_s: tuple[tuple[float, float], ...] = (),
+                 freeze_at_s: float | None = None) -> None:
         self.latency_s, self.dropouts_s = float(latency_s), tuple(dropouts_s)
+        self.freeze_at_s = freeze_at_s
+        self._last: tuple[np.ndarray, float] | None = None
         self.angle_deg, self.fps, self.now, self.sleep = angle_deg, float(fps), now, sleep
         self.geometry = instrument(axis)
         self.camera: CameraModel = sim_camera(view.width, view.height)
@@ -147,9 +152,13 @@ class RenderedCamera:
             raise SourceError("the camera stopped delivering frames (unplugged?)")
         self._next = max(self._next + 1.0 / self.fps, t)
         truth = float(self.angle_deg(t))
-        img = render(self.camera, self.geometry, self.cam_T_prox, truth, self.view.imaging, self.rng).image
-        if any(a <= t < b for a, b in self.dropouts_s):
-            img = np.full_like(img, int(np.median(img)))
+        if self.freeze_at_s is not None and t >= self.freeze_at_s and self._last is not None:
+            img = self._last[0].copy()  # the stale buffer again
+        else:
+            img = render(self.camera, self.geometry, self.cam_T_prox, truth, self.view.imaging, self.rng).image
+            if any(a <= t < b for a, b in self.dropouts_s):
+                img = np.full_like(img, int(np.median(img)))
+            self._last = (img, t)
         if self.latency_s > 0:
             self.sleep(self.latency_s)
         frame = Frame(img, t, self.index, "", truth_deg=truth, arrival_s=t + self.latency_s)
@@ -181,21 +190,26 @@ def sim_lab(now: Callable[[], float], sleep: Callable[[float], None] = time.slee
             em_noise_deg: float = EM_NOISE_DEG, play_deg: float = PLAY_DEG, virtual: bool = False,
             servo_velocity_deg_s: float = 300.0, dead_band_deg: float = 0.0, compliance: float = 0.0,
             tau_s: float = 0.0, backlash_deg: float = 0.0, latency_s: float = 0.0,
-            dropouts_s: tuple[tuple[float, float], ...] = ()) -> SimLab:
+            dropouts_s: tuple[tuple[float, float], ...] = (), servo_detach_s: tuple[float, float] | None = None,
+            em_freeze_at_s: float | None = None, camera_freeze_at_s: float | None = None) -> SimLab:
     """The simulated rig on the clock ``now``; the ``*_fail*`` options unplug a device mid-run; ``virtual``: the
     clock is simulated time (the EM sensor is polled in turn and delivers every frame). The servos' speed and
     dead band, the plant's tendon elasticity (``compliance``, ``tau_s``), backlash and friction play
-    (``TendonPlant``) and the camera's latency and dropouts (``RenderedCamera``) are for closed-loop control."""
+    (``TendonPlant``) and the camera's latency and dropouts (``RenderedCamera``) are for closed-loop control.
+    Injected faults: ``servo_detach_s`` (at, for how long: the servo controller detached, then attached again,
+    reset), ``em_freeze_at_s`` (the EM tracker repeats its last frame from then on), ``camera_freeze_at_s``
+    (the camera repeats its last picture), ``dropouts_s`` (the markers hidden: a vision loss)."""
     s1, s2 = DESIGNED.servo_deg(0.0)
+    detach_at, detach_for = servo_detach_s if servo_detach_s is not None else (None, None)
     servos = FakeServo((s1, s2), servo_velocity_deg_s, now=now, fail_after=servo_fail_after,
-                       dead_band_deg=dead_band_deg)
+                       dead_band_deg=dead_band_deg, fail_at_s=detach_at, reattach_after_s=detach_for, sleep=sleep)
     plant = TendonPlant(servos, play_deg=play_deg, compliance=compliance, tau_s=tau_s, backlash_deg=backlash_deg)
     camera = RenderedCamera(plant.angle_deg, "y", view, fps, now, sleep, seed, camera_fail_at_s, latency_s,
-                            dropouts_s)
+                            dropouts_s, camera_freeze_at_s)
     axis = np.asarray(camera.geometry.hinge_axis, float)
     tracker = SimulatedTracker(plant.angle_deg, axis, now, sleep, noise_deg=em_noise_deg, seed=seed + 1,
                                latency_s=lambda k: 0.002 + 0.004 * ((k * 7919) % 10) / 10,
-                               fail_at_s=tracker_fail_at_s, catch_up=virtual)
+                               fail_at_s=tracker_fail_at_s, catch_up=virtual, freeze_at_s=em_freeze_at_s)
     return SimLab(servos, plant, camera, tracker)
 
 

@@ -23,8 +23,12 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
 
     # the markers as large in the image (about 55 px) at any resolution
     view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
+    options = {**opts.sim_plant, **opts.sim_faults}
+    dropouts = (*opts.sim_plant.get("dropouts_s", ()), *opts.sim_faults.get("dropouts_s", ()))
+    if dropouts:
+        options["dropouts_s"] = tuple(dropouts)
     lab = sim_lab(clock.now, clock.sleep, view, opts.sim_fps, seed=opts.seed, virtual=opts.simulated_time,
-                  **opts.sim_faults, **opts.sim_plant)
+                  **options)
     zero_frames = [lab.camera.read() for _ in range(8)]
     model = calibrate_joint(JointModel(axis=tuple(lab.camera.geometry.hinge_axis)), lab.camera.camera,
                             zero_frames).model
@@ -48,7 +52,8 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
         files["calibrated"] = str(opts.calibrated)
     tracker = lab.tracker if opts.em else None
     return Rig(clock, lab.servos, iter(lab.camera), tracker, lab.derived, model, lab.camera.camera, calibrated,
-               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s, stop=opts.stop)
+               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s, stop=opts.stop,
+               em_tools=opts.em_tools)
 
 
 #: the simulated plant of 'jointvision control --sim': servos of 300 deg/s with a 0.1 deg dead band, tendons that
