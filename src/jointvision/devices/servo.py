@@ -167,8 +167,10 @@ class FakeServo:
     def _answer(self) -> float:
         t = self.now()
         self._sync(t)
-        if not self.attached:
+        if self.fail_after is not None and len(self.commands) >= self.fail_after:
             raise DeviceError("the servo controller was unplugged")
+        if not self.attached:
+            raise DeviceError("the servo controller detached (unplugged, or its power lost)")
         return t
 
     def _motion(self, motor: int, t: float) -> float:
@@ -301,6 +303,9 @@ class PhidgetServo:
         except phidget_exception as exc:
             self.close()
             raise DeviceError(f"the Phidget servo controller refused its set-up: {_details(exc)}") from None
+        except OSError as exc:  # the native library (libphidget22, libusb) loads at the first channel made
+            self.close()
+            raise DeviceError(f"the Phidget library does not load ({exc}): {LIBUSB_HINT}") from None
 
     # --------------------------------------------------------------------------------------- handlers
     def _configure(self, motor: int) -> None:

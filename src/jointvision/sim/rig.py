@@ -23,8 +23,12 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
 
     # the markers as large in the image (about 55 px) at any resolution
     view = SimView(w, h, 120.0 * w / 640.0, Imaging(blur_px=0.6, noise_sigma=2.0, supersample=opts.sim_supersample))
+    options = {**opts.sim_plant, **opts.sim_faults}
+    dropouts = (*opts.sim_plant.get("dropouts_s", ()), *opts.sim_faults.get("dropouts_s", ()))
+    if dropouts:
+        options["dropouts_s"] = tuple(dropouts)
     lab = sim_lab(clock.now, clock.sleep, view, opts.sim_fps, seed=opts.seed, virtual=opts.simulated_time,
-                  **opts.sim_faults, **opts.sim_plant)
+                  **options)
     zero_frames = [lab.camera.read() for _ in range(8)]
     model = calibrate_joint(JointModel(axis=tuple(lab.camera.geometry.hinge_axis)), lab.camera.camera,
                             zero_frames).model
@@ -33,7 +37,8 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
         save_tendon_joint(lab.derived, out_dir / "tendon.toml")
     describe = {"camera": {"kind": "simulated", "resolution": [w, h], "fps": lab.camera.fps},
                 "servos": {"kind": "simulated", "velocity_deg_s": lab.servos.velocity_deg_s},
-                "tracker": {"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg},
+                "tracker": ({"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg}
+                            if opts.em else {"kind": "none"}),
                 "plant": {"l1_mm": lab.plant.built.geometry.l1_mm, "l2_mm": lab.plant.built.geometry.l2_mm,
                           "diameter_mm": lab.plant.built.geometry.diameter_mm,
                           "moment_arm1_mm": lab.plant.built.motor1.moment_arm_mm,
@@ -45,8 +50,10 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
     if opts.calibrated is not None:
         calibrated = load_calibrated(opts.calibrated)
         files["calibrated"] = str(opts.calibrated)
-    return Rig(clock, lab.servos, iter(lab.camera), lab.tracker, lab.derived, model, lab.camera.camera, calibrated,
-               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s, stop=opts.stop)
+    tracker = lab.tracker if opts.em else None
+    return Rig(clock, lab.servos, iter(lab.camera), tracker, lab.derived, model, lab.camera.camera, calibrated,
+               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s, stop=opts.stop,
+               em_tools=opts.em_tools)
 
 
 #: the simulated plant of 'jointvision control --sim': servos of 300 deg/s with a 0.1 deg dead band, tendons that
