@@ -195,6 +195,16 @@ ServosOpt = Annotated[Path | None, typer.Option("--servos", help="Servo file (TO
 SerialOpt = Annotated[str | None, typer.Option("--serial-port", help="The Aurora's serial port.")]
 NoEmOpt = Annotated[bool, typer.Option("--no-em", help="No EM sensor.")]
 SimResOpt = Annotated[str, typer.Option("--sim-resolution", help="--sim: the camera's WIDTHxHEIGHT.")]
+LatencyFileOpt = Annotated[Path | None, typer.Option(
+    "--latency", help="The camera's latency file from 'jointvision latency' (its latency_s): the frames are stamped "
+    "at their exposure (the arrival in vision.csv's arrival_time_s).")]
+CameraLatencyOpt = Annotated[float, typer.Option(
+    "--camera-latency-ms", help="The camera's measured latency, ms, instead of --latency.")]
+SimCameraLatencyOpt = Annotated[float | None, typer.Option(
+    "--sim-camera-latency-s", help="--sim: the simulated camera's true delay from exposure to delivery, s.")]
+SimEmLatencyOpt = Annotated[float | None, typer.Option(
+    "--sim-em-latency-s", help="--sim: the simulated EM sensor's mean delay from measurement to delivery, s (each "
+    "frame's +-2 ms about it).")]
 VisionLossOpt = Annotated[str, typer.Option(
     "--vision-loss", help="When the vision is lost (no usable angle for --vision-timeout-s) the run stops and "
     "the servos are held where they are ('hold'), or sent to their safe position without vision ('safe').")]
@@ -212,8 +222,9 @@ def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None,
                  calibrated: Path | None, servos: Path | None, serial_port: str | None, no_em: bool,
                  sim_resolution: str, seed: int, supersample: int, vision_loss: str = "hold",
                  vision_timeout_s: float = 2.0, sim_fault: list[str] | None = None,
-                 em_tools: str = "1,2") -> "LabOptions":
-    from ..lab.rig import LabOptions
+                 em_tools: str = "1,2", latency: Path | None = None, camera_latency_ms: float = 0.0,
+                 sim_camera_latency_s: float | None = None, sim_em_latency_s: float | None = None) -> "LabOptions":
+    from ..lab.rig import LabOptions, sim_latencies
     from ..lab.safety import StopSettings
 
     faults: dict = {}
@@ -223,9 +234,18 @@ def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None,
         from ..sim.faults import parse_sim_faults
 
         faults = parse_sim_faults(sim_fault)
+    if latency is not None:
+        from ..app.latency import load_latency
+
+        if camera_latency_ms:
+            raise ConfigError("give --latency or --camera-latency-ms, not both")
+        camera_latency_ms = load_latency(latency) * 1e3
+    check_number(camera_latency_ms, "--camera-latency-ms", lo=0.0, hi=5000.0)
     return LabOptions(sim, source, camera, joint, tendon, calibrated, servos, serial_port, not no_em,
                       _resolution(sim_resolution), seed, sim_supersample=supersample, sim_faults=faults,
-                      stop=StopSettings(vision_loss, vision_timeout_s), em_tools=_tools(em_tools))
+                      stop=StopSettings(vision_loss, vision_timeout_s), em_tools=_tools(em_tools),
+                      camera_latency_s=camera_latency_ms * 1e-3,
+                      sim_plant=sim_latencies(sim, sim_camera_latency_s, sim_em_latency_s))
 
 
 def _session_printed(res: object, out_dir: Path, kind: str) -> None:
@@ -262,6 +282,10 @@ def experiment_discrete_cmd(
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
     seed: SimSeedOpt = 0,
+    latency: LatencyFileOpt = None,
+    camera_latency_ms: CameraLatencyOpt = 0.0,
+    sim_camera_latency_s: SimCameraLatencyOpt = None,
+    sim_em_latency_s: SimEmLatencyOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """The discretized-angle experiment: the servos driven through -max..max deg in steps (out and back,
@@ -275,7 +299,8 @@ def experiment_discrete_cmd(
     check_number(settle_s, "--settle-s", lo=0.0, hi=60.0)
     check_number(max_hold_s, "--max-hold-s", lo=0.1, hi=3600.0)
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
-                       seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools)
+                       seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools, latency,
+                       camera_latency_ms, sim_camera_latency_s, sim_em_latency_s)
     res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
                                                                            max_hold_s), overwrite)
     _session_printed(res, out_dir, "discrete")
@@ -304,6 +329,10 @@ def experiment_continuous_cmd(
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
     seed: SimSeedOpt = 0,
+    latency: LatencyFileOpt = None,
+    camera_latency_ms: CameraLatencyOpt = 0.0,
+    sim_camera_latency_s: SimCameraLatencyOpt = None,
+    sim_em_latency_s: SimEmLatencyOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """The servo sweep: a rest at 0 deg, --cycles sine cycles through +-amplitude (both servos commanded through
@@ -316,7 +345,8 @@ def experiment_continuous_cmd(
     check_number(period_s, "--period-s", lo=0.5, hi=3600.0)
     check_number(rest_s, "--rest-s", lo=0.6, hi=600.0)
     opts = lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
-                       sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools)
+                       sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools, latency,
+                       camera_latency_ms, sim_camera_latency_s, sim_em_latency_s)
     res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
                                                                                rest_s), overwrite)
     _session_printed(res, out_dir, "continuous")

@@ -220,7 +220,9 @@ class _Session:
             "versions": _versions(), "result": {"status": "running"},
         }
         self.write_session()
-        self.vision = CsvSink(self.out_dir / "vision.csv", list(rig.extra_columns))
+        latency = rig.describe.get("camera", {}).get("latency_s", 0.0)
+        self.vision = CsvSink(self.out_dir / "vision.csv",
+                              list(rig.extra_columns) + (["arrival_time_s"] if latency else []))
         self.commands = RowLog(self.out_dir / "commands.csv", COMMAND_COLUMNS)
         self.protocol = RowLog(self.out_dir / "protocol.csv", PROTOCOL_COLUMNS)
         virtual = getattr(rig.clock, "virtual", False)
@@ -282,7 +284,7 @@ class _Session:
             raise SourceError("the camera stopped delivering frames") from None
         if frame.image is None and "stopped delivering" in frame.error:
             raise SourceError(frame.error)
-        frame = replace(frame, t_s=frame.arrival_s)  # the session clock
+        frame = replace(frame, t_s=frame.exposure_s)  # the session clock: the exposure (arrival less the latency)
         self._check_frozen(frame)
         t0 = time.perf_counter()
         est = self.tracker.process(frame.image, frame.t_s) if frame.image is not None else None
@@ -320,14 +322,20 @@ class _Session:
                               "the camera froze")
 
     def advance(self, until_s: float) -> None:
-        """Simulated time: the events due before ``until_s`` in their order: the EM sensor's frames and the
-        ticks of ``ticker`` (commands sent at ``tick_hz`` between camera frames)."""
+        """Simulated time: the events due before ``until_s`` in their order: the EM sensor's frames, the
+        ticks of ``ticker`` (commands sent at ``tick_hz`` between camera frames) and the simulated camera's
+        exposures (its frames delivered their latency later)."""
         while True:
             t_em = self.em.next_ready_s() if self.em is not None else math.inf
             t_tick = self.next_tick_s if self.ticker is not None else math.inf
-            if min(t_em, t_tick) > until_s:
+            t_cap = self.rig.next_capture_s() if self.rig.capture is not None else math.inf  # type: ignore[misc]
+            first = min(t_em, t_tick, t_cap)
+            if first > until_s:
                 return
-            if t_tick <= t_em:
+            if t_cap == first:
+                self.rig.clock.sleep(t_cap - self.now())
+                self.rig.capture()  # type: ignore[misc]
+            elif t_tick == first:
                 self.rig.clock.sleep(t_tick - self.now())
                 self.ticker(self.now())
                 self.next_tick_s = t_tick + 1.0 / self.tick_hz
@@ -628,7 +636,7 @@ def _median_angle(tracker: Tracker, frames: Iterator[Frame], readings: int, max_
             if "stopped delivering" in frame.error:
                 raise SourceError(frame.error)
             continue
-        est = tracker.process(frame.image, frame.arrival_s)
+        est = tracker.process(frame.image, frame.exposure_s)
         if est.has_angle:
             vals.append(est.angle_deg)
             if len(vals) >= readings:

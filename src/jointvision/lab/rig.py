@@ -14,6 +14,7 @@ from ..devices.clock import HostClock
 from ..devices.ndi import AuroraTracker, ReferenceTracker
 from ..devices.servo import PhidgetServo, ServoDriver, load_servo_channels
 from ..errors import ConfigError
+from ..files import check_number
 from ..io.capture import CameraCapture, CameraSettings
 from ..io.frame import Frame, FrameSink
 from ..io.threads import threaded
@@ -44,6 +45,10 @@ class Rig:
     extra_columns: Sequence[str] = ()
     close: Callable[[], None] = lambda: None
     next_frame_s: Callable[[], float] | None = None  # a simulated camera: when its next frame comes
+    # a simulated camera in simulated time: when it next exposes a frame, and the exposure (a frame is
+    # delivered its latency later, while the servos and the EM sensor go on)
+    next_capture_s: Callable[[], float] | None = None
+    capture: Callable[[], None] | None = None
     sinks: list[FrameSink] = field(default_factory=list)  # live outputs: each frame handed on
     stop: StopSettings = field(default_factory=StopSettings)  # how a run on it stops (lab.safety)
     em_tools: tuple[str, str] = ("1", "2")  # the EM tools (ports): proximal, distal
@@ -65,7 +70,9 @@ class LabOptions:
     (``em=False``: none), the derived model ``tendon`` and optionally the ``calibrated`` one. ``stop``: how a
     run stops (``lab.safety.StopSettings``: the vision-loss policy and timeout, the confirmation's margin).
     ``em_tools``: the EM tools (ports or names), proximal and distal, that the EM watchdog and the analysis
-    use."""
+    use. ``camera_latency_s``: the camera's measured latency ('jointvision latency'): its frames are stamped at
+    their exposure, their arrival less it (the simulated camera's true latency is ``sim_plant``'s
+    ``latency_s``)."""
 
     sim: bool = False
     source: str = "0"
@@ -86,6 +93,23 @@ class LabOptions:
     sim_plant: dict[str, Any] = field(default_factory=dict)  # sim.lab.sim_lab's plant and camera options
     stop: StopSettings = field(default_factory=StopSettings)
     em_tools: tuple[str, str] = ("1", "2")
+    camera_latency_s: float = 0.0
+
+
+#: the largest simulated camera or EM latency, s
+MAX_SIM_LATENCY_S = 2.0
+
+
+def sim_latencies(sim: bool, camera_s: float | None, em_s: float | None) -> dict[str, float]:
+    """``sim.lab.sim_lab``'s options for the simulated camera's and EM sensor's true latencies (s) given on the
+    command line (``--sim-camera-latency-s``, ``--sim-em-latency-s``); ConfigError without ``--sim``."""
+    given = {k: v for k, v in (("latency_s", camera_s), ("em_latency_s", em_s)) if v is not None}
+    if given and not sim:
+        raise ConfigError("--sim-camera-latency-s and --sim-em-latency-s are for the simulated rig: add --sim")
+    for key, v in given.items():
+        check_number(v, "--sim-camera-latency-s" if key == "latency_s" else "--sim-em-latency-s", lo=0.0,
+                     hi=MAX_SIM_LATENCY_S)
+    return given
 
 
 def check_sim_options(opts: LabOptions, allowed: tuple[str, ...] = ()) -> None:
@@ -118,7 +142,8 @@ def lab_rig(opts: LabOptions) -> Rig:
     tracker = None
     try:
         tracker = AuroraTracker(opts.serial_port) if opts.em else None
-        source = threaded(CameraCapture(int(opts.source), CameraSettings(), now=clock.now))
+        source = threaded(CameraCapture(int(opts.source), CameraSettings(), now=clock.now,
+                                       latency_s=opts.camera_latency_s))
     except Exception:
         servos.close()
         if tracker is not None:
@@ -130,7 +155,7 @@ def lab_rig(opts: LabOptions) -> Rig:
         if tracker is not None:
             tracker.close()
 
-    describe = {"camera": {"kind": "live", "index": int(opts.source)},
+    describe = {"camera": {"kind": "live", "index": int(opts.source), "latency_s": opts.camera_latency_s},
                 "servos": {"kind": "phidget22 RCServo", **{f"motor{m}": vars(c) for m, c in channels.items()}},
                 "tracker": {"kind": "NDI Aurora" if opts.em else "none", "serial_port": opts.serial_port or "auto"}}
     files = {k: str(v) for k, v in (("camera", opts.camera), ("joint", opts.joint), ("tendon", opts.tendon),

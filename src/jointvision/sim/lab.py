@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -109,22 +110,28 @@ class SimView:
     imaging: Imaging = Imaging(blur_px=0.6, noise_sigma=2.0)
 
 
+#: the simulated EM sensor's mean delay from measurement to delivery, s (each frame's within +-2 ms of it)
+EM_LATENCY_S = 0.004
+
+
 class RenderedCamera:
     """A live camera looking at the simulated instrument: each read waits for the next frame time (``fps`` on
     ``now``; a frame that is late is taken at once) and renders the instrument at the plant's angle at that
     moment; ``Frame.t_s`` and ``arrival_s`` are the capture time on ``now``, ``truth_deg`` the true angle.
     From ``fail_at_s`` on it fails as an unplugged camera does (SourceError). ``latency_s``: a frame is
-    delivered that long after its capture (``arrival_s``; the read returns then); ``dropouts_s``: (start, end)
-    spans of capture time in which the markers are hidden (a blank image: the vision has no angle);
-    ``freeze_at_s``: from then on it delivers its last picture again at every frame (a driver re-delivering a
-    stale buffer), with new time stamps."""
+    delivered that long after its capture (``arrival_s``; the read returns then); ``known_latency_s``: the latency
+    the frames are said to have (a measurement of it, ``Frame.latency_s``); ``dropouts_s``: (start, end) spans of
+    capture time in which the markers are hidden (a blank image: the vision has no angle); ``freeze_at_s``: from
+    then on it delivers its last picture again at every frame (a driver re-delivering a stale buffer), with new
+    time stamps."""
 
     def __init__(self, angle_deg: Callable[[float], float], axis: str = "y", view: SimView = SimView(),
                  fps: float = 30.0, now: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, seed: int = 0, fail_at_s: float | None = None,
                  latency_s: float = 0.0, dropouts_s: tuple[tuple[float, float], ...] = (),
-                 freeze_at_s: float | None = None) -> None:
+                 freeze_at_s: float | None = None, known_latency_s: float = 0.0) -> None:
         self.latency_s, self.dropouts_s = float(latency_s), tuple(dropouts_s)
+        self.known_latency_s = float(known_latency_s)
         self.freeze_at_s = freeze_at_s
         self._last: tuple[np.ndarray, float] | None = None
         self.angle_deg, self.fps, self.now, self.sleep = angle_deg, float(fps), now, sleep
@@ -136,21 +143,44 @@ class RenderedCamera:
         self.fail_at_s = fail_at_s
         self.index = 0
         self._next: float | None = None
+        self._queue: deque[Frame] = deque()  # exposed, not delivered yet
 
-    def next_frame_s(self) -> float:
-        """When the next frame will be captured."""
+    def next_capture_s(self) -> float:
+        """When the next frame will be exposed."""
         return self.now() if self._next is None else max(self._next, self.now())
 
-    def read(self) -> Frame:
+    def next_frame_s(self) -> float:
+        """When the next frame will be delivered: the oldest exposed one's arrival, or the next exposure's."""
+        if self._queue:
+            return max(self._queue[0].arrival_s, self.now())
+        return self.next_capture_s() + self.latency_s
+
+    def capture(self) -> None:
+        """Expose a frame now (the next exposure's time must have come: ``next_capture_s``); it is delivered by
+        ``read`` its latency later. A run in simulated time calls this at each exposure, so that the servos
+        and the EM sensor go on while the frame is on its way, as with a real camera's pipeline."""
         t = self.now()
         if self._next is None:
             self._next = t
-        if self._next > t:
-            self.sleep(self._next - t)
-            t = self.now()
         if self.fail_at_s is not None and t >= self.fail_at_s:
             raise SourceError("the camera stopped delivering frames (unplugged?)")
         self._next = max(self._next + 1.0 / self.fps, t)
+        self._queue.append(self._expose(t))
+
+    def read(self) -> Frame:
+        """The next frame: the oldest exposed one (waiting for its arrival), or, when none was exposed ahead
+        (``capture`` not called), one exposed at the next frame time and delivered its latency later."""
+        if not self._queue:
+            t = self.now()
+            if self._next is not None and self._next > t:
+                self.sleep(self._next - t)
+            self.capture()
+        frame = self._queue.popleft()
+        if frame.arrival_s > self.now():
+            self.sleep(frame.arrival_s - self.now())
+        return frame
+
+    def _expose(self, t: float) -> Frame:
         truth = float(self.angle_deg(t))
         if self.freeze_at_s is not None and t >= self.freeze_at_s and self._last is not None:
             img = self._last[0].copy()  # the stale buffer again
@@ -159,9 +189,8 @@ class RenderedCamera:
             if any(a <= t < b for a, b in self.dropouts_s):
                 img = np.full_like(img, int(np.median(img)))
             self._last = (img, t)
-        if self.latency_s > 0:
-            self.sleep(self.latency_s)
-        frame = Frame(img, t, self.index, "", truth_deg=truth, arrival_s=t + self.latency_s)
+        frame = Frame(img, t, self.index, "", truth_deg=truth, arrival_s=t + self.latency_s,
+                      latency_s=self.known_latency_s)
         self.index += 1
         return frame
 
@@ -182,6 +211,7 @@ class SimLab:
     camera: RenderedCamera
     tracker: SimulatedTracker
     derived: TendonJoint = DESIGNED
+    em_latency_s: float = EM_LATENCY_S
 
 
 def sim_lab(now: Callable[[], float], sleep: Callable[[float], None] = time.sleep, view: SimView = SimView(),
@@ -191,25 +221,29 @@ def sim_lab(now: Callable[[], float], sleep: Callable[[float], None] = time.slee
             servo_velocity_deg_s: float = 300.0, dead_band_deg: float = 0.0, compliance: float = 0.0,
             tau_s: float = 0.0, backlash_deg: float = 0.0, latency_s: float = 0.0,
             dropouts_s: tuple[tuple[float, float], ...] = (), servo_detach_s: tuple[float, float] | None = None,
-            em_freeze_at_s: float | None = None, camera_freeze_at_s: float | None = None) -> SimLab:
+            em_freeze_at_s: float | None = None, camera_freeze_at_s: float | None = None,
+            em_latency_s: float = EM_LATENCY_S, known_latency_s: float = 0.0) -> SimLab:
     """The simulated rig on the clock ``now``; the ``*_fail*`` options unplug a device mid-run; ``virtual``: the
     clock is simulated time (the EM sensor is polled in turn and delivers every frame). The servos' speed and
     dead band, the plant's tendon elasticity (``compliance``, ``tau_s``), backlash and friction play
     (``TendonPlant``) and the camera's latency and dropouts (``RenderedCamera``) are for closed-loop control.
     Injected faults: ``servo_detach_s`` (at, for how long: the servo controller detached, then attached again,
     reset), ``em_freeze_at_s`` (the EM tracker repeats its last frame from then on), ``camera_freeze_at_s``
-    (the camera repeats its last picture), ``dropouts_s`` (the markers hidden: a vision loss)."""
+    (the camera repeats its last picture), ``dropouts_s`` (the markers hidden: a vision loss).
+    ``latency_s``: the camera's true latency (``known_latency_s``: what its frames say it is);
+    ``em_latency_s``: the EM sensor's mean delay from measurement to delivery (each frame's within +-2 ms of
+    it)."""
     s1, s2 = DESIGNED.servo_deg(0.0)
     detach_at, detach_for = servo_detach_s if servo_detach_s is not None else (None, None)
     servos = FakeServo((s1, s2), servo_velocity_deg_s, now=now, fail_after=servo_fail_after,
                        dead_band_deg=dead_band_deg, fail_at_s=detach_at, reattach_after_s=detach_for, sleep=sleep)
     plant = TendonPlant(servos, play_deg=play_deg, compliance=compliance, tau_s=tau_s, backlash_deg=backlash_deg)
     camera = RenderedCamera(plant.angle_deg, "y", view, fps, now, sleep, seed, camera_fail_at_s, latency_s,
-                            dropouts_s, camera_freeze_at_s)
+                            dropouts_s, camera_freeze_at_s, known_latency_s)
     axis = np.asarray(camera.geometry.hinge_axis, float)
     tracker = SimulatedTracker(plant.angle_deg, axis, now, sleep, noise_deg=em_noise_deg, seed=seed + 1,
-                               latency_s=lambda k: 0.002 + 0.004 * ((k * 7919) % 10) / 10,
+                               latency_s=lambda k: max(0.0, em_latency_s - 0.002 + 0.004 * ((k * 7919) % 10) / 10),
                                fail_at_s=tracker_fail_at_s, catch_up=virtual, freeze_at_s=em_freeze_at_s)
-    return SimLab(servos, plant, camera, tracker)
+    return SimLab(servos, plant, camera, tracker, em_latency_s=em_latency_s)
 
 

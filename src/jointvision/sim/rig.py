@@ -28,17 +28,18 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
     if dropouts:
         options["dropouts_s"] = tuple(dropouts)
     lab = sim_lab(clock.now, clock.sleep, view, opts.sim_fps, seed=opts.seed, virtual=opts.simulated_time,
-                  **options)
+                  known_latency_s=opts.camera_latency_s, **options)
     zero_frames = [lab.camera.read() for _ in range(8)]
     model = calibrate_joint(JointModel(axis=tuple(lab.camera.geometry.hinge_axis)), lab.camera.camera,
                             zero_frames).model
     if out_dir is not None:
         save_joint(model, out_dir / "joint.toml")
         save_tendon_joint(lab.derived, out_dir / "tendon.toml")
-    describe = {"camera": {"kind": "simulated", "resolution": [w, h], "fps": lab.camera.fps},
+    describe = {"camera": {"kind": "simulated", "resolution": [w, h], "fps": lab.camera.fps,
+                           "latency_s": opts.camera_latency_s, "true_latency_s": lab.camera.latency_s},
                 "servos": {"kind": "simulated", "velocity_deg_s": lab.servos.velocity_deg_s},
-                "tracker": ({"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg}
-                            if opts.em else {"kind": "none"}),
+                "tracker": ({"kind": "simulated", "rate_hz": lab.tracker.rate_hz, "noise_deg": lab.tracker.noise_deg,
+                             "true_latency_s": lab.em_latency_s} if opts.em else {"kind": "none"}),
                 "plant": {"l1_mm": lab.plant.built.geometry.l1_mm, "l2_mm": lab.plant.built.geometry.l2_mm,
                           "diameter_mm": lab.plant.built.geometry.diameter_mm,
                           "moment_arm1_mm": lab.plant.built.motor1.moment_arm_mm,
@@ -52,7 +53,9 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
         files["calibrated"] = str(opts.calibrated)
     tracker = lab.tracker if opts.em else None
     return Rig(clock, lab.servos, iter(lab.camera), tracker, lab.derived, model, lab.camera.camera, calibrated,
-               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s, stop=opts.stop,
+               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s,
+               next_capture_s=lab.camera.next_capture_s if opts.simulated_time else None,
+               capture=lab.camera.capture if opts.simulated_time else None, stop=opts.stop,
                em_tools=opts.em_tools)
 
 
