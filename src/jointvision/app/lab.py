@@ -13,6 +13,7 @@ from ..files import Outputs, atomic_write, check_number, claims_folder, folder_c
 from ..io.frame import FrameSink
 from ..lab.controller import ControlResult, ControlSettings, run_control
 from ..lab.experiment import (
+    SIDE_DIR,
     ContinuousSettings,
     DiscreteSettings,
     SessionResult,
@@ -54,6 +55,11 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions,
     check_sim_options(opts)
     inputs = [opts.camera, opts.joint, opts.tendon, opts.calibrated, opts.servos]
     session_outputs(out_dir, inputs, overwrite, ("joint.toml", "tendon.toml") if opts.sim else ())
+    if opts.side_camera is not None:
+        if kind != "discrete":
+            raise ConfigError("--side-camera takes a still per hold: for 'experiment discrete'")
+        if (out_dir / SIDE_DIR).exists() and not overwrite:
+            raise ConfigError(f"{out_dir / SIDE_DIR} exists: give --overwrite to replace its stills, or another --out")
     rig = open_rig(out_dir, opts)
     if kind == "discrete":
         return run_discrete(rig, out_dir, settings or DiscreteSettings())

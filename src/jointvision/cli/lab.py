@@ -200,6 +200,10 @@ LatencyFileOpt = Annotated[Path | None, typer.Option(
     "at their exposure (the arrival in vision.csv's arrival_time_s).")]
 CameraLatencyOpt = Annotated[float, typer.Option(
     "--camera-latency-ms", help="The camera's measured latency, ms, instead of --latency.")]
+SideCameraOpt = Annotated[str | None, typer.Option(
+    "--side-camera", help="A second camera filming the joint from the side: its index (with --sim: 'sim', a "
+    "rendered side view); a still per hold into SESSION/side/step_NNN.png, named in protocol.csv's svg column, "
+    "for 'measure-lines' and 'analyze discrete --lines'.")]
 SimCameraLatencyOpt = Annotated[float | None, typer.Option(
     "--sim-camera-latency-s", help="--sim: the simulated camera's true delay from exposure to delivery, s.")]
 SimEmLatencyOpt = Annotated[float | None, typer.Option(
@@ -223,7 +227,8 @@ def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None,
                  sim_resolution: str, seed: int, supersample: int, vision_loss: str = "hold",
                  vision_timeout_s: float = 2.0, sim_fault: list[str] | None = None,
                  em_tools: str = "1,2", latency: Path | None = None, camera_latency_ms: float = 0.0,
-                 sim_camera_latency_s: float | None = None, sim_em_latency_s: float | None = None) -> "LabOptions":
+                 sim_camera_latency_s: float | None = None, sim_em_latency_s: float | None = None,
+                 side_camera: str | None = None) -> "LabOptions":
     from ..lab.rig import LabOptions, sim_latencies
     from ..lab.safety import StopSettings
 
@@ -245,7 +250,7 @@ def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None,
                       _resolution(sim_resolution), seed, sim_supersample=supersample, sim_faults=faults,
                       stop=StopSettings(vision_loss, vision_timeout_s), em_tools=_tools(em_tools),
                       camera_latency_s=camera_latency_ms * 1e-3,
-                      sim_plant=sim_latencies(sim, sim_camera_latency_s, sim_em_latency_s))
+                      sim_plant=sim_latencies(sim, sim_camera_latency_s, sim_em_latency_s), side_camera=side_camera)
 
 
 def _session_printed(res: object, out_dir: Path, kind: str) -> None:
@@ -286,6 +291,7 @@ def experiment_discrete_cmd(
     camera_latency_ms: CameraLatencyOpt = 0.0,
     sim_camera_latency_s: SimCameraLatencyOpt = None,
     sim_em_latency_s: SimEmLatencyOpt = None,
+    side_camera: SideCameraOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """The discretized-angle experiment: the servos driven through -max..max deg in steps (out and back,
@@ -300,7 +306,7 @@ def experiment_discrete_cmd(
     check_number(max_hold_s, "--max-hold-s", lo=0.1, hi=3600.0)
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
                        seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools, latency,
-                       camera_latency_ms, sim_camera_latency_s, sim_em_latency_s)
+                       camera_latency_ms, sim_camera_latency_s, sim_em_latency_s, side_camera)
     res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
                                                                            max_hold_s), overwrite)
     _session_printed(res, out_dir, "discrete")

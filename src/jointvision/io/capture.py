@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import cv2
+import numpy as np
 
 from ..errors import ConfigError, SourceError
 from .jpeg import Box
@@ -187,6 +188,23 @@ class CameraCapture:
                 yield Frame(to_gray8(img), arrival - t0, i, "", arrival_s=arrival, latency_s=self.latency_s,
                             read_ms=(r1 - r0) * 1e3, decode_ms=(time.perf_counter() - r1) * 1e3)
             i += 1
+
+    def still(self, flush: int = 4) -> np.ndarray:
+        """One picture now, grey: the driver's queued frames (``flush``) read and dropped first, so that it is
+        the newest one (a second camera's still per hold). SourceError when the camera gives none."""
+        img = None
+        for _ in range(flush + 1):
+            try:
+                ok, got = self._cap.read()
+            except cv2.error:
+                ok, got = False, None
+            if ok and got is not None:
+                img = got
+        if img is None:
+            raise SourceError(f"camera {self.index} gave no picture")
+        if img.ndim == 1 or (img.ndim == 2 and min(img.shape) == 1):
+            return decode_gray_region(img.reshape(-1), None)[0]
+        return to_gray8(img)
 
     def close(self) -> None:
         self._cap.release()

@@ -36,7 +36,7 @@ import tomli_w
 from .. import __version__, stopping
 from ..devices.ndi import AURORA_FRAME_RATE_HZ, EM_COLUMNS, EmLog, ReferenceTracker
 from ..errors import ConfigError, DeviceError, JointVisionError, MeasurementError, SourceError
-from ..files import Fields, Outputs, read_toml, write_text_atomic
+from ..files import Fields, Outputs, atomic_write, read_toml, write_text_atomic
 from ..io.frame import Frame
 from ..io.sinks import CsvSink, RowLog
 from ..pipeline.track import Tracker, apply_filter, row_for
@@ -461,6 +461,26 @@ def run_session(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
     raise error
 
 
+#: the folder of a discrete run's side-view stills, one per hold
+SIDE_DIR = "side"
+
+
+def _side_still(rig: Rig, out_dir: Path, step: int) -> str:
+    """The side view's still at the end of hold ``step`` as ``side/step_NNN.png`` in the session folder (the
+    name the protocol's ``svg`` column gives, for 'measure-lines' and 'analyze discrete --lines'); "" without a
+    side camera."""
+    if rig.side_view is None:
+        return ""
+    import cv2
+
+    name = f"{SIDE_DIR}/step_{step:03d}.png"
+    ok, png = cv2.imencode(".png", rig.side_view())
+    if not ok:
+        raise SourceError("the side camera's still could not be encoded")
+    atomic_write(out_dir / name, lambda p: p.write_bytes(png.tobytes()))
+    return name
+
+
 def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteSettings()) -> SessionResult:
     """The discretized-angle experiment: the zero hold, then each target of the protocol through the derived
     (or calibrated) model, each hold kept until ``settings.readings`` vision readings after the settling
@@ -491,9 +511,10 @@ def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteS
             # the hold: from its first frame to its last reading, a margin of 0.1 ms each way for the rounding
             # of the time stamps in the CSVs (frames are tens of ms apart)
             end = (t_last if t_last is not None else t_first) + 1e-4
+            side = _side_still(rig, s.out_dir, k)
             s.protocol.write({"step": k, "target_deg": target, "motor": motor, "direction": direction,
                               "servo1_deg": c1, "servo2_deg": c2, "dl1_mm": dl1, "dl2_mm": dl2, "dl_mm": dl,
-                              "t_start_s": t_first - 1e-4, "t_end_s": end, "svg": ""})
+                              "t_start_s": t_first - 1e-4, "t_end_s": end, "svg": side})
             s.holds += 1
 
     doc = {"step_deg": settings.step_deg, "max_deg": settings.max_deg, "readings": settings.readings,

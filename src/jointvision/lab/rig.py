@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..camera.io import load_camera
 from ..camera.model import CameraModel
 from ..devices.clock import HostClock
@@ -49,6 +51,8 @@ class Rig:
     # delivered its latency later, while the servos and the EM sensor go on)
     next_capture_s: Callable[[], float] | None = None
     capture: Callable[[], None] | None = None
+    # a second camera filming the joint from the side (the drawn-line reference): a still of it now
+    side_view: Callable[[], np.ndarray] | None = None
     sinks: list[FrameSink] = field(default_factory=list)  # live outputs: each frame handed on
     stop: StopSettings = field(default_factory=StopSettings)  # how a run on it stops (lab.safety)
     em_tools: tuple[str, str] = ("1", "2")  # the EM tools (ports): proximal, distal
@@ -72,7 +76,9 @@ class LabOptions:
     ``em_tools``: the EM tools (ports or names), proximal and distal, that the EM watchdog and the analysis
     use. ``camera_latency_s``: the camera's measured latency ('jointvision latency'): its frames are stamped at
     their exposure, their arrival less it (the simulated camera's true latency is ``sim_plant``'s
-    ``latency_s``)."""
+    ``latency_s``). ``side_camera``: a second camera's index, filming the joint from the side for the
+    drawn-line reference (a still per hold of 'experiment discrete'); with ``sim``: ``sim``, a rendered side
+    view."""
 
     sim: bool = False
     source: str = "0"
@@ -94,6 +100,7 @@ class LabOptions:
     stop: StopSettings = field(default_factory=StopSettings)
     em_tools: tuple[str, str] = ("1", "2")
     camera_latency_s: float = 0.0
+    side_camera: str | None = None
 
 
 #: the largest simulated camera or EM latency, s
@@ -126,6 +133,11 @@ def check_sim_options(opts: LabOptions, allowed: tuple[str, ...] = ()) -> None:
 
 def lab_rig(opts: LabOptions) -> Rig:
 
+    if opts.side_camera is not None and not (opts.side_camera.isascii() and opts.side_camera.isdigit()
+                                             and opts.side_camera != opts.source):
+        raise ConfigError(f"--side-camera {opts.side_camera!r}: give the index of a second camera (not --source "
+                          f"{opts.source}; 'sim' only with --sim)")
+
     missing = [n for n, v in (("--camera", opts.camera), ("--joint", opts.joint), ("--tendon", opts.tendon),
                               ("--servos", opts.servos)) if v is None]
     if missing:
@@ -139,19 +151,23 @@ def lab_rig(opts: LabOptions) -> Rig:
         raise ConfigError(f"a lab run tracks a live camera: give its index as --source, not {opts.source!r}")
     clock = HostClock()
     servos = PhidgetServo(channels, opts.attach_timeout_s)
-    tracker = None
+    tracker = source = side = None
     try:
         tracker = AuroraTracker(opts.serial_port) if opts.em else None
         source = threaded(CameraCapture(int(opts.source), CameraSettings(), now=clock.now,
                                        latency_s=opts.camera_latency_s))
+        side = CameraCapture(int(opts.side_camera)) if opts.side_camera is not None else None
     except Exception:
         servos.close()
-        if tracker is not None:
-            tracker.close()
+        for device in (tracker, source):
+            if device is not None:
+                device.close()
         raise
 
     def close() -> None:
-        source.close()
+        source.close()  # type: ignore[union-attr]
+        if side is not None:
+            side.close()
         if tracker is not None:
             tracker.close()
 
@@ -160,5 +176,7 @@ def lab_rig(opts: LabOptions) -> Rig:
                 "tracker": {"kind": "NDI Aurora" if opts.em else "none", "serial_port": opts.serial_port or "auto"}}
     files = {k: str(v) for k, v in (("camera", opts.camera), ("joint", opts.joint), ("tendon", opts.tendon),
                                     ("calibrated", opts.calibrated), ("servos", opts.servos)) if v is not None}
+    if side is not None:
+        describe["side_camera"] = {"kind": "live", "index": int(opts.side_camera)}  # type: ignore[arg-type]
     return Rig(clock, servos, iter(source), tracker, derived, joint, camera, calibrated, describe, files, (), close,
-               stop=opts.stop, em_tools=opts.em_tools)
+               stop=opts.stop, em_tools=opts.em_tools, side_view=None if side is None else side.still)

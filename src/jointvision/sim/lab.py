@@ -202,6 +202,31 @@ class RenderedCamera:
         pass
 
 
+#: the simulated side view: image size (px), hinge position (px), links' length and width (px)
+SIDE_SIZE = (640, 480)
+SIDE_HINGE_PX = (300.0, 260.0)
+SIDE_LINK_PX, SIDE_WIDTH_PX = 240.0, 22
+
+
+def side_view(angle_deg: float, rng: np.random.Generator) -> np.ndarray:
+    """A still of the joint seen from the side (the camera looking along the hinge axis), grey 8-bit
+    (``SIDE_SIZE``): the proximal link dark from the left to the hinge, the distal link from the hinge turned by
+    ``angle_deg`` (counter-clockwise in the picture for a positive angle), on a light background, slightly
+    blurred, with noise; what the drawn-line reference is measured on ('measure-lines')."""
+    import cv2
+
+    w, h = SIDE_SIZE
+    img = np.full((h, w), 205, np.uint8)
+    hx, hy = SIDE_HINGE_PX
+    a = math.radians(angle_deg)
+    ends = ((hx - SIDE_LINK_PX, hy), (hx + SIDE_LINK_PX * math.cos(a), hy - SIDE_LINK_PX * math.sin(a)))
+    for x, y in ends:  # drawn at 1/16 px (shift 4)
+        cv2.line(img, (int(round(hx * 16)), int(round(hy * 16))), (int(round(x * 16)), int(round(y * 16))), 45,
+                 SIDE_WIDTH_PX, cv2.LINE_AA, 4)
+    img = cv2.GaussianBlur(img, (0, 0), 1.0).astype(np.float64) + rng.normal(0.0, 2.0, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
 @dataclass
 class SimLab:
     """The simulated rig: servos, plant, camera and EM sensor on one clock."""

@@ -6,13 +6,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..devices.clock import HostClock, ManualClock
+from ..errors import ConfigError
 from ..joint.model import JointModel, save_joint
 from ..lab.rig import LabOptions, Rig
 from ..pipeline.setup import calibrate_joint
 from ..tendon.fit import load_calibrated
 from ..tendon.model import save_tendon_joint
-from .lab import SimView, sim_lab
+from .lab import SIDE_SIZE, SimView, side_view, sim_lab
 from .render import Imaging
 
 
@@ -52,11 +55,21 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
         calibrated = load_calibrated(opts.calibrated)
         files["calibrated"] = str(opts.calibrated)
     tracker = lab.tracker if opts.em else None
+    side = None
+    if opts.side_camera is not None:
+        if opts.side_camera != "sim":
+            raise ConfigError(f"--side-camera {opts.side_camera!r} with --sim: give 'sim' (a rendered side view)")
+        rng = np.random.default_rng(opts.seed + 7)
+        describe["side_camera"] = {"kind": "simulated", "size": list(SIDE_SIZE)}
+
+        def side() -> np.ndarray:
+            return side_view(lab.plant.angle_deg(clock.now()), rng)
+
     return Rig(clock, lab.servos, iter(lab.camera), tracker, lab.derived, model, lab.camera.camera, calibrated,
                describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s,
                next_capture_s=lab.camera.next_capture_s if opts.simulated_time else None,
                capture=lab.camera.capture if opts.simulated_time else None, stop=opts.stop,
-               em_tools=opts.em_tools)
+               em_tools=opts.em_tools, side_view=side)
 
 
 #: the simulated plant of 'jointvision control --sim': servos of 300 deg/s with a 0.1 deg dead band, tendons that
