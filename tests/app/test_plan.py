@@ -157,6 +157,7 @@ class TestCommand:
         code, stdout, stderr = run(capsys, *args)
         assert code == 0, stderr
         assert "sigma median" in stdout and "worst" in stdout
+        assert "angle_deg" not in stdout and len(stdout.splitlines()) < 8  # the table is in the CSV, not printed
         assert "face-on" in stderr
         with out.open(newline="") as fh:
             rows = list(csv.DictReader(fh))

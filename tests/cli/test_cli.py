@@ -244,7 +244,7 @@ class TestCameraCapture:
 
 
 def test_demo(tmp_path):
-    r = runner.invoke(app, ["demo", "--out-dir", str(tmp_path), "--duration-s", "1.0"])
+    r = runner.invoke(app, ["demo", "--out", str(tmp_path), "--duration-s", "1.0"])  # --out-dir: the old spelling
     assert r.exit_code == 0, r.output
     rows = _read(tmp_path / "angles.csv")
     assert len(rows) == 30
@@ -271,3 +271,30 @@ def test_help_paragraphs_are_reflowed():
     r = runner.invoke(app, ["hinge", "--help"], env={"COLUMNS": "400"}, terminal_width=400)
     assert r.exit_code == 0
     assert "relative rotations (the file's nominal axis is the starting guess); the angle is then measured" in r.output
+
+
+class TestSourceOptions:
+    @pytest.mark.parametrize("command", [["zero"], ["hinge", "--joint", "j.toml"], ["learn-markers", "--joint",
+                                                                                    "j.toml"]])
+    def test_setup_commands_take_the_sim_options(self, tmp_path, command, monkeypatch):
+        from jointvision.joint.model import JointModel, save_joint
+
+        save_joint(JointModel(), tmp_path / "j.toml")
+        monkeypatch.chdir(tmp_path)
+        r = runner.invoke(app, [command[0], "sim", *command[1:], "--sim-scene", "nope", "--sim-motion", "sweep",
+                                "--sim-duration-s", "2"])
+        assert r.exit_code == 2 and "unknown simulated scene 'nope'" in r.output, r.output
+
+    def test_zero_on_the_far_scene(self, tmp_path):
+        r = runner.invoke(app, ["zero", "sim", "--sim-scene", "far", "--out", str(tmp_path / "j.toml")])
+        assert r.exit_code == 0, r.output
+        assert "from 15/15 frames" in r.output
+
+    @pytest.mark.parametrize("command", ["track", "zero", "calibrate"])
+    def test_a_missing_video_is_named(self, tmp_path, command):
+        r = runner.invoke(app, [command, str(tmp_path / "take1.mp4"), "--out", str(tmp_path / "x.csv")])
+        assert r.exit_code == 2 and "take1.mp4: no such file or folder" in r.output, r.output
+
+    def test_demo_out_dir_is_kept_as_an_alias(self):
+        r = runner.invoke(app, ["demo", "--help"])
+        assert "--out" in r.output and "--out-dir" in r.output

@@ -22,6 +22,12 @@ def test_host_clock_counts_from_the_start():
     assert clock.wall_start_iso().startswith("2023-11-14T22:13:20")
 
 
+def test_manual_clock_keeps_the_wall_start():
+    clock = ManualClock(wall=lambda: 1.7e9 + 0.25)
+    clock.sleep(5.0)
+    assert clock.now() == 5.0 and clock.wall_start_iso() == "2023-11-14T22:13:20.250Z"
+
+
 class TestFakeServo:
     def test_moves_at_its_velocity_and_keeps_commands(self):
         clock = ManualClock()

@@ -35,7 +35,10 @@ def _complete(path):
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("lab") / "s"
-    res = lab_app.experiment("discrete", out, LabOptions(**SMALL), FEW)
+    progress = []
+    res = lab_app.experiment("discrete", out, LabOptions(**SMALL), FEW,
+                             on_progress=lambda done, total, info: progress.append((done, total, info)))
+    res.progress = progress
     return out, res
 
 
@@ -45,9 +48,17 @@ class TestDiscreteRun:
         doc = tomllib.loads((out / "session.toml").read_text())
         assert doc["result"]["status"] == "complete" and doc["result"]["servos_safe"]
         assert doc["settings"]["readings"] == 3 and doc["files"]["tendon"] == "tendon.toml"
-        assert doc["devices"]["tracker"]["kind"] == "simulated" and "wall_start" in doc["clock"]
+        assert doc["devices"]["tracker"]["kind"] == "simulated"
+        # the simulated run, in simulated time, is still placed in the calendar (it read 1970-01-01)
+        import datetime
+
+        start = datetime.datetime.fromisoformat(doc["clock"]["wall_start"].replace("Z", "+00:00"))
+        assert abs((datetime.datetime.now(datetime.UTC) - start).total_seconds()) < 3600
         protocol = _rows(out / "protocol.csv")
         assert [float(p["target_deg"]) for p in protocol] == [0, 10, 20, 30, 20, 10, 0, -10, -20, -30, -20, -10, 0]
+        # progress as it goes, with the known total: every hold begun, then the end
+        assert [(d, t) for d, t, _ in res.progress] == [(k, 13) for k in range(14)]
+        assert res.progress[3][2] == "hold 4/13 at 30 deg"
         assert protocol[0]["direction"] == "zero" and protocol[4]["direction"] == "back"
         commands = _rows(out / "commands.csv")
         assert len(commands) == 2 * 13 + 2 and commands[-1]["step"] == "safe"

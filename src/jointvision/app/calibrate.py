@@ -25,7 +25,7 @@ from ..files import Outputs, atomic_write, write_text_atomic
 from ..io.capture import CameraCapture
 from ..io.frame import FrameSource
 from ..io.images import ImageFiles
-from ..io.sources import open_source
+from ..io.sources import check_source_found, open_source
 from ..io.threads import FirstFrames
 from .inputs import count_frames
 
@@ -34,8 +34,9 @@ from .inputs import count_frames
 def board_spec_from_options(board: Path | None, chessboard: str | None, square_mm: float | None,
                             source: str = "") -> BoardSpec:
     """The board of 'calibrate': a board file, or a chessboard given by its inner corners and square size; for
-    the simulated camera (``source`` 'sim') the package's default board when neither is given."""
-
+    the simulated camera (``source`` 'sim') the package's default board when neither is given. A SOURCE file
+    or folder that does not exist is named first."""
+    check_source_found(source)
     if board is not None and chessboard is not None:
         raise ConfigError("give either --board or --chessboard, not both")
     if chessboard is not None:

@@ -31,11 +31,12 @@ class DemoResult:
 
 def demo(
     out_dir: Path, axis: str = "y", duration_s: float = 4.0, scene: str = "near", seed: int = 0,
-    on_row: Callable[[TrackRow], None] | None = None,
+    on_row: Callable[[TrackRow, int], None] | None = None,
 ) -> DemoResult:
     """The main job on the simulated instrument: zero with the joint locked at 0 deg, the hinge from a sweep
     (kept only where the pin model fits), a smooth motion tracked with each marker hidden for a moment, the
-    CSV and a plot of measured against true angle. ``out_dir`` is the demo's own folder (it may be reused)."""
+    CSV and a plot of measured against true angle. ``out_dir`` is the demo's own folder (it may be reused).
+    ``on_row(row, frames)`` hears of every tracked row and the number of frames to track."""
 
     model, _ = JointModel().with_overrides(axis=axis)
     ax = sim_axis(model)
@@ -52,7 +53,9 @@ def demo(
     hide = {model.proximal_id: (t_hide, t_hide + 0.5), model.distal_id: (t_hide + 1.0, t_hide + 1.3)}
     src = SimSource(Motion(kind="smooth", duration_s=duration_s), ax, scene, seed + 1, hide)
     csv_path = out_dir / "angles.csv"
-    rows = run_track(src, Tracker(cal.model, src.camera), csv_path, ["true_angle_deg"], on_row)
+    total = len(src)
+    seen = None if on_row is None else (lambda row: on_row(row, total))
+    rows = run_track(src, Tracker(cal.model, src.camera), csv_path, ["true_angle_deg"], seen)
     plot_path = out_dir / "angles.png"
     atomic_write(plot_path, lambda p: plot_tracking(rows, p, title=f"simulated instrument, axis {axis}, "
                                                                   f"scene {scene}"))

@@ -15,7 +15,7 @@ from ..errors import ConfigError
 from ..io.capture import CameraCapture, CameraSettings
 from ..io.frame import FrameSource, check_fps
 from ..io.images import ImageFiles
-from ..io.sources import open_source
+from ..io.sources import check_source_found, open_source
 from ..io.threads import FirstFrames, Paced, threaded
 from ..joint.chain import ChainModel
 from ..joint.model import JointModel
@@ -147,6 +147,7 @@ def open_input(
         known = src.known_joint(model)
         cam = load_camera(camera_path) if camera_path is not None else src.camera  # type: ignore[attr-defined]
     else:
+        check_source_found(spec)
         if camera_path is None:
             raise ConfigError("--camera is required for real images: give the camera's calibration file")
         cam = load_camera(camera_path)

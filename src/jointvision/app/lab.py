@@ -45,7 +45,8 @@ def open_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
 
 @claims_folder("out_dir")
 def experiment(kind: str, out_dir: Path, opts: LabOptions,
-               settings: DiscreteSettings | ContinuousSettings | None = None, overwrite: bool = False) -> SessionResult:
+               settings: DiscreteSettings | ContinuousSettings | None = None, overwrite: bool = False,
+               on_progress: Callable[[int, int, str], None] | None = None) -> SessionResult:
     """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
     ``lab.experiment``); its files are checked before any device is opened."""
 
@@ -56,8 +57,8 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions,
     session_outputs(out_dir, inputs, overwrite, ("joint.toml", "tendon.toml") if opts.sim else ())
     rig = open_rig(out_dir, opts)
     if kind == "discrete":
-        return run_discrete(rig, out_dir, settings or DiscreteSettings())
-    return run_continuous(rig, out_dir, settings or ContinuousSettings())
+        return run_discrete(rig, out_dir, settings or DiscreteSettings(), on_progress)
+    return run_continuous(rig, out_dir, settings or ContinuousSettings(), on_progress)
 
 
 @claims_folder("out_dir")

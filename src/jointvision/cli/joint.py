@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from ..io.sinks import TrackRow
     from ..joint.chain import ChainModel
     from ..joint.model import JointModel
+    from ..sim.motion import Motion
 
 
 def register(app: typer.Typer) -> None:
@@ -72,6 +73,18 @@ def smooth(
     out.print(f"{n} frames smoothed ({method}) -> {out_path}")
 
 
+SetupMotionOpt = Annotated[str | None, typer.Option(
+    "--sim-motion", help="sim source: 'smooth' or 'sweep' (default: the command's own: the joint locked at 0 deg for "
+    "'zero', a 40 deg sweep for 'hinge', a tour around the instrument for 'learn-markers').")]
+
+
+def setup_motion(kind: str | None, duration_s: float, default: "Motion") -> "Motion":
+    """The simulated motion of 'zero', 'hinge' and 'learn-markers': ``default`` unless --sim-motion is given."""
+    from ..sim.motion import Motion
+
+    return default if kind is None else Motion(kind=kind, duration_s=duration_s)
+
+
 @cli_errors
 def zero(
     source: SourceArg,
@@ -86,6 +99,9 @@ def zero(
     axis: AxisOpt = None,
     fps: FpsOpt = None,
     frames: FramesOpt = None,
+    sim_motion: SetupMotionOpt = None,
+    sim_scene: SimSceneOpt = "near",
+    sim_duration_s: SimDurOpt = 8.0,
     sim_seed: SimSeedOpt = 0,
     overwrite: OverwriteOpt = False,
     resolution: ResolutionOpt = None,
@@ -104,7 +120,9 @@ def zero(
     warn(notes)
     if model.calibrated_axis is not None:
         out.print(f"using the calibrated hinge axis of {joint} ({axis_summary(model)}); it is kept")
-    sim = inputs_app.SimOptions(Motion(kind="sweep", amplitude_deg=0.0, frames_per_angle=15), "near", sim_seed)
+    sim = inputs_app.SimOptions(setup_motion(sim_motion, sim_duration_s, Motion(kind="sweep", amplitude_deg=0.0,
+                                                                                frames_per_angle=15)),
+                                sim_scene, sim_seed)
     inp = inputs_app.open_input(source, model, camera, fps, sim, frames, inputs_app.LIVE_FRAMES,
                                camera_settings(resolution, fourcc, exposure, autofocus))
     warn(inp.notes)
@@ -131,6 +149,9 @@ def hinge(
     camera: CameraOpt = None,
     fps: FpsOpt = None,
     frames: FramesOpt = None,
+    sim_motion: SetupMotionOpt = None,
+    sim_scene: SimSceneOpt = "near",
+    sim_duration_s: SimDurOpt = 8.0,
     sim_seed: SimSeedOpt = 0,
     overwrite: OverwriteOpt = False,
     resolution: ResolutionOpt = None,
@@ -154,8 +175,9 @@ def hinge(
     from ..sim.motion import Motion
 
     model, _ = load_model(joint)
-    sim = inputs_app.SimOptions(Motion(kind="sweep", amplitude_deg=40.0, step_deg=10.0, frames_per_angle=2), "near",
-                               sim_seed)
+    sim = inputs_app.SimOptions(setup_motion(sim_motion, sim_duration_s, Motion(kind="sweep", amplitude_deg=40.0,
+                                                                                step_deg=10.0, frames_per_angle=2)),
+                                sim_scene, sim_seed)
     inp = inputs_app.open_input(source, model, camera, fps, sim, frames, inputs_app.LIVE_FRAMES,
                                camera_settings(resolution, fourcc, exposure, autofocus))
     warn(inp.notes)
@@ -189,6 +211,9 @@ def learn_markers(
     camera: CameraOpt = None,
     fps: FpsOpt = None,
     frames: FramesOpt = None,
+    sim_motion: SetupMotionOpt = None,
+    sim_scene: SimSceneOpt = "near",
+    sim_duration_s: SimDurOpt = 8.0,
     sim_seed: SimSeedOpt = 0,
     overwrite: OverwriteOpt = False,
     resolution: ResolutionOpt = None,
@@ -208,8 +233,9 @@ def learn_markers(
     from ..sim.motion import Motion
 
     model, _ = load_model(joint)
-    sim = inputs_app.SimOptions(Motion(kind="smooth", duration_s=4.0, amplitude_deg=30.0), "near", sim_seed,
-                               tour=True)
+    sim = inputs_app.SimOptions(setup_motion(sim_motion, sim_duration_s, Motion(kind="smooth", duration_s=4.0,
+                                                                                amplitude_deg=30.0)),
+                                sim_scene, sim_seed, tour=True)
     inp = inputs_app.open_input(source, model, camera, fps, sim, frames, inputs_app.LIVE_FRAMES,
                                camera_settings(resolution, fourcc, exposure, autofocus))
     warn(inp.notes)
@@ -391,7 +417,8 @@ def _track_chain(source: str, chain_path: Path, camera: Path | None, fps: float 
 
 @cli_errors
 def demo(
-    out_dir: Annotated[Path, typer.Option("--out-dir", help="Folder for the demo's files.")] = Path("demo_out"),
+    out_dir: Annotated[Path, typer.Option("--out", "--out-dir", help="Folder for the demo's files (--out-dir: "
+                                          "the old spelling).")] = Path("demo_out"),
     axis: Annotated[str, typer.Option("--axis", help="Hinge axis of the simulated instrument: y or z.")] = "y",
     duration_s: Annotated[float, typer.Option("--duration-s", help="Length of the motion, s.")] = 4.0,
     scene: SimSceneOpt = "near",
@@ -402,7 +429,8 @@ def demo(
     from ..validation.report import tracking_summary
 
     with progress_bar("demo", None) as update:
-        res = demo_app.demo(out_dir, axis, duration_s, scene, seed, lambda row: update(row.frame + 1, ""))
+        res = demo_app.demo(out_dir, axis, duration_s, scene, seed,
+                            lambda row, total: update(row.frame + 1, "tracking", total))
     cal = res.calibration
     out.print(f"zero: {cal.zero.frames_used} frames, spread {cal.zero.spread_deg:.3f} deg")
     if cal.hinge is not None:

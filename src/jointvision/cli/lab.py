@@ -8,7 +8,7 @@ import typer
 
 from ..errors import ConfigError
 from ..files import check_number
-from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, progress_bar, warn
 
 if TYPE_CHECKING:
     import numpy as np
@@ -241,8 +241,10 @@ def experiment_discrete_cmd(
     check_number(max_hold_s, "--max-hold-s", lo=0.1, hi=3600.0)
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
                         seed, sim_supersample)
-    res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
-                                                                           max_hold_s), overwrite)
+    with progress_bar("experiment", None) as update:
+        res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
+                                                                               max_hold_s), overwrite,
+                                 lambda done, total, info: update(done, info, total))
     _session_printed(res, out_dir, "discrete")
 
 
@@ -278,8 +280,10 @@ def experiment_continuous_cmd(
     check_number(rest_s, "--rest-s", lo=0.6, hi=600.0)
     opts = lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
                         sim_supersample)
-    res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
-                                                                               rest_s), overwrite)
+    with progress_bar("experiment", None) as update:
+        res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
+                                                                                   rest_s), overwrite,
+                                 lambda done, total, info: update(done, info, total))
     _session_printed(res, out_dir, "continuous")
 
 

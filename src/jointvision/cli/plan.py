@@ -81,13 +81,15 @@ def plan_cmd(
               f"[{', '.join(f'{v:.3f}' for v in g.hinge_axis)}] through [{hinge}] mm; view {distance_mm:g} mm, "
               f"oblique {oblique_deg:g}, azimuth {azimuth_deg:g}, roll {roll_deg:g} deg; corner noise "
               f"{corner_sigma_px:g} px; sigma_deg: {'hinge point known' if plan.pinned else 'rotation only'}")
-    out.print(f"{'angle_deg':>9} {'sigma_deg':>9} {'rot_only':>8} {'pinned':>7} {'prox_px':>7} {'dist_px':>7} "
-              f"{'dist_tilt':>9} visible")
-    for r in plan.rows:
-        out.print(f"{r.angle_deg:9.1f} {_num(r.sigma_deg):>9} {_num(r.sigma_rotation_only_deg):>8} "
-                  f"{_num(r.sigma_pinned_deg):>7} {_num(r.proximal.side_px, '.1f'):>7} "
-                  f"{_num(r.distal.side_px, '.1f'):>7} {_num(r.distal.view_tilt_deg, '.1f'):>9} "
-                  f"{'yes' if r.visible else 'no'}")
+    # the table is printed when it is not written (--out): its summary is printed either way
+    if out_path is None:
+        out.print(f"{'angle_deg':>9} {'sigma_deg':>9} {'rot_only':>8} {'pinned':>7} {'prox_px':>7} {'dist_px':>7} "
+                  f"{'dist_tilt':>9} visible")
+        for r in plan.rows:
+            out.print(f"{r.angle_deg:9.1f} {_num(r.sigma_deg):>9} {_num(r.sigma_rotation_only_deg):>8} "
+                      f"{_num(r.sigma_pinned_deg):>7} {_num(r.proximal.side_px, '.1f'):>7} "
+                      f"{_num(r.distal.side_px, '.1f'):>7} {_num(r.distal.view_tilt_deg, '.1f'):>9} "
+                      f"{'yes' if r.visible else 'no'}")
     worst = plan.worst
     seen = sum(r.visible for r in plan.rows)
     summary = f"{seen}/{len(plan.rows)} angles with both markers visible; sigma median {plan.median_deg:.3f} deg"

@@ -35,19 +35,24 @@ class HostClock:
 
     def wall_start_iso(self) -> str:
         """The session's start as an ISO 8601 UTC time."""
-        return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(self.wall_start_s)) + \
-            f".{int(self.wall_start_s % 1 * 1000):03d}Z"
+        return iso_utc(self.wall_start_s)
+
+
+def iso_utc(wall_s: float) -> str:
+    """A wall time (s since the epoch) as ISO 8601 UTC with milliseconds."""
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(wall_s)) + f".{int(wall_s % 1 * 1000):03d}Z"
 
 
 class ManualClock:
     """A clock that only moves when told (``sleep`` advances it): timing logic tested without waiting, and the
-    simulated lab run in simulated time (``virtual``: devices are polled in turn, not read on threads)."""
+    simulated lab run in simulated time (``virtual``: devices are polled in turn, not read on threads). The wall
+    time at its creation (``wall``) is the session's start in the calendar, as for ``HostClock``."""
 
     virtual = True
 
-    def __init__(self, start_s: float = 0.0) -> None:
+    def __init__(self, start_s: float = 0.0, wall: Callable[[], float] = time.time) -> None:
         self.t = float(start_s)
-        self.wall_start_s = 0.0
+        self.wall_start_s = float(wall())
 
     def now(self) -> float:
         return self.t
@@ -56,4 +61,5 @@ class ManualClock:
         self.t += max(float(seconds), 0.0)
 
     def wall_start_iso(self) -> str:
-        return "1970-01-01T00:00:00.000Z"
+        """The session's start as an ISO 8601 UTC time (the wall time when the clock was made)."""
+        return iso_utc(self.wall_start_s)

@@ -49,6 +49,21 @@ def open_source(spec: str, fps: float | None = None, camera: CameraSettings | No
         return open_video(p)  # type: ignore[return-value]
     if any(ch in s for ch in "*?["):
         return ImageFiles.from_spec(s, fps)
-    raise SourceError(f"source {s!r} is not a camera index, a file, a folder, a glob or 'sim'")
+    raise SourceError(missing_source_message(s))
+
+
+def missing_source_message(spec: str) -> str:
+    return (f"source {spec}: no such file or folder (SOURCE is a camera index, a video file, an image folder, a "
+            "glob or 'sim')")
+
+
+def check_source_found(spec: str) -> None:
+    """SourceError when SOURCE names a file or folder that does not exist (checked before anything else is
+    asked for, so that a mistyped video is named as the problem)."""
+    s = str(spec).strip()
+    if s.lower() == "sim" or (s.isascii() and s.isdigit()) or any(ch in s for ch in "*?["):
+        return
+    if not Path(s).exists():
+        raise SourceError(missing_source_message(s))
 
 

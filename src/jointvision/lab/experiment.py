@@ -189,6 +189,7 @@ class _Session:
         self.ticker: Callable[[float], None] | None = None
         self.tick_hz = 100.0
         self.next_tick_s = 0.0
+        self.on_frame: Callable[[], None] | None = None  # told after every frame (the progress of a run)
 
     def write_session(self) -> None:
         write_text_atomic(self.out_dir / "session.toml", tomli_w.dumps(_clean(self.doc)))
@@ -228,6 +229,8 @@ class _Session:
         for s in self.rig.sinks:
             s.put(frame, est, row)
         self.frames += 1
+        if self.on_frame is not None:
+            self.on_frame()
         return frame, row.angle_deg
 
     def advance(self, until_s: float) -> None:
@@ -334,10 +337,16 @@ def run_session(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
     return SessionResult(Path(out_dir), session.holds, session.frames, em_samples, notes)
 
 
-def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteSettings()) -> SessionResult:
+#: a run's progress: (done, total, what it is doing), told as it goes
+Progress = Callable[[int, int, str], None]
+
+
+def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteSettings(),
+                 on_progress: Progress | None = None) -> SessionResult:
     """The discretized-angle experiment: the zero hold, then each target of the protocol through the derived
     (or calibrated) model, each hold kept until ``settings.readings`` vision readings after the settling
-    time; the protocol is written hold by hold with its times."""
+    time; the protocol is written hold by hold with its times. ``on_progress`` hears of every hold begun
+    (holds done, holds in all) and of the end."""
     commands = actuation_sequence(rig.derived, settings.targets(), 0.0, rig.calibrated)  # refused before any move
 
     def body(s: _Session) -> None:
@@ -346,6 +355,8 @@ def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteS
                                              for c in commands]
         for k, (target, motor, direction, c1, c2) in enumerate(holds):
             s.step = k
+            if on_progress is not None:
+                on_progress(k, len(holds), f"hold {k + 1}/{len(holds)} at {target:g} deg")
             s.command(c1, c2, target)
             s.wait(settings.settle_s)
             n, t_first, t_last = 0, None, None
@@ -368,6 +379,8 @@ def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteS
                               "servo1_deg": c1, "servo2_deg": c2, "dl1_mm": dl1, "dl2_mm": dl2, "dl_mm": dl,
                               "t_start_s": t_first - 1e-4, "t_end_s": end, "svg": ""})
             s.holds += 1
+        if on_progress is not None:
+            on_progress(len(holds), len(holds), f"{s.holds} holds")
 
     doc = {"step_deg": settings.step_deg, "max_deg": settings.max_deg, "readings": settings.readings,
            "settle_s": settings.settle_s, "max_hold_s": settings.max_hold_s,
@@ -375,10 +388,12 @@ def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteS
     return run_session("discrete", rig, out_dir, doc, body)
 
 
-def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = ContinuousSettings()) -> SessionResult:
+def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = ContinuousSettings(),
+                   on_progress: Progress | None = None) -> SessionResult:
     """The servo sweep: a rest at 0 deg (the protocol's zero hold: the EM's zero), the sweep through
     +-amplitude (both servos commanded through the derived model at every frame of a live rig, at 100 Hz in
-    simulated time), a rest at 0 deg."""
+    simulated time), a rest at 0 deg. ``on_progress`` hears after every frame of the seconds of the run done
+    and in all (on the session clock)."""
 
     rig.derived.servo_deg(settings.amplitude_deg)  # refused before any move
     rig.derived.servo_deg(-settings.amplitude_deg)
@@ -395,7 +410,13 @@ def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = Conti
                           "t_end_s": s.now(), "svg": ""})
         s.holds += 1
 
+    total_s = math.ceil(2 * max(settings.rest_s, settings.settle_s + 0.1) + settings.cycles * settings.period_s)
+    phases = {0: "rest at 0 deg", 1: "sweep", 2: "rest at 0 deg"}
+
     def body(s: _Session) -> None:
+        if on_progress is not None:
+            s.on_frame = lambda: on_progress(min(int(s.now()), total_s), total_s, f"{phases.get(s.step, '')}, "
+                                             f"{s.now():.1f} s")
         rest(s, 0)
         s.step = 1
         t0 = s.now()
