@@ -122,3 +122,29 @@ def test_bad_em_tools(discrete, tmp_path):
                             str(discrete / "vision.csv"), "--em", str(discrete / "em.csv"), "--em-tools", "1,9",
                             "--out", str(tmp_path)])
     assert r.exit_code == 2 and "no tool '9'" in r.output
+
+
+def test_discrete_report_pdf_reads_like_a_paper(discrete, tmp_path):
+    import pdfplumber
+
+    r = runner.invoke(app, ["analyze", "discrete", "--protocol", str(discrete / "protocol.csv"), "--vision",
+                            str(discrete / "vision.csv"), "--em", str(discrete / "em.csv"), "--tendon",
+                            str(discrete / "tendon.toml"), "--svg-dir", str(discrete), "--out", str(tmp_path),
+                            "--pdf"])
+    assert r.exit_code == 0, r.output
+    # the closing line names every file written, and nothing else is in the folder
+    closing = r.output.strip().splitlines()[-1]
+    named = closing.removeprefix("-> ").split(", ")
+    assert sorted(named) == sorted(str(p) for p in tmp_path.iterdir() if not p.name.startswith("."))
+    assert str(tmp_path / "calibrated.toml") in named and str(tmp_path / "report.pdf") in named
+    with pdfplumber.open(str(tmp_path / "report.pdf")) as pdf:
+        pages = [(p.extract_text() or "", len(p.lines)) for p in pdf.pages]
+    # several ruled tables a page (a rule above and below the header and below the last row of each)
+    first, rules = pages[0]
+    assert "Errors against the gold standard" in first and "Per step" in first
+    assert rules >= 6
+    assert len(pages) <= 6  # measured: 5 (it was a page for each table and each figure)
+    text = "\n".join(t for t, _ in pages)
+    assert "Files written in" in text
+    for p in named:
+        assert p.rsplit("/", 1)[-1] in text

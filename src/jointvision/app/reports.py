@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,19 +29,48 @@ from ..validation.report import figure_png, write_html_report, write_pdf_report,
 
 
 # -------------------------------------------------------------------------------------------- validation
-def write_report(out_dir: Path, title: str, sections: list, tables: dict[str, list], pdf: bool) -> list[Path]:
-
+def write_report(out_dir: Path, title: str, sections: list, tables: dict[str, list], pdf: bool,
+                 also: Sequence[tuple[Path, Callable[[], None]]] = ()) -> list[Path]:
+    """The tables (CSV), the files ``also`` names (each written by its function), the HTML report and with
+    ``pdf`` the PDF; the report ends with the list of every file written. Returns them in that order."""
     written = []
     for name, rows in tables.items():
         path = out_dir / f"{name}.csv"
         atomic_write(path, lambda p, rows=rows: write_tables_csv(rows, p))
         written.append(path)
-    atomic_write(out_dir / "report.html", lambda p: write_html_report(p, title, sections))
-    written.append(out_dir / "report.html")
+    for path, write in also:
+        write()
+        written.append(path)
+    reports = [out_dir / "report.html"] + ([out_dir / "report.pdf"] if pdf else [])
+    files = [{"file": p.name, "what": _FILE_NOTES.get(p.stem, "the table of that name, as in the report")}
+             for p in [*written, *reports]]
+    sections = [*sections, (f"Files written in {out_dir}", [files])]
+    atomic_write(reports[0], lambda p: write_html_report(p, title, sections))
     if pdf:
-        atomic_write(out_dir / "report.pdf", lambda p: write_pdf_report(p, title, sections))
-        written.append(out_dir / "report.pdf")
-    return written
+        atomic_write(reports[1], lambda p: write_pdf_report(p, title, sections))
+    return written + reports
+
+
+#: what each file of a report is, for the report's list of the files written
+_FILE_NOTES = {
+    "report": "this report",
+    "calibrated": "the calibrated tendon model (TOML), for 'control --calibrated' and 'actuate --calibrated'",
+    "calibrated_fits": "the fits of the calibrated model, one row per reference, motor and direction",
+    "readings": "every reading of every hold, by method",
+    "errors": "the error of each method against the reference",
+    "steps": "one row per step (hold)",
+    "precision": "the spread of the readings within each hold",
+    "hysteresis": "the difference between visits of one target angle",
+    "lag": "the lag of the EM sensor behind vision and the EM axis sign",
+}
+
+#: what the continuous report's lag table means
+LAG_NOTE = ("<p>lag_s: how much later the EM sensor shows the motion than vision, s (> 0: EM later), found by "
+            "cross-correlating the two signals; vision and EM are compared after shifting EM by it. correlation: "
+            "of the two signals at that lag (1: the same shape). em_sign: +1 or -1, the sign the EM angle is "
+            "multiplied by to turn the same way as vision (-1 when the EM sensor's axis was taken the opposite "
+            "way round). second_lag_s, second_correlation: the next best lag, far from the first; a second "
+            "correlation almost as high means the lag cannot be trusted (a periodic motion).</p>")
 
 
 def report_outputs(out_dir: Path, names: Iterable[str], inputs: Iterable[Path | None], overwrite: bool) -> None:
@@ -86,11 +115,12 @@ def discrete_report(
          [fits]),
         ("Plots", plot_discrete(res)),
     ]
-    write_report(out_dir, "Discretized angle measurements", sections,
-                  {"errors": res.errors, "steps": res.steps, "precision": res.precision,
-                   "hysteresis": res.hysteresis, "readings": res.readings, "calibrated_fits": fits}, pdf)
-    if res.fits:
-        save_calibrated(calibrated_model(res), out_dir / "calibrated.toml")
+    also = [(out_dir / "calibrated.toml", lambda: save_calibrated(calibrated_model(res), out_dir / "calibrated.toml"))
+            ] if res.fits else []
+    res.written = write_report(out_dir, "Discretized angle measurements", sections,
+                               {"errors": res.errors, "steps": res.steps, "precision": res.precision,
+                                "hysteresis": res.hysteresis, "readings": res.readings, "calibrated_fits": fits},
+                               pdf, also)
     return res
 
 
@@ -115,8 +145,9 @@ def continuous_report(
         if st is not None:
             stats.append({"alignment": name, **st})
     notes = [f"<p>warning: {n}</p>" for n in res.notes]
-    write_report(out_dir, "Continuous tracking against the EM sensor",
-                  [("Lag of the EM signal behind vision", [*notes, summary]), ("Errors (vision - EM)", [stats]),
+    res.written = write_report(out_dir, "Continuous tracking against the EM sensor",
+                  [("Lag of the EM signal behind vision", [*notes, summary, LAG_NOTE]),
+                   ("Errors (vision - EM)", [stats]),
                    ("Overlay", [plot_continuous(res)])], {"lag": summary, "errors": stats}, pdf)
     return res
 

@@ -524,17 +524,30 @@ def plot_coverage(result: CalibrationResult, path: str | Path) -> None:
     import matplotlib.pyplot as plt
 
     cam = result.camera
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.4, 1]})
-    for v in result.views:
-        ax.plot(v.image_points[:, 0], v.image_points[:, 1], ".", ms=2)
+    n = len(result.views)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.8), gridspec_kw={"width_ratios": [1.4, 1]})
+    colours = plt.get_cmap("tab20" if n > 10 else "tab10")
+    for k, v in enumerate(result.views):  # each view in its colour, named by its file in the legend
+        ax.plot(v.image_points[:, 0], v.image_points[:, 1], ".", ms=2.5, color=colours(k % colours.N),
+                label=v.label)
+    ax.add_patch(plt.Rectangle((0, 0), cam.width, cam.height, fill=False, color="0.3", lw=1))
     ax.set_xlim(0, cam.width)
     ax.set_ylim(cam.height, 0)
     ax.set_aspect("equal")
-    ax.set_title(f"board corners of {len(result.views)} views")
-    bx.bar(range(len(result.per_view_px)), result.per_view_px, color="C0")
-    bx.axhline(result.rms_px, color="C3", lw=1, label=f"overall RMS {result.rms_px:.3f} px")
-    bx.set_xlabel("view")
+    ax.set_xlabel("image x (px)")
+    ax.set_ylabel("image y (px)")
+    ax.set_title(f"board corners of the {n} views used, over the {cam.width}x{cam.height} px image")
+    if n <= 30:
+        ax.legend(fontsize=6, markerscale=3, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False,
+                  ncol=1 if n <= 15 else 2, title="view", title_fontsize=7)
+    pos = np.arange(n)
+    bx.bar(pos, result.per_view_px, color=[colours(k % colours.N) for k in range(n)])
+    bx.axhline(result.rms_px, color="k", lw=1, ls="--", label=f"overall RMS {result.rms_px:.3f} px")
+    bx.set_xticks(pos)
+    bx.set_xticklabels([v.label for v in result.views], rotation=60, ha="right", fontsize=6)
+    bx.set_xlabel("view (image)")
     bx.set_ylabel("RMS reprojection error (px)")
+    bx.set_title("error of each view")
     bx.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)

@@ -115,7 +115,7 @@ def analyze_discrete_cmd(
     for e in res.errors:
         out.print(f"{e['method']:<26} RMS {e['rms_error_deg']:7.3f}  max {e['abs_max_error_deg']:7.3f}  "
                   f"mean {e['mean_error_deg']:+7.3f}  std {e['std_error_deg']:6.3f} deg  (n {e['n']})")
-    out.print(f"-> {out_dir / 'report.html'}, tables and calibrated.toml in {out_dir}")
+    out.print("-> " + ", ".join(str(p) for p in res.written))
 
 
 @analyze_app.command("continuous")
@@ -151,11 +151,12 @@ def analyze_continuous_cmd(
     warn(res.notes)
     out.print(f"EM lags vision by {res.lag_s * 1000:+.1f} ms (correlation {res.correlation:.4f}); after alignment "
               f"RMS {res.stats_aligned['rms_error_deg']:.3f} deg, max {res.stats_aligned['abs_max_error_deg']:.3f} "
-              f"deg -> {out_dir / 'report.html'}")
+              f"deg")
     for name, st in (("at rest", res.stats_rest), ("in motion", res.stats_motion)):
         if st is not None:
             out.print(f"  {name:<10} RMS {st['rms_error_deg']:.3f} deg, max {st['abs_max_error_deg']:.3f} deg "
                       f"(n {st['n']})")
+    out.print("-> " + ", ".join(str(p) for p in res.written))
 
 
 def _resolution(text: str) -> tuple[int, int]:

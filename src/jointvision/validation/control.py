@@ -107,20 +107,26 @@ def plot_control(cols: dict[str, np.ndarray], title: str = "") -> Any:
 
     t = cols["t_s"]
     fig, ax = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, height_ratios=[3, 1.5, 1.5])
-    ax[0].plot(t, cols["target_deg"], "k--", lw=1, label="target")
-    ax[0].plot(t, cols["angle_raw_deg"], ".", ms=2, color="0.6", label="vision, per frame")
-    ax[0].plot(t, cols["angle_deg"], lw=1.2, label="vision, filtered")
-    if np.isfinite(cols["true_angle_deg"]).any():
-        ax[0].plot(t, cols["true_angle_deg"], lw=1, label="true angle (simulator)")
+    from .report import flagged_spans
+
     held = np.char.startswith(cols["status"].astype(str), "hold")
-    if held.any():
-        ax[0].plot(t[held], cols["target_deg"][held], "rx", ms=3, label="held (no usable vision)")
+    for k, (a, b) in enumerate(flagged_spans(t, held)):  # ticks without usable vision: shaded, on every panel
+        for axis in ax:
+            axis.axvspan(a, b, color="C3", alpha=0.12, lw=0,
+                         label="held (no usable vision)" if k == 0 and axis is ax[0] else None)
+    ax[0].plot(t, cols["angle_raw_deg"], ".", ms=2, color="0.6", zorder=2, label="vision, per frame")
+    ax[0].plot(t, cols["angle_deg"], lw=1.2, color="C0", zorder=2, label="vision, filtered")
+    if np.isfinite(cols["true_angle_deg"]).any():
+        ax[0].plot(t, cols["true_angle_deg"], lw=1, color="C2", zorder=3, label="true angle (simulator)")
+    ax[0].plot(t, cols["target_deg"], "k--", lw=1, zorder=4, label="target")
     ax[0].set_ylabel("joint angle (deg)")
     ax[0].legend(fontsize=8)
     ref = cols["true_angle_deg"] if np.isfinite(cols["true_angle_deg"]).any() else cols["angle_deg"]
-    ax[1].plot(t, ref - cols["target_deg"], lw=1)
-    ax[1].axhline(SETTLE_BAND_DEG, color="0.7", lw=0.8)
+    ax[1].plot(t, ref - cols["target_deg"], lw=1,
+               label=("true" if np.isfinite(cols["true_angle_deg"]).any() else "filtered vision") + " - target")
+    ax[1].axhline(SETTLE_BAND_DEG, color="0.7", lw=0.8, label=f"settling band +-{SETTLE_BAND_DEG:g} deg")
     ax[1].axhline(-SETTLE_BAND_DEG, color="0.7", lw=0.8)
+    ax[1].legend(fontsize=7, loc="upper right")
     ax[1].set_ylim(-3, 3)
     ax[1].set_ylabel("angle - target (deg)")
     ax[2].plot(t, cols["servo1_deg"], lw=1, label="servo 1")

@@ -117,6 +117,7 @@ class DiscreteResult:
     notes: list[str] = field(default_factory=list)
     hysteresis: list[dict[str, object]] = field(default_factory=list)
     fits_by_reference: dict[str, dict[tuple[int, str], LinearFit]] = field(default_factory=dict)
+    written: list[Path] = field(default_factory=list)  # the report's files, once written
 
 
 def _inside(folder: Path, relative: str) -> Path:
@@ -347,6 +348,7 @@ class ContinuousResult:
     second_correlation: float = math.nan
     second_lag_s: float = math.nan
     notes: list[str] = field(default_factory=list)
+    written: list[Path] = field(default_factory=list)  # the report's files, once written
 
 
 #: below this correlation at the best lag the analysis refuses (vision and EM of one motion correlate by 0.9999 on
@@ -543,15 +545,18 @@ def plot_continuous(result: ContinuousResult) -> bytes:
 
     plt = _plt()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    a1.plot(result.em_t_s - result.lag_s, result.em_deg, "-", color="0.5", lw=1.5,
-            label=f"EM sensor, shifted by {-result.lag_s * 1000:+.1f} ms")
-    a1.plot(result.t_s, result.vision_deg, ".", ms=4, label="vision")
+    # the reference (EM) is drawn over the vision dots, so that neither hides the other
+    a1.plot(result.t_s, result.vision_deg, "o", ms=3, color="C0", alpha=0.6, zorder=2, label="vision (per frame)")
+    a1.plot(result.em_t_s - result.lag_s, result.em_deg, "-", color="k", lw=1.0, zorder=3,
+            label=f"EM sensor (reference), shifted by the lag {-result.lag_s * 1000:+.1f} ms")
     a1.set_ylabel("joint angle (deg)")
+    a1.set_title("vision against the EM sensor")
     a1.legend(fontsize=8)
     ref = resample(result.em_t_s - result.lag_s, result.em_deg, result.t_s)
-    a2.plot(result.t_s, result.vision_deg - ref, ".", ms=4, color="C1")
-    a2.axhline(0, color="0.5", lw=0.8)
+    a2.plot(result.t_s, result.vision_deg - ref, ".", ms=4, color="C1", label="vision - EM, after the lag")
+    a2.axhline(0, color="0.3", lw=0.8)
     a2.set_ylabel("vision - EM (deg)")
     a2.set_xlabel("time (s)")
+    a2.legend(fontsize=8)
     fig.tight_layout()
     return figure_png(fig)
