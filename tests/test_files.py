@@ -55,3 +55,23 @@ class TestUmask:
         files = sorted(p for p in tmp_path.iterdir() if p.is_file())
         assert {p.name for p in files} >= {"board.pdf", "board.svg", "board.png", "board.toml", "angles.csv"}
         assert {p.name: mode(p) for p in files} == {p.name: 0o644 for p in files}
+
+
+class TestAllOrNone:
+    def test_files_appear_together_or_not_at_all(self, tmp_path):
+        from jointvision.errors import ConfigError
+        from jointvision.files import all_or_none
+
+        with all_or_none():
+            write_text_atomic(tmp_path / "a.txt", "a\n")
+            assert not (tmp_path / "a.txt").exists()  # renamed at the end, with the others
+            write_text_atomic(tmp_path / "b.txt", "b\n")
+        assert (tmp_path / "a.txt").read_text() == "a\n" and (tmp_path / "b.txt").read_text() == "b\n"
+
+        def full(_p):
+            raise OSError(28, "No space left on device")
+
+        with pytest.raises(ConfigError, match="No space left on device"), all_or_none():
+            write_text_atomic(tmp_path / "c.txt", "c\n")
+            atomic_write(tmp_path / "d.png", full)
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]  # no c.txt, no temporary file

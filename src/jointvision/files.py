@@ -16,6 +16,7 @@ import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -183,11 +184,41 @@ def give_default_mode(path: str | Path) -> None:
     os.chmod(path, 0o666 & ~current_umask())
 
 
+#: the files written atomically inside ``all_or_none``: (temporary file, its final path), renamed at its end
+_PENDING: ContextVar[list[tuple[Path, Path]] | None] = ContextVar("jointvision_pending_writes", default=None)
+
+
+@contextmanager
+def all_or_none() -> Iterator[None]:
+    """The files a command writes atomically inside the block are renamed into place together when it ends
+    well; when it fails (an error, a full disk, Ctrl-C) none of them is, and their temporary files are removed:
+    no command leaves a part of its outputs. A block inside another joins it."""
+    if _PENDING.get() is not None:
+        yield
+        return
+    token = _PENDING.set([])
+    try:
+        yield
+        pending = _PENDING.get() or []
+        while pending:
+            tmp, path = pending[0]
+            try:
+                os.replace(tmp, path)
+            except OSError as exc:
+                raise ConfigError(f"cannot write {path}: {exc.strerror}") from None
+            pending.pop(0)
+    finally:
+        for tmp, _ in _PENDING.get() or []:
+            tmp.unlink(missing_ok=True)
+        _PENDING.reset(token)
+
+
 def atomic_write(path: str | Path, writer: Callable[[Path], None]) -> None:
     """Write ``path`` through a temporary file in the same folder, renamed into place when complete, so that a
     failure leaves the old file (or none) and never a half-written one. ``writer(tmp)`` writes the file; the
     temporary name keeps the suffix (OpenCV picks the format from it). The file gets the mode the umask gives
-    a new file (0644 under 022), not the temporary file's private 0600."""
+    a new file (0644 under 022), not the temporary file's private 0600. Inside ``all_or_none`` the rename waits
+    for the block's end."""
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -196,14 +227,21 @@ def atomic_write(path: str | Path, writer: Callable[[Path], None]) -> None:
     except OSError as exc:
         raise ConfigError(f"cannot write {path}: {exc.strerror}") from None
     tmp = Path(name)
+    pending = _PENDING.get()
+    deferred = False
     try:
         writer(tmp)
         give_default_mode(tmp)
-        os.replace(tmp, path)
+        if pending is not None:  # renamed with the command's other outputs (``all_or_none``)
+            pending.append((tmp, path))
+            deferred = True
+        else:
+            os.replace(tmp, path)
     except OSError as exc:
         raise ConfigError(f"cannot write {path}: {exc.strerror}") from None
     finally:
-        tmp.unlink(missing_ok=True)
+        if not deferred:
+            tmp.unlink(missing_ok=True)
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:

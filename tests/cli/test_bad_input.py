@@ -591,6 +591,29 @@ class TestFirstHourInputs:
         assert_error_line(code, err, "No space left on device")
         assert sorted(p.name for p in (tmp_path / "old").iterdir()) == ["notes.txt"]
 
+    @pytest.mark.parametrize("command", ["board", "analyze"])
+    def test_a_full_disk_leaves_no_part_of_a_command_s_files(self, tmp_path, capsys, monkeypatch, command):
+        import errno
+
+        from jointvision.app import prints, reports
+
+        def full(*_args, **_kwargs):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        if command == "board":  # the PNG, after the PDF and the SVG
+            monkeypatch.setattr(prints, "write_png", full)
+            argv = ["board", "--dpi", "72", "--out", tmp_path / "out" / "b.pdf"]
+        else:  # the report's HTML, after its tables
+            from jointvision.sim.experiment import simulate_continuous
+
+            simulate_continuous(tmp_path / "exp", duration_s=4.0)
+            monkeypatch.setattr(reports, "write_html_report", full)
+            argv = ["analyze", "continuous", "--vision", tmp_path / "exp" / "vision.csv", "--em",
+                    tmp_path / "exp" / "em.csv", "--out", tmp_path / "out"]
+        code, _, err = run(capsys, *argv)
+        assert_error_line(code, err, "No space left on device")
+        assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+
     def test_a_folder_being_written_is_not_taken_twice(self, tmp_path, capsys):
         from jointvision.files import LOCK_NAME, folder_claim
 

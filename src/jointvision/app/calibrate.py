@@ -21,7 +21,7 @@ from ..camera.calibration import (
 from ..camera.io import check_camera_path, ros_distortion_model, write_opencv_yaml, write_ros_yaml
 from ..camera.model import CameraModel
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write, write_text_atomic
+from ..files import Outputs, all_or_none, atomic_write, write_text_atomic
 from ..io.capture import CameraCapture
 from ..io.frame import FrameSource
 from ..io.images import ImageFiles
@@ -190,9 +190,10 @@ def write_calibration(res: CalibrationResult, spec: BoardSpec, paths: dict[str, 
         del paths["ros"]
         report += (f"\nROS camera_info not written: the chosen {res.camera.dist.size}-term distortion has no ROS "
                    "model (plumb_bob has 5 terms, rational_polynomial 8); use --distortion 8 for a ROS file")
-    write_opencv_yaml(res.camera, paths["camera"])
-    if "ros" in paths:
-        write_ros_yaml(res.camera, paths["ros"])
-    write_text_atomic(paths["report"], report + "\n")
-    atomic_write(paths["coverage"], lambda p: plot_coverage(res, p))
+    with all_or_none():  # the camera file, its report and plot, or none of them
+        write_opencv_yaml(res.camera, paths["camera"])
+        if "ros" in paths:
+            write_ros_yaml(res.camera, paths["ros"])
+        write_text_atomic(paths["report"], report + "\n")
+        atomic_write(paths["coverage"], lambda p: plot_coverage(res, p))
     return CameraCalibration(res, report, list(paths.values()), truth)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..camera.board import BoardSpec, save_board_spec
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write, write_text_atomic
+from ..files import Outputs, all_or_none, atomic_write, write_text_atomic
 from ..markers.dictionary import load_dictionary
 from ..printing.layout import Drawing, board_page, charuco_rects, marker_png, marker_sheet
 from ..printing.pdf import write_pdf
@@ -48,10 +48,11 @@ def board_files(spec: BoardSpec, out_path: Path, page: str = "A4", dpi: int = 30
     drawing = board_page(spec, page)  # a board too large for the page is said before anything is checked
     outputs.check()
     image = Drawing(spec.squares_x * spec.square_mm, spec.squares_y * spec.square_mm, charuco_rects(spec)).render(dpi)
-    write_pdf(paths[0], [drawing])
-    write_text_atomic(paths[1], svg_string(drawing))
-    atomic_write(paths[2], lambda p: write_png(p, image, dpi))
-    save_board_spec(spec, paths[3])
+    with all_or_none():  # the four files, or none of them
+        write_pdf(paths[0], [drawing])
+        write_text_atomic(paths[1], svg_string(drawing))
+        atomic_write(paths[2], lambda p: write_png(p, image, dpi))
+        save_board_spec(spec, paths[3])
     return paths
 
 
@@ -76,7 +77,8 @@ def marker_files(dictionary: str, ids: Sequence[int], marker_mm: float, platform
     outputs.check()
     pages = marker_sheet(d.dictionary, d.spec, list(ids), marker_mm, platform_mm, page)
     images = {i: marker_png(d.dictionary, i, marker_mm, platform_mm, dpi) for i in ids}
-    write_pdf(pdf, pages)
-    for i, img in images.items():
-        atomic_write(pngs[i], lambda p, img=img: write_png(p, img, dpi))
+    with all_or_none():  # the sheets and every PNG, or none of them
+        write_pdf(pdf, pages)
+        for i, img in images.items():
+            atomic_write(pngs[i], lambda p, img=img: write_png(p, img, dpi))
     return [pdf, *pngs.values()], len(pages)

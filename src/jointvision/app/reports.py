@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write, check_number, claims_folder
+from ..files import Outputs, all_or_none, atomic_write, check_number, claims_folder
 from ..lab.experiment import read_session
 from ..lab.protocols import Plan
 from ..tendon.fit import save_calibrated
@@ -34,20 +34,21 @@ def write_report(out_dir: Path, title: str, sections: list, tables: dict[str, li
     """The tables (CSV), the files ``also`` names (each written by its function), the HTML report and with
     ``pdf`` the PDF; the report ends with the list of every file written. Returns them in that order."""
     written = []
-    for name, rows in tables.items():
-        path = out_dir / f"{name}.csv"
-        atomic_write(path, lambda p, rows=rows: write_tables_csv(rows, p))
-        written.append(path)
-    for path, write in also:
-        write()
-        written.append(path)
-    reports = [out_dir / "report.html"] + ([out_dir / "report.pdf"] if pdf else [])
-    files = [{"file": p.name, "what": _FILE_NOTES.get(p.stem, "the table of that name, as in the report")}
-             for p in [*written, *reports]]
-    sections = [*sections, (f"Files written in {out_dir}", [files])]
-    atomic_write(reports[0], lambda p: write_html_report(p, title, sections))
-    if pdf:
-        atomic_write(reports[1], lambda p: write_pdf_report(p, title, sections))
+    with all_or_none():  # every file of the report, or none of them (a full disk, an error)
+        for name, rows in tables.items():
+            path = out_dir / f"{name}.csv"
+            atomic_write(path, lambda p, rows=rows: write_tables_csv(rows, p))
+            written.append(path)
+        for path, write in also:
+            write()
+            written.append(path)
+        reports = [out_dir / "report.html"] + ([out_dir / "report.pdf"] if pdf else [])
+        files = [{"file": p.name, "what": _FILE_NOTES.get(p.stem, "the table of that name, as in the report")}
+                 for p in [*written, *reports]]
+        sections = [*sections, (f"Files written in {out_dir}", [files])]
+        atomic_write(reports[0], lambda p: write_html_report(p, title, sections))
+        if pdf:
+            atomic_write(reports[1], lambda p: write_pdf_report(p, title, sections))
     return written + reports
 
 
