@@ -507,6 +507,8 @@ def hostile(tmp_path_factory, lab):
     save_joint(JointModel(proximal_id=42, distal_id=45), root / "b.toml")
     (root / "chain.toml").write_text('[[joints]]\nname = "a"\nfile = "a.toml"\n'
                                      '[[joints]]\nname = "a_alt"\nfile = "b.toml"\n')
+    (root / "pair.toml").write_text('[[joints]]\nname = "base"\nfile = "a.toml"\n'
+                                    '[[joints]]\nname = "tip"\nfile = "b.toml"\n')
     save_tendon_joint(DESIGNED, root / "tendon.toml")
     text = (root / "tendon.toml").read_text()
     (root / "taut.toml").write_text(text.replace("taut_deg = ", "taut_deg = -500.0 #", 1))
@@ -557,6 +559,8 @@ HOSTILE = [
      "no marker 30 or 42 of DICT_5X5_50 was found in any of the"),
     (["track", "{h}/blank", "--camera", "{lab}/camera.yaml", "--out", "{tmp}/b.csv"],
      "no marker 30 or 42 of DICT_4X4_50 was found in any of the 2 frames"),
+    (["track", "{h}/blank", "--camera", "{lab}/camera.yaml", "--chain", "{h}/pair.toml", "--out", "{tmp}/b.csv"],
+     "no marker of the chain (30, 42, 45, DICT_4X4_50) was found in any of the 2 frames"),
 ]
 
 

@@ -351,12 +351,19 @@ def track_chain_source(
     if on_open is not None:
         on_open(inp, chain)
     angles = dict.fromkeys(chain.names, 0)
+    seen = [0]  # frames in which some joint saw a marker
 
     def rows_seen(rows: list[TrackRow]) -> None:
         for name, r in zip(chain.names, rows, strict=True):
             angles[name] += r.has_angle
+        seen[0] += any((r.status_raw or r.status) not in (Status.MISSING_BOTH, Status.BAD_FRAME) for r in rows)
         if on_rows is not None:
             on_rows(rows)
 
     n = track_chain_file(inp, chain, out_path, chain_path, overwrite, rows_seen, angle_filter)
+    if n and not seen[0]:
+        ids = ", ".join(map(str, chain.marker_ids))
+        written = f" ({out_path} has every frame as missing_both)" if out_path is not None else ""
+        raise MeasurementError(f"no marker of the chain ({ids}, {chain.joints[0].dictionary}) was found in any of "
+                               f"the {n} frames{written}: are the markers in view, and is that their dictionary?")
     return n, angles
