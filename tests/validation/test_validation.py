@@ -16,8 +16,19 @@ runner = CliRunner()
 @pytest.fixture(scope="module")
 def discrete(tmp_path_factory):
     root = tmp_path_factory.mktemp("discrete")
-    simulate_discrete(root, seed=3, step_deg=10.0, readings=3, hold_s=0.5)
+    simulate_discrete(root, seed=3, step_deg=10.0, readings=3, hold_s=0.5,
+                      on_progress=lambda done, total: PROGRESS.append((done, total)))
     return root
+
+
+#: what simulate_discrete told of its progress while the fixture ran
+PROGRESS: list[tuple[int, int]] = []
+
+
+def test_simulate_tells_its_progress(discrete):
+    with open(discrete / "vision.csv", newline="") as fh:
+        frames = len(list(csv.DictReader(fh)))
+    assert PROGRESS == [(k, frames) for k in range(1, frames + 1)]
 
 
 def _errors(path):

@@ -342,8 +342,10 @@ def simulate_discrete_cmd(
     from ..app import lab as lab_app
 
     check_number(step_deg, "--step-deg", lo=0.5, hi=40.0)
-    steps = lab_app.simulate_experiment("discrete", out_dir, overwrite, seed=seed, step_deg=step_deg,
-                                          readings=readings)
+    with progress_bar("simulate", None) as update:
+        steps = lab_app.simulate_experiment("discrete", out_dir, overwrite, seed=seed, step_deg=step_deg,
+                                            readings=readings,
+                                            on_progress=lambda done, total: update(done, "vision frames", total))
     out.print(f"{len(steps)} steps -> {out_dir}; analyse with: jointvision analyze discrete --protocol "
               f"{out_dir}/protocol.csv --vision {out_dir}/vision.csv --em {out_dir}/em.csv --tendon "
               f"{out_dir}/tendon.toml --svg-dir {out_dir}")
@@ -363,8 +365,10 @@ def simulate_continuous_cmd(
 
     check_number(duration_s, "--duration-s", lo=1.0, hi=600.0)
     check_number(em_delay_s, "--em-delay-s", lo=-5.0, hi=5.0)
-    info = lab_app.simulate_experiment("continuous", out_dir, overwrite, seed=seed, duration_s=duration_s,
-                                         em_delay_s=em_delay_s)
+    with progress_bar("simulate", None) as update:
+        info = lab_app.simulate_experiment("continuous", out_dir, overwrite, seed=seed, duration_s=duration_s,
+                                           em_delay_s=em_delay_s,
+                                           on_progress=lambda done, total: update(done, "vision frames", total))
     out.print(f"{int(info['vision_frames'])} vision frames, EM delayed by {em_delay_s} s -> {out_dir}; analyse "
               f"with: jointvision analyze continuous --vision {out_dir}/vision.csv --em {out_dir}/em.csv")
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -96,8 +97,9 @@ def _svg(path: Path, angle_deg: float, rng: np.random.Generator, human_sd_deg: f
 
 
 def _vision(frames: list[tuple[float, float]], axis: str, scene: str, rng: np.random.Generator,
-            out_csv: Path, zero_frames: int = 10) -> None:
-    """Render (t_s, true angle) frames, zero the tracker on frames locked at 0 deg, track, write the CSV."""
+            out_csv: Path, zero_frames: int = 10, on_progress: Callable[[int, int], None] | None = None) -> None:
+    """Render (t_s, true angle) frames, zero the tracker on frames locked at 0 deg, track, write the CSV;
+    ``on_progress(frames done, frames in all)`` after every frame."""
     spec = SCENES[scene]
     cam = sim_camera(spec.width, spec.height)
     geom = instrument(axis)
@@ -105,19 +107,24 @@ def _vision(frames: list[tuple[float, float]], axis: str, scene: str, rng: np.ra
     model = JointModel(axis=tuple(geom.hinge_axis))
     zero = [Frame(render(cam, geom, cam_T_prox, 0.0, spec.imaging, rng).image, i / 30, i) for i in range(zero_frames)]
     model = calibrate_joint(model, cam, zero).model
-    source = [Frame(render(cam, geom, cam_T_prox, a, spec.imaging, rng).image, t, i)
-              for i, (t, a) in enumerate(frames)]
+    # rendered one at a time, in the order (and with the random numbers) of rendering them all first
+    source = (Frame(render(cam, geom, cam_T_prox, a, spec.imaging, rng).image, t, i)
+              for i, (t, a) in enumerate(frames))
     sink = CsvSink(out_csv)
     try:
-        for _, _, row in track(iter(source), Tracker(model, cam)):
+        for k, (_, _, row) in enumerate(track(source, Tracker(model, cam))):
             sink.write(row)
+            if on_progress is not None:
+                on_progress(k + 1, len(frames))
     finally:
         sink.close()
 
 
 def simulate_discrete(out_dir: str | Path, seed: int = 0, step_deg: float = 5.0, readings: int = 15,
-                      hold_s: float = 1.0, axis: str = "y", scene: str = "near") -> list[Step]:
-    """The discretized-angle experiment of the reference work; returns the steps with their true angles."""
+                      hold_s: float = 1.0, axis: str = "y", scene: str = "near",
+                      on_progress: Callable[[int, int], None] | None = None) -> list[Step]:
+    """The discretized-angle experiment of the reference work; returns the steps with their true angles.
+    ``on_progress(frames done, frames in all)`` after every vision frame."""
     out = Path(out_dir)
     (out / "svg").mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -142,7 +149,7 @@ def simulate_discrete(out_dir: str | Path, seed: int = 0, step_deg: float = 5.0,
     save_tendon_joint(DESIGNED, out / "tendon.toml")
     # vision: `readings` frames inside each hold; EM: 40 fps over the whole run
     frames = [(s.t_start_s + (j + 0.5) * hold_s / readings, s.true_deg) for s in steps for j in range(readings)]
-    _vision(frames, axis, scene, rng, out / "vision.csv")
+    _vision(frames, axis, scene, rng, out / "vision.csv", on_progress=on_progress)
     t_em = np.arange(0.0, steps[-1].t_end_s, 1.0 / EM_FPS)
     idx = np.clip(np.searchsorted([s.t_start_s for s in steps], t_em, side="right") - 1, 0, len(steps) - 1)
     em_true = np.array([steps[i].true_deg for i in idx])
@@ -157,9 +164,11 @@ def simulate_discrete(out_dir: str | Path, seed: int = 0, step_deg: float = 5.0,
 
 def simulate_continuous(out_dir: str | Path, seed: int = 0, duration_s: float = 8.0, em_delay_s: float = 0.1,
                         axis: str = "y", scene: str = "near", fps_range: tuple[float, float] = (4.0, 30.0),
-                        hold_s: float = 1.0) -> dict[str, float]:
+                        hold_s: float = 1.0, on_progress: Callable[[int, int], None] | None = None
+                        ) -> dict[str, float]:
     """Continuous motion: vision at a varying 4-30 fps with per-frame time stamps, EM at 40 fps showing the
-    same motion ``em_delay_s`` later. Both start with ``hold_s`` at 0 deg (for the EM zero)."""
+    same motion ``em_delay_s`` later. Both start with ``hold_s`` at 0 deg (for the EM zero).
+    ``on_progress(frames done, frames in all)`` after every vision frame."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -172,7 +181,8 @@ def simulate_continuous(out_dir: str | Path, seed: int = 0, duration_s: float = 
     while tv[-1] < duration_s:
         tv.append(tv[-1] + 1.0 / rng.uniform(*fps_range))
     tv_arr = np.array(tv[:-1])
-    _vision([(float(t), float(angle(t))) for t in tv_arr], axis, scene, rng, out / "vision.csv")
+    _vision([(float(t), float(angle(t))) for t in tv_arr], axis, scene, rng, out / "vision.csv",
+            on_progress=on_progress)
     t_em = np.arange(0.0, duration_s, 1.0 / EM_FPS)
     write_em_log(out / "em.csv", t_em, em_tracks(angle(t_em - em_delay_s), rng,
                                                    np.asarray(instrument(axis).hinge_axis)))
