@@ -184,7 +184,10 @@ SMALL = {"sim": True, "sim_resolution": (320, 240), "sim_supersample": 3, "em": 
 def step_session(tmp_path_factory):
     out = tmp_path_factory.mktemp("control") / "s"
     opts = LabOptions(**SMALL, sim_plant={"dropouts_s": ((2.2, 2.7),)})
-    res = lab_app.control(out, targets_plan([15.0], 2.5), opts)
+    progress = []
+    res = lab_app.control(out, targets_plan([15.0], 2.5), opts,
+                          on_progress=lambda done, total, info: progress.append((done, total)))
+    res.progress = progress
     return out, res
 
 
@@ -194,6 +197,9 @@ class TestSimulatedLoop:
         with open(out / "control.csv", newline="") as fh:
             assert next(csv.reader(fh)) == CONTROL_COLUMNS
         assert _complete(out / "control.csv") and len(_rows(out / "control.csv")) == res.ticks > 60
+        # progress after every tick, in seconds of the plan's 3 s, ending with the total
+        assert len(res.progress) == res.ticks + 1 and res.progress[-1] == (3, 3)
+        assert [d for d, _ in res.progress] == sorted(d for d, _ in res.progress)
         doc = tomllib.loads((out / "session.toml").read_text())
         assert doc["kind"] == "control" and doc["result"]["status"] == "complete"
         assert doc["devices"]["plant"]["backlash_deg"] == 0.5

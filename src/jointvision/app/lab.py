@@ -66,7 +66,8 @@ def control(out_dir: Path, plan: Plan, opts: LabOptions, settings: ControlSettin
             overwrite: bool = False,
             report: bool = True, live: LiveOptions | None = None,
             on_live: Callable[[list[FrameSink]], None] | None = None,
-            on_message: Callable[[str], None] | None = None) -> ControlResult:
+            on_message: Callable[[str], None] | None = None,
+            on_progress: Callable[[int, int, str], None] | None = None) -> ControlResult:
     """'jointvision control': the joint driven along ``plan`` (``control.Plan``) in closed loop (or open loop)
     into the session folder ``out_dir`` (the lab runs' files and ``control.csv``), then the report in
     ``out_dir/report``: step-response metrics and plots. ``--sim`` uses ``CONTROL_SIM_PLANT`` unless
@@ -103,7 +104,7 @@ def control(out_dir: Path, plan: Plan, opts: LabOptions, settings: ControlSettin
     lim = rig.derived.limit_deg
     settings = _replace(settings, joint_limits_deg=(max(lo, -lim, settings.joint_limits_deg[0]),
                                                     min(hi, lim, settings.joint_limits_deg[1])))
-    res = run_control(rig, out_dir, plan, settings)
+    res = run_control(rig, out_dir, plan, settings, on_progress)
     if report:
         res.metrics = control_report(out_dir, plan)
     return res

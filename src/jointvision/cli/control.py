@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from ..files import check_number
-from .common import LiveReport, OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from .common import LiveReport, OverwriteOpt, SimSeedOpt, cli_errors, out, progress_bar, warn
 from .lab import (
     CameraFileOpt,
     JointFileOpt,
@@ -90,8 +90,11 @@ def control_cmd(
                         seed, sim_supersample)
     live = live_app.LiveOptions(serve, host, port, publish, udp)
     report = LiveReport()
-    res = lab_app.control(out_dir, plan, opts, settings, overwrite, live=live, on_live=report.on_live,
-                            on_message=report.on_message)
+    # a progress bar unless the live outputs speak on the terminal meanwhile
+    with progress_bar("control", None) as update:
+        res = lab_app.control(out_dir, plan, opts, settings, overwrite, live=live, on_live=report.on_live,
+                              on_message=report.on_message,
+                              on_progress=None if live.any else lambda done, total, info: update(done, info, total))
     report.summary()
     warn(res.notes)
     out.print(f"{res.ticks} control ticks ({res.held_ticks} held without usable vision), "

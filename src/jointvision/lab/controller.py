@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -266,14 +267,17 @@ class ControlResult:
     metrics: list[StepMetrics] = field(default_factory=list)
 
 
-def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings = ControlSettings()) -> ControlResult:
+def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings = ControlSettings(),
+                on_progress: Callable[[int, int, str], None] | None = None) -> ControlResult:
     """Drive the joint along ``plan`` on the rig (``lab.rig.Rig``) into the session folder ``out_dir``:
     one tick per camera frame, ``control.csv`` a row per tick (flushed), the session's other files as the lab
-    runs write them; any stop leaves the servos at their safe position (``lab.experiment``)."""
+    runs write them; any stop leaves the servos at their safe position (``lab.experiment``).
+    ``on_progress(s done, s in all, the target)`` after every tick (seconds of the plan, session clock)."""
 
     actuation = ActuationMap(rig.derived, rig.calibrated)
     ctrl = Controller(actuation, settings)
     counts = {"ticks": 0, "held": 0}
+    total_s = max(math.ceil(plan.end_s), 1)
 
     def body(s: Any) -> None:
         s.angle_filter = AngleKalman(FilterSettings(stale_s=0.5))
@@ -289,6 +293,8 @@ def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings =
                 t = s.now()
                 t0 = t if t0 is None else t0
                 if t - t0 > plan.end_s:
+                    if on_progress is not None:
+                        on_progress(total_s, total_s, f"{counts['ticks']} ticks")
                     break
                 target = plan.target_deg(t - t0)
                 s.step = plan.step_index(t - t0)
@@ -302,6 +308,8 @@ def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings =
                            "mode": "open_loop" if settings.open_loop else "closed_loop", "status": out.status})
                 counts["ticks"] += 1
                 counts["held"] += out.status.startswith("hold")
+                if on_progress is not None:
+                    on_progress(min(int(t - t0), total_s), total_s, f"target {target:6.1f} deg, {out.status}")
         finally:
             log.close()
 
