@@ -23,7 +23,7 @@ from ..camera.checks import check_camera
 from ..camera.io import load_camera
 from ..camera.model import CameraModel
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write, check_number
+from ..files import Outputs, all_or_none, atomic_write, check_number
 from ..geometry import apply_transform
 from ..joint.estimator import JointEstimator
 from ..joint.model import JointModel, load_model
@@ -376,20 +376,21 @@ def plan_setup(
         mid = plan.rows[len(plan.rows) // 2]
         raise ConfigError(f"no angle of {angles[0]:g}..{angles[-1]:g} deg shows both markers from this view (at "
                           f"{mid.angle_deg:g} deg: {mid.warning}): change the view")
-    if csv_path is not None:
-        import csv
+    with all_or_none():  # the table and the plot, or neither
+        if csv_path is not None:
+            import csv
 
-        def write(p: Path) -> None:
-            with p.open("w", newline="", encoding="utf-8") as fh:
-                w = csv.DictWriter(fh, fieldnames=COLUMNS, lineterminator="\n")
-                w.writeheader()
-                for r in plan.rows:
-                    w.writerow(r.csv_row())
+            def write(p: Path) -> None:
+                with p.open("w", newline="", encoding="utf-8") as fh:
+                    w = csv.DictWriter(fh, fieldnames=COLUMNS, lineterminator="\n")
+                    w.writeheader()
+                    for r in plan.rows:
+                        w.writerow(r.csv_row())
 
-        atomic_write(csv_path, write)
-    if plot_path is not None:
-        title = (f"{camera_path.name if camera_path is not None else 'simulated camera'}, {view.distance_mm:g} mm, "
-                 f"oblique {view.oblique_deg:g} deg, azimuth {view.azimuth_deg:g} deg, corner noise "
-                 f"{corner_sigma_px:g} px")
-        atomic_write(plot_path, lambda p: plot_plan(plan, str(p), title))
+            atomic_write(csv_path, write)
+        if plot_path is not None:
+            title = (f"{camera_path.name if camera_path is not None else 'simulated camera'}, "
+                     f"{view.distance_mm:g} mm, oblique {view.oblique_deg:g} deg, azimuth {view.azimuth_deg:g} deg, "
+                     f"corner noise {corner_sigma_px:g} px")
+            atomic_write(plot_path, lambda p: plot_plan(plan, str(p), title))
     return PlanResult(plan, camera_note, geometry, notes, csv_path, plot_path)
