@@ -295,6 +295,7 @@ class TestSourceOptions:
         r = runner.invoke(app, [command, str(tmp_path / "take1.mp4"), "--out", str(tmp_path / "x.csv")])
         assert r.exit_code == 2 and "take1.mp4: no such file or folder" in r.output, r.output
 
-    def test_demo_out_dir_is_kept_as_an_alias(self):
-        r = runner.invoke(app, ["demo", "--help"])
+    @pytest.mark.parametrize("command", ["demo", "bench"])
+    def test_out_dir_is_kept_as_an_alias(self, command):
+        r = runner.invoke(app, [command, "--help"])
         assert "--out" in r.output and "--out-dir" in r.output

@@ -27,7 +27,8 @@ def bench(
                                               "MJPEG writer: at 95 as large as libjpeg's) and of the simulated "
                                               "camera's frames, as a camera's MJPG setting.", min=10,
                                               max=100)] = 95,
-    out_dir: Annotated[Path | None, typer.Option("--out-dir", help="Keep the videos and CSVs here.")] = None,
+    out_dir: Annotated[Path | None, typer.Option("--out", "--out-dir", help="Keep the videos and CSVs in this "
+                                                 "folder (--out-dir: the old spelling).")] = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Render 4K, 1080p and 640x480 sequences of the simulated joint, write them as MJPEG and H.264, and print
