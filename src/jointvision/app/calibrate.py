@@ -21,11 +21,11 @@ from ..camera.calibration import (
 from ..camera.io import check_camera_path, ros_distortion_model, write_opencv_yaml, write_ros_yaml
 from ..camera.model import CameraModel
 from ..errors import ConfigError
-from ..files import Outputs, atomic_write, write_text_atomic
+from ..files import Outputs, all_or_none, atomic_write, write_text_atomic
 from ..io.capture import CameraCapture
 from ..io.frame import FrameSource
 from ..io.images import ImageFiles
-from ..io.sources import open_source
+from ..io.sources import check_source_found, open_source
 from ..io.threads import FirstFrames
 from .inputs import count_frames
 
@@ -34,8 +34,9 @@ from .inputs import count_frames
 def board_spec_from_options(board: Path | None, chessboard: str | None, square_mm: float | None,
                             source: str = "") -> BoardSpec:
     """The board of 'calibrate': a board file, or a chessboard given by its inner corners and square size; for
-    the simulated camera (``source`` 'sim') the package's default board when neither is given."""
-
+    the simulated camera (``source`` 'sim') the package's default board when neither is given. A SOURCE file
+    or folder that does not exist is named first."""
+    check_source_found(source)
     if board is not None and chessboard is not None:
         raise ConfigError("give either --board or --chessboard, not both")
     if chessboard is not None:
@@ -189,9 +190,10 @@ def write_calibration(res: CalibrationResult, spec: BoardSpec, paths: dict[str, 
         del paths["ros"]
         report += (f"\nROS camera_info not written: the chosen {res.camera.dist.size}-term distortion has no ROS "
                    "model (plumb_bob has 5 terms, rational_polynomial 8); use --distortion 8 for a ROS file")
-    write_opencv_yaml(res.camera, paths["camera"])
-    if "ros" in paths:
-        write_ros_yaml(res.camera, paths["ros"])
-    write_text_atomic(paths["report"], report + "\n")
-    atomic_write(paths["coverage"], lambda p: plot_coverage(res, p))
+    with all_or_none():  # the camera file, its report and plot, or none of them
+        write_opencv_yaml(res.camera, paths["camera"])
+        if "ros" in paths:
+            write_ros_yaml(res.camera, paths["ros"])
+        write_text_atomic(paths["report"], report + "\n")
+        atomic_write(paths["coverage"], lambda p: plot_coverage(res, p))
     return CameraCalibration(res, report, list(paths.values()), truth)

@@ -8,7 +8,7 @@ import typer
 
 from ..errors import ConfigError
 from ..files import check_number
-from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, progress_bar, warn
 
 if TYPE_CHECKING:
     import numpy as np
@@ -125,7 +125,7 @@ def analyze_discrete_cmd(
     for e in res.errors:
         if e.get("scored_on", "every hold") != "every hold":
             out.print(f"{e['method']}: scored on {e['scored_on']}")
-    out.print(f"-> {out_dir / 'report.html'}, tables and calibrated.toml in {out_dir}")
+    out.print("-> " + ", ".join(str(p) for p in res.written))
 
 
 @analyze_app.command("continuous")
@@ -162,11 +162,12 @@ def analyze_continuous_cmd(
     warn(res.notes)
     out.print(f"EM lags vision by {res.lag_s * 1000:+.1f} ms (correlation {res.correlation:.4f}); after alignment "
               f"RMS {res.stats_aligned['rms_error_deg']:.3f} deg, max {res.stats_aligned['abs_max_error_deg']:.3f} "
-              f"deg -> {out_dir / 'report.html'}")
+              f"deg")
     for name, st in (("at rest", res.stats_rest), ("in motion", res.stats_motion)):
         if st is not None:
             out.print(f"  {name:<10} RMS {st['rms_error_deg']:.3f} deg, max {st['abs_max_error_deg']:.3f} deg "
                       f"(n {st['n']})")
+    out.print("-> " + ", ".join(str(p) for p in res.written))
 
 
 def _resolution(text: str) -> tuple[int, int]:
@@ -307,8 +308,10 @@ def experiment_discrete_cmd(
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
                        seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools, latency,
                        camera_latency_ms, sim_camera_latency_s, sim_em_latency_s, side_camera)
-    res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
-                                                                           max_hold_s), overwrite)
+    with progress_bar("experiment", None) as update:
+        res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
+                                                                               max_hold_s), overwrite,
+                                 lambda done, total, info: update(done, info, total))
     _session_printed(res, out_dir, "discrete")
 
 
@@ -353,8 +356,10 @@ def experiment_continuous_cmd(
     opts = lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
                        sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools, latency,
                        camera_latency_ms, sim_camera_latency_s, sim_em_latency_s)
-    res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
-                                                                               rest_s), overwrite)
+    with progress_bar("experiment", None) as update:
+        res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
+                                                                                   rest_s), overwrite,
+                                 lambda done, total, info: update(done, info, total))
     _session_printed(res, out_dir, "continuous")
 
 
@@ -412,8 +417,10 @@ def simulate_discrete_cmd(
     from ..app import lab as lab_app
 
     check_number(step_deg, "--step-deg", lo=0.5, hi=40.0)
-    steps = lab_app.simulate_experiment("discrete", out_dir, overwrite, seed=seed, step_deg=step_deg,
-                                          readings=readings)
+    with progress_bar("simulate", None) as update:
+        steps = lab_app.simulate_experiment("discrete", out_dir, overwrite, seed=seed, step_deg=step_deg,
+                                            readings=readings,
+                                            on_progress=lambda done, total: update(done, "vision frames", total))
     out.print(f"{len(steps)} steps -> {out_dir}; analyse with: jointvision analyze discrete --protocol "
               f"{out_dir}/protocol.csv --vision {out_dir}/vision.csv --em {out_dir}/em.csv --tendon "
               f"{out_dir}/tendon.toml --svg-dir {out_dir}")
@@ -433,8 +440,10 @@ def simulate_continuous_cmd(
 
     check_number(duration_s, "--duration-s", lo=1.0, hi=600.0)
     check_number(em_delay_s, "--em-delay-s", lo=-5.0, hi=5.0)
-    info = lab_app.simulate_experiment("continuous", out_dir, overwrite, seed=seed, duration_s=duration_s,
-                                         em_delay_s=em_delay_s)
+    with progress_bar("simulate", None) as update:
+        info = lab_app.simulate_experiment("continuous", out_dir, overwrite, seed=seed, duration_s=duration_s,
+                                           em_delay_s=em_delay_s,
+                                           on_progress=lambda done, total: update(done, "vision frames", total))
     out.print(f"{int(info['vision_frames'])} vision frames, EM delayed by {em_delay_s} s -> {out_dir}; analyse "
               f"with: jointvision analyze continuous --vision {out_dir}/vision.csv --em {out_dir}/em.csv")
 
