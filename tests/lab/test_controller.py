@@ -319,6 +319,7 @@ class TestCli:
                                      "--sim-resolution", "320x240", "--sim-supersample", "3", "--no-em"])
         assert r.exit_code == 0, r.output
         assert "-5.0 deg: rise" in r.output and "5.0 deg: rise" in r.output
+        assert "step 1 of 2\n" in r.output and "step 2 of 2, about" in r.output  # the progress
         steps = _rows(out / "report" / "steps.csv")
         assert [(float(s["target_deg"]), s["against"]) for s in steps] == [
             (t, a) for t in (-5.0, 5.0) for a in ("true angle (simulator)", "vision (filtered)")]

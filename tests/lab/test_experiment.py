@@ -295,3 +295,18 @@ def test_em_recorder_is_paced_at_the_frame_rate(tmp_path):
     time.sleep(0.5)
     rec.stop()
     assert 15 <= rec.reads <= 22 and rec.log.samples == rec.reads  # 40 Hz for 0.5 s: 20
+
+
+def test_progress_on_the_console(tmp_path):
+    import re
+
+    lines = []
+    res = lab_app.experiment("discrete", tmp_path / "s", LabOptions(**SMALL), FEW, progress=lines.append)
+    n = res.holds
+    assert lines[0] == f"hold 1 of {n}" and len(lines) == n
+    for k, line in enumerate(lines[1:], start=2):
+        assert re.fullmatch(rf"hold {k} of {n}, about \d+(\.\d)? s left", line), line
+    # the estimate: the wall time per hold so far times the holds left
+    first = float(re.search(r"about ([\d.]+) s", lines[1]).group(1))
+    last = float(re.search(r"about ([\d.]+) s", lines[-1]).group(1))
+    assert last < first

@@ -44,9 +44,11 @@ def open_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
 
 
 def experiment(kind: str, out_dir: Path, opts: LabOptions,
-               settings: DiscreteSettings | ContinuousSettings | None = None, overwrite: bool = False) -> SessionResult:
+               settings: DiscreteSettings | ContinuousSettings | None = None, overwrite: bool = False,
+               progress: Callable[[str], None] | None = None) -> SessionResult:
     """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
-    ``lab.experiment``); its files are checked before any device is opened."""
+    ``lab.experiment``); its files are checked before any device is opened. ``progress``: a line as each hold
+    (part) begins, with the time left."""
 
     if kind not in ("discrete", "continuous"):
         raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")
@@ -54,15 +56,16 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions,
     session_outputs(out_dir, inputs, overwrite, ("joint.toml", "tendon.toml") if opts.sim else ())
     rig = open_rig(out_dir, opts)
     if kind == "discrete":
-        return run_discrete(rig, out_dir, settings or DiscreteSettings())
-    return run_continuous(rig, out_dir, settings or ContinuousSettings())
+        return run_discrete(rig, out_dir, settings or DiscreteSettings(), progress)
+    return run_continuous(rig, out_dir, settings or ContinuousSettings(), progress)
 
 
 def control(out_dir: Path, plan: Plan, opts: LabOptions, settings: ControlSettings | None = None,
             overwrite: bool = False,
             report: bool = True, live: LiveOptions | None = None,
             on_live: Callable[[list[FrameSink]], None] | None = None,
-            on_message: Callable[[str], None] | None = None) -> ControlResult:
+            on_message: Callable[[str], None] | None = None,
+            progress: Callable[[str], None] | None = None) -> ControlResult:
     """'jointvision control': the joint driven along ``plan`` (``control.Plan``) in closed loop (or open loop)
     into the session folder ``out_dir`` (the lab runs' files and ``control.csv``), then the report in
     ``out_dir/report``: step-response metrics and plots. ``--sim`` uses ``CONTROL_SIM_PLANT`` unless
@@ -99,7 +102,7 @@ def control(out_dir: Path, plan: Plan, opts: LabOptions, settings: ControlSettin
     settings = _replace(settings, stall_s=opts.stop.vision_timeout_s,  # the run's vision-loss timeout
                         joint_limits_deg=(max(lo, -lim, settings.joint_limits_deg[0]),
                                                     min(hi, lim, settings.joint_limits_deg[1])))
-    res = run_control(rig, out_dir, plan, settings)
+    res = run_control(rig, out_dir, plan, settings, progress)
     if report:
         res.metrics = control_report(out_dir, plan)
     return res

@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from ..files import check_number
-from .common import LiveReport, OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from .common import LiveReport, OverwriteOpt, SimSeedOpt, cli_errors, err, out, warn
 from .lab import (
     CameraFileOpt,
     JointFileOpt,
@@ -100,7 +100,7 @@ def control_cmd(
     live = live_app.LiveOptions(serve, host, port, publish, udp)
     report = LiveReport()
     res = lab_app.control(out_dir, plan, opts, settings, overwrite, live=live, on_live=report.on_live,
-                            on_message=report.on_message)
+                            on_message=report.on_message, progress=err.print)
     report.summary()
     warn(res.notes)
     out.print(f"{res.ticks} control ticks ({res.held_ticks} held without usable vision), "

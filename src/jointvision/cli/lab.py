@@ -8,7 +8,7 @@ import typer
 
 from ..errors import ConfigError
 from ..files import check_number
-from .common import OverwriteOpt, SimSeedOpt, cli_errors, out, warn
+from .common import OverwriteOpt, SimSeedOpt, cli_errors, err, out, warn
 
 if TYPE_CHECKING:
     import numpy as np
@@ -277,7 +277,7 @@ def experiment_discrete_cmd(
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
                        seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools)
     res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
-                                                                           max_hold_s), overwrite)
+                                                                           max_hold_s), overwrite, err.print)
     _session_printed(res, out_dir, "discrete")
 
 
@@ -318,7 +318,7 @@ def experiment_continuous_cmd(
     opts = lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
                        sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools)
     res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
-                                                                               rest_s), overwrite)
+                                                                               rest_s), overwrite, err.print)
     _session_printed(res, out_dir, "continuous")
 
 

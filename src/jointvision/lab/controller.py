@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -268,7 +269,8 @@ class ControlResult:
     metrics: list[StepMetrics] = field(default_factory=list)
 
 
-def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings = ControlSettings()) -> ControlResult:
+def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings = ControlSettings(),
+                progress: Callable[[str], None] | None = None) -> ControlResult:
     """Drive the joint along ``plan`` on the rig (``lab.rig.Rig``) into the session folder ``out_dir``:
     one tick per camera frame, ``control.csv`` a row per tick (flushed), the session's other files as the lab
     runs write them; any stop leaves the servos at their safe position (``lab.experiment``)."""
@@ -300,7 +302,10 @@ def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings =
                 if t - t0 > plan.end_s:
                     break
                 target = plan.target_deg(t - t0)
-                s.step = plan.step_index(t - t0)
+                step = plan.step_index(t - t0)
+                if step != s.step or counts["ticks"] == 0:  # each step of the plan begins
+                    s.progress("step", step + 1, len(plan.times_s), (t - t0) / plan.end_s)
+                s.step = step
                 fresh = row.angle_raw_deg is not None and row.filter == "accepted"
                 vision = Measurement(row.angle_deg, fresh, str(row.status_raw) == Status.AMBIGUOUS)
                 out = ctrl.step(t, target, vision)
@@ -316,7 +321,7 @@ def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings =
 
     doc = {"plan": plan.mode, "model": actuation.model, "end_s": plan.end_s,
            **{k: v for k, v in vars(settings).items()}}
-    res = run_session("control", rig, out_dir, doc, body)
+    res = run_session("control", rig, out_dir, doc, body, progress=progress)
     return ControlResult(Path(out_dir), counts["ticks"], res.frames, counts["held"], plan, res.notes)
 
 

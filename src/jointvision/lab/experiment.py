@@ -239,10 +239,22 @@ class _Session:
         self.ticker: Callable[[float], None] | None = None
         self.tick_hz = 100.0
         self.next_tick_s = 0.0
+        self.on_progress: Callable[[str], None] | None = None  # a line per hold: 'hold k of N, about S s left'
+        self._wall0 = time.monotonic()
         self.last_command: dict[int, float] = {}  # the servo targets last sent (held on vision loss)
         self.last_vision_s: float | None = None  # when the last frame with an angle came
         self._prev_image: Any = None
         self._frozen_since: float | None = None
+
+    def progress(self, what: str, k: int, n: int, done: float) -> None:
+        """Say on ``on_progress`` that ``what`` ``k`` of ``n`` begins, ``done`` (0-1) of the run behind; the time
+        left is estimated from the (wall) time the part done took."""
+        if self.on_progress is None:
+            return
+        wall = time.monotonic() - self._wall0
+        left_s = wall * (1.0 - done) / done if 0.0 < done < 1.0 else math.nan
+        left = f", about {left_s:.{0 if left_s >= 10 else 1}f} s left" if math.isfinite(left_s) else ""
+        self.on_progress(f"{what} {k} of {n}{left}")
 
     def write_session(self) -> None:
         write_text_atomic(self.out_dir / "session.toml", tomli_w.dumps(_clean(self.doc)))
@@ -408,7 +420,8 @@ def _clean(v: Any) -> Any:
 
 
 def run_session(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
-                body: Callable[[_Session], None], stop: StopSettings | None = None) -> SessionResult:
+                body: Callable[[_Session], None], stop: StopSettings | None = None,
+                progress: Callable[[str], None] | None = None) -> SessionResult:
     """Run ``body`` on a new session and stop it, however it ends, with the one stop (``_Session.finish``).
     The whole run is inside ``stopping.checked()``: a signal is raised at the next frame (``stopping.check``),
     the stop runs (signals meanwhile collected, see ``finish``), and the signal's ``Stopped`` is raised again
@@ -426,6 +439,7 @@ def run_session(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
             raise
         try:
             stopping.check()  # a signal while the devices opened
+            session.on_progress = progress
             session.start()
             body(session)
         except BaseException as exc:  # noqa: BLE001 - every way a run ends goes through the one stop
@@ -453,7 +467,8 @@ def run_session(kind: str, rig: Rig, out_dir: Path, settings: dict[str, Any],
     raise error
 
 
-def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteSettings()) -> SessionResult:
+def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteSettings(),
+                 progress: Callable[[str], None] | None = None) -> SessionResult:
     """The discretized-angle experiment: the zero hold, then each target of the protocol through the derived
     (or calibrated) model, each hold kept until ``settings.readings`` vision readings after the settling
     time; the protocol is written hold by hold with its times."""
@@ -465,6 +480,7 @@ def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteS
                                              for c in commands]
         for k, (target, motor, direction, c1, c2) in enumerate(holds):
             s.step = k
+            s.progress("hold", k + 1, len(holds), k / len(holds))
             s.command(c1, c2, target)
             s.wait(settings.settle_s)
             n, t_first, t_last = 0, None, None
@@ -491,10 +507,11 @@ def run_discrete(rig: Rig, out_dir: Path, settings: DiscreteSettings = DiscreteS
     doc = {"step_deg": settings.step_deg, "max_deg": settings.max_deg, "readings": settings.readings,
            "settle_s": settings.settle_s, "max_hold_s": settings.max_hold_s,
            "model": "calibrated" if rig.calibrated is not None else "derived"}
-    return run_session("discrete", rig, out_dir, doc, body)
+    return run_session("discrete", rig, out_dir, doc, body, progress=progress)
 
 
-def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = ContinuousSettings()) -> SessionResult:
+def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = ContinuousSettings(),
+                   progress: Callable[[str], None] | None = None) -> SessionResult:
     """The servo sweep: a rest at 0 deg (the protocol's zero hold: the EM's zero), the sweep through
     +-amplitude (both servos commanded through the derived model at every frame of a live rig, at 100 Hz in
     simulated time), a rest at 0 deg."""
@@ -502,8 +519,11 @@ def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = Conti
     rig.derived.servo_deg(settings.amplitude_deg)  # refused before any move
     rig.derived.servo_deg(-settings.amplitude_deg)
 
+    total_s = 2 * max(settings.rest_s, settings.settle_s + 0.1) + settings.cycles * settings.period_s
+
     def rest(s: _Session, step: int) -> None:
         s.step = step
+        s.progress("part", step + 1, 3, min(s.now() - t_start[0], total_s) / total_s)
         s1, s2 = rig.safe_deg
         s.command(s1, s2, 0.0)
         s.wait(settings.settle_s)
@@ -514,10 +534,14 @@ def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = Conti
                           "t_end_s": s.now(), "svg": ""})
         s.holds += 1
 
+    t_start = [0.0]
+
     def body(s: _Session) -> None:
+        t_start[0] = s.now()
         rest(s, 0)
         s.step = 1
         t0 = s.now()
+        s.progress("part", 2, 3, (t0 - t_start[0]) / total_s)
 
         def tick(t: float) -> None:
             target = sweep_deg(t - t0, settings.amplitude_deg, settings.period_s, settings.cycles)
@@ -532,7 +556,7 @@ def run_continuous(rig: Rig, out_dir: Path, settings: ContinuousSettings = Conti
     doc = {"amplitude_deg": settings.amplitude_deg, "period_s": settings.period_s, "cycles": settings.cycles,
            "rest_s": settings.rest_s, "settle_s": settings.settle_s,
            "servo_travel_deg": _travel(rig.derived, settings.amplitude_deg)}
-    return run_session("continuous", rig, out_dir, doc, body)
+    return run_session("continuous", rig, out_dir, doc, body, progress=progress)
 
 
 def _travel(joint: TendonJoint, amplitude_deg: float) -> list[float]:
