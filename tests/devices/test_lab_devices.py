@@ -288,3 +288,16 @@ def test_simulated_tracker_on_a_thread_with_the_host_clock(tmp_path):
     steps = np.diff(em.t_s) / 0.025
     assert 4 <= em.t_s.size <= 14 and np.all(np.abs(steps - np.round(steps)) < 0.2) and np.all(steps >= 0.8)
     assert np.median(np.abs(steps - np.round(steps))) < 0.02
+
+
+def test_frame_clock_drift_against_the_host_clock():
+    rng = np.random.default_rng(5)
+    fc = FrameClock(40.0)
+    for k in range(400):  # 10 s of frames that come at 40.04 Hz, not 40: each read 1-20 ms late
+        fc.stamp(1000 + k, k / 40.04 + rng.uniform(0.001, 0.020))
+    # the frame numbers run 1000 ppm fast against the host clock
+    assert fc.drift_ppm() == pytest.approx(1e6 * (1 - 40.04 / 40.0), abs=30)
+    exact = FrameClock(40.0)
+    for k in range(400):
+        exact.stamp(k, k / 40.0 + rng.uniform(0.001, 0.020))
+    assert abs(exact.drift_ppm()) < 30 and math.isnan(FrameClock().drift_ppm())

@@ -45,6 +45,8 @@ class TestDiscreteRun:
         doc = tomllib.loads((out / "session.toml").read_text())
         assert doc["result"]["status"] == "complete" and doc["result"]["servos_safe"] == "confirmed"
         assert doc["result"]["stop_reason"] == "done" and doc["result"]["servos_final_deg"] == [90.0, 90.0]
+        drift = doc["result"]["em_clock_drift_ppm"]  # the simulated Aurora keeps its 40 Hz exactly
+        assert doc["result"]["em_frame_rate_hz"] == 40.0 and (drift == "nan" or abs(drift) < 100)
         assert doc["settings"]["readings"] == 3 and doc["files"]["tendon"] == "tendon.toml"
         assert doc["devices"]["tracker"]["kind"] == "simulated" and "wall_start" in doc["clock"]
         protocol = _rows(out / "protocol.csv")

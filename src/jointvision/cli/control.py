@@ -10,6 +10,7 @@ from ..files import check_number
 from .common import LiveReport, OverwriteOpt, SimSeedOpt, cli_errors, err, out, warn
 from .lab import (
     CameraFileOpt,
+    EmRateOpt,
     JointFileOpt,
     NoEmOpt,
     RunEmToolsOpt,
@@ -64,6 +65,7 @@ def control_cmd(
     vision_loss: VisionLossOpt = "hold",
     vision_timeout_s: VisionTimeoutOpt = 2.0,
     em_tools: RunEmToolsOpt = "1,2",
+    em_rate_hz: EmRateOpt = 40.0,
     sim_fault: SimFaultOpt = None,
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
@@ -96,7 +98,8 @@ def control_cmd(
     plan = make_plan(to, targets, trajectory, protocol, hold_s)
     settings = ControlSettings(kp=kp, ki_per_s=ki, kd_s=kd, servo_rate_deg_s=servo_rate_deg_s, open_loop=open_loop)
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
-                       seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools)
+                       seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools,
+                       em_rate_hz)
     live = live_app.LiveOptions(serve, host, port, publish, udp)
     report = LiveReport()
     res = lab_app.control(out_dir, plan, opts, settings, overwrite, live=live, on_live=report.on_live,

@@ -201,6 +201,8 @@ VisionLossOpt = Annotated[str, typer.Option(
 SimFaultOpt = Annotated[list[str] | None, typer.Option(
     "--sim-fault", help="--sim: inject a fault (repeatable): vision-loss@T:DURATION, servo-detach@T[:DURATION], "
     "em-freeze@T, camera-freeze@T (T: s on the session clock).")]
+EmRateOpt = Annotated[float, typer.Option("--em-rate-hz", help="The Aurora's frame rate (its library does not "
+                                          "report it): the pace of the reads and the time of its frame numbers.")]
 RunEmToolsOpt = Annotated[str, typer.Option("--em-tools", help="The EM tools (ports or names): proximal,distal.")]
 VisionTimeoutOpt = Annotated[float, typer.Option("--vision-timeout-s", help="How long without a usable angle "
                                                  "is a vision loss, s.")]
@@ -212,7 +214,7 @@ def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None,
                  calibrated: Path | None, servos: Path | None, serial_port: str | None, no_em: bool,
                  sim_resolution: str, seed: int, supersample: int, vision_loss: str = "hold",
                  vision_timeout_s: float = 2.0, sim_fault: list[str] | None = None,
-                 em_tools: str = "1,2") -> "LabOptions":
+                 em_tools: str = "1,2", em_rate_hz: float = 40.0) -> "LabOptions":
     from ..lab.rig import LabOptions
     from ..lab.safety import StopSettings
 
@@ -225,7 +227,8 @@ def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None,
         faults = parse_sim_faults(sim_fault)
     return LabOptions(sim, source, camera, joint, tendon, calibrated, servos, serial_port, not no_em,
                       _resolution(sim_resolution), seed, sim_supersample=supersample, sim_faults=faults,
-                      stop=StopSettings(vision_loss, vision_timeout_s), em_tools=_tools(em_tools))
+                      stop=StopSettings(vision_loss, vision_timeout_s), em_tools=_tools(em_tools),
+                      em_rate_hz=check_number(em_rate_hz, "--em-rate-hz", lo=1.0, hi=1000.0))
 
 
 def _session_printed(res: object, out_dir: Path, kind: str) -> None:
@@ -258,6 +261,7 @@ def experiment_discrete_cmd(
     vision_loss: VisionLossOpt = "hold",
     vision_timeout_s: VisionTimeoutOpt = 2.0,
     em_tools: RunEmToolsOpt = "1,2",
+    em_rate_hz: EmRateOpt = 40.0,
     sim_fault: SimFaultOpt = None,
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
@@ -275,7 +279,8 @@ def experiment_discrete_cmd(
     check_number(settle_s, "--settle-s", lo=0.0, hi=60.0)
     check_number(max_hold_s, "--max-hold-s", lo=0.1, hi=3600.0)
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
-                       seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools)
+                       seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools,
+                       em_rate_hz)
     res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
                                                                            max_hold_s), overwrite, err.print)
     _session_printed(res, out_dir, "discrete")
@@ -300,6 +305,7 @@ def experiment_continuous_cmd(
     vision_loss: VisionLossOpt = "hold",
     vision_timeout_s: VisionTimeoutOpt = 2.0,
     em_tools: RunEmToolsOpt = "1,2",
+    em_rate_hz: EmRateOpt = 40.0,
     sim_fault: SimFaultOpt = None,
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
@@ -316,7 +322,8 @@ def experiment_continuous_cmd(
     check_number(period_s, "--period-s", lo=0.5, hi=3600.0)
     check_number(rest_s, "--rest-s", lo=0.6, hi=600.0)
     opts = lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
-                       sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools)
+                       sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools,
+                       em_rate_hz)
     res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,
                                                                                rest_s), overwrite, err.print)
     _session_printed(res, out_dir, "continuous")

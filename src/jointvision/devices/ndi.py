@@ -29,9 +29,12 @@ class ReferenceTracker(Protocol):
 
 
 class AuroraTracker:
-    """An NDI Aurora through scikit-surgerynditracker (install with ``pip install 'jointvision[hardware]'``)."""
+    """An NDI Aurora through scikit-surgerynditracker (install with ``pip install 'jointvision[hardware]'``);
+    ``rate_hz``: its frame rate (the library does not report it: 40 Hz, the Aurora's, unless given), at which
+    the recorder reads it and which turns its frame numbers into time."""
 
-    def __init__(self, serial_port: str | None = None) -> None:
+    def __init__(self, serial_port: str | None = None, rate_hz: float = 40.0) -> None:
+        self.rate_hz = float(rate_hz)
         try:
             from sksurgerynditracker.nditracker import NDITracker
         except ImportError:
@@ -97,10 +100,26 @@ class FrameClock:
     def __init__(self, rate_hz: float = AURORA_FRAME_RATE_HZ) -> None:
         self.rate_hz = float(rate_hz)
         self.offset_s = math.inf
+        self._reads: list[tuple[float, float]] = []  # (read time, read time - frame / rate)
 
     def stamp(self, frame: float, read_time_s: float) -> float:
-        self.offset_s = min(self.offset_s, read_time_s - frame / self.rate_hz)
+        off = read_time_s - frame / self.rate_hz
+        self._reads.append((read_time_s, off))
+        self.offset_s = min(self.offset_s, off)
         return self.offset_s + frame / self.rate_hz
+
+    def drift_ppm(self, window_s: float = 2.0) -> float:
+        """How fast the device's frame counter drifts against the host clock, ppm (host s per frame-counter s,
+        less 1): the change of the least-delayed offset between the first and the last ``window_s`` of reads
+        (at least 4 s apart; NaN before). Positive: the frames come slower than ``rate_hz`` says, and the time
+        stamps fall behind by that much."""
+        if len(self._reads) < 4 or self._reads[-1][0] - self._reads[0][0] < 2 * window_s:
+            return math.nan
+        t = np.array([r[0] for r in self._reads])
+        off = np.array([r[1] for r in self._reads])
+        first, last = t < t[0] + window_s, t > t[-1] - window_s
+        i, j = np.flatnonzero(first)[np.argmin(off[first])], np.flatnonzero(last)[np.argmin(off[last])]
+        return float((off[j] - off[i]) / (t[j] - t[i]) * 1e6) if t[j] > t[i] else math.nan
 
 
 class SimulatedTracker:

@@ -51,6 +51,8 @@ COMMAND_COLUMNS = ["t_s", "step", "motor", "servo_deg", "target_deg"]
 PROTOCOL_COLUMNS = ["step", "target_deg", "motor", "direction", "servo1_deg", "servo2_deg", "dl1_mm", "dl2_mm",
                     "dl_mm", "t_start_s", "t_end_s", "svg"]
 SESSION_FORMAT = "jointvision.session"
+#: a drift of the EM frame counter against the host clock beyond this (ppm) is warned of: a wrong frame rate
+DRIFT_WARN_PPM = 200.0
 
 
 @dataclass(frozen=True)
@@ -391,10 +393,16 @@ class _Session:
                                    "stop_reason": stop_reason(error), "stopped_s": t_stop,
                                    "stopped_wall": _wall_iso(self.rig.clock, t_stop), "holds": self.holds,
                                    "frames": self.frames, "em_samples": self.em.log.samples if self.em else 0,
+                                   "em_frame_rate_hz": self.em.rate_hz if self.em else None,
+                                   "em_clock_drift_ppm": self.em.log.clock.drift_ppm() if self.em else None,
                                    "ended_s": self.now(), **outcome.as_doc()}
             if error is not None:
                 res["stopped_at_step"] = self.step
                 res["reason"] = str(error) or type(error).__name__
+            drift = res.get("em_clock_drift_ppm")
+            if drift is not None and math.isfinite(drift) and abs(drift) > DRIFT_WARN_PPM:
+                notes.append(f"the EM tracker's frame counter drifts {drift:+.0f} ppm against the host clock: is its "
+                             f"frame rate {self.em.rate_hz:g} Hz right? (the EM time stamps drift with it)")
             if notes:
                 res["notes"] = notes
             self.doc["result"] = res

@@ -86,6 +86,7 @@ class LabOptions:
     sim_plant: dict[str, Any] = field(default_factory=dict)  # sim.lab.sim_lab's plant and camera options
     stop: StopSettings = field(default_factory=StopSettings)
     em_tools: tuple[str, str] = ("1", "2")
+    em_rate_hz: float = 40.0  # the Aurora's frame rate (not reported by its library)
 
 
 def lab_rig(opts: LabOptions) -> Rig:
@@ -105,7 +106,7 @@ def lab_rig(opts: LabOptions) -> Rig:
     servos = PhidgetServo(channels, opts.attach_timeout_s)
     tracker = None
     try:
-        tracker = AuroraTracker(opts.serial_port) if opts.em else None
+        tracker = AuroraTracker(opts.serial_port, opts.em_rate_hz) if opts.em else None
         source = threaded(CameraCapture(int(opts.source), CameraSettings(), now=clock.now))
     except Exception:
         servos.close()
