@@ -436,3 +436,21 @@ class TestSimulatedPlant:
         assert f0.arrival_s - f0.t_s == pytest.approx(0.03) and clock.now() == pytest.approx(f2.t_s + 0.03)
         assert f1.t_s == pytest.approx(1 / 30) and np.ptp(f1.image) > 50
         assert np.ptp(f2.image) == 0  # captured at 0.067 s, in the dropout: no markers
+
+
+def test_a_vision_loss_holds_the_servos_where_they_are(tmp_path):
+    from jointvision.lab.safety import StopSettings, VisionLost
+
+    out = tmp_path / "s"
+    opts = LabOptions(**SMALL, sim_plant={"dropouts_s": ((1.5, 100.0),)},
+                      stop=StopSettings(vision_timeout_s=0.5))
+    with pytest.raises(VisionLost, match="no usable angle"):
+        lab_app.control(out, targets_plan([15.0], 5.0), opts)
+    doc = tomllib.loads((out / "session.toml").read_text())["result"]
+    assert doc["stop_reason"] == "vision-lost" and doc["servos_position"] == "held"
+    assert doc["servos_safe"] == "confirmed" and doc["servos_final_deg"] != [90.0, 90.0]
+    held = [r for r in _rows(out / "control.csv") if r["status"] == "hold_vision"]
+    last = _rows(out / "control.csv")[-1]  # the controller held its last command until the timeout
+    # (within the simulated servos' 0.1 deg dead band: a command that close does not move them)
+    assert held and doc["servos_final_deg"] == pytest.approx(
+        [float(last["servo1_deg"]), float(last["servo2_deg"])], abs=0.1)

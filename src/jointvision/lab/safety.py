@@ -92,10 +92,14 @@ class StopOutcome:
         return doc
 
     def sentence(self) -> str:
-        where = "their safe position" if self.position == "safe" else "where they were (held in place)"
-        what = {"confirmed": f"the servos are at {where}, confirmed by the controller",
-                "commanded-only": f"the servos were sent to {where}, not confirmed by the controller",
-                "failed": f"the servos could not be sent to {where}"}[self.servos_safe]
+        if self.position == "safe":
+            what = {"confirmed": "the servos are at their safe position, confirmed by the controller",
+                    "commanded-only": "the servos were sent to their safe position, not confirmed by the controller",
+                    "failed": "the servos could not be sent to their safe position"}[self.servos_safe]
+        else:
+            what = {"confirmed": "the servos are held where they were, confirmed by the controller",
+                    "commanded-only": "the servos were sent to hold where they were, not confirmed by the controller",
+                    "failed": "the servos could not be held where they were"}[self.servos_safe]
         if self.signal:
             what += f" ({self.signal} while stopping{' cut the wait short' if self.cut_short else ''})"
         return what
