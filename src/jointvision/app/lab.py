@@ -49,7 +49,8 @@ def experiment(kind: str, out_dir: Path, opts: LabOptions,
                settings: DiscreteSettings | ContinuousSettings | None = None, overwrite: bool = False,
                on_progress: Callable[[int, int, str], None] | None = None) -> SessionResult:
     """'jointvision experiment discrete|continuous': the run into the session folder ``out_dir`` (see
-    ``lab.experiment``); its files are checked before any device is opened."""
+    ``lab.experiment``); its files are checked before any device is opened. ``progress``: a line as each hold
+    (part) begins, with the time left."""
 
     if kind not in ("discrete", "continuous"):
         raise ConfigError(f"the experiment is discrete or continuous, not {kind!r}")

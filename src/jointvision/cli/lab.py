@@ -216,6 +216,8 @@ VisionLossOpt = Annotated[str, typer.Option(
 SimFaultOpt = Annotated[list[str] | None, typer.Option(
     "--sim-fault", help="--sim: inject a fault (repeatable): vision-loss@T:DURATION, servo-detach@T[:DURATION], "
     "em-freeze@T, camera-freeze@T (T: s on the session clock).")]
+EmRateOpt = Annotated[float, typer.Option("--em-rate-hz", help="The Aurora's frame rate (its library does not "
+                                          "report it): the pace of the reads and the time of its frame numbers.")]
 RunEmToolsOpt = Annotated[str, typer.Option("--em-tools", help="The EM tools (ports or names): proximal,distal.")]
 VisionTimeoutOpt = Annotated[float, typer.Option("--vision-timeout-s", help="How long without a usable angle "
                                                  "is a vision loss, s.")]
@@ -227,8 +229,9 @@ def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None,
                  calibrated: Path | None, servos: Path | None, serial_port: str | None, no_em: bool,
                  sim_resolution: str, seed: int, supersample: int, vision_loss: str = "hold",
                  vision_timeout_s: float = 2.0, sim_fault: list[str] | None = None,
-                 em_tools: str = "1,2", latency: Path | None = None, camera_latency_ms: float = 0.0,
-                 sim_camera_latency_s: float | None = None, sim_em_latency_s: float | None = None,
+                 em_tools: str = "1,2", em_rate_hz: float = 40.0, latency: Path | None = None,
+                 camera_latency_ms: float = 0.0, sim_camera_latency_s: float | None = None,
+                 sim_em_latency_s: float | None = None,
                  side_camera: str | None = None) -> "LabOptions":
     from ..lab.rig import LabOptions, sim_latencies
     from ..lab.safety import StopSettings
@@ -251,7 +254,8 @@ def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None,
                       _resolution(sim_resolution), seed, sim_supersample=supersample, sim_faults=faults,
                       stop=StopSettings(vision_loss, vision_timeout_s), em_tools=_tools(em_tools),
                       camera_latency_s=camera_latency_ms * 1e-3,
-                      sim_plant=sim_latencies(sim, sim_camera_latency_s, sim_em_latency_s), side_camera=side_camera)
+                      sim_plant=sim_latencies(sim, sim_camera_latency_s, sim_em_latency_s), side_camera=side_camera,
+                      em_rate_hz=check_number(em_rate_hz, "--em-rate-hz", lo=1.0, hi=1000.0))
 
 
 def _session_printed(res: object, out_dir: Path, kind: str) -> None:
@@ -284,6 +288,7 @@ def experiment_discrete_cmd(
     vision_loss: VisionLossOpt = "hold",
     vision_timeout_s: VisionTimeoutOpt = 2.0,
     em_tools: RunEmToolsOpt = "1,2",
+    em_rate_hz: EmRateOpt = 40.0,
     sim_fault: SimFaultOpt = None,
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
@@ -306,7 +311,7 @@ def experiment_discrete_cmd(
     check_number(settle_s, "--settle-s", lo=0.0, hi=60.0)
     check_number(max_hold_s, "--max-hold-s", lo=0.1, hi=3600.0)
     opts = lab_options(sim, source, camera, joint, tendon, calibrated, servos, serial_port, no_em, sim_resolution,
-                       seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools, latency,
+                       seed, sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools, em_rate_hz, latency,
                        camera_latency_ms, sim_camera_latency_s, sim_em_latency_s, side_camera)
     with progress_bar("experiment", None) as update:
         res = lab_app.experiment("discrete", out_dir, opts, DiscreteSettings(step_deg, max_deg, readings, settle_s,
@@ -334,6 +339,7 @@ def experiment_continuous_cmd(
     vision_loss: VisionLossOpt = "hold",
     vision_timeout_s: VisionTimeoutOpt = 2.0,
     em_tools: RunEmToolsOpt = "1,2",
+    em_rate_hz: EmRateOpt = 40.0,
     sim_fault: SimFaultOpt = None,
     sim_resolution: SimResOpt = "640x480",
     sim_supersample: SimSupersampleOpt = 4,
@@ -354,7 +360,7 @@ def experiment_continuous_cmd(
     check_number(period_s, "--period-s", lo=0.5, hi=3600.0)
     check_number(rest_s, "--rest-s", lo=0.6, hi=600.0)
     opts = lab_options(sim, source, camera, joint, tendon, None, servos, serial_port, no_em, sim_resolution, seed,
-                       sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools, latency,
+                       sim_supersample, vision_loss, vision_timeout_s, sim_fault, em_tools, em_rate_hz, latency,
                        camera_latency_ms, sim_camera_latency_s, sim_em_latency_s)
     with progress_bar("experiment", None) as update:
         res = lab_app.experiment("continuous", out_dir, opts, ContinuousSettings(amplitude_deg, period_s, cycles,

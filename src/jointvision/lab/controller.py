@@ -306,7 +306,8 @@ def run_control(rig: Rig, out_dir: Path, plan: Plan, settings: ControlSettings =
                         on_progress(total_s, total_s, f"{counts['ticks']} ticks")
                     break
                 target = plan.target_deg(t - t0)
-                s.step = plan.step_index(t - t0)
+                step = plan.step_index(t - t0)
+                s.step = step
                 fresh = row.angle_raw_deg is not None and row.filter == "accepted"
                 vision = Measurement(row.angle_deg, fresh, str(row.status_raw) == Status.AMBIGUOUS)
                 out = ctrl.step(t, target, vision)

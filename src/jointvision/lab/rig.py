@@ -99,6 +99,7 @@ class LabOptions:
     sim_plant: dict[str, Any] = field(default_factory=dict)  # sim.lab.sim_lab's plant and camera options
     stop: StopSettings = field(default_factory=StopSettings)
     em_tools: tuple[str, str] = ("1", "2")
+    em_rate_hz: float = 40.0  # the Aurora's frame rate (not reported by its library)
     camera_latency_s: float = 0.0
     side_camera: str | None = None
 
@@ -153,7 +154,7 @@ def lab_rig(opts: LabOptions) -> Rig:
     servos = PhidgetServo(channels, opts.attach_timeout_s)
     tracker = source = side = None
     try:
-        tracker = AuroraTracker(opts.serial_port) if opts.em else None
+        tracker = AuroraTracker(opts.serial_port, opts.em_rate_hz) if opts.em else None
         source = threaded(CameraCapture(int(opts.source), CameraSettings(), now=clock.now,
                                        latency_s=opts.camera_latency_s))
         side = CameraCapture(int(opts.side_camera)) if opts.side_camera is not None else None
