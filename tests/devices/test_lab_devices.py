@@ -307,3 +307,33 @@ def test_frame_clock_drift_against_the_host_clock():
     for k in range(400):
         exact.stamp(k, k / 40.0 + rng.uniform(0.001, 0.020))
     assert abs(exact.drift_ppm()) < 30 and math.isnan(FrameClock().drift_ppm())
+
+
+def test_fake_servo_truth_at_a_past_moment():
+    clock = ManualClock()
+    s = FakeServo((90.0, 90.0), velocity_deg_s=100.0, now=clock.now)
+    s.set_target_deg(1, 110.0)
+    clock.sleep(0.1)
+    s.set_target_deg(1, 80.0)  # turned back at 100 deg
+    clock.sleep(0.1)
+    # a sensor measuring 50 ms ago sees the first move, not the second one's start point
+    assert s.true_deg(1, 0.05) == pytest.approx(95.0) and s.true_deg(1, 0.15) == pytest.approx(95.0)
+    assert s.true_deg(1) == pytest.approx(90.0) and s.true_deg(1, -1.0) == 90.0
+
+
+def test_static_plant_answers_a_past_moment_from_its_state_then():
+    from jointvision.sim.experiment import DESIGNED
+    from jointvision.sim.lab import TendonPlant
+
+    def run(order):
+        clock = ManualClock()
+        servos = FakeServo(DESIGNED.servo_deg(0.0), velocity_deg_s=100.0, now=clock.now)
+        plant = TendonPlant(servos)
+        servos.set_target_deg(2, DESIGNED.servo_deg(20.0)[1])
+        servos.set_target_deg(1, DESIGNED.servo_deg(20.0)[0])
+        clock.sleep(0.5)
+        return {t: plant.angle_deg(t) for t in order}
+
+    in_order = run([0.05, 0.10, 0.15, 0.40])
+    late = run([0.05, 0.40, 0.10, 0.15])  # a camera frame captured before the last EM sample
+    assert late == pytest.approx(in_order, abs=1e-12) and in_order[0.40] > in_order[0.10] > 0.5

@@ -38,7 +38,7 @@ def test_the_measured_latency_is_removed_from_the_lag(tmp_path):
     assert lag["raw"] == pytest.approx(-76.0, abs=8.0)
     assert lag["fixed"] == pytest.approx(4.0, abs=8.0)
     cam = session["devices"]["camera"]
-    assert session["devices"]["tracker"]["true_latency_s"] == 0.004
+    assert session["devices"]["tracker"]["true_latency_s"] == 0.0
     assert cam["latency_s"] == pytest.approx(measured) and cam["true_latency_s"] == 0.08
 
 

@@ -208,8 +208,8 @@ SideCameraOpt = Annotated[str | None, typer.Option(
 SimCameraLatencyOpt = Annotated[float | None, typer.Option(
     "--sim-camera-latency-s", help="--sim: the simulated camera's true delay from exposure to delivery, s.")]
 SimEmLatencyOpt = Annotated[float | None, typer.Option(
-    "--sim-em-latency-s", help="--sim: the simulated EM sensor's mean delay from measurement to delivery, s (each "
-    "frame's +-2 ms about it).")]
+    "--sim-em-latency-s", help="--sim: the simulated EM sensor's own latency, s: it shows the joint that long late "
+    "(a delay its frame numbers do not remove).")]
 VisionLossOpt = Annotated[str, typer.Option(
     "--vision-loss", help="When the vision is lost (no usable angle for --vision-timeout-s) the run stops and "
     "the servos are held where they are ('hold'), or sent to their safe position without vision ('safe').")]

@@ -7,6 +7,7 @@ Positions are servo angles in deg."""
 
 from __future__ import annotations
 
+import bisect
 import math
 import threading
 import time
@@ -129,6 +130,10 @@ class FakeServo:
         self._from = {1: float(start_deg[0]), 2: float(start_deg[1])}
         self._since = {1: t, 2: t}
         self._target = dict(self._from)
+        # every motion segment (since, from, target) per motor: the truth at a past time stays right after
+        # later commands (a simulated sensor may measure a moment that has passed)
+        self._history: dict[int, list[tuple[float, float, float]]] = {m: [(t, self._from[m], self._from[m])]
+                                                                       for m in (1, 2)}
         self.engaged = {1: False, 2: False}
         self.commands: list[tuple[float, int, float]] = []
         self.closed = False
@@ -147,7 +152,7 @@ class FakeServo:
         if span is not None and t >= span[0] and self.detaches == 0:
             for motor in (1, 2):
                 p = self._motion(motor, span[0])
-                self._from[motor], self._target[motor], self._since[motor] = p, p, span[0]
+                self._set(motor, span[0], p, p)
                 self.engaged[motor] = False
             self.detaches = 1
 
@@ -173,9 +178,17 @@ class FakeServo:
             raise DeviceError("the servo controller detached (unplugged, or its power lost)")
         return t
 
+    def _set(self, motor: int, t: float, p0: float, target: float) -> None:
+        self._from[motor], self._target[motor], self._since[motor] = p0, target, t
+        self._history[motor].append((t, p0, target))
+
     def _motion(self, motor: int, t: float) -> float:
-        p0, target = self._from[motor], self._target[motor]
-        step = self.velocity_deg_s * max(t - self._since[motor], 0.0)
+        since, p0, target = self._since[motor], self._from[motor], self._target[motor]
+        if t < since:  # a moment before the last command: the segment that was moving then
+            hist = self._history[motor]
+            k = bisect.bisect_right(hist, t, key=lambda seg: seg[0]) - 1
+            since, p0, target = hist[max(k, 0)]
+        step = self.velocity_deg_s * max(t - since, 0.0)
         return target if abs(target - p0) <= step else p0 + math.copysign(step, target - p0)
 
     # ------------------------------------------------------------------------------------ the interface
@@ -187,9 +200,7 @@ class FakeServo:
         if abs(float(position_deg) - self._target[motor]) < self.dead_band_deg:
             self.engaged[motor] = True
             return
-        self._from[motor] = self._motion(motor, t)
-        self._since[motor] = t
-        self._target[motor] = float(position_deg)
+        self._set(motor, t, self._motion(motor, t), float(position_deg))
         self.engaged[motor] = True
 
     def true_deg(self, motor: int, t: float | None = None) -> float:
@@ -234,7 +245,7 @@ class FakeServo:
         t = self._answer()
         for motor in (1, 2):
             p = self._motion(motor, t)
-            self._from[motor], self._target[motor], self._since[motor] = p, p, t
+            self._set(motor, t, p, p)
             self.engaged[motor] = False
 
     def close(self) -> None:

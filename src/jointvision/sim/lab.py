@@ -11,6 +11,7 @@ short) the tendons stretch and the joint settles midway.
 
 from __future__ import annotations
 
+import bisect
 import math
 import threading
 import time
@@ -58,6 +59,9 @@ class TendonPlant:
         self._dynamic = self.tau_s > 0 or self.backlash_deg > 0
         self._t = float(servos.now())  # the plant's state is at this time of the servos' clock
         self._horn = {1: servos.true_deg(1), 2: servos.true_deg(2)}  # the tendon side of the backlash
+        # the static plant's states in time order (t, tendon, angle): a query of a moment that has passed (a
+        # camera frame captured before the last EM sample) starts from the state then, and changes nothing
+        self._states: list[tuple[float, float, float]] = [(self._t, 0.0, 0.0)]
 
     def _limits(self, s1: float, s2: float) -> tuple[float, float]:
         g = self.built.geometry
@@ -87,7 +91,18 @@ class TendonPlant:
     def angle_deg(self, t: float | None = None) -> float:
         with self._lock:
             if not self._dynamic:
-                return self._settle(self.servos.true_deg(1, t), self.servos.true_deg(2, t), None)
+                t = float(self.servos.now()) if t is None else float(t)
+                if t >= self._states[-1][0]:
+                    angle = self._settle(self.servos.true_deg(1, t), self.servos.true_deg(2, t), None)
+                    self._states.append((t, self._tendon_deg, self._angle_deg))
+                    return angle
+                k = max(bisect.bisect_right(self._states, t, key=lambda st: st[0]) - 1, 0)
+                now_state = (self._tendon_deg, self._angle_deg)
+                self._tendon_deg, self._angle_deg = self._states[k][1], self._states[k][2]
+                try:
+                    return self._settle(self.servos.true_deg(1, t), self.servos.true_deg(2, t), None)
+                finally:
+                    self._tendon_deg, self._angle_deg = now_state
             t = self.servos.now() if t is None else float(t)
             if t <= self._t:
                 return self._angle_deg
@@ -110,8 +125,9 @@ class SimView:
     imaging: Imaging = Imaging(blur_px=0.6, noise_sigma=2.0)
 
 
-#: the simulated EM sensor's mean delay from measurement to delivery, s (each frame's within +-2 ms of it)
-EM_LATENCY_S = 0.004
+#: the simulated EM sensor's own latency, s: it shows the joint this late (a delay its frame numbers do not remove;
+#: each frame then reaches the host 2-6 ms after it was measured, which the frame numbers do)
+EM_LATENCY_S = 0.0
 
 
 class RenderedCamera:
@@ -256,8 +272,8 @@ def sim_lab(now: Callable[[], float], sleep: Callable[[float], None] = time.slee
     reset), ``em_freeze_at_s`` (the EM tracker repeats its last frame from then on), ``camera_freeze_at_s``
     (the camera repeats its last picture), ``dropouts_s`` (the markers hidden: a vision loss).
     ``latency_s``: the camera's true latency (``known_latency_s``: what its frames say it is);
-    ``em_latency_s``: the EM sensor's mean delay from measurement to delivery (each frame's within +-2 ms of
-    it)."""
+    ``em_latency_s``: the EM sensor's own latency: it shows the joint that long late (each frame then reaches the
+    host 2-6 ms after it was measured; the EM log's time stamps, from its frame numbers, remove that part)."""
     s1, s2 = DESIGNED.servo_deg(0.0)
     detach_at, detach_for = servo_detach_s if servo_detach_s is not None else (None, None)
     servos = FakeServo((s1, s2), servo_velocity_deg_s, now=now, fail_after=servo_fail_after,
@@ -267,7 +283,7 @@ def sim_lab(now: Callable[[], float], sleep: Callable[[float], None] = time.slee
                             dropouts_s, camera_freeze_at_s, known_latency_s)
     axis = np.asarray(camera.geometry.hinge_axis, float)
     tracker = SimulatedTracker(plant.angle_deg, axis, now, sleep, noise_deg=em_noise_deg, seed=seed + 1,
-                               latency_s=lambda k: max(0.0, em_latency_s - 0.002 + 0.004 * ((k * 7919) % 10) / 10),
+                               latency_s=lambda k: 0.002 + 0.004 * ((k * 7919) % 10) / 10, delay_s=em_latency_s,
                                fail_at_s=tracker_fail_at_s, catch_up=virtual, freeze_at_s=em_freeze_at_s)
     return SimLab(servos, plant, camera, tracker, em_latency_s=em_latency_s)
 
