@@ -119,8 +119,8 @@ def test_realtime_paces_and_drops_as_a_camera(tmp_path):
     assert dropped > 0 and len(rows) + dropped == 30
     assert (stats.message_end_time - stats.message_start_time) * 1e-9 == pytest.approx(t[-1] - t[0], abs=1e-6)
     assert t[-1] == pytest.approx(29 / FAST_FPS, abs=1e-6)  # the last frame is never dropped
+    # shorter than working through every frame (the run does not fall behind its source: the frames that came
+    # out meanwhile were dropped), however loaded the computer is
     run_s = float(rows[-1]["ready_time_s"]) - float(rows[0]["capture_time_s"])
-    late = max(float(r["proc_ms"]) for r in rows) * 1e-3
-    # the source's length, the work on the frame in hand when the last one came out and on the last one, and
-    # what the sinks and the CSV take between frames
-    assert run_s < t[-1] + 2 * late + 0.02
+    gaps = np.diff([float(r["ready_time_s"]) for r in rows])
+    assert run_s < 0.7 * 29 * float(np.median(gaps))

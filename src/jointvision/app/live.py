@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from .. import stopping
 from ..camera.model import CameraModel
 from ..errors import ConfigError
 from ..files import Outputs, check_number, check_writable
@@ -22,6 +23,7 @@ from ..pipeline.track import Tracker
 
 if TYPE_CHECKING:
     from ..live.messages import SessionClock
+    from ..live.recover import Recovered
 
 
 # ----------------------------------------------------------------------------------------- live outputs
@@ -92,40 +94,43 @@ def open_live_sinks(live: LiveOptions, camera: CameraModel, model_of: Callable[[
                     actions: LiveActions | None, say: Callable[[str], None],
                     clock: SessionClock | None = None) -> list[FrameSink]:
     """The sinks ``live`` asks for, streams first; ConfigError (and none left open) when one cannot be opened
-    (a missing extra, a bad address); an address in use is a message and the others go on. ``clock`` stamps
+    (a missing extra, a bad address); an address in use is a message and the others go on; a stop signal while
+    they open closes them all, their logs finished. ``clock`` stamps
     every message with its frame's own time (``session_clock``; default: a file's or the simulator's)."""
     if clock is None:
         clock = session_clock(False)
     sinks: list[FrameSink] = []
     try:
-        if live.publish:
-            from ..live.publish import ZmqPublisher
+        with stopping.checked():  # a stop signal meanwhile: raised once every sink is open, then all closed
+            if live.publish:
+                from ..live.publish import ZmqPublisher
 
-            sinks.append(ZmqPublisher(live.publish, live.joint_name, say, clock))
-        if live.udp:
-            from ..live.publish import UdpPublisher
+                sinks.append(ZmqPublisher(live.publish, live.joint_name, say, clock))
+            if live.udp:
+                from ..live.publish import UdpPublisher
 
-            sinks.append(UdpPublisher(live.udp, live.joint_name, say, clock))
-        if live.igtl:
-            from ..live.igtl import IgtlServer
+                sinks.append(UdpPublisher(live.udp, live.joint_name, say, clock))
+            if live.igtl:
+                from ..live.igtl import IgtlServer
 
-            sinks.append(IgtlServer(live.igtl, model_of(), live.joint_name, say, clock))
-        if live.foxglove:
-            from ..live.foxglove_ws import FoxgloveServer
+                sinks.append(IgtlServer(live.igtl, model_of(), live.joint_name, say, clock))
+            if live.foxglove:
+                from ..live.foxglove_ws import FoxgloveServer
 
-            sinks.append(FoxgloveServer(live.foxglove, camera, model_of(), live.joint_name, say, clock))
-        if live.mcap is not None:
-            from ..live.logs import McapSink
+                sinks.append(FoxgloveServer(live.foxglove, camera, model_of(), live.joint_name, say, clock))
+            if live.mcap is not None:
+                from ..live.logs import McapSink
 
-            sinks.append(McapSink(live.mcap, camera, model_of(), live.joint_name, clock))
-        if live.rosbag is not None:
-            from ..live.logs import RosbagSink
+                sinks.append(McapSink(live.mcap, camera, model_of(), live.joint_name, clock))
+            if live.rosbag is not None:
+                from ..live.logs import RosbagSink
 
-            sinks.append(RosbagSink(live.rosbag, live.joint_name, live.overwrite, clock))
-        if live.serve:
-            from ..live.web import LiveView
+                sinks.append(RosbagSink(live.rosbag, live.joint_name, live.overwrite, clock))
+            if live.serve:
+                from ..live.web import LiveView
 
-            sinks.append(LiveView(camera, model_of, live.host, live.port, actions, say, clock=clock))
+                sinks.append(LiveView(camera, model_of, live.host, live.port, actions, say, clock=clock))
+        stopping.check()
     except BaseException:
         close_sinks(sinks)
         raise
@@ -273,12 +278,24 @@ class LiveActions:
 
 
 def close_sinks(sinks: Iterable[FrameSink]) -> None:
-    """Close every sink; the first one that could not finish its file raises its ConfigError afterwards."""
+    """Close every sink; the first one that could not finish its file raises its ConfigError afterwards. A stop
+    signal (``stopping``) that arrives meanwhile waits until every log is finished (an MCAP's summary and
+    footer, a bag's metadata), then is raised."""
     failed: ConfigError | None = None
-    for s in sinks:
-        try:
-            s.close()
-        except ConfigError as exc:
-            failed = failed or exc
+    with stopping.checked():
+        for s in sinks:
+            try:
+                s.close()
+            except ConfigError as exc:
+                failed = failed or exc
+    stopping.check()
     if failed is not None:
         raise failed
+
+
+def recover_log(path: Path, out: Path | None = None, overwrite: bool = False) -> Recovered:
+    """'jointvision recover': an MCAP or a bag's temporary folder left by a killed run, made whole
+    (``live.recover``)."""
+    from ..live.recover import recover
+
+    return recover(Path(path), out, overwrite)

@@ -109,7 +109,12 @@ def track_file(
         inp.source.close()
         raise
     if on_live is not None:
-        on_live(sinks)
+        try:
+            on_live(sinks)
+        except BaseException:  # a stop signal while they are reported: every log finished all the same
+            inp.source.close()
+            close_sinks(sinks)
+            raise
     return run_track(inp.source, tracker, out_path, extra, on_row, keep_rows, angle_filter=angle_filter,
                      on_warning=on_warning, sinks=sinks, actions=actions)
 

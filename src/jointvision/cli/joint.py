@@ -53,6 +53,7 @@ def register(app: typer.Typer) -> None:
     app.command()(hinge)
     app.command("learn-markers")(learn_markers)
     app.command("track")(track_cmd)
+    app.command()(recover)
     app.command()(smooth)
     app.command()(demo)
 
@@ -84,6 +85,24 @@ def setup_motion(kind: str | None, duration_s: float, default: "Motion") -> "Mot
     from ..sim.motion import Motion
 
     return default if kind is None else Motion(kind=kind, duration_s=duration_s)
+
+
+@cli_errors
+def recover(
+    path: Annotated[Path, typer.Argument(help="An MCAP file, or the temporary folder .NAME.XXXXXXXX.partial of a "
+                                              "ROS 2 bag, left by a run that was killed.")],
+    out_path: Annotated[Path | None, typer.Option(
+        "--out", help="Where to write (default: NAME-recovered.mcap beside an MCAP, the bag NAME beside its "
+                      "temporary folder).")] = None,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Recover the logs of a run that was killed (kill -9, a power cut): what was written of an MCAP or a ROS 2
+    bag up to its last flush (about once a second) as a whole file that readers open. The input is left as it
+    is. A run stopped by Ctrl-C, SIGTERM or SIGHUP finishes its logs itself."""
+    from ..app import live as live_app
+
+    res = live_app.recover_log(path, out_path, overwrite)
+    out.print(f"{res.messages} messages recovered ({res.duration_s:.3f} s) -> {res.out}")
 
 
 @cli_errors

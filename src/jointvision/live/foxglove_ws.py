@@ -73,6 +73,9 @@ class _SdkWriter:
                     sequence: int = 0) -> None:
         self._channels[channel_id].log(data, log_time=log_time)  # type: ignore[attr-defined]
 
+    def flush(self) -> None:
+        """Nothing to flush: every message is sent as it is logged."""
+
     def finish(self) -> None:
         for ch in self._channels:
             ch.close()  # type: ignore[attr-defined]
@@ -99,6 +102,11 @@ class FoxgloveServer(McapSink):
         self._fh = _NoFile()
         self._sdk = _SdkWriter(self._fg, *self._target)
         return self._sdk
+
+    def _discard(self) -> None:
+        if self._fh is not None:
+            self._fh = None
+            self._sdk.server.stop()
 
     @property
     def host(self) -> str:

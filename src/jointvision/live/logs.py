@@ -13,8 +13,9 @@ MCAP topics (log time = the frame's own time on the session clock, ``messages.Se
 Both are written on a thread of their own from a bounded queue: the estimator never waits for the disk or the
 JPEG encoder. Frames whose image cannot be encoded in time are logged without it (counted as dropped images);
 when even the queue of messages is full, frames are dropped and counted. The MCAP file is written in chunks as
-it goes (a crash leaves the chunks written so far; ``mcap recover`` restores the index); the bag is written in
-a temporary folder beside its name and moved into place when complete.
+it goes, the bag in a temporary folder beside its name, moved into place when complete; both are flushed to the
+disk once a second (``FLUSH_EVERY_S``). A stop signal finishes both (``app.live.close_sinks``); after ``kill -9``
+``jointvision recover`` (``recover``) makes whole files of what was flushed.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import json
 import math
 import shutil
 import threading
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +48,9 @@ MAX_PENDING_IMAGES = 4
 #: messages waiting for the disk; beyond this frames are dropped
 MAX_PENDING = 2048
 JPEG_QUALITY = 80
+#: the logs are flushed to the disk this often (s): after ``kill -9``, ``jointvision recover`` gets everything
+#: up to the last flush
+FLUSH_EVERY_S = 1.0
 
 ANGLE_SCHEMA = {
     "title": "jointvision.JointAngle",
@@ -126,23 +131,28 @@ class McapSink:
         self.images_dropped = 0
         self.format = JointStateFormatter(joint_name, clock=clock)
         w = self._open_writer(mcap_writer)
-        self._w = w
-        self._types = {"image": CompressedImage, "calibration": CameraCalibration, "tf": FrameTransform}
-        self._channels = {}
-        for key, topic, typ in (("image", "/camera/image", CompressedImage),
-                                ("calibration", "/camera/calibration", CameraCalibration),
-                                ("tf", "/tf", FrameTransform)):
-            self._channels[key] = w.register_channel(topic=topic, message_encoding="protobuf",
-                                                     schema_id=register_schema(w, typ))
-        angle_schema = w.register_schema(name="jointvision.JointAngle", encoding="jsonschema",
-                                         data=json.dumps(ANGLE_SCHEMA).encode())
-        self._channels["angle"] = w.register_channel(topic="/joint/angle", message_encoding="json",
-                                                     schema_id=angle_schema)
-        self._seq = dict.fromkeys(self._channels, 0)
-        self._calibrated = False
-        self._pending_images = 0
-        self._pending_lock = threading.Lock()
-        self._worker: Worker[_Item] = Worker("mcap", self._handle, MAX_PENDING)
+        try:
+            self._w = w
+            self._types = {"image": CompressedImage, "calibration": CameraCalibration, "tf": FrameTransform}
+            self._channels = {}
+            for key, topic, typ in (("image", "/camera/image", CompressedImage),
+                                    ("calibration", "/camera/calibration", CameraCalibration),
+                                    ("tf", "/tf", FrameTransform)):
+                self._channels[key] = w.register_channel(topic=topic, message_encoding="protobuf",
+                                                         schema_id=register_schema(w, typ))
+            angle_schema = w.register_schema(name="jointvision.JointAngle", encoding="jsonschema",
+                                             data=json.dumps(ANGLE_SCHEMA).encode())
+            self._channels["angle"] = w.register_channel(topic="/joint/angle", message_encoding="json",
+                                                         schema_id=angle_schema)
+            self._seq = dict.fromkeys(self._channels, 0)
+            self._calibrated = False
+            self._pending_images = 0
+            self._pending_lock = threading.Lock()
+            self._flushed_s = time.monotonic()
+            self._worker: Worker[_Item] = Worker("mcap", self._handle, MAX_PENDING)
+        except BaseException:  # a stop signal, a full disk: nothing half begun is left behind
+            self._discard()
+            raise
 
     def _open_writer(self, mcap_writer: object) -> object:
         """The MCAP writer, started (``FoxgloveServer`` gives one that writes to its clients instead)."""
@@ -152,8 +162,19 @@ class McapSink:
             raise ConfigError(f"cannot write {self.path}: {exc.strerror}") from None
         w = mcap_writer.Writer(self._fh, chunk_size=512 * 1024,  # type: ignore[attr-defined]
                                compression=mcap_writer.CompressionType.NONE)  # type: ignore[attr-defined]
-        w.start(profile="", library="jointvision")
+        try:
+            w.start(profile="", library="jointvision")
+        except BaseException:
+            self._discard()
+            raise
         return w
+
+    def _discard(self) -> None:
+        """The file begun, closed and removed (a sink that could not be opened)."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+            self.path.unlink(missing_ok=True)
 
     @property
     def where(self) -> str:
@@ -225,6 +246,10 @@ class McapSink:
             self._transform(t, "camera", "distal_marker", item.cam_T_dist)
         self._write("angle", encode(item.message), t)
         self.stats.sent += 1
+        now = time.monotonic()
+        if now - self._flushed_s >= FLUSH_EVERY_S:
+            self._w.flush()  # the chunk so far to the disk
+            self._flushed_s = now
 
     def _calibration(self, t_ns: int, width: int, height: int) -> None:
         cam = self.camera.for_image(width, height)
@@ -305,6 +330,8 @@ class RosbagSink:
         self._tmp_dir.mkdir()
         self._writer.open()
         self._conn = self._writer.add_connection(self.topic, "sensor_msgs/msg/JointState", typestore=self._store)
+        self._writer.storage.conn.commit()  # the bag's tables and topic: recoverable from the start
+        self._flushed_s = time.monotonic()
 
     @property
     def where(self) -> str:
@@ -332,6 +359,10 @@ class RosbagSink:
         )
         self._writer.write(self._conn, t_ns, self._store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
         self.stats.sent += 1
+        now = time.monotonic()
+        if now - self._flushed_s >= FLUSH_EVERY_S:
+            self._writer.storage.conn.commit()  # sqlite3: the messages so far to the disk
+            self._flushed_s = now
 
     def close(self) -> None:
         if self._closed:
