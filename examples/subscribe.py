@@ -8,8 +8,9 @@
 
 Each message is JSON shaped like ROS sensor_msgs/JointState: ``position`` in rad, ``velocity`` in rad/s,
 ``sigma`` the position's 1-sigma in rad (null where the frame gave no angle: check ``valid``), ``stamp`` the
-capture time (Unix time, s), ``seq``, ``status`` and ``flags``. The printed latency is from the frame's
-capture to its arrival here (same computer: the clocks agree).
+frame's own time (Unix time, s), ``seq``, ``status`` and ``flags``. The printed latency is from the frame's
+time to its arrival here (same computer: the clocks agree; a replayed file's frames are stamped with their own
+time from the start of the run, so this is the latency of a live camera only).
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ def zmq_messages(endpoint: str) -> Iterator[dict]:
     import zmq
 
     sub = zmq.Context.instance().socket(zmq.SUB)
+    # queue next to nothing here: a reader that falls behind then gets what the publisher kept (its 100
+    # messages) and the rest is counted as dropped there; ZeroMQ's default would queue 1000 more here
+    sub.setsockopt(zmq.RCVHWM, 1)
+    sub.setsockopt(zmq.RCVBUF, 4096)
     sub.setsockopt(zmq.SUBSCRIBE, b"")
     sub.connect(endpoint)
     try:

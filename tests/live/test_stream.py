@@ -16,7 +16,7 @@ from jointvision.io.sinks import TrackRow
 from jointvision.joint.model import load_model
 from jointvision.joint.status import Status
 from jointvision.live.messages import JointStateFormatter, SessionClock, flags_of
-from jointvision.live.publish import UdpPublisher, ZmqPublisher, parse_host_port
+from jointvision.live.publish import ZMQ_HWM, UdpPublisher, ZmqPublisher, parse_host_port
 from jointvision.live.queues import DropQueue, LatestSlot
 from jointvision.pipeline.track import row_for
 
@@ -161,6 +161,60 @@ class TestZmqPublisher:
         finally:
             sub.close()
             pub.close()
+
+    @pytest.mark.parametrize(("rcvhwm", "rcvbuf", "most"), [(1, 4096, ZMQ_HWM + 30), (None, None, 600)])
+    def test_a_stalled_subscriber_gets_what_was_queued_the_rest_counted(self, rcvhwm, rcvbuf, most):
+        """600 messages at 1 kHz to a subscriber that reads none until the end: it gets what the publisher's queue
+        (ZMQ_HWM), the system's buffers and its own RCVHWM held; every other message is counted as dropped.
+        With RCVHWM 1 and a small receive buffer (examples/subscribe.py) that is about ZMQ_HWM; with ZeroMQ's
+        defaults (RCVHWM 1000) the subscriber's own queue takes all 600."""
+        endpoint = f"tcp://127.0.0.1:{free_port()}"
+        pub = ZmqPublisher(endpoint)
+        sub = zmq.Context.instance().socket(zmq.SUB)
+        if rcvhwm is not None:
+            sub.setsockopt(zmq.RCVHWM, rcvhwm)
+            sub.setsockopt(zmq.RCVBUF, rcvbuf)
+        sub.setsockopt(zmq.SUBSCRIBE, b"")
+        sub.setsockopt(zmq.LINGER, 0)
+        sub.connect(endpoint)
+        try:
+            wait_joined(pub, sub, rows(1)[0])
+            sent0, dropped0 = pub.stats.sent, pub.stats.dropped
+            for row in rows(600):
+                pub.put(None, None, row)
+                time.sleep(0.001)
+            time.sleep(0.3)
+            got = []
+            while sub.poll(200):
+                got.append(json.loads(sub.recv())["frame"])
+            dropped = pub.stats.dropped - dropped0
+            assert pub.stats.sent - sent0 == len(got) and len(got) + dropped == 600
+            assert got == sorted(got) and got[0] == 0  # the oldest kept, the newest dropped
+            assert 0.9 * ZMQ_HWM <= len(got) <= most
+        finally:
+            sub.close()
+            pub.close()
+
+    def test_subscribers_counted_as_they_come_and_go(self):
+        endpoint = f"tcp://127.0.0.1:{free_port()}"
+        pub = ZmqPublisher(endpoint)
+        subs = [subscriber(endpoint) for _ in range(3)]
+        try:
+            for sub in subs:
+                wait_joined(pub, sub, rows(1)[0])
+            assert pub.subscribers == 3
+            subs.pop().close()
+            for _ in range(100):
+                pub.put(None, None, rows(1)[0])
+                if pub.subscribers == 2:
+                    break
+                time.sleep(0.01)
+            assert pub.subscribers == 2
+        finally:
+            for sub in subs:
+                sub.close()
+            pub.close()
+        assert pub.stats.note == "3 subscriber(s) at most"
 
     def test_address_in_use_is_a_message(self):
         endpoint = f"tcp://127.0.0.1:{free_port()}"

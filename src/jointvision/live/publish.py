@@ -1,11 +1,14 @@
 """The stream for controllers: every estimate as JointState-shaped JSON (``messages``), over ZeroMQ PUB
 (``--publish tcp://127.0.0.1:5556``) or as UDP datagrams (``--udp HOST:PORT``).
 
-Neither waits: a ZeroMQ subscriber that does not keep up fills its queue (``SNDHWM`` messages) and further
-messages are dropped and counted (the socket is an XPUB with ``XPUB_NODROP``, so that a full queue is seen
-instead of silently discarded; while one subscriber's queue is full, the others miss those messages too); a
-datagram the system cannot take at once is dropped and counted. An address in
-use is a message, and tracking goes on without that stream.
+Neither waits. For a ZeroMQ subscriber that does not keep up, the publisher queues ``ZMQ_HWM`` messages
+(``SNDHWM``) and the system's send buffer ``ZMQ_SNDBUF`` bytes more; then messages are dropped and counted
+(the socket is an XPUB with ``XPUB_NODROP``, so that a full queue is seen instead of silently discarded; while
+one subscriber's queue is full, the others miss those messages too). What the subscriber holds on its side is
+its own setting: its ``RCVHWM`` (ZeroMQ's default 1000 messages) and its socket's receive buffer; every message
+is either received or counted as dropped. The subscribers are counted as they connect and leave (the socket's
+monitor events). A datagram the system cannot take at once is dropped and counted. An address in use is a
+message, and tracking goes on without that stream.
 """
 
 from __future__ import annotations
@@ -22,8 +25,10 @@ from . import require
 from .messages import JointStateFormatter, SessionClock
 from .queues import SinkStats
 
-#: messages a ZeroMQ subscriber may have queued before new ones are dropped (about 3 s at 30 fps)
+#: messages the publisher queues for a ZeroMQ subscriber before new ones are dropped (about 3 s at 30 fps)
 ZMQ_HWM = 100
+#: the publisher's system send buffer, bytes (a message is a few hundred bytes: about 20 more messages)
+ZMQ_SNDBUF = 8192
 #: largest datagram sent (a message is a few hundred bytes)
 MAX_DATAGRAM = 8192
 
@@ -55,8 +60,11 @@ class ZmqPublisher:
         self._ctx = zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.XPUB)
         self._sock.setsockopt(zmq.SNDHWM, ZMQ_HWM)
+        self._sock.setsockopt(zmq.SNDBUF, ZMQ_SNDBUF)
         self._sock.setsockopt(zmq.XPUB_NODROP, 1)
         self._sock.setsockopt(zmq.LINGER, 200)
+        self._monitor = None
+        self.peak_subscribers = 0
         try:
             self._sock.bind(endpoint)
         except zmq.ZMQError as exc:
@@ -69,6 +77,7 @@ class ZmqPublisher:
                 return
             raise ConfigError(f"--publish {endpoint!r}: {exc.strerror}") from None
         self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT) or endpoint
+        self._monitor = self._sock.get_monitor_socket(zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED)
 
     @property
     def where(self) -> str:
@@ -79,18 +88,29 @@ class ZmqPublisher:
         return self._sock is not None
 
     def _subscriptions(self) -> None:
+        """Count the subscribers that connected and left (monitor events); the XPUB's subscription notices are
+        read too, so that they do not pile up."""
         zmq = self._zmq
+        from zmq.utils.monitor import parse_monitor_message
+
         while True:
             try:
-                msg = self._sock.recv(zmq.NOBLOCK)
+                self._sock.recv(zmq.NOBLOCK)
             except zmq.Again:
-                return
-            if msg[:1] == b"\x01":
+                break
+        if self._monitor is None:
+            return
+        while True:
+            try:
+                event = parse_monitor_message(self._monitor.recv_multipart(zmq.NOBLOCK))["event"]
+            except zmq.Again:
+                break
+            if event == zmq.EVENT_ACCEPTED:
                 self.subscribers += 1
-                self.stats.note = f"{self.subscribers} subscriber(s)"
-            elif msg[:1] == b"\x00":
+            elif event == zmq.EVENT_DISCONNECTED:
                 self.subscribers = max(0, self.subscribers - 1)
-                self.stats.note = f"{self.subscribers} subscriber(s)"
+            self.peak_subscribers = max(self.peak_subscribers, self.subscribers)
+        self.stats.note = f"{self.peak_subscribers} subscriber(s) at most" if self.peak_subscribers else ""
 
     def put(self, frame: Frame | None, est: JointEstimate | None, row: TrackRow) -> None:
         if self._sock is None:
@@ -108,6 +128,10 @@ class ZmqPublisher:
 
     def close(self) -> None:
         if self._sock is not None:
+            self._subscriptions()
+            self._sock.disable_monitor()
+            self._monitor.close(0)
+            self._monitor = None
             self._sock.close()
             self._sock = None
 
