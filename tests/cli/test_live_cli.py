@@ -44,6 +44,11 @@ def test_track_streams_and_logs(tmp_path, capsys):
     (["--port", "70000", "--serve"], "--port"),
     (["--serve", "--host", "192.0.2.1"], "--host '192.0.2.1': not an address of this computer"),
     (["--camera-latency-ms", "-5"], "--camera-latency-ms must be"),
+    (["--serve", "--host", ""], "--host '': give an address"),
+    (["--publish", "tcp://127.0.0.1:99999"], "with a port 1-65535"),
+    (["--publish", "tcp://127.0.0.1:0"], "with a port 1-65535"),
+    (["--publish", "tcp://127.0.0.1:*"], "with a port 1-65535"),
+    (["--serve", "--port", "0"], "--port"),
 ])
 def test_bad_live_options(args, message, capsys, tmp_path):
     code = main(["track", "sim", "--sim-duration-s", "0.1", "--record-dir", str(tmp_path / "rec"), *args])
@@ -116,3 +121,24 @@ class TestPaced:
         out = [(f.index, f.arrival_s) for f in paced]
         assert [i for i, _ in out] == list(range(10)) and paced.dropped_total == 0
         assert [a for _, a in out] == pytest.approx([0.25 * (i + 1) for i in range(10)])
+
+
+def test_an_existing_mcap_named(tmp_path, capsys):
+    (tmp_path / "run.mcap").write_text("keep")
+    code = main(["track", "sim", "--sim-duration-s", "0.1", "--mcap", str(tmp_path / "run.mcap")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err == [f"error: output {tmp_path / 'run.mcap'} exists: give --overwrite to replace it, "
+                                 "or another --mcap"]
+    assert (tmp_path / "run.mcap").read_text() == "keep"
+
+
+def test_no_mcap_begun_when_the_bag_cannot_be(tmp_path, capsys, monkeypatch):
+    """The extras of every output are checked before any is opened: a missing rosbags leaves no empty MCAP."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "rosbags.rosbag2", None)  # import fails as for a package not installed
+    code = main(["track", "sim", "--sim-duration-s", "0.1", "--mcap", str(tmp_path / "run.mcap"),
+                 "--rosbag", str(tmp_path / "bag")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--rosbag needs the optional package 'rosbags'" in err[0]
+    assert not list(tmp_path.iterdir())

@@ -121,6 +121,58 @@ class TestChecks:
 
     def test_bound_to_loopback(self, view):
         assert view.server.server_address[0] == "127.0.0.1"
+        assert not any("warning" in m for m in view.said)
+
+    @pytest.mark.parametrize("host", ["127.0.0.1:{port}@evil.example", "evil.example@127.0.0.1:{port}",
+                                      "127.0.0.1:{port}/x", "127.0.0.1 :{port}", "127.0.0.1:99999", "",
+                                      "[::1", "::1"])
+    def test_host_header_parsed_strictly(self, view, host):
+        raw(view, f"GET /api/latest HTTP/1.1\r\nHost: {host.format(port=view.port)}\r\n\r\n", 403)
+
+    def test_a_second_host_header_refused(self, view):
+        ok = f"Host: 127.0.0.1:{view.port}\r\n"
+        raw(view, f"GET /api/latest HTTP/1.1\r\n{ok}\r\n", 200)
+        raw(view, f"GET /api/latest HTTP/1.1\r\n{ok}Host: evil.example\r\n\r\n", 403)
+        raw(view, f"GET /api/latest HTTP/1.1\r\n{ok}{ok}\r\n", 403)
+
+    def test_a_large_body_refused_unread(self, tmp_path):
+        """A POST announcing 1 GB is answered 413 at once (nothing read), and no zero is started."""
+        _, _, _, camera, model = sim_track()
+        actions = live_app.LiveActions(tmp_path)
+        v = LiveView(camera, lambda: model, port=0, actions=actions)
+        try:
+            ok = f"Host: 127.0.0.1:{v.port}\r\n"
+            t0 = time.monotonic()
+            raw(v, f"POST /api/zero HTTP/1.1\r\n{ok}Content-Length: 1000000000\r\n\r\n{{}}", 413)
+            assert time.monotonic() - t0 < 2.0 and not actions.zeroing
+            raw(v, f"POST /api/zero HTTP/1.1\r\n{ok}Content-Length: -1\r\n\r\n", 400)
+            raw(v, f"POST /api/zero HTTP/1.1\r\n{ok}Transfer-Encoding: chunked\r\n\r\n0\r\n\r\n", 400)
+            assert not actions.zeroing
+            raw(v, f"POST /api/zero HTTP/1.1\r\n{ok}Content-Length: 2\r\n\r\n{{}}", 200)
+            assert actions.zeroing
+        finally:
+            v.close()
+
+    def test_every_interface_warned_with_its_addresses(self):
+        _, _, _, camera, model = sim_track()
+        said = []
+        v = LiveView(camera, lambda: model, host="0.0.0.0", port=0, say=said.append)
+        try:
+            warning = [m for m in said if m.startswith("warning: --host 0.0.0.0")]
+            assert len(warning) == 1 and f"http://127.0.0.1:{v.port}/" in warning[0]
+            assert v.addresses[-1] == "127.0.0.1" and v.url == f"http://127.0.0.1:{v.port}/"
+            for a in v.addresses:  # every address listed is one it answers on
+                if ":" not in a:
+                    with socket.create_connection((a, v.port), timeout=2):
+                        pass
+        finally:
+            v.close()
+
+    @pytest.mark.parametrize("host", ["", "  "])
+    def test_an_empty_host_refused(self, host):
+        _, _, _, camera, model = sim_track()
+        with pytest.raises(web.ConfigError, match="--host"):
+            LiveView(camera, lambda: model, host=host, port=0)
 
     def test_port_in_use_is_a_message(self):
         _, _, _, camera, model = sim_track()
@@ -135,6 +187,14 @@ class TestChecks:
                 assert request(v, "/api/latest")[0] == 200
             finally:
                 v.close()
+
+
+def raw(view, text, status):
+    """Send ``text`` as it is (http.client would mend it) and check the response's status."""
+    with socket.create_connection(("127.0.0.1", view.port), timeout=5) as s:
+        s.sendall(text.encode())
+        head = s.recv(4096).decode("latin-1")
+    assert head.split(" ", 2)[1] == str(status), head
 
 
 def stream_client(view, rcvbuf=None):

@@ -57,9 +57,20 @@ class LiveOptions:
 
     def check_outputs(self, outputs: Outputs) -> None:
         """Add the files to ``outputs`` and check what ``Outputs`` cannot (a bag is a folder)."""
+        from ..live import check_extras
         from ..live.logs import bag_is_replaceable
+        from ..live.web import check_host
 
+        if self.serve:
+            check_host(self.host)
+        if self.publish:
+            from ..live.publish import check_endpoint
+
+            check_endpoint(self.publish)
         if self.mcap is not None:
+            mcap = Path(self.mcap)
+            if mcap.exists() and not mcap.is_dir() and not outputs.overwrite:
+                raise ConfigError(f"output {mcap} exists: give --overwrite to replace it, or another --mcap")
             outputs.add(self.mcap)
         if self.rosbag is not None:
             bag = Path(self.rosbag)
@@ -75,6 +86,9 @@ class LiveOptions:
         if not (0 <= self.port < 65536):
             raise ConfigError(f"--port {self.port}: give a port number 1-65535")
         check_number(self.camera_latency_ms, "--camera-latency-ms", lo=0.0, hi=MAX_CAMERA_LATENCY_MS)
+        check_extras([option for option, given in (("--publish", self.publish), ("--mcap", self.mcap),
+                                                   ("--rosbag", self.rosbag), ("--foxglove", self.foxglove),
+                                                   ("--igtl", self.igtl)) if given])
 
 
 #: the longest camera latency taken (ms)

@@ -73,10 +73,10 @@ def control_cmd(
     serve: Annotated[bool, typer.Option(
         "--serve", help="Serve the live web view of the run (picture with overlay, angle plot, status).")] = False,
     host: Annotated[str, typer.Option(
-        "--host", help="--serve: address to serve on (default 127.0.0.1, this computer only; 0.0.0.0 for the "
-                       "lab's network).")] = "127.0.0.1",
+        "--host", help="--serve: address to serve on (default 127.0.0.1, this computer only; 0.0.0.0 for every "
+                       "network this computer is on: a warning lists the addresses).")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", help="--serve: port (another one is taken if it is in use).",
-                                      min=0, max=65535)] = 8080,
+                                      min=1, max=65535)] = 8080,
     publish: Annotated[str | None, typer.Option(
         "--publish", help="Publish every estimate with ZeroMQ PUB as JointState-shaped JSON, e.g. "
                           "tcp://127.0.0.1:5556 (jointvision[live]).")] = None,

@@ -318,10 +318,10 @@ def track_cmd(
         "--serve", help="Serve the live web view (picture with overlay, angle plot, status, zero and record "
                         "buttons; needs no internet).")] = False,
     host: Annotated[str, typer.Option(
-        "--host", help="--serve: address to serve on (default 127.0.0.1, this computer only; 0.0.0.0 for the "
-                       "lab's network).")] = "127.0.0.1",
+        "--host", help="--serve: address to serve on (default 127.0.0.1, this computer only; 0.0.0.0 for every "
+                       "network this computer is on: a warning lists the addresses).")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", help="--serve: port (another one is taken if it is in use).",
-                                      min=0, max=65535)] = 8080,
+                                      min=1, max=65535)] = 8080,
     record_dir: Annotated[Path, typer.Option(
         "--record-dir", help="--serve: folder for the recordings and zeros made with the page's buttons.")] = Path(
         "recordings"),

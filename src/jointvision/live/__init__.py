@@ -24,3 +24,21 @@ def require(module: str, what: str) -> ModuleType:
     except ImportError:
         raise ConfigError(f"{what} needs the optional package {module.split('.')[0]!r}: "
                           f"pip install 'jointvision[{EXTRA}]'") from None
+
+
+#: the modules each live output needs (all in the extra)
+NEEDS: dict[str, tuple[str, ...]] = {
+    "--publish": ("zmq",),
+    "--mcap": ("mcap.writer", "mcap_protobuf", "foxglove_schemas_protobuf"),
+    "--rosbag": ("rosbags.rosbag2", "rosbags.typesys"),
+    "--foxglove": ("foxglove", "mcap.writer", "mcap_protobuf", "foxglove_schemas_protobuf"),
+    "--igtl": ("pyigtl",),
+}
+
+
+def check_extras(options: list[str]) -> None:
+    """ConfigError naming the first of ``options`` (``--mcap``, ...) whose modules are missing: checked for all of
+    them before any output is opened, so that none is begun (an empty MCAP) for a run that cannot start."""
+    for option in options:
+        for module in NEEDS.get(option, ()):
+            require(module, option)

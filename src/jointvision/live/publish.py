@@ -43,6 +43,19 @@ def encode(message: dict) -> bytes:
     return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
 
 
+def check_endpoint(endpoint: str) -> str:
+    """A ZeroMQ endpoint to bind: ``tcp://HOST:PORT`` with a port 1-65535 (ZeroMQ would take a port beyond that,
+    or ``*``, as 'any free one') or ``ipc://PATH``; ConfigError otherwise."""
+    if endpoint.startswith("ipc://") and len(endpoint) > len("ipc://"):
+        return endpoint
+    if endpoint.startswith("tcp://"):
+        host, sep, port = endpoint[len("tcp://"):].rpartition(":")
+        if sep and host and port.isdigit() and 0 < int(port) < 65536:
+            return endpoint
+    raise ConfigError(f"--publish {endpoint!r}: give a ZeroMQ endpoint tcp://HOST:PORT with a port 1-65535, "
+                      "such as tcp://127.0.0.1:5556, or ipc://PATH")
+
+
 class ZmqPublisher:
     """``--publish ENDPOINT``: a ZeroMQ PUB socket bound to ``endpoint`` (``tcp://HOST:PORT`` or ``ipc://PATH``)
     sending one JSON message per frame. Subscribers connect with a SUB socket and subscribe to ``b""``."""
@@ -51,8 +64,7 @@ class ZmqPublisher:
                  clock: SessionClock | None = None) -> None:
         zmq = require("zmq", "--publish")
         self._zmq = zmq
-        if not endpoint.startswith(("tcp://", "ipc://")):
-            raise ConfigError(f"--publish {endpoint!r}: give a ZeroMQ endpoint such as tcp://127.0.0.1:5556")
+        check_endpoint(endpoint)
         self.endpoint = endpoint
         self.stats = SinkStats("publish")
         self.subscribers = 0

@@ -16,9 +16,12 @@ frame that a newer one replaces before it was drawn is dropped (counted). Each c
 its own and always gets the newest picture: a slow one skips pictures, one that stops reading for
 ``WRITE_TIMEOUT_S`` is let go, one that leaves is noted; none of them can hold the estimator.
 
-Bound to 127.0.0.1 unless told otherwise. A request whose Host header is not a name of this server (loopback,
-the address it was reached at, the machine's name, the ``--host`` given) is refused (DNS rebinding), and so is
-one whose Origin is not the page's own (another site's page posting to the buttons).
+Bound to 127.0.0.1 unless told otherwise (an empty ``--host`` is refused; any other address than loopback is
+warned about, with the addresses it is reached at). A request whose Host header is not exactly one
+``name[:port]`` naming this server (loopback, the address it was reached at, the machine's name, the
+``--host`` given; no userinfo, no second Host header) is refused (DNS rebinding), and so is one whose Origin is
+not the page's own (another site's page posting to the buttons). A request body beyond ``_MAX_BODY`` bytes is
+refused unread (413).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from __future__ import annotations
 import errno
 import json
 import math
+import re
 import select
 import socket
 import threading
@@ -92,12 +96,80 @@ def row_json(row: TrackRow, fps: float | None, stamp: float | None = None) -> di
     }
 
 
-def host_name(value: str) -> str:
-    """The host of a Host header (``name:port``, ``[v6]:port``), lower case, without the port."""
-    v = value.strip().lower()
-    if v.startswith("["):
-        return v[1:].split("]", 1)[0]
-    return v.rsplit(":", 1)[0] if v.count(":") == 1 else v
+#: a host name or IPv4 address (RFC 3986's reg-name without percent-encoding), and an optional port
+_HOST_RE = re.compile(r"(?P<host>[a-z0-9](?:[a-z0-9.-]{0,253})?|\[(?P<v6>[0-9a-f:.]+)\])(?::(?P<port>[0-9]{1,5}))?")
+
+
+def host_name(value: str) -> str | None:
+    """The host of a Host header (``name[:port]``, ``[v6][:port]``), lower case, without the port; None for a
+    value that is not one (userinfo, a path, spaces, a bare IPv6 address, a port beyond 65535)."""
+    m = _HOST_RE.fullmatch(value.strip().lower())
+    if m is None or (m.group("port") is not None and not 0 < int(m.group("port")) < 65536):
+        return None
+    return m.group("v6") or m.group("host")
+
+
+def _wildcard(host: str) -> bool:
+    return host in ("0.0.0.0", "::", "[::]")
+
+
+def listening_addresses(host: str) -> list[str]:
+    """The addresses a server bound to ``host`` is reached at: ``host`` itself, or for 0.0.0.0 (::) every
+    IPv4 (IPv6) address of this computer's network interfaces (Linux; elsewhere those its name resolves to,
+    and loopback)."""
+    if not _wildcard(host):
+        return [host.strip("[]")]
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    found: set[str] = {"::1" if family == socket.AF_INET6 else "127.0.0.1"}
+    if family == socket.AF_INET:
+        try:
+            import fcntl
+            import struct
+
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                for _, name in socket.if_nameindex():
+                    try:
+                        req = struct.pack("256s", name.encode()[:15])
+                        found.add(socket.inet_ntoa(fcntl.ioctl(s.fileno(), 0x8915, req)[20:24]))  # SIOCGIFADDR
+                    except OSError:  # an interface without an IPv4 address
+                        pass
+        except (ImportError, OSError, AttributeError):
+            pass
+    else:
+        try:
+            with open("/proc/net/if_inet6", encoding="ascii") as fh:
+                for line in fh:
+                    h = line.split()[0]
+                    found.add(socket.inet_ntop(socket.AF_INET6, bytes.fromhex(h)))
+        except OSError:
+            pass
+    try:
+        found |= {str(i[4][0]) for i in socket.getaddrinfo(socket.gethostname(), None, family)}
+    except OSError:
+        pass
+    return sorted(found, key=lambda a: (a in ("127.0.0.1", "::1"), a))
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a --host value) is this computer only."""
+    import ipaddress
+
+    h = host.strip("[]").lower()
+    if h == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(h).is_loopback
+    except ValueError:
+        return False
+
+
+def check_host(host: str, option: str = "--host") -> str:
+    """``host`` as given, or ConfigError for an empty one (it would bind every interface while looking like a
+    default)."""
+    if not isinstance(host, str) or not host.strip():
+        raise ConfigError(f"{option} {host!r}: give an address, e.g. 127.0.0.1 (this computer only) or 0.0.0.0 "
+                          "(every network this computer is on)")
+    return host.strip()
 
 
 def _machine_names() -> set[str]:
@@ -123,6 +195,7 @@ class LiveView:
                  clock: SessionClock | None = None) -> None:
         if not 0 <= port < 65536:
             raise ConfigError(f"--port {port}: give a port number 1-65535")
+        host = check_host(host)
         self.camera, self.model_of, self.actions = camera, model_of, actions
         self.say = say or (lambda _m: None)
         self.max_fps, self.max_width, self.now = max_fps, max_width, now
@@ -141,22 +214,29 @@ class LiveView:
         self._pull_until = 0.0
         self.closed = False
         self._allowed = LOOPBACK_NAMES | _machine_names()
-        if host not in ("", "0.0.0.0", "::"):
-            self._allowed.add(host_name(host) if not host.startswith("[") else host.strip("[]").lower())
-            self._allowed.add(host.lower())
+        if not _wildcard(host):
+            self._allowed.add(host.strip("[]").lower())
         self.server = self._bind(host.strip("[]"), port)
         self.host = host
         self.port = self.server.server_address[1]
+        self.addresses = listening_addresses(host)
+        if not is_loopback(host):
+            self.say(f"warning: --host {host}: the live view is open to the network, on "
+                     + ", ".join(self._url(a) for a in self.addresses)
+                     + " (anyone who reaches it can see the picture and press its buttons)")
         self._threads = [threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.2},
                                           name="live-http", daemon=True),
                          threading.Thread(target=self._draw_loop, name="live-draw", daemon=True)]
         for t in self._threads:
             t.start()
 
+    def _url(self, address: str) -> str:
+        return f"http://{'[' + address + ']' if ':' in address else address}:{self.port}/"
+
     @property
     def url(self) -> str:
-        h = self.host if self.host not in ("", "0.0.0.0", "::") else "127.0.0.1"
-        return f"http://{'[' + h + ']' if ':' in h else h}:{self.port}/"
+        """The page's address: the one bound, or for 0.0.0.0 (::) loopback."""
+        return self._url(self.addresses[-1] if _wildcard(self.host) else self.host.strip("[]"))
 
     @property
     def where(self) -> str:
@@ -300,11 +380,12 @@ def _make_handler(view: LiveView) -> type[BaseHTTPRequestHandler]:
             self._send(code, json.dumps(body, allow_nan=False).encode(), "application/json")
 
         def _allowed(self) -> bool:
-            host = self.headers.get("Host")
-            if host is None:
+            hosts = self.headers.get_all("Host") or []
+            if len(hosts) != 1:  # none, or two that could disagree
                 return False
+            host = hosts[0]
             name = host_name(host)
-            if name not in view._allowed and name != self.connection.getsockname()[0].lower():
+            if name is None or (name not in view._allowed and name != self.connection.getsockname()[0].lower()):
                 return False
             origin = self.headers.get("Origin")
             return origin is None or origin.strip().lower() == f"http://{host.strip().lower()}"
@@ -345,9 +426,21 @@ def _make_handler(view: LiveView) -> type[BaseHTTPRequestHandler]:
                 self._json(403, {"error": "refused: a request from another site or for another host"})
                 return
             path = self.path.split("?", 1)[0]
+            lengths = self.headers.get_all("Content-Length") or ["0"]
             try:
-                n = int(self.headers.get("Content-Length", "0"))
-                body = json.loads(self.rfile.read(n)) if 0 < n <= _MAX_BODY else {}
+                n = int(lengths[0]) if len(lengths) == 1 and lengths[0].strip().isdigit() else -1
+            except ValueError:
+                n = -1
+            if n > _MAX_BODY:  # never read: the request is refused and the connection closed
+                self.close_connection = True
+                self._json(413, {"error": f"the request body is limited to {_MAX_BODY} bytes"})
+                return
+            if n < 0 or self.headers.get("Transfer-Encoding"):
+                self.close_connection = True
+                self._json(400, {"error": "give the body's Content-Length (one, a number)"})
+                return
+            try:
+                body = json.loads(self.rfile.read(n)) if n > 0 else {}
             except (ValueError, OSError):
                 body = None
             if not isinstance(body, dict):
