@@ -19,7 +19,7 @@ from .live_frames import sim_track
 
 pytest.importorskip("foxglove")
 ws_client = pytest.importorskip("websockets.sync.client")
-TOPICS = {"/camera/image", "/camera/calibration", "/tf", "/joint/angle"}
+TOPICS = {"/camera/image", "/camera/calibration", "/tf", "/joint/angle", "/joint_states"}
 
 
 def _advertised(ws) -> dict[str, dict]:
@@ -46,6 +46,9 @@ def test_a_websocket_client_receives_the_mcap_channels_at_the_frame_rate():
             assert channels["/tf"]["schemaName"] == "foxglove.FrameTransform"
             assert channels["/tf"]["encoding"] == "protobuf"
             assert channels["/joint/angle"]["encoding"] == "json"
+            js = channels["/joint_states"]
+            assert (js["schemaName"], js.get("schemaEncoding"), js["encoding"]) == ("sensor_msgs/msg/JointState",
+                                                                                  "ros2msg", "cdr")
             subs = {k + 1: c["topic"] for k, c in enumerate(channels.values())}
             ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                 {"id": sid, "channelId": channels[topic]["id"]} for sid, topic in subs.items()]}))
@@ -81,7 +84,11 @@ def test_a_websocket_client_receives_the_mcap_channels_at_the_frame_rate():
     assert len(got["/camera/calibration"]) == 1
     tfs = [FrameTransform.FromString(p) for _, p in got["/tf"]]
     prox = [tf for tf in tfs if tf.child_frame_id == "proximal_marker"]
-    assert len(prox) == n
+    from jointvision.live.logs import pose_valid
+
+    assert len(prox) == sum(1 for i in range(n) if pose_valid(expect[i]) and ests[i % len(rows)].cam_T_prox is not None)
+    assert prox[0].parent_frame_id == "camera_optical_frame"
+    assert len(got["/joint_states"]) == sum(1 for r in expect if r.has_angle) > 0
     t = prox[0].translation
     np.testing.assert_allclose([t.x, t.y, t.z], ests[0].cam_T_prox[:3, 3] / 1000, atol=1e-9)
     assert server.stats.sent == n

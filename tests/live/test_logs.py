@@ -62,10 +62,16 @@ class TestMcap:
                 assert msg["position"][0] == pytest.approx(math.radians(float(row["angle_deg"])), abs=1e-6)
             else:
                 assert msg["position"] == [None] and not msg["valid"]
-        # the proximal marker's pose, in metres, as the estimator found it
-        first = next(e for e in ests if e is not None and e.cam_T_prox is not None)
-        tf = next(t for t in tfs if t.child_frame_id == "proximal_marker")
-        assert tf.parent_frame_id == "camera"
+        # the proximal marker's pose, in metres, as the estimator found it; only for frames whose poses are valid
+        from jointvision.live.logs import pose_valid
+
+        valid = [e for e, r in zip(ests, rows, strict=True) if e is not None and e.cam_T_prox is not None
+                 and pose_valid(r)]
+        first = valid[0]
+        prox = [t for t in tfs if t.child_frame_id == "proximal_marker"]
+        assert len(prox) == len(valid) > 0
+        tf = prox[0]
+        assert tf.parent_frame_id == "camera_optical_frame" and images[0].frame_id == "camera_optical_frame"
         np.testing.assert_allclose([tf.translation.x, tf.translation.y, tf.translation.z],
                                    first.cam_T_prox[:3, 3] / 1000.0, atol=1e-9)
         q = np.array([tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w])
@@ -74,6 +80,52 @@ class TestMcap:
                       [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                       [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
         np.testing.assert_allclose(R, first.cam_T_prox[:3, :3], atol=1e-9)
+
+    def test_joint_states_as_ros2(self, tmp_path):
+        """/joint_states in the MCAP: sensor_msgs/msg/JointState with its ros2msg schema, CDR, as in the bag (the
+        same messages byte for byte); decoded with rosbags' own CDR reader from the schema's text."""
+        from rosbags.rosbag2 import Reader
+        from rosbags.typesys import Stores, get_typestore
+        from rosbags.typesys.msg import get_types_from_msg
+
+        rows, csv_rows, _ = run(tmp_path, mcap=tmp_path / "run.mcap", rosbag=tmp_path / "bag")
+        with open(tmp_path / "run.mcap", "rb") as fh:
+            got = [(s, c, m) for s, c, m in mcap_reader.make_reader(fh).iter_messages(topics=["/joint_states"])]
+        schema, channel = got[0][0], got[0][1]
+        assert (schema.name, schema.encoding, channel.message_encoding) == ("sensor_msgs/msg/JointState", "ros2msg",
+                                                                         "cdr")
+        store = get_typestore(Stores.EMPTY)  # the types from the file's schema alone
+        text = schema.data.decode()
+        for part in text.split("=" * 80 + "\n"):
+            name = part.split("\n", 1)[0][len("MSG: "):] if part.startswith("MSG: ") else schema.name
+            body = part.split("\n", 1)[1] if part.startswith("MSG: ") else part
+            store.register(get_types_from_msg(body, name if "/msg/" in name else name.replace("/", "/msg/")))
+        with_angle = [r for r in csv_rows if r["angle_deg"]]
+        assert len(got) == len(with_angle) > 0
+        for (_, _, m), r in zip(got, with_angle, strict=True):
+            js = store.deserialize_cdr(m.data, "sensor_msgs/msg/JointState")
+            assert js.header.frame_id == "camera_optical_frame" and list(js.name) == ["joint"]
+            assert js.position[0] == pytest.approx(math.radians(float(r["angle_deg"])), abs=1e-6)  # the CSV: 6 digits
+            assert js.header.stamp.sec * 10**9 + js.header.stamp.nanosec == m.log_time
+        with Reader(tmp_path / "bag") as bag:
+            raw = [(t, bytes(d)) for _, t, d in bag.messages()]
+        assert raw == [(m.log_time, bytes(m.data)) for _, _, m in got]
+
+    def test_no_tf_for_an_ambiguous_pose(self, tmp_path):
+        from jointvision.joint.status import Status
+        from jointvision.live.logs import McapSink
+
+        frames, ests, rows, camera, model = sim_track()
+        k = next(i for i, e in enumerate(ests) if e is not None and e.cam_T_prox is not None)
+        sink = McapSink(tmp_path / "a.mcap", camera, model)
+        for status in (Status.AMBIGUOUS, Status.OK, Status.MISSING_DISTAL):
+            row = rows[k]
+            row = type(row)(**{**row.__dict__, "status": status})
+            sink.put(None, ests[k], row)
+        sink.close()
+        with open(tmp_path / "a.mcap", "rb") as fh:
+            tfs = list(mcap_reader.make_reader(fh).iter_messages(topics=["/tf"]))
+        assert len(tfs) == (3 if ests[k].cam_T_dist is not None else 2)  # the OK frame's transforms only
 
     def test_exists_needs_overwrite(self, tmp_path):
         (tmp_path / "run.mcap").write_bytes(b"old")

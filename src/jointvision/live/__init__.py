@@ -29,9 +29,9 @@ def require(module: str, what: str) -> ModuleType:
 #: the modules each live output needs (all in the extra)
 NEEDS: dict[str, tuple[str, ...]] = {
     "--publish": ("zmq",),
-    "--mcap": ("mcap.writer", "mcap_protobuf", "foxglove_schemas_protobuf"),
+    "--mcap": ("mcap.writer", "mcap_protobuf", "foxglove_schemas_protobuf", "rosbags.typesys"),
     "--rosbag": ("rosbags.rosbag2", "rosbags.typesys"),
-    "--foxglove": ("foxglove", "mcap.writer", "mcap_protobuf", "foxglove_schemas_protobuf"),
+    "--foxglove": ("foxglove", "mcap.writer", "mcap_protobuf", "foxglove_schemas_protobuf", "rosbags.typesys"),
     "--igtl": ("pyigtl",),
 }
 

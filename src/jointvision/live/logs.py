@@ -5,10 +5,15 @@ MCAP topics (log time = the frame's own time on the session clock, ``messages.Se
 
 - ``/camera/image``: ``foxglove.CompressedImage`` (protobuf), the frame as JPEG;
 - ``/camera/calibration``: ``foxglove.CameraCalibration`` (protobuf), the camera, once;
-- ``/tf``: ``foxglove.FrameTransform`` (protobuf), ``camera`` -> ``proximal_marker`` and ``camera`` ->
-  ``distal_marker`` (the fitted poses, m), ``proximal_marker`` -> ``hinge`` (z along the hinge axis, turned by
-  the angle);
-- ``/joint/angle``: ``jointvision.JointAngle`` (JSON), the JointState-shaped message of ``messages``.
+- ``/tf``: ``foxglove.FrameTransform`` (protobuf), ``camera_optical_frame`` -> ``proximal_marker`` and
+  ``camera_optical_frame`` -> ``distal_marker`` (the fitted poses, m), ``proximal_marker`` -> ``hinge`` (z along
+  the hinge axis, turned by the angle), only for frames whose poses are valid (``pose_valid``: status ``ok`` or
+  ``out_of_limits``, not an ambiguous pair);
+- ``/joint/angle``: ``jointvision.JointAngle`` (JSON), the JointState-shaped message of ``messages``;
+- ``/joint_states``: ``sensor_msgs/msg/JointState`` (``ros2msg`` schema, CDR), as in the bag: for every frame with
+  an angle, so that ROS panels (Foxglove's joint states, a URDF's 3D view) read it.
+
+The camera frame is OpenCV's (x right, y down, z forward), named as ROS names optical frames (REP 103).
 
 Both are written on a thread of their own from a bounded queue: the estimator never waits for the disk or the
 JPEG encoder. Frames whose image cannot be encoded in time are logged without it (counted as dropped images);
@@ -38,8 +43,9 @@ from ..io.frame import Frame
 from ..io.sinks import TrackRow
 from ..joint.estimator import JointEstimate
 from ..joint.model import JointModel
+from ..joint.status import Status
 from . import require
-from .messages import JointStateFormatter, SessionClock
+from .messages import CAMERA_FRAME, JointStateFormatter, SessionClock
 from .publish import encode
 from .queues import SinkStats, Worker
 
@@ -48,6 +54,8 @@ MAX_PENDING_IMAGES = 4
 #: messages waiting for the disk; beyond this frames are dropped
 MAX_PENDING = 2048
 JPEG_QUALITY = 80
+#: the ROS 2 message type of /joint_states
+JOINT_STATE = "sensor_msgs/msg/JointState"
 #: the logs are flushed to the disk this often (s): after ``kill -9``, ``jointvision recover`` gets everything
 #: up to the last flush
 FLUSH_EVERY_S = 1.0
@@ -110,6 +118,31 @@ def hinge_T(model: JointModel, angle_deg: float) -> np.ndarray:
     return T
 
 
+#: the statuses whose marker poses are logged on /tf (not an ambiguous pair, not a held or predicted one)
+POSE_STATUSES = frozenset({Status.OK, Status.OUT_OF_LIMITS})
+
+
+def pose_valid(row: TrackRow) -> bool:
+    """Whether the frame's own marker poses are good to show (its per-frame status, before any filter)."""
+    return (row.status_raw or str(row.status)) in POSE_STATUSES
+
+
+def joint_state_cdr(store: object, t_ns: int, m: dict) -> bytes:
+    """A JointState-shaped message (``messages``) as a ROS 2 ``sensor_msgs/msg/JointState``, CDR encoded."""
+    T = store.types  # type: ignore[attr-defined]
+    sec, nsec = divmod(t_ns, 1_000_000_000)
+    vel = m["velocity"][0]
+    msg = T["sensor_msgs/msg/JointState"](
+        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
+                                        frame_id=m["header"]["frame_id"]),
+        name=list(m["name"]),
+        position=np.array(m["position"], dtype=np.float64),
+        velocity=np.array([] if vel is None else [vel], dtype=np.float64),
+        effort=np.array([], dtype=np.float64),
+    )
+    return bytes(store.serialize_cdr(msg, JOINT_STATE))  # type: ignore[attr-defined]
+
+
 class McapSink:
     """``--mcap PATH``: the track as an MCAP file that opens in Foxglove (see the module's table)."""
 
@@ -118,6 +151,7 @@ class McapSink:
         mcap_writer = require("mcap.writer", "--mcap")
         require("mcap_protobuf", "--mcap")
         require("foxglove_schemas_protobuf", "--mcap")
+        typesys = require("rosbags.typesys", "--mcap")
         from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
         from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
         from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
@@ -144,6 +178,11 @@ class McapSink:
                                              data=json.dumps(ANGLE_SCHEMA).encode())
             self._channels["angle"] = w.register_channel(topic="/joint/angle", message_encoding="json",
                                                          schema_id=angle_schema)
+            self._store = typesys.get_typestore(typesys.Stores.ROS2_HUMBLE)
+            msgdef, _ = self._store.generate_msgdef(JOINT_STATE, ros_version=2)
+            state_schema = w.register_schema(name=JOINT_STATE, encoding="ros2msg", data=msgdef.encode())
+            self._channels["joint_states"] = w.register_channel(topic="/joint_states", message_encoding="cdr",
+                                                                schema_id=state_schema)
             self._seq = dict.fromkeys(self._channels, 0)
             self._calibrated = False
             self._pending_images = 0
@@ -236,15 +275,18 @@ class McapSink:
                     self._pending_images -= 1
             msg = self._types["image"]()
             self._stamp(msg, t)
-            msg.frame_id, msg.data, msg.format = "camera", jpeg, "jpeg"
+            msg.frame_id, msg.data, msg.format = CAMERA_FRAME, jpeg, "jpeg"
             self._write("image", msg.SerializeToString(), t)
-        if item.cam_T_prox is not None:
-            self._transform(t, "camera", "proximal_marker", item.cam_T_prox)
-            if item.row.has_angle:
-                self._transform(t, "proximal_marker", "hinge", hinge_T(self.model, item.row.angle_deg))
-        if item.cam_T_dist is not None:
-            self._transform(t, "camera", "distal_marker", item.cam_T_dist)
-        self._write("angle", encode(item.message), t)
+        if pose_valid(item.row):  # an ambiguous or missing pose is not drawn in the 3D panel
+            if item.cam_T_prox is not None:
+                self._transform(t, CAMERA_FRAME, "proximal_marker", item.cam_T_prox)
+                if item.row.has_angle:
+                    self._transform(t, "proximal_marker", "hinge", hinge_T(self.model, item.row.angle_deg))
+            if item.cam_T_dist is not None:
+                self._transform(t, CAMERA_FRAME, "distal_marker", item.cam_T_dist)
+        if item.message["valid"]:
+            self._write("joint_states", joint_state_cdr(self._store, t, item.message), t)
+        self._write("angle", encode(item.message), t)  # last: a frame's messages are all out once this is
         self.stats.sent += 1
         now = time.monotonic()
         if now - self._flushed_s >= FLUSH_EVERY_S:
@@ -259,7 +301,7 @@ class McapSink:
             return
         msg = self._types["calibration"]()
         self._stamp(msg, t_ns)
-        msg.frame_id, msg.width, msg.height = "camera", width, height
+        msg.frame_id, msg.width, msg.height = CAMERA_FRAME, width, height
         msg.distortion_model = model
         msg.D.extend(float(v) for v in cam.dist)
         msg.K.extend(float(v) for v in cam.K.reshape(-1))
@@ -346,18 +388,7 @@ class RosbagSink:
 
     def _handle(self, item: tuple[int, dict]) -> None:
         t_ns, m = item
-        T = self._types
-        sec, nsec = divmod(t_ns, 1_000_000_000)
-        vel = m["velocity"][0]
-        msg = T["sensor_msgs/msg/JointState"](
-            header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
-                                            frame_id="camera"),
-            name=list(m["name"]),
-            position=np.array(m["position"], dtype=np.float64),
-            velocity=np.array([] if vel is None else [vel], dtype=np.float64),
-            effort=np.array([], dtype=np.float64),
-        )
-        self._writer.write(self._conn, t_ns, self._store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+        self._writer.write(self._conn, t_ns, joint_state_cdr(self._store, t_ns, m))
         self.stats.sent += 1
         now = time.monotonic()
         if now - self._flushed_s >= FLUSH_EVERY_S:

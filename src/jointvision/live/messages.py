@@ -1,6 +1,6 @@
 """What the stream and the logs carry for one frame: a JSON object shaped like ROS ``sensor_msgs/JointState``.
 
-    {"header": {"stamp": {"sec": 1765672000, "nanosec": 123456789}, "frame_id": "camera"},
+    {"header": {"stamp": {"sec": 1765672000, "nanosec": 123456789}, "frame_id": "camera_optical_frame"},
      "stamp": 1765672000.123457, "seq": 41, "frame": 41, "t_s": 1.366667,
      "name": ["joint"], "position": [0.1234], "velocity": [0.51], "effort": [],
      "sigma": [0.0021], "valid": true, "status": "ok", "flags": [],
@@ -28,8 +28,8 @@ from ..joint.status import Status
 
 #: a velocity from two frames further apart than this is not given (s)
 MAX_RATE_GAP_S = 0.5
-#: the camera's frame
-CAMERA_FRAME = "camera"
+#: the camera's frame: OpenCV's (x right, y down, z forward), an optical frame in ROS's naming (REP 103)
+CAMERA_FRAME = "camera_optical_frame"
 
 
 def _finite(value: float | None) -> float | None:
