@@ -6,13 +6,16 @@ from __future__ import annotations
 import os
 import shutil
 import threading
+from dataclasses import replace
 
 import pytest
 
 from jointvision.app import inputs as inputs_app
 from jointvision.app import live as live_app
 from jointvision.app import track as track_app
+from jointvision.io.frame import Frame
 from jointvision.io.sinks import read_angles_csv
+from jointvision.live.web import LiveView
 
 from .live_frames import Cycling, sim_track
 
@@ -37,6 +40,7 @@ def live(tmp_path):
         if "view" in state:
             break
         t.join(0.02)
+    state["view"].source = src
     yield state["view"]
     src.stop.set()
     t.join(30)
@@ -62,7 +66,14 @@ def test_page_in_chromium(live, tmp_path):
                 for (let i = 0; i < d.length; i += 4) if (d[i + 1] - d[i] >= 8 && d[i + 2] - d[i] >= 8) n++;
                 return n; }""")
             assert painted >= 10  # the per-frame angles' dots (#9aa) are on the canvas
-            # the picture updates: the MJPEG image has a size, and changes (the sweep moves the joint)
+            # the picture, the number and the plot's last point are of one frame
+            page.wait_for_function("() => window.jv.pictures >= 5", timeout=30_000)
+            same = page.evaluate("""() => { draw();  // the plot as it is drawn for the frame shown
+                return [window.jv.pictureFrame, window.jv.shown.frame, window.jv.plottedUpTo,
+                        document.getElementById('angle').textContent, window.jv.shown.angle_deg]; }""")
+            assert same[0] == same[1] == same[2] and same[3] == f"{same[4]:.2f} deg", same
+            assert page.evaluate("() => window.jv.axes") == {"y": "angle (deg)", "x": "t (s)"}
+            # the picture updates: the image has a size, and changes (the sweep moves the joint)
             page.wait_for_function("() => document.getElementById('view').naturalWidth > 0", timeout=30_000)
             img = page.locator("#view")
             first = img.screenshot()
@@ -87,11 +98,49 @@ def test_page_in_chromium(live, tmp_path):
                                    timeout=10_000)
             (path,) = live.actions.recordings
             assert len(read_angles_csv(path)) >= 3
-            # the zero button records a zero
+            # the zero button: the joint sweeps, so the zero is refused and said so (the limit is on the button)
+            assert "spread over 1 deg RMS" in page.get_attribute("#zero", "title")
             page.click("#zero")
             page.wait_for_function("() => document.getElementById('message').textContent.includes('zero')")
-            page.wait_for_function("() => window.jv.state.message.startsWith('zero recorded')", timeout=60_000)
-            assert len(live.actions.zero_files) == 1 and live.actions.zero_files[0].exists()
+            page.wait_for_function("() => window.jv.state.message.startsWith('zero not recorded: the joint moved')",
+                                   timeout=60_000)
+            assert live.actions.zero_files == []
+            # the tracker stops: the page says its values are stale
+            assert not page.evaluate("() => window.jv.stale")
+            live.source.stop.set()
+            page.wait_for_function("() => window.jv.stale && !document.getElementById('stale').hidden",
+                                   timeout=10_000)
+            assert page.text_content("#stale").startswith("stale: nothing new for")
+            # the tracker restarted on the same port: the page follows the new run, picture included
+            for _ in range(500):
+                if live.closed:
+                    break
+                page.wait_for_timeout(20)
+            old_run = page.evaluate("() => window.jv.run")
+            _, ests, rows, camera, model = sim_track()
+            frames = sim_track()[0]
+            again = LiveView(camera, lambda: model, port=live.port)
+            stop = threading.Event()
+
+            def feed() -> None:
+                i = 0
+                while not stop.is_set():
+                    k = i % len(rows)
+                    again.put(Frame(frames[k].image, 100.0 + i / 15, 1000 + i), ests[k],
+                              replace(rows[k], frame=1000 + i, t_s=100.0 + i / 15))
+                    i += 1
+                    stop.wait(1 / 15)
+
+            feeder = threading.Thread(target=feed)
+            feeder.start()
+            try:
+                page.wait_for_function("""(old) => window.jv.run !== old && window.jv.pictureFrame >= 1000
+                                          && window.jv.shown.frame >= 1000 && !window.jv.stale""",
+                                       arg=old_run, timeout=20_000)
+            finally:
+                stop.set()
+                feeder.join()
+                again.close()
             assert errors == []
         finally:
             browser.close()

@@ -8,6 +8,7 @@ import json
 import socket
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -90,6 +91,35 @@ class TestApi:
 
         assert simplejpeg.decode_jpeg(jpeg).shape == (480, 640, 3)
         assert request(view, "/nothing")[0] == 404
+
+    def test_each_picture_says_its_frame(self, view):
+        """/frame.jpg?after=SEQ: a picture newer than SEQ, with its sequence number, its frame and the run (the
+        page shows the number and plot of that very frame, and starts over when the run changes)."""
+        frames, ests, rows, _, _ = sim_track()
+
+        def slow_feed() -> None:
+            for i in range(100):
+                k = i % len(frames)
+                view.put(Frame(frames[k].image, i / 30, i), ests[k], replace(rows[k], frame=i, t_s=i / 30))
+                time.sleep(0.03)
+
+        t = threading.Thread(target=slow_feed, daemon=True)
+        t.start()
+        seen = []
+        after = 0
+        for _ in range(3):
+            conn = http.client.HTTPConnection("127.0.0.1", view.port, timeout=5)
+            conn.request("GET", f"/frame.jpg?after={after}")
+            r = conn.getresponse()
+            r.read()
+            assert r.status == 200 and r.getheader("X-Run") == view.run_id
+            after = int(r.getheader("X-Picture-Seq"))
+            seen.append((after, int(r.getheader("X-Frame"))))
+            conn.close()
+        assert [a for a, _ in seen] == sorted({a for a, _ in seen}) and seen[0][0] >= 1
+        assert [f for _, f in seen] == sorted(f for _, f in seen)  # newer pictures are of later frames
+        t.join(10)
+        assert view.latest()["run"] == view.run_id
 
     def test_events(self, view):
         conn = http.client.HTTPConnection("127.0.0.1", view.port, timeout=5)
@@ -284,6 +314,28 @@ class TestButtons:
             t.join(30)
         assert not t.is_alive() and len(state["rows"]) > 0
         assert any("zero recorded" in m for m in said)
+
+    def test_zero_refused_while_the_joint_moves(self, tmp_path):
+        """The sweep (+-30 deg) under Record zero: refused with the spread and the limit 'zero' uses, nothing saved
+        and the zero in use unchanged."""
+        from jointvision.joint.setup import MAX_ZERO_SPREAD_DEG
+
+        frames, _, _, _, model = sim_track()
+        src, t, state, said = self.run_live(tmp_path, frames)
+        view = state["view"]
+        try:
+            wait_for(lambda: view.latest() is not None, what="a frame")
+            r = json.loads(request(view, "/api/zero", "POST", {})[2])
+            assert f"refused if they spread over {MAX_ZERO_SPREAD_DEG:g} deg RMS" in r["message"]
+            wait_for(lambda: "zero not recorded" in view.actions.state()["message"], 60, "the refusal")
+            message = view.actions.state()["message"]
+            spread = float(message.split("spread ")[1].split(" deg")[0])
+            assert "the joint moved" in message and spread > MAX_ZERO_SPREAD_DEG
+            assert view.actions.zero_files == [] and not list((tmp_path / "rec").glob("joint_zero_*"))
+            assert view.model_of().zero_rotvec_deg == model.zero_rotvec_deg
+        finally:
+            src.stop.set()
+            t.join(30)
 
     def test_tracking_goes_on_when_a_client_leaves(self, tmp_path):
         frames, _, _, _, _ = sim_track()

@@ -17,7 +17,7 @@ from ..files import Outputs, check_number, check_writable
 from ..io.frame import Frame, FrameSink
 from ..io.sinks import CsvSink, TrackRow
 from ..joint.model import JointModel, save_joint
-from ..joint.setup import ZeroResult
+from ..joint.setup import MAX_ZERO_SPREAD_DEG, ZeroResult
 from ..pipeline.setup import zero_model
 from ..pipeline.track import Tracker
 
@@ -170,7 +170,8 @@ class LiveActions:
 
     - Record the zero: the next ``zero_frames`` frames (the joint held at 0 deg) are measured as 'zero' measures
       them, on a thread of their own; the new zero is used from the next frame on and saved as a joint file in
-      ``record_dir`` (a new name: nothing is replaced).
+      ``record_dir`` (a new name: nothing is replaced). Frames that spread more than ``MAX_ZERO_SPREAD_DEG``
+      (the joint moved) give no zero: it is refused, with a message saying so.
     - Start/stop recording: rows go to a new CSV in ``record_dir`` (the columns of ``--out``), row by row.
     """
 
@@ -204,7 +205,8 @@ class LiveActions:
             if self.zeroing:
                 return "a zero is being recorded"
             self._want_zero = True
-        return self._tell(f"recording the zero from the next {self.zero_frames} frames: hold the joint at 0 deg")
+        return self._tell(f"recording the zero from the next {self.zero_frames} frames: hold the joint at 0 deg, "
+                          f"still (refused if they spread over {MAX_ZERO_SPREAD_DEG:g} deg RMS)")
 
     def set_recording(self, on: bool) -> str:
         with self._lock:
@@ -213,7 +215,7 @@ class LiveActions:
 
     def state(self) -> dict:
         return {"recording": str(self._recording) if self._recording else None, "rows_recorded": self._recorded,
-                "zeroing": self.zeroing, "message": self.message}
+                "zeroing": self.zeroing, "message": self.message, "zero_max_spread_deg": MAX_ZERO_SPREAD_DEG}
 
     def _tell(self, message: str) -> str:
         self.message = message
@@ -268,6 +270,11 @@ class LiveActions:
             self._tell(f"zero not recorded: {result}")
             return False
         model, res = result
+        if res.spread_deg > MAX_ZERO_SPREAD_DEG:
+            self._tell(f"zero not recorded: the joint moved (spread {res.spread_deg:.2f} deg RMS over "
+                       f"{res.frames_total} frames, more than the {MAX_ZERO_SPREAD_DEG:g} deg 'zero' accepts): "
+                       "hold it still at 0 deg and record again")
+            return False
         tracker.set_model(model)
         path = unique_path(self.record_dir, f"joint_zero_{self.stamp()}", ".toml")
         try:

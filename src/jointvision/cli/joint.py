@@ -153,7 +153,9 @@ def zero(
     out.print(
         f"zero offset (rotation vector) [{z}] deg from {res.frames_used}/{res.frames_total} frames, "
         f"spread {res.spread_deg:.3f} deg RMS -> {out_path}")
-    if res.spread_deg > 1.0:
+    from ..joint.setup import MAX_ZERO_SPREAD_DEG
+
+    if res.spread_deg > MAX_ZERO_SPREAD_DEG:
         err.print(f"warning: the zero spread {res.spread_deg:.2f} deg is large: was the joint locked and still?")
     out.print("next: move the joint over its range and run 'jointvision hinge' to measure the hinge axis and "
               "locate the hinge (more accurate angles), or track now")

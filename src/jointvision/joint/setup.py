@@ -15,6 +15,10 @@ from .axis import AxisFit
 from .estimator import EstimatorSettings, JointEstimate, JointEstimator
 from .model import JointModel
 
+#: a zero whose frames spread more than this (RMS, deg) was not measured on a locked, still joint: 'zero' warns,
+#: the live view's Record zero refuses it
+MAX_ZERO_SPREAD_DEG = 1.0
+
 
 @dataclass
 class ZeroResult:

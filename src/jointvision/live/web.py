@@ -3,7 +3,9 @@
 - ``GET /`` and ``/app.js``: the page (the picture, a scrolling plot of the raw and filtered angle, status,
   buttons);
 - ``GET /stream.mjpg``: the pictures as MJPEG (``multipart/x-mixed-replace``), the newest one whenever the client
-  is ready; ``GET /frame.jpg``: the newest picture;
+  is ready; ``GET /frame.jpg``: the newest picture (``?after=SEQ``: one newer than that; the headers
+  ``X-Picture-Seq``, ``X-Frame`` and ``X-Run`` say which picture, frame and run it is; the page shows it with the
+  row of that frame, so that picture, number and plot agree);
 - ``GET /events``: server-sent events, one JSON object per frame (``t_s, frame, angle_deg, angle_raw_deg,
   status, sigma_deg, fps, latency_ms, flags``), and ``event: state`` when recording or the zero change;
 - ``GET /api/latest``: JSON ``t_s, frame, angle_deg, status, sigma_deg, fps`` (and the rest of an event);
@@ -29,6 +31,7 @@ from __future__ import annotations
 import errno
 import json
 import math
+import os
 import re
 import select
 import socket
@@ -213,6 +216,7 @@ class LiveView:
         self._clients_lock = threading.Lock()
         self._pull_until = 0.0
         self.closed = False
+        self.run_id = f"{os.getpid()}-{time.time_ns()}"  # a new run (the tracker restarted): the page starts over
         self._allowed = LOOPBACK_NAMES | _machine_names()
         if not _wildcard(host):
             self._allowed.add(host.strip("[]").lower())
@@ -273,6 +277,7 @@ class LiveView:
         span = self._times[-1] - self._times[0]
         fps = (len(self._times) - 1) / span if span > 0 else None
         item = row_json(row, fps, self.clock.stamp(row) if self.clock is not None else None)
+        item["run"] = self.run_id
         with self._row_cond:
             self._row_seq += 1
             self._rows.append((self._row_seq, item))
@@ -356,22 +361,25 @@ def _make_handler(view: LiveView) -> type[BaseHTTPRequestHandler]:
         def client(self) -> str:
             return f"{self.client_address[0]}:{self.client_address[1]}"
 
-        def _head(self, code: int, kind: str, length: int | None = None) -> None:
+        def _head(self, code: int, kind: str, length: int | None = None,
+                  extra: dict[str, str] | None = None) -> None:
             self.send_response(code)
             self.send_header("Content-Type", kind)
             self.send_header("Cache-Control", "no-store")
             self.send_header("X-Content-Type-Options", "nosniff")
             self.send_header("Content-Security-Policy",
-                             "default-src 'self'; img-src 'self'; style-src 'self' 'unsafe-inline'")
+                             "default-src 'self'; img-src 'self' blob:; style-src 'self' 'unsafe-inline'")
+            for k, v in (extra or {}).items():
+                self.send_header(k, v)
             if length is not None:
                 self.send_header("Content-Length", str(length))
             else:
                 self.send_header("Connection", "close")
             self.end_headers()
 
-        def _send(self, code: int, body: bytes, kind: str) -> None:
+        def _send(self, code: int, body: bytes, kind: str, extra: dict[str, str] | None = None) -> None:
             try:
-                self._head(code, kind, len(body))
+                self._head(code, kind, len(body), extra)
                 self.wfile.write(body)
             except OSError:  # the client went away
                 self.close_connection = True
@@ -409,11 +417,15 @@ def _make_handler(view: LiveView) -> type[BaseHTTPRequestHandler]:
                 self._json(200, body)
             elif path == "/frame.jpg":
                 view._pull_until = view.now() + PULL_KEEP_S
-                got = view.next_jpeg(0, 2.0)
+                query = self.path.partition("?")[2]
+                after = next((int(v) for k, _, v in (q.partition("=") for q in query.split("&"))
+                              if k == "after" and v.isdigit()), 0)
+                got = view.next_jpeg(after, 2.0)
                 if got is None:
                     self._json(503, {"error": "no picture yet"})
                 else:
-                    self._send(200, got[2], "image/jpeg")
+                    self._send(200, got[2], "image/jpeg",
+                               {"X-Picture-Seq": str(got[0]), "X-Frame": str(got[1]), "X-Run": view.run_id})
             elif path == "/stream.mjpg":
                 self._stream()
             elif path == "/events":
