@@ -16,6 +16,7 @@ from ..camera.model import CameraModel
 from ..errors import ConfigError
 from ..joint.model import JointModel
 from . import require
+from .addresses import warn_if_exposed
 from .logs import McapSink
 from .messages import SessionClock
 from .queues import SinkStats
@@ -97,6 +98,7 @@ class FoxgloveServer(McapSink):
         self._target = parse_foxglove_target(target) if isinstance(target, str) else target
         super().__init__(f"foxglove://{self._target[0]}:{self._target[1]}", camera, model, joint_name, clock)
         self.stats = SinkStats("foxglove")
+        warn_if_exposed("--foxglove", self.host, self.port, "the Foxglove WebSocket server", say or (lambda _m: None))
 
     def _open_writer(self, mcap_writer: object) -> object:
         self._fh = _NoFile()

@@ -33,6 +33,7 @@ from ..io.sinks import TrackRow
 from ..joint.estimator import JointEstimate
 from ..joint.model import JointModel
 from . import require
+from .addresses import warn_if_exposed
 from .logs import hinge_T
 from .messages import JointStateFormatter, SessionClock
 from .queues import SinkStats
@@ -133,6 +134,7 @@ class IgtlServer:
             raise ConfigError(f"--igtl {host}:{port}: cannot listen there ({exc.strerror or exc})") from None
         self._sock.listen(8)
         self.host, self.port = host, int(self._sock.getsockname()[1])
+        warn_if_exposed("--igtl", host, self.port, "OpenIGTLink", say)
         self._closed = False
         threading.Thread(target=self._accept_loop, name="igtl-accept", daemon=True).start()
 

@@ -22,6 +22,7 @@ from ..io.frame import Frame
 from ..io.sinks import TrackRow
 from ..joint.estimator import JointEstimate
 from . import require
+from .addresses import warn_if_exposed
 from .messages import JointStateFormatter, SessionClock
 from .queues import SinkStats
 
@@ -90,6 +91,9 @@ class ZmqPublisher:
             raise ConfigError(f"--publish {endpoint!r}: {exc.strerror}") from None
         self.endpoint = self._sock.getsockopt_string(zmq.LAST_ENDPOINT) or endpoint
         self._monitor = self._sock.get_monitor_socket(zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED)
+        if self.endpoint.startswith("tcp://"):
+            host, _, port = self.endpoint[len("tcp://"):].rpartition(":")
+            warn_if_exposed("--publish", "0.0.0.0" if host == "*" else host, int(port), "ZeroMQ publishing", say)
 
     @property
     def where(self) -> str:

@@ -51,6 +51,7 @@ from ..io.frame import Frame
 from ..io.sinks import TrackRow
 from ..joint.estimator import JointEstimate
 from ..joint.model import JointModel
+from .addresses import check_host, is_loopback, listening_addresses, network_warning, wildcard
 from .messages import SessionClock, flags_of
 from .overlay import draw_overlay, to_jpeg
 from .queues import LatestSlot, SinkStats
@@ -112,69 +113,6 @@ def host_name(value: str) -> str | None:
     return m.group("v6") or m.group("host")
 
 
-def _wildcard(host: str) -> bool:
-    return host in ("0.0.0.0", "::", "[::]")
-
-
-def listening_addresses(host: str) -> list[str]:
-    """The addresses a server bound to ``host`` is reached at: ``host`` itself, or for 0.0.0.0 (::) every
-    IPv4 (IPv6) address of this computer's network interfaces (Linux; elsewhere those its name resolves to,
-    and loopback)."""
-    if not _wildcard(host):
-        return [host.strip("[]")]
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    found: set[str] = {"::1" if family == socket.AF_INET6 else "127.0.0.1"}
-    if family == socket.AF_INET:
-        try:
-            import fcntl
-            import struct
-
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                for _, name in socket.if_nameindex():
-                    try:
-                        req = struct.pack("256s", name.encode()[:15])
-                        found.add(socket.inet_ntoa(fcntl.ioctl(s.fileno(), 0x8915, req)[20:24]))  # SIOCGIFADDR
-                    except OSError:  # an interface without an IPv4 address
-                        pass
-        except (ImportError, OSError, AttributeError):
-            pass
-    else:
-        try:
-            with open("/proc/net/if_inet6", encoding="ascii") as fh:
-                for line in fh:
-                    h = line.split()[0]
-                    found.add(socket.inet_ntop(socket.AF_INET6, bytes.fromhex(h)))
-        except OSError:
-            pass
-    try:
-        found |= {str(i[4][0]) for i in socket.getaddrinfo(socket.gethostname(), None, family)}
-    except OSError:
-        pass
-    return sorted(found, key=lambda a: (a in ("127.0.0.1", "::1"), a))
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` (a --host value) is this computer only."""
-    import ipaddress
-
-    h = host.strip("[]").lower()
-    if h == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(h).is_loopback
-    except ValueError:
-        return False
-
-
-def check_host(host: str, option: str = "--host") -> str:
-    """``host`` as given, or ConfigError for an empty one (it would bind every interface while looking like a
-    default)."""
-    if not isinstance(host, str) or not host.strip():
-        raise ConfigError(f"{option} {host!r}: give an address, e.g. 127.0.0.1 (this computer only) or 0.0.0.0 "
-                          "(every network this computer is on)")
-    return host.strip()
-
-
 def _machine_names() -> set[str]:
     names = set()
     try:
@@ -218,16 +156,15 @@ class LiveView:
         self.closed = False
         self.run_id = f"{os.getpid()}-{time.time_ns()}"  # a new run (the tracker restarted): the page starts over
         self._allowed = LOOPBACK_NAMES | _machine_names()
-        if not _wildcard(host):
+        if not wildcard(host):
             self._allowed.add(host.strip("[]").lower())
         self.server = self._bind(host.strip("[]"), port)
         self.host = host
         self.port = self.server.server_address[1]
         self.addresses = listening_addresses(host)
         if not is_loopback(host):
-            self.say(f"warning: --host {host}: the live view is open to the network, on "
-                     + ", ".join(self._url(a) for a in self.addresses)
-                     + " (anyone who reaches it can see the picture and press its buttons)")
+            self.say(network_warning("--host", host, "the live view", [self._url(a) for a in self.addresses],
+                                     "anyone who reaches it can see the picture and press its buttons"))
         self._threads = [threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.2},
                                           name="live-http", daemon=True),
                          threading.Thread(target=self._draw_loop, name="live-draw", daemon=True)]
@@ -240,7 +177,7 @@ class LiveView:
     @property
     def url(self) -> str:
         """The page's address: the one bound, or for 0.0.0.0 (::) loopback."""
-        return self._url(self.addresses[-1] if _wildcard(self.host) else self.host.strip("[]"))
+        return self._url(self.addresses[-1] if wildcard(self.host) else self.host.strip("[]"))
 
     @property
     def where(self) -> str:
