@@ -111,31 +111,56 @@ def test_page_in_chromium(live, tmp_path):
             page.wait_for_function("() => window.jv.stale && !document.getElementById('stale').hidden",
                                    timeout=10_000)
             assert page.text_content("#stale").startswith("stale: nothing new for")
-            # the tracker restarted on the same port: the page follows the new run, picture included
-            for _ in range(500):
-                if live.closed:
-                    break
-                page.wait_for_timeout(20)
+            assert errors == []
+        finally:
+            browser.close()
+
+
+def feeding(view, first_frame: int, stop: threading.Event) -> threading.Thread:
+    """Frames of the sweep handed to ``view`` at 15 fps, numbered from ``first_frame``, until ``stop``."""
+    frames, ests, rows, _, _ = sim_track()
+
+    def feed() -> None:
+        i = 0
+        while not stop.is_set():
+            k = i % len(rows)
+            n = first_frame + i
+            view.put(Frame(frames[k].image, n / 15, n), ests[k], replace(rows[k], frame=n, t_s=n / 15))
+            i += 1
+            stop.wait(1 / 15)
+
+    t = threading.Thread(target=feed, daemon=True)
+    t.start()
+    return t
+
+
+def test_page_follows_a_restarted_tracker():
+    """The tracker stops and another starts on the same port: the page marks the old values stale, then shows
+    the new run's frames, picture included (it stayed frozen on the old run's last picture)."""
+    _, _, _, camera, model = sim_track()
+    first = LiveView(camera, lambda: model, port=0)
+    port = first.port
+    stop = threading.Event()
+    feeder = feeding(first, 0, stop)
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        try:
+            page = browser.new_page()
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(first.url)
+            page.wait_for_function("() => window.jv.pictures >= 3", timeout=20_000)
             old_run = page.evaluate("() => window.jv.run")
-            _, ests, rows, camera, model = sim_track()
-            frames = sim_track()[0]
-            again = LiveView(camera, lambda: model, port=live.port)
+            stop.set()
+            feeder.join()
+            first.close()
+            page.wait_for_function("() => window.jv.stale", timeout=10_000)
+            again = LiveView(camera, lambda: model, port=port)
             stop = threading.Event()
-
-            def feed() -> None:
-                i = 0
-                while not stop.is_set():
-                    k = i % len(rows)
-                    again.put(Frame(frames[k].image, 100.0 + i / 15, 1000 + i), ests[k],
-                              replace(rows[k], frame=1000 + i, t_s=100.0 + i / 15))
-                    i += 1
-                    stop.wait(1 / 15)
-
-            feeder = threading.Thread(target=feed)
-            feeder.start()
+            feeder = feeding(again, 1000, stop)
             try:
                 page.wait_for_function("""(old) => window.jv.run !== old && window.jv.pictureFrame >= 1000
-                                          && window.jv.shown.frame >= 1000 && !window.jv.stale""",
+                                          && window.jv.shown && window.jv.shown.frame >= 1000 && !window.jv.stale""",
                                        arg=old_run, timeout=20_000)
             finally:
                 stop.set()
