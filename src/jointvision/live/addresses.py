@@ -8,6 +8,20 @@ import socket
 from ..errors import ConfigError
 
 
+def parse_listen(text: str, option: str, default_port: int) -> tuple[str, int]:
+    """A server's ``[HOST:]PORT`` (``[::1]:PORT`` for IPv6) as (host, port): a port alone listens on 127.0.0.1;
+    ConfigError naming ``option`` otherwise."""
+    t = text.strip()
+    host, sep, port = t.rpartition(":")
+    if not sep:
+        host, port = "127.0.0.1", t
+    host = host.strip("[]")
+    if not port.isdigit() or not 0 < int(port) < 65536 or (sep and not host):
+        raise ConfigError(f"{option} {text!r}: give [HOST:]PORT with a port 1-65535, e.g. {default_port} or "
+                          f"127.0.0.1:{default_port}")
+    return host, int(port)
+
+
 def wildcard(host: str) -> bool:
     return host in ("0.0.0.0", "::", "[::]")
 

@@ -16,7 +16,7 @@ from ..camera.model import CameraModel
 from ..errors import ConfigError
 from ..joint.model import JointModel
 from . import require
-from .addresses import warn_if_exposed
+from .addresses import parse_listen, warn_if_exposed
 from .logs import McapSink
 from .messages import SessionClock
 from .queues import SinkStats
@@ -30,16 +30,8 @@ Say = Callable[[str], None]
 
 
 def parse_foxglove_target(text: str) -> tuple[str, int]:
-    """``[HOST:]PORT`` as (host, port): a port alone listens on 127.0.0.1; ConfigError otherwise."""
-    t = text.strip()
-    host, sep, port = t.rpartition(":")
-    if not sep:
-        host, port = "127.0.0.1", t
-    host = host.strip("[]")
-    if not port.isdigit() or not 0 < int(port) < 65536 or (sep and not host):
-        raise ConfigError(f"--foxglove {text!r}: give [HOST:]PORT with a port 1-65535, e.g. {DEFAULT_PORT} or "
-                          f"127.0.0.1:{DEFAULT_PORT}")
-    return host, int(port)
+    """``--foxglove [HOST:]PORT`` as (host, port) (``addresses.parse_listen``)."""
+    return parse_listen(text, "--foxglove", DEFAULT_PORT)
 
 
 class _SdkWriter:
