@@ -108,7 +108,7 @@ def _camera_frames(index: int, camera: CameraSettings | None, offsets: list[floa
         with stopping.checked():
             for frame in src:
                 stopping.check()
-                if frame.error:
+                if frame.image is None and "stopped delivering" in frame.error:
                     raise SourceError(frame.error)
                 if not page.started.is_set():
                     if time.monotonic() - waited > wait_s:
@@ -122,7 +122,8 @@ def _camera_frames(index: int, camera: CameraSettings | None, offsets: list[floa
                 lv.append(frame_level(frame.image))
                 if progress is not None:
                     progress(len(page.flips), len(offsets))
-                if frame.arrival_s > end or (page.done.is_set() and frame.arrival_s > page.flips[-1].t_s + 1.0):
+                flips = page.flips
+                if frame.arrival_s > end or (page.done.is_set() and flips and frame.arrival_s > flips[-1].t_s + 1.0):
                     break
         return t, lv, page.flips
     finally:
