@@ -56,6 +56,16 @@ class TestFlashPage:
         assert status == 413
         assert page.flips == []
 
+    def test_an_empty_host_is_refused_and_the_network_warned_of(self):
+        with pytest.raises(ConfigError, match="--host"):
+            FlashPage([1.0], host="", port=0)
+        wide = FlashPage([1.0], host="0.0.0.0", port=0)
+        try:
+            assert wide.warning.startswith("warning: --host 0.0.0.0: the flashing page is open to the network")
+            assert f"127.0.0.1:{wide.port}" in wide.warning
+        finally:
+            wide.close()
+
     def test_port_in_use_is_one_line(self, page):
         with pytest.raises(ConfigError, match="cannot listen on 127.0.0.1"):
             FlashPage([1.0], port=page.port)

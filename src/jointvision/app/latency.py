@@ -99,6 +99,8 @@ def _camera_frames(index: int, camera: CameraSettings | None, offsets: list[floa
     src = CameraCapture(index, camera, capture_factory=capture_factory)
     page = FlashPage(offsets, host, port)
     try:
+        if page.warning:
+            say(page.warning)
         say(f"open {page.url} on this computer's screen, in front of camera {index}, and press Start "
             f"({len(offsets)} flashes, about {offsets[-1] + 2:.0f} s)")
         t: list[float] = []

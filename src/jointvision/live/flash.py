@@ -22,6 +22,7 @@ from importlib import resources
 
 from ..camera.latency import Flip
 from ..errors import ConfigError
+from .addresses import check_host, is_loopback, listening_addresses, network_warning
 from .web import LOOPBACK_NAMES, host_name
 
 _MAX_BODY = 1024
@@ -35,8 +36,7 @@ class FlashPage:
                  lead_s: float = 1.0) -> None:
         if not 0 <= port <= 65535:
             raise ConfigError(f"--port {port}: give 1-65535 (0 for a free one)")
-        if not host.strip():
-            raise ConfigError("--host '': give the address to listen on, e.g. 127.0.0.1")
+        host = check_host(host)
         self.offsets_s, self.lead_s = list(offsets_s), float(lead_s)
         self.host = host
         # host monotonic = epoch - offset
@@ -54,6 +54,15 @@ class FlashPage:
         self.port = int(self._server.server_address[1])
         self._thread = threading.Thread(target=self._server.serve_forever, name="flash-page", daemon=True)
         self._thread.start()
+
+    @property
+    def warning(self) -> str:
+        """What to say when the page is served beyond this computer ("" on loopback)."""
+        if is_loopback(self.host):
+            return ""
+        where = [f"[{a}]:{self.port}" if ":" in a else f"{a}:{self.port}" for a in listening_addresses(self.host)]
+        return network_warning("--host", self.host, "the flashing page", where,
+                               "its times are only right on this computer's screen")
 
     @property
     def url(self) -> str:
