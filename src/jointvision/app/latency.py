@@ -181,6 +181,17 @@ def load_latency(path: str | Path) -> float:
     return f.number("latency_s", lo=0.0, hi=MAX_LATENCY_S)
 
 
+def camera_latency_s(latency_file: str | Path | None, camera_latency_ms: float = 0.0) -> float:
+    """A camera's latency (s) as a command is given it: ``--latency FILE`` (``load_latency``) or
+    ``--camera-latency-ms``, not both; ConfigError for both or for a latency out of range."""
+    if latency_file is not None:
+        if camera_latency_ms:
+            raise ConfigError("give --latency or --camera-latency-ms, not both")
+        return load_latency(latency_file)
+    check_number(camera_latency_ms, "--camera-latency-ms", lo=0.0, hi=MAX_LATENCY_S * 1e3)
+    return camera_latency_ms * 1e-3
+
+
 def measure(spec: str, out: Path | None = Path("latency.toml"), settings: LatencySettings | None = None,
             camera: CameraSettings | None = None, host: str = "127.0.0.1", port: int = 8770,
             overwrite: bool = False, say: Say = _quiet, progress: Progress | None = None,

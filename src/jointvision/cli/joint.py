@@ -6,7 +6,6 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from ..errors import ConfigError
 from .common import (
     AutofocusOpt,
     AxisOpt,
@@ -384,11 +383,9 @@ def track_cmd(
     overrides = {"dictionary": dictionary, "proximal_id": proximal_id, "distal_id": distal_id,
                  "marker_mm": marker_mm, "axis": axis, "platform_mm": platform_mm}
     if latency_file is not None:
-        from ..app.latency import load_latency
+        from ..app.latency import camera_latency_s
 
-        if camera_latency_ms:
-            raise ConfigError("give --latency or --camera-latency-ms, not both")
-        camera_latency_ms = load_latency(latency_file) * 1e3
+        camera_latency_ms = camera_latency_s(latency_file, camera_latency_ms) * 1e3
     live = live_app.LiveOptions(serve, host, port, publish, udp, mcap, rosbag, record_dir, joint_name, overwrite,
                                 igtl, foxglove, camera_latency_ms)
     report = LiveReport()

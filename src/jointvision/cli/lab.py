@@ -243,17 +243,11 @@ def lab_options(sim: bool, source: str, camera: Path | None, joint: Path | None,
         from ..sim.faults import parse_sim_faults
 
         faults = parse_sim_faults(sim_fault)
-    if latency is not None:
-        from ..app.latency import load_latency
-
-        if camera_latency_ms:
-            raise ConfigError("give --latency or --camera-latency-ms, not both")
-        camera_latency_ms = load_latency(latency) * 1e3
-    check_number(camera_latency_ms, "--camera-latency-ms", lo=0.0, hi=5000.0)
+    from ..app.latency import camera_latency_s
     return LabOptions(sim, source, camera, joint, tendon, calibrated, servos, serial_port, not no_em,
                       _resolution(sim_resolution), seed, sim_supersample=supersample, sim_faults=faults,
                       stop=StopSettings(vision_loss, vision_timeout_s), em_tools=_tools(em_tools),
-                      camera_latency_s=camera_latency_ms * 1e-3,
+                      camera_latency_s=camera_latency_s(latency, camera_latency_ms),
                       sim_plant=sim_latencies(sim, sim_camera_latency_s, sim_em_latency_s), side_camera=side_camera,
                       em_rate_hz=check_number(em_rate_hz, "--em-rate-hz", lo=1.0, hi=1000.0))
 

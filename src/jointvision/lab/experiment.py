@@ -222,9 +222,7 @@ class _Session:
             "versions": _versions(), "result": {"status": "running"},
         }
         self.write_session()
-        latency = rig.describe.get("camera", {}).get("latency_s", 0.0)
-        self.vision = CsvSink(self.out_dir / "vision.csv",
-                              list(rig.extra_columns) + (["arrival_time_s"] if latency else []))
+        self.vision = CsvSink(self.out_dir / "vision.csv", list(rig.extra_columns))
         self.commands = RowLog(self.out_dir / "commands.csv", COMMAND_COLUMNS)
         self.protocol = RowLog(self.out_dir / "protocol.csv", PROTOCOL_COLUMNS)
         virtual = getattr(rig.clock, "virtual", False)

@@ -179,5 +179,6 @@ def lab_rig(opts: LabOptions) -> Rig:
                                     ("calibrated", opts.calibrated), ("servos", opts.servos)) if v is not None}
     if side is not None:
         describe["side_camera"] = {"kind": "live", "index": int(opts.side_camera)}  # type: ignore[arg-type]
-    return Rig(clock, servos, iter(source), tracker, derived, joint, camera, calibrated, describe, files, (), close,
+    extra = ("arrival_time_s",) if opts.camera_latency_s else ()  # capture_time_s is the exposure, this the arrival
+    return Rig(clock, servos, iter(source), tracker, derived, joint, camera, calibrated, describe, files, extra, close,
                stop=opts.stop, em_tools=opts.em_tools, side_view=None if side is None else side.still)

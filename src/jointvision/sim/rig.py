@@ -66,7 +66,8 @@ def sim_rig(out_dir: Path | None, opts: LabOptions) -> Rig:
             return side_view(lab.plant.angle_deg(clock.now()), rng)
 
     return Rig(clock, lab.servos, iter(lab.camera), tracker, lab.derived, model, lab.camera.camera, calibrated,
-               describe, files, ["true_angle_deg"], next_frame_s=lab.camera.next_frame_s,
+               describe, files, ["true_angle_deg"] + (["arrival_time_s"] if opts.camera_latency_s else []),
+               next_frame_s=lab.camera.next_frame_s,
                next_capture_s=lab.camera.next_capture_s if opts.simulated_time else None,
                capture=lab.camera.capture if opts.simulated_time else None, stop=opts.stop,
                em_tools=opts.em_tools, side_view=side)
