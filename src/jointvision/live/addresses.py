@@ -91,9 +91,17 @@ def network_warning(option: str, host: str, what: str, where: list[str], who: st
             + (f" ({who})" if who else ""))
 
 
+def exposed_warning(option: str, host: str, port: int, what: str,
+                    who: str = "anyone who reaches it receives the track") -> str:
+    """The warning for ``what`` on ``host``:``port`` with every address:port it is reached at; "" on loopback."""
+    if is_loopback(host):
+        return ""
+    where = [f"[{a}]:{port}" if ":" in a else f"{a}:{port}" for a in listening_addresses(host)]
+    return network_warning(option, host, what, where, who)
+
+
 def warn_if_exposed(option: str, host: str, port: int, what: str, say: object) -> None:
     """``say`` the warning when ``host`` is not loopback, with every address:port it is reached at."""
-    if is_loopback(host):
-        return
-    where = [f"[{a}]:{port}" if ":" in a else f"{a}:{port}" for a in listening_addresses(host)]
-    say(network_warning(option, host, what, where, "anyone who reaches it receives the track"))  # type: ignore[operator]
+    warning = exposed_warning(option, host, port, what)
+    if warning:
+        say(warning)  # type: ignore[operator]

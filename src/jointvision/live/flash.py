@@ -22,8 +22,8 @@ from importlib import resources
 
 from ..camera.latency import Flip
 from ..errors import ConfigError
-from .addresses import check_host, is_loopback, listening_addresses, network_warning
-from .web import LOOPBACK_NAMES, host_name
+from .addresses import check_host, exposed_warning
+from .web import LOOPBACK_NAMES, host_allowed
 
 _MAX_BODY = 1024
 
@@ -58,10 +58,7 @@ class FlashPage:
     @property
     def warning(self) -> str:
         """What to say when the page is served beyond this computer ("" on loopback)."""
-        if is_loopback(self.host):
-            return ""
-        where = [f"[{a}]:{self.port}" if ":" in a else f"{a}:{self.port}" for a in listening_addresses(self.host)]
-        return network_warning("--host", self.host, "the flashing page", where,
+        return exposed_warning("--host", self.host, self.port, "the flashing page",
                                "its times are only right on this computer's screen")
 
     @property
@@ -120,8 +117,7 @@ def _handler(page: FlashPage) -> type[BaseHTTPRequestHandler]:
                 pass
 
         def _allowed(self) -> bool:
-            hosts = self.headers.get_all("Host") or []
-            return len(hosts) == 1 and "@" not in hosts[0] and host_name(hosts[0]) in allowed
+            return host_allowed(self.headers, allowed, self.connection.getsockname()[0])
 
         def do_GET(self) -> None:  # noqa: N802
             if not self._allowed():

@@ -113,6 +113,16 @@ def host_name(value: str) -> str | None:
     return m.group("v6") or m.group("host")
 
 
+def host_allowed(headers: object, allowed: set[str], local_address: str) -> bool:
+    """Whether a request's Host header names this server: exactly one, a valid host (``host_name``) that is one
+    of ``allowed`` or the address the request reached (``local_address``); else refused (DNS rebinding)."""
+    hosts = headers.get_all("Host") or []  # type: ignore[attr-defined]
+    if len(hosts) != 1:  # none, or two that could disagree
+        return False
+    name = host_name(hosts[0])
+    return name is not None and (name in allowed or name == local_address.lower())
+
+
 def _machine_names() -> set[str]:
     names = set()
     try:
@@ -325,13 +335,9 @@ def _make_handler(view: LiveView) -> type[BaseHTTPRequestHandler]:
             self._send(code, json.dumps(body, allow_nan=False).encode(), "application/json")
 
         def _allowed(self) -> bool:
-            hosts = self.headers.get_all("Host") or []
-            if len(hosts) != 1:  # none, or two that could disagree
+            if not host_allowed(self.headers, view._allowed, self.connection.getsockname()[0]):
                 return False
-            host = hosts[0]
-            name = host_name(host)
-            if name is None or (name not in view._allowed and name != self.connection.getsockname()[0].lower()):
-                return False
+            host = self.headers["Host"]
             origin = self.headers.get("Origin")
             return origin is None or origin.strip().lower() == f"http://{host.strip().lower()}"
 
