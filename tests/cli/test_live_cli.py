@@ -11,14 +11,10 @@ import pytest
 from jointvision.cli import main
 from jointvision.io.frame import Frame
 from jointvision.io.threads import Paced
+from tests.live.live_frames import free_port
 
 pytest.importorskip("zmq")
 
-
-def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_track_streams_and_logs(tmp_path, capsys):

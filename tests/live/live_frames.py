@@ -1,9 +1,11 @@
-"""Frames, estimates and rows of the simulated instrument for the live tests, made once per test session."""
+"""Frames, estimates and rows of the simulated instrument for the live tests, made once per test session, and a
+free port to serve on."""
 
 from __future__ import annotations
 
 import functools
 import itertools
+import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -65,3 +67,10 @@ class FrameList:
 
     def close(self) -> None:
         self.closed = True
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A port of 127.0.0.1 free at the moment (TCP, or ``socket.SOCK_DGRAM``)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

@@ -10,13 +10,7 @@ import pytest
 from jointvision.live.addresses import check_host, is_loopback, listening_addresses
 from jointvision.live.publish import ZmqPublisher
 
-from .live_frames import sim_track
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from .live_frames import free_port, sim_track
 
 
 def open_server(kind: str, host: str, say):

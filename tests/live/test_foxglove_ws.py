@@ -15,7 +15,7 @@ import pytest
 from jointvision.errors import ConfigError
 from jointvision.live.foxglove_ws import FoxgloveServer, parse_foxglove_target
 
-from .live_frames import sim_track
+from .live_frames import free_port, sim_track
 
 pytest.importorskip("foxglove")
 ws_client = pytest.importorskip("websockets.sync.client")
@@ -116,13 +116,10 @@ def test_port_in_use_is_one_line():
 
 
 def test_track_sim_serves_foxglove_through_the_cli(tmp_path):
-    import socket
     import subprocess
     import sys
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "jointvision", "track", "sim", "--realtime", "--sim-duration-s",
                              "3", "--foxglove", f"127.0.0.1:{port}", "--out", str(tmp_path / "a.csv")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -12,7 +12,7 @@ from jointvision.errors import ConfigError
 from jointvision.live.igtl import IgtlServer, parse_igtl_target
 from jointvision.live.logs import hinge_T
 
-from .live_frames import sim_track
+from .live_frames import free_port, sim_track
 
 pyigtl = pytest.importorskip("pyigtl")
 
@@ -123,13 +123,10 @@ def test_port_in_use(server):
 
 
 def test_track_sim_serves_slicer_through_the_cli(tmp_path):
-    import socket
     import subprocess
     import sys
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "jointvision", "track", "sim", "--realtime", "--sim-duration-s",
                              "3", "--igtl", f"127.0.0.1:{port}", "--out", str(tmp_path / "a.csv")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -20,6 +20,8 @@ from jointvision.live.publish import ZMQ_HWM, UdpPublisher, ZmqPublisher, parse_
 from jointvision.live.queues import DropQueue, LatestSlot
 from jointvision.pipeline.track import row_for
 
+from .live_frames import free_port
+
 zmq = pytest.importorskip("zmq")
 
 
@@ -27,11 +29,6 @@ def rows(n=5, dt=1 / 30):
     return [TrackRow(frame=i, t_s=i * dt, status=Status.OK, angle_deg=10.0 + 3.0 * i, sigma_deg=0.2,
                      capture_time_s=time.monotonic(), latency_ms=5.0) for i in range(n)]
 
-
-def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class TestJointStateFormatter:
