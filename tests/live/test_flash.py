@@ -130,16 +130,15 @@ def test_latency_of_a_camera_filming_the_page_in_chromium(tmp_path, monkeypatch)
     import threading
 
     from jointvision.app import latency as latency_app
-    from jointvision.live import flash
 
     pages: list = []
-    real = flash.FlashPage
+    real = latency_app.FlashPage
 
     def keep(*a, **k):
         pages.append(real(*a, **k))
         return pages[-1]
 
-    monkeypatch.setattr(flash, "FlashPage", keep)
+    monkeypatch.setattr(latency_app, "FlashPage", keep)
     said: list[str] = []
     result: dict = {}
     settings = latency_app.LatencySettings(flashes=12, min_interval_s=0.25, max_interval_s=0.35)

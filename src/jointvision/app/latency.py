@@ -23,7 +23,9 @@ from .. import stopping
 from ..camera.latency import Flip, LatencyResult, flash_schedule, frame_level, measure_latency
 from ..errors import ConfigError, SourceError
 from ..files import Fields, Outputs, atomic_write, check_integer, check_number, read_toml, write_text_atomic
-from ..io.capture import MAX_LATENCY_S, CameraSettings
+from ..io.capture import MAX_CAMERA_INDEX, MAX_LATENCY_S, CameraCapture, CameraSettings
+from ..live.flash import FlashPage
+from ..sim.screen import FlashingScreen, ScreenCamera
 
 #: the per-flip table's columns
 COLUMNS = ("flip", "flip_time_s", "bright", "frame", "frame_time_s", "delay_s")
@@ -75,8 +77,6 @@ class LatencyRun:
 
 
 def _sim_frames(s: LatencySettings, offsets: list[float]) -> tuple[list[float], list[float], list[Flip]]:
-    from ..sim.screen import FlashingScreen, ScreenCamera
-
     lead = 1.0
     screen = FlashingScreen([lead + t for t in offsets], display_latency_s=s.display_latency_s)
     cam = ScreenCamera(screen, lead + offsets[-1] + 1.0 + s.sim_camera_latency_s, fps=s.sim_fps,
@@ -91,9 +91,6 @@ def _sim_frames(s: LatencySettings, offsets: list[float]) -> tuple[list[float], 
 def _camera_frames(index: int, camera: CameraSettings | None, offsets: list[float], host: str, port: int,
                    say: Say, progress: Progress | None, wait_s: float,
                    capture_factory: Callable[[int], object] | None) -> tuple[list[float], list[float], list[Flip]]:
-    from ..io.capture import MAX_CAMERA_INDEX, CameraCapture
-    from ..live.flash import FlashPage
-
     if index > MAX_CAMERA_INDEX:
         raise SourceError(f"camera index {index} is out of range (0..{MAX_CAMERA_INDEX})")
     src = CameraCapture(index, camera, capture_factory=capture_factory)

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import tomli_w
 
@@ -197,8 +198,6 @@ def session_outputs(out_dir: Path, inputs: Sequence[Path | None], overwrite: boo
 
 
 def _versions() -> dict[str, str]:
-    import cv2
-    import numpy as np
 
 
     return {"jointvision": __version__, "python": platform.python_version(), "numpy": np.__version__,
@@ -480,8 +479,6 @@ def _side_still(rig: Rig, out_dir: Path, step: int) -> str:
     side camera."""
     if rig.side_view is None:
         return ""
-    import cv2
-
     name = f"{SIDE_DIR}/step_{step:03d}.png"
     ok, png = cv2.imencode(".png", rig.side_view())
     if not ok:

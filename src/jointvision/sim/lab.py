@@ -19,6 +19,7 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from ..camera.model import CameraModel
@@ -229,8 +230,6 @@ def side_view(angle_deg: float, rng: np.random.Generator) -> np.ndarray:
     (``SIDE_SIZE``): the proximal link dark from the left to the hinge, the distal link from the hinge turned by
     ``angle_deg`` (counter-clockwise in the picture for a positive angle), on a light background, slightly
     blurred, with noise; what the drawn-line reference is measured on ('measure-lines')."""
-    import cv2
-
     w, h = SIDE_SIZE
     img = np.full((h, w), 205, np.uint8)
     hx, hy = SIDE_HINGE_PX
